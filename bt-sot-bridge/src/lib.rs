@@ -1,0 +1,2 @@
+//! Behaviour trees that configure a Stack-of-Tasks controller.
+pub mod bench;

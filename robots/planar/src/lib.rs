@@ -1,0 +1,117 @@
+//! # sot-planar
+//!
+//! A chain of `n` revolute joints about the world z axis, each link `length` long along its x
+//! axis, moving in the xy plane. Frames: `link1` … `linkN` (the joint frames) and `tip`.
+//!
+//! ```
+//! use sot_core::RobotModel;
+//! let arm = sot_planar::Planar::new(3, 0.5);
+//! let mut pose = nalgebra::Isometry3::identity();
+//! arm.frame_kinematics(&[0.0; 3], arm.frame_id("tip").unwrap(), &mut pose, None).unwrap();
+//! assert!((pose.translation.x - 1.5).abs() < 1e-12);
+//! ```
+
+use nalgebra::{Isometry3, Matrix6xX, Translation3, UnitQuaternion, Vector3};
+use sot_core::{FrameId, JointLimits, KinematicsError, RobotModel};
+
+/// The planar chain.
+#[derive(Debug, Clone)]
+pub struct Planar {
+    length: f64,
+    limits: JointLimits,
+    names: Vec<String>,
+}
+
+impl Planar {
+    /// `n` joints (n ≥ 1), links of `length` m, limits ±π rad and ±2 rad/s.
+    pub fn new(n: usize, length: f64) -> Self {
+        let n = n.max(1);
+        let mut names: Vec<String> = (1..=n).map(|i| format!("link{i}")).collect();
+        names.push("tip".into());
+        Self {
+            length,
+            limits: JointLimits {
+                q_min: vec![-std::f64::consts::PI; n],
+                q_max: vec![std::f64::consts::PI; n],
+                qd_max: vec![2.0; n],
+            },
+            names,
+        }
+    }
+}
+
+impl RobotModel for Planar {
+    fn name(&self) -> &str {
+        "planar"
+    }
+    fn dof(&self) -> usize {
+        self.limits.qd_max.len()
+    }
+    fn limits(&self) -> &JointLimits {
+        &self.limits
+    }
+    fn frame_count(&self) -> usize {
+        self.names.len()
+    }
+    fn frame_name(&self, id: FrameId) -> Option<&str> {
+        self.names.get(id).map(String::as_str)
+    }
+    fn frame_kinematics(
+        &self,
+        q: &[f64],
+        frame: FrameId,
+        pose: &mut Isometry3<f64>,
+        jacobian: Option<&mut Matrix6xX<f64>>,
+    ) -> Result<(), KinematicsError> {
+        let n = self.dof();
+        if q.len() != n {
+            return Err(KinematicsError::Dimension {
+                expected: n,
+                got: q.len(),
+            });
+        }
+        if frame > n {
+            return Err(KinematicsError::UnknownFrame(frame));
+        }
+        // Frame k (k < n) is joint k+1, at the end of k links; `tip` is after all n links.
+        let joints = if frame == n { n } else { frame + 1 };
+        let mut angle = 0.0_f64;
+        let mut pos = Vector3::zeros();
+        for (i, qi) in q.iter().enumerate().take(joints) {
+            if i > 0 {
+                pos += Vector3::new(angle.cos(), angle.sin(), 0.0) * self.length;
+            }
+            angle += qi;
+        }
+        if frame == n {
+            pos += Vector3::new(angle.cos(), angle.sin(), 0.0) * self.length;
+        }
+        *pose = Isometry3::from_parts(
+            Translation3::from(pos),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), angle),
+        );
+        if let Some(jac) = jacobian {
+            if jac.ncols() != n {
+                return Err(KinematicsError::Dimension {
+                    expected: n,
+                    got: jac.ncols(),
+                });
+            }
+            jac.fill(0.0);
+            // Joint i sits at the end of i links.
+            let mut a = 0.0_f64;
+            let mut o = Vector3::zeros();
+            for i in 0..joints {
+                if i > 0 {
+                    o += Vector3::new(a.cos(), a.sin(), 0.0) * self.length;
+                }
+                a += q[i];
+                let r = pos - o;
+                jac[(0, i)] = -r.y;
+                jac[(1, i)] = r.x;
+                jac[(5, i)] = 1.0;
+            }
+        }
+        Ok(())
+    }
+}

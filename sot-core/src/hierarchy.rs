@@ -1,0 +1,599 @@
+//! The strict-priority cascade (Kanoun et al.) with frozen slacks.
+//!
+//! Level p solves
+//!
+//! ```text
+//! min ½‖w_p‖² + ½ε‖qdot‖²
+//! s.t. lb_p ≤ A_p·qdot − w_p ≤ ub_p            (own rows; equality slacks eliminated)
+//!      lb_i + w_i* ≤ A_i·qdot ≤ ub_i + w_i*    (every higher level i < p, frozen)
+//! ```
+//!
+//! Frozen inequality bounds are widened so they contain the previous level's `A_i·qdot` plus
+//! `freeze_tol`: without that, the previous solution sits exactly on the boundary and exact
+//! solvers call a large share of states infeasible. Frozen equality rows stay equalities at
+//! the value their level achieved (`A_i·qdot = b_i + w_i*`), which is what the reference
+//! cascade does and keeps every equality level's residual exactly where it was.
+
+use std::sync::Arc;
+
+use crate::error::SolveError;
+use crate::qp::{ActiveSetBackend, QpBackend, QpProblem};
+use crate::robot::{KinematicsCache, RobotModel};
+use crate::task::{RowKind, Task, TaskContext, TaskRows};
+
+/// Settings of the cascade.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SolverSettings {
+    /// Damping ε of `½ε‖qdot‖²` in every level. Must be > 0.
+    pub eps: f64,
+    /// Widening of frozen bounds around the previous level's solution.
+    pub freeze_tol: f64,
+}
+
+impl Default for SolverSettings {
+    fn default() -> Self {
+        Self {
+            eps: 1e-6,
+            freeze_tol: 1e-9,
+        }
+    }
+}
+
+/// Identity of a task on the stack, returned by [`HierarchicalSolver::add_task`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct TaskId(u64);
+
+struct Entry {
+    id: TaskId,
+    priority: u32,
+    hard: bool,
+    name: Arc<str>,
+    task: Box<dyn Task>,
+    dim: usize,
+    row: usize,
+    error_norm: f64,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Level {
+    priority: u32,
+    first_entry: usize,
+    rows: (usize, usize),
+    n_soft_ineq: usize,
+}
+
+/// What one level of the last solve achieved.
+#[derive(Debug, Clone, Copy)]
+pub struct LevelReport<'a> {
+    /// The level's priority (1 = highest).
+    pub priority: u32,
+    /// `‖w_p‖`: how far the level's rows are from being met.
+    pub residual_norm: f64,
+    /// The slack of each row, in stack order (`A·qdot − b` for equalities, the bound violation
+    /// for inequalities).
+    pub slacks: &'a [f64],
+    /// `qdot` right after this level was solved.
+    pub qdot: &'a [f64],
+}
+
+/// The hierarchical solver. Holds the task stack and a workspace that it reuses: once warm,
+/// [`solve`](Self::solve) does not allocate, and adding or removing tasks only allocates
+/// when the stack grows past its largest size so far.
+///
+/// ```
+/// use sot_core::{HierarchicalSolver, tasks::LinearTask};
+/// # fn demo(robot: &dyn sot_core::RobotModel) -> Result<(), Box<dyn std::error::Error>> {
+/// let n = robot.dof();
+/// let mut solver = HierarchicalSolver::new();
+/// let mut a = vec![0.0; n];
+/// a[0] = 1.0;
+/// solver.add_task(1, Box::new(LinearTask::new("q0 ≤ 0.1", n, a.clone(),
+///     vec![f64::NEG_INFINITY], vec![0.1])?));
+/// solver.add_task(2, Box::new(LinearTask::new("q0 = 1", n, a, vec![1.0], vec![1.0])?));
+/// let qdot = solver.solve(robot, &vec![0.0; n], 0.0)?;
+/// assert!((qdot[0] - 0.1).abs() < 1e-8); // the higher level wins
+/// # Ok(()) }
+/// ```
+pub struct HierarchicalSolver<B: QpBackend = ActiveSetBackend> {
+    settings: SolverSettings,
+    backend: B,
+    entries: Vec<Entry>,
+    next_id: u64,
+    dirty: bool,
+    levels: Vec<Level>,
+    n: usize,
+    kin: Option<KinematicsCache>,
+    // Per stack row.
+    a: Vec<f64>,
+    lb: Vec<f64>,
+    ub: Vec<f64>,
+    kinds: Vec<RowKind>,
+    hard: Vec<bool>,
+    slack: Vec<f64>,
+    // Per level.
+    residuals: Vec<f64>,
+    qdot_levels: Vec<f64>,
+    // QP buffers, sized for the largest level.
+    h: Vec<f64>,
+    g: Vec<f64>,
+    c: Vec<f64>,
+    l: Vec<f64>,
+    u: Vec<f64>,
+    x: Vec<f64>,
+    qdot: Vec<f64>,
+    prev: Vec<f64>,
+}
+
+impl HierarchicalSolver<ActiveSetBackend> {
+    /// A solver with the native active-set backend and default settings.
+    pub fn new() -> Self {
+        Self::with_backend(ActiveSetBackend::default(), SolverSettings::default())
+    }
+}
+
+impl Default for HierarchicalSolver<ActiveSetBackend> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<B: QpBackend> HierarchicalSolver<B> {
+    /// A solver with the given backend and settings.
+    pub fn with_backend(backend: B, settings: SolverSettings) -> Self {
+        Self {
+            settings,
+            backend,
+            entries: Vec::new(),
+            next_id: 0,
+            dirty: true,
+            levels: Vec::new(),
+            n: 0,
+            kin: None,
+            a: Vec::new(),
+            lb: Vec::new(),
+            ub: Vec::new(),
+            kinds: Vec::new(),
+            hard: Vec::new(),
+            slack: Vec::new(),
+            residuals: Vec::new(),
+            qdot_levels: Vec::new(),
+            h: Vec::new(),
+            g: Vec::new(),
+            c: Vec::new(),
+            l: Vec::new(),
+            u: Vec::new(),
+            x: Vec::new(),
+            qdot: Vec::new(),
+            prev: Vec::new(),
+        }
+    }
+
+    /// The settings.
+    pub fn settings(&self) -> &SolverSettings {
+        &self.settings
+    }
+
+    /// The backend.
+    pub fn backend(&self) -> &B {
+        &self.backend
+    }
+
+    /// Adds a soft task at `priority` (1 = highest; equal priorities share a level).
+    /// A level that cannot be met is relaxed by its slack.
+    pub fn add_task(&mut self, priority: u32, task: Box<dyn Task>) -> TaskId {
+        self.insert(priority, task, false)
+    }
+
+    /// Adds a hard task: its rows get no slack, so a level that cannot meet them makes
+    /// [`solve`](Self::solve) fail with [`SolveError::Qp`] (infeasible).
+    pub fn add_hard_task(&mut self, priority: u32, task: Box<dyn Task>) -> TaskId {
+        self.insert(priority, task, true)
+    }
+
+    fn insert(&mut self, priority: u32, task: Box<dyn Task>, hard: bool) -> TaskId {
+        let id = TaskId(self.next_id);
+        self.next_id += 1;
+        let name: Arc<str> = Arc::from(task.name());
+        let dim = task.dim();
+        self.entries.push(Entry {
+            id,
+            priority: priority.max(1),
+            hard,
+            name,
+            task,
+            dim,
+            row: 0,
+            error_norm: f64::NAN,
+        });
+        self.dirty = true;
+        id
+    }
+
+    /// Removes a task and hands it back.
+    pub fn remove_task(&mut self, id: TaskId) -> Option<Box<dyn Task>> {
+        let i = self.index(id)?;
+        self.dirty = true;
+        Some(self.entries.remove(i).task)
+    }
+
+    /// Removes every task.
+    pub fn clear(&mut self) {
+        self.entries.clear();
+        self.dirty = true;
+    }
+
+    /// Moves a task to another level.
+    pub fn set_priority(&mut self, id: TaskId, priority: u32) -> bool {
+        match self.index(id) {
+            Some(i) => {
+                self.entries[i].priority = priority.max(1);
+                self.dirty = true;
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// Number of tasks on the stack.
+    pub fn len(&self) -> usize {
+        self.entries.len()
+    }
+
+    /// Whether the stack is empty.
+    pub fn is_empty(&self) -> bool {
+        self.entries.is_empty()
+    }
+
+    /// Whether `id` is on the stack.
+    pub fn contains(&self, id: TaskId) -> bool {
+        self.index(id).is_some()
+    }
+
+    /// The ids on the stack with their priorities, highest priority first.
+    pub fn task_ids(&self) -> impl Iterator<Item = (TaskId, u32)> + '_ {
+        let mut order: Vec<(u32, TaskId)> =
+            self.entries.iter().map(|e| (e.priority, e.id)).collect();
+        order.sort();
+        order.into_iter().map(|(p, id)| (id, p))
+    }
+
+    /// A task on the stack.
+    pub fn task(&self, id: TaskId) -> Option<&dyn Task> {
+        self.index(id).map(|i| &*self.entries[i].task)
+    }
+
+    /// A task on the stack, to change its parameters in place.
+    pub fn task_mut(&mut self, id: TaskId) -> Option<&mut dyn Task> {
+        let i = self.index(id)?;
+        Some(&mut *self.entries[i].task)
+    }
+
+    /// A task on the stack as its concrete type.
+    ///
+    /// ```
+    /// # use sot_core::{HierarchicalSolver, tasks::Posture};
+    /// let mut solver = HierarchicalSolver::new();
+    /// let id = solver.add_task(1, Box::new(Posture::new(vec![0.0; 2], 1.0).unwrap()));
+    /// solver.task_as_mut::<Posture>(id).unwrap().set_reference(&[0.1, 0.2]).unwrap();
+    /// ```
+    pub fn task_as_mut<T: Task>(&mut self, id: TaskId) -> Option<&mut T> {
+        let i = self.index(id)?;
+        let any: &mut dyn std::any::Any = &mut *self.entries[i].task;
+        any.downcast_mut::<T>()
+    }
+
+    /// `‖e‖` of a task as of the last solve.
+    pub fn error_norm(&self, id: TaskId) -> Option<f64> {
+        self.index(id).map(|i| self.entries[i].error_norm)
+    }
+
+    /// The priority of a task.
+    pub fn priority(&self, id: TaskId) -> Option<u32> {
+        self.index(id).map(|i| self.entries[i].priority)
+    }
+
+    /// `qdot` of the last solve (zero after a failed one).
+    pub fn qdot(&self) -> &[f64] {
+        &self.qdot
+    }
+
+    /// Per-level results of the last successful solve, highest priority first.
+    pub fn levels(&self) -> impl ExactSizeIterator<Item = LevelReport<'_>> + '_ {
+        let n = self.n;
+        self.levels.iter().enumerate().map(move |(k, lv)| LevelReport {
+            priority: lv.priority,
+            residual_norm: self.residuals[k],
+            slacks: &self.slack[lv.rows.0..lv.rows.1],
+            qdot: &self.qdot_levels[k * n..(k + 1) * n],
+        })
+    }
+
+    fn index(&self, id: TaskId) -> Option<usize> {
+        self.entries.iter().position(|e| e.id == id)
+    }
+
+    fn rebuild(&mut self, n: usize) {
+        self.entries
+            .sort_unstable_by_key(|e| (e.priority, e.id));
+        self.levels.clear();
+        let mut rows = 0;
+        for (i, e) in self.entries.iter_mut().enumerate() {
+            e.dim = e.task.dim();
+            e.row = rows;
+            if self.levels.last().is_none_or(|l| l.priority != e.priority) {
+                self.levels.push(Level {
+                    priority: e.priority,
+                    first_entry: i,
+                    rows: (rows, rows),
+                    n_soft_ineq: 0,
+                });
+            }
+            rows += e.dim;
+            if let Some(l) = self.levels.last_mut() {
+                l.rows.1 = rows;
+            }
+        }
+        resize(&mut self.a, rows * n, 0.0);
+        resize(&mut self.lb, rows, 0.0);
+        resize(&mut self.ub, rows, 0.0);
+        resize(&mut self.kinds, rows, RowKind::Equality);
+        resize(&mut self.hard, rows, false);
+        resize(&mut self.slack, rows, 0.0);
+        for e in &self.entries {
+            for r in 0..e.dim {
+                self.kinds[e.row + r] = e.task.row_kind(r);
+                self.hard[e.row + r] = e.hard;
+            }
+        }
+        let mut max_vars = n;
+        for lv in &mut self.levels {
+            lv.n_soft_ineq = (lv.rows.0..lv.rows.1)
+                .filter(|&r| !self.hard[r] && self.kinds[r].is_inequality())
+                .count();
+            max_vars = max_vars.max(n + lv.n_soft_ineq);
+        }
+        let nl = self.levels.len();
+        resize(&mut self.residuals, nl, 0.0);
+        resize(&mut self.qdot_levels, nl * n, 0.0);
+        resize(&mut self.h, max_vars * max_vars, 0.0);
+        resize(&mut self.g, max_vars, 0.0);
+        resize(&mut self.c, rows * max_vars, 0.0);
+        resize(&mut self.l, rows, 0.0);
+        resize(&mut self.u, rows, 0.0);
+        resize(&mut self.x, max_vars, 0.0);
+        resize(&mut self.qdot, n, 0.0);
+        resize(&mut self.prev, n, 0.0);
+        self.n = n;
+        self.dirty = false;
+    }
+
+    /// Runs one control cycle: updates every task at `q`, then solves the cascade.
+    /// Returns `qdot`. On error, `qdot` is zero.
+    pub fn solve(
+        &mut self,
+        robot: &dyn RobotModel,
+        q: &[f64],
+        time: f64,
+    ) -> Result<&[f64], SolveError> {
+        match self.solve_inner(robot, q, time) {
+            Ok(()) => Ok(&self.qdot),
+            Err(e) => {
+                self.qdot.iter_mut().for_each(|v| *v = 0.0);
+                Err(e)
+            }
+        }
+    }
+
+    fn solve_inner(
+        &mut self,
+        robot: &dyn RobotModel,
+        q: &[f64],
+        time: f64,
+    ) -> Result<(), SolveError> {
+        let n = robot.dof();
+        if q.len() != n {
+            return Err(SolveError::Dimension {
+                expected: n,
+                got: q.len(),
+            });
+        }
+        if let Some(index) = q.iter().position(|v| !v.is_finite()) {
+            return Err(SolveError::NonFiniteInput { index });
+        }
+        if self.entries.is_empty() {
+            return Err(SolveError::EmptyStack);
+        }
+        if self.dirty || self.n != n || self.entries.iter().any(|e| e.dim != e.task.dim()) {
+            self.rebuild(n);
+        }
+        let kin = match &mut self.kin {
+            Some(k) if k.fits(robot) => k,
+            slot => slot.insert(KinematicsCache::new(robot)),
+        };
+        kin.reset(q);
+
+        // Rows of every task.
+        for e in &mut self.entries {
+            let level = e.priority;
+            let (r0, r1) = (e.row, e.row + e.dim);
+            let mut rows = TaskRows::new(
+                &mut self.a[r0 * n..r1 * n],
+                &mut self.lb[r0..r1],
+                &mut self.ub[r0..r1],
+                n,
+            );
+            let mut ctx = TaskContext {
+                q,
+                time,
+                robot,
+                kinematics: kin,
+            };
+            e.task
+                .update(&mut ctx, &mut rows)
+                .map_err(|source| SolveError::Task {
+                    task: e.name.clone(),
+                    level,
+                    source,
+                })?;
+            e.error_norm = e.task.error_norm();
+            for r in r0..r1 {
+                match self.kinds[r] {
+                    RowKind::Equality => self.ub[r] = self.lb[r],
+                    RowKind::Upper => self.lb[r] = f64::NEG_INFINITY,
+                    RowKind::Lower => self.ub[r] = f64::INFINITY,
+                    RowKind::Double => {}
+                }
+                let bad = if !self.a[r * n..(r + 1) * n].iter().all(|v| v.is_finite()) {
+                    Some("A")
+                } else if self.lb[r].is_nan() || self.lb[r] == f64::INFINITY {
+                    Some("lb")
+                } else if self.ub[r].is_nan() || self.ub[r] == f64::NEG_INFINITY {
+                    Some("ub")
+                } else if self.kinds[r] == RowKind::Equality && !self.lb[r].is_finite() {
+                    Some("lb")
+                } else {
+                    None
+                };
+                if let Some(what) = bad {
+                    return Err(SolveError::NonFiniteRows {
+                        task: e.name.clone(),
+                        level,
+                        what,
+                        row: r - r0,
+                    });
+                }
+                if self.lb[r] > self.ub[r] {
+                    // A damper whose bounds cross; meet it in the middle rather than fail.
+                    let mid = 0.5 * (self.lb[r] + self.ub[r]);
+                    self.lb[r] = mid;
+                    self.ub[r] = mid;
+                }
+            }
+        }
+
+        self.prev.iter_mut().for_each(|v| *v = 0.0);
+        for k in 0..self.levels.len() {
+            self.solve_level(k, n)?;
+        }
+        Ok(())
+    }
+
+    fn solve_level(&mut self, k: usize, n: usize) -> Result<(), SolveError> {
+        let lv = self.levels[k];
+        let (r0, r1) = lv.rows;
+        let nv = n + lv.n_soft_ineq;
+        let eps = self.settings.eps;
+        let tol = self.settings.freeze_tol;
+
+        // Objective: ½‖A_E·qdot − b_E‖² + ½ε‖qdot‖² + ½‖w‖².
+        let h = &mut self.h[..nv * nv];
+        let g = &mut self.g[..nv];
+        h.fill(0.0);
+        g.fill(0.0);
+        for i in 0..n {
+            h[i * nv + i] = eps;
+        }
+        for i in n..nv {
+            h[i * nv + i] = 1.0;
+        }
+        for r in r0..r1 {
+            if self.hard[r] || self.kinds[r] != RowKind::Equality {
+                continue;
+            }
+            let a = &self.a[r * n..(r + 1) * n];
+            let b = self.lb[r];
+            for i in 0..n {
+                if a[i] == 0.0 {
+                    continue;
+                }
+                g[i] -= a[i] * b;
+                for j in 0..n {
+                    h[i * nv + j] += a[i] * a[j];
+                }
+            }
+        }
+
+        // Constraints: frozen higher levels, then this level's hard rows and soft inequalities.
+        let mut m = 0;
+        for r in 0..r0 {
+            let a = &self.a[r * n..(r + 1) * n];
+            let v: f64 = a.iter().zip(&self.prev).map(|(x, y)| x * y).sum();
+            let w = self.slack[r];
+            let crow = &mut self.c[m * nv..(m + 1) * nv];
+            crow[..n].copy_from_slice(a);
+            crow[n..].fill(0.0);
+            if self.kinds[r] == RowKind::Equality {
+                // An equality stays an equality at its achieved value, as in the reference.
+                self.l[m] = self.lb[r] + w;
+                self.u[m] = self.l[m];
+            } else {
+                self.l[m] = (self.lb[r] + w).min(v) - tol;
+                self.u[m] = (self.ub[r] + w).max(v) + tol;
+            }
+            m += 1;
+        }
+        let mut w_col = n;
+        for r in r0..r1 {
+            let soft_ineq = !self.hard[r] && self.kinds[r].is_inequality();
+            if !self.hard[r] && !soft_ineq {
+                continue;
+            }
+            let crow = &mut self.c[m * nv..(m + 1) * nv];
+            crow[..n].copy_from_slice(&self.a[r * n..(r + 1) * n]);
+            crow[n..].fill(0.0);
+            if soft_ineq {
+                crow[w_col] = -1.0;
+                w_col += 1;
+            }
+            self.l[m] = self.lb[r];
+            self.u[m] = self.ub[r];
+            m += 1;
+        }
+
+        let qp = QpProblem {
+            n: nv,
+            h: &self.h[..nv * nv],
+            g: &self.g[..nv],
+            c: &self.c[..m * nv],
+            l: &self.l[..m],
+            u: &self.u[..m],
+        };
+        let x = &mut self.x[..nv];
+        self.backend
+            .solve(&qp, x)
+            .map_err(|source| SolveError::Qp {
+                level: lv.priority,
+                task: self.entries[lv.first_entry].name.clone(),
+                source,
+            })?;
+        if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+            return Err(SolveError::Qp {
+                level: lv.priority,
+                task: self.entries[lv.first_entry].name.clone(),
+                source: crate::qp::QpError::Numerical(format!("x[{i}] is not finite")),
+            });
+        }
+        self.qdot.copy_from_slice(&x[..n]);
+
+        // Slacks of this level's rows at its own solution; they stay frozen below.
+        let mut r2 = 0.0;
+        for r in r0..r1 {
+            let v: f64 = self.a[r * n..(r + 1) * n]
+                .iter()
+                .zip(&self.qdot)
+                .map(|(x, y)| x * y)
+                .sum();
+            let w = v - v.clamp(self.lb[r], self.ub[r]);
+            self.slack[r] = w;
+            r2 += w * w;
+        }
+        self.residuals[k] = r2.sqrt();
+        self.qdot_levels[k * n..(k + 1) * n].copy_from_slice(&self.qdot);
+        self.prev.copy_from_slice(&self.qdot);
+        Ok(())
+    }
+}
+
+fn resize<T: Clone>(v: &mut Vec<T>, len: usize, value: T) {
+    v.resize(len, value);
+}

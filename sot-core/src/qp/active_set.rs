@@ -1,0 +1,500 @@
+//! A dense dual active-set QP solver (the method of Goldfarb and Idnani, 1983).
+//!
+//! Written here on plain slices because no permissively licensed Rust crate offers a dense,
+//! allocation-free active-set QP for small control problems; `quadprog` is GPL.
+//!
+//! The dual method starts from the unconstrained minimum `x = −H⁻¹g` and adds violated
+//! constraints one at a time, dropping those whose multipliers would turn negative. It keeps
+//! `J = L⁻ᵀ·Q` and the triangular `R` of the QR factorisation of `L⁻¹·N` (N the active
+//! normals), updated by Givens rotations, so that every step costs O(n²).
+//!
+//! A double-bounded row `l ≤ c·x ≤ u` is one constraint with two possible sides; at most one
+//! side is active. Equality rows are added first and never dropped.
+
+use super::{QpBackend, QpError, QpInfo, QpProblem};
+
+/// Tuning of [`ActiveSetBackend`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ActiveSetSettings {
+    /// A row counts as violated when it misses its bound by more than
+    /// `violation_tol·(1 + |bound|)`.
+    pub violation_tol: f64,
+    /// A new normal counts as linearly dependent on the active ones when its component outside
+    /// their span is below `dependency_tol` times its size (in the `H⁻¹` metric).
+    pub dependency_tol: f64,
+    /// Iteration cap is `max_iter_factor·(n + m) + 20`, so work per solve is bounded.
+    pub max_iter_factor: usize,
+}
+
+impl Default for ActiveSetSettings {
+    fn default() -> Self {
+        Self {
+            violation_tol: 1e-12,
+            dependency_tol: 1e-11,
+            max_iter_factor: 10,
+        }
+    }
+}
+
+/// The default backend: dense dual active set, allocation-free once its buffers have grown to
+/// the largest problem seen.
+///
+/// ```
+/// use sot_core::qp::{ActiveSetBackend, QpBackend, QpProblem};
+/// // min ½‖x‖² − x₀  s.t.  x₀ + x₁ ≤ 0.5
+/// let qp = QpProblem { n: 2, h: &[1.0, 0.0, 0.0, 1.0], g: &[-1.0, 0.0],
+///     c: &[1.0, 1.0], l: &[f64::NEG_INFINITY], u: &[0.5] };
+/// let mut x = [0.0; 2];
+/// ActiveSetBackend::default().solve(&qp, &mut x).unwrap();
+/// assert!((x[0] - 0.75).abs() < 1e-12 && (x[1] + 0.25).abs() < 1e-12);
+/// ```
+#[derive(Debug, Clone, Default)]
+pub struct ActiveSetBackend {
+    settings: ActiveSetSettings,
+    /// Cholesky factor of H, row-major lower triangle.
+    chol: Vec<f64>,
+    /// J = L⁻ᵀQ, column-major (column j at `j*n`).
+    j: Vec<f64>,
+    /// R, column-major, upper triangular in its first `q` columns.
+    r: Vec<f64>,
+    d: Vec<f64>,
+    z: Vec<f64>,
+    rr: Vec<f64>,
+    normal: Vec<f64>,
+    /// Active constraints: row index and side (+1: `c·x ≥ l`, −1: `c·x ≤ u`, 0: equality).
+    act_row: Vec<usize>,
+    act_side: Vec<i8>,
+    act_u: Vec<f64>,
+    is_active: Vec<bool>,
+}
+
+impl ActiveSetBackend {
+    /// A backend with the given settings.
+    pub fn new(settings: ActiveSetSettings) -> Self {
+        Self {
+            settings,
+            ..Self::default()
+        }
+    }
+
+    fn grow(&mut self, n: usize, m: usize) {
+        fn at_least<T: Clone + Default>(v: &mut Vec<T>, len: usize) {
+            if v.len() < len {
+                v.resize(len, T::default());
+            }
+        }
+        at_least(&mut self.chol, n * n);
+        at_least(&mut self.j, n * n);
+        at_least(&mut self.r, n * n);
+        at_least(&mut self.d, n);
+        at_least(&mut self.z, n);
+        at_least(&mut self.rr, n);
+        at_least(&mut self.normal, n);
+        at_least(&mut self.is_active, m);
+        if self.act_row.capacity() < n {
+            self.act_row.reserve(n - self.act_row.len());
+            self.act_side.reserve(n - self.act_side.len());
+            self.act_u.reserve(n - self.act_u.len());
+        }
+    }
+}
+
+/// In-place Cholesky of a row-major SPD matrix into its lower triangle. False if not SPD.
+fn cholesky(h: &[f64], l: &mut [f64], n: usize) -> bool {
+    for i in 0..n {
+        for k in 0..=i {
+            let mut s = h[i * n + k];
+            for p in 0..k {
+                s -= l[i * n + p] * l[k * n + p];
+            }
+            if i == k {
+                if s <= 0.0 || !s.is_finite() {
+                    return false;
+                }
+                l[i * n + i] = s.sqrt();
+            } else {
+                l[i * n + k] = s / l[k * n + k];
+            }
+        }
+    }
+    true
+}
+
+struct Dims {
+    n: usize,
+    q: usize,
+}
+
+impl ActiveSetBackend {
+    /// d = Jᵀ·normal.
+    fn compute_d(&mut self, dims: &Dims) {
+        let n = dims.n;
+        for col in 0..n {
+            let jc = &self.j[col * n..(col + 1) * n];
+            self.d[col] = jc.iter().zip(&self.normal[..n]).map(|(a, b)| a * b).sum();
+        }
+    }
+
+    /// z = J₂·d₂ (primal direction), rr = R⁻¹·d₁ (dual direction). Returns ‖d₂‖² = zᵀ·normal.
+    fn compute_steps(&mut self, dims: &Dims) -> f64 {
+        let (n, q) = (dims.n, dims.q);
+        self.z[..n].fill(0.0);
+        let mut zn = 0.0;
+        for col in q..n {
+            let dc = self.d[col];
+            zn += dc * dc;
+            if dc != 0.0 {
+                let jc = &self.j[col * n..(col + 1) * n];
+                for (zi, ji) in self.z[..n].iter_mut().zip(jc) {
+                    *zi += ji * dc;
+                }
+            }
+        }
+        for i in (0..q).rev() {
+            let mut s = self.d[i];
+            for k in i + 1..q {
+                s -= self.r[k * n + i] * self.rr[k];
+            }
+            self.rr[i] = s / self.r[i * n + i];
+        }
+        zn
+    }
+
+    /// Appends the constraint whose d = Jᵀ·normal is in `self.d` to the factorisation.
+    fn add_to_factorisation(&mut self, dims: &mut Dims) {
+        let (n, q) = (dims.n, dims.q);
+        for col in (q + 1..n).rev() {
+            let (a, b) = (self.d[col - 1], self.d[col]);
+            if b == 0.0 {
+                continue;
+            }
+            let h = a.hypot(b);
+            let (c, s) = (a / h, b / h);
+            self.d[col - 1] = h;
+            self.d[col] = 0.0;
+            rotate_columns(&mut self.j, n, col - 1, col, c, s);
+        }
+        for i in 0..=q {
+            self.r[q * n + i] = self.d[i];
+        }
+        dims.q += 1;
+    }
+
+    /// Removes active constraint `k` and restores the triangular form of R.
+    fn drop_constraint(&mut self, k: usize, dims: &mut Dims) {
+        let (n, q) = (dims.n, dims.q);
+        self.is_active[self.act_row[k]] = false;
+        self.act_row.remove(k);
+        self.act_side.remove(k);
+        self.act_u.remove(k);
+        for col in k..q - 1 {
+            for i in 0..n {
+                self.r[col * n + i] = self.r[(col + 1) * n + i];
+            }
+        }
+        for row in k..q - 1 {
+            let (a, b) = (self.r[row * n + row], self.r[row * n + row + 1]);
+            if b == 0.0 {
+                continue;
+            }
+            let h = a.hypot(b);
+            let (c, s) = (a / h, b / h);
+            for col in row..q - 1 {
+                let (x, y) = (self.r[col * n + row], self.r[col * n + row + 1]);
+                self.r[col * n + row] = c * x + s * y;
+                self.r[col * n + row + 1] = -s * x + c * y;
+            }
+            self.r[row * n + row + 1] = 0.0;
+            rotate_columns(&mut self.j, n, row, row + 1, c, s);
+        }
+        dims.q -= 1;
+    }
+
+    fn set_normal(&mut self, qp: &QpProblem<'_>, row: usize, side: i8) {
+        let sign = if side < 0 { -1.0 } else { 1.0 };
+        for (v, c) in self.normal[..qp.n].iter_mut().zip(qp.row(row)) {
+            *v = sign * c;
+        }
+    }
+}
+
+/// (J_a, J_b) ← (c·J_a + s·J_b, −s·J_a + c·J_b) for two columns of a column-major n×n matrix.
+fn rotate_columns(j: &mut [f64], n: usize, a: usize, b: usize, c: f64, s: f64) {
+    let (lo, hi) = j.split_at_mut(b * n);
+    let ja = &mut lo[a * n..(a + 1) * n];
+    let jb = &mut hi[..n];
+    for (x, y) in ja.iter_mut().zip(jb.iter_mut()) {
+        let (xa, yb) = (*x, *y);
+        *x = c * xa + s * yb;
+        *y = -s * xa + c * yb;
+    }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+impl QpBackend for ActiveSetBackend {
+    fn name(&self) -> &'static str {
+        "native"
+    }
+
+    fn solve(&mut self, qp: &QpProblem<'_>, x: &mut [f64]) -> Result<QpInfo, QpError> {
+        qp.validate()?;
+        let (n, m) = (qp.n, qp.m());
+        if x.len() != n {
+            return Err(QpError::InvalidInput("x has the wrong size"));
+        }
+        self.grow(n, m);
+        self.act_row.clear();
+        self.act_side.clear();
+        self.act_u.clear();
+        self.is_active[..m].fill(false);
+        x.fill(0.0);
+
+        if !cholesky(qp.h, &mut self.chol, n) {
+            return Err(QpError::Numerical("H is not positive definite".into()));
+        }
+        // J = L⁻ᵀ: solve Lᵀ·J = I column by column (J is upper triangular).
+        self.j[..n * n].fill(0.0);
+        for col in 0..n {
+            for i in (0..=col).rev() {
+                let mut s = if i == col { 1.0 } else { 0.0 };
+                for k in i + 1..=col {
+                    s -= self.chol[k * n + i] * self.j[col * n + k];
+                }
+                self.j[col * n + i] = s / self.chol[i * n + i];
+            }
+        }
+        // x = −J·Jᵀ·g.
+        for col in 0..n {
+            let jc = &self.j[col * n..(col + 1) * n];
+            let t = dot(jc, qp.g);
+            for (xi, ji) in x.iter_mut().zip(jc) {
+                *xi -= ji * t;
+            }
+        }
+
+        let mut dims = Dims { n, q: 0 };
+        let max_iter = self.settings.max_iter_factor * (n + m) + 20;
+        let mut iterations = 0;
+        let vtol = self.settings.violation_tol;
+        let dtol2 = self.settings.dependency_tol * self.settings.dependency_tol;
+
+        // Equalities first; they are never dropped.
+        for row in 0..m {
+            if qp.l[row] != qp.u[row] {
+                continue;
+            }
+            let b = qp.l[row];
+            let s_raw = dot(qp.row(row), x) - b;
+            let side: i8 = if s_raw > 0.0 { -1 } else { 1 };
+            self.set_normal(qp, row, side);
+            let s = -s_raw.abs();
+            self.compute_d(&dims);
+            let zn = self.compute_steps(&dims);
+            let dd: f64 = self.d[..n].iter().map(|v| v * v).sum();
+            if zn <= dtol2 * dd || zn == 0.0 {
+                if -s <= vtol * (1.0 + b.abs()) {
+                    continue; // redundant with earlier equalities
+                }
+                return Err(QpError::Infeasible);
+            }
+            let t = -s / zn;
+            for i in 0..n {
+                x[i] += t * self.z[i];
+            }
+            for k in 0..dims.q {
+                self.act_u[k] -= t * self.rr[k];
+            }
+            self.add_to_factorisation(&mut dims);
+            self.act_row.push(row);
+            self.act_side.push(side);
+            self.act_u.push(t);
+            self.is_active[row] = true;
+            iterations += 1;
+        }
+        let n_eq = dims.q;
+
+        loop {
+            // The most violated inactive inequality, if any.
+            let mut worst = 0.0;
+            let mut pick: Option<(usize, i8)> = None;
+            for row in 0..m {
+                if self.is_active[row] || qp.l[row] == qp.u[row] {
+                    continue;
+                }
+                let v = dot(qp.row(row), x);
+                let (l, u) = (qp.l[row], qp.u[row]);
+                if l > f64::NEG_INFINITY {
+                    let s = v - l;
+                    if s < -vtol * (1.0 + l.abs()) && s < worst {
+                        worst = s;
+                        pick = Some((row, 1));
+                    }
+                }
+                if u < f64::INFINITY {
+                    let s = u - v;
+                    if s < -vtol * (1.0 + u.abs()) && s < worst {
+                        worst = s;
+                        pick = Some((row, -1));
+                    }
+                }
+            }
+            let Some((row, side)) = pick else {
+                return Ok(QpInfo {
+                    iterations,
+                    active: dims.q,
+                });
+            };
+            self.set_normal(qp, row, side);
+            let bound = if side > 0 { qp.l[row] } else { -qp.u[row] };
+            let mut s = dot(&self.normal[..n], x) - bound;
+            let mut u_new = 0.0;
+            loop {
+                iterations += 1;
+                if iterations > max_iter {
+                    return Err(QpError::MaxIterations(iterations - 1));
+                }
+                self.compute_d(&dims);
+                let zn = self.compute_steps(&dims);
+                // Largest dual step that keeps the active inequalities' multipliers ≥ 0.
+                let mut t1 = f64::INFINITY;
+                let mut drop: Option<usize> = None;
+                for k in n_eq..dims.q {
+                    if self.rr[k] > 0.0 {
+                        let ratio = self.act_u[k] / self.rr[k];
+                        if ratio < t1 {
+                            t1 = ratio;
+                            drop = Some(k);
+                        }
+                    }
+                }
+                let dd: f64 = self.d[..n].iter().map(|v| v * v).sum();
+                if zn <= dtol2 * dd || zn == 0.0 {
+                    // The normal lies in the span of the active ones: a pure dual step.
+                    let Some(k) = drop else {
+                        return Err(QpError::Infeasible);
+                    };
+                    for i in 0..dims.q {
+                        self.act_u[i] -= t1 * self.rr[i];
+                    }
+                    u_new += t1;
+                    self.drop_constraint(k, &mut dims);
+                    continue;
+                }
+                let t2 = -s / zn;
+                let t = t1.min(t2);
+                for i in 0..n {
+                    x[i] += t * self.z[i];
+                }
+                for i in 0..dims.q {
+                    self.act_u[i] -= t * self.rr[i];
+                }
+                u_new += t;
+                s += t * zn;
+                if t2 <= t1 {
+                    self.add_to_factorisation(&mut dims);
+                    self.act_row.push(row);
+                    self.act_side.push(side);
+                    self.act_u.push(u_new);
+                    self.is_active[row] = true;
+                    break;
+                }
+                if let Some(k) = drop {
+                    self.drop_constraint(k, &mut dims);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn solve(
+        n: usize,
+        h: &[f64],
+        g: &[f64],
+        c: &[f64],
+        l: &[f64],
+        u: &[f64],
+    ) -> Result<Vec<f64>, QpError> {
+        let qp = QpProblem { n, h, g, c, l, u };
+        let mut x = vec![0.0; n];
+        ActiveSetBackend::default().solve(&qp, &mut x)?;
+        Ok(x)
+    }
+
+    #[test]
+    fn box_constrained_projection() {
+        // min ½‖x − (2, −3)‖² s.t. −1 ≤ x ≤ 1.
+        let x = solve(
+            2,
+            &[1.0, 0.0, 0.0, 1.0],
+            &[-2.0, 3.0],
+            &[1.0, 0.0, 0.0, 1.0],
+            &[-1.0, -1.0],
+            &[1.0, 1.0],
+        )
+        .unwrap();
+        assert!((x[0] - 1.0).abs() < 1e-14 && (x[1] + 1.0).abs() < 1e-14, "{x:?}");
+    }
+
+    #[test]
+    fn equality_and_inequality() {
+        // min ½‖x‖² s.t. x0 + x1 + x2 = 3, x0 ≤ 0.5: solution (0.5, 1.25, 1.25).
+        let x = solve(
+            3,
+            &[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            &[0.0; 3],
+            &[1.0, 1.0, 1.0, 1.0, 0.0, 0.0],
+            &[3.0, f64::NEG_INFINITY],
+            &[3.0, 0.5],
+        )
+        .unwrap();
+        for (a, b) in x.iter().zip([0.5, 1.25, 1.25]) {
+            assert!((a - b).abs() < 1e-13, "{x:?}");
+        }
+    }
+
+    #[test]
+    fn infeasible_is_reported() {
+        // x ≥ 1 and x ≤ 0.
+        let r = solve(
+            1,
+            &[1.0],
+            &[0.0],
+            &[1.0, 1.0],
+            &[1.0, f64::NEG_INFINITY],
+            &[f64::INFINITY, 0.0],
+        );
+        assert_eq!(r, Err(QpError::Infeasible));
+    }
+
+    #[test]
+    fn inconsistent_equalities_are_infeasible() {
+        let r = solve(
+            2,
+            &[1.0, 0.0, 0.0, 1.0],
+            &[0.0, 0.0],
+            &[1.0, 1.0, 2.0, 2.0],
+            &[1.0, 3.0],
+            &[1.0, 3.0],
+        );
+        assert_eq!(r, Err(QpError::Infeasible));
+    }
+
+    #[test]
+    fn not_positive_definite_is_numerical() {
+        let r = solve(2, &[1.0, 0.0, 0.0, -1.0], &[0.0, 0.0], &[], &[], &[]);
+        assert!(matches!(r, Err(QpError::Numerical(_))));
+    }
+
+    #[test]
+    fn nan_is_invalid_input() {
+        let r = solve(1, &[1.0], &[f64::NAN], &[], &[], &[]);
+        assert!(matches!(r, Err(QpError::InvalidInput(_))));
+    }
+}

@@ -1,0 +1,156 @@
+//! The Clarabel interior-point backend: a robust reference for the native solver.
+//!
+//! It builds a fresh Clarabel problem per solve (so it allocates; it is not for the real-time
+//! loop) and accepts Clarabel's answer only after checking it: primal feasibility and
+//! stationarity of the KKT conditions. A "solved" status whose point fails those checks is
+//! reported as [`QpError::Numerical`], never returned as a success.
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+};
+
+use super::{QpBackend, QpError, QpInfo, QpProblem};
+
+/// Solves each QP with Clarabel and verifies the result.
+///
+/// ```
+/// use sot_core::qp::{ClarabelBackend, QpBackend, QpProblem};
+/// let qp = QpProblem { n: 1, h: &[1.0], g: &[-2.0], c: &[1.0],
+///     l: &[f64::NEG_INFINITY], u: &[1.0] };
+/// let mut x = [0.0];
+/// ClarabelBackend::default().solve(&qp, &mut x).unwrap();
+/// assert!((x[0] - 1.0).abs() < 1e-6);
+/// ```
+#[derive(Debug, Clone)]
+pub struct ClarabelBackend {
+    /// Accepted violation of a bound, relative to `1 + |bound|`.
+    pub feasibility_tol: f64,
+    /// Accepted stationarity residual `‖Hx + g + Cᵀλ‖∞`, relative to `1 + ‖g‖∞`.
+    pub stationarity_tol: f64,
+    /// Clarabel's iteration limit.
+    pub max_iter: u32,
+}
+
+impl Default for ClarabelBackend {
+    fn default() -> Self {
+        Self {
+            feasibility_tol: 1e-7,
+            stationarity_tol: 1e-6,
+            max_iter: 200,
+        }
+    }
+}
+
+impl QpBackend for ClarabelBackend {
+    fn name(&self) -> &'static str {
+        "clarabel"
+    }
+
+    fn solve(&mut self, qp: &QpProblem<'_>, x: &mut [f64]) -> Result<QpInfo, QpError> {
+        qp.validate()?;
+        let (n, m) = (qp.n, qp.m());
+        if x.len() != n {
+            return Err(QpError::InvalidInput("x has the wrong size"));
+        }
+        // Rows of Clarabel's `A·x + s = b`: equalities (zero cone) first, then `±c·x ≤ ±bound`.
+        let mut rows: Vec<(usize, f64, f64)> = Vec::new(); // (qp row, sign, b)
+        for i in 0..m {
+            if qp.l[i] == qp.u[i] {
+                rows.push((i, 1.0, qp.l[i]));
+            }
+        }
+        let n_eq = rows.len();
+        for i in 0..m {
+            if qp.l[i] == qp.u[i] {
+                continue;
+            }
+            if qp.u[i].is_finite() {
+                rows.push((i, 1.0, qp.u[i]));
+            }
+            if qp.l[i].is_finite() {
+                rows.push((i, -1.0, -qp.l[i]));
+            }
+        }
+        let mut p_dense = vec![vec![0.0; n]; n];
+        for (r, row) in p_dense.iter_mut().enumerate() {
+            for c in r..n {
+                row[c] = qp.h[r * n + c];
+            }
+        }
+        let p = CscMatrix::from(&p_dense);
+        let a_dense: Vec<Vec<f64>> = rows
+            .iter()
+            .map(|&(i, sign, _)| qp.row(i).iter().map(|v| sign * v).collect())
+            .collect();
+        let a = if a_dense.is_empty() {
+            CscMatrix::zeros((0, n))
+        } else {
+            CscMatrix::from(&a_dense)
+        };
+        let b: Vec<f64> = rows.iter().map(|r| r.2).collect();
+        let mut cones = Vec::new();
+        if n_eq > 0 {
+            cones.push(SupportedConeT::ZeroConeT(n_eq));
+        }
+        if rows.len() > n_eq {
+            cones.push(SupportedConeT::NonnegativeConeT(rows.len() - n_eq));
+        }
+        let settings = DefaultSettingsBuilder::default()
+            .verbose(false)
+            .max_iter(self.max_iter)
+            .build()
+            .map_err(|e| QpError::Numerical(format!("clarabel settings: {e:?}")))?;
+        let mut solver = DefaultSolver::new(&p, qp.g, &a, &b, &cones, settings)
+            .map_err(|e| QpError::Numerical(format!("clarabel setup: {e:?}")))?;
+        solver.solve();
+        let sol = &solver.solution;
+        match sol.status {
+            SolverStatus::Solved => {}
+            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
+                return Err(QpError::Infeasible);
+            }
+            SolverStatus::MaxIterations => {
+                return Err(QpError::MaxIterations(sol.iterations as usize));
+            }
+            other => return Err(QpError::Numerical(format!("clarabel status {other:?}"))),
+        }
+        if sol.x.len() != n || sol.x.iter().any(|v| !v.is_finite()) {
+            return Err(QpError::Numerical("clarabel returned a non-finite point".into()));
+        }
+        // Verify feasibility.
+        for i in 0..m {
+            let v: f64 = qp.row(i).iter().zip(&sol.x).map(|(a, b)| a * b).sum();
+            let (l, u) = (qp.l[i], qp.u[i]);
+            if v < l - self.feasibility_tol * (1.0 + l.abs())
+                || v > u + self.feasibility_tol * (1.0 + u.abs())
+            {
+                return Err(QpError::Numerical(format!(
+                    "clarabel's point violates row {i}: {v} not in [{l}, {u}]"
+                )));
+            }
+        }
+        // Verify stationarity: H·x + g + Aᵀ·z = 0.
+        let mut grad: Vec<f64> = (0..n)
+            .map(|r| qp.g[r] + (0..n).map(|c| qp.h[r * n + c] * sol.x[c]).sum::<f64>())
+            .collect();
+        for (k, &(i, sign, _)) in rows.iter().enumerate() {
+            let zk = sol.z[k];
+            for (gc, cv) in grad.iter_mut().zip(qp.row(i)) {
+                *gc += zk * sign * cv;
+            }
+        }
+        let gmax = qp.g.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        let res = grad.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        if !(res <= self.stationarity_tol * (1.0 + gmax)) {
+            return Err(QpError::Numerical(format!(
+                "clarabel's point is not stationary (residual {res:.3e})"
+            )));
+        }
+        x.copy_from_slice(&sol.x);
+        Ok(QpInfo {
+            iterations: sol.iterations as usize,
+            active: 0,
+        })
+    }
+}

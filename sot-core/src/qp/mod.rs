@@ -1,0 +1,97 @@
+//! Dense QP backends: `min ½xᵀHx + gᵀx  s.t.  l ≤ Cx ≤ u`, equality rows where `l = u`.
+//!
+//! The cascade calls a backend once per priority level. Backends are chosen by type
+//! ([`ActiveSetBackend`], [`ClarabelBackend`]), never by a string.
+
+mod active_set;
+#[cfg(feature = "clarabel")]
+mod clarabel_backend;
+
+pub use active_set::{ActiveSetBackend, ActiveSetSettings};
+#[cfg(feature = "clarabel")]
+pub use clarabel_backend::ClarabelBackend;
+
+/// One dense QP. Matrices are row-major slices.
+#[derive(Debug, Clone, Copy)]
+pub struct QpProblem<'a> {
+    /// Number of variables.
+    pub n: usize,
+    /// Hessian, `n × n`, symmetric positive definite.
+    pub h: &'a [f64],
+    /// Linear cost, length `n`.
+    pub g: &'a [f64],
+    /// Constraint matrix, `m × n`.
+    pub c: &'a [f64],
+    /// Lower bounds, length `m`; may be −∞.
+    pub l: &'a [f64],
+    /// Upper bounds, length `m`; may be +∞. `l[i] = u[i]` makes row `i` an equality.
+    pub u: &'a [f64],
+}
+
+impl QpProblem<'_> {
+    /// Number of constraint rows.
+    pub fn m(&self) -> usize {
+        self.l.len()
+    }
+
+    /// Row `i` of `C`.
+    pub fn row(&self, i: usize) -> &[f64] {
+        &self.c[i * self.n..(i + 1) * self.n]
+    }
+
+    /// Checks sizes and values: finite `H`, `g`, `C`; no NaN bound; `l ≤ u`.
+    pub fn validate(&self) -> Result<(), QpError> {
+        let (n, m) = (self.n, self.m());
+        if self.h.len() != n * n || self.g.len() != n {
+            return Err(QpError::InvalidInput("H or g has the wrong size"));
+        }
+        if self.u.len() != m || self.c.len() != m * n {
+            return Err(QpError::InvalidInput("C, l or u has the wrong size"));
+        }
+        if !self.h.iter().chain(self.g).chain(self.c).all(|v| v.is_finite()) {
+            return Err(QpError::InvalidInput("H, g or C is not finite"));
+        }
+        for i in 0..m {
+            let (l, u) = (self.l[i], self.u[i]);
+            if l.is_nan() || u.is_nan() || l > u || l == f64::INFINITY || u == f64::NEG_INFINITY {
+                return Err(QpError::InvalidInput("a bound is NaN or l > u"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Why a backend gave no solution.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum QpError {
+    /// The constraints admit no point.
+    #[error("the constraints are infeasible")]
+    Infeasible,
+    /// The iteration limit was reached.
+    #[error("no solution after {0} iterations")]
+    MaxIterations(usize),
+    /// The backend lost accuracy or reported an unusable status.
+    #[error("numerical failure: {0}")]
+    Numerical(String),
+    /// The problem data are malformed.
+    #[error("invalid problem: {0}")]
+    InvalidInput(&'static str),
+}
+
+/// What a successful solve reports.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct QpInfo {
+    /// Iterations used (active-set changes, or interior-point steps).
+    pub iterations: usize,
+    /// Constraints active at the solution, where the backend knows it.
+    pub active: usize,
+}
+
+/// A dense QP solver.
+pub trait QpBackend: Send {
+    /// A short name for reports.
+    fn name(&self) -> &'static str;
+    /// Solves `qp` into `x` (length `qp.n`). On error `x` is unspecified but finite.
+    fn solve(&mut self, qp: &QpProblem<'_>, x: &mut [f64]) -> Result<QpInfo, QpError>;
+}

@@ -1,0 +1,187 @@
+//! The task trait: a task writes rows `lb ≤ A·qdot ≤ ub` in place each cycle.
+
+use std::any::Any;
+
+use nalgebra::{DMatrixViewMut, Dyn, Isometry3, Matrix6xX};
+
+use crate::error::{KinematicsError, TaskError};
+use crate::robot::{FrameId, KinematicsCache, RobotModel};
+
+/// The kind of one task row. It fixes the row's structure: it must not change while the task
+/// is on the stack.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum RowKind {
+    /// `A·qdot = b`, written as `lb = ub = b`. A soft equality's slack is eliminated
+    /// (least-squares objective).
+    Equality,
+    /// `A·qdot ≤ ub`; `lb` is ignored and read as −∞.
+    Upper,
+    /// `A·qdot ≥ lb`; `ub` is ignored and read as +∞.
+    Lower,
+    /// `lb ≤ A·qdot ≤ ub`.
+    Double,
+}
+
+impl RowKind {
+    /// Whether the row is an inequality.
+    pub fn is_inequality(self) -> bool {
+        !matches!(self, RowKind::Equality)
+    }
+}
+
+/// Whether a task drives the robot somewhere or keeps it inside a region.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum TaskKind {
+    /// A goal: rows are equalities of the form `J·qdot = −Kp·e`.
+    Motion,
+    /// A constraint: rows are inequalities in velocity-damper form.
+    Constraint,
+}
+
+/// The rows a task writes into: a `dim × dof` row-major block of `A` and its bounds.
+#[derive(Debug)]
+pub struct TaskRows<'a> {
+    a: &'a mut [f64],
+    lb: &'a mut [f64],
+    ub: &'a mut [f64],
+    ncols: usize,
+}
+
+impl<'a> TaskRows<'a> {
+    /// Wraps caller buffers: `a` is `lb.len() × ncols`, row-major.
+    ///
+    /// # Panics
+    /// If the lengths disagree; this is a programming error, not user input.
+    pub fn new(a: &'a mut [f64], lb: &'a mut [f64], ub: &'a mut [f64], ncols: usize) -> Self {
+        assert_eq!(lb.len(), ub.len(), "lb and ub lengths differ");
+        assert_eq!(a.len(), lb.len() * ncols, "A has the wrong size");
+        Self { a, lb, ub, ncols }
+    }
+    /// Number of rows.
+    pub fn nrows(&self) -> usize {
+        self.lb.len()
+    }
+    /// Number of columns (the robot's dof).
+    pub fn ncols(&self) -> usize {
+        self.ncols
+    }
+    /// Coefficients of row `i`.
+    pub fn row_mut(&mut self, i: usize) -> &mut [f64] {
+        &mut self.a[i * self.ncols..(i + 1) * self.ncols]
+    }
+    /// All bounds at once.
+    pub fn bounds_mut(&mut self) -> (&mut [f64], &mut [f64]) {
+        (self.lb, self.ub)
+    }
+    /// Sets both bounds of row `i`.
+    pub fn set_bounds(&mut self, i: usize, lb: f64, ub: f64) {
+        self.lb[i] = lb;
+        self.ub[i] = ub;
+    }
+    /// Sets the target of equality row `i` (`lb = ub = b`).
+    pub fn set_target(&mut self, i: usize, b: f64) {
+        self.lb[i] = b;
+        self.ub[i] = b;
+    }
+    /// `A` as an nalgebra view, for writing whole blocks such as `rows.a_mut().copy_from(&jac)`.
+    pub fn a_mut(&mut self) -> DMatrixViewMut<'_, f64, Dyn, Dyn> {
+        let (r, c) = (self.lb.len(), self.ncols);
+        DMatrixViewMut::from_slice_with_strides_mut(self.a, r, c, c, 1)
+    }
+}
+
+/// What a task sees when it updates: the configuration, the time and the kinematics cache.
+pub struct TaskContext<'a> {
+    /// Joint configuration.
+    pub q: &'a [f64],
+    /// Controller time in seconds.
+    pub time: f64,
+    /// The robot model.
+    pub robot: &'a dyn RobotModel,
+    /// Kinematics memoised for `q`.
+    pub kinematics: &'a mut KinematicsCache,
+}
+
+impl TaskContext<'_> {
+    /// Pose and Jacobian of a frame at the current configuration (memoised).
+    pub fn frame(
+        &mut self,
+        frame: FrameId,
+    ) -> Result<(&Isometry3<f64>, &Matrix6xX<f64>), KinematicsError> {
+        self.kinematics.frame(self.robot, frame)
+    }
+}
+
+/// A task `x = (e(q), p, Kp)` contributing rows `lb ≤ A·qdot ≤ ub` to one priority level.
+///
+/// `update` runs every control cycle: it must write in place and not allocate. Parameters
+/// (a goal, a plane) may change between cycles while the task is on the stack; reach the
+/// concrete type with [`HierarchicalSolver::task_as_mut`](crate::HierarchicalSolver::task_as_mut).
+pub trait Task: Any + Send {
+    /// A name for messages and tables.
+    fn name(&self) -> &str;
+    /// Number of rows.
+    fn dim(&self) -> usize;
+    /// Kind of row `row` (`row < dim`). Must not change while the task is on the stack.
+    fn row_kind(&self, row: usize) -> RowKind;
+    /// Whether this is a motion task or a constraint.
+    fn kind(&self) -> TaskKind {
+        if (0..self.dim()).all(|r| self.row_kind(r) == RowKind::Equality) {
+            TaskKind::Motion
+        } else {
+            TaskKind::Constraint
+        }
+    }
+    /// Writes `A`, `lb` and `ub` for the current configuration.
+    fn update(
+        &mut self,
+        ctx: &mut TaskContext<'_>,
+        rows: &mut TaskRows<'_>,
+    ) -> Result<(), TaskError>;
+    /// `‖e‖` as of the last [`update`](Self::update). For constraints it is the size of the
+    /// violation (0 when satisfied); tasks with no configuration error report 0.
+    fn error_norm(&self) -> f64;
+}
+
+/// Fails with [`TaskError::NonFinite`] if any entry is NaN or infinite.
+pub fn check_finite(param: &'static str, values: &[f64]) -> Result<(), TaskError> {
+    if values.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(TaskError::NonFinite { param })
+    }
+}
+
+/// Fails with [`TaskError::Dimension`] unless `values.len() == expected`.
+pub fn check_len(param: &'static str, values: &[f64], expected: usize) -> Result<(), TaskError> {
+    if values.len() == expected {
+        Ok(())
+    } else {
+        Err(TaskError::Dimension {
+            param,
+            expected,
+            got: values.len(),
+        })
+    }
+}
+
+/// Fails unless `gain` is finite and strictly positive.
+pub fn check_gain(param: &'static str, gain: f64) -> Result<(), TaskError> {
+    if !gain.is_finite() {
+        return Err(TaskError::NonFinite { param });
+    }
+    if gain <= 0.0 {
+        return Err(TaskError::Invalid {
+            param,
+            reason: format!("must be > 0, got {gain}"),
+        });
+    }
+    Ok(())
+}
+
+/// Resolves a frame name on `robot`.
+pub fn resolve_frame(robot: &dyn RobotModel, name: &str) -> Result<FrameId, TaskError> {
+    robot
+        .frame_id(name)
+        .ok_or_else(|| TaskError::UnknownFrame(name.to_owned()))
+}

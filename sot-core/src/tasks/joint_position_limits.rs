@@ -1,0 +1,77 @@
+use crate::error::TaskError;
+use crate::robot::RobotModel;
+use crate::task::{RowKind, Task, TaskContext, TaskRows, check_gain};
+
+/// Joint position limits as a velocity damper:
+/// `−Kp·(q − q_min − margin) ≤ qdot ≤ Kp·(q_max − margin − q)`.
+///
+/// Outside the limits the bounds push the joint back inside.
+#[derive(Debug, Clone)]
+pub struct JointPositionLimits {
+    q_min: Vec<f64>,
+    q_max: Vec<f64>,
+    gain: f64,
+    violation: f64,
+}
+
+impl JointPositionLimits {
+    /// The robot's limits shrunk by `margin` on each side, with damper gain `gain`.
+    pub fn new(robot: &dyn RobotModel, margin: f64, gain: f64) -> Result<Self, TaskError> {
+        check_gain("gain", gain)?;
+        if !margin.is_finite() {
+            return Err(TaskError::NonFinite { param: "margin" });
+        }
+        let l = robot.limits();
+        let q_min: Vec<f64> = l.q_min.iter().map(|v| v + margin).collect();
+        let q_max: Vec<f64> = l.q_max.iter().map(|v| v - margin).collect();
+        if q_min.iter().zip(&q_max).any(|(a, b)| a > b) {
+            return Err(TaskError::Invalid {
+                param: "margin",
+                reason: format!("{margin} leaves an empty joint range"),
+            });
+        }
+        Ok(Self {
+            q_min,
+            q_max,
+            gain,
+            violation: 0.0,
+        })
+    }
+}
+
+impl Task for JointPositionLimits {
+    fn name(&self) -> &str {
+        "joint_position_limits"
+    }
+    fn dim(&self) -> usize {
+        self.q_min.len()
+    }
+    fn row_kind(&self, _row: usize) -> RowKind {
+        RowKind::Double
+    }
+    fn update(
+        &mut self,
+        ctx: &mut TaskContext<'_>,
+        rows: &mut TaskRows<'_>,
+    ) -> Result<(), TaskError> {
+        let mut v2 = 0.0;
+        for i in 0..self.q_min.len() {
+            let q = ctx.q[i];
+            let r = rows.row_mut(i);
+            r.fill(0.0);
+            r[i] = 1.0;
+            rows.set_bounds(
+                i,
+                -self.gain * (q - self.q_min[i]),
+                self.gain * (self.q_max[i] - q),
+            );
+            let v = (self.q_min[i] - q).max(q - self.q_max[i]).max(0.0);
+            v2 += v * v;
+        }
+        self.violation = v2.sqrt();
+        Ok(())
+    }
+    fn error_norm(&self) -> f64 {
+        self.violation
+    }
+}
