@@ -30,6 +30,9 @@ pub struct ClarabelBackend {
     pub stationarity_tol: f64,
     /// Clarabel's iteration limit.
     pub max_iter: u32,
+    /// Clarabel's gap and feasibility tolerances. The cascade's frozen sets are thin (the
+    /// freeze tolerance is 1e-9), so Clarabel's defaults (1e-8) are too loose to resolve them.
+    pub tolerance: f64,
 }
 
 impl Default for ClarabelBackend {
@@ -38,6 +41,7 @@ impl Default for ClarabelBackend {
             feasibility_tol: 1e-7,
             stationarity_tol: 1e-6,
             max_iter: 200,
+            tolerance: 1e-10,
         }
     }
 }
@@ -99,6 +103,10 @@ impl QpBackend for ClarabelBackend {
         let settings = DefaultSettingsBuilder::default()
             .verbose(false)
             .max_iter(self.max_iter)
+            .tol_gap_abs(self.tolerance)
+            .tol_gap_rel(self.tolerance)
+            .tol_feas(self.tolerance)
+            .tol_ktratio(self.tolerance.sqrt())
             .build()
             .map_err(|e| QpError::Numerical(format!("clarabel settings: {e:?}")))?;
         let mut solver = DefaultSolver::new(&p, qp.g, &a, &b, &cones, settings)
