@@ -1,2 +1,303 @@
-//! stub
-pub fn x(){}
+//! The control-cycle benchmark behind `sotbt bench` and the criterion bench.
+//!
+//! A cycle is everything the controller does per tick: forward kinematics, Jacobians, every
+//! task's rows and the whole cascade. Each cycle is timed on its own; figures are the median
+//! and the 99th percentile over all timed cycles.
+
+use std::time::Instant;
+
+use sot_core::qp::QpBackend;
+use sot_core::spec::StackSpec;
+use sot_core::tasks::{FramePosition, JointVelocityLimits, LinearTask, Posture};
+use sot_core::{HierarchicalSolver, RobotModel, SolverSettings, Task};
+use sot_panda::Panda;
+use sot_planar::Planar;
+
+/// The four-level Panda stack of the golden `nominal` cases: joint velocity limits and the
+/// table at level 1, a TCP position goal, a TCP orientation goal, a posture.
+pub const NOMINAL_STACK: &str = r#"{"ee": "tcp", "eps": 1e-6, "levels": [
+  {"name": "L1_joint_vel_limits+table", "tasks": [
+    {"type": "joint_velocity_limits", "scale": 1.0},
+    {"type": "plane_z_min", "z_min": 0.0, "gain": 5.0}]},
+  {"name": "L2_ee_position", "tasks": [
+    {"type": "ee_position", "target": [0.55, 0.1, 0.25], "gain": 5.0}]},
+  {"name": "L3_ee_orientation", "tasks": [
+    {"type": "ee_orientation",
+     "target_quat_wxyz": [4.33192498431265e-17, 0.9999999801832387, 0.0001990816974089799, 2.727261341643496e-17],
+     "gain": 5.0}]},
+  {"name": "L4_posture", "tasks": [
+    {"type": "posture", "q_ref": [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785], "gain": 1.0}]}]}"#;
+
+/// A small deterministic generator (SplitMix64), so every run times the same states.
+#[derive(Debug, Clone)]
+pub struct Rng(u64);
+
+impl Rng {
+    /// Seeds the generator.
+    pub fn new(seed: u64) -> Self {
+        Self(seed)
+    }
+    /// Uniform in [0, 1).
+    pub fn unit(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        (z >> 11) as f64 / (1u64 << 53) as f64
+    }
+    /// Uniform in [lo, hi).
+    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.unit()
+    }
+}
+
+/// `count` configurations within ±`spread` rad of `center`.
+pub fn states(center: &[f64], count: usize, spread: f64, seed: u64) -> Vec<Vec<f64>> {
+    let mut rng = Rng::new(seed);
+    (0..count)
+        .map(|_| center.iter().map(|c| c + rng.range(-spread, spread)).collect())
+        .collect()
+}
+
+/// Timing of one benchmark run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CycleStats {
+    /// Median µs per cycle.
+    pub median_us: f64,
+    /// 99th percentile µs per cycle.
+    pub p99_us: f64,
+    /// Cycles timed.
+    pub cycles: usize,
+    /// Cycles whose solve returned an error.
+    pub failures: usize,
+}
+
+/// Times `passes` passes over `states`, one full cycle per state, after one warm-up pass.
+pub fn time_cycles<B: QpBackend>(
+    solver: &mut HierarchicalSolver<B>,
+    robot: &dyn RobotModel,
+    states: &[Vec<f64>],
+    passes: usize,
+) -> CycleStats {
+    for q in states {
+        let _ = solver.solve(robot, q, 0.0);
+    }
+    let mut times = Vec::with_capacity(states.len() * passes);
+    let mut failures = 0;
+    for _ in 0..passes {
+        for q in states {
+            let t0 = Instant::now();
+            let ok = solver.solve(robot, q, 0.0).is_ok();
+            times.push(t0.elapsed().as_secs_f64() * 1e6);
+            failures += usize::from(!ok);
+        }
+    }
+    stats(&mut times, failures)
+}
+
+fn stats(times: &mut [f64], failures: usize) -> CycleStats {
+    times.sort_by(f64::total_cmp);
+    let pick = |p: f64| {
+        if times.is_empty() {
+            f64::NAN
+        } else {
+            times[((times.len() - 1) as f64 * p).round() as usize]
+        }
+    };
+    CycleStats {
+        median_us: pick(0.5),
+        p99_us: pick(0.99),
+        cycles: times.len(),
+        failures,
+    }
+}
+
+/// The nominal four-level Panda stack on `backend`.
+///
+/// # Panics
+/// Never for the embedded stack; the embedded JSON is checked by a test.
+pub fn nominal_solver<B: QpBackend>(panda: &Panda, backend: B) -> HierarchicalSolver<B> {
+    match StackSpec::parse(NOMINAL_STACK).and_then(|s| s.solver(panda, backend)) {
+        Ok(s) => s,
+        Err(e) => panic!("embedded nominal stack: {e}"),
+    }
+}
+
+fn linear_rows(name: &str, n: usize, rows: usize, rng: &mut Rng) -> Box<dyn Task> {
+    let a: Vec<f64> = (0..rows * n).map(|_| rng.range(-1.0, 1.0)).collect();
+    let b: Vec<f64> = (0..rows).map(|_| rng.range(-0.5, 0.5)).collect();
+    match LinearTask::new(name, n, a, b.clone(), b) {
+        Ok(t) => Box::new(t),
+        Err(e) => panic!("generated linear task: {e}"),
+    }
+}
+
+/// A Panda stack of `levels` levels (1..=8): the nominal levels first, then extra frame goals
+/// and random linear rows.
+pub fn panda_levels_solver(panda: &Panda, levels: usize) -> HierarchicalSolver {
+    let mut s = nominal_solver(panda, sot_core::qp::ActiveSetBackend::default());
+    let ids: Vec<_> = s.task_ids().collect();
+    for (id, p) in ids {
+        if p as usize > levels {
+            s.remove_task(id);
+        }
+    }
+    let mut rng = Rng::new(7);
+    for level in 5..=levels as u32 {
+        let task: Box<dyn Task> = match level {
+            5 => Box::new(build(FramePosition::new(panda, "link4", [0.1, 0.0, 0.5], 2.0))),
+            6 => Box::new(build(FramePosition::new(panda, "link6", [0.3, 0.1, 0.6], 2.0))),
+            _ => linear_rows("linear", 7, 2, &mut rng),
+        };
+        s.add_task(level, task);
+    }
+    s
+}
+
+fn build<T>(r: Result<T, sot_core::TaskError>) -> T {
+    match r {
+        Ok(t) => t,
+        Err(e) => panic!("benchmark task: {e}"),
+    }
+}
+
+/// Planar chain of `n` joints: velocity limits, tip position goal, posture.
+pub fn planar_solver(arm: &Planar) -> HierarchicalSolver {
+    let n = arm.dof();
+    let mut s = HierarchicalSolver::with_backend(
+        sot_core::qp::ActiveSetBackend::default(),
+        SolverSettings::default(),
+    );
+    s.add_task(1, Box::new(build(JointVelocityLimits::new(arm, 1.0))));
+    let reach = 0.5 * n as f64 * 0.1;
+    s.add_task(2, Box::new(build(FramePosition::new(arm, "tip", [reach, reach, 0.0], 5.0))));
+    s.add_task(3, Box::new(build(Posture::new(vec![0.1; n], 1.0))));
+    s
+}
+
+/// Panda: limits and table, then one level of `rows` random equality rows, then posture.
+pub fn panda_rows_solver(panda: &Panda, rows: usize) -> HierarchicalSolver {
+    let mut s = nominal_solver(panda, sot_core::qp::ActiveSetBackend::default());
+    let ids: Vec<_> = s.task_ids().collect();
+    for (id, p) in ids {
+        if p == 2 || p == 3 {
+            s.remove_task(id);
+        }
+    }
+    let mut rng = Rng::new(11);
+    s.add_task(2, linear_rows("linear", 7, rows, &mut rng));
+    s
+}
+
+/// Everything `sotbt bench` prints, in order; the last line is the summary.
+pub fn run_report(
+    count: usize,
+    passes: usize,
+    with_clarabel: bool,
+    mut out: impl FnMut(&str),
+) -> (CycleStats, Option<CycleStats>) {
+    let panda = Panda::new();
+    let qs = states(&Panda::NEUTRAL, count, 0.2, 42);
+    out(&format!(
+        "# full control cycle (FK, Jacobians, task rows, cascade), four-level Panda stack, {count} states within ±0.2 rad of neutral"
+    ));
+    let mut native = nominal_solver(&panda, sot_core::qp::ActiveSetBackend::default());
+    let nat = time_cycles(&mut native, &panda, &qs, passes);
+    out(&format!(
+        "native    median {:8.2} µs  p99 {:8.2} µs  failures {}/{}",
+        nat.median_us, nat.p99_us, nat.failures, nat.cycles
+    ));
+    let cla = with_clarabel.then(|| {
+        let mut c = nominal_solver(&panda, sot_core::qp::ClarabelBackend::default());
+        let st = time_cycles(&mut c, &panda, &qs, 1);
+        out(&format!(
+            "clarabel  median {:8.2} µs  p99 {:8.2} µs  failures {}/{}  ({:.0}× native)",
+            st.median_us,
+            st.p99_us,
+            st.failures,
+            st.cycles,
+            st.median_us / nat.median_us
+        ));
+        st
+    });
+    let small = &qs[..qs.len().min(500)];
+    out("# scaling: levels (Panda)");
+    for levels in [1, 2, 4, 6, 8] {
+        let mut s = panda_levels_solver(&panda, levels);
+        let st = time_cycles(&mut s, &panda, small, passes);
+        out(&format!(
+            "levels={levels:<2}  median {:7.2} µs  p99 {:7.2} µs",
+            st.median_us, st.p99_us
+        ));
+    }
+    out("# scaling: joints (planar chain, 3 levels)");
+    for n in [7, 10, 15, 20, 30] {
+        let arm = Planar::new(n, 0.1);
+        let center = vec![0.1; n];
+        let qs = states(&center, 500, 0.2, 5);
+        let mut s = planar_solver(&arm);
+        let st = time_cycles(&mut s, &arm, &qs, passes);
+        out(&format!(
+            "joints={n:<3} median {:7.2} µs  p99 {:7.2} µs",
+            st.median_us, st.p99_us
+        ));
+    }
+    out("# scaling: rows in one level (Panda, 3 levels)");
+    for rows in [1, 5, 10, 20, 40] {
+        let mut s = panda_rows_solver(&panda, rows);
+        let st = time_cycles(&mut s, &panda, small, passes);
+        out(&format!(
+            "rows={rows:<3}   median {:7.2} µs  p99 {:7.2} µs",
+            st.median_us, st.p99_us
+        ));
+    }
+    let (cm, cf) = match &cla {
+        Some(c) => (format!("{:.2}", c.median_us), c.failures.to_string()),
+        None => ("skipped".into(), "skipped".into()),
+    };
+    out(&format!(
+        "sot-cycle native_median_us={:.2} native_p99_us={:.2} clarabel_median_us={cm} clarabel_failures={cf}",
+        nat.median_us, nat.p99_us
+    ));
+    (nat, cla)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn embedded_stack_parses_and_solves() {
+        let panda = Panda::new();
+        let mut s = nominal_solver(&panda, sot_core::qp::ActiveSetBackend::default());
+        assert_eq!(s.levels().len(), 0);
+        s.solve(&panda, &Panda::NEUTRAL, 0.0).unwrap();
+        assert_eq!(s.levels().len(), 4);
+    }
+
+    #[test]
+    fn scaling_stacks_have_the_requested_shape() {
+        let panda = Panda::new();
+        for levels in 1..=8 {
+            let mut s = panda_levels_solver(&panda, levels);
+            s.solve(&panda, &Panda::NEUTRAL, 0.0).unwrap();
+            assert_eq!(s.levels().len(), levels);
+        }
+        let mut s = panda_rows_solver(&panda, 40);
+        s.solve(&panda, &Panda::NEUTRAL, 0.0).unwrap();
+        let sizes: Vec<usize> = s.levels().map(|l| l.slacks.len()).collect();
+        assert_eq!(sizes, vec![8, 40, 7]);
+    }
+
+    #[test]
+    fn states_stay_within_spread() {
+        let qs = states(&Panda::NEUTRAL, 100, 0.2, 1);
+        for q in &qs {
+            for (a, b) in q.iter().zip(Panda::NEUTRAL) {
+                assert!((a - b).abs() <= 0.2);
+            }
+        }
+        assert_ne!(qs[0], qs[1]);
+    }
+}
