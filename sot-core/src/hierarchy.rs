@@ -28,6 +28,8 @@ pub struct SolverSettings {
     pub eps: f64,
     /// Widening of frozen bounds around the previous level's solution.
     pub freeze_tol: f64,
+    /// How frozen inequality bounds are widened.
+    pub freeze_rule: FreezeRule,
 }
 
 impl Default for SolverSettings {
@@ -35,8 +37,24 @@ impl Default for SolverSettings {
         Self {
             eps: 1e-6,
             freeze_tol: 1e-9,
+            freeze_rule: FreezeRule::Reference,
         }
     }
+}
+
+/// How a frozen inequality bound `[lb + w*, ub + w*]` is widened at each lower level, so that
+/// it contains the previous level's value `v = A·qdot_prev`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum FreezeRule {
+    /// `[min(lb + w*, v) − tol, max(ub + w*, v) + tol]`: the reference cascade's rule, which the
+    /// golden data follow. A row pinned at its bound may drift by `tol` per lower level, so a
+    /// level-1 limit can be exceeded by up to `(levels − 1)·tol`.
+    #[default]
+    Reference,
+    /// `[min(lb + w* − tol, v), max(ub + w* + tol, v)]`: never more than `tol` past a bound,
+    /// whatever the number of levels. Solutions differ from the reference's by up to the
+    /// freeze-tolerance sensitivity of the state (see the golden README).
+    Bounded,
 }
 
 /// Identity of a task on the stack, returned by [`HierarchicalSolver::add_task`].
@@ -527,8 +545,17 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 self.l[m] = self.lb[r] + w;
                 self.u[m] = self.l[m];
             } else {
-                self.l[m] = (self.lb[r] + w).min(v) - tol;
-                self.u[m] = (self.ub[r] + w).max(v) + tol;
+                let (lo, hi) = (self.lb[r] + w, self.ub[r] + w);
+                match self.settings.freeze_rule {
+                    FreezeRule::Reference => {
+                        self.l[m] = lo.min(v) - tol;
+                        self.u[m] = hi.max(v) + tol;
+                    }
+                    FreezeRule::Bounded => {
+                        self.l[m] = (lo - tol).min(v);
+                        self.u[m] = (hi + tol).max(v);
+                    }
+                }
             }
             m += 1;
         }

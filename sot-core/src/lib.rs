@@ -49,7 +49,7 @@ mod task;
 pub mod tasks;
 
 pub use error::{KinematicsError, SolveError, TaskError};
-pub use hierarchy::{HierarchicalSolver, LevelReport, SolverSettings, TaskId};
+pub use hierarchy::{FreezeRule, HierarchicalSolver, LevelReport, SolverSettings, TaskId};
 pub use robot::{FrameId, JointLimits, KinematicsCache, RobotModel};
 pub use task::{
     RowKind, Task, TaskContext, TaskKind, TaskRows, check_finite, check_gain, check_len,
