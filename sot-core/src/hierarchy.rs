@@ -65,7 +65,6 @@ struct Entry {
     id: TaskId,
     priority: u32,
     hard: bool,
-    name: Arc<str>,
     task: Box<dyn Task>,
     dim: usize,
     row: usize,
@@ -211,13 +210,11 @@ impl<B: QpBackend> HierarchicalSolver<B> {
     fn insert(&mut self, priority: u32, task: Box<dyn Task>, hard: bool) -> TaskId {
         let id = TaskId(self.next_id);
         self.next_id += 1;
-        let name: Arc<str> = Arc::from(task.name());
         let dim = task.dim();
         self.entries.push(Entry {
             id,
             priority: priority.max(1),
             hard,
-            name,
             task,
             dim,
             row: 0,
@@ -449,7 +446,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             e.task
                 .update(&mut ctx, &mut rows)
                 .map_err(|source| SolveError::Task {
-                    task: e.name.clone(),
+                    task: Arc::from(e.task.name()),
                     level,
                     source,
                 })?;
@@ -474,7 +471,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 };
                 if let Some(what) = bad {
                     return Err(SolveError::NonFiniteRows {
-                        task: e.name.clone(),
+                        task: Arc::from(e.task.name()),
                         level,
                         what,
                         row: r - r0,
@@ -590,13 +587,13 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             .solve(&qp, x)
             .map_err(|source| SolveError::Qp {
                 level: lv.priority,
-                task: self.entries[lv.first_entry].name.clone(),
+                task: Arc::from(self.entries[lv.first_entry].task.name()),
                 source,
             })?;
         if let Some(i) = x.iter().position(|v| !v.is_finite()) {
             return Err(SolveError::Qp {
                 level: lv.priority,
-                task: self.entries[lv.first_entry].name.clone(),
+                task: Arc::from(self.entries[lv.first_entry].task.name()),
                 source: crate::qp::QpError::Numerical(format!("x[{i}] is not finite")),
             });
         }

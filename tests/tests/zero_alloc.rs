@@ -1,0 +1,128 @@
+//! Once warm, the control cycle allocates nothing: a counting global allocator proves it.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use bt_sot_bench_stack::nominal;
+
+struct Counting;
+
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    // Only the measuring thread counts, so the test harness's own threads do not interfere.
+    static ARMED: Cell<bool> = const { Cell::new(false) };
+}
+
+// SAFETY: forwards to the system allocator; the counter has no effect on allocation.
+#[allow(unsafe_code)]
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if ARMED.with(|a| a.get()) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if ARMED.with(|a| a.get()) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Tests in this file run one at a time: a failing test's panic report on another thread
+/// must not land inside a measured window.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn counted<R>(f: impl FnOnce() -> R) -> (R, usize) {
+    let before = ALLOCS.load(Ordering::Relaxed);
+    ARMED.with(|a| a.set(true));
+    let r = f();
+    ARMED.with(|a| a.set(false));
+    (r, ALLOCS.load(Ordering::Relaxed) - before)
+}
+
+mod bt_sot_bench_stack {
+    use sot_core::HierarchicalSolver;
+    use sot_core::spec::StackSpec;
+    use sot_panda::Panda;
+
+    /// The four-level stack of the golden `nominal` cases.
+    pub fn nominal(panda: &Panda) -> HierarchicalSolver {
+        let g = sot_bt_tests::golden();
+        let spec = StackSpec::from_value(&g["hqp_cases"][0]["spec"]).unwrap();
+        assert_eq!(g["hqp_cases"][0]["scenario"], "nominal");
+        spec.solver(panda, sot_core::qp::ActiveSetBackend::default()).unwrap()
+    }
+}
+
+#[test]
+fn thousand_warm_cycles_allocate_nothing() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let panda = sot_panda::Panda::new();
+    let mut solver = nominal(&panda);
+    let states: Vec<Vec<f64>> = (0..1000)
+        .map(|k| {
+            sot_panda::Panda::NEUTRAL
+                .iter()
+                .enumerate()
+                .map(|(i, v)| v + 0.2 * ((k * 7 + i * 13) as f64 * 0.37).sin())
+                .collect()
+        })
+        .collect();
+    for q in &states[..10] {
+        solver.solve(&panda, q, 0.0).unwrap();
+    }
+    let (ok, allocs) = counted(|| {
+        let mut ok = 0;
+        for (k, q) in states.iter().enumerate() {
+            ok += usize::from(solver.solve(&panda, q, k as f64 * 1e-3).is_ok());
+        }
+        ok
+    });
+    assert_eq!(ok, 1000);
+    assert_eq!(allocs, 0, "{allocs} allocations in 1000 warm cycles");
+    // The counter does count: a cold solver allocates its workspace.
+    let (_, cold) = counted(|| {
+        let mut fresh = nominal(&panda);
+        fresh.solve(&panda, &states[0], 0.0).map(|_| ())
+    });
+    assert!(cold > 0);
+}
+
+#[test]
+fn removing_and_re_adding_a_task_does_not_reallocate_when_warm() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let panda = sot_panda::Panda::new();
+    let mut solver = nominal(&panda);
+    let q = sot_panda::Panda::NEUTRAL;
+    solver.solve(&panda, &q, 0.0).unwrap();
+    let (mut id, _) = solver.task_ids().last().unwrap();
+    let (ok, allocs) = counted(|| {
+        for _ in 0..100 {
+            let Some(task) = solver.remove_task(id) else {
+                return false;
+            };
+            if solver.solve(&panda, &q, 0.0).is_err() {
+                return false;
+            }
+            id = solver.add_task(4, task);
+            if solver.solve(&panda, &q, 0.0).is_err() {
+                return false;
+            }
+        }
+        true
+    });
+    assert!(ok);
+    assert_eq!(allocs, 0, "{allocs} allocations while the stack changed");
+}
