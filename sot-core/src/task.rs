@@ -185,3 +185,12 @@ pub fn resolve_frame(robot: &dyn RobotModel, name: &str) -> Result<FrameId, Task
         .frame_id(name)
         .ok_or_else(|| TaskError::UnknownFrame(name.to_owned()))
 }
+
+impl std::fmt::Debug for dyn Task {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Task")
+            .field("name", &self.name())
+            .field("dim", &self.dim())
+            .finish_non_exhaustive()
+    }
+}

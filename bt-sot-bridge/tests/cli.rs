@@ -1,0 +1,75 @@
+//! `sotbt solve` end to end: the interchange format of DESIGN.md §3.
+
+use std::io::Write;
+use std::process::{Command, Stdio};
+
+fn sotbt() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_sotbt"))
+}
+
+const STACK: &str = r#"{"ee": "tcp", "eps": 1e-6, "levels": [
+  {"name": "L1", "tasks": [{"type": "joint_velocity_limits", "scale": 1.0},
+                           {"type": "plane_z_min", "z_min": 0.0, "gain": 5.0}]},
+  {"name": "L2", "tasks": [{"type": "ee_position", "target": [0.55, 0.1, 0.25], "gain": 5.0}]}]}"#;
+
+fn solve_stdin(json: &str, backend: &str) -> std::process::Output {
+    let mut child = sotbt()
+        .args(["solve", "--q", "[0,-0.785,0,-2.356,0,1.571,0.785]", "--tasks", "-", "--backend", backend])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn sotbt");
+    child.stdin.take().expect("stdin").write_all(json.as_bytes()).expect("write");
+    child.wait_with_output().expect("wait")
+}
+
+#[test]
+fn solve_prints_qdot_residuals_and_slacks() {
+    for backend in ["native", "clarabel"] {
+        let out = solve_stdin(STACK, backend);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON output");
+        let qdot = v["qdot"].as_array().expect("qdot");
+        assert_eq!(qdot.len(), 7);
+        assert!(qdot.iter().all(|x| x.as_f64().is_some_and(f64::is_finite)));
+        assert_eq!(v["residual_norms"].as_array().expect("residuals").len(), 2);
+        let slacks = v["slacks"].as_array().expect("slacks");
+        assert_eq!(slacks[0].as_array().expect("L1").len(), 8);
+        assert_eq!(slacks[1].as_array().expect("L2").len(), 3);
+    }
+}
+
+#[test]
+fn malformed_task_json_names_the_field() {
+    let bad = STACK.replace(r#""gain": 5.0}]}]}"#, r#""gain": "fast"}]}]}"#);
+    let out = solve_stdin(&bad, "native");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("levels[1].tasks[0].gain"), "{err}");
+}
+
+#[test]
+fn bad_q_and_missing_file_are_clear_errors() {
+    let out = sotbt()
+        .args(["solve", "--q", "[0, 1", "--tasks", "-"])
+        .stdin(Stdio::null())
+        .output()
+        .expect("run");
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--q"));
+    let out = sotbt()
+        .args(["solve", "--q", "[0,0,0,0,0,0,0]", "--tasks", "/nonexistent/stack.json"])
+        .output()
+        .expect("run");
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/stack.json"));
+    let out = solve_stdin(STACK, "native");
+    assert!(out.status.success());
+    let out = sotbt()
+        .args(["solve", "--q", "[0,0,0]", "--tasks", "-"])
+        .stdin(Stdio::piped())
+        .output()
+        .expect("run");
+    assert!(!out.status.success(), "a 3-entry q is refused");
+}
