@@ -56,7 +56,12 @@ impl Rng {
 pub fn states(center: &[f64], count: usize, spread: f64, seed: u64) -> Vec<Vec<f64>> {
     let mut rng = Rng::new(seed);
     (0..count)
-        .map(|_| center.iter().map(|c| c + rng.range(-spread, spread)).collect())
+        .map(|_| {
+            center
+                .iter()
+                .map(|c| c + rng.range(-spread, spread))
+                .collect()
+        })
         .collect()
 }
 
@@ -146,8 +151,18 @@ pub fn panda_levels_solver(panda: &Panda, levels: usize) -> HierarchicalSolver {
     let mut rng = Rng::new(7);
     for level in 5..=levels as u32 {
         let task: Box<dyn Task> = match level {
-            5 => Box::new(build(FramePosition::new(panda, "link4", [0.1, 0.0, 0.5], 2.0))),
-            6 => Box::new(build(FramePosition::new(panda, "link6", [0.3, 0.1, 0.6], 2.0))),
+            5 => Box::new(build(FramePosition::new(
+                panda,
+                "link4",
+                [0.1, 0.0, 0.5],
+                2.0,
+            ))),
+            6 => Box::new(build(FramePosition::new(
+                panda,
+                "link6",
+                [0.3, 0.1, 0.6],
+                2.0,
+            ))),
             _ => linear_rows("linear", 7, 2, &mut rng),
         };
         s.add_task(level, task);
@@ -171,7 +186,15 @@ pub fn planar_solver(arm: &Planar) -> HierarchicalSolver {
     );
     s.add_task(1, Box::new(build(JointVelocityLimits::new(arm, 1.0))));
     let reach = 0.5 * n as f64 * 0.1;
-    s.add_task(2, Box::new(build(FramePosition::new(arm, "tip", [reach, reach, 0.0], 5.0))));
+    s.add_task(
+        2,
+        Box::new(build(FramePosition::new(
+            arm,
+            "tip",
+            [reach, reach, 0.0],
+            5.0,
+        ))),
+    );
     s.add_task(3, Box::new(build(Posture::new(vec![0.1; n], 1.0))));
     s
 }

@@ -1,4 +1,5 @@
 //! `sotbt solve` end to end: the interchange format of DESIGN.md §3.
+#![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
 
 use std::io::Write;
 use std::process::{Command, Stdio};
@@ -14,13 +15,26 @@ const STACK: &str = r#"{"ee": "tcp", "eps": 1e-6, "levels": [
 
 fn solve_stdin(json: &str, backend: &str) -> std::process::Output {
     let mut child = sotbt()
-        .args(["solve", "--q", "[0,-0.785,0,-2.356,0,1.571,0.785]", "--tasks", "-", "--backend", backend])
+        .args([
+            "solve",
+            "--q",
+            "[0,-0.785,0,-2.356,0,1.571,0.785]",
+            "--tasks",
+            "-",
+            "--backend",
+            backend,
+        ])
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .expect("spawn sotbt");
-    child.stdin.take().expect("stdin").write_all(json.as_bytes()).expect("write");
+    child
+        .stdin
+        .take()
+        .expect("stdin")
+        .write_all(json.as_bytes())
+        .expect("write");
     child.wait_with_output().expect("wait")
 }
 
@@ -28,7 +42,11 @@ fn solve_stdin(json: &str, backend: &str) -> std::process::Output {
 fn solve_prints_qdot_residuals_and_slacks() {
     for backend in ["native", "clarabel"] {
         let out = solve_stdin(STACK, backend);
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON output");
         let qdot = v["qdot"].as_array().expect("qdot");
         assert_eq!(qdot.len(), 7);
@@ -59,7 +77,13 @@ fn bad_q_and_missing_file_are_clear_errors() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--q"));
     let out = sotbt()
-        .args(["solve", "--q", "[0,0,0,0,0,0,0]", "--tasks", "/nonexistent/stack.json"])
+        .args([
+            "solve",
+            "--q",
+            "[0,0,0,0,0,0,0]",
+            "--tasks",
+            "/nonexistent/stack.json",
+        ])
         .output()
         .expect("run");
     assert!(!out.status.success());

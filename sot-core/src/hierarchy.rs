@@ -315,12 +315,15 @@ impl<B: QpBackend> HierarchicalSolver<B> {
     /// Per-level results of the last successful solve, highest priority first.
     pub fn levels(&self) -> impl ExactSizeIterator<Item = LevelReport<'_>> + '_ {
         let n = self.n;
-        self.levels.iter().enumerate().map(move |(k, lv)| LevelReport {
-            priority: lv.priority,
-            residual_norm: self.residuals[k],
-            slacks: &self.slack[lv.rows.0..lv.rows.1],
-            qdot: &self.qdot_levels[k * n..(k + 1) * n],
-        })
+        self.levels
+            .iter()
+            .enumerate()
+            .map(move |(k, lv)| LevelReport {
+                priority: lv.priority,
+                residual_norm: self.residuals[k],
+                slacks: &self.slack[lv.rows.0..lv.rows.1],
+                qdot: &self.qdot_levels[k * n..(k + 1) * n],
+            })
     }
 
     fn index(&self, id: TaskId) -> Option<usize> {
@@ -328,8 +331,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
     }
 
     fn rebuild(&mut self, n: usize) {
-        self.entries
-            .sort_unstable_by_key(|e| (e.priority, e.id));
+        self.entries.sort_unstable_by_key(|e| (e.priority, e.id));
         self.levels.clear();
         let mut rows = 0;
         for (i, e) in self.entries.iter_mut().enumerate() {

@@ -44,6 +44,9 @@ fn err(path: &str, message: impl Into<String>) -> SpecError {
     }
 }
 
+/// A built task with its priority (1 = highest).
+pub type PrioritisedTask = (u32, Box<dyn Task>);
+
 /// One task of the document.
 #[derive(Debug, Clone, PartialEq)]
 #[non_exhaustive]
@@ -155,7 +158,10 @@ fn vec_field(
     if let Some(len) = len
         && arr.len() != len
     {
-        return Err(err(&p, format!("expected {len} numbers, found {}", arr.len())));
+        return Err(err(
+            &p,
+            format!("expected {len} numbers, found {}", arr.len()),
+        ));
     }
     arr.iter()
         .enumerate()
@@ -384,7 +390,10 @@ impl StackSpec {
                 .as_array()
                 .ok_or_else(|| err(&format!("{path}.tasks"), "expected an array of tasks"))?;
             if tv.is_empty() {
-                return Err(err(&format!("{path}.tasks"), "a level needs at least one task"));
+                return Err(err(
+                    &format!("{path}.tasks"),
+                    "a level needs at least one task",
+                ));
             }
             let tasks = tv
                 .iter()
@@ -405,7 +414,7 @@ impl StackSpec {
     }
 
     /// Builds every task: `(priority, task)`, priority 1 first.
-    pub fn build(&self, robot: &dyn RobotModel) -> Result<Vec<(u32, Box<dyn Task>)>, SpecError> {
+    pub fn build(&self, robot: &dyn RobotModel) -> Result<Vec<PrioritisedTask>, SpecError> {
         let mut out = Vec::new();
         for (k, lv) in self.levels.iter().enumerate() {
             for (i, t) in lv.tasks.iter().enumerate() {

@@ -1,4 +1,5 @@
 //! Bad input gets a typed error naming the task and level, never a panic or a non-finite qdot.
+#![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
 
 use sot_core::qp::QpError;
 use sot_core::spec::StackSpec;
@@ -7,13 +8,20 @@ use sot_core::{HierarchicalSolver, RowKind, SolveError, Task, TaskContext, TaskE
 use sot_panda::Panda;
 
 fn assert_zero_qdot(s: &HierarchicalSolver) {
-    assert!(s.qdot().iter().all(|v| *v == 0.0), "qdot after an error: {:?}", s.qdot());
+    assert!(
+        s.qdot().iter().all(|v| *v == 0.0),
+        "qdot after an error: {:?}",
+        s.qdot()
+    );
 }
 
 fn goal_stack(panda: &Panda) -> HierarchicalSolver {
     let mut s = HierarchicalSolver::new();
     s.add_task(1, Box::new(JointVelocityLimits::new(panda, 1.0).unwrap()));
-    s.add_task(2, Box::new(FramePosition::new(panda, "tcp", [0.5, 0.0, 0.3], 5.0).unwrap()));
+    s.add_task(
+        2,
+        Box::new(FramePosition::new(panda, "tcp", [0.5, 0.0, 0.3], 5.0).unwrap()),
+    );
     s
 }
 
@@ -47,7 +55,11 @@ fn nan_or_infinity_in_task_parameters() {
     let (id, _) = s.task_ids().last().unwrap();
     let goal = s.task_as_mut::<FramePosition>(id).unwrap();
     assert!(goal.set_target([0.0, f64::INFINITY, 0.0]).is_err());
-    assert_eq!(goal.target(), [0.5, 0.0, 0.3], "a refused update leaves the goal as it was");
+    assert_eq!(
+        goal.target(),
+        [0.5, 0.0, 0.3],
+        "a refused update leaves the goal as it was"
+    );
     assert!(
         LinearTask::new("l", 7, vec![f64::NAN; 7], vec![0.0], vec![0.0]).is_err(),
         "NaN in A"
@@ -67,7 +79,11 @@ impl Task for Broken {
     fn row_kind(&self, _: usize) -> RowKind {
         RowKind::Equality
     }
-    fn update(&mut self, _: &mut TaskContext<'_>, rows: &mut TaskRows<'_>) -> Result<(), TaskError> {
+    fn update(
+        &mut self,
+        _: &mut TaskContext<'_>,
+        rows: &mut TaskRows<'_>,
+    ) -> Result<(), TaskError> {
         rows.row_mut(0).fill(1.0);
         rows.set_target(0, f64::NAN);
         Ok(())
@@ -83,7 +99,18 @@ fn non_finite_rows_name_the_task_and_level() {
     let mut s = goal_stack(&panda);
     s.add_task(3, Box::new(Broken));
     let e = s.solve(&panda, &Panda::NEUTRAL, 0.0).unwrap_err();
-    assert!(matches!(&e, SolveError::NonFiniteRows { level: 3, what: "lb", row: 0, .. }), "{e:?}");
+    assert!(
+        matches!(
+            &e,
+            SolveError::NonFiniteRows {
+                level: 3,
+                what: "lb",
+                row: 0,
+                ..
+            }
+        ),
+        "{e:?}"
+    );
     let msg = e.to_string();
     assert!(msg.contains("`broken`") && msg.contains("level 3"), "{msg}");
     assert_zero_qdot(&s);
@@ -95,7 +122,10 @@ fn wrong_dimensions() {
     let mut s = goal_stack(&panda);
     assert_eq!(
         s.solve(&panda, &[0.0; 6], 0.0),
-        Err(SolveError::Dimension { expected: 7, got: 6 })
+        Err(SolveError::Dimension {
+            expected: 7,
+            got: 6
+        })
     );
     let mut s = HierarchicalSolver::new();
     s.add_task(2, Box::new(Posture::new(vec![0.0; 3], 1.0).unwrap()));
@@ -110,7 +140,10 @@ fn wrong_dimensions() {
 fn empty_stack() {
     let panda = Panda::new();
     let mut s = HierarchicalSolver::new();
-    assert_eq!(s.solve(&panda, &Panda::NEUTRAL, 0.0), Err(SolveError::EmptyStack));
+    assert_eq!(
+        s.solve(&panda, &Panda::NEUTRAL, 0.0),
+        Err(SolveError::EmptyStack)
+    );
 }
 
 #[test]
@@ -119,18 +152,40 @@ fn infeasible_hard_level_is_a_typed_error() {
     let mut s = HierarchicalSolver::new();
     let mut a = vec![0.0; 7];
     a[0] = 1.0;
-    s.add_hard_task(1, Box::new(LinearTask::new("q0 ≥ 1", 7, a.clone(), vec![1.0], vec![f64::INFINITY]).unwrap()));
-    s.add_hard_task(1, Box::new(LinearTask::new("q0 ≤ 0", 7, a, vec![f64::NEG_INFINITY], vec![0.0]).unwrap()));
+    s.add_hard_task(
+        1,
+        Box::new(LinearTask::new("q0 ≥ 1", 7, a.clone(), vec![1.0], vec![f64::INFINITY]).unwrap()),
+    );
+    s.add_hard_task(
+        1,
+        Box::new(LinearTask::new("q0 ≤ 0", 7, a, vec![f64::NEG_INFINITY], vec![0.0]).unwrap()),
+    );
     let e = s.solve(&panda, &Panda::NEUTRAL, 0.0).unwrap_err();
-    assert!(matches!(&e, SolveError::Qp { level: 1, source: QpError::Infeasible, .. }), "{e:?}");
+    assert!(
+        matches!(
+            &e,
+            SolveError::Qp {
+                level: 1,
+                source: QpError::Infeasible,
+                ..
+            }
+        ),
+        "{e:?}"
+    );
     assert!(e.to_string().contains("level 1"), "{e}");
     assert_zero_qdot(&s);
     // The same rows as soft tasks are relaxed, not refused.
     let mut soft = HierarchicalSolver::new();
     let mut a = vec![0.0; 7];
     a[0] = 1.0;
-    soft.add_task(1, Box::new(LinearTask::new("q0 ≥ 1", 7, a.clone(), vec![1.0], vec![f64::INFINITY]).unwrap()));
-    soft.add_task(1, Box::new(LinearTask::new("q0 ≤ 0", 7, a, vec![f64::NEG_INFINITY], vec![0.0]).unwrap()));
+    soft.add_task(
+        1,
+        Box::new(LinearTask::new("q0 ≥ 1", 7, a.clone(), vec![1.0], vec![f64::INFINITY]).unwrap()),
+    );
+    soft.add_task(
+        1,
+        Box::new(LinearTask::new("q0 ≤ 0", 7, a, vec![f64::NEG_INFINITY], vec![0.0]).unwrap()),
+    );
     let qdot = soft.solve(&panda, &Panda::NEUTRAL, 0.0).unwrap();
     assert!((qdot[0] - 0.5).abs() < 1e-6, "{qdot:?}");
 }
@@ -148,13 +203,31 @@ fn unknown_frame_is_an_error() {
 fn malformed_stack_json_names_the_field() {
     let panda = Panda::new();
     let cases = [
-        (r#"{"levels": [{"tasks": [{"type": "ee_position", "target": [1, 2], "gain": 1}]}]}"#, "levels[0].tasks[0].target"),
-        (r#"{"levels": [{"tasks": [{"type": "ee_position", "target": [1, 2, 3]}]}]}"#, "levels[0].tasks[0].gain"),
-        (r#"{"levels": [{"tasks": [{"type": "teleport"}]}]}"#, "levels[0].tasks[0].type"),
+        (
+            r#"{"levels": [{"tasks": [{"type": "ee_position", "target": [1, 2], "gain": 1}]}]}"#,
+            "levels[0].tasks[0].target",
+        ),
+        (
+            r#"{"levels": [{"tasks": [{"type": "ee_position", "target": [1, 2, 3]}]}]}"#,
+            "levels[0].tasks[0].gain",
+        ),
+        (
+            r#"{"levels": [{"tasks": [{"type": "teleport"}]}]}"#,
+            "levels[0].tasks[0].type",
+        ),
         (r#"{"levels": []}"#, "levels"),
-        (r#"{"levels": [{"tasks": [{"type": "posture", "q_ref": [0, 0, "x"], "gain": 1}]}]}"#, "levels[0].tasks[0].q_ref[2]"),
-        (r#"{"levels": [{"tasks": [{"type": "linear", "A": [[1,0,0,0,0,0,0]], "lb": [null], "ub": [null, 1]}]}]}"#, "levels[0].tasks[0].ub"),
-        (r#"{"levels": [{"tasks": [{"type": "joint_velocity_limits", "scal": 1}]}]}"#, "levels[0].tasks[0].scal"),
+        (
+            r#"{"levels": [{"tasks": [{"type": "posture", "q_ref": [0, 0, "x"], "gain": 1}]}]}"#,
+            "levels[0].tasks[0].q_ref[2]",
+        ),
+        (
+            r#"{"levels": [{"tasks": [{"type": "linear", "A": [[1,0,0,0,0,0,0]], "lb": [null], "ub": [null, 1]}]}]}"#,
+            "levels[0].tasks[0].ub",
+        ),
+        (
+            r#"{"levels": [{"tasks": [{"type": "joint_velocity_limits", "scal": 1}]}]}"#,
+            "levels[0].tasks[0].scal",
+        ),
         (r#"{"levels": [{"tasks": "#, "line 1 column"),
     ];
     for (json, path) in cases {
@@ -162,11 +235,20 @@ fn malformed_stack_json_names_the_field() {
         assert!(e.path.starts_with(path), "{json}: {e}");
     }
     // Errors found when building for a robot name the field too.
-    let spec = StackSpec::parse(r#"{"levels": [{"tasks": [{"type": "posture", "q_ref": [0, 0], "gain": 1}]}]}"#).unwrap();
+    let spec = StackSpec::parse(
+        r#"{"levels": [{"tasks": [{"type": "posture", "q_ref": [0, 0], "gain": 1}]}]}"#,
+    )
+    .unwrap();
     let e = spec.build(&panda).unwrap_err();
     assert_eq!(e.path, "levels[0].tasks[0].q_ref", "{e}");
-    let spec = StackSpec::parse(r#"{"levels": [{"tasks": [{"type": "ee_position", "target": [0, 0, 0], "gain": -1}]}]}"#).unwrap();
-    assert_eq!(spec.build(&panda).unwrap_err().path, "levels[0].tasks[0].gain");
+    let spec = StackSpec::parse(
+        r#"{"levels": [{"tasks": [{"type": "ee_position", "target": [0, 0, 0], "gain": -1}]}]}"#,
+    )
+    .unwrap();
+    assert_eq!(
+        spec.build(&panda).unwrap_err().path,
+        "levels[0].tasks[0].gain"
+    );
     let spec = StackSpec::parse(r#"{"ee": "gripper", "levels": [{"tasks": [{"type": "ee_position", "target": [0, 0, 0], "gain": 1}]}]}"#).unwrap();
     assert_eq!(spec.build(&panda).unwrap_err().path, "ee");
 }

@@ -1,6 +1,9 @@
 //! Closed loop at dt = 1 ms on the kinematic Panda: q ← clamp(q + qdot·dt).
+#![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
 
-use sot_core::tasks::{FramePlane, FramePosition, JointPositionLimits, JointVelocityLimits, Posture};
+use sot_core::tasks::{
+    FramePlane, FramePosition, JointPositionLimits, JointVelocityLimits, Posture,
+};
 use sot_core::{HierarchicalSolver, RobotModel, TaskId};
 use sot_panda::Panda;
 
@@ -18,25 +21,47 @@ impl Loop {
         let panda = Panda::new();
         let mut solver = HierarchicalSolver::new();
         solver.add_hard_task(1, Box::new(JointVelocityLimits::new(&panda, 1.0).unwrap()));
-        solver.add_task(1, Box::new(JointPositionLimits::new(&panda, 0.05, 5.0).unwrap()));
-        solver.add_task(1, Box::new(FramePlane::z_min(&panda, "tcp", 0.0, 5.0).unwrap()));
-        let goal = solver.add_task(2, Box::new(FramePosition::new(&panda, "tcp", goal, 5.0).unwrap()));
-        solver.add_task(3, Box::new(Posture::new(Panda::NEUTRAL.to_vec(), 1.0).unwrap()));
-        Self { panda, solver, q: Panda::NEUTRAL.to_vec(), goal }
+        solver.add_task(
+            1,
+            Box::new(JointPositionLimits::new(&panda, 0.05, 5.0).unwrap()),
+        );
+        solver.add_task(
+            1,
+            Box::new(FramePlane::z_min(&panda, "tcp", 0.0, 5.0).unwrap()),
+        );
+        let goal = solver.add_task(
+            2,
+            Box::new(FramePosition::new(&panda, "tcp", goal, 5.0).unwrap()),
+        );
+        solver.add_task(
+            3,
+            Box::new(Posture::new(Panda::NEUTRAL.to_vec(), 1.0).unwrap()),
+        );
+        Self {
+            panda,
+            solver,
+            q: Panda::NEUTRAL.to_vec(),
+            goal,
+        }
     }
 
     fn tcp(&self) -> nalgebra::Vector3<f64> {
         let mut t = nalgebra::Isometry3::identity();
-        self.panda.frame_kinematics(&self.q, 8, &mut t, None).unwrap();
+        self.panda
+            .frame_kinematics(&self.q, 8, &mut t, None)
+            .unwrap();
         t.translation.vector
     }
 
     /// One cycle; returns the TCP position after the step.
     fn step(&mut self, k: usize) -> nalgebra::Vector3<f64> {
-        let qdot = self.solver.solve(&self.panda, &self.q, k as f64 * DT).unwrap();
+        let qdot = self
+            .solver
+            .solve(&self.panda, &self.q, k as f64 * DT)
+            .unwrap();
         let lim = self.panda.limits();
-        for i in 0..7 {
-            self.q[i] = (self.q[i] + qdot[i] * DT).clamp(lim.q_min[i], lim.q_max[i]);
+        for (i, (q, v)) in self.q.iter_mut().zip(qdot).enumerate() {
+            *q = (*q + v * DT).clamp(lim.q_min[i], lim.q_max[i]);
         }
         self.tcp()
     }
@@ -72,5 +97,8 @@ fn goal_under_the_table_settles_on_the_plane_without_crossing_it() {
     let p = l.tcp();
     assert!(lowest >= -1e-9, "the TCP went {lowest} m below the table");
     assert!(p.z < 1e-3, "settled at z = {}", p.z);
-    assert!((p.x - goal.x).abs() < 1e-3 && (p.y - goal.y).abs() < 1e-3, "settled at {p:?}");
+    assert!(
+        (p.x - goal.x).abs() < 1e-3 && (p.y - goal.y).abs() < 1e-3,
+        "settled at {p:?}"
+    );
 }

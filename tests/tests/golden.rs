@@ -1,10 +1,11 @@
 //! sot-core against the golden data of an independent reference (`shared/reference/sot`).
+#![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
 
 use nalgebra::{Isometry3, Matrix6xX};
 use sot_bt_tests::{golden, vec_f64};
+use sot_core::RobotModel;
 use sot_core::qp::{ActiveSetBackend, ClarabelBackend, QpBackend};
 use sot_core::spec::StackSpec;
-use sot_core::{HierarchicalSolver, RobotModel};
 use sot_panda::Panda;
 
 fn check_pose(name: &str, pose: &Isometry3<f64>, expected: &serde_json::Value) -> f64 {
@@ -38,7 +39,10 @@ fn fk_and_jacobians_match_golden() {
     let mut jac = Matrix6xX::zeros(7);
     for (i, case) in cases.iter().enumerate() {
         let q = vec_f64(&case["q"]);
-        for (frame, tkey, jkey) in [("flange", "T_flange", "J_flange"), ("tcp", "T_tcp", "J_tcp")] {
+        for (frame, tkey, jkey) in [
+            ("flange", "T_flange", "J_flange"),
+            ("tcp", "T_tcp", "J_tcp"),
+        ] {
             let id = panda.frame_id(frame).unwrap();
             panda
                 .frame_kinematics(&q, id, &mut pose, Some(&mut jac))
@@ -55,7 +59,11 @@ struct Miss {
 }
 
 /// Runs every HQP case through `backend`; returns the misses. `strict` also compares qdot.
-fn run_cases<B: QpBackend + Clone>(backend: B, residual_tol: f64, strict: bool) -> (usize, Vec<Miss>) {
+fn run_cases<B: QpBackend + Clone>(
+    backend: B,
+    residual_tol: f64,
+    strict: bool,
+) -> (usize, Vec<Miss>) {
     let g = golden();
     let panda = Panda::new();
     let cases = g["hqp_cases"].as_array().unwrap();
@@ -89,7 +97,11 @@ fn run_cases<B: QpBackend + Clone>(backend: B, residual_tol: f64, strict: bool) 
         // with qdot under the freeze tolerance, so they get the case's qdot tolerance, scaled
         // by the largest row norm of the stack (below 10 here).
         let qtol = case["suggested_qdot_tol"].as_f64().unwrap();
-        for (k, (lv, want)) in solver.levels().zip(case["slacks"].as_array().unwrap()).enumerate() {
+        for (k, (lv, want)) in solver
+            .levels()
+            .zip(case["slacks"].as_array().unwrap())
+            .enumerate()
+        {
             let want = vec_f64(want);
             assert_eq!(lv.slacks.len(), want.len(), "case {i} level {k}");
             if strict {
@@ -133,10 +145,20 @@ fn native_backend_matches_all_60_hqp_cases() {
 #[test]
 fn clarabel_matches_or_errors_never_wrong() {
     let (errors, misses) = run_cases(ClarabelBackend::default(), 1e-5, false);
-    let wrong: Vec<&Miss> = misses.iter().filter(|m| !m.why.starts_with("error")).collect();
+    let wrong: Vec<&Miss> = misses
+        .iter()
+        .filter(|m| !m.why.starts_with("error"))
+        .collect();
     for m in &misses {
         eprintln!("clarabel case {}: {}", m.case, m.why);
     }
-    eprintln!("clarabel: {errors} of 60 cases returned an error, {} returned a wrong answer", wrong.len());
-    assert!(wrong.is_empty(), "clarabel returned {} wrong answers as successes", wrong.len());
+    eprintln!(
+        "clarabel: {errors} of 60 cases returned an error, {} returned a wrong answer",
+        wrong.len()
+    );
+    assert!(
+        wrong.is_empty(),
+        "clarabel returned {} wrong answers as successes",
+        wrong.len()
+    );
 }

@@ -1,11 +1,12 @@
 //! Laws of the hierarchical cascade, checked with proptest on random stacks.
+#![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
 
 use nalgebra::{DMatrix, DVector};
 use proptest::prelude::*;
 use sot_core::tasks::{FramePosition, JointVelocityLimits, LinearTask};
 use sot_core::{
-    FreezeRule, HierarchicalSolver, KinematicsCache, RobotModel, SolverSettings, Task,
-    TaskContext, TaskRows,
+    FreezeRule, HierarchicalSolver, KinematicsCache, RobotModel, SolverSettings, Task, TaskContext,
+    TaskRows,
 };
 use sot_panda::Panda;
 
@@ -65,8 +66,15 @@ fn linear(t: &TaskSpec, n: usize, equalities_only: bool) -> LinearTask {
     LinearTask::new("random", n, a, lb, ub).expect("valid random task")
 }
 
-/// Rows of `task` at `q`, as (A, lb, ub) of shape dim × dof.
-fn rows_of(task: &mut dyn Task, robot: &dyn RobotModel, q: &[f64]) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+/// (A, lb, ub) of one task, A of shape dim × dof, row-major.
+type Rows = (Vec<f64>, Vec<f64>, Vec<f64>);
+
+/// Rows of `task` at `q`.
+fn rows_of(
+    task: &mut dyn Task,
+    robot: &dyn RobotModel,
+    q: &[f64],
+) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
     let n = robot.dof();
     let d = task.dim();
     let (mut a, mut lb, mut ub) = (vec![0.0; d * n], vec![0.0; d], vec![0.0; d]);
@@ -92,12 +100,16 @@ fn rows_of(task: &mut dyn Task, robot: &dyn RobotModel, q: &[f64]) -> (Vec<f64>,
 }
 
 /// ‖A·qdot − clamp(A·qdot, lb, ub)‖ over a set of rows.
-fn residual(rows: &[(Vec<f64>, Vec<f64>, Vec<f64>)], qdot: &[f64]) -> f64 {
+fn residual(rows: &[Rows], qdot: &[f64]) -> f64 {
     let n = qdot.len();
     let mut s = 0.0;
     for (a, lb, ub) in rows {
         for r in 0..lb.len() {
-            let v: f64 = a[r * n..(r + 1) * n].iter().zip(qdot).map(|(x, y)| x * y).sum();
+            let v: f64 = a[r * n..(r + 1) * n]
+                .iter()
+                .zip(qdot)
+                .map(|(x, y)| x * y)
+                .sum();
             let w = v - v.clamp(lb[r], ub[r]);
             s += w * w;
         }
@@ -108,7 +120,7 @@ fn residual(rows: &[(Vec<f64>, Vec<f64>, Vec<f64>)], qdot: &[f64]) -> f64 {
 struct Built {
     solver: HierarchicalSolver,
     /// Rows per level, for re-evaluating residuals at any qdot.
-    level_rows: Vec<Vec<(Vec<f64>, Vec<f64>, Vec<f64>)>>,
+    level_rows: Vec<Vec<Rows>>,
 }
 
 /// Level 1 always holds hard joint velocity limits; a TCP position goal joins a random level.
@@ -135,7 +147,10 @@ fn build(
     let goal = FramePosition::new(&panda, "tcp", [0.4, 0.2, 0.4], 3.0).expect("goal");
     per_level[goal_level % stack.len()].push(Box::new(goal));
     // Hard limits at level 1: random soft rows there cannot trade them away.
-    solver.add_hard_task(1, Box::new(JointVelocityLimits::new(&panda, 0.5).expect("limits")));
+    solver.add_hard_task(
+        1,
+        Box::new(JointVelocityLimits::new(&panda, 0.5).expect("limits")),
+    );
     level_rows[0].push(rows_of(
         &mut JointVelocityLimits::new(&panda, 0.5).expect("limits"),
         &panda,
@@ -302,7 +317,10 @@ fn tasks_can_be_added_updated_and_removed_between_cycles() {
     let task = s.remove_task(goal).unwrap();
     assert_eq!(s.len(), 1);
     let alone = s.solve(&panda, &q, 0.002).unwrap().to_vec();
-    assert!(alone.iter().all(|v| v.abs() < 1e-12), "limits alone keep still");
+    assert!(
+        alone.iter().all(|v| v.abs() < 1e-12),
+        "limits alone keep still"
+    );
     let goal2 = s.add_task(2, task);
     let again = s.solve(&panda, &q, 0.003).unwrap().to_vec();
     assert_eq!(moved, again);

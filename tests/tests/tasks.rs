@@ -1,4 +1,5 @@
 //! Each built-in task's rows are the derivative of its error (finite differences).
+#![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
 
 use nalgebra::{Isometry3, UnitQuaternion};
 use proptest::prelude::*;
@@ -12,8 +13,14 @@ fn rows(task: &mut dyn Task, robot: &dyn RobotModel, q: &[f64]) -> (Vec<f64>, Ve
     let (mut a, mut lb, mut ub) = (vec![0.0; d * n], vec![0.0; d], vec![0.0; d]);
     let mut kin = KinematicsCache::new(robot);
     kin.reset(q);
-    let mut ctx = TaskContext { q, time: 0.0, robot, kinematics: &mut kin };
-    task.update(&mut ctx, &mut TaskRows::new(&mut a, &mut lb, &mut ub, n)).expect("update");
+    let mut ctx = TaskContext {
+        q,
+        time: 0.0,
+        robot,
+        kinematics: &mut kin,
+    };
+    task.update(&mut ctx, &mut TaskRows::new(&mut a, &mut lb, &mut ub, n))
+        .expect("update");
     (a, ub)
 }
 

@@ -1,4 +1,5 @@
 //! Once warm, the control cycle allocates nothing: a counting global allocator proves it.
+#![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -62,7 +63,8 @@ mod bt_sot_bench_stack {
         let g = sot_bt_tests::golden();
         let spec = StackSpec::from_value(&g["hqp_cases"][0]["spec"]).unwrap();
         assert_eq!(g["hqp_cases"][0]["scenario"], "nominal");
-        spec.solver(panda, sot_core::qp::ActiveSetBackend::default()).unwrap()
+        spec.solver(panda, sot_core::qp::ActiveSetBackend::default())
+            .unwrap()
     }
 }
 

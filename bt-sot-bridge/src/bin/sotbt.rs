@@ -10,7 +10,11 @@ use sot_core::{HierarchicalSolver, RobotModel};
 use sot_panda::Panda;
 
 #[derive(Parser)]
-#[command(name = "sotbt", version, about = "Stack-of-Tasks control driven by behaviour trees")]
+#[command(
+    name = "sotbt",
+    version,
+    about = "Stack-of-Tasks control driven by behaviour trees"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -107,7 +111,10 @@ fn run<B: sot_core::qp::QpBackend>(
     q: &[f64],
 ) -> Result<serde_json::Value, String> {
     let mut solver = solver.map_err(|e| e.to_string())?;
-    let qdot = solver.solve(robot, q, 0.0).map_err(|e| e.to_string())?.to_vec();
+    let qdot = solver
+        .solve(robot, q, 0.0)
+        .map_err(|e| e.to_string())?
+        .to_vec();
     let residuals: Vec<f64> = solver.levels().map(|l| l.residual_norm).collect();
     let slacks: Vec<Vec<f64>> = solver.levels().map(|l| l.slacks.to_vec()).collect();
     Ok(serde_json::json!({

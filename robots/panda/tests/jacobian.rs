@@ -1,4 +1,5 @@
 //! The Panda's Jacobians agree with finite differences of its forward kinematics.
+#![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
 
 use nalgebra::{Isometry3, Matrix6xX, Vector3};
 use proptest::prelude::*;

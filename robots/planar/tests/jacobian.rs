@@ -1,4 +1,5 @@
 //! The planar chain's Jacobians agree with finite differences, and its geometry is planar.
+#![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
 
 use nalgebra::{Isometry3, Matrix6xX};
 use proptest::prelude::*;
@@ -44,5 +45,8 @@ fn tip_of_a_straight_chain_is_at_its_length() {
     assert!((t.translation.x - 1.0).abs() < 1e-12);
     arm.frame_kinematics(&[0.0; 4], arm.frame_id("link1").unwrap(), &mut t, None)
         .unwrap();
-    assert!(t.translation.vector.norm() < 1e-12, "joint 1 sits at the base");
+    assert!(
+        t.translation.vector.norm() < 1e-12,
+        "joint 1 sits at the base"
+    );
 }

@@ -301,8 +301,8 @@ impl QpBackend for ActiveSetBackend {
                 return Err(QpError::Infeasible);
             }
             let t = -s / zn;
-            for i in 0..n {
-                x[i] += t * self.z[i];
+            for (xi, zi) in x.iter_mut().zip(&self.z[..n]) {
+                *xi += t * zi;
             }
             for k in 0..dims.q {
                 self.act_u[k] -= t * self.rr[k];
@@ -385,8 +385,8 @@ impl QpBackend for ActiveSetBackend {
                 }
                 let t2 = -s / zn;
                 let t = t1.min(t2);
-                for i in 0..n {
-                    x[i] += t * self.z[i];
+                for (xi, zi) in x.iter_mut().zip(&self.z[..n]) {
+                    *xi += t * zi;
                 }
                 for i in 0..dims.q {
                     self.act_u[i] -= t * self.rr[i];
@@ -439,7 +439,10 @@ mod tests {
             &[1.0, 1.0],
         )
         .unwrap();
-        assert!((x[0] - 1.0).abs() < 1e-14 && (x[1] + 1.0).abs() < 1e-14, "{x:?}");
+        assert!(
+            (x[0] - 1.0).abs() < 1e-14 && (x[1] + 1.0).abs() < 1e-14,
+            "{x:?}"
+        );
     }
 
     #[test]
@@ -507,7 +510,10 @@ mod props {
     use crate::qp::ClarabelBackend;
 
     /// A strictly convex QP with a known feasible point, so a solution always exists.
-    fn qp_strategy() -> impl Strategy<Value = (usize, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>)> {
+    /// (n, H, g, C, l, u).
+    type Qp = (usize, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>);
+
+    fn qp_strategy() -> impl Strategy<Value = Qp> {
         (2usize..8, 0usize..12).prop_flat_map(|(n, m)| {
             (
                 Just(n),
@@ -522,8 +528,9 @@ mod props {
                     let mut h = vec![0.0; n * n];
                     for i in 0..n {
                         for j in 0..n {
-                            h[i * n + j] = (0..n).map(|k| mm[i * n + k] * mm[j * n + k]).sum::<f64>()
-                                + if i == j { 1.0 } else { 0.0 };
+                            h[i * n + j] =
+                                (0..n).map(|k| mm[i * n + k] * mm[j * n + k]).sum::<f64>()
+                                    + if i == j { 1.0 } else { 0.0 };
                         }
                     }
                     let (mut l, mut u) = (Vec::new(), Vec::new());

@@ -78,9 +78,7 @@ impl QpBackend for ClarabelBackend {
         }
         let mut p_dense = vec![vec![0.0; n]; n];
         for (r, row) in p_dense.iter_mut().enumerate() {
-            for c in r..n {
-                row[c] = qp.h[r * n + c];
-            }
+            row[r..].copy_from_slice(&qp.h[r * n + r..(r + 1) * n]);
         }
         let p = CscMatrix::from(&p_dense);
         let a_dense: Vec<Vec<f64>> = rows
@@ -124,7 +122,9 @@ impl QpBackend for ClarabelBackend {
             other => return Err(QpError::Numerical(format!("clarabel status {other:?}"))),
         }
         if sol.x.len() != n || sol.x.iter().any(|v| !v.is_finite()) {
-            return Err(QpError::Numerical("clarabel returned a non-finite point".into()));
+            return Err(QpError::Numerical(
+                "clarabel returned a non-finite point".into(),
+            ));
         }
         // Verify feasibility.
         for i in 0..m {
@@ -150,7 +150,7 @@ impl QpBackend for ClarabelBackend {
         }
         let gmax = qp.g.iter().fold(0.0f64, |a, v| a.max(v.abs()));
         let res = grad.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-        if !(res <= self.stationarity_tol * (1.0 + gmax)) {
+        if res.is_nan() || res > self.stationarity_tol * (1.0 + gmax) {
             return Err(QpError::Numerical(format!(
                 "clarabel's point is not stationary (residual {res:.3e})"
             )));

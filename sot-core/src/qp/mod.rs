@@ -48,7 +48,13 @@ impl QpProblem<'_> {
         if self.u.len() != m || self.c.len() != m * n {
             return Err(QpError::InvalidInput("C, l or u has the wrong size"));
         }
-        if !self.h.iter().chain(self.g).chain(self.c).all(|v| v.is_finite()) {
+        if !self
+            .h
+            .iter()
+            .chain(self.g)
+            .chain(self.c)
+            .all(|v| v.is_finite())
+        {
             return Err(QpError::InvalidInput("H, g or C is not finite"));
         }
         for i in 0..m {
