@@ -313,14 +313,19 @@ mod tests {
         assert_eq!(sizes, vec![8, 40, 7]);
     }
 
-    #[test]
-    fn states_stay_within_spread() {
-        let qs = states(&Panda::NEUTRAL, 100, 0.2, 1);
-        for q in &qs {
-            for (a, b) in q.iter().zip(Panda::NEUTRAL) {
-                assert!((a - b).abs() <= 0.2);
+    proptest::proptest! {
+        /// Generated states stay within ±spread of the centre, and the generator is
+        /// deterministic: the same seed gives the same states.
+        #[test]
+        fn states_stay_within_spread(seed in 0u64..1000, spread in 0.0f64..1.0, count in 1usize..50) {
+            let qs = states(&Panda::NEUTRAL, count, spread, seed);
+            proptest::prop_assert_eq!(qs.len(), count);
+            for q in &qs {
+                for (a, b) in q.iter().zip(Panda::NEUTRAL) {
+                    proptest::prop_assert!((a - b).abs() <= spread);
+                }
             }
+            proptest::prop_assert_eq!(&qs, &states(&Panda::NEUTRAL, count, spread, seed));
         }
-        assert_ne!(qs[0], qs[1]);
     }
 }

@@ -3,11 +3,9 @@
 
 use nalgebra::{DMatrix, DVector};
 use proptest::prelude::*;
+use sot_bt_tests::{Rows, rows_of};
 use sot_core::tasks::{FramePosition, JointVelocityLimits, LinearTask};
-use sot_core::{
-    FreezeRule, HierarchicalSolver, KinematicsCache, RobotModel, SolverSettings, Task, TaskContext,
-    TaskRows,
-};
+use sot_core::{FreezeRule, HierarchicalSolver, RobotModel, SolverSettings, Task};
 use sot_panda::Panda;
 
 /// Row kinds as generated: 0 equality, 1 upper, 2 lower, 3 double.
@@ -64,39 +62,6 @@ fn linear(t: &TaskSpec, n: usize, equalities_only: bool) -> LinearTask {
         ub.push(u);
     }
     LinearTask::new("random", n, a, lb, ub).expect("valid random task")
-}
-
-/// (A, lb, ub) of one task, A of shape dim × dof, row-major.
-type Rows = (Vec<f64>, Vec<f64>, Vec<f64>);
-
-/// Rows of `task` at `q`.
-fn rows_of(
-    task: &mut dyn Task,
-    robot: &dyn RobotModel,
-    q: &[f64],
-) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
-    let n = robot.dof();
-    let d = task.dim();
-    let (mut a, mut lb, mut ub) = (vec![0.0; d * n], vec![0.0; d], vec![0.0; d]);
-    let mut kin = KinematicsCache::new(robot);
-    kin.reset(q);
-    let mut ctx = TaskContext {
-        q,
-        time: 0.0,
-        robot,
-        kinematics: &mut kin,
-    };
-    task.update(&mut ctx, &mut TaskRows::new(&mut a, &mut lb, &mut ub, n))
-        .expect("update");
-    for r in 0..d {
-        match task.row_kind(r) {
-            sot_core::RowKind::Upper => lb[r] = f64::NEG_INFINITY,
-            sot_core::RowKind::Lower => ub[r] = f64::INFINITY,
-            sot_core::RowKind::Equality => ub[r] = lb[r],
-            sot_core::RowKind::Double => {}
-        }
-    }
-    (a, lb, ub)
 }
 
 /// ‖A·qdot − clamp(A·qdot, lb, ub)‖ over a set of rows.

@@ -4,23 +4,11 @@
 use nalgebra::{Isometry3, UnitQuaternion};
 use proptest::prelude::*;
 use sot_core::tasks::{FrameOrientation, FramePlane, FramePosition, Posture};
-use sot_core::{KinematicsCache, RobotModel, Task, TaskContext, TaskRows};
+use sot_core::{RobotModel, Task};
 use sot_panda::Panda;
 
 fn rows(task: &mut dyn Task, robot: &dyn RobotModel, q: &[f64]) -> (Vec<f64>, Vec<f64>) {
-    let n = robot.dof();
-    let d = task.dim();
-    let (mut a, mut lb, mut ub) = (vec![0.0; d * n], vec![0.0; d], vec![0.0; d]);
-    let mut kin = KinematicsCache::new(robot);
-    kin.reset(q);
-    let mut ctx = TaskContext {
-        q,
-        time: 0.0,
-        robot,
-        kinematics: &mut kin,
-    };
-    task.update(&mut ctx, &mut TaskRows::new(&mut a, &mut lb, &mut ub, n))
-        .expect("update");
+    let (a, _, ub) = sot_bt_tests::rows_of(task, robot, q);
     (a, ub)
 }
 
@@ -118,5 +106,31 @@ proptest! {
             }
             prop_assert!((b[i] + 3.0 * (q[i] - qr[i])).abs() < 1e-12);
         }
+    }
+}
+
+proptest! {
+    /// Pose: its six rows are the position rows stacked on the orientation rows, and
+    /// ‖e‖² is the sum of theirs.
+    #[test]
+    fn pose_rows_stack_position_and_orientation(
+        q in prop::collection::vec(-2.0f64..2.0, 7),
+        p in prop::array::uniform3(-1.0f64..1.0),
+        w in prop::array::uniform4(-1.0f64..1.0),
+    ) {
+        prop_assume!(w.iter().map(|v| v * v).sum::<f64>() > 0.01);
+        let panda = Panda::new();
+        let mut pose_task = sot_core::tasks::FramePose::new(&panda, "tcp", p, w, 2.0).unwrap();
+        let mut pos = FramePosition::new(&panda, "tcp", p, 2.0).unwrap();
+        let mut ori = FrameOrientation::new(&panda, "tcp", w, 2.0).unwrap();
+        let (a, b) = rows(&mut pose_task, &panda, &q);
+        let (ap, bp) = rows(&mut pos, &panda, &q);
+        let (ao, bo) = rows(&mut ori, &panda, &q);
+        prop_assert_eq!(&a[..21], &ap[..]);
+        prop_assert_eq!(&a[21..], &ao[..]);
+        prop_assert_eq!(&b[..3], &bp[..]);
+        prop_assert_eq!(&b[3..], &bo[..]);
+        let e2 = pos.error_norm().powi(2) + ori.error_norm().powi(2);
+        prop_assert!((pose_task.error_norm() - e2.sqrt()).abs() < 1e-12);
     }
 }
