@@ -350,12 +350,12 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 l.rows.1 = rows;
             }
         }
-        resize(&mut self.a, rows * n, 0.0);
-        resize(&mut self.lb, rows, 0.0);
-        resize(&mut self.ub, rows, 0.0);
-        resize(&mut self.kinds, rows, RowKind::Equality);
-        resize(&mut self.hard, rows, false);
-        resize(&mut self.slack, rows, 0.0);
+        self.a.resize(rows * n, 0.0);
+        self.lb.resize(rows, 0.0);
+        self.ub.resize(rows, 0.0);
+        self.kinds.resize(rows, RowKind::Equality);
+        self.hard.resize(rows, false);
+        self.slack.resize(rows, 0.0);
         for e in &self.entries {
             for r in 0..e.dim {
                 self.kinds[e.row + r] = e.task.row_kind(r);
@@ -370,16 +370,16 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             max_vars = max_vars.max(n + lv.n_soft_ineq);
         }
         let nl = self.levels.len();
-        resize(&mut self.residuals, nl, 0.0);
-        resize(&mut self.qdot_levels, nl * n, 0.0);
-        resize(&mut self.h, max_vars * max_vars, 0.0);
-        resize(&mut self.g, max_vars, 0.0);
-        resize(&mut self.c, rows * max_vars, 0.0);
-        resize(&mut self.l, rows, 0.0);
-        resize(&mut self.u, rows, 0.0);
-        resize(&mut self.x, max_vars, 0.0);
-        resize(&mut self.qdot, n, 0.0);
-        resize(&mut self.prev, n, 0.0);
+        self.residuals.resize(nl, 0.0);
+        self.qdot_levels.resize(nl * n, 0.0);
+        self.h.resize(max_vars * max_vars, 0.0);
+        self.g.resize(max_vars, 0.0);
+        self.c.resize(rows * max_vars, 0.0);
+        self.l.resize(rows, 0.0);
+        self.u.resize(rows, 0.0);
+        self.x.resize(max_vars, 0.0);
+        self.qdot.resize(n, 0.0);
+        self.prev.resize(n, 0.0);
         self.n = n;
         self.dirty = false;
     }
@@ -490,12 +490,26 @@ impl<B: QpBackend> HierarchicalSolver<B> {
 
         self.prev.iter_mut().for_each(|v| *v = 0.0);
         for k in 0..self.levels.len() {
-            self.solve_level(k, n)?;
+            // Exact frozen equalities match the reference, but rows that depend linearly on
+            // each other are consistent only up to rounding; when that makes a level look
+            // infeasible, solve it again with those equalities widened like inequalities.
+            match self.solve_level(k, n, false) {
+                Err(SolveError::Qp {
+                    source: crate::qp::QpError::Infeasible,
+                    ..
+                }) if k > 0 => self.solve_level(k, n, true)?,
+                other => other?,
+            }
         }
         Ok(())
     }
 
-    fn solve_level(&mut self, k: usize, n: usize) -> Result<(), SolveError> {
+    fn solve_level(
+        &mut self,
+        k: usize,
+        n: usize,
+        widen_equalities: bool,
+    ) -> Result<(), SolveError> {
         let lv = self.levels[k];
         let (r0, r1) = lv.rows;
         let nv = n + lv.n_soft_ineq;
@@ -539,7 +553,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             let crow = &mut self.c[m * nv..(m + 1) * nv];
             crow[..n].copy_from_slice(a);
             crow[n..].fill(0.0);
-            if self.kinds[r] == RowKind::Equality {
+            if self.kinds[r] == RowKind::Equality && !widen_equalities {
                 // An equality stays an equality at its achieved value, as in the reference.
                 self.l[m] = self.lb[r] + w;
                 self.u[m] = self.l[m];
@@ -618,8 +632,4 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         self.prev.copy_from_slice(&self.qdot);
         Ok(())
     }
-}
-
-fn resize<T: Clone>(v: &mut Vec<T>, len: usize, value: T) {
-    v.resize(len, value);
 }

@@ -183,9 +183,11 @@ proptest! {
             let settings = SolverSettings { freeze_rule: rule, ..SolverSettings::default() };
             let mut b = build(&stack, &q, gl, settings, false);
             let qdot = b.solver.solve(&panda, &q, 0.0).expect("solve").to_vec();
+            // Plus the QP's own feasibility tolerance, 1e-12·(1 + |bound|) per level.
+            let qp_tol = 1e-12 * (1.0 + limits.iter().fold(0.0f64, |a, b| a.max(*b))) * stack.len() as f64;
             let allowed = match rule {
-                FreezeRule::Reference => 1e-9 * (stack.len().max(2) - 1) as f64 + 1e-12,
-                FreezeRule::Bounded => 1e-9 + 1e-12,
+                FreezeRule::Reference => 1e-9 * (stack.len().max(2) - 1) as f64 + qp_tol,
+                FreezeRule::Bounded => 1e-9 + qp_tol,
             };
             for (v, l) in qdot.iter().zip(&limits) {
                 prop_assert!(v.abs() <= l + allowed, "{:?}: |{}| > {} + {:e}", rule, v, l, allowed);

@@ -24,6 +24,11 @@ pub struct ActiveSetSettings {
     pub dependency_tol: f64,
     /// Iteration cap is `max_iter_factor·(n + m) + 20`, so work per solve is bounded.
     pub max_iter_factor: usize,
+    /// An equality that depends linearly on earlier ones is dropped as redundant when it
+    /// misses by at most `redundancy_tol·(1 + |b|)`, and is infeasible otherwise. Frozen
+    /// equalities of a cascade are consistent only up to rounding, amplified by the
+    /// conditioning of the rows, so this is looser than `violation_tol`.
+    pub redundancy_tol: f64,
 }
 
 impl Default for ActiveSetSettings {
@@ -32,6 +37,7 @@ impl Default for ActiveSetSettings {
             violation_tol: 1e-12,
             dependency_tol: 1e-11,
             max_iter_factor: 10,
+            redundancy_tol: 1e-9,
         }
     }
 }
@@ -295,7 +301,7 @@ impl QpBackend for ActiveSetBackend {
             let zn = self.compute_steps(&dims);
             let dd: f64 = self.d[..n].iter().map(|v| v * v).sum();
             if zn <= dtol2 * dd || zn == 0.0 {
-                if -s <= vtol * (1.0 + b.abs()) {
+                if -s <= self.settings.redundancy_tol * (1.0 + b.abs()) {
                     continue; // redundant with earlier equalities
                 }
                 return Err(QpError::Infeasible);
