@@ -213,6 +213,13 @@ pub fn panda_rows_solver(panda: &Panda, rows: usize) -> HierarchicalSolver {
     s
 }
 
+fn scaling_line(label: &str, st: &CycleStats) -> String {
+    format!(
+        "{label}median {:7.2} µs  p99 {:7.2} µs",
+        st.median_us, st.p99_us
+    )
+}
+
 /// Everything `sotbt bench` prints, in order; the last line is the summary.
 pub fn run_report(
     count: usize,
@@ -249,10 +256,7 @@ pub fn run_report(
     for levels in [1, 2, 4, 6, 8] {
         let mut s = panda_levels_solver(&panda, levels);
         let st = time_cycles(&mut s, &panda, small, passes);
-        out(&format!(
-            "levels={levels:<2}  median {:7.2} µs  p99 {:7.2} µs",
-            st.median_us, st.p99_us
-        ));
+        out(&scaling_line(&format!("levels={levels:<2}  "), &st));
     }
     out("# scaling: joints (planar chain, 3 levels)");
     for n in [7, 10, 15, 20, 30] {
@@ -261,19 +265,13 @@ pub fn run_report(
         let qs = states(&center, 500, 0.2, 5);
         let mut s = planar_solver(&arm);
         let st = time_cycles(&mut s, &arm, &qs, passes);
-        out(&format!(
-            "joints={n:<3} median {:7.2} µs  p99 {:7.2} µs",
-            st.median_us, st.p99_us
-        ));
+        out(&scaling_line(&format!("joints={n:<3} "), &st));
     }
     out("# scaling: rows in one level (Panda, 3 levels)");
     for rows in [1, 5, 10, 20, 40] {
         let mut s = panda_rows_solver(&panda, rows);
         let st = time_cycles(&mut s, &panda, small, passes);
-        out(&format!(
-            "rows={rows:<3}   median {:7.2} µs  p99 {:7.2} µs",
-            st.median_us, st.p99_us
-        ));
+        out(&scaling_line(&format!("rows={rows:<3}   "), &st));
     }
     let (cm, cf) = match &cla {
         Some(c) => (format!("{:.2}", c.median_us), c.failures.to_string()),

@@ -312,7 +312,8 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         &self.qdot
     }
 
-    /// Per-level results of the last successful solve, highest priority first.
+    /// Per-level results of the last solve, highest priority first. After a failed solve only
+    /// the levels before the failing one are current.
     pub fn levels(&self) -> impl ExactSizeIterator<Item = LevelReport<'_>> + '_ {
         let n = self.n;
         self.levels

@@ -146,20 +146,23 @@ fn empty_stack() {
     );
 }
 
+/// `qdot_0 ≥ 1` and `qdot_0 ≤ 0`: no point meets both.
+fn conflicting_pair() -> [Box<dyn Task>; 2] {
+    let mut a = vec![0.0; 7];
+    a[0] = 1.0;
+    [
+        Box::new(LinearTask::new("q0 ≥ 1", 7, a.clone(), vec![1.0], vec![f64::INFINITY]).unwrap()),
+        Box::new(LinearTask::new("q0 ≤ 0", 7, a, vec![f64::NEG_INFINITY], vec![0.0]).unwrap()),
+    ]
+}
+
 #[test]
 fn infeasible_hard_level_is_a_typed_error() {
     let panda = Panda::new();
     let mut s = HierarchicalSolver::new();
-    let mut a = vec![0.0; 7];
-    a[0] = 1.0;
-    s.add_hard_task(
-        1,
-        Box::new(LinearTask::new("q0 ≥ 1", 7, a.clone(), vec![1.0], vec![f64::INFINITY]).unwrap()),
-    );
-    s.add_hard_task(
-        1,
-        Box::new(LinearTask::new("q0 ≤ 0", 7, a, vec![f64::NEG_INFINITY], vec![0.0]).unwrap()),
-    );
+    for t in conflicting_pair() {
+        s.add_hard_task(1, t);
+    }
     let e = s.solve(&panda, &Panda::NEUTRAL, 0.0).unwrap_err();
     assert!(
         matches!(
@@ -176,16 +179,9 @@ fn infeasible_hard_level_is_a_typed_error() {
     assert_zero_qdot(&s);
     // The same rows as soft tasks are relaxed, not refused.
     let mut soft = HierarchicalSolver::new();
-    let mut a = vec![0.0; 7];
-    a[0] = 1.0;
-    soft.add_task(
-        1,
-        Box::new(LinearTask::new("q0 ≥ 1", 7, a.clone(), vec![1.0], vec![f64::INFINITY]).unwrap()),
-    );
-    soft.add_task(
-        1,
-        Box::new(LinearTask::new("q0 ≤ 0", 7, a, vec![f64::NEG_INFINITY], vec![0.0]).unwrap()),
-    );
+    for t in conflicting_pair() {
+        soft.add_task(1, t);
+    }
     let qdot = soft.solve(&panda, &Panda::NEUTRAL, 0.0).unwrap();
     assert!((qdot[0] - 0.5).abs() < 1e-6, "{qdot:?}");
 }
