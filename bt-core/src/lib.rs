@@ -1,28 +1,34 @@
 //! # bt-core
 //!
-//! A BehaviorTree.CPP v4-compatible behaviour-tree engine, with no robotics dependency.
+//! A BehaviorTree.CPP v4-compatible behaviour-tree engine with no robotics dependency: load the
+//! XML trees you already have, register your own nodes, tick.
 //!
-//! **Status:** only the node-status type exists so far; the XML engine is tracked in its own
-//! issue and is not implemented yet.
+//! ```
+//! use bt_core::{Factory, NodeStatus, TickMode};
+//! let mut factory = Factory::new();
+//! factory.load_text(r#"<root BTCPP_format="4"><BehaviorTree ID="Main">
+//!     <Sequence><Script code="n := 1"/><ScriptCondition code="n == 1"/></Sequence>
+//!   </BehaviorTree></root>"#)?;
+//! let mut tree = factory.create_tree(None)?;
+//! assert_eq!(tree.tick(TickMode::ExactlyOnce)?, NodeStatus::Success);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
+//! **Status:** the engine, the scripting language, the blackboard and the built-in nodes are
+//! in place and checked against the BehaviorTree.CPP 4.10 conformance cases; loggers
+//! (`.btlog`), the TreeNodesModel export and the typed Rust node API are still to come.
 
-/// The status a node returns from a tick, as in BehaviorTree.CPP.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum NodeStatus {
-    /// Not running; the state before the first tick and after a halt.
-    Idle,
-    /// Still working; tick again.
-    Running,
-    /// Done, successfully.
-    Success,
-    /// Done, unsuccessfully.
-    Failure,
-    /// Skipped by a pre-condition.
-    Skipped,
-}
+pub mod blackboard;
+pub mod nodes;
+pub mod script;
+mod status;
+pub mod tree;
+pub mod value;
+pub mod xml;
 
-impl NodeStatus {
-    /// Whether the node finished (success or failure).
-    pub fn is_completed(self) -> bool {
-        matches!(self, NodeStatus::Success | NodeStatus::Failure)
-    }
-}
+pub use blackboard::{BbId, Blackboards, Entry};
+pub use nodes::{BuildInfo, NodeManifest};
+pub use status::NodeStatus;
+pub use tree::{Behavior, Ctx, Event, NodeKind, PortDecl, PortDir, TickError, TickMode, Tree};
+pub use value::{PortType, Value};
+pub use xml::{Factory, LoadError};

@@ -1,0 +1,228 @@
+//! Blackboards: typed entries, one blackboard per tree instance, linked by SubTree remapping.
+
+use std::collections::{BTreeMap, HashMap};
+
+use crate::value::{PortType, Value, json_double, json_string};
+
+/// Index of a blackboard in its [`Blackboards`] arena.
+pub type BbId = usize;
+
+/// One entry.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Entry {
+    /// The value; `None` for an entry that exists but was never written.
+    pub value: Option<Value>,
+    /// Declared type; [`PortType::Any`] while not fixed.
+    pub ty: PortType,
+    /// Incremented on every write (for `WasEntryUpdated` and friends).
+    pub sequence: u64,
+}
+
+#[derive(Debug, Clone, Default)]
+struct Board {
+    name: String,
+    entries: BTreeMap<String, Entry>,
+    parent: Option<BbId>,
+    remap: HashMap<String, String>,
+    autoremap: bool,
+}
+
+/// All blackboards of a tree. Index 0 is the root blackboard.
+#[derive(Debug, Clone, Default)]
+pub struct Blackboards {
+    boards: Vec<Board>,
+}
+
+/// Where a key lives once scoping (`@`, remapping, `_autoremap`) is applied.
+type Location = (BbId, String);
+
+impl Blackboards {
+    /// Adds a blackboard. `parent` is the blackboard of the enclosing tree instance.
+    pub fn add(&mut self, name: &str, parent: Option<BbId>, autoremap: bool) -> BbId {
+        self.boards.push(Board {
+            name: name.to_owned(),
+            parent,
+            autoremap,
+            ..Board::default()
+        });
+        self.boards.len() - 1
+    }
+
+    /// Number of blackboards.
+    pub fn len(&self) -> usize {
+        self.boards.len()
+    }
+
+    /// Whether there is none.
+    pub fn is_empty(&self) -> bool {
+        self.boards.is_empty()
+    }
+
+    /// Maps `internal` in `bb` to `external` in its parent.
+    pub fn add_remap(&mut self, bb: BbId, internal: &str, external: &str) {
+        self.boards[bb]
+            .remap
+            .insert(internal.to_owned(), external.to_owned());
+    }
+
+    fn root_of(&self, mut bb: BbId) -> BbId {
+        while let Some(p) = self.boards[bb].parent {
+            bb = p;
+        }
+        bb
+    }
+
+    /// Where an existing entry `key` seen from `bb` lives.
+    pub fn find(&self, bb: BbId, key: &str) -> Option<Location> {
+        if let Some(k) = key.strip_prefix('@') {
+            let root = self.root_of(bb);
+            return self.boards[root]
+                .entries
+                .contains_key(k)
+                .then(|| (root, k.to_owned()));
+        }
+        let b = &self.boards[bb];
+        if b.entries.contains_key(key) {
+            return Some((bb, key.to_owned()));
+        }
+        let parent = b.parent?;
+        if let Some(ext) = b.remap.get(key) {
+            return self.find(parent, ext);
+        }
+        if b.autoremap && !key.starts_with('_') {
+            return self.find(parent, key);
+        }
+        None
+    }
+
+    /// Where `key` seen from `bb` would be created.
+    pub fn target(&self, bb: BbId, key: &str) -> Location {
+        if let Some(k) = key.strip_prefix('@') {
+            return (self.root_of(bb), k.to_owned());
+        }
+        let b = &self.boards[bb];
+        if b.entries.contains_key(key) {
+            return (bb, key.to_owned());
+        }
+        if let Some(parent) = b.parent {
+            if let Some(ext) = b.remap.get(key) {
+                return self.target(parent, ext);
+            }
+            if b.autoremap && !key.starts_with('_') {
+                return self.target(parent, key);
+            }
+        }
+        (bb, key.to_owned())
+    }
+
+    /// The entry `key` seen from `bb`.
+    pub fn get(&self, bb: BbId, key: &str) -> Option<&Entry> {
+        let (b, k) = self.find(bb, key)?;
+        self.boards[b].entries.get(&k)
+    }
+
+    /// The entry `key` seen from `bb`, mutably.
+    pub fn get_mut(&mut self, bb: BbId, key: &str) -> Option<&mut Entry> {
+        let (b, k) = self.find(bb, key)?;
+        self.boards[b].entries.get_mut(&k)
+    }
+
+    /// Creates `key` (with type `ty`) if it does not exist. An existing untyped entry takes
+    /// the type `ty` if that is more specific.
+    pub fn create(&mut self, bb: BbId, key: &str, ty: PortType) -> Result<(), String> {
+        let (b, k) = self.target(bb, key);
+        let e = self.boards[b].entries.entry(k).or_insert(Entry {
+            value: None,
+            ty,
+            sequence: 0,
+        });
+        if e.ty == PortType::Any && e.value.is_none() {
+            e.ty = ty;
+        }
+        Ok(())
+    }
+
+    /// Writes `value` under BehaviorTree.CPP's typed-entry rules: a new key gets the value's
+    /// type; an entry whose type is not fixed takes the value and its type; a fixed entry gets
+    /// the value converted to its type.
+    pub fn set(&mut self, bb: BbId, key: &str, value: Value) -> Result<(), String> {
+        let (b, k) = self.target(bb, key);
+        let natural = natural_type(&value);
+        match self.boards[b].entries.get_mut(&k) {
+            None => {
+                self.boards[b].entries.insert(
+                    k,
+                    Entry {
+                        value: Some(value),
+                        ty: natural,
+                        sequence: 1,
+                    },
+                );
+            }
+            Some(e) => {
+                if e.ty == PortType::Any {
+                    e.ty = natural;
+                    e.value = Some(value);
+                } else {
+                    let v = value.convert_to(e.ty).map_err(|m| {
+                        format!("cannot write to entry [{key}] of type {}: {m}", e.ty.name())
+                    })?;
+                    e.value = Some(v);
+                }
+                e.sequence += 1;
+            }
+        }
+        Ok(())
+    }
+
+    /// Removes `key` as seen from `bb`.
+    pub fn unset(&mut self, bb: BbId, key: &str) {
+        if let Some((b, k)) = self.find(bb, key) {
+            self.boards[b].entries.remove(&k);
+        }
+    }
+
+    /// `{"name":{entries...},...}` sorted by blackboard name, as `bt-trace --dump-bb` prints.
+    pub fn dump_json(&self) -> String {
+        let mut boards: Vec<&Board> = self.boards.iter().collect();
+        boards.sort_by(|a, b| a.name.as_bytes().cmp(b.name.as_bytes()));
+        let mut out = String::from("{");
+        for (i, b) in boards.iter().enumerate() {
+            if i > 0 {
+                out.push(',');
+            }
+            json_string(&mut out, &b.name);
+            out.push(':');
+            if b.entries.is_empty() {
+                out.push_str("null");
+                continue;
+            }
+            out.push('{');
+            for (j, (k, e)) in b.entries.iter().enumerate() {
+                if j > 0 {
+                    out.push(',');
+                }
+                json_string(&mut out, k);
+                out.push(':');
+                match &e.value {
+                    None => out.push_str("null"),
+                    Some(Value::Int(v)) => out.push_str(&v.to_string()),
+                    Some(Value::Double(d)) => json_double(&mut out, *d),
+                    Some(Value::Str(s)) => json_string(&mut out, s),
+                }
+            }
+            out.push('}');
+        }
+        out.push('}');
+        out
+    }
+}
+
+/// The type a value gets when it creates an entry.
+pub fn natural_type(v: &Value) -> PortType {
+    match v {
+        Value::Int(_) => PortType::Int64,
+        Value::Double(_) => PortType::Double,
+        Value::Str(_) => PortType::String,
+    }
+}

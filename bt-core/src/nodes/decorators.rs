@@ -1,0 +1,464 @@
+//! Decorator nodes: exactly one child.
+
+use std::time::Duration;
+
+use super::{NodeManifest, bool_input, int_input, port, status_input};
+use crate::script::Script;
+use crate::status::NodeStatus as S;
+use crate::tree::{Behavior, Ctx, NodeKind, PortDecl, TickError, blackboard_key};
+use crate::value::{PortType, Value, parse_as};
+
+pub(super) fn register(v: &mut Vec<NodeManifest>) {
+    let d = NodeKind::Decorator;
+    v.push(NodeManifest::simple::<Inverter>("Inverter", d, vec![]));
+    v.push(NodeManifest::simple::<Force<true>>("ForceSuccess", d, vec![]));
+    v.push(NodeManifest::simple::<Force<false>>("ForceFailure", d, vec![]));
+    v.push(NodeManifest::simple::<Repeat>(
+        "Repeat",
+        d,
+        vec![port("num_cycles", PortType::Int, None)],
+    ));
+    v.push(NodeManifest::simple::<Retry>(
+        "RetryUntilSuccessful",
+        d,
+        vec![port("num_attempts", PortType::Int, None)],
+    ));
+    v.push(NodeManifest::simple::<KeepRunningUntilFailure>(
+        "KeepRunningUntilFailure",
+        d,
+        vec![],
+    ));
+    v.push(NodeManifest::simple::<Timeout>(
+        "Timeout",
+        d,
+        vec![port("msec", PortType::UInt, None)],
+    ));
+    v.push(NodeManifest::simple::<Delay>(
+        "Delay",
+        d,
+        vec![port("delay_msec", PortType::UInt, None)],
+    ));
+    v.push(NodeManifest::simple::<RunOnce>(
+        "RunOnce",
+        d,
+        vec![port("then_skip", PortType::Bool, Some("true"))],
+    ));
+    v.push(NodeManifest {
+        id: "Precondition".into(),
+        kind: d,
+        ports: vec![
+            port("if", PortType::String, None),
+            port("else", PortType::Status, Some("FAILURE")),
+        ],
+        builder: Box::new(|info| {
+            let code = info.raw("if").unwrap_or("");
+            let script = Script::parse(code).map_err(|e| e.0)?;
+            Ok(Box::new(Precondition { script }))
+        }),
+    });
+    for (id, ty) in [
+        ("LoopInt", PortType::Int),
+        ("LoopBool", PortType::Bool),
+        ("LoopDouble", PortType::Double),
+        ("LoopString", PortType::String),
+    ] {
+        v.push(NodeManifest {
+            id: id.into(),
+            kind: d,
+            ports: vec![
+                PortDecl::inout("queue", PortType::Any, None, "values to loop over"),
+                port("if_empty", PortType::Status, Some("SUCCESS")),
+                PortDecl::output("value", ty, "the current value"),
+            ],
+            builder: Box::new(move |info| {
+                let raw = info.raw("queue").unwrap_or("");
+                let static_queue = if blackboard_key("queue", raw).is_some() {
+                    None
+                } else {
+                    Some(parse_queue(raw, ty)?)
+                };
+                Ok(Box::new(Loop {
+                    ty,
+                    static_queue,
+                    current: Vec::new(),
+                    child_running: false,
+                }))
+            }),
+        });
+    }
+    for (id, if_not_updated) in [("SkipUnlessUpdated", S::Skipped), ("WaitValueUpdate", S::Running)]
+    {
+        v.push(NodeManifest {
+            id: id.into(),
+            kind: d,
+            ports: vec![port("entry", PortType::Any, None)],
+            builder: Box::new(move |_| {
+                Ok(Box::new(EntryUpdated {
+                    if_not_updated,
+                    sequence: 0,
+                    running: false,
+                }))
+            }),
+        });
+    }
+}
+
+/// Splits `a;b;c` into values of `ty`.
+pub(crate) fn parse_queue(raw: &str, ty: PortType) -> Result<Vec<Value>, String> {
+    if raw.is_empty() {
+        return Ok(Vec::new());
+    }
+    raw.split(';').map(|p| parse_as(ty, p)).collect()
+}
+
+/// `Inverter`: SUCCESS ↔ FAILURE (the child is reset); RUNNING and SKIPPED pass through.
+#[derive(Default)]
+struct Inverter;
+
+impl Behavior for Inverter {
+    fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<S, TickError> {
+        ctx.set_status(S::Running);
+        let st = ctx.tick_child(0)?;
+        Ok(match st {
+            S::Success => {
+                ctx.reset_children()?;
+                S::Failure
+            }
+            S::Failure => {
+                ctx.reset_children()?;
+                S::Success
+            }
+            s => s,
+        })
+    }
+}
+
+/// `ForceSuccess` (OK = true) / `ForceFailure`: a completed child becomes SUCCESS / FAILURE.
+#[derive(Default)]
+struct Force<const OK: bool>;
+
+impl<const OK: bool> Behavior for Force<OK> {
+    fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<S, TickError> {
+        ctx.set_status(S::Running);
+        let st = ctx.tick_child(0)?;
+        if st.is_completed() {
+            ctx.reset_children()?;
+            return Ok(if OK { S::Success } else { S::Failure });
+        }
+        Ok(st)
+    }
+}
+
+/// `Repeat`: runs the child `num_cycles` times (−1: forever) while it succeeds. After a cycle
+/// that completed at once it returns RUNNING with the wake-up flag.
+#[derive(Default)]
+struct Repeat {
+    count: i64,
+}
+
+impl Behavior for Repeat {
+    fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<S, TickError> {
+        let cycles = int_input(ctx, "num_cycles")?;
+        let mut do_loop = self.count < cycles || cycles == -1;
+        ctx.set_status(S::Running);
+        while do_loop {
+            let prev = ctx.child_status(0);
+            match ctx.tick_child(0)? {
+                S::Success => {
+                    self.count += 1;
+                    do_loop = self.count < cycles || cycles == -1;
+                    ctx.reset_children()?;
+                    if prev == S::Idle && do_loop {
+                        ctx.wake_up();
+                        return Ok(S::Running);
+                    }
+                }
+                S::Failure => {
+                    self.count = 0;
+                    ctx.reset_children()?;
+                    return Ok(S::Failure);
+                }
+                S::Running => return Ok(S::Running),
+                S::Skipped => {
+                    ctx.reset_children()?;
+                    return Ok(S::Skipped);
+                }
+                S::Idle => return Err(ctx.error("A child should not return IDLE")),
+            }
+        }
+        self.count = 0;
+        Ok(S::Success)
+    }
+    fn halt(&mut self, ctx: &mut Ctx<'_>) -> Result<(), TickError> {
+        self.count = 0;
+        ctx.reset_children()
+    }
+}
+
+/// `RetryUntilSuccessful`: retries a failing child up to `num_attempts` times (−1: forever).
+#[derive(Default)]
+struct Retry {
+    tries: i64,
+}
+
+impl Behavior for Retry {
+    fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<S, TickError> {
+        let attempts = int_input(ctx, "num_attempts")?;
+        let mut do_loop = self.tries < attempts || attempts == -1;
+        ctx.set_status(S::Running);
+        while do_loop {
+            let prev = ctx.child_status(0);
+            match ctx.tick_child(0)? {
+                S::Success => {
+                    self.tries = 0;
+                    ctx.reset_children()?;
+                    return Ok(S::Success);
+                }
+                S::Failure => {
+                    self.tries += 1;
+                    do_loop = self.tries < attempts || attempts == -1;
+                    ctx.reset_children()?;
+                    if prev == S::Idle && do_loop {
+                        ctx.wake_up();
+                        return Ok(S::Running);
+                    }
+                }
+                S::Running => return Ok(S::Running),
+                S::Skipped => {
+                    ctx.reset_children()?;
+                    return Ok(S::Skipped);
+                }
+                S::Idle => return Err(ctx.error("A child should not return IDLE")),
+            }
+        }
+        self.tries = 0;
+        Ok(S::Failure)
+    }
+    fn halt(&mut self, ctx: &mut Ctx<'_>) -> Result<(), TickError> {
+        self.tries = 0;
+        ctx.reset_children()
+    }
+}
+
+/// `KeepRunningUntilFailure`: SUCCESS → RUNNING (child reset), FAILURE → FAILURE.
+#[derive(Default)]
+struct KeepRunningUntilFailure;
+
+impl Behavior for KeepRunningUntilFailure {
+    fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<S, TickError> {
+        ctx.set_status(S::Running);
+        match ctx.tick_child(0)? {
+            S::Failure => {
+                ctx.reset_children()?;
+                Ok(S::Failure)
+            }
+            S::Success => {
+                ctx.reset_children()?;
+                Ok(S::Running)
+            }
+            S::Running => Ok(S::Running),
+            _ => Ok(ctx.status()),
+        }
+    }
+}
+
+/// `Timeout`: halts the child and fails if it runs longer than `msec`. Uses the tree's timer
+/// list, not a thread: the expiry is noticed at the next tick (the wake-up flag is set when
+/// the timer fires).
+#[derive(Default)]
+struct Timeout {
+    started: bool,
+}
+
+impl Behavior for Timeout {
+    fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<S, TickError> {
+        let msec = int_input(ctx, "msec")?;
+        if !self.started {
+            self.started = true;
+            ctx.set_status(S::Running);
+            if msec > 0 {
+                ctx.arm_timer(Duration::from_millis(msec as u64));
+            }
+        } else if msec > 0 && ctx.timer_fired() && ctx.child_status(0) == S::Running {
+            ctx.halt_child(0)?;
+            self.started = false;
+            return Ok(S::Failure);
+        }
+        let st = ctx.tick_child(0)?;
+        if st.is_completed() {
+            self.started = false;
+            ctx.cancel_timer();
+            ctx.reset_children()?;
+        }
+        Ok(st)
+    }
+    fn halt(&mut self, ctx: &mut Ctx<'_>) -> Result<(), TickError> {
+        self.started = false;
+        ctx.cancel_timer();
+        ctx.reset_children()
+    }
+}
+
+/// `Delay`: waits `delay_msec` (RUNNING), then runs the child.
+#[derive(Default)]
+struct Delay {
+    started: bool,
+}
+
+impl Behavior for Delay {
+    fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<S, TickError> {
+        let msec = int_input(ctx, "delay_msec")?;
+        if !self.started {
+            self.started = true;
+            ctx.set_status(S::Running);
+            ctx.arm_timer(Duration::from_millis(msec as u64));
+            return Ok(S::Running);
+        }
+        if !ctx.timer_fired() {
+            return Ok(S::Running);
+        }
+        let st = ctx.tick_child(0)?;
+        if st.is_completed() {
+            self.started = false;
+            ctx.reset_children()?;
+        }
+        Ok(st)
+    }
+    fn halt(&mut self, ctx: &mut Ctx<'_>) -> Result<(), TickError> {
+        self.started = false;
+        ctx.cancel_timer();
+        ctx.reset_children()
+    }
+}
+
+/// `RunOnce`: runs the child to completion once; afterwards SKIPPED (or, with
+/// `then_skip="false"`, the status it returned).
+#[derive(Default)]
+struct RunOnce {
+    done: Option<S>,
+}
+
+impl Behavior for RunOnce {
+    fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<S, TickError> {
+        let skip = bool_input(ctx, "then_skip").unwrap_or(true);
+        if let Some(st) = self.done {
+            return Ok(if skip { S::Skipped } else { st });
+        }
+        ctx.set_status(S::Running);
+        let st = ctx.tick_child(0)?;
+        if st.is_completed() {
+            self.done = Some(st);
+            ctx.reset_children()?;
+        }
+        Ok(st)
+    }
+}
+
+/// `Precondition`: ticks the child while the `if` script holds, else returns `else`.
+struct Precondition {
+    script: Script,
+}
+
+impl Behavior for Precondition {
+    fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<S, TickError> {
+        let else_status = status_input(ctx, "else")?;
+        let (bbs, bb) = ctx.blackboard();
+        let ok = self.script.eval_bool(bbs, bb).map_err(|e| ctx.error(&e.0))?;
+        if ok {
+            let st = ctx.tick_child(0)?;
+            if st.is_completed() {
+                ctx.reset_children()?;
+            }
+            Ok(st)
+        } else {
+            Ok(else_status)
+        }
+    }
+}
+
+/// `LoopInt`/`LoopBool`/`LoopDouble`/`LoopString`: pops one value of `queue` into `value`
+/// per child run and returns RUNNING; when the queue is empty, returns `if_empty`. A literal
+/// queue is consumed for good: a second pass finds it empty, as in BehaviorTree.CPP.
+struct Loop {
+    ty: PortType,
+    static_queue: Option<Vec<Value>>,
+    current: Vec<Value>,
+    child_running: bool,
+}
+
+impl Behavior for Loop {
+    fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<S, TickError> {
+        let mut popped = false;
+        if ctx.status() == S::Idle {
+            self.child_running = false;
+            match &mut self.static_queue {
+                Some(q) => {
+                    self.current = std::mem::take(q);
+                }
+                None => {
+                    self.current = match ctx.input("queue")? {
+                        Some(v) => parse_queue(&v.to_text(), self.ty).map_err(|m| ctx.error(&m))?,
+                        None => Vec::new(),
+                    };
+                }
+            }
+            self.current.reverse();
+        }
+        if !self.child_running
+            && let Some(v) = self.current.pop()
+        {
+            popped = true;
+            ctx.output("value", v)?;
+        }
+        if !popped && !self.child_running {
+            return status_input(ctx, "if_empty");
+        }
+        if ctx.status() == S::Idle {
+            ctx.set_status(S::Running);
+        }
+        let st = ctx.tick_child(0)?;
+        self.child_running = st == S::Running;
+        if st.is_completed() {
+            ctx.reset_children()?;
+        }
+        if st == S::Failure {
+            return Ok(S::Failure);
+        }
+        Ok(S::Running)
+    }
+}
+
+/// `SkipUnlessUpdated` / `WaitValueUpdate`: run the child only if `entry` was written since
+/// the last check; otherwise SKIPPED / RUNNING.
+struct EntryUpdated {
+    if_not_updated: S,
+    sequence: u64,
+    running: bool,
+}
+
+impl Behavior for EntryUpdated {
+    fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<S, TickError> {
+        if self.running {
+            let st = ctx.tick_child(0)?;
+            self.running = st == S::Running;
+            return Ok(st);
+        }
+        let raw = ctx.raw_port("entry").unwrap_or("").to_owned();
+        let key = blackboard_key("entry", &raw).unwrap_or(raw);
+        let (bbs, bb) = ctx.blackboard();
+        let Some(seq) = bbs.get(bb, &key).map(|e| e.sequence) else {
+            return Ok(self.if_not_updated);
+        };
+        let prev = std::mem::replace(&mut self.sequence, seq);
+        if prev == seq {
+            return Ok(self.if_not_updated);
+        }
+        let st = ctx.tick_child(0)?;
+        self.running = st == S::Running;
+        Ok(st)
+    }
+    fn halt(&mut self, ctx: &mut Ctx<'_>) -> Result<(), TickError> {
+        self.running = false;
+        ctx.reset_children()
+    }
+}

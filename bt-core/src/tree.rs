@@ -1,0 +1,557 @@
+//! The tree at run time: the node arena, the tick engine, halting, and status events.
+
+use std::time::{Duration, Instant};
+
+use crate::blackboard::{BbId, Blackboards};
+use crate::script::Script;
+use crate::status::NodeStatus;
+use crate::value::{PortType, Value, parse_as};
+
+/// An error raised while ticking: the tree stops and reports it.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct TickError(pub String);
+
+/// What a node is, structurally.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum NodeKind {
+    /// Has one or more children.
+    Control,
+    /// Has exactly one child.
+    Decorator,
+    /// A leaf that acts.
+    Action,
+    /// A leaf that checks.
+    Condition,
+    /// A reference to another tree.
+    SubTree,
+}
+
+/// Direction of a port.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum PortDir {
+    /// Read by the node.
+    Input,
+    /// Written by the node.
+    Output,
+    /// Both.
+    InOut,
+}
+
+/// A declared port of a node type.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PortDecl {
+    /// Name, as the XML attribute.
+    pub name: String,
+    /// Direction.
+    pub dir: PortDir,
+    /// Type.
+    pub ty: PortType,
+    /// Default used when the attribute is absent.
+    pub default: Option<String>,
+    /// For TreeNodesModel.
+    pub description: String,
+}
+
+impl PortDecl {
+    /// An input port.
+    pub fn input(name: &str, ty: PortType, default: Option<&str>, description: &str) -> Self {
+        Self {
+            name: name.into(),
+            dir: PortDir::Input,
+            ty,
+            default: default.map(Into::into),
+            description: description.into(),
+        }
+    }
+    /// An output port.
+    pub fn output(name: &str, ty: PortType, description: &str) -> Self {
+        Self {
+            name: name.into(),
+            dir: PortDir::Output,
+            ty,
+            default: None,
+            description: description.into(),
+        }
+    }
+    /// An in/out port.
+    pub fn inout(name: &str, ty: PortType, default: Option<&str>, description: &str) -> Self {
+        Self {
+            dir: PortDir::InOut,
+            ..Self::input(name, ty, default, description)
+        }
+    }
+}
+
+/// A status change or other observable event.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Event<'a> {
+    /// A node's stored status changed.
+    Status {
+        /// Node uid.
+        uid: u16,
+        /// Node path.
+        path: &'a str,
+        /// Previous status.
+        prev: NodeStatus,
+        /// New status.
+        status: NodeStatus,
+    },
+    /// A node's own tick logic returned (before the result is stored).
+    Ticked {
+        /// Node uid.
+        uid: u16,
+        /// Node path.
+        path: &'a str,
+        /// What it returned.
+        status: NodeStatus,
+    },
+    /// A free-form note from a node (for example "onHalted").
+    Note {
+        /// Node uid.
+        uid: u16,
+        /// Node path.
+        path: &'a str,
+        /// The text.
+        text: &'a str,
+    },
+}
+
+/// A node type's run-time logic. Built-ins and user nodes implement it.
+pub trait Behavior: Send {
+    /// One execution of the node's own logic.
+    fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<NodeStatus, TickError>;
+    /// Halt logic. The default resets the children (halting those that run); the engine then
+    /// resets the node's status and runs its `_onHalted` script.
+    fn halt(&mut self, ctx: &mut Ctx<'_>) -> Result<(), TickError> {
+        ctx.reset_children()
+    }
+}
+
+pub(crate) const PRE_FAILURE_IF: usize = 0;
+pub(crate) const PRE_SUCCESS_IF: usize = 1;
+pub(crate) const PRE_SKIP_IF: usize = 2;
+pub(crate) const PRE_WHILE: usize = 3;
+pub(crate) const POST_ON_SUCCESS: usize = 0;
+pub(crate) const POST_ON_FAILURE: usize = 1;
+pub(crate) const POST_POST: usize = 2;
+pub(crate) const POST_ON_HALTED: usize = 3;
+
+/// One node of an instantiated tree.
+pub(crate) struct Node {
+    pub uid: u16,
+    pub path: String,
+    pub name: String,
+    pub type_id: String,
+    pub kind: NodeKind,
+    pub children: Vec<usize>,
+    pub status: NodeStatus,
+    pub bb: BbId,
+    /// (port declaration, raw attribute text).
+    pub ports: Vec<(PortDecl, String)>,
+    pub pre: [Option<Script>; 4],
+    pub post: [Option<Script>; 4],
+    pub behavior: Option<Box<dyn Behavior>>,
+}
+
+type Observer = Box<dyn FnMut(&Event<'_>) + Send>;
+
+/// Everything the engine mutates while ticking.
+pub(crate) struct Core {
+    pub nodes: Vec<Node>,
+    pub bbs: Blackboards,
+    pub wake_up: bool,
+    pub observers: Vec<Observer>,
+    pub timers: Vec<(usize, Instant)>,
+    pub start: Instant,
+}
+
+impl Core {
+    fn emit(&mut self, ev: Event<'_>) {
+        for o in &mut self.observers {
+            o(&ev);
+        }
+    }
+
+    pub fn set_status(&mut self, idx: usize, status: NodeStatus) {
+        let prev = self.nodes[idx].status;
+        if prev == status {
+            return;
+        }
+        self.nodes[idx].status = status;
+        let (uid, path) = (self.nodes[idx].uid, std::mem::take(&mut self.nodes[idx].path));
+        self.emit(Event::Status {
+            uid,
+            path: &path,
+            prev,
+            status,
+        });
+        self.nodes[idx].path = path;
+    }
+
+    fn note(&mut self, idx: usize, text: &str) {
+        let (uid, path) = (self.nodes[idx].uid, std::mem::take(&mut self.nodes[idx].path));
+        self.emit(Event::Note {
+            uid,
+            path: &path,
+            text,
+        });
+        self.nodes[idx].path = path;
+    }
+
+    fn run_script(&mut self, idx: usize, which: Script) -> Result<Option<Value>, TickError> {
+        let bb = self.nodes[idx].bb;
+        which.eval(&mut self.bbs, bb).map_err(|e| self.node_error(idx, &e.0))
+    }
+
+    pub fn node_error(&self, idx: usize, msg: &str) -> TickError {
+        let n = &self.nodes[idx];
+        TickError(format!("Exception in node '{}' [{}]: {msg}", n.name, n.type_id))
+    }
+
+    fn check_pre(&mut self, idx: usize) -> Result<Option<NodeStatus>, TickError> {
+        for which in 0..4 {
+            let Some(script) = self.nodes[idx].pre[which].clone() else {
+                continue;
+            };
+            let status = self.nodes[idx].status;
+            let bb = self.nodes[idx].bb;
+            let eval = |core: &mut Core| {
+                script
+                    .eval_bool(&mut core.bbs, bb)
+                    .map_err(|e| core.node_error(idx, &e.0))
+            };
+            if status == NodeStatus::Idle || status == NodeStatus::Skipped {
+                if eval(self)? {
+                    match which {
+                        PRE_FAILURE_IF => return Ok(Some(NodeStatus::Failure)),
+                        PRE_SUCCESS_IF => return Ok(Some(NodeStatus::Success)),
+                        PRE_SKIP_IF => return Ok(Some(NodeStatus::Skipped)),
+                        _ => {}
+                    }
+                } else if which == PRE_WHILE {
+                    return Ok(Some(NodeStatus::Skipped));
+                }
+            } else if status == NodeStatus::Running && which == PRE_WHILE && !eval(self)? {
+                self.halt_node(idx)?;
+                return Ok(Some(NodeStatus::Skipped));
+            }
+        }
+        Ok(None)
+    }
+
+    fn check_post(&mut self, idx: usize, status: NodeStatus) -> Result<(), TickError> {
+        let which = match status {
+            NodeStatus::Success => Some(POST_ON_SUCCESS),
+            NodeStatus::Failure => Some(POST_ON_FAILURE),
+            _ => None,
+        };
+        for w in which.into_iter().chain([POST_POST]) {
+            if let Some(s) = self.nodes[idx].post[w].clone() {
+                self.run_script(idx, s)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// `executeTick`: pre-conditions, the node's logic, post-conditions, and the stored status.
+    pub fn execute_tick(&mut self, idx: usize) -> Result<NodeStatus, TickError> {
+        let new_status = match self.check_pre(idx)? {
+            Some(s) => s,
+            None => {
+                let mut b = self.nodes[idx]
+                    .behavior
+                    .take()
+                    .ok_or_else(|| self.node_error(idx, "re-entrant tick"))?;
+                let r = b.tick(&mut Ctx { core: self, node: idx });
+                self.nodes[idx].behavior = Some(b);
+                let s = r?;
+                if s == NodeStatus::Idle {
+                    return Err(self.node_error(idx, "a node must not return IDLE"));
+                }
+                let (uid, path) = (self.nodes[idx].uid, std::mem::take(&mut self.nodes[idx].path));
+                self.emit(Event::Ticked {
+                    uid,
+                    path: &path,
+                    status: s,
+                });
+                self.nodes[idx].path = path;
+                s
+            }
+        };
+        if new_status.is_completed() {
+            self.check_post(idx, new_status)?;
+        }
+        if new_status != NodeStatus::Skipped {
+            self.set_status(idx, new_status);
+        }
+        Ok(new_status)
+    }
+
+    /// `haltNode`: the node's halt logic, its status reset, then `_onHalted`.
+    pub fn halt_node(&mut self, idx: usize) -> Result<(), TickError> {
+        if let Some(mut b) = self.nodes[idx].behavior.take() {
+            let r = b.halt(&mut Ctx { core: self, node: idx });
+            self.nodes[idx].behavior = Some(b);
+            r?;
+        }
+        self.timers.retain(|(n, _)| *n != idx);
+        self.set_status(idx, NodeStatus::Idle);
+        if let Some(s) = self.nodes[idx].post[POST_ON_HALTED].clone() {
+            self.run_script(idx, s)?;
+        }
+        Ok(())
+    }
+
+    /// A parent halting a child: halt it if it runs, then reset it.
+    pub fn halt_child(&mut self, child: usize) -> Result<(), TickError> {
+        if self.nodes[child].status == NodeStatus::Running {
+            self.halt_node(child)?;
+        }
+        self.set_status(child, NodeStatus::Idle);
+        Ok(())
+    }
+}
+
+/// What a node's logic sees: its children, its ports, the blackboard, the wake-up flag.
+pub struct Ctx<'a> {
+    pub(crate) core: &'a mut Core,
+    pub(crate) node: usize,
+}
+
+impl Ctx<'_> {
+    /// This node's stored status.
+    pub fn status(&self) -> NodeStatus {
+        self.core.nodes[self.node].status
+    }
+    /// Changes this node's stored status (for example to RUNNING before ticking children).
+    pub fn set_status(&mut self, s: NodeStatus) {
+        self.core.set_status(self.node, s);
+    }
+    /// Number of children.
+    pub fn child_count(&self) -> usize {
+        self.core.nodes[self.node].children.len()
+    }
+    /// Status of child `i`.
+    pub fn child_status(&self, i: usize) -> NodeStatus {
+        let c = self.core.nodes[self.node].children[i];
+        self.core.nodes[c].status
+    }
+    /// Executes child `i` once.
+    pub fn tick_child(&mut self, i: usize) -> Result<NodeStatus, TickError> {
+        let c = self.core.nodes[self.node].children[i];
+        self.core.execute_tick(c)
+    }
+    /// Halts child `i` if it runs, then resets it to IDLE.
+    pub fn halt_child(&mut self, i: usize) -> Result<(), TickError> {
+        let c = self.core.nodes[self.node].children[i];
+        self.core.halt_child(c)
+    }
+    /// Halts and resets every child, in order.
+    pub fn reset_children(&mut self) -> Result<(), TickError> {
+        for i in 0..self.child_count() {
+            self.halt_child(i)?;
+        }
+        Ok(())
+    }
+    /// Sets the tree's wake-up flag: tick me again right away.
+    pub fn wake_up(&mut self) {
+        self.core.wake_up = true;
+    }
+    /// An error attributed to this node.
+    pub fn error(&self, msg: &str) -> TickError {
+        self.core.node_error(self.node, msg)
+    }
+    /// Emits a note event for this node.
+    pub fn note(&mut self, text: &str) {
+        self.core.note(self.node, text);
+    }
+    /// Time since the tree was created.
+    pub fn now(&self) -> Duration {
+        self.core.start.elapsed()
+    }
+    /// Arms this node's timer: the wake-up flag is set once `after` has passed.
+    pub fn arm_timer(&mut self, after: Duration) {
+        let at = Instant::now() + after;
+        let me = self.node;
+        self.core.timers.retain(|(n, _)| *n != me);
+        self.core.timers.push((me, at));
+    }
+    /// Cancels this node's timer.
+    pub fn cancel_timer(&mut self) {
+        let me = self.node;
+        self.core.timers.retain(|(n, _)| *n != me);
+    }
+    /// Whether this node's timer has fired (and is no longer armed).
+    pub fn timer_fired(&mut self) -> bool {
+        let me = self.node;
+        let now = Instant::now();
+        let pending = self.core.timers.iter().any(|(n, at)| *n == me && *at > now);
+        if !pending {
+            self.core.timers.retain(|(n, _)| *n != me);
+        }
+        !pending
+    }
+
+    fn port(&self, name: &str) -> Option<&(PortDecl, String)> {
+        self.core.nodes[self.node]
+            .ports
+            .iter()
+            .find(|(d, _)| d.name == name)
+    }
+
+    /// The raw attribute text of a port (or its default).
+    pub fn raw_port(&self, name: &str) -> Option<&str> {
+        self.port(name).map(|(_, raw)| raw.as_str())
+    }
+
+    /// The blackboard key a port points to, if it is written `{key}` or `{=}`.
+    pub fn port_key(&self, name: &str) -> Option<String> {
+        let (_, raw) = self.port(name)?;
+        blackboard_key(name, raw)
+    }
+
+    /// Reads an input port: a literal is parsed as the port's type, a `{key}` is read from the
+    /// blackboard (and converted). `Ok(None)`: the entry does not exist or holds no value.
+    pub fn input(&self, name: &str) -> Result<Option<Value>, TickError> {
+        let Some((decl, raw)) = self.port(name) else {
+            return Err(self.error(&format!("port [{name}] is not declared")));
+        };
+        match blackboard_key(name, raw) {
+            Some(key) => {
+                let bb = self.core.nodes[self.node].bb;
+                match self.core.bbs.get(bb, &key).and_then(|e| e.value.clone()) {
+                    None => Ok(None),
+                    Some(v) => v
+                        .convert_to(decl.ty)
+                        .map(Some)
+                        .map_err(|m| self.error(&format!("port [{name}]: {m}"))),
+                }
+            }
+            None => parse_as(decl.ty, raw)
+                .map(Some)
+                .map_err(|m| self.error(&format!("port [{name}]: {m}"))),
+        }
+    }
+
+    /// Reads an input that must be present.
+    pub fn require(&self, name: &str) -> Result<Value, TickError> {
+        self.input(name)?
+            .ok_or_else(|| self.error(&format!("missing input [{name}]")))
+    }
+
+    /// Writes an output port (it must point to the blackboard).
+    pub fn output(&mut self, name: &str, value: Value) -> Result<(), TickError> {
+        let Some(key) = self.port_key(name) else {
+            return Err(self.error(&format!("output port [{name}] is not a blackboard entry")));
+        };
+        self.bb_set(&key, value)
+    }
+
+    /// Writes a blackboard entry, as seen from this node.
+    pub fn bb_set(&mut self, key: &str, value: Value) -> Result<(), TickError> {
+        let bb = self.core.nodes[self.node].bb;
+        self.core
+            .bbs
+            .set(bb, key, value)
+            .map_err(|m| self.core.node_error(self.node, &m))
+    }
+
+    /// The blackboards, and this node's blackboard id.
+    pub fn blackboard(&mut self) -> (&mut Blackboards, BbId) {
+        let bb = self.core.nodes[self.node].bb;
+        (&mut self.core.bbs, bb)
+    }
+}
+
+/// `{key}` → `key`, `{=}` → the port name; anything else is a literal.
+pub fn blackboard_key(port: &str, raw: &str) -> Option<String> {
+    let t = raw.trim_matches(' ');
+    if t == "{=}" || t == "=" {
+        return Some(port.to_owned());
+    }
+    if t.len() >= 3 && t.starts_with('{') && t.ends_with('}') {
+        return Some(t[1..t.len() - 1].to_owned());
+    }
+    None
+}
+
+/// How one tick executes the root.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TickMode {
+    /// Exactly one root execution.
+    ExactlyOnce,
+    /// Execute again while the root is RUNNING and the wake-up flag is set.
+    Once,
+}
+
+/// An instantiated behaviour tree.
+pub struct Tree {
+    pub(crate) core: Core,
+    pub(crate) root: usize,
+}
+
+impl Tree {
+    /// Subscribes to status changes and other events.
+    pub fn observe(&mut self, f: impl FnMut(&Event<'_>) + Send + 'static) {
+        self.core.observers.push(Box::new(f));
+    }
+
+    /// Ticks the root once (or, in [`TickMode::Once`], again while it runs and was woken).
+    /// A completed root is reset to IDLE; a SKIPPED root is not.
+    pub fn tick(&mut self, mode: TickMode) -> Result<NodeStatus, TickError> {
+        let mut status = self.core.execute_tick(self.root)?;
+        while mode == TickMode::Once && status == NodeStatus::Running && self.take_wake_up() {
+            status = self.core.execute_tick(self.root)?;
+        }
+        if status.is_completed() {
+            self.core.set_status(self.root, NodeStatus::Idle);
+        }
+        Ok(status)
+    }
+
+    /// Reads and clears the wake-up flag.
+    pub fn take_wake_up(&mut self) -> bool {
+        std::mem::take(&mut self.core.wake_up)
+    }
+
+    /// The earliest armed timer.
+    pub fn next_timer(&self) -> Option<Instant> {
+        self.core.timers.iter().map(|(_, t)| *t).min()
+    }
+
+    /// Sets the wake-up flag if a timer has expired.
+    pub fn poll_timers(&mut self) -> bool {
+        let now = Instant::now();
+        if self.core.timers.iter().any(|(_, t)| *t <= now) {
+            self.core.wake_up = true;
+        }
+        self.core.wake_up
+    }
+
+    /// Halts the whole tree: the root, then every node once more in uid order, then resets
+    /// the root.
+    pub fn halt_tree(&mut self) -> Result<(), TickError> {
+        self.core.halt_node(self.root)?;
+        for i in 0..self.core.nodes.len() {
+            self.core.halt_node(i)?;
+        }
+        self.core.set_status(self.root, NodeStatus::Idle);
+        Ok(())
+    }
+
+    /// The root blackboard.
+    pub fn blackboards(&mut self) -> &mut Blackboards {
+        &mut self.core.bbs
+    }
+
+    /// Number of nodes.
+    pub fn node_count(&self) -> usize {
+        self.core.nodes.len()
+    }
+
+    /// The root's stored status.
+    pub fn root_status(&self) -> NodeStatus {
+        self.core.nodes[self.root].status
+    }
+}

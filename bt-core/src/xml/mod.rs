@@ -1,0 +1,491 @@
+//! Loading trees: parse (→ [`parse`]), validate and instantiate (→ [`Factory`]), each stage
+//! in its own function, every error with its file, line and column.
+
+pub mod parse;
+
+use std::collections::{HashMap, HashSet};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use crate::blackboard::{BbId, Blackboards};
+use crate::nodes::{BuildInfo, NodeManifest, builtins};
+use crate::script::Script;
+use crate::status::NodeStatus;
+use crate::tree::{Behavior, Core, Ctx, Node, NodeKind, PortDir, TickError, Tree, blackboard_key};
+use crate::value::{PortType, Value, parse_as};
+pub use parse::{Element, Pos};
+
+/// An error while loading, validating or instantiating a tree.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{message}")]
+pub struct LoadError {
+    /// The message, starting with the position when there is one.
+    pub message: String,
+}
+
+impl LoadError {
+    /// An error at `pos`.
+    pub fn at(pos: &Pos, msg: impl std::fmt::Display) -> Self {
+        Self {
+            message: format!("{pos}: {msg}"),
+        }
+    }
+    fn plain(msg: impl Into<String>) -> Self {
+        Self {
+            message: msg.into(),
+        }
+    }
+}
+
+const PRE: [&str; 4] = ["_failureIf", "_successIf", "_skipIf", "_while"];
+const POST: [&str; 4] = ["_onSuccess", "_onFailure", "_post", "_onHalted"];
+const IGNORED: [&str; 3] = ["name", "_description", "_uid"];
+
+struct TreeDef {
+    id: String,
+    root: Element,
+}
+
+/// The node registry and the loaded tree definitions.
+///
+/// ```
+/// use bt_core::{Factory, TickMode, NodeStatus};
+/// let mut f = Factory::new();
+/// f.load_text(r#"<root BTCPP_format="4"><BehaviorTree ID="Main">
+///     <Sequence><AlwaysSuccess/><Script code="x := 1"/></Sequence>
+///   </BehaviorTree></root>"#).unwrap();
+/// let mut tree = f.create_tree(None).unwrap();
+/// assert_eq!(tree.tick(TickMode::ExactlyOnce).unwrap(), NodeStatus::Success);
+/// ```
+pub struct Factory {
+    manifests: Vec<NodeManifest>,
+    index: HashMap<String, usize>,
+    trees: Vec<TreeDef>,
+    main_tree: Option<String>,
+}
+
+impl Default for Factory {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Factory {
+    /// A factory with every built-in node type.
+    pub fn new() -> Self {
+        let mut f = Self {
+            manifests: Vec::new(),
+            index: HashMap::new(),
+            trees: Vec::new(),
+            main_tree: None,
+        };
+        for m in builtins() {
+            f.insert(m);
+        }
+        f
+    }
+
+    fn insert(&mut self, m: NodeManifest) {
+        self.index.insert(m.id.clone(), self.manifests.len());
+        self.manifests.push(m);
+    }
+
+    /// Registers a node type. Fails if the ID is taken.
+    pub fn register(&mut self, m: NodeManifest) -> Result<(), LoadError> {
+        if self.index.contains_key(&m.id) || m.id == "SubTree" {
+            return Err(LoadError::plain(format!(
+                "a node type named [{}] is already registered",
+                m.id
+            )));
+        }
+        self.insert(m);
+        Ok(())
+    }
+
+    /// The registered node types, in registration order.
+    pub fn manifests(&self) -> impl Iterator<Item = &NodeManifest> {
+        self.manifests.iter()
+    }
+
+    /// IDs of the loaded trees.
+    pub fn tree_ids(&self) -> impl Iterator<Item = &str> {
+        self.trees.iter().map(|t| t.id.as_str())
+    }
+
+    /// Loads a file and, recursively, the files it `<include>`s. Its `main_tree_to_execute`
+    /// becomes the default tree.
+    pub fn load_file(&mut self, path: &Path) -> Result<(), LoadError> {
+        let mut seen = HashSet::new();
+        self.load_file_inner(path, true, &mut seen)
+    }
+
+    fn load_file_inner(
+        &mut self,
+        path: &Path,
+        top: bool,
+        seen: &mut HashSet<PathBuf>,
+    ) -> Result<(), LoadError> {
+        let canon = path.canonicalize().unwrap_or_else(|_| path.to_owned());
+        if !seen.insert(canon) {
+            return Ok(());
+        }
+        let bytes = std::fs::read(path)
+            .map_err(|e| LoadError::plain(format!("{}: cannot read: {e}", path.display())))?;
+        let text = String::from_utf8(bytes).map_err(|e| {
+            LoadError::plain(format!(
+                "{}: not valid UTF-8 (byte {})",
+                path.display(),
+                e.utf8_error().valid_up_to()
+            ))
+        })?;
+        let root = parse::parse_document(&text, path)?;
+        let dir = path.parent().map(Path::to_owned).unwrap_or_default();
+        self.load_root(root, top, Some(&dir), seen)
+    }
+
+    /// Loads XML text (includes are resolved against the working directory).
+    pub fn load_text(&mut self, text: &str) -> Result<(), LoadError> {
+        let root = parse::parse_document(text, Path::new(""))?;
+        let mut seen = HashSet::new();
+        self.load_root(root, true, None, &mut seen)
+    }
+
+    fn load_root(
+        &mut self,
+        root: Element,
+        top: bool,
+        dir: Option<&Path>,
+        seen: &mut HashSet<PathBuf>,
+    ) -> Result<(), LoadError> {
+        if root.name != "root" {
+            return Err(LoadError::at(
+                &root.pos,
+                format!("the root element must be <root>, found <{}>", root.name),
+            ));
+        }
+        if top && let Some(main) = root.attr("main_tree_to_execute") {
+            self.main_tree = Some(main.to_owned());
+        }
+        for child in root.children {
+            match child.name.as_str() {
+                "include" => {
+                    let Some(p) = child.attr("path") else {
+                        return Err(LoadError::at(&child.pos, "<include> needs a `path`"));
+                    };
+                    let full = dir.map_or_else(|| PathBuf::from(p), |d| d.join(p));
+                    self.load_file_inner(&full, false, seen)?;
+                }
+                "BehaviorTree" => {
+                    let id = child.attr("ID").unwrap_or("BehaviorTree_0").to_owned();
+                    if self.trees.iter().any(|t| t.id == id) {
+                        return Err(LoadError::at(
+                            &child.pos,
+                            format!("a tree with ID [{id}] is already loaded"),
+                        ));
+                    }
+                    if child.children.len() != 1 {
+                        return Err(LoadError::at(
+                            &child.pos,
+                            format!(
+                                "<BehaviorTree ID=\"{id}\"> must have exactly one root node, found {}",
+                                child.children.len()
+                            ),
+                        ));
+                    }
+                    self.validate(&child.children[0], 0)?;
+                    self.trees.push(TreeDef {
+                        id,
+                        root: child.children.into_iter().next().unwrap_or_else(|| {
+                            unreachable!("checked: exactly one child")
+                        }),
+                    });
+                }
+                "TreeNodesModel" => {}
+                other => {
+                    return Err(LoadError::at(
+                        &child.pos,
+                        format!("unexpected element <{other}> inside <root>"),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Checks one node element and its subtree against the registry.
+    fn validate(&self, el: &Element, depth: usize) -> Result<(), LoadError> {
+        if depth > parse::MAX_DEPTH {
+            return Err(LoadError::at(&el.pos, "the tree is nested too deeply"));
+        }
+        for (k, v) in &el.attrs {
+            if let Some(i) = PRE.iter().chain(POST.iter()).position(|p| p == k) {
+                let _ = i;
+                Script::parse(v).map_err(|e| {
+                    LoadError::at(&el.pos, format!("script in `{k}` of <{}>: {e}", el.name))
+                })?;
+            }
+        }
+        if el.name == "SubTree" {
+            if el.attr("ID").is_none() {
+                return Err(LoadError::at(&el.pos, "<SubTree> needs an `ID`"));
+            }
+            if !el.children.is_empty() {
+                return Err(LoadError::at(&el.pos, "<SubTree> must not have children"));
+            }
+            return Ok(());
+        }
+        let Some(&mi) = self.index.get(&el.name) else {
+            return Err(LoadError::at(
+                &el.pos,
+                format!("unknown node type [{}]", el.name),
+            ));
+        };
+        let m = &self.manifests[mi];
+        let n = el.children.len();
+        match m.kind {
+            NodeKind::Control if n == 0 => {
+                return Err(LoadError::at(
+                    &el.pos,
+                    format!("the control node <{}> needs at least one child", el.name),
+                ));
+            }
+            NodeKind::Decorator if n != 1 => {
+                return Err(LoadError::at(
+                    &el.pos,
+                    format!("the decorator <{}> needs exactly one child, found {n}", el.name),
+                ));
+            }
+            NodeKind::Action | NodeKind::Condition if n != 0 => {
+                return Err(LoadError::at(
+                    &el.pos,
+                    format!("the leaf node <{}> must not have children", el.name),
+                ));
+            }
+            _ => {}
+        }
+        for (k, _) in &el.attrs {
+            let known = IGNORED.contains(&k.as_str())
+                || PRE.contains(&k.as_str())
+                || POST.contains(&k.as_str())
+                || m.ports.iter().any(|p| p.name == *k);
+            if !known {
+                return Err(LoadError::at(
+                    &el.pos,
+                    format!(
+                        "a port with name [{k}] is found in the XML (<{}>, line {}) but not in \
+                         the providedPorts() of its registered node type.",
+                        el.name, el.pos.line
+                    ),
+                ));
+            }
+        }
+        for c in &el.children {
+            self.validate(c, depth + 1)?;
+        }
+        Ok(())
+    }
+
+    /// Instantiates a tree: `id`, else `main_tree_to_execute`, else the only tree loaded.
+    pub fn create_tree(&self, id: Option<&str>) -> Result<Tree, LoadError> {
+        let id = match (id, &self.main_tree) {
+            (Some(id), _) => id.to_owned(),
+            (None, Some(m)) => m.clone(),
+            (None, None) if self.trees.len() == 1 => self.trees[0].id.clone(),
+            (None, None) => {
+                return Err(LoadError::plain(format!(
+                    "{} trees are loaded and none is marked main_tree_to_execute; say which to create",
+                    self.trees.len()
+                )));
+            }
+        };
+        let mut b = Build {
+            factory: self,
+            nodes: Vec::new(),
+            bbs: Blackboards::default(),
+            stack: Vec::new(),
+        };
+        let def = self
+            .trees
+            .iter()
+            .find(|t| t.id == id)
+            .ok_or_else(|| LoadError::plain(format!("no tree with ID [{id}] is loaded")))?;
+        let bb = b.bbs.add(&id, None, false);
+        b.stack.push(id.clone());
+        b.node(&def.root, bb, "")?;
+        Ok(Tree {
+            core: Core {
+                nodes: b.nodes,
+                bbs: b.bbs,
+                wake_up: false,
+                observers: Vec::new(),
+                timers: Vec::new(),
+                start: Instant::now(),
+            },
+            root: 0,
+        })
+    }
+}
+
+struct Build<'f> {
+    factory: &'f Factory,
+    nodes: Vec<Node>,
+    bbs: Blackboards,
+    stack: Vec<String>,
+}
+
+fn scripts(el: &Element, names: &[&str; 4]) -> Result<[Option<Script>; 4], LoadError> {
+    let mut out: [Option<Script>; 4] = Default::default();
+    for (i, n) in names.iter().enumerate() {
+        if let Some(src) = el.attr(n) {
+            out[i] = Some(Script::parse(src).map_err(|e| LoadError::at(&el.pos, e))?);
+        }
+    }
+    Ok(out)
+}
+
+impl Build<'_> {
+    fn node(&mut self, el: &Element, bb: BbId, prefix: &str) -> Result<usize, LoadError> {
+        let idx = self.nodes.len();
+        let uid = u16::try_from(idx + 1)
+            .map_err(|_| LoadError::at(&el.pos, "the tree has more than 65535 nodes"))?;
+        let type_id = if el.name == "SubTree" {
+            el.attr("ID").unwrap_or("SubTree").to_owned()
+        } else {
+            el.name.clone()
+        };
+        let name = el.attr("name").unwrap_or(&type_id).to_owned();
+        let path = if name == type_id {
+            format!("{prefix}{name}::{uid}")
+        } else {
+            format!("{prefix}{name}")
+        };
+        let kind = if el.name == "SubTree" {
+            NodeKind::SubTree
+        } else {
+            self.factory.manifests[self.factory.index[&el.name]].kind
+        };
+        self.nodes.push(Node {
+            uid,
+            path,
+            name: name.clone(),
+            type_id: type_id.clone(),
+            kind,
+            children: Vec::new(),
+            status: NodeStatus::Idle,
+            bb,
+            ports: Vec::new(),
+            pre: scripts(el, &PRE)?,
+            post: scripts(el, &POST)?,
+            behavior: None,
+        });
+        if el.name == "SubTree" {
+            self.subtree(el, idx, bb, prefix, &type_id)?;
+            return Ok(idx);
+        }
+        let m = &self.factory.manifests[self.factory.index[&el.name]];
+        let mut ports = Vec::new();
+        for decl in &m.ports {
+            let raw = match (el.attr(&decl.name), &decl.default) {
+                (Some(v), _) => v.to_owned(),
+                (None, Some(d)) => d.clone(),
+                (None, None) => continue,
+            };
+            if let Some(key) = blackboard_key(&decl.name, &raw) {
+                self.bbs
+                    .create(bb, &key, decl.ty)
+                    .map_err(|e| LoadError::at(&el.pos, e))?;
+            } else if decl.dir != PortDir::Output
+                && !matches!(decl.ty, PortType::Any | PortType::String)
+                && let Err(e) = parse_as(decl.ty, &raw)
+            {
+                return Err(LoadError::at(
+                    &el.pos,
+                    format!("port [{}] of <{}>: {e}", decl.name, el.name),
+                ));
+            }
+            ports.push((decl.clone(), raw));
+        }
+        let mut children = Vec::with_capacity(el.children.len());
+        for c in &el.children {
+            children.push(self.node(c, bb, prefix)?);
+        }
+        let info = BuildInfo {
+            name: &name,
+            ports: &ports,
+            children: children.len(),
+        };
+        let behavior = (m.builder)(&info)
+            .map_err(|e| LoadError::at(&el.pos, format!("<{}>: {e}", el.name)))?;
+        let n = &mut self.nodes[idx];
+        n.children = children;
+        n.ports = ports;
+        n.behavior = Some(behavior);
+        Ok(idx)
+    }
+
+    fn subtree(
+        &mut self,
+        el: &Element,
+        idx: usize,
+        bb: BbId,
+        prefix: &str,
+        id: &str,
+    ) -> Result<(), LoadError> {
+        if self.stack.iter().any(|s| s == id) {
+            return Err(LoadError::at(
+                &el.pos,
+                format!("the SubTree [{id}] includes itself (a cycle through {})", self.stack.join(" → ")),
+            ));
+        }
+        let def = self
+            .factory
+            .trees
+            .iter()
+            .find(|t| t.id == id)
+            .ok_or_else(|| LoadError::at(&el.pos, format!("no tree with ID [{id}] is loaded")))?;
+        let instance = match el.attr("name") {
+            Some(n) => format!("{prefix}{n}"),
+            None => format!("{prefix}{id}::{}", self.nodes[idx].uid),
+        };
+        let autoremap = el
+            .attr("_autoremap")
+            .map(|v| crate::value::parse_bool(v).unwrap_or(false))
+            .unwrap_or(false);
+        let child_bb = self.bbs.add(&instance, Some(bb), autoremap);
+        for (k, v) in &el.attrs {
+            if k == "ID" || k == "name" || k.starts_with('_') {
+                continue;
+            }
+            match blackboard_key(k, v) {
+                Some(ext) => self.bbs.add_remap(child_bb, k, &ext),
+                None => self
+                    .bbs
+                    .set(child_bb, k, Value::Str(v.clone()))
+                    .map_err(|e| LoadError::at(&el.pos, e))?,
+            }
+        }
+        self.stack.push(id.to_owned());
+        let child = self.node(&def.root, child_bb, &format!("{instance}/"))?;
+        self.stack.pop();
+        let n = &mut self.nodes[idx];
+        n.children = vec![child];
+        n.behavior = Some(Box::new(SubTreeNode));
+        Ok(())
+    }
+}
+
+/// `SubTree`: runs the referenced tree's root; a completed child is reset.
+struct SubTreeNode;
+
+impl Behavior for SubTreeNode {
+    fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<NodeStatus, TickError> {
+        if ctx.status() == NodeStatus::Idle {
+            ctx.set_status(NodeStatus::Running);
+        }
+        let st = ctx.tick_child(0)?;
+        if st.is_completed() {
+            ctx.reset_children()?;
+        }
+        Ok(st)
+    }
+}
