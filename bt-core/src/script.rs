@@ -647,8 +647,8 @@ impl Env<'_> {
         let new_value = match op {
             Assign::Create | Assign::Existing => {
                 match (&entry.value, entry.ty) {
-                    (None, PortType::Any) => value,
-                    (None, ty) => value.convert_to(ty).map_err(|m| ScriptError(prefix() + &m))?,
+                    // An empty entry takes the value as it is, whatever its declared type.
+                    (None, _) => value,
                     (Some(cur), _) => copy_into(&value, cur, entry.ty)
                         .map_err(|m| ScriptError(prefix() + &m))?,
                 }

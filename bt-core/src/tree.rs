@@ -285,6 +285,14 @@ impl Core {
         if new_status != NodeStatus::Skipped {
             self.set_status(idx, new_status);
         }
+        // As BehaviorTree.CPP's DecoratorNode::executeTick: a completed child is reset once
+        // the decorator has stored its own status.
+        if matches!(self.nodes[idx].kind, NodeKind::Decorator | NodeKind::SubTree)
+            && let Some(&child) = self.nodes[idx].children.first()
+            && self.nodes[child].status.is_completed()
+        {
+            self.set_status(child, NodeStatus::Idle);
+        }
         Ok(new_status)
     }
 

@@ -53,7 +53,10 @@ pub(super) fn register(v: &mut Vec<NodeManifest>) {
         builder: Box::new(|info| {
             let code = info.raw("if").unwrap_or("");
             let script = Script::parse(code).map_err(|e| e.0)?;
-            Ok(Box::new(Precondition { script }))
+            Ok(Box::new(Precondition {
+                script,
+                running: false,
+            }))
         }),
     });
     for (id, ty) in [
@@ -354,25 +357,29 @@ impl Behavior for RunOnce {
     }
 }
 
-/// `Precondition`: ticks the child while the `if` script holds, else returns `else`.
+/// `Precondition`: if the `if` script holds, ticks the child, and keeps ticking it without
+/// re-checking until it completes; otherwise returns `else`.
 struct Precondition {
     script: Script,
+    running: bool,
 }
 
 impl Behavior for Precondition {
     fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<S, TickError> {
         let else_status = status_input(ctx, "else")?;
-        let (bbs, bb) = ctx.blackboard();
-        let ok = self.script.eval_bool(bbs, bb).map_err(|e| ctx.error(&e.0))?;
-        if ok {
-            let st = ctx.tick_child(0)?;
-            if st.is_completed() {
-                ctx.reset_children()?;
-            }
-            Ok(st)
-        } else {
-            Ok(else_status)
+        if !self.running {
+            let (bbs, bb) = ctx.blackboard();
+            self.running = self.script.eval_bool(bbs, bb).map_err(|e| ctx.error(&e.0))?;
         }
+        if !self.running {
+            return Ok(else_status);
+        }
+        let st = ctx.tick_child(0)?;
+        if st.is_completed() {
+            ctx.reset_children()?;
+            self.running = false;
+        }
+        Ok(st)
     }
 }
 

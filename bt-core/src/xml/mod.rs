@@ -460,7 +460,7 @@ impl Build<'_> {
                 Some(ext) => self.bbs.add_remap(child_bb, k, &ext),
                 None => self
                     .bbs
-                    .set(child_bb, k, Value::Str(v.clone()))
+                    .set(child_bb, k, literal_value(v))
                     .map_err(|e| LoadError::at(&el.pos, e))?,
             }
         }
@@ -472,6 +472,20 @@ impl Build<'_> {
         n.behavior = Some(Box::new(SubTreeNode));
         Ok(())
     }
+}
+
+/// A literal SubTree port value: a complete integer or number is stored as one, anything else
+/// as a string (as BehaviorTree.CPP 4.10 does).
+fn literal_value(v: &str) -> Value {
+    if let Ok(i) = v.parse::<i64>() {
+        return Value::Int(i);
+    }
+    if v.chars().all(|c| c.is_ascii_digit() || "+-.eE".contains(c))
+        && let Ok(d) = v.parse::<f64>()
+    {
+        return Value::Double(d);
+    }
+    Value::Str(v.to_owned())
 }
 
 /// `SubTree`: runs the referenced tree's root; a completed child is reset.
