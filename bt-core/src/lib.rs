@@ -22,6 +22,7 @@ pub mod blackboard;
 pub mod nodes;
 pub mod script;
 mod status;
+pub mod trace;
 pub mod tree;
 pub mod value;
 pub mod xml;

@@ -81,16 +81,17 @@ fn lex(src: &str) -> Result<Vec<(usize, Tok)>, ScriptError> {
                 }
             }
             let text = &src[start..i];
-            let tok = if real {
-                Tok::Real(text.parse().map_err(|_| {
-                    ScriptError(format!("bad number `{text}` at position {start}"))
-                })?)
-            } else {
-                match text.parse::<i64>() {
-                    Ok(v) => Tok::Int(v),
-                    Err(_) => Tok::Real(text.parse().unwrap_or(f64::INFINITY)),
-                }
-            };
+            let tok =
+                if real {
+                    Tok::Real(text.parse().map_err(|_| {
+                        ScriptError(format!("bad number `{text}` at position {start}"))
+                    })?)
+                } else {
+                    match text.parse::<i64>() {
+                        Ok(v) => Tok::Int(v),
+                        Err(_) => Tok::Real(text.parse().unwrap_or(f64::INFINITY)),
+                    }
+                };
             out.push((start, tok));
             continue;
         }
@@ -102,7 +103,9 @@ fn lex(src: &str) -> Result<Vec<(usize, Tok)>, ScriptError> {
                 i += 1;
             }
             if i >= b.len() {
-                return err(format!("Parse error at position {start}: unterminated string"));
+                return err(format!(
+                    "Parse error at position {start}: unterminated string"
+                ));
             }
             out.push((start, Tok::Str(src[s0..i].to_owned())));
             i += 1;
@@ -534,7 +537,9 @@ impl Env<'_> {
                 let rv = self.eval(r)?;
                 let name = bin_name(*op);
                 let Some(lv) = lv else {
-                    return err(format!("The left operand of the operator [{name}] is not initialized"));
+                    return err(format!(
+                        "The left operand of the operator [{name}] is not initialized"
+                    ));
                 };
                 let Some(rv) = rv else {
                     return err(format!(
@@ -606,20 +611,14 @@ impl Env<'_> {
             }));
         }
         match (op, l, r) {
-            (Bin::Add, Value::Str(a), Value::Str(b)) | (Bin::Concat, Value::Str(a), Value::Str(b)) => {
-                Ok(Value::Str(format!("{a}{b}")))
-            }
+            (Bin::Add, Value::Str(a), Value::Str(b))
+            | (Bin::Concat, Value::Str(a), Value::Str(b)) => Ok(Value::Str(format!("{a}{b}"))),
             (Bin::Concat, a, b) => Ok(Value::Str(format!("{}{}", a.to_text(), b.to_text()))),
             _ => err("Operation not permitted"),
         }
     }
 
-    fn assign(
-        &mut self,
-        op: Assign,
-        key: &str,
-        rhs: &Expr,
-    ) -> Result<Option<Value>, ScriptError> {
+    fn assign(&mut self, op: Assign, key: &str, rhs: &Expr) -> Result<Option<Value>, ScriptError> {
         if self.bbs.get(self.bb, key).is_none() {
             if op == Assign::Create {
                 self.bbs
@@ -649,8 +648,9 @@ impl Env<'_> {
                 match (&entry.value, entry.ty) {
                     // An empty entry takes the value as it is, whatever its declared type.
                     (None, _) => value,
-                    (Some(cur), _) => copy_into(&value, cur, entry.ty)
-                        .map_err(|m| ScriptError(prefix() + &m))?,
+                    (Some(cur), _) => {
+                        copy_into(&value, cur, entry.ty).map_err(|m| ScriptError(prefix() + &m))?
+                    }
                 }
             }
             _ => {
@@ -765,8 +765,18 @@ mod tests {
         assert!(Script::parse("a := (1 + 2").is_err());
         let mut bbs = Blackboards::default();
         let bb = bbs.add("Main", None, false);
-        assert!(Script::parse("x := 2 && 3").unwrap().eval(&mut bbs, bb).is_err());
+        assert!(
+            Script::parse("x := 2 && 3")
+                .unwrap()
+                .eval(&mut bbs, bb)
+                .is_err()
+        );
         assert!(Script::parse("y = 1").unwrap().eval(&mut bbs, bb).is_err());
-        assert!(Script::parse("z := 1 .. 2").unwrap().eval(&mut bbs, bb).is_err());
+        assert!(
+            Script::parse("z := 1 .. 2")
+                .unwrap()
+                .eval(&mut bbs, bb)
+                .is_err()
+        );
     }
 }

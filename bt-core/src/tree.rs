@@ -1,5 +1,6 @@
 //! The tree at run time: the node arena, the tick engine, halting, and status events.
 
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use crate::blackboard::{BbId, Blackboards};
@@ -149,8 +150,8 @@ pub(crate) struct Node {
     pub bb: BbId,
     /// (port declaration, raw attribute text).
     pub ports: Vec<(PortDecl, String)>,
-    pub pre: [Option<Script>; 4],
-    pub post: [Option<Script>; 4],
+    pub pre: [Option<Arc<Script>>; 4],
+    pub post: [Option<Arc<Script>>; 4],
     pub behavior: Option<Box<dyn Behavior>>,
 }
 
@@ -179,7 +180,13 @@ impl Core {
             return;
         }
         self.nodes[idx].status = status;
-        let (uid, path) = (self.nodes[idx].uid, std::mem::take(&mut self.nodes[idx].path));
+        if self.observers.is_empty() {
+            return;
+        }
+        let (uid, path) = (
+            self.nodes[idx].uid,
+            std::mem::take(&mut self.nodes[idx].path),
+        );
         self.emit(Event::Status {
             uid,
             path: &path,
@@ -190,7 +197,10 @@ impl Core {
     }
 
     fn note(&mut self, idx: usize, text: &str) {
-        let (uid, path) = (self.nodes[idx].uid, std::mem::take(&mut self.nodes[idx].path));
+        let (uid, path) = (
+            self.nodes[idx].uid,
+            std::mem::take(&mut self.nodes[idx].path),
+        );
         self.emit(Event::Note {
             uid,
             path: &path,
@@ -199,14 +209,19 @@ impl Core {
         self.nodes[idx].path = path;
     }
 
-    fn run_script(&mut self, idx: usize, which: Script) -> Result<Option<Value>, TickError> {
+    fn run_script(&mut self, idx: usize, which: Arc<Script>) -> Result<Option<Value>, TickError> {
         let bb = self.nodes[idx].bb;
-        which.eval(&mut self.bbs, bb).map_err(|e| self.node_error(idx, &e.0))
+        which
+            .eval(&mut self.bbs, bb)
+            .map_err(|e| self.node_error(idx, &e.0))
     }
 
     pub fn node_error(&self, idx: usize, msg: &str) -> TickError {
         let n = &self.nodes[idx];
-        TickError(format!("Exception in node '{}' [{}]: {msg}", n.name, n.type_id))
+        TickError(format!(
+            "Exception in node '{}' [{}]: {msg}",
+            n.name, n.type_id
+        ))
     }
 
     fn check_pre(&mut self, idx: usize) -> Result<Option<NodeStatus>, TickError> {
@@ -263,20 +278,30 @@ impl Core {
                     .behavior
                     .take()
                     .ok_or_else(|| self.node_error(idx, "re-entrant tick"))?;
-                let r = b.tick(&mut Ctx { core: self, node: idx });
+                let r = b.tick(&mut Ctx {
+                    core: self,
+                    node: idx,
+                });
                 self.nodes[idx].behavior = Some(b);
                 let s = r?;
                 if s == NodeStatus::Idle {
                     return Err(self.node_error(idx, "a node must not return IDLE"));
                 }
-                let (uid, path) = (self.nodes[idx].uid, std::mem::take(&mut self.nodes[idx].path));
-                self.emit(Event::Ticked {
-                    uid,
-                    path: &path,
-                    status: s,
-                });
-                self.nodes[idx].path = path;
-                s
+                if self.observers.is_empty() {
+                    s
+                } else {
+                    let (uid, path) = (
+                        self.nodes[idx].uid,
+                        std::mem::take(&mut self.nodes[idx].path),
+                    );
+                    self.emit(Event::Ticked {
+                        uid,
+                        path: &path,
+                        status: s,
+                    });
+                    self.nodes[idx].path = path;
+                    s
+                }
             }
         };
         if new_status.is_completed() {
@@ -287,8 +312,10 @@ impl Core {
         }
         // As BehaviorTree.CPP's DecoratorNode::executeTick: a completed child is reset once
         // the decorator has stored its own status.
-        if matches!(self.nodes[idx].kind, NodeKind::Decorator | NodeKind::SubTree)
-            && let Some(&child) = self.nodes[idx].children.first()
+        if matches!(
+            self.nodes[idx].kind,
+            NodeKind::Decorator | NodeKind::SubTree
+        ) && let Some(&child) = self.nodes[idx].children.first()
             && self.nodes[child].status.is_completed()
         {
             self.set_status(child, NodeStatus::Idle);
@@ -299,7 +326,10 @@ impl Core {
     /// `haltNode`: the node's halt logic, its status reset, then `_onHalted`.
     pub fn halt_node(&mut self, idx: usize) -> Result<(), TickError> {
         if let Some(mut b) = self.nodes[idx].behavior.take() {
-            let r = b.halt(&mut Ctx { core: self, node: idx });
+            let r = b.halt(&mut Ctx {
+                core: self,
+                node: idx,
+            });
             self.nodes[idx].behavior = Some(b);
             r?;
         }

@@ -10,8 +10,16 @@ use crate::value::{PortType, Value, parse_as};
 
 pub(super) fn register(v: &mut Vec<NodeManifest>) {
     let a = NodeKind::Action;
-    v.push(NodeManifest::simple::<Always<true>>("AlwaysSuccess", a, vec![]));
-    v.push(NodeManifest::simple::<Always<false>>("AlwaysFailure", a, vec![]));
+    v.push(NodeManifest::simple::<Always<true>>(
+        "AlwaysSuccess",
+        a,
+        vec![],
+    ));
+    v.push(NodeManifest::simple::<Always<false>>(
+        "AlwaysFailure",
+        a,
+        vec![],
+    ));
     for (id, kind, condition) in [
         ("Script", a, false),
         ("ScriptCondition", NodeKind::Condition, true),

@@ -36,8 +36,16 @@ pub(super) fn register(v: &mut Vec<NodeManifest>) {
             }))
         }),
     });
-    v.push(NodeManifest::simple::<Reactive<true>>("ReactiveSequence", c, vec![]));
-    v.push(NodeManifest::simple::<Reactive<false>>("ReactiveFallback", c, vec![]));
+    v.push(NodeManifest::simple::<Reactive<true>>(
+        "ReactiveSequence",
+        c,
+        vec![],
+    ));
+    v.push(NodeManifest::simple::<Reactive<false>>(
+        "ReactiveFallback",
+        c,
+        vec![],
+    ));
     v.push(NodeManifest::simple::<Parallel>(
         "Parallel",
         c,
@@ -52,7 +60,11 @@ pub(super) fn register(v: &mut Vec<NodeManifest>) {
         vec![port("max_failures", PortType::Int, Some("1"))],
     ));
     v.push(NodeManifest::simple::<IfThenElse>("IfThenElse", c, vec![]));
-    v.push(NodeManifest::simple::<WhileDoElse>("WhileDoElse", c, vec![]));
+    v.push(NodeManifest::simple::<WhileDoElse>(
+        "WhileDoElse",
+        c,
+        vec![],
+    ));
     v.push(NodeManifest::simple::<TryCatch>(
         "TryCatch",
         c,
@@ -348,7 +360,11 @@ impl Behavior for Parallel {
                 return Ok(S::Failure);
             }
         }
-        Ok(if self.skipped == n { S::Skipped } else { S::Running })
+        Ok(if self.skipped == n {
+            S::Skipped
+        } else {
+            S::Running
+        })
     }
     fn halt(&mut self, ctx: &mut Ctx<'_>) -> Result<(), TickError> {
         self.clear();
@@ -589,9 +605,9 @@ fn same_case(a: &str, b: &str) -> bool {
 impl Behavior for Switch {
     fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<S, TickError> {
         if ctx.child_count() != self.cases + 1 {
-            return Err(ctx.error(
-                "Wrong number of children in SwitchNode; must be (num_cases + default)",
-            ));
+            return Err(
+                ctx.error("Wrong number of children in SwitchNode; must be (num_cases + default)")
+            );
         }
         let mut chosen = self.cases;
         if let Ok(Some(var)) = ctx.input("variable") {

@@ -11,8 +11,16 @@ use crate::value::{PortType, Value, parse_as};
 pub(super) fn register(v: &mut Vec<NodeManifest>) {
     let d = NodeKind::Decorator;
     v.push(NodeManifest::simple::<Inverter>("Inverter", d, vec![]));
-    v.push(NodeManifest::simple::<Force<true>>("ForceSuccess", d, vec![]));
-    v.push(NodeManifest::simple::<Force<false>>("ForceFailure", d, vec![]));
+    v.push(NodeManifest::simple::<Force<true>>(
+        "ForceSuccess",
+        d,
+        vec![],
+    ));
+    v.push(NodeManifest::simple::<Force<false>>(
+        "ForceFailure",
+        d,
+        vec![],
+    ));
     v.push(NodeManifest::simple::<Repeat>(
         "Repeat",
         d,
@@ -89,8 +97,10 @@ pub(super) fn register(v: &mut Vec<NodeManifest>) {
             }),
         });
     }
-    for (id, if_not_updated) in [("SkipUnlessUpdated", S::Skipped), ("WaitValueUpdate", S::Running)]
-    {
+    for (id, if_not_updated) in [
+        ("SkipUnlessUpdated", S::Skipped),
+        ("WaitValueUpdate", S::Running),
+    ] {
         v.push(NodeManifest {
             id: id.into(),
             kind: d,
@@ -369,7 +379,10 @@ impl Behavior for Precondition {
         let else_status = status_input(ctx, "else")?;
         if !self.running {
             let (bbs, bb) = ctx.blackboard();
-            self.running = self.script.eval_bool(bbs, bb).map_err(|e| ctx.error(&e.0))?;
+            self.running = self
+                .script
+                .eval_bool(bbs, bb)
+                .map_err(|e| ctx.error(&e.0))?;
         }
         if !self.running {
             return Ok(else_status);

@@ -98,7 +98,10 @@ pub(crate) fn int_input(ctx: &crate::tree::Ctx<'_>, name: &str) -> Result<i64, T
     }
 }
 
-pub(crate) fn status_input(ctx: &crate::tree::Ctx<'_>, name: &str) -> Result<NodeStatus, TickError> {
+pub(crate) fn status_input(
+    ctx: &crate::tree::Ctx<'_>,
+    name: &str,
+) -> Result<NodeStatus, TickError> {
     let v = ctx.require(name)?;
     status_value(&v).ok_or_else(|| ctx.error(&format!("port [{name}]: {v:?} is not a status")))
 }

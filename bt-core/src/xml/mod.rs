@@ -5,6 +5,7 @@ pub mod parse;
 
 use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Instant;
 
 use crate::blackboard::{BbId, Blackboards};
@@ -138,9 +139,26 @@ impl Factory {
                 e.utf8_error().valid_up_to()
             ))
         })?;
-        let root = parse::parse_document(&text, path)?;
+        self.load_text_inner(&text, path, top, seen)
+    }
+
+    fn load_text_inner(
+        &mut self,
+        text: &str,
+        path: &Path,
+        top: bool,
+        seen: &mut HashSet<PathBuf>,
+    ) -> Result<(), LoadError> {
+        let root = parse::parse_document(text, path)?;
         let dir = path.parent().map(Path::to_owned).unwrap_or_default();
         self.load_root(root, top, Some(&dir), seen)
+    }
+
+    /// Loads XML text as if it were the file `path`: errors name `path`, and includes are
+    /// resolved against its folder.
+    pub fn load_text_at(&mut self, text: &str, path: &Path) -> Result<(), LoadError> {
+        let mut seen = HashSet::new();
+        self.load_text_inner(text, path, true, &mut seen)
     }
 
     /// Loads XML text (includes are resolved against the working directory).
@@ -195,9 +213,11 @@ impl Factory {
                     self.validate(&child.children[0], 0)?;
                     self.trees.push(TreeDef {
                         id,
-                        root: child.children.into_iter().next().unwrap_or_else(|| {
-                            unreachable!("checked: exactly one child")
-                        }),
+                        root: child
+                            .children
+                            .into_iter()
+                            .next()
+                            .unwrap_or_else(|| unreachable!("checked: exactly one child")),
                     });
                 }
                 "TreeNodesModel" => {}
@@ -252,7 +272,10 @@ impl Factory {
             NodeKind::Decorator if n != 1 => {
                 return Err(LoadError::at(
                     &el.pos,
-                    format!("the decorator <{}> needs exactly one child, found {n}", el.name),
+                    format!(
+                        "the decorator <{}> needs exactly one child, found {n}",
+                        el.name
+                    ),
                 ));
             }
             NodeKind::Action | NodeKind::Condition if n != 0 => {
@@ -333,11 +356,13 @@ struct Build<'f> {
     stack: Vec<String>,
 }
 
-fn scripts(el: &Element, names: &[&str; 4]) -> Result<[Option<Script>; 4], LoadError> {
-    let mut out: [Option<Script>; 4] = Default::default();
+fn scripts(el: &Element, names: &[&str; 4]) -> Result<[Option<Arc<Script>>; 4], LoadError> {
+    let mut out: [Option<Arc<Script>>; 4] = Default::default();
     for (i, n) in names.iter().enumerate() {
         if let Some(src) = el.attr(n) {
-            out[i] = Some(Script::parse(src).map_err(|e| LoadError::at(&el.pos, e))?);
+            out[i] = Some(Arc::new(
+                Script::parse(src).map_err(|e| LoadError::at(&el.pos, e))?,
+            ));
         }
     }
     Ok(out)
@@ -434,7 +459,10 @@ impl Build<'_> {
         if self.stack.iter().any(|s| s == id) {
             return Err(LoadError::at(
                 &el.pos,
-                format!("the SubTree [{id}] includes itself (a cycle through {})", self.stack.join(" → ")),
+                format!(
+                    "the SubTree [{id}] includes itself (a cycle through {})",
+                    self.stack.join(" → ")
+                ),
             ));
         }
         let def = self

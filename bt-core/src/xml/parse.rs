@@ -57,25 +57,63 @@ impl std::fmt::Display for Pos {
     }
 }
 
-fn pos_at(text: &str, file: &Path, offset: usize) -> Pos {
-    let offset = offset.min(text.len());
-    let before = &text.as_bytes()[..offset];
-    let line = before.iter().filter(|b| **b == b'\n').count() + 1;
-    let line_start = before.iter().rposition(|b| *b == b'\n').map_or(0, |i| i + 1);
-    let col = String::from_utf8_lossy(&before[line_start..]).chars().count() + 1;
-    Pos {
-        file: file.to_owned(),
-        line,
-        col,
+/// Turns byte offsets into line and column. Offsets arrive in increasing order while parsing,
+/// so the scan resumes where it stopped: loading stays linear in the file size.
+struct Lines<'a> {
+    text: &'a str,
+    file: &'a Path,
+    offset: usize,
+    line: usize,
+    line_start: usize,
+}
+
+impl<'a> Lines<'a> {
+    fn new(text: &'a str, file: &'a Path) -> Self {
+        Self {
+            text,
+            file,
+            offset: 0,
+            line: 1,
+            line_start: 0,
+        }
+    }
+
+    fn pos(&mut self, offset: usize) -> Pos {
+        let offset = offset.min(self.text.len());
+        if offset < self.offset {
+            *self = Self::new(self.text, self.file);
+        }
+        let b = self.text.as_bytes();
+        for (i, c) in b[self.offset..offset].iter().enumerate() {
+            if *c == b'\n' {
+                self.line += 1;
+                self.line_start = self.offset + i + 1;
+            }
+        }
+        self.offset = offset;
+        let col = String::from_utf8_lossy(&b[self.line_start..offset])
+            .chars()
+            .count()
+            + 1;
+        Pos {
+            file: self.file.to_owned(),
+            line: self.line,
+            col,
+        }
     }
 }
 
-fn element(text: &str, file: &Path, start: usize, e: &BytesStart<'_>) -> Result<Element, LoadError> {
-    let pos = pos_at(text, file, start);
+fn pos_at(text: &str, file: &Path, offset: usize) -> Pos {
+    Lines::new(text, file).pos(offset)
+}
+
+fn element(lines: &mut Lines<'_>, start: usize, e: &BytesStart<'_>) -> Result<Element, LoadError> {
+    let pos = lines.pos(start);
     let name = e.name().as_ref().to_owned();
     let mut attrs = Vec::new();
     for a in e.attributes() {
-        let a = a.map_err(|err| LoadError::at(&pos, format!("bad attribute in <{name}>: {err}")))?;
+        let a =
+            a.map_err(|err| LoadError::at(&pos, format!("bad attribute in <{name}>: {err}")))?;
         let key = a.key.as_ref().to_owned();
         let value = a
             .normalized_value(quick_xml::XmlVersion::Implicit1_0)
@@ -99,6 +137,7 @@ fn element(text: &str, file: &Path, start: usize, e: &BytesStart<'_>) -> Result<
 /// Parses a whole document and returns its root element.
 pub fn parse_document(text: &str, file: &Path) -> Result<Element, LoadError> {
     let mut reader = Reader::from_str(text);
+    let mut lines = Lines::new(text, file);
     reader.config_mut().check_end_names = true;
     let mut stack: Vec<Element> = Vec::new();
     let mut root: Option<Element> = None;
@@ -117,10 +156,10 @@ pub fn parse_document(text: &str, file: &Path) -> Result<Element, LoadError> {
                         format!("elements are nested deeper than {MAX_DEPTH} levels"),
                     ));
                 }
-                stack.push(element(text, file, start, &e)?);
+                stack.push(element(&mut lines, start, &e)?);
             }
             Event::Empty(e) => {
-                let el = element(text, file, start, &e)?;
+                let el = element(&mut lines, start, &e)?;
                 match stack.last_mut() {
                     Some(parent) => parent.children.push(el),
                     None => root = Some(el),
@@ -128,7 +167,10 @@ pub fn parse_document(text: &str, file: &Path) -> Result<Element, LoadError> {
             }
             Event::End(_) => {
                 let Some(el) = stack.pop() else {
-                    return Err(LoadError::at(&pos_at(text, file, start), "unexpected end tag"));
+                    return Err(LoadError::at(
+                        &pos_at(text, file, start),
+                        "unexpected end tag",
+                    ));
                 };
                 match stack.last_mut() {
                     Some(parent) => parent.children.push(el),

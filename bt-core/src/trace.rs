@@ -1,0 +1,547 @@
+//! The conformance tracer behind `bt-trace run` and `bt-trace bench`, as a library so that
+//! tests can run the conformance cases in-process. Its output format is the contract of
+//! `shared/conformance/bt/README.md`; its five test leaf nodes (`BBCondition`, `CheckBool`,
+//! `RunningN`, `Counter`, `StatusFromBB`) are registered by [`register_test_nodes`].
+
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, AtomicI64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use crate::nodes::NodeManifest;
+use crate::value::{PortType, Value, parse_bool};
+use crate::{Behavior, Ctx, Event, Factory, NodeKind, NodeStatus, PortDecl, TickError, TickMode};
+
+/// Output lines, shared with the tree's observer.
+#[derive(Clone, Default)]
+struct Out(Arc<Mutex<String>>);
+
+impl Out {
+    fn line(&self, l: &str) {
+        let mut g = self
+            .0
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        g.push_str(l);
+        g.push('\n');
+    }
+    fn take(&self) -> String {
+        std::mem::take(
+            &mut *self
+                .0
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner),
+        )
+    }
+}
+
+#[derive(Default)]
+struct Options {
+    max_ticks: i64,
+    tree: Option<String>,
+    once: bool,
+    bb: Vec<String>,
+    set: Vec<(i64, String)>,
+    sleep_ms: Option<u64>,
+    keep_going: bool,
+    no_idle: bool,
+    trace: bool,
+    dump_bb: bool,
+    halt_at_end: bool,
+}
+
+fn parse_options(args: &[String]) -> Result<Options, String> {
+    let mut o = Options {
+        max_ticks: 100,
+        ..Options::default()
+    };
+    let mut i = 0;
+    while i < args.len() {
+        let a = args[i].as_str();
+        let mut value = || {
+            i += 1;
+            args.get(i)
+                .cloned()
+                .ok_or_else(|| format!("{a} needs a value"))
+        };
+        match a {
+            "--max-ticks" => {
+                o.max_ticks = value()?.parse().map_err(|_| "--max-ticks: not a number")?;
+            }
+            "--tree" => o.tree = Some(value()?),
+            "--mode" => {
+                o.once = match value()?.as_str() {
+                    "once" => true,
+                    "exactly" => false,
+                    m => return Err(format!("--mode: unknown mode {m}")),
+                }
+            }
+            "--bb" => o.bb.push(value()?),
+            "--set" => {
+                let v = value()?;
+                let (n, kv) = v.split_once(':').ok_or("--set takes N:KEY=VALUE")?;
+                o.set.push((
+                    n.parse().map_err(|_| "--set: bad tick number")?,
+                    kv.to_owned(),
+                ));
+            }
+            "--sleep-ms" => {
+                o.sleep_ms = Some(value()?.parse().map_err(|_| "--sleep-ms: not a number")?);
+            }
+            "--keep-going" => o.keep_going = true,
+            "--no-idle" => o.no_idle = true,
+            "--trace" => o.trace = true,
+            "--dump-bb" => o.dump_bb = true,
+            "--halt-at-end" => o.halt_at_end = true,
+            other => return Err(format!("unknown option {other}")),
+        }
+        i += 1;
+    }
+    Ok(o)
+}
+
+/// `KEY=VALUE` typed as the conformance README says.
+fn typed(kv: &str) -> Result<(String, Value), String> {
+    let (k, v) = kv
+        .split_once('=')
+        .ok_or_else(|| format!("`{kv}` is not KEY=VALUE"))?;
+    let value = if let Some(t) = v.strip_prefix("str:") {
+        Value::Str(t.into())
+    } else if let Some(t) = v.strip_prefix("int:") {
+        Value::Int(t.parse::<i32>().map_err(|e| e.to_string())?.into())
+    } else if let Some(t) = v.strip_prefix("double:") {
+        Value::Double(t.parse().map_err(|_| format!("`{t}` is not a double"))?)
+    } else if let Some(t) = v.strip_prefix("bool:") {
+        Value::Int(parse_bool(t)?.into())
+    } else if v == "true" || v == "false" {
+        Value::Int(i64::from(v == "true"))
+    } else if let Ok(i) = v.parse::<i32>() {
+        Value::Int(i.into())
+    } else if !v.is_empty()
+        && v.parse::<f64>().is_ok()
+        && v.chars().all(|c| c.is_ascii_digit() || "+-.eE".contains(c))
+    {
+        Value::Double(v.parse().unwrap_or(0.0))
+    } else {
+        Value::Str(v.into())
+    };
+    Ok((k.to_owned(), value))
+}
+
+fn one_line(s: &str) -> String {
+    s.replace(['\n', '\r'], " ")
+}
+
+/// Runs `bt-trace run XML ARGS...`: returns what it prints and its exit status
+/// (0, 2 after a create error, 3 after a tick error, 64 for a usage error).
+pub fn run(xml: &Path, args: &[String]) -> (String, u8) {
+    let sink = Out::default();
+    let code = run_into(xml, args, &sink);
+    (sink.take(), code)
+}
+
+fn run_into(xml: &Path, args: &[String], sink: &Out) -> u8 {
+    let out = |l: &str| sink.line(l);
+    let opts = match parse_options(args) {
+        Ok(o) => o,
+        Err(e) => {
+            out(&format!("usage error: {e}"));
+            return 64;
+        }
+    };
+    let trace = Arc::new(AtomicBool::new(opts.trace));
+    let mut factory = Factory::new();
+    register_test_nodes(&mut factory);
+    let mut tree = match factory
+        .load_file(xml)
+        .and_then(|()| factory.create_tree(opts.tree.as_deref()))
+    {
+        Ok(t) => t,
+        Err(e) => {
+            out(&format!("error stage=create msg={}", one_line(&e.message)));
+            return 2;
+        }
+    };
+    let tick = Arc::new(AtomicI64::new(0));
+    let quiet_status = Arc::new(AtomicBool::new(false));
+    {
+        let (tick, quiet, trace) = (tick.clone(), quiet_status.clone(), trace.clone());
+        let no_idle = opts.no_idle;
+        let sink = sink.clone();
+        tree.observe(move |ev| {
+            let out = |l: &str| sink.line(l);
+            let t = tick.load(Ordering::Relaxed);
+            match ev {
+                Event::Status {
+                    uid,
+                    path,
+                    prev,
+                    status,
+                } => {
+                    if quiet.load(Ordering::Relaxed) || (no_idle && *status == NodeStatus::Idle) {
+                        return;
+                    }
+                    out(&format!(
+                        "tick={t} uid={uid} path={path} prev={prev} status={status}"
+                    ));
+                }
+                Event::Ticked { uid, path, status } if trace.load(Ordering::Relaxed) => {
+                    out(&format!(
+                        "tick={t} uid={uid} path={path} event=tick returned={status}"
+                    ));
+                }
+                Event::Note { uid, path, text } if trace.load(Ordering::Relaxed) => {
+                    out(&format!("tick={t} uid={uid} path={path} event={text}"));
+                }
+                _ => {}
+            }
+        });
+    }
+    for kv in &opts.bb {
+        let applied = typed(kv).and_then(|(k, v)| tree.blackboards().set(0, &k, v));
+        if let Err(e) = applied {
+            out(&format!(
+                "error stage=create msg=--bb {kv}: {}",
+                one_line(&e)
+            ));
+            return 2;
+        }
+    }
+    let mode = if opts.once {
+        TickMode::Once
+    } else {
+        TickMode::ExactlyOnce
+    };
+    let mut last = NodeStatus::Idle;
+    let mut failed = false;
+    let mut ticks = opts.max_ticks;
+    for t in 1..=opts.max_ticks {
+        tick.store(t, Ordering::Relaxed);
+        for (n, kv) in &opts.set {
+            if *n == t
+                && let Err(e) = typed(kv).and_then(|(k, v)| tree.blackboards().set(0, &k, v))
+            {
+                out(&format!(
+                    "error stage=tick tick={t} msg=--set {kv}: {}",
+                    one_line(&e)
+                ));
+                failed = true;
+            }
+        }
+        if failed {
+            ticks = t;
+            break;
+        }
+        match tree.tick(mode) {
+            Ok(s) => {
+                last = s;
+                out(&format!("tick={t} root={s}"));
+                if s != NodeStatus::Running && !opts.keep_going {
+                    ticks = t;
+                    break;
+                }
+            }
+            Err(e) => {
+                out(&format!("error stage=tick tick={t} msg={}", one_line(&e.0)));
+                failed = true;
+                ticks = t;
+                break;
+            }
+        }
+        if let Some(ms) = opts.sleep_ms
+            && t < opts.max_ticks
+        {
+            let end = Instant::now() + Duration::from_millis(ms);
+            while !tree.poll_timers() {
+                let now = Instant::now();
+                if now >= end {
+                    break;
+                }
+                let until = tree.next_timer().map_or(end, |n| n.min(end));
+                std::thread::sleep(
+                    until
+                        .saturating_duration_since(now)
+                        .min(Duration::from_millis(50)),
+                );
+            }
+            tree.take_wake_up();
+        }
+    }
+    if opts.halt_at_end {
+        tick.store(-1, Ordering::Relaxed);
+        // The contract has no line for a failing halt; the status lines show how far it got.
+        let _ = tree.halt_tree();
+    }
+    out(&format!("result ticks={ticks} status={last}"));
+    if opts.dump_bb {
+        out(&format!("bb {}", tree.blackboards().dump_json()));
+    }
+    tick.store(0, Ordering::Relaxed);
+    quiet_status.store(true, Ordering::Relaxed);
+    let _ = tree.halt_tree();
+    if failed { 3 } else { 0 }
+}
+
+/// Figures of `bt-trace bench`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BenchFigures {
+    /// Nodes in the tree.
+    pub nodes: usize,
+    /// Median of 20 parse + instantiate runs, ms.
+    pub parse_ms: f64,
+    /// Median of 3 runs of 2 s, ticks per second.
+    pub ticks_per_s: f64,
+}
+
+/// Runs `bt-trace bench XML [--bb KEY=VALUE]...` as the reference measured it
+/// (`shared/conformance/bt/bench/README.md`).
+pub fn bench(xml: &Path, args: &[String]) -> Result<BenchFigures, String> {
+    let mut bb = Vec::new();
+    let mut i = 0;
+    while i < args.len() {
+        if args[i] == "--bb" && i + 1 < args.len() {
+            bb.push(args[i + 1].clone());
+            i += 2;
+        } else {
+            return Err(format!("unknown option {}", args[i]));
+        }
+    }
+    let text = std::fs::read_to_string(xml).map_err(|e| format!("{}: {e}", xml.display()))?;
+    let factory = || {
+        let mut f = Factory::new();
+        register_test_nodes(&mut f);
+        f
+    };
+    let load = |f: &mut Factory| -> Result<crate::Tree, String> {
+        f.load_text_at(&text, xml).map_err(|e| e.message)?;
+        f.create_tree(None).map_err(|e| e.message)
+    };
+    let set_bb = |t: &mut crate::Tree| -> Result<(), String> {
+        for kv in &bb {
+            let (k, v) = typed(kv)?;
+            t.blackboards().set(0, &k, v)?;
+        }
+        Ok(())
+    };
+    let mut parse_ms = Vec::new();
+    let mut nodes = 0;
+    for _ in 0..20 {
+        // As the reference: the factory and its registrations are not timed.
+        let mut f = factory();
+        let t0 = Instant::now();
+        let t = load(&mut f)?;
+        parse_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        nodes = t.node_count();
+    }
+    let build = || -> Result<crate::Tree, String> {
+        let mut t = load(&mut factory())?;
+        set_bb(&mut t)?;
+        Ok(t)
+    };
+    let mut tree = build()?;
+    let check = tree.tick(TickMode::ExactlyOnce).map_err(|e| e.0)?;
+    if check != NodeStatus::Success {
+        return Err(format!("the checking tick returned {check}, not SUCCESS"));
+    }
+    let mut rates = Vec::new();
+    for _ in 0..3 {
+        for _ in 0..100 {
+            tree.tick(TickMode::ExactlyOnce).map_err(|e| e.0)?;
+        }
+        let t0 = Instant::now();
+        let mut n = 0u64;
+        while t0.elapsed() < Duration::from_secs(2) {
+            for _ in 0..16 {
+                tree.tick(TickMode::ExactlyOnce).map_err(|e| e.0)?;
+            }
+            n += 16;
+        }
+        rates.push(n as f64 / t0.elapsed().as_secs_f64());
+    }
+    parse_ms.sort_by(f64::total_cmp);
+    rates.sort_by(f64::total_cmp);
+    Ok(BenchFigures {
+        nodes,
+        parse_ms: (parse_ms[9] + parse_ms[10]) / 2.0,
+        ticks_per_s: rates[1],
+    })
+}
+
+// ---------------------------------------------------------------------------------------
+// The five test leaf nodes of the conformance README.
+
+/// Registers the five test leaf nodes of the conformance suite.
+pub fn register_test_nodes(f: &mut Factory) {
+    let nodes = [
+        NodeManifest::simple::<BbCondition>(
+            "BBCondition",
+            NodeKind::Condition,
+            vec![PortDecl::input("key", PortType::String, None, "entry name")],
+        ),
+        NodeManifest::simple::<CheckBool>(
+            "CheckBool",
+            NodeKind::Condition,
+            vec![PortDecl::input(
+                "value",
+                PortType::Bool,
+                None,
+                "the bool to check",
+            )],
+        ),
+        NodeManifest::simple::<RunningN>(
+            "RunningN",
+            NodeKind::Action,
+            vec![
+                PortDecl::input("n", PortType::Int, Some("1"), "ticks to stay RUNNING"),
+                PortDecl::input("result", PortType::Status, Some("SUCCESS"), "final status"),
+            ],
+        ),
+        NodeManifest::simple::<Counter>(
+            "Counter",
+            NodeKind::Action,
+            vec![
+                PortDecl::input("key", PortType::String, Some("counter"), "entry name"),
+                PortDecl::input(
+                    "result",
+                    PortType::Status,
+                    Some("SUCCESS"),
+                    "status to return",
+                ),
+            ],
+        ),
+        NodeManifest::simple::<StatusFromBb>(
+            "StatusFromBB",
+            NodeKind::Action,
+            vec![PortDecl::input("key", PortType::String, None, "entry name")],
+        ),
+    ];
+    for n in nodes {
+        // Registration fails only for a taken ID; the caller registered its own node first.
+        let _ = f.register(n);
+    }
+}
+
+fn entry_value(ctx: &mut Ctx<'_>, key: &str) -> Option<Value> {
+    let (bbs, bb) = ctx.blackboard();
+    bbs.get(bb, key).and_then(|e| e.value.clone())
+}
+
+fn key_input(ctx: &Ctx<'_>) -> Result<String, TickError> {
+    Ok(ctx.require("key")?.to_text())
+}
+
+fn status_port(ctx: &Ctx<'_>, name: &str) -> Result<NodeStatus, TickError> {
+    let v = ctx.require(name)?.to_text();
+    NodeStatus::parse(&v).ok_or_else(|| ctx.error(&format!("`{v}` is not a status")))
+}
+
+#[derive(Default)]
+struct BbCondition;
+
+impl Behavior for BbCondition {
+    fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<NodeStatus, TickError> {
+        let key = key_input(ctx)?;
+        let truthy = match entry_value(ctx, &key) {
+            None => false,
+            Some(Value::Int(i)) => i != 0,
+            Some(Value::Double(d)) => d != 0.0,
+            Some(Value::Str(s)) => !matches!(s.as_str(), "" | "0" | "false" | "FALSE" | "False"),
+        };
+        Ok(if truthy {
+            NodeStatus::Success
+        } else {
+            NodeStatus::Failure
+        })
+    }
+}
+
+#[derive(Default)]
+struct CheckBool;
+
+impl Behavior for CheckBool {
+    fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<NodeStatus, TickError> {
+        let ok = matches!(ctx.input("value"), Ok(Some(Value::Int(1))));
+        Ok(if ok {
+            NodeStatus::Success
+        } else {
+            NodeStatus::Failure
+        })
+    }
+}
+
+#[derive(Default)]
+struct RunningN {
+    count: i64,
+}
+
+impl Behavior for RunningN {
+    fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<NodeStatus, TickError> {
+        if ctx.status() == NodeStatus::Idle {
+            self.count = 0;
+        }
+        let n = match ctx.require("n")? {
+            Value::Int(i) => i,
+            v => v.as_f64().unwrap_or(0.0) as i64,
+        };
+        if self.count < n {
+            self.count += 1;
+            return Ok(NodeStatus::Running);
+        }
+        status_port(ctx, "result")
+    }
+    fn halt(&mut self, ctx: &mut Ctx<'_>) -> Result<(), TickError> {
+        if ctx.status() == NodeStatus::Running {
+            self.count = 0;
+            ctx.note("onHalted");
+        }
+        Ok(())
+    }
+}
+
+#[derive(Default)]
+struct Counter;
+
+impl Behavior for Counter {
+    fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<NodeStatus, TickError> {
+        let key = key_input(ctx)?;
+        let result = status_port(ctx, "result")?;
+        if result == NodeStatus::Running {
+            return Err(ctx.error("Counter cannot return RUNNING"));
+        }
+        let v = match entry_value(ctx, &key) {
+            None => 0.0,
+            Some(Value::Str(s)) if s.is_empty() => 0.0,
+            Some(Value::Str(s)) => s
+                .trim()
+                .parse::<f64>()
+                .map_err(|_| ctx.error(&format!("entry [{key}] holds `{s}`, not a number")))?,
+            Some(v) => v.as_f64().unwrap_or(0.0),
+        };
+        ctx.bb_set(&key, Value::Int(i64::from(v as i32) + 1))?;
+        Ok(result)
+    }
+}
+
+#[derive(Default)]
+struct StatusFromBb;
+
+impl Behavior for StatusFromBb {
+    fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<NodeStatus, TickError> {
+        let key = key_input(ctx)?;
+        let text = match entry_value(ctx, &key) {
+            None => return Ok(NodeStatus::Failure),
+            Some(v) => v.to_text(),
+        };
+        if text.is_empty() {
+            return Ok(NodeStatus::Failure);
+        }
+        match NodeStatus::parse(&text) {
+            Some(s) if s != NodeStatus::Idle => Ok(s),
+            _ => Err(ctx.error(&format!("entry [{key}] holds `{text}`, not a status"))),
+        }
+    }
+    fn halt(&mut self, ctx: &mut Ctx<'_>) -> Result<(), TickError> {
+        ctx.note("halt");
+        Ok(())
+    }
+}
