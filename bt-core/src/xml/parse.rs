@@ -178,13 +178,11 @@ pub fn parse_document(text: &str, file: &Path) -> Result<Element, LoadError> {
                 }
             }
             Event::Eof => break,
-            Event::Text(t) => {
-                if !t.chars().all(char::is_whitespace) && stack.is_empty() {
-                    return Err(LoadError::at(
-                        &pos_at(text, file, start),
-                        "text outside the root element",
-                    ));
-                }
+            Event::Text(t) if !t.chars().all(char::is_whitespace) && stack.is_empty() => {
+                return Err(LoadError::at(
+                    &pos_at(text, file, start),
+                    "text outside the root element",
+                ));
             }
             _ => {}
         }
