@@ -1,6 +1,7 @@
 //! Blackboards: typed entries, one blackboard per tree instance, linked by SubTree remapping.
 
 use std::collections::{BTreeMap, HashMap};
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 
 use crate::value::{PortType, Value, json_double, json_string};
 
@@ -224,5 +225,44 @@ pub fn natural_type(v: &Value) -> PortType {
         Value::Int(_) => PortType::Int64,
         Value::Double(_) => PortType::Double,
         Value::Str(_) => PortType::String,
+    }
+}
+
+/// The blackboards of a tree, shareable with other threads.
+///
+/// The tree takes the lock for one entry access at a time (a port read, a script), never for a
+/// whole tick, so a reader on another thread waits at most that long.
+///
+/// ```
+/// use bt_core::{Factory, TickMode, Value};
+/// let mut f = Factory::new();
+/// f.load_text(r#"<root BTCPP_format="4"><BehaviorTree ID="M">
+///   <Script code="x := 7"/></BehaviorTree></root>"#).unwrap();
+/// let mut tree = f.create_tree(None).unwrap();
+/// let bb = tree.shared_blackboards();
+/// let reader = std::thread::spawn(move || loop {
+///     if let Some(v) = bb.lock().get(0, "x").and_then(|e| e.value.clone()) {
+///         break v;
+///     }
+///     std::thread::yield_now();
+/// });
+/// tree.tick(TickMode::ExactlyOnce).unwrap();
+/// assert_eq!(reader.join().unwrap(), Value::Int(7));
+/// ```
+#[derive(Debug, Clone, Default)]
+pub struct SharedBlackboards(Arc<Mutex<Blackboards>>);
+
+/// A locked view of the blackboards.
+pub type BlackboardGuard<'a> = MutexGuard<'a, Blackboards>;
+
+impl SharedBlackboards {
+    /// Shares `bbs`.
+    pub fn new(bbs: Blackboards) -> Self {
+        Self(Arc::new(Mutex::new(bbs)))
+    }
+
+    /// Locks the blackboards. A panic in another holder does not make them unusable.
+    pub fn lock(&self) -> BlackboardGuard<'_> {
+        self.0.lock().unwrap_or_else(PoisonError::into_inner)
     }
 }

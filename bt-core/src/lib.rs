@@ -27,9 +27,12 @@ pub mod tree;
 pub mod value;
 pub mod xml;
 
+pub use blackboard::SharedBlackboards;
 pub use blackboard::{BbId, Blackboards, Entry};
 pub use nodes::{BuildInfo, NodeManifest};
 pub use status::NodeStatus;
-pub use tree::{Behavior, Ctx, Event, NodeKind, PortDecl, PortDir, TickError, TickMode, Tree};
+pub use tree::{
+    Behavior, Ctx, Event, NodeInfo, NodeKind, PortDecl, PortDir, TickError, TickMode, Tree,
+};
 pub use value::{PortType, Value};
 pub use xml::{Factory, LoadError};

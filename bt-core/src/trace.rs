@@ -421,7 +421,7 @@ pub fn register_test_nodes(f: &mut Factory) {
     }
 }
 
-fn entry_value(ctx: &mut Ctx<'_>, key: &str) -> Option<Value> {
+fn entry_value(ctx: &Ctx<'_>, key: &str) -> Option<Value> {
     let (bbs, bb) = ctx.blackboard();
     bbs.get(bb, key).and_then(|e| e.value.clone())
 }

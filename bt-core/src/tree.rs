@@ -3,7 +3,7 @@
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use crate::blackboard::{BbId, Blackboards};
+use crate::blackboard::{BbId, BlackboardGuard, SharedBlackboards};
 use crate::script::Script;
 use crate::status::NodeStatus;
 use crate::value::{PortType, Value, parse_as};
@@ -160,7 +160,7 @@ type Observer = Box<dyn FnMut(&Event<'_>) + Send>;
 /// Everything the engine mutates while ticking.
 pub(crate) struct Core {
     pub nodes: Vec<Node>,
-    pub bbs: Blackboards,
+    pub bbs: SharedBlackboards,
     pub wake_up: bool,
     pub observers: Vec<Observer>,
     pub timers: Vec<(usize, Instant)>,
@@ -212,7 +212,7 @@ impl Core {
     fn run_script(&mut self, idx: usize, which: Arc<Script>) -> Result<Option<Value>, TickError> {
         let bb = self.nodes[idx].bb;
         which
-            .eval(&mut self.bbs, bb)
+            .eval(&mut self.bbs.lock(), bb)
             .map_err(|e| self.node_error(idx, &e.0))
     }
 
@@ -233,7 +233,7 @@ impl Core {
             let bb = self.nodes[idx].bb;
             let eval = |core: &mut Core| {
                 script
-                    .eval_bool(&mut core.bbs, bb)
+                    .eval_bool(&mut core.bbs.lock(), bb)
                     .map_err(|e| core.node_error(idx, &e.0))
             };
             if status == NodeStatus::Idle || status == NodeStatus::Skipped {
@@ -458,7 +458,13 @@ impl Ctx<'_> {
         match blackboard_key(name, raw) {
             Some(key) => {
                 let bb = self.core.nodes[self.node].bb;
-                match self.core.bbs.get(bb, &key).and_then(|e| e.value.clone()) {
+                let found = self
+                    .core
+                    .bbs
+                    .lock()
+                    .get(bb, &key)
+                    .and_then(|e| e.value.clone());
+                match found {
                     None => Ok(None),
                     Some(v) => v
                         .convert_to(decl.ty)
@@ -489,16 +495,14 @@ impl Ctx<'_> {
     /// Writes a blackboard entry, as seen from this node.
     pub fn bb_set(&mut self, key: &str, value: Value) -> Result<(), TickError> {
         let bb = self.core.nodes[self.node].bb;
-        self.core
-            .bbs
-            .set(bb, key, value)
-            .map_err(|m| self.core.node_error(self.node, &m))
+        let r = self.core.bbs.lock().set(bb, key, value);
+        r.map_err(|m| self.core.node_error(self.node, &m))
     }
 
-    /// The blackboards, and this node's blackboard id.
-    pub fn blackboard(&mut self) -> (&mut Blackboards, BbId) {
-        let bb = self.core.nodes[self.node].bb;
-        (&mut self.core.bbs, bb)
+    /// The blackboards, locked, and this node's blackboard id. Drop the guard before ticking
+    /// a child: the borrow checker insists, since ticking needs `&mut self`.
+    pub fn blackboard(&self) -> (BlackboardGuard<'_>, BbId) {
+        (self.core.bbs.lock(), self.core.nodes[self.node].bb)
     }
 }
 
@@ -512,6 +516,21 @@ pub fn blackboard_key(port: &str, raw: &str) -> Option<String> {
         return Some(t[1..t.len() - 1].to_owned());
     }
     None
+}
+
+/// A read-only view of one node.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NodeInfo<'a> {
+    /// Creation-order id, from 1.
+    pub uid: u16,
+    /// Path, as `bt-trace` prints it.
+    pub path: &'a str,
+    /// The `name` attribute, or the type ID.
+    pub name: &'a str,
+    /// The node type (for a SubTree, the referenced tree's ID).
+    pub type_id: &'a str,
+    /// Stored status.
+    pub status: NodeStatus,
 }
 
 /// How one tick executes the root.
@@ -578,14 +597,31 @@ impl Tree {
         Ok(())
     }
 
-    /// The root blackboard.
-    pub fn blackboards(&mut self) -> &mut Blackboards {
-        &mut self.core.bbs
+    /// The blackboards, locked for as long as the guard lives.
+    pub fn blackboards(&self) -> BlackboardGuard<'_> {
+        self.core.bbs.lock()
+    }
+
+    /// A handle another thread can use to read (or write) the blackboards while this tree
+    /// ticks. The tree locks them only for single entry accesses, never for a whole tick.
+    pub fn shared_blackboards(&self) -> SharedBlackboards {
+        self.core.bbs.clone()
     }
 
     /// Number of nodes.
     pub fn node_count(&self) -> usize {
         self.core.nodes.len()
+    }
+
+    /// Every node, in uid order.
+    pub fn nodes(&self) -> impl ExactSizeIterator<Item = NodeInfo<'_>> + '_ {
+        self.core.nodes.iter().map(|n| NodeInfo {
+            uid: n.uid,
+            path: &n.path,
+            name: &n.name,
+            type_id: &n.type_id,
+            status: n.status,
+        })
     }
 
     /// The root's stored status.

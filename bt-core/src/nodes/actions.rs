@@ -79,18 +79,16 @@ struct ScriptNode {
 impl Behavior for ScriptNode {
     fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<S, TickError> {
         let src = self.script.source().to_owned();
-        let (bbs, bb) = ctx.blackboard();
-        if self.condition {
-            let ok = self
-                .script
-                .eval_bool(bbs, bb)
-                .map_err(|e| ctx.error(&format!("Error in script [{src}] {}", e.0)))?;
-            return Ok(if ok { S::Success } else { S::Failure });
-        }
-        self.script
-            .eval(bbs, bb)
-            .map_err(|e| ctx.error(&format!("Error in script [{src}] {}", e.0)))?;
-        Ok(S::Success)
+        let (mut bbs, bb) = ctx.blackboard();
+        let r = if self.condition {
+            self.script
+                .eval_bool(&mut bbs, bb)
+                .map(|ok| if ok { S::Success } else { S::Failure })
+        } else {
+            self.script.eval(&mut bbs, bb).map(|_| S::Success)
+        };
+        drop(bbs);
+        r.map_err(|e| ctx.error(&format!("Error in script [{src}] {}", e.0)))
     }
 }
 
@@ -105,7 +103,7 @@ impl Behavior for SetBlackboard {
             None => return Err(ctx.error("missing port [output_key]")),
         };
         let raw = ctx.raw_port("value").unwrap_or("").to_owned();
-        let (bbs, bb) = ctx.blackboard();
+        let (mut bbs, bb) = ctx.blackboard();
         let value = match blackboard_key("value", &raw) {
             Some(src) => {
                 let Some(e) = bbs.get(bb, &src).cloned() else {
@@ -121,7 +119,6 @@ impl Behavior for SetBlackboard {
         let Some(mut value) = value else {
             return Ok(S::Failure);
         };
-        let (bbs, bb) = ctx.blackboard();
         if let (Some(dst), Value::Str(s)) = (bbs.get(bb, &out_key), &value)
             && dst.ty != PortType::String
         {
@@ -135,6 +132,7 @@ impl Behavior for SetBlackboard {
             }
             value = parse_as(dst.ty, s).map_err(|m| ctx.error(&m))?;
         }
+        drop(bbs);
         ctx.bb_set(&out_key, value)?;
         Ok(S::Success)
     }
@@ -147,7 +145,7 @@ struct UnsetBlackboard;
 impl Behavior for UnsetBlackboard {
     fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<S, TickError> {
         let key = ctx.require("key")?.to_text();
-        let (bbs, bb) = ctx.blackboard();
+        let (mut bbs, bb) = ctx.blackboard();
         bbs.unset(bb, &key);
         Ok(S::Success)
     }

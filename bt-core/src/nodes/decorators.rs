@@ -378,11 +378,10 @@ impl Behavior for Precondition {
     fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<S, TickError> {
         let else_status = status_input(ctx, "else")?;
         if !self.running {
-            let (bbs, bb) = ctx.blackboard();
-            self.running = self
-                .script
-                .eval_bool(bbs, bb)
-                .map_err(|e| ctx.error(&e.0))?;
+            let (mut bbs, bb) = ctx.blackboard();
+            let r = self.script.eval_bool(&mut bbs, bb);
+            drop(bbs);
+            self.running = r.map_err(|e| ctx.error(&e.0))?;
         }
         if !self.running {
             return Ok(else_status);
@@ -466,7 +465,9 @@ impl Behavior for EntryUpdated {
         let raw = ctx.raw_port("entry").unwrap_or("").to_owned();
         let key = blackboard_key("entry", &raw).unwrap_or(raw);
         let (bbs, bb) = ctx.blackboard();
-        let Some(seq) = bbs.get(bb, &key).map(|e| e.sequence) else {
+        let seq = bbs.get(bb, &key).map(|e| e.sequence);
+        drop(bbs);
+        let Some(seq) = seq else {
             return Ok(self.if_not_updated);
         };
         let prev = std::mem::replace(&mut self.sequence, seq);

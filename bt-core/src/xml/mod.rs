@@ -338,7 +338,7 @@ impl Factory {
         Ok(Tree {
             core: Core {
                 nodes: b.nodes,
-                bbs: b.bbs,
+                bbs: crate::blackboard::SharedBlackboards::new(b.bbs),
                 wake_up: false,
                 observers: Vec::new(),
                 timers: Vec::new(),
