@@ -1,0 +1,138 @@
+//! Bad input gives a clear error naming the position, never a panic or a stack overflow.
+#![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
+
+use std::path::PathBuf;
+
+use bt_core::Factory;
+use proptest::prelude::*;
+
+fn load(xml: &str) -> Result<(), String> {
+    let mut f = Factory::new();
+    bt_core::trace::register_test_nodes(&mut f);
+    f.load_text(xml).map_err(|e| e.message)?;
+    f.create_tree(None).map(|_| ()).map_err(|e| e.message)
+}
+
+#[test]
+fn deep_nesting_is_an_error_not_a_stack_overflow() {
+    let depth = 10_000;
+    let xml = format!(
+        "<root BTCPP_format=\"4\"><BehaviorTree ID=\"M\">{}<AlwaysSuccess/>{}</BehaviorTree></root>",
+        "<Inverter>".repeat(depth),
+        "</Inverter>".repeat(depth)
+    );
+    let e = load(&xml).unwrap_err();
+    assert!(e.contains("nested deeper"), "{e}");
+    assert!(e.starts_with("line 1, column"), "{e}");
+}
+
+#[test]
+fn huge_attribute_is_an_error() {
+    let code = "x".repeat(2 << 20);
+    let xml = format!(
+        "<root BTCPP_format=\"4\"><BehaviorTree ID=\"M\"><Script code=\"{code}\"/></BehaviorTree></root>"
+    );
+    let e = load(&xml).unwrap_err();
+    assert!(e.contains("longer than"), "{e}");
+}
+
+#[test]
+fn unknown_entity_is_an_error_with_position() {
+    let xml = "<root BTCPP_format=\"4\">\n<BehaviorTree ID=\"M\">\n  <Script code=\"a := &bogus;\"/>\n</BehaviorTree></root>";
+    let e = load(xml).unwrap_err();
+    assert!(e.starts_with("line 3, column 3"), "{e}");
+}
+
+#[test]
+fn invalid_utf8_file_is_an_error() {
+    let dir = std::env::temp_dir().join(format!("bt-core-utf8-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("bad.xml");
+    let mut bytes = b"<root BTCPP_format=\"4\"><BehaviorTree ID=\"M\"><Script code=\"".to_vec();
+    bytes.extend_from_slice(&[0xff, 0xfe]);
+    bytes.extend_from_slice(b"\"/></BehaviorTree></root>");
+    std::fs::write(&path, bytes).unwrap();
+    let e = Factory::new().load_file(&path).unwrap_err().message;
+    assert!(e.contains("UTF-8") && e.contains("bad.xml"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn errors_name_file_line_and_column() {
+    let dir = std::env::temp_dir().join(format!("bt-core-pos-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("tree.xml");
+    std::fs::write(
+        &path,
+        "<root BTCPP_format=\"4\">\n  <BehaviorTree ID=\"M\">\n    <Sequence>\n      <FlyToMoon/>\n    </Sequence>\n  </BehaviorTree>\n</root>\n",
+    )
+    .unwrap();
+    let e = Factory::new().load_file(&path).unwrap_err().message;
+    assert!(e.contains("tree.xml:4:7") && e.contains("FlyToMoon"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+fn case_trees() -> Vec<String> {
+    let dir = std::env::var_os("SOT_BT_SHARED")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared"))
+        .join("conformance/bt/cases");
+    let mut v: Vec<String> = std::fs::read_dir(&dir)
+        .map(|d| {
+            d.filter_map(|e| std::fs::read_to_string(e.ok()?.path().join("tree.xml")).ok())
+                .collect()
+        })
+        .unwrap_or_default();
+    v.sort();
+    if v.is_empty() {
+        v.push(
+            "<root BTCPP_format=\"4\"><BehaviorTree ID=\"M\"><Sequence><AlwaysSuccess/></Sequence></BehaviorTree></root>"
+                .into(),
+        );
+    }
+    v
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(500))]
+
+    /// Mutated conformance trees (bytes replaced, deleted or inserted) load or fail cleanly,
+    /// and a tree that loads can be ticked and halted without a panic.
+    #[test]
+    fn mutated_trees_never_panic(
+        pick in 0usize..1000,
+        edits in prop::collection::vec((0usize..10_000, 0u8..3, any::<u8>()), 1..8),
+    ) {
+        let trees = case_trees();
+        let mut bytes = trees[pick % trees.len()].clone().into_bytes();
+        for (at, kind, b) in edits {
+            if bytes.is_empty() {
+                break;
+            }
+            let i = at % bytes.len();
+            match kind {
+                0 => bytes[i] = b,
+                1 => { bytes.remove(i); }
+                _ => bytes.insert(i, b),
+            }
+        }
+        let text = String::from_utf8_lossy(&bytes).into_owned();
+        let mut f = Factory::new();
+        bt_core::trace::register_test_nodes(&mut f);
+        if f.load_text(&text).is_ok()
+            && let Ok(mut t) = f.create_tree(None)
+        {
+            for _ in 0..3 {
+                let _ = t.tick(bt_core::TickMode::ExactlyOnce);
+            }
+            let _ = t.halt_tree();
+        }
+    }
+
+    /// Random text never panics the loader.
+    #[test]
+    fn random_text_never_panics(text in ".{0,200}") {
+        let _ = load(&text);
+        let _ = load(&format!("<root BTCPP_format=\"4\"><BehaviorTree ID=\"M\">{text}</BehaviorTree></root>"));
+    }
+}
