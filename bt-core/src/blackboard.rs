@@ -49,6 +49,12 @@ impl Blackboards {
         self.boards.len() - 1
     }
 
+    /// The name of blackboard `bb`: the tree ID for the main tree, the instance path for a
+    /// SubTree instance.
+    pub fn name(&self, bb: BbId) -> &str {
+        self.boards.get(bb).map_or("", |b| b.name.as_str())
+    }
+
     /// Number of blackboards.
     pub fn len(&self) -> usize {
         self.boards.len()

@@ -15,10 +15,11 @@
 //! ```
 //!
 //! **Status:** the engine, the scripting language, the blackboard and the built-in nodes are
-//! in place and checked against the BehaviorTree.CPP 4.10 conformance cases; loggers
-//! (`.btlog`), the TreeNodesModel export and the typed Rust node API are still to come.
+//! in place and checked against the BehaviorTree.CPP 4.10 conformance cases; the stdout and `.btlog`
+//! loggers ([`log`]) and the TreeNodesModel export ([`Factory::tree_nodes_model`]) too.
 
 pub mod blackboard;
+pub mod log;
 pub mod nodes;
 pub mod script;
 mod status;

@@ -48,6 +48,7 @@ struct Options {
     trace: bool,
     dump_bb: bool,
     halt_at_end: bool,
+    btlog: Option<String>,
 }
 
 fn parse_options(args: &[String]) -> Result<Options, String> {
@@ -93,6 +94,7 @@ fn parse_options(args: &[String]) -> Result<Options, String> {
             "--trace" => o.trace = true,
             "--dump-bb" => o.dump_bb = true,
             "--halt-at-end" => o.halt_at_end = true,
+            "--btlog" => o.btlog = Some(value()?),
             other => return Err(format!("unknown option {other}")),
         }
         i += 1;
@@ -197,6 +199,16 @@ fn run_into(xml: &Path, args: &[String], sink: &Out) -> u8 {
             }
         });
     }
+    let btlog = match &opts.btlog {
+        Some(p) => match crate::log::FileLogger2::attach(Path::new(p), &mut tree, &factory) {
+            Ok(l) => Some(l),
+            Err(e) => {
+                out(&format!("error stage=create msg=cannot write {p}: {e}"));
+                return 2;
+            }
+        },
+        None => None,
+    };
     for kv in &opts.bb {
         let applied = typed(kv).and_then(|(k, v)| tree.blackboards().set(0, &k, v));
         if let Err(e) = applied {
@@ -276,10 +288,20 @@ fn run_into(xml: &Path, args: &[String], sink: &Out) -> u8 {
     if opts.dump_bb {
         out(&format!("bb {}", tree.blackboards().dump_json()));
     }
+    if let Some(l) = &btlog {
+        let _ = l.flush();
+    }
     tick.store(0, Ordering::Relaxed);
     quiet_status.store(true, Ordering::Relaxed);
     let _ = tree.halt_tree();
     if failed { 3 } else { 0 }
+}
+
+/// The TreeNodesModel of the built-in and test nodes (`bt-trace models`).
+pub fn models() -> String {
+    let mut f = Factory::new();
+    register_test_nodes(&mut f);
+    f.tree_nodes_model_document()
 }
 
 /// Figures of `bt-trace bench`.

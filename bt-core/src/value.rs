@@ -38,7 +38,7 @@ impl PortType {
     /// The name used in TreeNodesModel exports.
     pub fn name(self) -> &'static str {
         match self {
-            PortType::Any => "AnyTypeAllowed",
+            PortType::Any => "BT::AnyTypeAllowed",
             PortType::Bool => "bool",
             PortType::Int => "int",
             PortType::Int64 => "long",

@@ -7,7 +7,9 @@ use std::process::ExitCode;
 const USAGE: &str = "usage: bt-trace run TREE.xml [--max-ticks K] [--tree ID] [--mode exactly|once]
                       [--bb KEY=VALUE]... [--set N:KEY=VALUE]... [--sleep-ms MS]
                       [--keep-going] [--no-idle] [--trace] [--dump-bb] [--halt-at-end]
-       bt-trace bench TREE.xml [--bb KEY=VALUE]...";
+                      [--btlog FILE.btlog]
+       bt-trace bench TREE.xml [--bb KEY=VALUE]...
+       bt-trace models          (the TreeNodesModel XML, for Groot2)";
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -16,6 +18,10 @@ fn main() -> ExitCode {
             let (text, code) = bt_core::trace::run(Path::new(&args[1]), &args[2..]);
             print!("{text}");
             ExitCode::from(code)
+        }
+        Some("models") => {
+            print!("{}", bt_core::trace::models());
+            ExitCode::SUCCESS
         }
         Some("bench") if args.len() >= 2 => {
             match bt_core::trace::bench(Path::new(&args[1]), &args[2..]) {

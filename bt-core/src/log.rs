@@ -1,0 +1,254 @@
+//! Loggers built on the status-change observer ([`Tree::observe`]): a stdout logger and a
+//! `.btlog` writer in BehaviorTree.CPP's FileLogger2 format, which Groot2 replays.
+
+use std::fmt::Write as _;
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::Path;
+use std::sync::{Arc, Mutex, PoisonError};
+use std::time::{Instant, SystemTime, UNIX_EPOCH};
+
+use crate::NodeStatus;
+use crate::tree::{Event, NodeKind, PortDir, Tree};
+use crate::xml::Factory;
+
+/// Prints every status change to stdout as `[elapsed s] path: PREV -> NEW`.
+///
+/// ```
+/// # let mut f = bt_core::Factory::new();
+/// # f.load_text(r#"<root BTCPP_format="4"><BehaviorTree ID="M"><AlwaysSuccess/></BehaviorTree></root>"#).unwrap();
+/// # let mut tree = f.create_tree(None).unwrap();
+/// bt_core::log::attach_stdout_logger(&mut tree);
+/// ```
+pub fn attach_stdout_logger(tree: &mut Tree) {
+    let start = Instant::now();
+    tree.observe(move |ev| {
+        if let Event::Status {
+            path, prev, status, ..
+        } = ev
+        {
+            println!(
+                "[{:.3}]: {path:<25} {prev} -> {status}",
+                start.elapsed().as_secs_f64()
+            );
+        }
+    });
+}
+
+fn xml_escape(out: &mut String, s: &str) {
+    for c in s.chars() {
+        match c {
+            '&' => out.push_str("&amp;"),
+            '<' => out.push_str("&lt;"),
+            '>' => out.push_str("&gt;"),
+            '"' => out.push_str("&quot;"),
+            '\'' => out.push_str("&apos;"),
+            c => out.push(c),
+        }
+    }
+}
+
+fn kind_tag(kind: NodeKind) -> &'static str {
+    match kind {
+        NodeKind::Control => "Control",
+        NodeKind::Decorator => "Decorator",
+        NodeKind::Action => "Action",
+        NodeKind::Condition => "Condition",
+        NodeKind::SubTree => "SubTree",
+    }
+}
+
+impl Factory {
+    /// The `<TreeNodesModel>` element for every registered node type, sorted by ID, so that
+    /// Groot2 can edit trees that use them.
+    pub fn tree_nodes_model(&self) -> String {
+        let mut ms: Vec<_> = self.manifests().collect();
+        ms.sort_by(|a, b| a.id.cmp(&b.id));
+        let mut out = String::from("    <TreeNodesModel>\n");
+        for m in ms {
+            let tag = kind_tag(m.kind);
+            let _ = write!(out, "        <{tag} ID=\"");
+            xml_escape(&mut out, &m.id);
+            if m.ports.is_empty() {
+                out.push_str("\"/>\n");
+                continue;
+            }
+            out.push_str("\">\n");
+            for p in &m.ports {
+                let ptag = match p.dir {
+                    PortDir::Input => "input_port",
+                    PortDir::Output => "output_port",
+                    PortDir::InOut => "inout_port",
+                };
+                let _ = write!(out, "            <{ptag} name=\"");
+                xml_escape(&mut out, &p.name);
+                let _ = write!(out, "\" type=\"{}\"", p.ty.name());
+                if let Some(d) = &p.default {
+                    out.push_str(" default=\"");
+                    xml_escape(&mut out, d);
+                    out.push('"');
+                }
+                if p.description.is_empty() {
+                    out.push_str("/>\n");
+                } else {
+                    out.push('>');
+                    xml_escape(&mut out, &p.description);
+                    let _ = writeln!(out, "</{ptag}>");
+                }
+            }
+            let _ = writeln!(out, "        </{tag}>");
+        }
+        out.push_str("    </TreeNodesModel>\n");
+        out
+    }
+
+    /// A whole document holding only the TreeNodesModel (what `bt-trace models` prints).
+    pub fn tree_nodes_model_document(&self) -> String {
+        format!(
+            "<root BTCPP_format=\"4\">\n{}</root>\n",
+            self.tree_nodes_model()
+        )
+    }
+}
+
+impl Tree {
+    /// The instantiated tree as XML, one `<BehaviorTree>` per tree instance, every node with
+    /// its `name`, its ports and `_uid`: the header Groot2 expects in a `.btlog`.
+    pub fn instance_xml(&self) -> String {
+        let mut out = String::new();
+        let mut pending = vec![(
+            self.root,
+            String::new(),
+            self.core.nodes[self.root].type_id.clone(),
+        )];
+        let main_id = self.core.bbs.lock().name(0).to_owned();
+        pending[0].2 = main_id;
+        while let Some((root, fullpath, id)) = pending.pop() {
+            out.push_str("    <BehaviorTree ID=\"");
+            xml_escape(&mut out, &id);
+            out.push_str("\" _fullpath=\"");
+            xml_escape(&mut out, &fullpath);
+            out.push_str("\">\n");
+            self.node_xml(root, 2, &mut out, &mut pending);
+            out.push_str("    </BehaviorTree>\n");
+        }
+        out
+    }
+
+    fn node_xml(
+        &self,
+        idx: usize,
+        depth: usize,
+        out: &mut String,
+        pending: &mut Vec<(usize, String, String)>,
+    ) {
+        let n = &self.core.nodes[idx];
+        let indent = "    ".repeat(depth);
+        let tag = if n.kind == NodeKind::SubTree {
+            "SubTree"
+        } else {
+            &n.type_id
+        };
+        let _ = write!(out, "{indent}<{tag}");
+        if n.kind == NodeKind::SubTree {
+            out.push_str(" ID=\"");
+            xml_escape(out, &n.type_id);
+            out.push('"');
+        }
+        out.push_str(" name=\"");
+        xml_escape(out, &n.name);
+        let _ = write!(out, "\" _uid=\"{}\"", n.uid);
+        for (decl, raw) in &n.ports {
+            let _ = write!(out, " {}=\"", decl.name);
+            xml_escape(out, raw);
+            out.push('"');
+        }
+        if n.kind == NodeKind::SubTree {
+            out.push_str("/>\n");
+            if let Some(&child) = n.children.first() {
+                let instance = self
+                    .core
+                    .bbs
+                    .lock()
+                    .name(self.core.nodes[child].bb)
+                    .to_owned();
+                pending.push((child, instance, n.type_id.clone()));
+            }
+            return;
+        }
+        if n.children.is_empty() {
+            out.push_str("/>\n");
+            return;
+        }
+        out.push_str(">\n");
+        for &c in &n.children {
+            self.node_xml(c, depth + 1, out, pending);
+        }
+        let _ = writeln!(out, "{indent}</{tag}>");
+    }
+}
+
+fn status_byte(s: NodeStatus) -> u8 {
+    match s {
+        NodeStatus::Idle => 0,
+        NodeStatus::Running => 1,
+        NodeStatus::Success => 2,
+        NodeStatus::Failure => 3,
+        NodeStatus::Skipped => 4,
+    }
+}
+
+/// A `.btlog` being written. Records are buffered; [`flush`](Self::flush) (or dropping the last
+/// handle) writes them out.
+#[derive(Clone)]
+pub struct FileLogger2 {
+    inner: Arc<Mutex<BufWriter<File>>>,
+}
+
+impl FileLogger2 {
+    /// Creates `path`, writes the header (the instantiated tree and the TreeNodesModel of
+    /// `factory`) and logs every later status change of `tree`.
+    pub fn attach(path: &Path, tree: &mut Tree, factory: &Factory) -> std::io::Result<Self> {
+        let mut w = BufWriter::new(File::create(path)?);
+        let xml = format!(
+            "<root BTCPP_format=\"4\">\n{}{}</root>\n",
+            tree.instance_xml(),
+            factory.tree_nodes_model()
+        );
+        w.write_all(b"BTCPP4-FileLogger2")?;
+        w.write_all(&[1])?;
+        let len = u32::try_from(xml.len())
+            .map_err(|_| std::io::Error::other("tree XML is larger than 4 GiB"))?;
+        w.write_all(&len.to_le_bytes())?;
+        w.write_all(xml.as_bytes())?;
+        let epoch_us = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map(|d| d.as_micros() as i64)
+            .unwrap_or(0);
+        w.write_all(&epoch_us.to_le_bytes())?;
+        let inner = Arc::new(Mutex::new(w));
+        let sink = inner.clone();
+        let start = Instant::now();
+        tree.observe(move |ev| {
+            if let Event::Status { uid, status, .. } = ev {
+                let us = start.elapsed().as_micros() as u64;
+                let mut rec = [0u8; 9];
+                rec[..6].copy_from_slice(&us.to_le_bytes()[..6]);
+                rec[6..8].copy_from_slice(&uid.to_le_bytes());
+                rec[8] = status_byte(*status);
+                let mut w = sink.lock().unwrap_or_else(PoisonError::into_inner);
+                // A full disk must not stop the tree; the error shows up at flush().
+                let _ = w.write_all(&rec);
+            }
+        });
+        Ok(Self { inner })
+    }
+
+    /// Writes buffered records to the file.
+    pub fn flush(&self) -> std::io::Result<()> {
+        self.inner
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .flush()
+    }
+}
