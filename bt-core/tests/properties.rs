@@ -230,10 +230,11 @@ fn tree_is_send_and_its_blackboard_is_readable_while_it_ticks() {
     let reader = std::thread::spawn(move || {
         let mut seen = Vec::new();
         while seen.last() != Some(&2000) {
-            if let Some(Value::Int(v)) = bb.lock().get(0, "n").and_then(|e| e.value.clone()) {
-                if seen.last() != Some(&v) {
-                    seen.push(v);
-                }
+            let value = bb.lock().get(0, "n").and_then(|e| e.value.clone());
+            if let Some(Value::Int(v)) = value
+                && seen.last() != Some(&v)
+            {
+                seen.push(v);
             }
             std::thread::yield_now();
         }
