@@ -18,6 +18,7 @@
 //! in place and checked against the BehaviorTree.CPP 4.10 conformance cases; the stdout and `.btlog`
 //! loggers ([`log`]) and the TreeNodesModel export ([`Factory::tree_nodes_model`]) too.
 
+pub mod api;
 pub mod blackboard;
 pub mod log;
 pub mod nodes;

@@ -209,6 +209,11 @@ impl FileLogger2 {
     /// Creates `path`, writes the header (the instantiated tree and the TreeNodesModel of
     /// `factory`) and logs every later status change of `tree`.
     pub fn attach(path: &Path, tree: &mut Tree, factory: &Factory) -> std::io::Result<Self> {
+        if tree.node_count() > usize::from(u16::MAX) {
+            return Err(std::io::Error::other(
+                "the .btlog format numbers nodes with 16 bits; this tree has more than 65535",
+            ));
+        }
         let mut w = BufWriter::new(File::create(path)?);
         let xml = format!(
             "<root BTCPP_format=\"4\">\n{}{}</root>\n",
@@ -234,7 +239,7 @@ impl FileLogger2 {
                 let us = start.elapsed().as_micros() as u64;
                 let mut rec = [0u8; 9];
                 rec[..6].copy_from_slice(&us.to_le_bytes()[..6]);
-                rec[6..8].copy_from_slice(&uid.to_le_bytes());
+                rec[6..8].copy_from_slice(&(*uid as u16).to_le_bytes());
                 rec[8] = status_byte(*status);
                 let mut w = sink.lock().unwrap_or_else(PoisonError::into_inner);
                 // A full disk must not stop the tree; the error shows up at flush().

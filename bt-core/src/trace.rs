@@ -297,6 +297,57 @@ fn run_into(xml: &Path, args: &[String], sink: &Out) -> u8 {
     if failed { 3 } else { 0 }
 }
 
+/// A generated tree of about `nodes` nodes: Sequences of 10 children, leaves `AlwaysSuccess`.
+pub fn generated_tree(nodes: usize) -> String {
+    fn build(out: &mut String, budget: &mut usize) {
+        if *budget <= 1 {
+            out.push_str("<AlwaysSuccess/>");
+            *budget = budget.saturating_sub(1);
+            return;
+        }
+        *budget -= 1;
+        out.push_str("<Sequence>");
+        let share = *budget / 10;
+        for i in 0..10 {
+            if *budget == 0 {
+                break;
+            }
+            let mut b = if i == 9 { *budget } else { share.max(1).min(*budget) };
+            *budget -= b;
+            build(out, &mut b);
+            *budget += b;
+        }
+        out.push_str("</Sequence>");
+    }
+    let mut out = String::from("<root BTCPP_format=\"4\"><BehaviorTree ID=\"Gen\">");
+    let mut budget = nodes;
+    build(&mut out, &mut budget);
+    out.push_str("</BehaviorTree></root>");
+    out
+}
+
+/// Load time (parse + instantiate, median of `reps`) of generated trees of each size:
+/// `(nodes, ms)` pairs, to show that loading scales linearly.
+pub fn loading_scaling(sizes: &[usize], reps: usize) -> Result<Vec<(usize, f64)>, String> {
+    let mut out = Vec::new();
+    for &n in sizes {
+        let text = generated_tree(n);
+        let mut times = Vec::new();
+        let mut count = 0;
+        for _ in 0..reps.max(1) {
+            let mut f = Factory::new();
+            let t0 = Instant::now();
+            f.load_text(&text).map_err(|e| e.message)?;
+            let t = f.create_tree(None).map_err(|e| e.message)?;
+            times.push(t0.elapsed().as_secs_f64() * 1e3);
+            count = t.node_count();
+        }
+        times.sort_by(f64::total_cmp);
+        out.push((count, times[times.len() / 2]));
+    }
+    Ok(out)
+}
+
 /// The TreeNodesModel of the built-in and test nodes (`bt-trace models`).
 pub fn models() -> String {
     let mut f = Factory::new();

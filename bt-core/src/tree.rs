@@ -90,7 +90,7 @@ pub enum Event<'a> {
     /// A node's stored status changed.
     Status {
         /// Node uid.
-        uid: u16,
+        uid: u32,
         /// Node path.
         path: &'a str,
         /// Previous status.
@@ -101,7 +101,7 @@ pub enum Event<'a> {
     /// A node's own tick logic returned (before the result is stored).
     Ticked {
         /// Node uid.
-        uid: u16,
+        uid: u32,
         /// Node path.
         path: &'a str,
         /// What it returned.
@@ -110,7 +110,7 @@ pub enum Event<'a> {
     /// A free-form note from a node (for example "onHalted").
     Note {
         /// Node uid.
-        uid: u16,
+        uid: u32,
         /// Node path.
         path: &'a str,
         /// The text.
@@ -140,7 +140,7 @@ pub(crate) const POST_ON_HALTED: usize = 3;
 
 /// One node of an instantiated tree.
 pub(crate) struct Node {
-    pub uid: u16,
+    pub uid: u32,
     pub path: String,
     pub name: String,
     pub type_id: String,
@@ -522,7 +522,7 @@ pub fn blackboard_key(port: &str, raw: &str) -> Option<String> {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NodeInfo<'a> {
     /// Creation-order id, from 1.
-    pub uid: u16,
+    pub uid: u32,
     /// Path, as `bt-trace` prints it.
     pub path: &'a str,
     /// The `name` attribute, or the type ID.

@@ -96,8 +96,8 @@ proptest! {
         let ids = |t: &Tree| t.nodes().map(|n| (n.uid, n.path.to_owned())).collect::<Vec<_>>();
         let ia = ids(&a);
         prop_assert_eq!(&ia, &ids(&b));
-        let uids: Vec<u16> = ia.iter().map(|(u, _)| *u).collect();
-        prop_assert_eq!(uids, (1..=a.node_count() as u16).collect::<Vec<_>>());
+        let uids: Vec<u32> = ia.iter().map(|(u, _)| *u).collect();
+        prop_assert_eq!(uids, (1..=a.node_count() as u32).collect::<Vec<_>>());
     }
 }
 

@@ -9,6 +9,7 @@ const USAGE: &str = "usage: bt-trace run TREE.xml [--max-ticks K] [--tree ID] [-
                       [--keep-going] [--no-idle] [--trace] [--dump-bb] [--halt-at-end]
                       [--btlog FILE.btlog]
        bt-trace bench TREE.xml [--bb KEY=VALUE]...
+       bt-trace bench --scaling (load time of generated 1k, 10k and 100k node trees)
        bt-trace models          (the TreeNodesModel XML, for Groot2)";
 
 fn main() -> ExitCode {
@@ -22,6 +23,23 @@ fn main() -> ExitCode {
         Some("models") => {
             print!("{}", bt_core::trace::models());
             ExitCode::SUCCESS
+        }
+        Some("bench") if args.get(1).map(String::as_str) == Some("--scaling") => {
+            match bt_core::trace::loading_scaling(&[1_000, 10_000, 100_000], 5) {
+                Ok(rows) => {
+                    for (n, ms) in rows {
+                        println!(
+                            "bt-load nodes={n} parse_ms={ms:.3} ns_per_node={:.0}",
+                            ms * 1e6 / n as f64
+                        );
+                    }
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("bt-trace bench --scaling: {e}");
+                    ExitCode::from(2)
+                }
+            }
         }
         Some("bench") if args.len() >= 2 => {
             match bt_core::trace::bench(Path::new(&args[1]), &args[2..]) {

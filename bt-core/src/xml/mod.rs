@@ -371,8 +371,8 @@ fn scripts(el: &Element, names: &[&str; 4]) -> Result<[Option<Arc<Script>>; 4], 
 impl Build<'_> {
     fn node(&mut self, el: &Element, bb: BbId, prefix: &str) -> Result<usize, LoadError> {
         let idx = self.nodes.len();
-        let uid = u16::try_from(idx + 1)
-            .map_err(|_| LoadError::at(&el.pos, "the tree has more than 65535 nodes"))?;
+        let uid = u32::try_from(idx + 1)
+            .map_err(|_| LoadError::at(&el.pos, "the tree has too many nodes"))?;
         let type_id = if el.name == "SubTree" {
             el.attr("ID").unwrap_or("SubTree").to_owned()
         } else {

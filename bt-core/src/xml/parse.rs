@@ -64,7 +64,7 @@ struct Lines<'a> {
     file: &'a Path,
     offset: usize,
     line: usize,
-    line_start: usize,
+    col: usize,
 }
 
 impl<'a> Lines<'a> {
@@ -74,7 +74,7 @@ impl<'a> Lines<'a> {
             file,
             offset: 0,
             line: 1,
-            line_start: 0,
+            col: 1,
         }
     }
 
@@ -83,22 +83,20 @@ impl<'a> Lines<'a> {
         if offset < self.offset {
             *self = Self::new(self.text, self.file);
         }
-        let b = self.text.as_bytes();
-        for (i, c) in b[self.offset..offset].iter().enumerate() {
+        for c in &self.text.as_bytes()[self.offset..offset] {
             if *c == b'\n' {
                 self.line += 1;
-                self.line_start = self.offset + i + 1;
+                self.col = 1;
+            } else if c & 0xC0 != 0x80 {
+                // Count characters, not UTF-8 continuation bytes.
+                self.col += 1;
             }
         }
         self.offset = offset;
-        let col = String::from_utf8_lossy(&b[self.line_start..offset])
-            .chars()
-            .count()
-            + 1;
         Pos {
             file: self.file.to_owned(),
             line: self.line,
-            col,
+            col: self.col,
         }
     }
 }
