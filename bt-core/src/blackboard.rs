@@ -122,15 +122,40 @@ impl Blackboards {
         (bb, key.to_owned())
     }
 
+    /// Which blackboard holds the existing entry `key` seen from `bb`, and under which key.
+    /// Allocation-free: it runs on every port read.
+    fn locate<'k>(&'k self, bb: BbId, key: &'k str) -> Option<(BbId, &'k str)> {
+        if let Some(k) = key.strip_prefix('@') {
+            let root = self.root_of(bb);
+            return self.boards[root]
+                .entries
+                .contains_key(k)
+                .then_some((root, k));
+        }
+        let b = &self.boards[bb];
+        if b.entries.contains_key(key) {
+            return Some((bb, key));
+        }
+        let parent = b.parent?;
+        if let Some(ext) = b.remap.get(key) {
+            return self.locate(parent, ext);
+        }
+        if b.autoremap && !key.starts_with('_') {
+            return self.locate(parent, key);
+        }
+        None
+    }
+
     /// The entry `key` seen from `bb`.
     pub fn get(&self, bb: BbId, key: &str) -> Option<&Entry> {
-        let (b, k) = self.find(bb, key)?;
-        self.boards[b].entries.get(&k)
+        let (b, k) = self.locate(bb, key)?;
+        self.boards[b].entries.get(k)
     }
 
     /// The entry `key` seen from `bb`, mutably.
     pub fn get_mut(&mut self, bb: BbId, key: &str) -> Option<&mut Entry> {
-        let (b, k) = self.find(bb, key)?;
+        let (b, k) = self.locate(bb, key)?;
+        let k = k.to_owned();
         self.boards[b].entries.get_mut(&k)
     }
 

@@ -312,7 +312,11 @@ pub fn generated_tree(nodes: usize) -> String {
             if *budget == 0 {
                 break;
             }
-            let mut b = if i == 9 { *budget } else { share.max(1).min(*budget) };
+            let mut b = if i == 9 {
+                *budget
+            } else {
+                share.max(1).min(*budget)
+            };
             *budget -= b;
             build(out, &mut b);
             *budget += b;
@@ -503,6 +507,20 @@ fn key_input(ctx: &Ctx<'_>) -> Result<String, TickError> {
     Ok(ctx.require("key")?.to_text())
 }
 
+/// The entry named by the `key` port, read without copying the name when it is a literal.
+fn keyed_value(ctx: &Ctx<'_>) -> Result<Option<Value>, TickError> {
+    match ctx.raw_port("key") {
+        Some(raw) if crate::tree::blackboard_key("key", raw).is_none() => {
+            let (bbs, bb) = ctx.blackboard();
+            Ok(bbs.get(bb, raw).and_then(|e| e.value.clone()))
+        }
+        _ => {
+            let key = key_input(ctx)?;
+            Ok(entry_value(ctx, &key))
+        }
+    }
+}
+
 fn status_port(ctx: &Ctx<'_>, name: &str) -> Result<NodeStatus, TickError> {
     let v = ctx.require(name)?.to_text();
     NodeStatus::parse(&v).ok_or_else(|| ctx.error(&format!("`{v}` is not a status")))
@@ -513,8 +531,7 @@ struct BbCondition;
 
 impl Behavior for BbCondition {
     fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<NodeStatus, TickError> {
-        let key = key_input(ctx)?;
-        let truthy = match entry_value(ctx, &key) {
+        let truthy = match keyed_value(ctx)? {
             None => false,
             Some(Value::Int(i)) => i != 0,
             Some(Value::Double(d)) => d != 0.0,
