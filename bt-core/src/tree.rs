@@ -366,6 +366,24 @@ impl Ctx<'_> {
     pub fn set_status(&mut self, s: NodeStatus) {
         self.core.set_status(self.node, s);
     }
+    /// This node's uid (creation order, from 1): a stable identity for the node instance.
+    pub fn uid(&self) -> u32 {
+        self.core.nodes[self.node].uid
+    }
+    /// The uid of child `i`.
+    pub fn child_uid(&self, i: usize) -> u32 {
+        let c = self.core.nodes[self.node].children[i];
+        self.core.nodes[c].uid
+    }
+    /// The kind of child `i`.
+    pub fn child_kind(&self, i: usize) -> NodeKind {
+        let c = self.core.nodes[self.node].children[i];
+        self.core.nodes[c].kind
+    }
+    /// This node's name.
+    pub fn name(&self) -> &str {
+        &self.core.nodes[self.node].name
+    }
     /// Number of children.
     pub fn child_count(&self) -> usize {
         self.core.nodes[self.node].children.len()

@@ -1,9 +1,20 @@
 //! # bt-sot-bridge
 //!
-//! Behaviour trees (bt-core) that configure a Stack-of-Tasks controller (sot-core), and the
-//! `sotbt` command line.
+//! Behaviour trees (bt-core) that configure a Stack-of-Tasks controller (sot-core), as in the
+//! paper "Combining SoT with BTs": Action nodes set tasks, SoT-Control nodes remove them, and
+//! the controller solves the resulting hierarchy at a much higher rate.
 //!
-//! **Status:** the control-cycle benchmark and `sotbt solve`/`sotbt bench` exist; the paper's
-//! SoT nodes and the two-rate runner are tracked in their own issue.
+//! - [`nodes`]: the Non-Blocking / Blocking Action nodes and the SoT-Control nodes;
+//! - [`stack`]: the stack shared by the BT and the controller (whole-tick snapshots);
+//! - [`controller`]: applies snapshots, solves, reports ‖e‖, commands zero on failure;
+//! - [`runner`]: the robot interface, the simulated robot, lockstep and threaded runners;
+//! - [`example`]: the paper's framework example;
+//! - [`bench`]: the control-cycle benchmark behind `sotbt bench`.
 
 pub mod bench;
+pub mod controller;
+pub mod example;
+pub mod nodes;
+pub mod runner;
+pub mod spec;
+pub mod stack;

@@ -4,6 +4,7 @@
 //! (`frame_position.rs` holds [`FramePosition`]). Motion tasks write `J·qdot = −Kp·e`;
 //! constraints write velocity-damper rows such as `−J_d·qdot ≤ Kp·d` for `d(q) ≥ 0`.
 
+mod frame_line;
 mod frame_orientation;
 mod frame_plane;
 mod frame_pose;
@@ -13,6 +14,7 @@ mod joint_velocity_limits;
 mod linear;
 mod posture;
 
+pub use frame_line::FrameLine;
 pub use frame_orientation::FrameOrientation;
 pub use frame_plane::FramePlane;
 pub use frame_pose::FramePose;

@@ -1,0 +1,1 @@
+//! The paper example (in progress).

@@ -1,0 +1,283 @@
+//! The paper's nodes: Non-Blocking and Blocking Action nodes for every task type, and the
+//! SoT-Control nodes that remove their Action children's tasks.
+//!
+//! - **Non-Blocking** `<T>`: sets its task and returns SUCCESS in the same tick; FAILURE if the
+//!   task cannot be set (bad parameters, unknown frame).
+//! - **Blocking** `<TBlocking>`: sets its task; SUCCESS once the controller's ‖e‖ ≤ `threshold`,
+//!   RUNNING before, FAILURE when it is not set or `timeout` seconds have passed since the
+//!   tick that set it.
+//! - Ticking a node again updates its task in place (its identity is the node's uid); it never
+//!   duplicates it. A halted Action node keeps its task.
+//! - **SoT-Control** nodes (`SoTSequence`, `SoTFallback`, `SoTParallel`,
+//!   `SoTReactiveSequence`, `SoTReactiveFallback`) behave exactly like their twins and, just
+//!   before returning SUCCESS or FAILURE, and when halted while RUNNING, remove the tasks of
+//!   their direct children. Standard control nodes never remove tasks.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use bt_core::api::FromValue;
+use bt_core::nodes::{BuildInfo, Builder, NodeManifest, builtins};
+use bt_core::tree::blackboard_key;
+use bt_core::{Behavior, Ctx, Factory, LoadError, NodeKind, NodeStatus, PortDecl, PortType, TickError};
+use sot_core::RobotModel;
+
+use crate::spec::{TaskType, check_literal_vector, task_types, vector_len};
+use crate::stack::SharedStack;
+
+/// The BT-side clock (seconds), set by the runner before each tick.
+#[derive(Debug, Default)]
+pub struct BtClock(AtomicU64);
+
+impl BtClock {
+    /// A clock at 0 s.
+    pub fn new() -> Arc<Self> {
+        Arc::new(Self::default())
+    }
+    /// Sets the time.
+    pub fn set(&self, t: f64) {
+        self.0.store(t.to_bits(), Ordering::Relaxed);
+    }
+    /// Reads the time.
+    pub fn now(&self) -> f64 {
+        f64::from_bits(self.0.load(Ordering::Relaxed))
+    }
+}
+
+/// What the nodes share: the stack, the robot (to validate tasks when they are set), the clock.
+#[derive(Clone)]
+pub struct Bridge {
+    /// The shared stack.
+    pub stack: Arc<SharedStack>,
+    /// The robot model.
+    pub robot: Arc<dyn RobotModel>,
+    /// BT time.
+    pub clock: Arc<BtClock>,
+}
+
+struct SotAction {
+    ty: &'static TaskType,
+    blocking: bool,
+    bridge: Bridge,
+    started: f64,
+}
+
+impl Behavior for SotAction {
+    fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<NodeStatus, TickError> {
+        let gain = ctx.get::<f64>("gain")?.unwrap_or(self.ty.default_gain);
+        let priority = ctx
+            .get::<i64>("priority")?
+            .unwrap_or(i64::from(self.ty.default_priority))
+            .max(1) as u32;
+        let uid = ctx.uid();
+        let spec = match (self.ty.read)(ctx, gain) {
+            Ok(s) => s,
+            // A parameter that cannot be read (a missing blackboard entry, a bad vector) means
+            // the task cannot be set: FAILURE, as the paper's nodes do.
+            Err(_) => return Ok(NodeStatus::Failure),
+        };
+        if spec.build(&*self.bridge.robot, ctx.name()).is_err() {
+            return Ok(NodeStatus::Failure);
+        }
+        let feedback = self.bridge.stack.set(uid, ctx.name(), priority, spec);
+        if !self.blocking {
+            return Ok(NodeStatus::Success);
+        }
+        let now = self.bridge.clock.now();
+        if ctx.status() == NodeStatus::Idle {
+            self.started = now;
+            return Ok(NodeStatus::Running);
+        }
+        if feedback.failed() {
+            return Ok(NodeStatus::Failure);
+        }
+        let timeout = ctx.get::<f64>("timeout")?.unwrap_or(f64::INFINITY);
+        if now - self.started > timeout {
+            return Ok(NodeStatus::Failure);
+        }
+        let threshold = ctx.get::<f64>("threshold")?.unwrap_or(0.01);
+        match feedback.error_norm() {
+            Some(e) if e <= threshold => Ok(NodeStatus::Success),
+            _ => Ok(NodeStatus::Running),
+        }
+    }
+}
+
+struct SotControl {
+    inner: Box<dyn Behavior>,
+    stack: Arc<SharedStack>,
+}
+
+impl SotControl {
+    fn remove_children_tasks(&self, ctx: &Ctx<'_>) {
+        for i in 0..ctx.child_count() {
+            if matches!(ctx.child_kind(i), NodeKind::Action) {
+                self.stack.remove(ctx.child_uid(i));
+            }
+        }
+    }
+}
+
+impl Behavior for SotControl {
+    fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<NodeStatus, TickError> {
+        let st = self.inner.tick(ctx)?;
+        if st.is_completed() {
+            self.remove_children_tasks(ctx);
+        }
+        Ok(st)
+    }
+    fn halt(&mut self, ctx: &mut Ctx<'_>) -> Result<(), TickError> {
+        if ctx.status() == NodeStatus::Running {
+            self.remove_children_tasks(ctx);
+        }
+        self.inner.halt(ctx)
+    }
+}
+
+/// `CheckFlag key="name"`: SUCCESS if the blackboard entry exists and is true (a number ≠ 0,
+/// or `true`/`1`), FAILURE otherwise.
+#[derive(Default)]
+struct CheckFlag;
+
+impl Behavior for CheckFlag {
+    fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<NodeStatus, TickError> {
+        let key = ctx.get::<String>("key")?.unwrap_or_default();
+        let (bbs, bb) = ctx.blackboard();
+        let v = bbs.get(bb, &key).and_then(|e| e.value.clone());
+        drop(bbs);
+        let on = v.is_some_and(|v| bool::from_value(&v).unwrap_or(false));
+        Ok(if on {
+            NodeStatus::Success
+        } else {
+            NodeStatus::Failure
+        })
+    }
+}
+
+fn action_ports(ty: &TaskType, blocking: bool) -> Vec<PortDecl> {
+    let mut ports = (ty.ports)();
+    ports.push(PortDecl::input(
+        "priority",
+        PortType::Int,
+        Some(&ty.default_priority.to_string()),
+        "priority level (1 = highest)",
+    ));
+    ports.push(PortDecl::input(
+        "gain",
+        PortType::Double,
+        Some(&ty.default_gain.to_string()),
+        "task gain Kp",
+    ));
+    if blocking {
+        ports.push(PortDecl::input(
+            "threshold",
+            PortType::Double,
+            Some("0.01"),
+            "SUCCESS once the controller's ‖e‖ is at most this",
+        ));
+        ports.push(PortDecl::input(
+            "timeout",
+            PortType::Double,
+            Some("30"),
+            "FAILURE after this many seconds",
+        ));
+    }
+    ports
+}
+
+/// Checks at creation that required ports are given and literal vectors parse, so a bad tree
+/// fails when it is created, naming the node and the attribute.
+fn check_ports(ty_name: &str, info: &BuildInfo<'_>) -> Result<(), String> {
+    for (decl, raw) in info.ports {
+        if blackboard_key(&decl.name, raw).is_some() {
+            continue;
+        }
+        if let Some(len) = vector_len(ty_name, &decl.name) {
+            check_literal_vector(raw, len)
+                .map_err(|e| format!("node '{}' attribute `{}`: {e}", info.name, decl.name))?;
+        }
+    }
+    Ok(())
+}
+
+fn required(ty: &TaskType) -> Vec<String> {
+    (ty.ports)()
+        .into_iter()
+        .filter(|p| p.default.is_none())
+        .map(|p| p.name)
+        .collect()
+}
+
+/// Registers the SoT nodes of every task type, the SoT-Control nodes and `CheckFlag`.
+pub fn register(factory: &mut Factory, bridge: &Bridge) -> Result<(), LoadError> {
+    let types: &'static [TaskType] = Box::leak(task_types().into_boxed_slice());
+    for ty in types {
+        for blocking in [false, true] {
+            let id = if blocking {
+                format!("{}Blocking", ty.name)
+            } else {
+                ty.name.to_owned()
+            };
+            let bridge = bridge.clone();
+            let needed = required(ty);
+            let builder: Builder = Box::new(move |info| {
+                for r in &needed {
+                    if info.raw(r).is_none() {
+                        return Err(format!(
+                            "node '{}' misses the required attribute `{r}`",
+                            info.name
+                        ));
+                    }
+                }
+                check_ports(ty.name, info)?;
+                Ok(Box::new(SotAction {
+                    ty,
+                    blocking,
+                    bridge: bridge.clone(),
+                    started: 0.0,
+                }))
+            });
+            factory.register(NodeManifest {
+                id,
+                kind: NodeKind::Action,
+                ports: action_ports(ty, blocking),
+                builder,
+            })?;
+        }
+    }
+    let mut twins: Vec<NodeManifest> = builtins();
+    for (sot, twin) in [
+        ("SoTSequence", "Sequence"),
+        ("SoTFallback", "Fallback"),
+        ("SoTParallel", "Parallel"),
+        ("SoTReactiveSequence", "ReactiveSequence"),
+        ("SoTReactiveFallback", "ReactiveFallback"),
+    ] {
+        let i = twins
+            .iter()
+            .position(|m| m.id == twin)
+            .ok_or_else(|| LoadError {
+                message: format!("built-in {twin} is missing"),
+            })?;
+        let m = twins.swap_remove(i);
+        let inner = m.builder;
+        let stack = bridge.stack.clone();
+        factory.register(NodeManifest {
+            id: sot.into(),
+            kind: NodeKind::Control,
+            ports: m.ports,
+            builder: Box::new(move |info| {
+                Ok(Box::new(SotControl {
+                    inner: inner(info)?,
+                    stack: stack.clone(),
+                }))
+            }),
+        })?;
+    }
+    factory.register(NodeManifest::simple::<CheckFlag>(
+        "CheckFlag",
+        NodeKind::Condition,
+        vec![PortDecl::input("key", PortType::String, None, "blackboard entry name")],
+    ))?;
+    Ok(())
+}
