@@ -1,1 +1,391 @@
-//! The paper example (in progress).
+//! Running a tree on the simulated robot and reporting what happened: the phases (each change
+//! of the active task set) with the BT statuses and the task table, ‖e‖ over time (CSV and
+//! SVG), and the constraint margins. `sotbt run` and the example's integration test use it.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+use std::sync::{Arc, Mutex, PoisonError};
+
+use bt_core::{Factory, NodeStatus, Tree};
+use nalgebra::{Isometry3, Vector3};
+use sot_core::RobotModel;
+
+use crate::controller::{BaseTasks, Controller};
+use crate::nodes::{BtClock, Bridge, register};
+use crate::runner::{CycleView, Lockstep, SimulatedRobot, run_lockstep};
+use crate::spec::TaskSpec;
+use crate::stack::SharedStack;
+
+/// The paper's framework example, embedded so that `sotbt run` works with no file.
+pub const FRAMEWORK_EXAMPLE: &str = include_str!("../../examples/framework-example/tree.xml");
+
+/// A tree, its factory, and everything the run needs.
+pub struct Session {
+    /// The node registry (for the `.btlog` header).
+    pub factory: Factory,
+    /// The tree.
+    pub tree: Tree,
+    /// The shared stack.
+    pub stack: Arc<SharedStack>,
+    /// BT time.
+    pub clock: Arc<BtClock>,
+    /// The controller.
+    pub controller: Controller,
+    /// The simulated robot.
+    pub robot: SimulatedRobot,
+}
+
+impl Session {
+    /// Loads `xml` (errors name `file`), for `robot` starting at `q0`.
+    pub fn new(
+        xml: &str,
+        file: &Path,
+        robot: Arc<dyn RobotModel>,
+        q0: &[f64],
+    ) -> Result<Self, String> {
+        let stack = SharedStack::new();
+        let clock = BtClock::new();
+        let bridge = Bridge {
+            stack: stack.clone(),
+            robot: robot.clone(),
+            clock: clock.clone(),
+        };
+        let mut factory = Factory::new();
+        register(&mut factory, &bridge).map_err(|e| e.message)?;
+        factory.load_text_at(xml, file).map_err(|e| e.message)?;
+        let tree = factory.create_tree(None).map_err(|e| e.message)?;
+        let controller = Controller::new(robot.clone(), stack.clone(), BaseTasks::default());
+        let sim = SimulatedRobot::new(&*robot, q0);
+        Ok(Self {
+            factory,
+            tree,
+            stack,
+            clock,
+            controller,
+            robot: sim,
+        })
+    }
+}
+
+/// One row of a phase's task table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TaskRow {
+    /// The node that set it.
+    pub label: String,
+    /// Task type.
+    pub kind: &'static str,
+    /// Priority.
+    pub priority: u32,
+    /// ‖e‖ when the phase began.
+    pub error: f64,
+}
+
+/// A stretch of the run with one set of active tasks.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Phase {
+    /// When it began (s).
+    pub t: f64,
+    /// The BT tick that began it.
+    pub tick: u64,
+    /// Active tasks (the paper's table).
+    pub tasks: Vec<TaskRow>,
+    /// The BT nodes' statuses right after that tick: (name, status).
+    pub statuses: Vec<(String, NodeStatus)>,
+}
+
+/// Everything a run reports.
+#[derive(Debug, Clone, Default)]
+pub struct Report {
+    /// The phases, in order.
+    pub phases: Vec<Phase>,
+    /// The final root status.
+    pub status: Option<NodeStatus>,
+    /// Simulated time (s).
+    pub time: f64,
+    /// Per plane task label: the smallest signed distance `n·p − offset` while it was active.
+    pub plane_min: BTreeMap<String, f64>,
+    /// Per line task label: the largest distance from the line while it was active.
+    pub line_max: BTreeMap<String, f64>,
+    /// Per blocking position label: the TCP distance to its target when the task was removed
+    /// (or at the end).
+    pub goal_error: BTreeMap<String, f64>,
+    /// Median and p99 of the control-cycle computation time (µs).
+    pub cycle_us: (f64, f64),
+    /// Solve failures (zero velocity commanded).
+    pub solve_failures: u64,
+    /// BT ticks.
+    pub ticks: u64,
+    /// TCP position after every cycle: (t, position).
+    pub tcp: Vec<(f64, [f64; 3])>,
+    /// Joint positions after every cycle.
+    pub q: Vec<Vec<f64>>,
+    /// ‖e‖ samples: (t, label, ‖e‖), every `sample_every` cycles.
+    pub errors: Vec<(f64, String, f64)>,
+}
+
+fn frame_pos(robot: &dyn RobotModel, q: &[f64], frame: &str) -> Option<Vector3<f64>> {
+    let id = robot.frame_id(frame)?;
+    let mut pose = Isometry3::identity();
+    robot.frame_kinematics(q, id, &mut pose, None).ok()?;
+    Some(pose.translation.vector)
+}
+
+/// Runs a session in lockstep and builds the report. `sample_every` thins the ‖e‖ samples.
+pub fn run(session: &mut Session, cfg: Lockstep, sample_every: u64) -> Result<Report, String> {
+    let mut report = Report::default();
+    // The latest status of every node, kept by an observer, copied when a phase begins.
+    let statuses: Arc<Mutex<Vec<(String, NodeStatus)>>> = Arc::new(Mutex::new(
+        session
+            .tree
+            .nodes()
+            .map(|n| (n.name.to_owned(), n.status))
+            .collect(),
+    ));
+    {
+        let statuses = statuses.clone();
+        session.tree.observe(move |ev| {
+            if let bt_core::Event::Status { uid, status, .. } = ev {
+                let mut g = statuses.lock().unwrap_or_else(PoisonError::into_inner);
+                if let Some(slot) = g.get_mut(*uid as usize - 1) {
+                    slot.1 = *status;
+                }
+            }
+        });
+    }
+    let mut last_keys: Vec<u32> = Vec::new();
+    let mut cycle = 0u64;
+    let mut ticks = 0u64;
+    let stack = session.stack.clone();
+    let mut pending_phase = false;
+    let mut specs: BTreeMap<u32, (String, TaskSpec)> = BTreeMap::new();
+    {
+        let Session {
+            tree,
+            stack: st,
+            clock,
+            controller,
+            robot,
+            ..
+        } = session;
+        let mut on_cycle = |v: &CycleView<'_>| {
+            cycle += 1;
+            if v.ticked.is_some() {
+                ticks += 1;
+            }
+            let snap = stack.load();
+            let keys: Vec<u32> = snap.tasks.iter().map(|e| e.key).collect();
+            if keys != last_keys || v.ticked.is_some() && ticks == 1 {
+                last_keys = keys;
+                pending_phase = true;
+                for e in &snap.tasks {
+                    specs.insert(e.key, (e.label.clone(), e.spec.clone()));
+                }
+            }
+            let robot = v.controller.robot();
+            if let Some(p) = frame_pos(robot, v.q, "tcp") {
+                report.tcp.push((v.t, [p.x, p.y, p.z]));
+            }
+            report.q.push(v.q.to_vec());
+            for e in &snap.tasks {
+                match &e.spec {
+                    TaskSpec::Plane {
+                        frame,
+                        normal,
+                        offset,
+                        ..
+                    } => {
+                        for f in frame.split(';') {
+                            if let Some(p) = frame_pos(robot, v.q, f.trim()) {
+                                let n = Vector3::from(*normal).normalize();
+                                let d = n.dot(&p) - offset;
+                                let m = report.plane_min.entry(e.label.clone()).or_insert(d);
+                                *m = m.min(d);
+                            }
+                        }
+                    }
+                    TaskSpec::Line {
+                        frame,
+                        point,
+                        direction,
+                        ..
+                    } => {
+                        if let Some(p) = frame_pos(robot, v.q, frame) {
+                            let dir = Vector3::from(*direction).normalize();
+                            let r = p - Vector3::from(*point);
+                            let d = (r - dir * dir.dot(&r)).norm();
+                            let m = report.line_max.entry(e.label.clone()).or_insert(d);
+                            *m = m.max(d);
+                        }
+                    }
+                    TaskSpec::Position { frame, target, .. } => {
+                        if let Some(p) = frame_pos(robot, v.q, frame) {
+                            report
+                                .goal_error
+                                .insert(e.label.clone(), (p - Vector3::from(*target)).norm());
+                        }
+                    }
+                    _ => {}
+                }
+            }
+            if cycle % sample_every.max(1) == 0 {
+                for (key, _, _, err) in v.controller.active_tasks() {
+                    if let Some((label, _)) = specs.get(&key) {
+                        report.errors.push((v.t, label.clone(), err));
+                    }
+                }
+            }
+            if pending_phase {
+                pending_phase = false;
+                let tasks = v
+                    .controller
+                    .active_tasks()
+                    .filter_map(|(key, kind, priority, error)| {
+                        specs.get(&key).map(|(label, _)| TaskRow {
+                            label: label.clone(),
+                            kind,
+                            priority,
+                            error,
+                        })
+                    })
+                    .collect();
+                report.phases.push(Phase {
+                    t: v.t,
+                    tick: ticks,
+                    tasks,
+                    statuses: statuses
+                        .lock()
+                        .unwrap_or_else(PoisonError::into_inner)
+                        .clone(),
+                });
+            }
+        };
+        let result = run_lockstep(tree, st, clock, controller, robot, cfg, |v| {
+            on_cycle(v);
+        })
+        .map_err(|e| e.0)?;
+        report.status = Some(result.status);
+        report.time = result.time;
+        report.cycle_us = (result.cycle_median_us, result.cycle_p99_us);
+        report.solve_failures = result.solve_failures;
+        report.ticks = result.ticks;
+    }
+    Ok(report)
+}
+
+/// A phase's lines as a person reads them.
+pub fn describe_phase(i: usize, p: &Phase) -> String {
+    let mut s = format!("== phase {} at t = {:.3} s (BT tick {})\n", i + 1, p.t, p.tick);
+    if !p.statuses.is_empty() {
+        s.push_str("   BT:");
+        for (name, st) in &p.statuses {
+            let _ = write!(s, " [{name}: {st}]");
+        }
+        s.push('\n');
+    }
+    if p.tasks.is_empty() {
+        s.push_str("   active tasks: none\n");
+    } else {
+        let _ = writeln!(s, "   {:<24} {:>8} {:<12} {:>10}", "task", "priority", "type", "‖e‖");
+        for t in &p.tasks {
+            let _ = writeln!(
+                s,
+                "   {:<24} {:>8} {:<12} {:>10.4}",
+                t.label, t.priority, t.kind, t.error
+            );
+        }
+    }
+    s
+}
+
+/// ‖e‖ over time as CSV: `t` then one column per task label (empty while inactive).
+pub fn errors_csv(report: &Report) -> String {
+    let labels: Vec<&String> = {
+        let mut v: Vec<&String> = report.errors.iter().map(|(_, l, _)| l).collect();
+        v.sort();
+        v.dedup();
+        v
+    };
+    let mut rows: BTreeMap<u64, Vec<Option<f64>>> = BTreeMap::new();
+    for (t, l, e) in &report.errors {
+        let key = (t * 1e6).round() as u64;
+        let row = rows.entry(key).or_insert_with(|| vec![None; labels.len()]);
+        if let Ok(i) = labels.binary_search(&l) {
+            row[i] = Some(*e);
+        }
+    }
+    let mut out = String::from("t");
+    for l in &labels {
+        let _ = write!(out, ",{l}");
+    }
+    out.push('\n');
+    for (t, row) in rows {
+        let _ = write!(out, "{:.6}", t as f64 * 1e-6);
+        for v in row {
+            match v {
+                Some(e) if e.is_finite() => {
+                    let _ = write!(out, ",{e:.6}");
+                }
+                _ => out.push(','),
+            }
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// ‖e‖ over time as an SVG line plot, one colour per task.
+pub fn errors_svg(report: &Report) -> String {
+    let (w, h, pad) = (900.0, 420.0, 50.0);
+    let t_max = report.time.max(1e-3);
+    let e_max = report
+        .errors
+        .iter()
+        .map(|(_, _, e)| *e)
+        .filter(|e| e.is_finite())
+        .fold(1e-3, f64::max);
+    let mut series: BTreeMap<&str, Vec<(f64, f64)>> = BTreeMap::new();
+    for (t, l, e) in &report.errors {
+        if e.is_finite() {
+            series.entry(l).or_default().push((*t, *e));
+        }
+    }
+    let colours = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2"];
+    let x = |t: f64| pad + (w - 2.0 * pad) * t / t_max;
+    let y = |e: f64| h - pad - (h - 2.0 * pad) * e / e_max;
+    let mut s = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"12\">\n\
+         <rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n\
+         <line x1=\"{pad}\" y1=\"{}\" x2=\"{}\" y2=\"{}\" stroke=\"black\"/>\n\
+         <line x1=\"{pad}\" y1=\"{pad}\" x2=\"{pad}\" y2=\"{}\" stroke=\"black\"/>\n\
+         <text x=\"{}\" y=\"{}\" text-anchor=\"middle\">time (s), 0 to {t_max:.2}</text>\n\
+         <text x=\"12\" y=\"{}\" transform=\"rotate(-90 12 {})\" text-anchor=\"middle\">‖e‖, 0 to {e_max:.3}</text>\n",
+        h - pad,
+        w - pad,
+        h - pad,
+        h - pad,
+        w / 2.0,
+        h - 12.0,
+        h / 2.0,
+        h / 2.0
+    );
+    for (i, (label, pts)) in series.iter().enumerate() {
+        let c = colours[i % colours.len()];
+        let mut path = String::new();
+        let mut last_t = f64::NEG_INFINITY;
+        for (t, e) in pts {
+            // A gap longer than a few samples means the task was inactive: lift the pen.
+            let cmd = if t - last_t > 0.05 { 'M' } else { 'L' };
+            let _ = write!(path, "{cmd}{:.1},{:.1} ", x(*t), y(*e));
+            last_t = *t;
+        }
+        let _ = writeln!(
+            s,
+            "<path d=\"{path}\" fill=\"none\" stroke=\"{c}\" stroke-width=\"1.5\"/>\n<text x=\"{}\" y=\"{}\" fill=\"{c}\">{label}</text>",
+            w - pad - 150.0,
+            pad + 16.0 * i as f64
+        );
+    }
+    s.push_str("</svg>\n");
+    s
+}

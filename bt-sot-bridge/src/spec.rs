@@ -117,7 +117,20 @@ impl TaskSpec {
                 normal,
                 offset,
                 gain,
-            } => Box::new(FramePlane::new(robot, frame, *normal, *offset, *gain)?.with_name(name)),
+            } => {
+                let mut planes = frame
+                    .split(';')
+                    .map(|f| FramePlane::new(robot, f.trim(), *normal, *offset, *gain))
+                    .collect::<Result<Vec<_>, _>>()?;
+                if planes.len() == 1 {
+                    Box::new(planes.remove(0).with_name(name))
+                } else {
+                    Box::new(PlaneGroup {
+                        name: name.to_owned(),
+                        planes,
+                    })
+                }
+            }
             TaskSpec::Line {
                 frame,
                 point,
@@ -129,6 +142,41 @@ impl TaskSpec {
                 Box::new(Posture::new(q_ref.clone(), *gain)?)
             }
         })
+    }
+}
+
+/// One half-space for several frames (`frame="tcp;link7"`): one row per frame.
+struct PlaneGroup {
+    name: String,
+    planes: Vec<FramePlane>,
+}
+
+impl Task for PlaneGroup {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn dim(&self) -> usize {
+        self.planes.len()
+    }
+    fn row_kind(&self, _row: usize) -> sot_core::RowKind {
+        sot_core::RowKind::Upper
+    }
+    fn update(
+        &mut self,
+        ctx: &mut sot_core::TaskContext<'_>,
+        rows: &mut sot_core::TaskRows<'_>,
+    ) -> Result<(), TaskError> {
+        for (i, p) in self.planes.iter_mut().enumerate() {
+            p.update(ctx, &mut rows.sub_rows(i, 1))?;
+        }
+        Ok(())
+    }
+    fn error_norm(&self) -> f64 {
+        self.planes
+            .iter()
+            .map(|p| p.error_norm().powi(2))
+            .sum::<f64>()
+            .sqrt()
     }
 }
 
@@ -243,7 +291,7 @@ pub fn task_types() -> Vec<TaskType> {
             default_gain: 5.0,
             ports: || {
                 vec![
-                    p("frame", PortType::String, Some("tcp"), "frame of the robot model"),
+                    p("frame", PortType::String, Some("tcp"), "frame(s) of the robot model: tcp;link7"),
                     p("normal", PortType::String, None, "normal x;y;z, towards the allowed side"),
                     p("offset", PortType::Double, Some("0"), "keep normal·p ≥ offset (m)"),
                 ]

@@ -83,6 +83,19 @@ impl<'a> TaskRows<'a> {
         self.lb[i] = b;
         self.ub[i] = b;
     }
+    /// Rows `start .. start + len` as their own `TaskRows`, for tasks made of sub-tasks.
+    ///
+    /// # Panics
+    /// If the range is outside the block; this is a programming error.
+    pub fn sub_rows(&mut self, start: usize, len: usize) -> TaskRows<'_> {
+        let c = self.ncols;
+        TaskRows {
+            a: &mut self.a[start * c..(start + len) * c],
+            lb: &mut self.lb[start..start + len],
+            ub: &mut self.ub[start..start + len],
+            ncols: c,
+        }
+    }
     /// `A` as an nalgebra view, for writing whole blocks such as `rows.a_mut().copy_from(&jac)`.
     pub fn a_mut(&mut self) -> DMatrixViewMut<'_, f64, Dyn, Dyn> {
         let (r, c) = (self.lb.len(), self.ncols);
