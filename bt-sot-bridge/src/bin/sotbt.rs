@@ -21,6 +21,12 @@ struct Cli {
 }
 
 #[derive(Clone, Copy, ValueEnum)]
+enum Robot {
+    /// Franka Emika Panda (kinematic simulation).
+    Panda,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
 enum Backend {
     /// The native dense active-set solver (allocation-free; the default).
     Native,
@@ -30,6 +36,36 @@ enum Backend {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run a behaviour tree that drives the Stack-of-Tasks controller on a simulated robot.
+    ///
+    /// With no TREE, runs the paper's framework example (embedded): a Panda visits two
+    /// points while avoiding the table and a wall. It prints every phase (the BT statuses and
+    /// the table of active tasks), writes a .btlog for Groot2, a CSV and an SVG plot of ‖e‖
+    /// per task, and ends with a one-line summary.
+    ///
+    /// Example: sotbt run examples/framework-example/tree.xml --out out/
+    Run {
+        /// The tree (BehaviorTree.CPP v4 XML). Default: the embedded framework example.
+        tree: Option<std::path::PathBuf>,
+        /// Robot model.
+        #[arg(long, value_enum, default_value = "panda")]
+        robot: Robot,
+        /// BT tick rate in Hz (lockstep: must divide the SoT rate).
+        #[arg(long, default_value_t = 100.0)]
+        bt_hz: f64,
+        /// SoT control rate in Hz.
+        #[arg(long, default_value_t = 1000.0)]
+        sot_hz: f64,
+        /// Stop after this many seconds (simulated, or wall time with --threaded).
+        #[arg(long, default_value_t = 30.0)]
+        duration: f64,
+        /// Folder for the outputs (run.btlog, errors.csv, errors.svg).
+        #[arg(long, default_value = "out")]
+        out: std::path::PathBuf,
+        /// Run the BT and the SoT on two threads in real time instead of lockstep.
+        #[arg(long)]
+        threaded: bool,
+    },
     /// Solve one hierarchical QP for the Panda and print {"qdot", "residual_norms", "slacks"}.
     ///
     /// Example: sotbt solve --q '[0,-0.785,0,-2.356,0,1.571,0.785]' --tasks stack.json
@@ -61,6 +97,15 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Run {
+            tree,
+            robot: Robot::Panda,
+            bt_hz,
+            sot_hz,
+            duration,
+            out,
+            threaded,
+        } => run_tree(tree.as_deref(), bt_hz, sot_hz, duration, &out, threaded),
         Command::Solve { q, tasks, backend } => solve(&q, &tasks, backend),
         Command::Bench {
             states,
@@ -122,4 +167,97 @@ fn run<B: sot_core::qp::QpBackend>(
         "residual_norms": residuals,
         "slacks": slacks,
     }))
+}
+
+fn run_tree(
+    tree: Option<&std::path::Path>,
+    bt_hz: f64,
+    sot_hz: f64,
+    duration: f64,
+    out: &std::path::Path,
+    threaded: bool,
+) -> Result<(), String> {
+    use bt_sot_bridge::example::{self, Session};
+    use bt_sot_bridge::runner::{Lockstep, Threaded, run_threaded};
+    use std::sync::Arc;
+    use std::time::Duration;
+
+    if !(bt_hz > 0.0 && sot_hz > 0.0 && duration > 0.0) {
+        return Err("--bt-hz, --sot-hz and --duration must be positive".into());
+    }
+    let (xml, file) = match tree {
+        Some(p) => (
+            std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?,
+            p.to_owned(),
+        ),
+        None => (
+            example::FRAMEWORK_EXAMPLE.to_owned(),
+            std::path::PathBuf::from("examples/framework-example/tree.xml"),
+        ),
+    };
+    let robot: Arc<dyn RobotModel> = Arc::new(Panda::new());
+    let mut session = Session::new(&xml, &file, robot, &Panda::NEUTRAL)?;
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let btlog_path = out.join("run.btlog");
+    let btlog = bt_core::log::FileLogger2::attach(&btlog_path, &mut session.tree, &session.factory)
+        .map_err(|e| format!("{}: {e}", btlog_path.display()))?;
+    println!("tree {} on the simulated Panda, BT {bt_hz} Hz, SoT {sot_hz} Hz", file.display());
+    if threaded {
+        let cfg = Threaded {
+            bt_period: Some(Duration::from_secs_f64(1.0 / bt_hz)),
+            control_period: Duration::from_secs_f64(1.0 / sot_hz),
+            max_time: Duration::from_secs_f64(duration),
+        };
+        let Session {
+            mut tree,
+            stack,
+            clock,
+            controller,
+            robot,
+            ..
+        } = session;
+        let (r, _, _) = run_threaded(&mut tree, stack, clock, controller, robot, cfg, |_, _| {})
+            .map_err(|e| e.0)?;
+        let _ = btlog.flush();
+        println!(
+            "summary status={} bt_ticks={} sot_cycles={} time_s={:.3} sot_median_us={:.2} sot_p99_us={:.2} deadline_misses={} solve_failures={}",
+            r.status, r.ticks, r.cycles, r.time, r.cycle_median_us, r.cycle_p99_us, r.deadline_misses, r.solve_failures
+        );
+        return Ok(());
+    }
+    let bt_every = (sot_hz / bt_hz).round().max(1.0) as usize;
+    let cfg = Lockstep {
+        dt: 1.0 / sot_hz,
+        bt_every,
+        max_time: duration,
+        settle_time: 0.0,
+    };
+    let report = example::run(&mut session, cfg, (sot_hz / 100.0).max(1.0) as u64)?;
+    let _ = btlog.flush();
+    for (i, p) in report.phases.iter().enumerate() {
+        print!("{}", example::describe_phase(i, p));
+    }
+    let csv = out.join("errors.csv");
+    let svg = out.join("errors.svg");
+    std::fs::write(&csv, example::errors_csv(&report)).map_err(|e| format!("{}: {e}", csv.display()))?;
+    std::fs::write(&svg, example::errors_svg(&report)).map_err(|e| format!("{}: {e}", svg.display()))?;
+    println!("wrote {}, {} and {}", btlog_path.display(), csv.display(), svg.display());
+    let reached = report.goal_error.values().filter(|e| **e <= 0.005).count();
+    let mut line = format!(
+        "summary status={} points_reached={reached}/{}",
+        report.status.map_or("IDLE", |s| s.as_str()),
+        report.goal_error.len()
+    );
+    for (label, d) in &report.plane_min {
+        line += &format!(" min_dist_{}_m={d:.4}", label.replace(' ', "_"));
+    }
+    for (label, d) in &report.line_max {
+        line += &format!(" max_dev_{}_m={d:.4}", label.replace(' ', "_"));
+    }
+    line += &format!(
+        " sot_median_us={:.2} sot_p99_us={:.2} bt_ticks={} sim_time_s={:.3} solve_failures={}",
+        report.cycle_us.0, report.cycle_us.1, report.ticks, report.time, report.solve_failures
+    );
+    println!("{line}");
+    Ok(())
 }
