@@ -1,0 +1,206 @@
+//! Semantics of the SoT nodes: Blocking outcomes, task removal, no duplicates, moving goals,
+//! and creation-time errors.
+#![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
+
+use std::path::Path;
+use std::sync::Arc;
+
+use bt_core::{NodeStatus, TickMode, Value};
+use bt_sot_bridge::example::Session;
+use bt_sot_bridge::runner::RobotInterface;
+use proptest::prelude::*;
+use sot_panda::Panda;
+
+fn doc(body: &str) -> String {
+    format!("<root BTCPP_format=\"4\"><BehaviorTree ID=\"T\">{body}</BehaviorTree></root>")
+}
+
+fn session(body: &str) -> Session {
+    Session::new(&doc(body), Path::new("t.xml"), Arc::new(Panda::new()), &Panda::NEUTRAL).unwrap()
+}
+
+fn create_error(body: &str) -> String {
+    match Session::new(&doc(body), Path::new("t.xml"), Arc::new(Panda::new()), &Panda::NEUTRAL) {
+        Ok(_) => panic!("{body} should not load"),
+        Err(e) => e,
+    }
+}
+
+/// One BT tick, then `cycles` control cycles of 1 ms. Returns the root status.
+fn step(s: &mut Session, t: &mut f64, cycles: usize) -> NodeStatus {
+    s.clock.set(*t);
+    let st = s.tree.tick(TickMode::ExactlyOnce).unwrap();
+    s.stack.commit();
+    let mut q = vec![0.0; 7];
+    for _ in 0..cycles {
+        s.robot.read_q(&mut q);
+        let (qd, _) = s.controller.step(&q, *t);
+        let qd = qd.to_vec();
+        s.robot.command(&qd, 1e-3);
+        *t += 1e-3;
+    }
+    st
+}
+
+fn task_count(s: &Session) -> usize {
+    s.stack.published_keys().len()
+}
+
+#[test]
+fn blocking_runs_then_succeeds_when_the_error_is_small() {
+    let mut s = session(r#"<PositionBlocking target="0.40;0.10;0.40" gain="5" threshold="0.002" timeout="10"/>"#);
+    let mut t = 0.0;
+    assert_eq!(step(&mut s, &mut t, 10), NodeStatus::Running, "set, ‖e‖ not yet small");
+    let mut ticks = 1;
+    let mut last = NodeStatus::Running;
+    while last == NodeStatus::Running && ticks < 500 {
+        last = step(&mut s, &mut t, 10);
+        ticks += 1;
+    }
+    assert_eq!(last, NodeStatus::Success, "after {ticks} ticks");
+    assert!(ticks > 10, "it needed the controller to converge");
+}
+
+#[test]
+fn blocking_fails_on_timeout() {
+    // An unreachable goal: 3 m away.
+    let mut s = session(r#"<PositionBlocking target="3;0;0.4" threshold="0.001" timeout="0.2"/>"#);
+    let mut t = 0.0;
+    let mut last = NodeStatus::Running;
+    let mut ticks = 0;
+    while last == NodeStatus::Running && ticks < 100 {
+        last = step(&mut s, &mut t, 10);
+        ticks += 1;
+    }
+    assert_eq!(last, NodeStatus::Failure);
+    assert!((0.2..0.35).contains(&t), "failed at t = {t}");
+}
+
+#[test]
+fn a_task_that_cannot_be_set_fails() {
+    // An unknown frame: both node kinds return FAILURE at once, and nothing is set.
+    for body in [
+        r#"<Position frame="gripper" target="0.4;0;0.4"/>"#,
+        r#"<PositionBlocking frame="gripper" target="0.4;0;0.4"/>"#,
+        r#"<Plane normal="0;0;0"/>"#,
+        r#"<Position target="{missing}"/>"#,
+    ] {
+        let mut s = session(body);
+        let mut t = 0.0;
+        assert_eq!(step(&mut s, &mut t, 1), NodeStatus::Failure, "{body}");
+        assert_eq!(task_count(&s), 0, "{body}");
+    }
+}
+
+#[test]
+fn sot_controls_remove_children_tasks_on_success_and_failure() {
+    for (control, leaf, want) in [
+        ("SoTSequence", "AlwaysSuccess", NodeStatus::Success),
+        ("SoTSequence", "AlwaysFailure", NodeStatus::Failure),
+        // A fallback succeeds at its first child that succeeds: the Plane.
+        ("SoTFallback", "AlwaysFailure", NodeStatus::Success),
+        ("SoTParallel", "AlwaysSuccess", NodeStatus::Success),
+        ("SoTReactiveSequence", "AlwaysSuccess", NodeStatus::Success),
+        ("SoTReactiveFallback", "AlwaysFailure", NodeStatus::Success),
+    ] {
+        let mut s = session(&format!(
+            r#"<Sequence><{control}><Plane normal="0;0;1" offset="0.05"/><{leaf}/></{control}><AlwaysSuccess/></Sequence>"#
+        ));
+        let mut t = 0.0;
+        assert_eq!(step(&mut s, &mut t, 1), want, "{control} with {leaf}");
+        assert_eq!(task_count(&s), 0, "{control} removed its child's task");
+    }
+}
+
+#[test]
+fn standard_controls_do_not_remove_tasks() {
+    for control in ["Sequence", "Fallback", "Parallel", "ReactiveSequence"] {
+        let mut s = session(&format!(
+            r#"<{control}><Plane normal="0;0;1" offset="0.05"/><AlwaysFailure/></{control}>"#
+        ));
+        let mut t = 0.0;
+        step(&mut s, &mut t, 1);
+        assert_eq!(task_count(&s), 1, "{control} kept the task");
+    }
+}
+
+#[test]
+fn halting_a_running_sot_control_removes_its_tasks_but_halted_actions_keep_theirs() {
+    // The ReactiveSequence halts the SoTSequence when `go` turns false.
+    let body = r#"<ReactiveSequence>
+        <ScriptCondition code="go == 1"/>
+        <SoTSequence><Plane normal="0;0;1" offset="0.05"/><PositionBlocking target="3;0;0.4" timeout="100"/></SoTSequence>
+      </ReactiveSequence>"#;
+    let mut s = session(body);
+    s.tree.blackboards().set(0, "go", Value::Int(1)).unwrap();
+    let mut t = 0.0;
+    assert_eq!(step(&mut s, &mut t, 1), NodeStatus::Running);
+    assert_eq!(task_count(&s), 2);
+    s.tree.blackboards().set(0, "go", Value::Int(0)).unwrap();
+    assert_eq!(step(&mut s, &mut t, 1), NodeStatus::Failure);
+    assert_eq!(task_count(&s), 0, "halted while RUNNING: tasks removed");
+
+    // A halted Blocking node under a standard control keeps its task.
+    let body = r#"<ReactiveSequence>
+        <ScriptCondition code="go == 1"/>
+        <Sequence><PositionBlocking target="3;0;0.4" timeout="100"/></Sequence>
+      </ReactiveSequence>"#;
+    let mut s = session(body);
+    s.tree.blackboards().set(0, "go", Value::Int(1)).unwrap();
+    let mut t = 0.0;
+    step(&mut s, &mut t, 1);
+    s.tree.blackboards().set(0, "go", Value::Int(0)).unwrap();
+    step(&mut s, &mut t, 1);
+    assert_eq!(task_count(&s), 1);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(16))]
+
+    /// However often a node is ticked, its task is on the stack once.
+    #[test]
+    fn ticking_again_never_duplicates(ticks in 1usize..60) {
+        let mut s = session(r#"<ReactiveSequence><Plane normal="0;0;1" offset="0.05"/><Position target="0.4;0;0.4"/><PositionBlocking target="3;0;0.4" timeout="100"/></ReactiveSequence>"#);
+        let mut t = 0.0;
+        for _ in 0..ticks {
+            step(&mut s, &mut t, 2);
+            prop_assert_eq!(task_count(&s), 3);
+        }
+    }
+}
+
+#[test]
+fn a_moving_goal_is_followed_without_the_bt_failing() {
+    let mut s = session(r#"<PositionBlocking target="{goal}" gain="5" threshold="0.001" timeout="100"/>"#);
+    let mut t = 0.0;
+    let goal = |t: f64| [0.40 + 0.05 * (t * 1.5).sin(), 0.05 * (t * 1.5).cos(), 0.40];
+    let mut keys = Vec::new();
+    for _ in 0..300 {
+        let g = goal(t);
+        s.tree
+            .blackboards()
+            .set(0, "goal", Value::Str(format!("{};{};{}", g[0], g[1], g[2])))
+            .unwrap();
+        let st = step(&mut s, &mut t, 10);
+        assert_ne!(st, NodeStatus::Failure, "the BT failed at t = {t}");
+        keys.push(s.stack.published_keys());
+    }
+    assert!(keys.windows(2).all(|w| w[0] == w[1]), "the task kept its identity");
+    // The controller tracks the moving goal: the remaining error stays small.
+    let fb = s.stack.feedback(keys[0][0].0).unwrap();
+    assert!(fb.error_norm().unwrap() < 0.02, "tracking error {:?}", fb.error_norm());
+}
+
+#[test]
+fn bad_trees_fail_at_creation_naming_node_and_attribute() {
+    let e = create_error(r#"<Teleport name="beam"/>"#);
+    assert!(e.contains("Teleport") && e.starts_with("t.xml:1:"), "{e}");
+    let e = create_error(r#"<PositionBlocking name="Go"/>"#);
+    assert!(e.contains("'Go'") && e.contains("`target`"), "{e}");
+    let e = create_error(r#"<Position name="P" target="1;2"/>"#);
+    assert!(e.contains("'P'") && e.contains("`target`") && e.contains("3 numbers"), "{e}");
+    let e = create_error(r#"<Plane name="W" normal="0;x;1"/>"#);
+    assert!(e.contains("'W'") && e.contains("`normal`"), "{e}");
+    let e = create_error(r#"<Position name="P" target="0.4;0;0.4" speed="3"/>"#);
+    assert!(e.contains("speed"), "{e}");
+}
