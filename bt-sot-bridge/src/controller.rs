@@ -76,7 +76,8 @@ impl Controller {
             solver.add_hard_task(1, Box::new(t));
         }
         if base.position_gain > 0.0
-            && let Ok(t) = JointPositionLimits::new(&*robot, base.position_margin, base.position_gain)
+            && let Ok(t) =
+                JointPositionLimits::new(&*robot, base.position_margin, base.position_gain)
         {
             solver.add_task(1, Box::new(t));
         }
@@ -182,8 +183,7 @@ impl Controller {
                 a.key,
                 a.spec.type_name(),
                 a.priority,
-                a.id
-                    .and_then(|id| self.solver.error_norm(id))
+                a.id.and_then(|id| self.solver.error_norm(id))
                     .unwrap_or(f64::NAN),
             )
         })

@@ -12,7 +12,7 @@ use nalgebra::{Isometry3, Vector3};
 use sot_core::RobotModel;
 
 use crate::controller::{BaseTasks, Controller};
-use crate::nodes::{BtClock, Bridge, register};
+use crate::nodes::{Bridge, BtClock, register};
 use crate::runner::{CycleView, Lockstep, SimulatedRobot, run_lockstep};
 use crate::spec::TaskSpec;
 use crate::stack::SharedStack;
@@ -228,7 +228,7 @@ pub fn run(session: &mut Session, cfg: Lockstep, sample_every: u64) -> Result<Re
                     _ => {}
                 }
             }
-            if cycle % sample_every.max(1) == 0 {
+            if cycle.is_multiple_of(sample_every.max(1)) {
                 for (key, _, _, err) in v.controller.active_tasks() {
                     if let Some((label, _)) = specs.get(&key) {
                         report.errors.push((v.t, label.clone(), err));
@@ -275,7 +275,12 @@ pub fn run(session: &mut Session, cfg: Lockstep, sample_every: u64) -> Result<Re
 
 /// A phase's lines as a person reads them.
 pub fn describe_phase(i: usize, p: &Phase) -> String {
-    let mut s = format!("== phase {} at t = {:.3} s (BT tick {})\n", i + 1, p.t, p.tick);
+    let mut s = format!(
+        "== phase {} at t = {:.3} s (BT tick {})\n",
+        i + 1,
+        p.t,
+        p.tick
+    );
     if !p.statuses.is_empty() {
         s.push_str("   BT:");
         for (name, st) in &p.statuses {
@@ -286,7 +291,11 @@ pub fn describe_phase(i: usize, p: &Phase) -> String {
     if p.tasks.is_empty() {
         s.push_str("   active tasks: none\n");
     } else {
-        let _ = writeln!(s, "   {:<24} {:>8} {:<12} {:>10}", "task", "priority", "type", "‖e‖");
+        let _ = writeln!(
+            s,
+            "   {:<24} {:>8} {:<12} {:>10}",
+            "task", "priority", "type", "‖e‖"
+        );
         for t in &p.tasks {
             let _ = writeln!(
                 s,
@@ -350,7 +359,9 @@ pub fn errors_svg(report: &Report) -> String {
             series.entry(l).or_default().push((*t, *e));
         }
     }
-    let colours = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2"];
+    let colours = [
+        "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2",
+    ];
     let x = |t: f64| pad + (w - 2.0 * pad) * t / t_max;
     let y = |e: f64| h - pad - (h - 2.0 * pad) * e / e_max;
     let mut s = format!(

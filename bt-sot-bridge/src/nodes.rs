@@ -19,7 +19,9 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use bt_core::api::FromValue;
 use bt_core::nodes::{BuildInfo, Builder, NodeManifest, builtins};
 use bt_core::tree::blackboard_key;
-use bt_core::{Behavior, Ctx, Factory, LoadError, NodeKind, NodeStatus, PortDecl, PortType, TickError};
+use bt_core::{
+    Behavior, Ctx, Factory, LoadError, NodeKind, NodeStatus, PortDecl, PortType, TickError,
+};
 use sot_core::RobotModel;
 
 use crate::spec::{TaskType, check_literal_vector, task_types, vector_len};
@@ -277,7 +279,12 @@ pub fn register(factory: &mut Factory, bridge: &Bridge) -> Result<(), LoadError>
     factory.register(NodeManifest::simple::<CheckFlag>(
         "CheckFlag",
         NodeKind::Condition,
-        vec![PortDecl::input("key", PortType::String, None, "blackboard entry name")],
+        vec![PortDecl::input(
+            "key",
+            PortType::String,
+            None,
+            "blackboard entry name",
+        )],
     ))?;
     Ok(())
 }

@@ -49,7 +49,11 @@ impl RobotInterface for SimulatedRobot {
     fn command(&mut self, qdot: &[f64], dt: f64) {
         let l = &self.limits;
         for (i, (q, v)) in self.q.iter_mut().zip(qdot).enumerate() {
-            let v = if v.is_finite() { v.clamp(-l.qd_max[i], l.qd_max[i]) } else { 0.0 };
+            let v = if v.is_finite() {
+                v.clamp(-l.qd_max[i], l.qd_max[i])
+            } else {
+                0.0
+            };
             *q = (*q + v * dt).clamp(l.q_min[i], l.q_max[i]);
         }
     }
@@ -143,7 +147,7 @@ pub fn run_lockstep(
     while cycles < max_cycles {
         let t = cycles as f64 * cfg.dt;
         let mut ticked = None;
-        if done_at.is_none() && cycles % cfg.bt_every.max(1) as u64 == 0 {
+        if done_at.is_none() && cycles.is_multiple_of(cfg.bt_every.max(1) as u64) {
             clock.set(t);
             status = tree.tick(TickMode::ExactlyOnce)?;
             stack.commit();

@@ -9,9 +9,7 @@
 use bt_core::api::FromValue;
 use bt_core::value::Value;
 use bt_core::{Ctx, PortDecl, PortType, TickError};
-use sot_core::tasks::{
-    FrameLine, FrameOrientation, FramePlane, FramePose, FramePosition, Posture,
-};
+use sot_core::tasks::{FrameLine, FrameOrientation, FramePlane, FramePose, FramePosition, Posture};
 use sot_core::{RobotModel, Task, TaskError, TaskKind};
 
 /// The parameters of one task, as the BT set them.
@@ -217,7 +215,10 @@ fn frame(ctx: &Ctx<'_>) -> Result<String, TickError> {
 pub fn check_literal_vector(raw: &str, len: Option<usize>) -> Result<(), String> {
     let v = Vec::<f64>::from_value(&Value::Str(raw.to_owned()))?;
     match len {
-        Some(n) if v.len() != n => Err(format!("needs {n} numbers separated by ';', got {}", v.len())),
+        Some(n) if v.len() != n => Err(format!(
+            "needs {n} numbers separated by ';', got {}",
+            v.len()
+        )),
         _ => Ok(()),
     }
 }
@@ -232,7 +233,12 @@ pub fn task_types() -> Vec<TaskType> {
             default_gain: 2.0,
             ports: || {
                 vec![
-                    p("frame", PortType::String, Some("tcp"), "frame of the robot model"),
+                    p(
+                        "frame",
+                        PortType::String,
+                        Some("tcp"),
+                        "frame of the robot model",
+                    ),
                     p("target", PortType::String, None, "goal position x;y;z (m)"),
                 ]
             },
@@ -251,7 +257,12 @@ pub fn task_types() -> Vec<TaskType> {
             default_gain: 2.0,
             ports: || {
                 vec![
-                    p("frame", PortType::String, Some("tcp"), "frame of the robot model"),
+                    p(
+                        "frame",
+                        PortType::String,
+                        Some("tcp"),
+                        "frame of the robot model",
+                    ),
                     p("target", PortType::String, None, "goal quaternion w;x;y;z"),
                 ]
             },
@@ -270,9 +281,24 @@ pub fn task_types() -> Vec<TaskType> {
             default_gain: 2.0,
             ports: || {
                 vec![
-                    p("frame", PortType::String, Some("tcp"), "frame of the robot model"),
-                    p("position", PortType::String, None, "goal position x;y;z (m)"),
-                    p("orientation", PortType::String, None, "goal quaternion w;x;y;z"),
+                    p(
+                        "frame",
+                        PortType::String,
+                        Some("tcp"),
+                        "frame of the robot model",
+                    ),
+                    p(
+                        "position",
+                        PortType::String,
+                        None,
+                        "goal position x;y;z (m)",
+                    ),
+                    p(
+                        "orientation",
+                        PortType::String,
+                        None,
+                        "goal quaternion w;x;y;z",
+                    ),
                 ]
             },
             read: |ctx, gain| {
@@ -291,9 +317,24 @@ pub fn task_types() -> Vec<TaskType> {
             default_gain: 5.0,
             ports: || {
                 vec![
-                    p("frame", PortType::String, Some("tcp"), "frame(s) of the robot model: tcp;link7"),
-                    p("normal", PortType::String, None, "normal x;y;z, towards the allowed side"),
-                    p("offset", PortType::Double, Some("0"), "keep normal·p ≥ offset (m)"),
+                    p(
+                        "frame",
+                        PortType::String,
+                        Some("tcp"),
+                        "frame(s) of the robot model: tcp;link7",
+                    ),
+                    p(
+                        "normal",
+                        PortType::String,
+                        None,
+                        "normal x;y;z, towards the allowed side",
+                    ),
+                    p(
+                        "offset",
+                        PortType::Double,
+                        Some("0"),
+                        "keep normal·p ≥ offset (m)",
+                    ),
                 ]
             },
             read: |ctx, gain| {
@@ -312,9 +353,24 @@ pub fn task_types() -> Vec<TaskType> {
             default_gain: 5.0,
             ports: || {
                 vec![
-                    p("frame", PortType::String, Some("tcp"), "frame of the robot model"),
-                    p("point", PortType::String, None, "a point of the line x;y;z (m)"),
-                    p("direction", PortType::String, None, "direction of the line x;y;z"),
+                    p(
+                        "frame",
+                        PortType::String,
+                        Some("tcp"),
+                        "frame of the robot model",
+                    ),
+                    p(
+                        "point",
+                        PortType::String,
+                        None,
+                        "a point of the line x;y;z (m)",
+                    ),
+                    p(
+                        "direction",
+                        PortType::String,
+                        None,
+                        "direction of the line x;y;z",
+                    ),
                 ]
             },
             read: |ctx, gain| {
@@ -331,7 +387,14 @@ pub fn task_types() -> Vec<TaskType> {
             kind: TaskKind::Motion,
             default_priority: 5,
             default_gain: 1.0,
-            ports: || vec![p("q_ref", PortType::String, None, "reference configuration q1;q2;...")],
+            ports: || {
+                vec![p(
+                    "q_ref",
+                    PortType::String,
+                    None,
+                    "reference configuration q1;q2;...",
+                )]
+            },
             read: |ctx, gain| {
                 Ok(TaskSpec::Posture {
                     q_ref: ctx

@@ -178,6 +178,10 @@ impl SharedStack {
 
     /// The keys and priorities in the latest snapshot, for tables and tests.
     pub fn published_keys(&self) -> Vec<(TaskKey, u32)> {
-        self.load().tasks.iter().map(|e| (e.key, e.priority)).collect()
+        self.load()
+            .tasks
+            .iter()
+            .map(|e| (e.key, e.priority))
+            .collect()
     }
 }

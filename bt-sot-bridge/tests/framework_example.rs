@@ -21,7 +21,11 @@ fn run_xml(xml: &str) -> Report {
 }
 
 fn labels(report: &Report, phase: usize) -> BTreeSet<String> {
-    report.phases[phase].tasks.iter().map(|t| t.label.clone()).collect()
+    report.phases[phase]
+        .tasks
+        .iter()
+        .map(|t| t.label.clone())
+        .collect()
 }
 
 fn set(items: &[&str]) -> BTreeSet<String> {
@@ -41,16 +45,28 @@ fn extremes(report: &Report, frame: &str) -> (f64, f64) {
 
 #[test]
 fn the_paper_narrative() {
-    assert!(FRAMEWORK_EXAMPLE.contains(WALL), "the test's wall matches the example");
+    assert!(
+        FRAMEWORK_EXAMPLE.contains(WALL),
+        "the test's wall matches the example"
+    );
     let r = run_xml(FRAMEWORK_EXAMPLE);
     assert_eq!(r.status, Some(NodeStatus::Success));
     assert_eq!(r.solve_failures, 0);
 
     // The phases, in order, with the paper's active-task tables.
     assert_eq!(r.phases.len(), 3, "{:#?}", r.phases);
-    assert_eq!(labels(&r, 0), set(&["Avoid Table", "Avoid Wall", "Go to Point1"]));
-    assert_eq!(labels(&r, 1), set(&["Avoid Table", "Follow Line", "Go to Point2"]));
-    assert!(labels(&r, 2).is_empty(), "the root SoT-Parallel removes Avoid Table last");
+    assert_eq!(
+        labels(&r, 0),
+        set(&["Avoid Table", "Avoid Wall", "Go to Point1"])
+    );
+    assert_eq!(
+        labels(&r, 1),
+        set(&["Avoid Table", "Follow Line", "Go to Point2"])
+    );
+    assert!(
+        labels(&r, 2).is_empty(),
+        "the root SoT-Parallel removes Avoid Table last"
+    );
     let priorities: Vec<u32> = r.phases[0].tasks.iter().map(|t| t.priority).collect();
     assert!(priorities.contains(&1) && priorities.contains(&3));
 
@@ -58,7 +74,10 @@ fn the_paper_narrative() {
     let removed_1: BTreeSet<String> = labels(&r, 0).difference(&labels(&r, 1)).cloned().collect();
     assert_eq!(removed_1, set(&["Avoid Wall", "Go to Point1"]));
     let removed_2: BTreeSet<String> = labels(&r, 1).difference(&labels(&r, 2)).cloned().collect();
-    assert_eq!(removed_2, set(&["Avoid Table", "Follow Line", "Go to Point2"]));
+    assert_eq!(
+        removed_2,
+        set(&["Avoid Table", "Follow Line", "Go to Point2"])
+    );
 
     // The BT statuses of the paper's figure: in phase 2 the Point1 branch is not ticked.
     let status = |phase: usize, name: &str| {
@@ -96,7 +115,10 @@ fn without_avoid_wall_the_wrist_crosses_the_wall() {
     let r = run_xml(&FRAMEWORK_EXAMPLE.replace(WALL, ""));
     assert_eq!(r.status, Some(NodeStatus::Success));
     let (max_y, _) = extremes(&r, "link7");
-    assert!(max_y > 0.30 + 5e-3, "link7 stayed at y ≤ {max_y}: the wall would not matter");
+    assert!(
+        max_y > 0.30 + 5e-3,
+        "link7 stayed at y ≤ {max_y}: the wall would not matter"
+    );
 }
 
 #[test]

@@ -16,11 +16,22 @@ fn doc(body: &str) -> String {
 }
 
 fn session(body: &str) -> Session {
-    Session::new(&doc(body), Path::new("t.xml"), Arc::new(Panda::new()), &Panda::NEUTRAL).unwrap()
+    Session::new(
+        &doc(body),
+        Path::new("t.xml"),
+        Arc::new(Panda::new()),
+        &Panda::NEUTRAL,
+    )
+    .unwrap()
 }
 
 fn create_error(body: &str) -> String {
-    match Session::new(&doc(body), Path::new("t.xml"), Arc::new(Panda::new()), &Panda::NEUTRAL) {
+    match Session::new(
+        &doc(body),
+        Path::new("t.xml"),
+        Arc::new(Panda::new()),
+        &Panda::NEUTRAL,
+    ) {
         Ok(_) => panic!("{body} should not load"),
         Err(e) => e,
     }
@@ -48,9 +59,15 @@ fn task_count(s: &Session) -> usize {
 
 #[test]
 fn blocking_runs_then_succeeds_when_the_error_is_small() {
-    let mut s = session(r#"<PositionBlocking target="0.40;0.10;0.40" gain="5" threshold="0.002" timeout="10"/>"#);
+    let mut s = session(
+        r#"<PositionBlocking target="0.40;0.10;0.40" gain="5" threshold="0.002" timeout="10"/>"#,
+    );
     let mut t = 0.0;
-    assert_eq!(step(&mut s, &mut t, 10), NodeStatus::Running, "set, ‖e‖ not yet small");
+    assert_eq!(
+        step(&mut s, &mut t, 10),
+        NodeStatus::Running,
+        "set, ‖e‖ not yet small"
+    );
     let mut ticks = 1;
     let mut last = NodeStatus::Running;
     while last == NodeStatus::Running && ticks < 500 {
@@ -171,7 +188,8 @@ proptest! {
 
 #[test]
 fn a_moving_goal_is_followed_without_the_bt_failing() {
-    let mut s = session(r#"<PositionBlocking target="{goal}" gain="5" threshold="0.001" timeout="100"/>"#);
+    let mut s =
+        session(r#"<PositionBlocking target="{goal}" gain="5" threshold="0.001" timeout="100"/>"#);
     let mut t = 0.0;
     let goal = |t: f64| [0.40 + 0.05 * (t * 1.5).sin(), 0.05 * (t * 1.5).cos(), 0.40];
     let mut keys = Vec::new();
@@ -185,10 +203,17 @@ fn a_moving_goal_is_followed_without_the_bt_failing() {
         assert_ne!(st, NodeStatus::Failure, "the BT failed at t = {t}");
         keys.push(s.stack.published_keys());
     }
-    assert!(keys.windows(2).all(|w| w[0] == w[1]), "the task kept its identity");
+    assert!(
+        keys.windows(2).all(|w| w[0] == w[1]),
+        "the task kept its identity"
+    );
     // The controller tracks the moving goal: the remaining error stays small.
     let fb = s.stack.feedback(keys[0][0].0).unwrap();
-    assert!(fb.error_norm().unwrap() < 0.02, "tracking error {:?}", fb.error_norm());
+    assert!(
+        fb.error_norm().unwrap() < 0.02,
+        "tracking error {:?}",
+        fb.error_norm()
+    );
 }
 
 #[test]
@@ -198,7 +223,10 @@ fn bad_trees_fail_at_creation_naming_node_and_attribute() {
     let e = create_error(r#"<PositionBlocking name="Go"/>"#);
     assert!(e.contains("'Go'") && e.contains("`target`"), "{e}");
     let e = create_error(r#"<Position name="P" target="1;2"/>"#);
-    assert!(e.contains("'P'") && e.contains("`target`") && e.contains("3 numbers"), "{e}");
+    assert!(
+        e.contains("'P'") && e.contains("`target`") && e.contains("3 numbers"),
+        "{e}"
+    );
     let e = create_error(r#"<Plane name="W" normal="0;x;1"/>"#);
     assert!(e.contains("'W'") && e.contains("`normal`"), "{e}");
     let e = create_error(r#"<Position name="P" target="0.4;0;0.4" speed="3"/>"#);

@@ -201,7 +201,10 @@ fn run_tree(
     let btlog_path = out.join("run.btlog");
     let btlog = bt_core::log::FileLogger2::attach(&btlog_path, &mut session.tree, &session.factory)
         .map_err(|e| format!("{}: {e}", btlog_path.display()))?;
-    println!("tree {} on the simulated Panda, BT {bt_hz} Hz, SoT {sot_hz} Hz", file.display());
+    println!(
+        "tree {} on the simulated Panda, BT {bt_hz} Hz, SoT {sot_hz} Hz",
+        file.display()
+    );
     if threaded {
         let cfg = Threaded {
             bt_period: Some(Duration::from_secs_f64(1.0 / bt_hz)),
@@ -221,7 +224,14 @@ fn run_tree(
         let _ = btlog.flush();
         println!(
             "summary status={} bt_ticks={} sot_cycles={} time_s={:.3} sot_median_us={:.2} sot_p99_us={:.2} deadline_misses={} solve_failures={}",
-            r.status, r.ticks, r.cycles, r.time, r.cycle_median_us, r.cycle_p99_us, r.deadline_misses, r.solve_failures
+            r.status,
+            r.ticks,
+            r.cycles,
+            r.time,
+            r.cycle_median_us,
+            r.cycle_p99_us,
+            r.deadline_misses,
+            r.solve_failures
         );
         return Ok(());
     }
@@ -239,9 +249,16 @@ fn run_tree(
     }
     let csv = out.join("errors.csv");
     let svg = out.join("errors.svg");
-    std::fs::write(&csv, example::errors_csv(&report)).map_err(|e| format!("{}: {e}", csv.display()))?;
-    std::fs::write(&svg, example::errors_svg(&report)).map_err(|e| format!("{}: {e}", svg.display()))?;
-    println!("wrote {}, {} and {}", btlog_path.display(), csv.display(), svg.display());
+    std::fs::write(&csv, example::errors_csv(&report))
+        .map_err(|e| format!("{}: {e}", csv.display()))?;
+    std::fs::write(&svg, example::errors_svg(&report))
+        .map_err(|e| format!("{}: {e}", svg.display()))?;
+    println!(
+        "wrote {}, {} and {}",
+        btlog_path.display(),
+        csv.display(),
+        svg.display()
+    );
     let reached = report.goal_error.values().filter(|e| **e <= 0.005).count();
     let mut line = format!(
         "summary status={} points_reached={reached}/{}",
