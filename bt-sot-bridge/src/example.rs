@@ -112,6 +112,8 @@ pub struct Report {
     pub goal_error: BTreeMap<String, f64>,
     /// Median and p99 of the control-cycle computation time (µs).
     pub cycle_us: (f64, f64),
+    /// Median and p99 of the BT tick time (µs).
+    pub tick_us: (f64, f64),
     /// Solve failures (zero velocity commanded).
     pub solve_failures: u64,
     /// BT ticks.
@@ -267,6 +269,7 @@ pub fn run(session: &mut Session, cfg: Lockstep, sample_every: u64) -> Result<Re
         report.status = Some(result.status);
         report.time = result.time;
         report.cycle_us = (result.cycle_median_us, result.cycle_p99_us);
+        report.tick_us = (result.tick_median_us, result.tick_p99_us);
         report.solve_failures = result.solve_failures;
         report.ticks = result.ticks;
     }

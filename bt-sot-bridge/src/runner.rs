@@ -102,6 +102,10 @@ pub struct RunResult {
     pub cycle_p99_us: f64,
     /// Cycles that overran the control period (threaded runner).
     pub deadline_misses: u64,
+    /// Median BT tick time (tick + commit), µs.
+    pub tick_median_us: f64,
+    /// 99th percentile BT tick time, µs.
+    pub tick_p99_us: f64,
 }
 
 /// Called after every control cycle of the lockstep runner.
@@ -142,6 +146,7 @@ pub fn run_lockstep(
     let mut ticks = 0;
     let mut cycles = 0u64;
     let mut times = Vec::new();
+    let mut tick_times = Vec::new();
     let mut done_at: Option<f64> = None;
     let max_cycles = (cfg.max_time / cfg.dt).ceil() as u64;
     while cycles < max_cycles {
@@ -149,8 +154,10 @@ pub fn run_lockstep(
         let mut ticked = None;
         if done_at.is_none() && cycles.is_multiple_of(cfg.bt_every.max(1) as u64) {
             clock.set(t);
+            let t0 = Instant::now();
             status = tree.tick(TickMode::ExactlyOnce)?;
             stack.commit();
+            tick_times.push(t0.elapsed().as_secs_f64() * 1e6);
             ticks += 1;
             ticked = Some(status);
             if status != NodeStatus::Running {
@@ -176,6 +183,7 @@ pub fn run_lockstep(
         }
     }
     times.sort_by(f64::total_cmp);
+    tick_times.sort_by(f64::total_cmp);
     Ok(RunResult {
         status,
         ticks,
@@ -185,6 +193,8 @@ pub fn run_lockstep(
         cycle_median_us: percentile(&times, 0.5),
         cycle_p99_us: percentile(&times, 0.99),
         deadline_misses: 0,
+        tick_median_us: percentile(&tick_times, 0.5),
+        tick_p99_us: percentile(&tick_times, 0.99),
     })
 }
 
@@ -263,6 +273,7 @@ pub fn run_threaded<R: RobotInterface + 'static>(
     let mut status = NodeStatus::Idle;
     let mut ticks = 0;
     let mut result = Ok(());
+    let mut tick_times = Vec::new();
     while start.elapsed() < cfg.max_time {
         let t0 = Instant::now();
         clock.set(start.elapsed().as_secs_f64());
@@ -274,6 +285,7 @@ pub fn run_threaded<R: RobotInterface + 'static>(
             }
         }
         stack.commit();
+        tick_times.push(t0.elapsed().as_secs_f64() * 1e6);
         ticks += 1;
         if status != NodeStatus::Running {
             break;
@@ -289,6 +301,7 @@ pub fn run_threaded<R: RobotInterface + 'static>(
         .join()
         .map_err(|_| TickError("the control thread panicked".into()))?;
     result?;
+    tick_times.sort_by(f64::total_cmp);
     Ok((
         RunResult {
             status,
@@ -299,6 +312,8 @@ pub fn run_threaded<R: RobotInterface + 'static>(
             cycle_median_us: percentile(&times, 0.5),
             cycle_p99_us: percentile(&times, 0.99),
             deadline_misses: misses,
+            tick_median_us: percentile(&tick_times, 0.5),
+            tick_p99_us: percentile(&tick_times, 0.99),
         },
         controller,
         robot,

@@ -80,6 +80,9 @@ enum Command {
         #[arg(long, value_enum, default_value = "native")]
         backend: Backend,
     },
+    /// Print the TreeNodesModel XML of every node `sotbt run` knows (built-ins and SoT nodes),
+    /// for Groot2.
+    Models,
     /// Time the full control cycle (FK, Jacobians, task rows, cascade) and print median and p99.
     Bench {
         /// Number of random states near the neutral pose.
@@ -97,6 +100,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Models => models(),
         Command::Run {
             tree,
             robot: Robot::Panda,
@@ -272,9 +276,28 @@ fn run_tree(
         line += &format!(" max_dev_{}_m={d:.4}", label.replace(' ', "_"));
     }
     line += &format!(
-        " sot_median_us={:.2} sot_p99_us={:.2} bt_ticks={} sim_time_s={:.3} solve_failures={}",
-        report.cycle_us.0, report.cycle_us.1, report.ticks, report.time, report.solve_failures
+        " sot_median_us={:.2} sot_p99_us={:.2} bt_tick_median_us={:.2} bt_tick_p99_us={:.2} bt_ticks={} sim_time_s={:.3} solve_failures={}",
+        report.cycle_us.0,
+        report.cycle_us.1,
+        report.tick_us.0,
+        report.tick_us.1,
+        report.ticks,
+        report.time,
+        report.solve_failures
     );
     println!("{line}");
+    Ok(())
+}
+
+fn models() -> Result<(), String> {
+    let stack = bt_sot_bridge::stack::SharedStack::new();
+    let bridge = bt_sot_bridge::nodes::Bridge {
+        stack,
+        robot: std::sync::Arc::new(Panda::new()),
+        clock: bt_sot_bridge::nodes::BtClock::new(),
+    };
+    let mut f = bt_core::Factory::new();
+    bt_sot_bridge::nodes::register(&mut f, &bridge).map_err(|e| e.message)?;
+    print!("{}", f.tree_nodes_model_document());
     Ok(())
 }

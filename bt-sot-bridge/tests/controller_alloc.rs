@@ -1,0 +1,112 @@
+//! The controller's steady-state cycle allocates nothing, and a failed solve commands zero.
+#![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use bt_sot_bridge::controller::{BaseTasks, Controller, CycleOutcome};
+use bt_sot_bridge::spec::TaskSpec;
+use bt_sot_bridge::stack::SharedStack;
+use sot_panda::Panda;
+
+struct Counting;
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    static ARMED: Cell<bool> = const { Cell::new(false) };
+}
+
+// SAFETY: forwards to the system allocator; counting has no effect on allocation.
+#[allow(unsafe_code)]
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if ARMED.with(Cell::get) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if ARMED.with(Cell::get) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn controller_with_tasks() -> (Controller, Arc<SharedStack>) {
+    let stack = SharedStack::new();
+    let robot: Arc<dyn sot_core::RobotModel> = Arc::new(Panda::new());
+    stack.set(
+        1,
+        "table",
+        1,
+        TaskSpec::Plane {
+            frame: "tcp".into(),
+            normal: [0.0, 0.0, 1.0],
+            offset: 0.05,
+            gain: 5.0,
+        },
+    );
+    stack.set(
+        2,
+        "goal",
+        3,
+        TaskSpec::Position {
+            frame: "tcp".into(),
+            target: [0.4, 0.1, 0.4],
+            gain: 2.0,
+        },
+    );
+    stack.commit();
+    (
+        Controller::new(robot, stack.clone(), BaseTasks::default()),
+        stack,
+    )
+}
+
+#[test]
+fn warm_control_cycles_allocate_nothing() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut c, _stack) = controller_with_tasks();
+    let q = Panda::NEUTRAL;
+    for _ in 0..10 {
+        c.step(&q, 0.0);
+    }
+    let before = ALLOCS.load(Ordering::Relaxed);
+    ARMED.with(|a| a.set(true));
+    let mut ok = 0;
+    for k in 0..1000 {
+        let (_, outcome) = c.step(&q, k as f64 * 1e-3);
+        ok += usize::from(outcome == CycleOutcome::Solved);
+    }
+    ARMED.with(|a| a.set(false));
+    assert_eq!(ok, 1000);
+    assert_eq!(ALLOCS.load(Ordering::Relaxed) - before, 0);
+}
+
+#[test]
+fn a_failed_solve_commands_zero_velocity_and_is_counted() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut c, _stack) = controller_with_tasks();
+    let mut q = Panda::NEUTRAL;
+    let (qd, _) = c.step(&q, 0.0);
+    assert!(qd.iter().any(|v| *v != 0.0));
+    q[2] = f64::NAN;
+    let (qd, outcome) = c.step(&q, 0.001);
+    assert!(qd.iter().all(|v| *v == 0.0));
+    assert!(matches!(outcome, CycleOutcome::ZeroVelocity(_)));
+    assert_eq!(c.failures, 1);
+    assert!(c.last_error.is_some());
+}
