@@ -135,6 +135,16 @@ fn frame_pos(robot: &dyn RobotModel, q: &[f64], frame: &str) -> Option<Vector3<f
 
 /// Runs a session in lockstep and builds the report. `sample_every` thins the ‖e‖ samples.
 pub fn run(session: &mut Session, cfg: Lockstep, sample_every: u64) -> Result<Report, String> {
+    run_with_progress(session, cfg, sample_every, |_, _| {})
+}
+
+/// [`run`], calling `progress(simulated seconds, BT ticks)` once per simulated second.
+pub fn run_with_progress(
+    session: &mut Session,
+    cfg: Lockstep,
+    sample_every: u64,
+    mut progress: impl FnMut(f64, u64),
+) -> Result<Report, String> {
     let mut report = Report::default();
     // The latest status of every node, kept by an observer, copied when a phase begins.
     let statuses: Arc<Mutex<Vec<(String, NodeStatus)>>> = Arc::new(Mutex::new(
@@ -170,10 +180,14 @@ pub fn run(session: &mut Session, cfg: Lockstep, sample_every: u64) -> Result<Re
             robot,
             ..
         } = session;
+        let per_second = (1.0 / cfg.dt).round().max(1.0) as u64;
         let mut on_cycle = |v: &CycleView<'_>| {
             cycle += 1;
             if v.ticked.is_some() {
                 ticks += 1;
+            }
+            if cycle.is_multiple_of(per_second) {
+                progress(v.t, ticks);
             }
             let snap = stack.load();
             let keys: Vec<u32> = snap.tasks.iter().map(|e| e.key).collect();

@@ -223,7 +223,16 @@ fn run_tree(
             robot,
             ..
         } = session;
-        let (r, _, _) = run_threaded(&mut tree, stack, clock, controller, robot, cfg, |_, _| {})
+        let period = cfg.control_period.as_secs_f64();
+        let mut cycles = 0u64;
+        let progress = move |_: &bt_sot_bridge::controller::Controller, _: &[f64]| {
+            cycles += 1;
+            // Once per second of control, on stderr so that stdout stays the report.
+            if cycles.is_multiple_of((1.0 / period).round().max(1.0) as u64) {
+                eprintln!("[sotbt] {:.0} s", cycles as f64 * period);
+            }
+        };
+        let (r, _, _) = run_threaded(&mut tree, stack, clock, controller, robot, cfg, progress)
             .map_err(|e| e.0)?;
         let _ = btlog.flush();
         println!(
@@ -246,7 +255,17 @@ fn run_tree(
         max_time: duration,
         settle_time: 0.0,
     };
-    let report = example::run(&mut session, cfg, (sot_hz / 100.0).max(1.0) as u64)?;
+    let report = example::run_with_progress(
+        &mut session,
+        cfg,
+        (sot_hz / 100.0).max(1.0) as u64,
+        |t, ticks| {
+            // Progress on stderr every 5 simulated seconds, so stdout stays the report.
+            if (t.round() as u64).is_multiple_of(5) {
+                eprintln!("[sotbt] {t:.0} s simulated, {ticks} BT ticks");
+            }
+        },
+    )?;
     let _ = btlog.flush();
     for (i, p) in report.phases.iter().enumerate() {
         print!("{}", example::describe_phase(i, p));
