@@ -152,6 +152,26 @@ impl Blackboards {
         self.boards[b].entries.get(k)
     }
 
+    /// The value of `key` seen from `bb`, converted to `T` (`None` if the entry is missing or
+    /// empty, `Err` if it does not convert).
+    ///
+    /// ```
+    /// let mut bbs = bt_core::Blackboards::default();
+    /// let bb = bbs.add("Main", None, false);
+    /// bbs.set(bb, "goal", bt_core::Value::Str("0.5;0.1;0.3".into())).unwrap();
+    /// assert_eq!(bbs.get_as::<Vec<f64>>(bb, "goal"), Ok(Some(vec![0.5, 0.1, 0.3])));
+    /// ```
+    pub fn get_as<T: crate::api::FromValue>(
+        &self,
+        bb: BbId,
+        key: &str,
+    ) -> Result<Option<T>, String> {
+        match self.get(bb, key).and_then(|e| e.value.as_ref()) {
+            None => Ok(None),
+            Some(v) => T::from_value(v).map(Some),
+        }
+    }
+
     /// The entry `key` seen from `bb`, mutably.
     pub fn get_mut(&mut self, bb: BbId, key: &str) -> Option<&mut Entry> {
         let (b, k) = self.locate(bb, key)?;
