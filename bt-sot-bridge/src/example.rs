@@ -50,6 +50,7 @@ impl Session {
             stack: stack.clone(),
             robot: robot.clone(),
             clock: clock.clone(),
+            registry: Arc::new(sot_core::registry::Registry::with_linked()),
         };
         let mut factory = Factory::new();
         register(&mut factory, &bridge).map_err(|e| e.message)?;
@@ -204,41 +205,45 @@ pub fn run_with_progress(
             }
             report.q.push(v.q.to_vec());
             for e in &snap.tasks {
-                match &e.spec {
-                    TaskSpec::Plane {
-                        frame,
-                        normal,
-                        offset,
-                        ..
-                    } => {
-                        for f in frame.split(';') {
+                let ps = &e.spec.params;
+                let frames = ps.text("frame").unwrap_or("tcp");
+                match e.spec.type_name() {
+                    "Plane" => {
+                        let (Ok(normal), Ok(offset)) =
+                            (ps.array::<3>("normal"), ps.number("offset"))
+                        else {
+                            continue;
+                        };
+                        let n = Vector3::from(normal).normalize();
+                        for f in frames.split(';') {
                             if let Some(p) = frame_pos(robot, v.q, f.trim()) {
-                                let n = Vector3::from(*normal).normalize();
                                 let d = n.dot(&p) - offset;
                                 let m = report.plane_min.entry(e.label.clone()).or_insert(d);
                                 *m = m.min(d);
                             }
                         }
                     }
-                    TaskSpec::Line {
-                        frame,
-                        point,
-                        direction,
-                        ..
-                    } => {
-                        if let Some(p) = frame_pos(robot, v.q, frame) {
-                            let dir = Vector3::from(*direction).normalize();
-                            let r = p - Vector3::from(*point);
+                    "Line" => {
+                        let (Ok(point), Ok(direction)) =
+                            (ps.array::<3>("point"), ps.array::<3>("direction"))
+                        else {
+                            continue;
+                        };
+                        if let Some(p) = frame_pos(robot, v.q, frames) {
+                            let dir = Vector3::from(direction).normalize();
+                            let r = p - Vector3::from(point);
                             let d = (r - dir * dir.dot(&r)).norm();
                             let m = report.line_max.entry(e.label.clone()).or_insert(d);
                             *m = m.max(d);
                         }
                     }
-                    TaskSpec::Position { frame, target, .. } => {
-                        if let Some(p) = frame_pos(robot, v.q, frame) {
+                    "Position" => {
+                        if let (Ok(target), Some(p)) =
+                            (ps.array::<3>("target"), frame_pos(robot, v.q, frames))
+                        {
                             report
                                 .goal_error
-                                .insert(e.label.clone(), (p - Vector3::from(*target)).norm());
+                                .insert(e.label.clone(), (p - Vector3::from(target)).norm());
                         }
                     }
                     _ => {}

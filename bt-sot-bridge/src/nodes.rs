@@ -23,8 +23,9 @@ use bt_core::{
     Behavior, Ctx, Factory, LoadError, NodeKind, NodeStatus, PortDecl, PortType, TickError,
 };
 use sot_core::RobotModel;
+use sot_core::registry::{ParamType, ParamValue, Params, Registry, TaskTypeDecl};
 
-use crate::spec::{TaskType, check_literal_vector, task_types, vector_len};
+use crate::spec::TaskSpec;
 use crate::stack::SharedStack;
 
 /// The BT-side clock (seconds), set by the runner before each tick.
@@ -46,7 +47,8 @@ impl BtClock {
     }
 }
 
-/// What the nodes share: the stack, the robot (to validate tasks when they are set), the clock.
+/// What the nodes share: the stack, the robot (to validate tasks when they are set), the clock,
+/// and the task types.
 #[derive(Clone)]
 pub struct Bridge {
     /// The shared stack.
@@ -55,13 +57,29 @@ pub struct Bridge {
     pub robot: Arc<dyn RobotModel>,
     /// BT time.
     pub clock: Arc<BtClock>,
+    /// The task types that get nodes.
+    pub registry: Arc<Registry>,
 }
 
 struct SotAction {
-    ty: &'static TaskType,
+    ty: TaskTypeDecl,
     blocking: bool,
     bridge: Bridge,
     started: f64,
+}
+
+/// Reads the parameters of `ty` from the node's ports (literals or blackboard entries).
+fn read_params(ctx: &Ctx<'_>, ty: &TaskTypeDecl) -> Result<Params, String> {
+    let mut p = Params::default();
+    for d in &ty.params {
+        let text = match ctx.get::<String>(d.name) {
+            Ok(Some(t)) => t,
+            Ok(None) => return Err(format!("port [{}] has no value", d.name)),
+            Err(e) => return Err(e.0),
+        };
+        p.set(d.name, ParamValue::parse(d.ty, &text)?);
+    }
+    Ok(p)
 }
 
 impl Behavior for SotAction {
@@ -72,11 +90,13 @@ impl Behavior for SotAction {
             .unwrap_or(i64::from(self.ty.default_priority))
             .max(1) as u32;
         let uid = ctx.uid();
-        let spec = match (self.ty.read)(ctx, gain) {
-            Ok(s) => s,
-            // A parameter that cannot be read (a missing blackboard entry, a bad vector) means
-            // the task cannot be set: FAILURE, as the paper's nodes do.
-            Err(_) => return Ok(NodeStatus::Failure),
+        // A parameter that cannot be read (a missing blackboard entry, a bad vector) means the
+        // task cannot be set: FAILURE, as the paper's nodes do.
+        let Ok(params) = read_params(ctx, &self.ty) else {
+            return Ok(NodeStatus::Failure);
+        };
+        let Ok(spec) = TaskSpec::new(&self.ty, params, gain) else {
+            return Ok(NodeStatus::Failure);
         };
         if spec.build(&*self.bridge.robot, ctx.name()).is_err() {
             return Ok(NodeStatus::Failure);
@@ -156,8 +176,19 @@ impl Behavior for CheckFlag {
     }
 }
 
-fn action_ports(ty: &TaskType, blocking: bool) -> Vec<PortDecl> {
-    let mut ports = (ty.ports)();
+fn port_type(t: ParamType) -> PortType {
+    match t {
+        ParamType::Number => PortType::Double,
+        ParamType::Vector(_) | ParamType::Text => PortType::String,
+    }
+}
+
+fn action_ports(ty: &TaskTypeDecl, blocking: bool) -> Vec<PortDecl> {
+    let mut ports: Vec<PortDecl> = ty
+        .params
+        .iter()
+        .map(|p| PortDecl::input(p.name, port_type(p.ty), p.default, p.description))
+        .collect();
     ports.push(PortDecl::input(
         "priority",
         PortType::Int,
@@ -187,33 +218,58 @@ fn action_ports(ty: &TaskType, blocking: bool) -> Vec<PortDecl> {
     ports
 }
 
-/// Checks at creation that required ports are given and literal vectors parse, so a bad tree
-/// fails when it is created, naming the node and the attribute.
-fn check_ports(ty_name: &str, info: &BuildInfo<'_>) -> Result<(), String> {
-    for (decl, raw) in info.ports {
-        if blackboard_key(&decl.name, raw).is_some() {
+/// Checks a node at tree creation, so that a bad tree fails when it is created, naming the
+/// node and the attribute: required parameters present, literal values parsed, and, when
+/// every parameter is a literal, the task built for the robot (a zero normal or an unknown
+/// frame is then a creation error).
+fn check_node(
+    ty: &TaskTypeDecl,
+    info: &BuildInfo<'_>,
+    robot: &dyn RobotModel,
+) -> Result<(), String> {
+    let mut params = Params::default();
+    let mut all_literal = true;
+    for d in &ty.params {
+        let Some(raw) = info.raw(d.name) else {
+            return Err(format!(
+                "node '{}' misses the required attribute `{}`",
+                info.name, d.name
+            ));
+        };
+        if blackboard_key(d.name, raw).is_some() {
+            all_literal = false;
             continue;
         }
-        if let Some(len) = vector_len(ty_name, &decl.name) {
-            check_literal_vector(raw, len)
-                .map_err(|e| format!("node '{}' attribute `{}`: {e}", info.name, decl.name))?;
+        let v = ParamValue::parse(d.ty, raw)
+            .map_err(|e| format!("node '{}' attribute `{}`: {e}", info.name, d.name))?;
+        params.set(d.name, v);
+    }
+    let gain = match info.raw("gain") {
+        Some(raw) if blackboard_key("gain", raw).is_none() => {
+            raw.trim().parse::<f64>().map_err(|_| {
+                format!(
+                    "node '{}' attribute `gain`: `{raw}` is not a number",
+                    info.name
+                )
+            })?
         }
+        _ => {
+            all_literal = false;
+            ty.default_gain
+        }
+    };
+    if all_literal {
+        let spec =
+            TaskSpec::new(ty, params, gain).map_err(|e| format!("node '{}': {e}", info.name))?;
+        spec.build(robot, info.name)
+            .map_err(|e| format!("node '{}' ({} task): {e}", info.name, ty.name))?;
     }
     Ok(())
 }
 
-fn required(ty: &TaskType) -> Vec<String> {
-    (ty.ports)()
-        .into_iter()
-        .filter(|p| p.default.is_none())
-        .map(|p| p.name)
-        .collect()
-}
-
 /// Registers the SoT nodes of every task type, the SoT-Control nodes and `CheckFlag`.
 pub fn register(factory: &mut Factory, bridge: &Bridge) -> Result<(), LoadError> {
-    let types: &'static [TaskType] = Box::leak(task_types().into_boxed_slice());
-    for ty in types {
+    for ty in bridge.registry.task_types() {
         for blocking in [false, true] {
             let id = if blocking {
                 format!("{}Blocking", ty.name)
@@ -221,19 +277,11 @@ pub fn register(factory: &mut Factory, bridge: &Bridge) -> Result<(), LoadError>
                 ty.name.to_owned()
             };
             let bridge = bridge.clone();
-            let needed = required(ty);
+            let decl = ty.clone();
             let builder: Builder = Box::new(move |info| {
-                for r in &needed {
-                    if info.raw(r).is_none() {
-                        return Err(format!(
-                            "node '{}' misses the required attribute `{r}`",
-                            info.name
-                        ));
-                    }
-                }
-                check_ports(ty.name, info)?;
+                check_node(&decl, info, &*bridge.robot)?;
                 Ok(Box::new(SotAction {
-                    ty,
+                    ty: decl.clone(),
                     blocking,
                     bridge: bridge.clone(),
                     started: 0.0,

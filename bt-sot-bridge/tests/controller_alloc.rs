@@ -48,27 +48,16 @@ static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 fn controller_with_tasks() -> (Controller, Arc<SharedStack>) {
     let stack = SharedStack::new();
     let robot: Arc<dyn sot_core::RobotModel> = Arc::new(Panda::new());
-    stack.set(
-        1,
-        "table",
-        1,
-        TaskSpec::Plane {
-            frame: "tcp".into(),
-            normal: [0.0, 0.0, 1.0],
-            offset: 0.05,
-            gain: 5.0,
-        },
+    let reg = sot_core::registry::Registry::with_linked();
+    let table = TaskSpec::parse(
+        &reg,
+        "Plane",
+        &[("normal", "0;0;1"), ("offset", "0.05")],
+        None,
     );
-    stack.set(
-        2,
-        "goal",
-        3,
-        TaskSpec::Position {
-            frame: "tcp".into(),
-            target: [0.4, 0.1, 0.4],
-            gain: 2.0,
-        },
-    );
+    let goal = TaskSpec::parse(&reg, "Position", &[("target", "0.4;0.1;0.4")], None);
+    stack.set(1, "table", 1, table.unwrap());
+    stack.set(2, "goal", 3, goal.unwrap());
     stack.commit();
     (
         Controller::new(robot, stack.clone(), BaseTasks::default()),

@@ -95,11 +95,12 @@ fn blocking_fails_on_timeout() {
 
 #[test]
 fn a_task_that_cannot_be_set_fails() {
-    // An unknown frame: both node kinds return FAILURE at once, and nothing is set.
+    // Parameters from the blackboard that make no task (an unknown frame, a zero normal, a
+    // missing entry): both node kinds return FAILURE at once, and nothing is set.
     for body in [
-        r#"<Position frame="gripper" target="0.4;0;0.4"/>"#,
-        r#"<PositionBlocking frame="gripper" target="0.4;0;0.4"/>"#,
-        r#"<Plane normal="0;0;0"/>"#,
+        r#"<Sequence><Script code="f := 'gripper'"/><Position frame="{f}" target="0.4;0;0.4"/></Sequence>"#,
+        r#"<Sequence><Script code="f := 'gripper'"/><PositionBlocking frame="{f}" target="0.4;0;0.4"/></Sequence>"#,
+        r#"<Sequence><Script code="n := '0;0;0'"/><Plane normal="{n}"/></Sequence>"#,
         r#"<Position target="{missing}"/>"#,
     ] {
         let mut s = session(body);
@@ -231,4 +232,11 @@ fn bad_trees_fail_at_creation_naming_node_and_attribute() {
     assert!(e.contains("'W'") && e.contains("`normal`"), "{e}");
     let e = create_error(r#"<Position name="P" target="0.4;0;0.4" speed="3"/>"#);
     assert!(e.contains("speed"), "{e}");
+    // Literal parameters that make no task are creation errors naming the node and the port.
+    let e = create_error(r#"<Plane name="Floor" normal="0;0;0"/>"#);
+    assert!(e.contains("'Floor'") && e.contains("normal"), "{e}");
+    let e = create_error(r#"<PositionBlocking name="Reach" frame="gripper" target="0.4;0;0.4"/>"#);
+    assert!(e.contains("'Reach'") && e.contains("gripper"), "{e}");
+    let e = create_error(r#"<Position name="G" target="0.4;0;0.4" gain="-1"/>"#);
+    assert!(e.contains("'G'") && e.contains("gain"), "{e}");
 }

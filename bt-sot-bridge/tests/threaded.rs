@@ -10,7 +10,6 @@ use std::time::Duration;
 use bt_core::NodeStatus;
 use bt_sot_bridge::example::Session;
 use bt_sot_bridge::runner::{Threaded, run_threaded};
-use bt_sot_bridge::spec::TaskSpec;
 use sot_panda::Panda;
 
 /// Every tick writes the generation counter into two tasks' targets. A controller that saw
@@ -57,10 +56,8 @@ fn controller_sees_whole_ticks_and_never_waits() {
             let xs: Vec<f64> = snap
                 .tasks
                 .iter()
-                .filter_map(|e| match &e.spec {
-                    TaskSpec::Position { target, .. } => Some(target[0]),
-                    _ => None,
-                })
+                .filter(|e| e.spec.type_name() == "Position")
+                .filter_map(|e| e.spec.params.array::<3>("target").ok().map(|t| t[0]))
                 .collect();
             if xs.len() == 2 {
                 checked.fetch_add(1, Ordering::Relaxed);
@@ -126,6 +123,7 @@ fn a_stalled_bt_does_not_stall_the_controller() {
         stack: stack.clone(),
         robot: robot.clone(),
         clock: clock.clone(),
+        registry: Arc::new(sot_core::registry::Registry::with_linked()),
     };
     let mut factory = bt_core::Factory::new();
     bt_sot_bridge::nodes::register(&mut factory, &bridge).unwrap();

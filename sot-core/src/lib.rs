@@ -42,6 +42,7 @@
 pub mod error;
 mod hierarchy;
 pub mod qp;
+pub mod registry;
 mod robot;
 #[cfg(feature = "spec")]
 pub mod spec;

@@ -314,6 +314,7 @@ fn models() -> Result<(), String> {
         stack,
         robot: std::sync::Arc::new(Panda::new()),
         clock: bt_sot_bridge::nodes::BtClock::new(),
+        registry: std::sync::Arc::new(sot_core::registry::Registry::with_linked()),
     };
     let mut f = bt_core::Factory::new();
     bt_sot_bridge::nodes::register(&mut f, &bridge).map_err(|e| e.message)?;

@@ -16,7 +16,7 @@ mod posture;
 
 pub use frame_line::FrameLine;
 pub use frame_orientation::FrameOrientation;
-pub use frame_plane::FramePlane;
+pub use frame_plane::{FramePlane, FramePlaneGroup};
 pub use frame_pose::FramePose;
 pub use frame_position::FramePosition;
 pub use joint_position_limits::JointPositionLimits;
