@@ -134,3 +134,35 @@ proptest! {
         prop_assert!((pose_task.error_norm() - e2.sqrt()).abs() < 1e-12);
     }
 }
+
+proptest! {
+    /// Line: A = n_i·∂p/∂q for the two normals, and ‖e‖ is the distance to the line.
+    #[test]
+    fn line_rows_are_the_distance_derivative(
+        q in prop::collection::vec(-2.0f64..2.0, 7),
+        point in prop::array::uniform3(-0.5f64..0.5),
+        dir in prop::array::uniform3(0.1f64..1.0),
+    ) {
+        let panda = Panda::new();
+        let mut t = sot_core::tasks::FrameLine::new(&panda, "tcp", point, dir, 2.0).unwrap();
+        let (a, b) = rows(&mut t, &panda, &q);
+        let d = nalgebra::Vector3::from(dir).normalize();
+        let dist = |q: &[f64]| {
+            let r = pose(&panda, q, 8).translation.vector - nalgebra::Vector3::from(point);
+            r - d * d.dot(&r)
+        };
+        prop_assert!((t.error_norm() - dist(&q).norm()).abs() < 1e-12);
+        // Each row is a unit normal of the line times J_v: its dot product with d is zero and
+        // A·δq predicts the change of the normal components.
+        let h = 1e-6;
+        for j in 0..7 {
+            let (mut qp, mut qm) = (q.clone(), q.clone());
+            qp[j] += h;
+            qm[j] -= h;
+            let dv = (dist(&qp) - dist(&qm)) / (2.0 * h);
+            let pred = a[j].powi(2) + a[7 + j].powi(2);
+            prop_assert!((pred.sqrt() - dv.norm()).abs() < 1e-6);
+        }
+        prop_assert!(b.iter().all(|v| v.is_finite()));
+    }
+}

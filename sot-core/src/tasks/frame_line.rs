@@ -2,7 +2,9 @@ use nalgebra::Vector3;
 
 use crate::error::TaskError;
 use crate::robot::{FrameId, RobotModel};
-use crate::task::{RowKind, Task, TaskContext, TaskRows, check_finite, check_gain, resolve_frame};
+use crate::task::{
+    RowKind, Task, TaskContext, TaskKind, TaskRows, check_finite, check_gain, resolve_frame,
+};
 
 /// Keeps a frame origin on the line through `point` along `direction`: two equality rows,
 /// `n_i·J_v·qdot = −Kp·n_i·(p − point)` for the two unit normals `n_1`, `n_2` of the line.
@@ -84,6 +86,11 @@ impl Task for FrameLine {
     }
     fn row_kind(&self, _row: usize) -> RowKind {
         RowKind::Equality
+    }
+    fn kind(&self) -> TaskKind {
+        // Equality rows, but a constraint in the paper's sense: it holds a region, it does not
+        // drive to a goal.
+        TaskKind::Constraint
     }
     fn update(
         &mut self,
