@@ -37,12 +37,30 @@ pub struct Session {
 }
 
 impl Session {
-    /// Loads `xml` (errors name `file`), for `robot` starting at `q0`.
+    /// Loads `xml` (errors name `file`), for `robot` starting at `q0`, with the built-in and
+    /// linked task types.
     pub fn new(
         xml: &str,
         file: &Path,
         robot: Arc<dyn RobotModel>,
         q0: &[f64],
+    ) -> Result<Self, String> {
+        Self::with_registry(
+            xml,
+            file,
+            robot,
+            q0,
+            sot_core::registry::Registry::with_linked(),
+        )
+    }
+
+    /// [`Session::new`] with the task types of `registry` (for example with plugins loaded).
+    pub fn with_registry(
+        xml: &str,
+        file: &Path,
+        robot: Arc<dyn RobotModel>,
+        q0: &[f64],
+        registry: sot_core::registry::Registry,
     ) -> Result<Self, String> {
         let stack = SharedStack::new();
         let clock = BtClock::new();
@@ -50,7 +68,7 @@ impl Session {
             stack: stack.clone(),
             robot: robot.clone(),
             clock: clock.clone(),
-            registry: Arc::new(sot_core::registry::Registry::with_linked()),
+            registry: Arc::new(registry),
         };
         let mut factory = Factory::new();
         register(&mut factory, &bridge).map_err(|e| e.message)?;

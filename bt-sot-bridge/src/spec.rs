@@ -47,7 +47,7 @@ impl TaskSpec {
             type_name: decl.name,
             params: params.with_defaults(decl)?,
             gain,
-            build: decl.build,
+            build: decl.build.clone(),
         })
     }
 

@@ -41,6 +41,8 @@
 
 pub mod error;
 mod hierarchy;
+#[cfg(feature = "plugins")]
+pub mod plugin;
 pub mod qp;
 pub mod registry;
 mod robot;

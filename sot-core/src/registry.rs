@@ -181,10 +181,22 @@ impl Params {
 }
 
 /// Builds a task from parameters, the robot and the gain.
-pub type TaskBuilder = fn(&Params, &dyn RobotModel, f64) -> Result<Box<dyn Task>, TaskError>;
+pub type TaskBuilder = std::sync::Arc<
+    dyn Fn(&Params, &dyn RobotModel, f64) -> Result<Box<dyn Task>, TaskError> + Send + Sync,
+>;
+
+/// A [`TaskBuilder`] from a plain function or closure.
+pub fn builder(
+    f: impl Fn(&Params, &dyn RobotModel, f64) -> Result<Box<dyn Task>, TaskError>
+    + Send
+    + Sync
+    + 'static,
+) -> TaskBuilder {
+    std::sync::Arc::new(f)
+}
 
 /// A task type.
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub struct TaskTypeDecl {
     /// Name; the bridge's Non-Blocking node ID (`<Name>`), Blocking is `<NameBlocking>`.
     pub name: &'static str,
@@ -198,6 +210,18 @@ pub struct TaskTypeDecl {
     pub params: Vec<ParamDecl>,
     /// Builder.
     pub build: TaskBuilder,
+}
+
+impl std::fmt::Debug for TaskTypeDecl {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TaskTypeDecl")
+            .field("name", &self.name)
+            .field("kind", &self.kind)
+            .field("default_priority", &self.default_priority)
+            .field("default_gain", &self.default_gain)
+            .field("params", &self.params)
+            .finish_non_exhaustive()
+    }
 }
 
 /// A robot type, built from an argument (for example a URDF path).
@@ -375,14 +399,14 @@ pub fn builtin_task_types() -> Vec<TaskTypeDecl> {
                 FRAME,
                 p("target", Vector(Some(3)), None, "goal position x;y;z (m)"),
             ],
-            build: |p, robot, gain| {
+            build: builder(|p, robot, gain| {
                 Ok(Box::new(FramePosition::new(
                     robot,
                     p.text("frame")?,
                     p.array("target")?,
                     gain,
                 )?))
-            },
+            }),
         },
         TaskTypeDecl {
             name: "Orientation",
@@ -393,14 +417,14 @@ pub fn builtin_task_types() -> Vec<TaskTypeDecl> {
                 FRAME,
                 p("target", Vector(Some(4)), None, "goal quaternion w;x;y;z"),
             ],
-            build: |p, robot, gain| {
+            build: builder(|p, robot, gain| {
                 Ok(Box::new(FrameOrientation::new(
                     robot,
                     p.text("frame")?,
                     p.array("target")?,
                     gain,
                 )?))
-            },
+            }),
         },
         TaskTypeDecl {
             name: "Pose",
@@ -417,7 +441,7 @@ pub fn builtin_task_types() -> Vec<TaskTypeDecl> {
                     "goal quaternion w;x;y;z",
                 ),
             ],
-            build: |p, robot, gain| {
+            build: builder(|p, robot, gain| {
                 Ok(Box::new(FramePose::new(
                     robot,
                     p.text("frame")?,
@@ -425,7 +449,7 @@ pub fn builtin_task_types() -> Vec<TaskTypeDecl> {
                     p.array("orientation")?,
                     gain,
                 )?))
-            },
+            }),
         },
         TaskTypeDecl {
             name: "Plane",
@@ -447,7 +471,7 @@ pub fn builtin_task_types() -> Vec<TaskTypeDecl> {
                 ),
                 p("offset", Number, Some("0"), "keep normal·p ≥ offset (m)"),
             ],
-            build: |p, robot, gain| {
+            build: builder(|p, robot, gain| {
                 let normal = p.array("normal")?;
                 let offset = p.number("offset")?;
                 let mut planes = p
@@ -460,7 +484,7 @@ pub fn builtin_task_types() -> Vec<TaskTypeDecl> {
                 } else {
                     Box::new(FramePlaneGroup::new("plane", planes))
                 })
-            },
+            }),
         },
         TaskTypeDecl {
             name: "Line",
@@ -482,7 +506,7 @@ pub fn builtin_task_types() -> Vec<TaskTypeDecl> {
                     "direction of the line x;y;z",
                 ),
             ],
-            build: |p, robot, gain| {
+            build: builder(|p, robot, gain| {
                 Ok(Box::new(FrameLine::new(
                     robot,
                     p.text("frame")?,
@@ -490,7 +514,7 @@ pub fn builtin_task_types() -> Vec<TaskTypeDecl> {
                     p.array("direction")?,
                     gain,
                 )?))
-            },
+            }),
         },
         TaskTypeDecl {
             name: "Posture",
@@ -503,11 +527,11 @@ pub fn builtin_task_types() -> Vec<TaskTypeDecl> {
                 None,
                 "reference configuration q1;q2;...",
             )],
-            build: |p, robot, gain| {
+            build: builder(|p, robot, gain| {
                 let q = p.vector("q_ref")?;
                 crate::task::check_len("q_ref", &q, robot.dof())?;
                 Ok(Box::new(Posture::new(q, gain)?))
-            },
+            }),
         },
         TaskTypeDecl {
             name: "JointVelocityLimits",
@@ -520,12 +544,12 @@ pub fn builtin_task_types() -> Vec<TaskTypeDecl> {
                 Some("1"),
                 "fraction of the robot's limits",
             )],
-            build: |p, robot, _| {
+            build: builder(|p, robot, _| {
                 Ok(Box::new(JointVelocityLimits::new(
                     robot,
                     p.number("scale")?,
                 )?))
-            },
+            }),
         },
         TaskTypeDecl {
             name: "JointPositionLimits",
@@ -538,13 +562,13 @@ pub fn builtin_task_types() -> Vec<TaskTypeDecl> {
                 Some("0.05"),
                 "distance kept from the limits (rad)",
             )],
-            build: |p, robot, gain| {
+            build: builder(|p, robot, gain| {
                 Ok(Box::new(JointPositionLimits::new(
                     robot,
                     p.number("margin")?,
                     gain,
                 )?))
-            },
+            }),
         },
     ]
 }

@@ -3,7 +3,7 @@
 #![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
 
 use sot_core::registry::{
-    ParamType, ParamValue, Params, Registry, TaskTypeDecl, TaskTypeRegistration,
+    ParamType, ParamValue, Params, Registry, TaskTypeDecl, TaskTypeRegistration, builder,
 };
 use sot_core::tasks::Posture;
 use sot_core::{RobotModel, Task, TaskKind};
@@ -16,7 +16,7 @@ fn half_posture() -> TaskTypeDecl {
         default_priority: 6,
         default_gain: 0.5,
         params: vec![],
-        build: |_, robot, gain| Ok(Box::new(Posture::new(vec![0.5; robot.dof()], gain)?)),
+        build: builder(|_, robot, gain| Ok(Box::new(Posture::new(vec![0.5; robot.dof()], gain)?))),
     }
 }
 

@@ -65,6 +65,9 @@ enum Command {
         /// Run the BT and the SoT on two threads in real time instead of lockstep.
         #[arg(long)]
         threaded: bool,
+        /// Load task types from a plugin shared library (repeatable).
+        #[arg(long = "plugin", value_name = "PATH")]
+        plugins: Vec<std::path::PathBuf>,
     },
     /// Solve one hierarchical QP for the Panda and print {"qdot", "residual_norms", "slacks"}.
     ///
@@ -109,7 +112,16 @@ fn main() -> ExitCode {
             duration,
             out,
             threaded,
-        } => run_tree(tree.as_deref(), bt_hz, sot_hz, duration, &out, threaded),
+            plugins,
+        } => run_tree(
+            tree.as_deref(),
+            bt_hz,
+            sot_hz,
+            duration,
+            &out,
+            threaded,
+            &plugins,
+        ),
         Command::Solve { q, tasks, backend } => solve(&q, &tasks, backend),
         Command::Bench {
             states,
@@ -180,6 +192,7 @@ fn run_tree(
     duration: f64,
     out: &std::path::Path,
     threaded: bool,
+    plugins: &[std::path::PathBuf],
 ) -> Result<(), String> {
     use bt_sot_bridge::example::{self, Session};
     use bt_sot_bridge::runner::{Lockstep, Threaded, run_threaded};
@@ -200,7 +213,12 @@ fn run_tree(
         ),
     };
     let robot: Arc<dyn RobotModel> = Arc::new(Panda::new());
-    let mut session = Session::new(&xml, &file, robot, &Panda::NEUTRAL)?;
+    let mut registry = sot_core::registry::Registry::with_linked();
+    for p in plugins {
+        let info = registry.load_plugin(p).map_err(|e| e.to_string())?;
+        println!("plugin {}: {}", p.display(), info.task_types.join(", "));
+    }
+    let mut session = Session::with_registry(&xml, &file, robot, &Panda::NEUTRAL, registry)?;
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let btlog_path = out.join("run.btlog");
     let btlog = bt_core::log::FileLogger2::attach(&btlog_path, &mut session.tree, &session.factory)

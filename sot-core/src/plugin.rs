@@ -1,0 +1,297 @@
+//! Task types from shared libraries loaded at run time.
+//!
+//! `inventory` does not cross a cdylib boundary, so a plugin exports one versioned
+//! `#[repr(C)]` declaration ([`PluginDeclaration`], written by [`export_plugin!`]) whose
+//! register function hands its task types over. The host:
+//! - checks the declaration first (ABI version, rustc version, sot-core version) and refuses a
+//!   mismatch with an error naming both sides;
+//! - never unloads a library (its code stays referenced by the tasks it built);
+//! - keeps panics inside the plugin: registration, builders and task updates run under
+//!   `catch_unwind`, and a panic becomes an error.
+//!
+//! ```ignore
+//! // In the plugin crate (crate-type = ["cdylib"]):
+//! fn register(r: &mut sot_core::plugin::PluginRegistrar) {
+//!     r.add_task_type(my_task_type());
+//! }
+//! sot_core::export_plugin!(register);
+//! ```
+
+use std::ffi::{CStr, c_char};
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::path::{Path, PathBuf};
+
+use crate::error::TaskError;
+use crate::registry::{Registry, RegistryError, TaskTypeDecl, builder};
+use crate::task::{RowKind, Task, TaskContext, TaskKind, TaskRows};
+
+/// Version of [`PluginDeclaration`]'s layout and of the registration protocol.
+pub const ABI_VERSION: u32 = 1;
+/// The compiler that built this sot-core.
+pub const RUSTC_VERSION: &str = concat!(env!("SOT_CORE_RUSTC_VERSION"), "\0");
+/// This sot-core's version.
+pub const SOT_CORE_VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "\0");
+/// The symbol a plugin exports.
+pub const DECLARATION_SYMBOL: &[u8] = b"SOT_PLUGIN_DECLARATION\0";
+
+/// What a plugin exports. `abi_version` comes first and keeps its place in every ABI version,
+/// so that the host can read it before trusting anything else.
+#[repr(C)]
+pub struct PluginDeclaration {
+    /// [`ABI_VERSION`] of the plugin.
+    pub abi_version: u32,
+    /// NUL-terminated `rustc --version` of the plugin.
+    pub rustc_version: *const c_char,
+    /// NUL-terminated sot-core version the plugin was built against.
+    pub sot_core_version: *const c_char,
+    /// Registers the plugin's types; returns 0 on success, 1 if it panicked.
+    pub register: unsafe extern "C" fn(*mut PluginRegistrar) -> i32,
+}
+
+// SAFETY: the declaration is immutable static data: two pointers to static strings and a
+// function pointer.
+#[allow(unsafe_code)]
+unsafe impl Sync for PluginDeclaration {}
+
+/// Collects what a plugin registers.
+#[derive(Default)]
+pub struct PluginRegistrar {
+    task_types: Vec<TaskTypeDecl>,
+}
+
+impl PluginRegistrar {
+    /// Registers a task type.
+    pub fn add_task_type(&mut self, t: TaskTypeDecl) {
+        self.task_types.push(t);
+    }
+}
+
+/// Writes the plugin declaration for a `fn(&mut PluginRegistrar)`.
+#[macro_export]
+macro_rules! export_plugin {
+    ($register:path) => {
+        #[doc(hidden)]
+        #[allow(unsafe_code)]
+        // SAFETY: the host passes a valid, exclusive pointer to its registrar for the duration
+        // of the call; a panic is caught here and never unwinds into the host's C frame.
+        pub unsafe extern "C" fn __sot_plugin_register(
+            r: *mut $crate::plugin::PluginRegistrar,
+        ) -> i32 {
+            let r = unsafe { &mut *r };
+            match ::std::panic::catch_unwind(::std::panic::AssertUnwindSafe(|| $register(r))) {
+                Ok(()) => 0,
+                Err(_) => 1,
+            }
+        }
+
+        #[doc(hidden)]
+        #[allow(unsafe_code)]
+        #[unsafe(no_mangle)]
+        pub static SOT_PLUGIN_DECLARATION: $crate::plugin::PluginDeclaration =
+            $crate::plugin::PluginDeclaration {
+                abi_version: $crate::plugin::ABI_VERSION,
+                rustc_version: $crate::plugin::RUSTC_VERSION.as_ptr().cast(),
+                sot_core_version: $crate::plugin::SOT_CORE_VERSION.as_ptr().cast(),
+                register: __sot_plugin_register,
+            };
+    };
+}
+
+/// Why a plugin was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum PluginError {
+    /// The file could not be loaded.
+    #[error("plugin {path}: cannot load: {message}")]
+    Load {
+        /// The file.
+        path: PathBuf,
+        /// What the loader said.
+        message: String,
+    },
+    /// The file has no plugin declaration.
+    #[error(
+        "plugin {path}: no symbol SOT_PLUGIN_DECLARATION ({message}); is it built with sot_core::export_plugin!?"
+    )]
+    Symbol {
+        /// The file.
+        path: PathBuf,
+        /// What the loader said.
+        message: String,
+    },
+    /// Declaration and host disagree.
+    #[error("plugin {path}: {what} mismatch: the plugin has {plugin}, the host has {host}")]
+    Mismatch {
+        /// The file.
+        path: PathBuf,
+        /// `ABI version`, `rustc version` or `sot-core version`.
+        what: &'static str,
+        /// The plugin's.
+        plugin: String,
+        /// The host's.
+        host: String,
+    },
+    /// The register function panicked.
+    #[error("plugin {path}: its register function panicked")]
+    Panicked {
+        /// The file.
+        path: PathBuf,
+    },
+    /// A type name is taken.
+    #[error("plugin {path}: {source}")]
+    Registry {
+        /// The file.
+        path: PathBuf,
+        /// The clash.
+        source: RegistryError,
+    },
+}
+
+/// What a loaded plugin added.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PluginInfo {
+    /// The file.
+    pub path: PathBuf,
+    /// The task types it registered.
+    pub task_types: Vec<&'static str>,
+}
+
+fn host_str(s: &'static str) -> &'static str {
+    s.trim_end_matches('\0')
+}
+
+impl Registry {
+    /// Loads a plugin and registers its task types. The library is never unloaded.
+    pub fn load_plugin(&mut self, path: &Path) -> Result<PluginInfo, PluginError> {
+        let p = || path.to_owned();
+        // SAFETY: loading a library runs its initialisers. The user asked for this file by
+        // name; it is the documented way to extend the framework.
+        #[allow(unsafe_code)]
+        let lib = unsafe { libloading::Library::new(path) }.map_err(|e| PluginError::Load {
+            path: p(),
+            message: e.to_string(),
+        })?;
+        // SAFETY: the symbol is looked up as a pointer to the declaration; nothing is read
+        // through it until the ABI version, which every version keeps first, is checked.
+        #[allow(unsafe_code)]
+        let decl: *const PluginDeclaration = unsafe {
+            lib.get::<*const PluginDeclaration>(DECLARATION_SYMBOL)
+                .map(|s| *s)
+                .map_err(|e| PluginError::Symbol {
+                    path: p(),
+                    message: e.to_string(),
+                })?
+        };
+        // SAFETY: `decl` points at the plugin's static declaration, alive while `lib` is (and
+        // `lib` is never unloaded). The first field is a u32 in every ABI version.
+        #[allow(unsafe_code)]
+        let abi = unsafe { (*decl).abi_version };
+        if abi != ABI_VERSION {
+            return Err(PluginError::Mismatch {
+                path: p(),
+                what: "ABI version",
+                plugin: abi.to_string(),
+                host: ABI_VERSION.to_string(),
+            });
+        }
+        // SAFETY: the ABI version matches, so the layout is ours; the strings are the
+        // plugin's static, NUL-terminated constants.
+        #[allow(unsafe_code)]
+        let (rustc, core) = unsafe {
+            (
+                CStr::from_ptr((*decl).rustc_version)
+                    .to_string_lossy()
+                    .into_owned(),
+                CStr::from_ptr((*decl).sot_core_version)
+                    .to_string_lossy()
+                    .into_owned(),
+            )
+        };
+        for (what, plugin, host) in [
+            ("rustc version", rustc, host_str(RUSTC_VERSION)),
+            ("sot-core version", core, host_str(SOT_CORE_VERSION)),
+        ] {
+            if plugin != host {
+                return Err(PluginError::Mismatch {
+                    path: p(),
+                    what,
+                    plugin,
+                    host: host.to_owned(),
+                });
+            }
+        }
+        let mut registrar = PluginRegistrar::default();
+        // SAFETY: the declaration was checked; the register function takes an exclusive
+        // pointer to a live registrar and catches its own panics.
+        #[allow(unsafe_code)]
+        let rc = unsafe { ((*decl).register)(&mut registrar) };
+        if rc != 0 {
+            return Err(PluginError::Panicked { path: p() });
+        }
+        let mut names = Vec::new();
+        for t in registrar.task_types {
+            names.push(t.name);
+            self.register_task_type(guarded(t))
+                .map_err(|source| PluginError::Registry { path: p(), source })?;
+        }
+        // The plugin's code is referenced by the tasks it builds: never unload it.
+        std::mem::forget(lib);
+        Ok(PluginInfo {
+            path: p(),
+            task_types: names,
+        })
+    }
+}
+
+/// Wraps a plugin's task type so that a panic in its builder or in its tasks becomes an error.
+fn guarded(mut t: TaskTypeDecl) -> TaskTypeDecl {
+    let inner = t.build.clone();
+    let name = t.name;
+    t.build = builder(move |p, robot, gain| {
+        match catch_unwind(AssertUnwindSafe(|| inner(p, robot, gain))) {
+            Ok(Ok(task)) => Ok(Box::new(Guarded { task, name }) as Box<dyn Task>),
+            Ok(Err(e)) => Err(e),
+            Err(_) => Err(TaskError::Invalid {
+                param: "plugin",
+                reason: format!("the builder of `{name}` panicked"),
+            }),
+        }
+    });
+    t
+}
+
+struct Guarded {
+    task: Box<dyn Task>,
+    name: &'static str,
+}
+
+impl Task for Guarded {
+    fn name(&self) -> &str {
+        self.task.name()
+    }
+    fn dim(&self) -> usize {
+        self.task.dim()
+    }
+    fn row_kind(&self, row: usize) -> RowKind {
+        self.task.row_kind(row)
+    }
+    fn kind(&self) -> TaskKind {
+        self.task.kind()
+    }
+    fn update(
+        &mut self,
+        ctx: &mut TaskContext<'_>,
+        rows: &mut TaskRows<'_>,
+    ) -> Result<(), TaskError> {
+        match catch_unwind(AssertUnwindSafe(|| self.task.update(ctx, rows))) {
+            Ok(r) => r,
+            Err(_) => Err(TaskError::Invalid {
+                param: "plugin",
+                reason: format!("a `{}` task panicked in update", self.name),
+            }),
+        }
+    }
+    fn error_norm(&self) -> f64 {
+        self.task.error_norm()
+    }
+}
