@@ -220,6 +220,70 @@ fn scaling_line(label: &str, st: &CycleStats) -> String {
     )
 }
 
+/// Sample values for a task type's required parameters, for timing.
+fn sample_params(t: &sot_core::registry::TaskTypeDecl) -> sot_core::registry::Params {
+    use sot_core::registry::{ParamType, ParamValue};
+    let mut p = sot_core::registry::Params::default();
+    for d in &t.params {
+        if d.default.is_some() {
+            continue;
+        }
+        let v = match (d.name, d.ty) {
+            ("orientation" | "target", ParamType::Vector(Some(4))) => {
+                ParamValue::Vector(vec![0.0, 1.0, 0.0, 0.0])
+            }
+            ("half_extents", _) => ParamValue::Vector(vec![0.05, 0.1, 0.1]),
+            ("center", _) => ParamValue::Vector(vec![0.55, 0.1, 0.3]),
+            ("normal" | "direction", _) => ParamValue::Vector(vec![0.0, 0.3, 1.0]),
+            (_, ParamType::Vector(Some(n))) => ParamValue::Vector(vec![0.4; n]),
+            (_, ParamType::Vector(None)) => ParamValue::Vector(Panda::NEUTRAL.to_vec()),
+            (_, ParamType::Number) => ParamValue::Number(0.1),
+            (_, ParamType::Text) => ParamValue::Text("tcp".into()),
+        };
+        p.set(d.name, v);
+    }
+    p
+}
+
+/// Median ns of one `update` of each registered task type on the Panda, including the forward
+/// kinematics of its frame (a fresh configuration every time).
+pub fn task_update_costs(registry: &sot_core::registry::Registry) -> Vec<(&'static str, f64)> {
+    let panda = Panda::new();
+    let qs = states(&Panda::NEUTRAL, 2000, 0.2, 3);
+    let mut out = Vec::new();
+    for t in registry.task_types() {
+        let Ok(params) = sample_params(t).with_defaults(t) else {
+            continue;
+        };
+        let Ok(mut task) = (t.build)(&params, &panda, t.default_gain) else {
+            continue;
+        };
+        let d = task.dim();
+        let (mut a, mut lb, mut ub) = (vec![0.0; d * 7], vec![0.0; d], vec![0.0; d]);
+        let mut kin = sot_core::KinematicsCache::new(&panda);
+        let mut times = Vec::with_capacity(qs.len());
+        for q in &qs {
+            kin.reset(q);
+            let t0 = Instant::now();
+            let mut ctx = sot_core::TaskContext {
+                q,
+                time: 0.0,
+                robot: &panda,
+                kinematics: &mut kin,
+            };
+            let r = task.update(
+                &mut ctx,
+                &mut sot_core::TaskRows::new(&mut a, &mut lb, &mut ub, 7),
+            );
+            times.push(t0.elapsed().as_secs_f64() * 1e9);
+            std::hint::black_box(r.is_ok());
+        }
+        times.sort_by(f64::total_cmp);
+        out.push((t.name, times[times.len() / 2]));
+    }
+    out
+}
+
 /// Everything `sotbt bench` prints, in order; the last line is the summary.
 pub fn run_report(
     count: usize,
@@ -272,6 +336,11 @@ pub fn run_report(
         let mut s = panda_rows_solver(&panda, rows);
         let st = time_cycles(&mut s, &panda, small, passes);
         out(&scaling_line(&format!("rows={rows:<3}   "), &st));
+    }
+    out("# task update cost (median, including the frame's forward kinematics)");
+    sot_geometry::link();
+    for (name, ns) in task_update_costs(&sot_core::registry::Registry::with_linked()) {
+        out(&format!("task={name:<20} update {ns:8.0} ns"));
     }
     let (cm, cf) = match &cla {
         Some(c) => (format!("{:.2}", c.median_us), c.failures.to_string()),

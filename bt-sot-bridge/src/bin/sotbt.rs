@@ -101,6 +101,8 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    // Keep the linked task-type crates: their registrations are found through `inventory`.
+    sot_geometry::link();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Models => models(),
