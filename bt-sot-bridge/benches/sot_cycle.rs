@@ -28,5 +28,42 @@ fn cycle(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, cycle);
+/// One `update` of each registered task type (built-ins and sot-geometry), including the
+/// forward kinematics of its frame.
+fn task_updates(c: &mut Criterion) {
+    sot_geometry::link();
+    let panda = Panda::new();
+    let reg = sot_core::registry::Registry::with_linked();
+    let qs = states(&Panda::NEUTRAL, 256, 0.2, 9);
+    let mut g = c.benchmark_group("task_update");
+    for t in reg.task_types() {
+        let Some(mut task) = bt_sot_bridge::bench::sample_task(t, &panda) else {
+            continue;
+        };
+        let d = task.dim();
+        let (mut a, mut lb, mut ub) = (vec![0.0; d * 7], vec![0.0; d], vec![0.0; d]);
+        let mut kin = sot_core::KinematicsCache::new(&panda);
+        let mut i = 0;
+        g.bench_function(t.name, |b| {
+            b.iter(|| {
+                i = (i + 1) % qs.len();
+                kin.reset(&qs[i]);
+                let mut ctx = sot_core::TaskContext {
+                    q: &qs[i],
+                    time: 0.0,
+                    robot: &panda,
+                    kinematics: &mut kin,
+                };
+                let r = task.update(
+                    &mut ctx,
+                    &mut sot_core::TaskRows::new(&mut a, &mut lb, &mut ub, 7),
+                );
+                std::hint::black_box(r.is_ok())
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, cycle, task_updates);
 criterion_main!(benches);

@@ -245,6 +245,15 @@ fn sample_params(t: &sot_core::registry::TaskTypeDecl) -> sot_core::registry::Pa
     p
 }
 
+/// A task of type `t` with sample parameters, for timing (`None` if it cannot be built).
+pub fn sample_task(
+    t: &sot_core::registry::TaskTypeDecl,
+    robot: &Panda,
+) -> Option<Box<dyn sot_core::Task>> {
+    let params = sample_params(t).with_defaults(t).ok()?;
+    (t.build)(&params, robot, t.default_gain).ok()
+}
+
 /// Median ns of one `update` of each registered task type on the Panda, including the forward
 /// kinematics of its frame (a fresh configuration every time).
 pub fn task_update_costs(registry: &sot_core::registry::Registry) -> Vec<(&'static str, f64)> {
@@ -252,10 +261,7 @@ pub fn task_update_costs(registry: &sot_core::registry::Registry) -> Vec<(&'stat
     let qs = states(&Panda::NEUTRAL, 2000, 0.2, 3);
     let mut out = Vec::new();
     for t in registry.task_types() {
-        let Ok(params) = sample_params(t).with_defaults(t) else {
-            continue;
-        };
-        let Ok(mut task) = (t.build)(&params, &panda, t.default_gain) else {
+        let Some(mut task) = sample_task(t, &panda) else {
             continue;
         };
         let d = task.dim();
