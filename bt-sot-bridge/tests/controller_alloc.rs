@@ -1,49 +1,16 @@
 //! The controller's steady-state cycle allocates nothing, and a failed solve commands zero.
 #![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use bt_sot_bridge::controller::{BaseTasks, Controller, CycleOutcome};
 use bt_sot_bridge::spec::TaskSpec;
 use bt_sot_bridge::stack::SharedStack;
+use sot_bt_tests::counting::{Counting, SERIAL, counted};
 use sot_panda::Panda;
-
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-}
-
-// SAFETY: forwards to the system allocator; counting has no effect on allocation.
-#[allow(unsafe_code)]
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if ARMED.with(Cell::get) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if ARMED.with(Cell::get) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;
-
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn controller_with_tasks() -> (Controller, Arc<SharedStack>) {
     let stack = SharedStack::new();
@@ -73,16 +40,19 @@ fn warm_control_cycles_allocate_nothing() {
     for _ in 0..10 {
         c.step(&q, 0.0);
     }
-    let before = ALLOCS.load(Ordering::Relaxed);
-    ARMED.with(|a| a.set(true));
-    let mut ok = 0;
-    for k in 0..1000 {
-        let (_, outcome) = c.step(&q, k as f64 * 1e-3);
-        ok += usize::from(outcome == CycleOutcome::Solved);
-    }
-    ARMED.with(|a| a.set(false));
+    let (ok, allocs) = counted(|| {
+        let mut ok = 0;
+        for k in 0..1000 {
+            let (_, outcome) = c.step(&q, k as f64 * 1e-3);
+            ok += usize::from(outcome == CycleOutcome::Solved);
+        }
+        ok
+    });
     assert_eq!(ok, 1000);
-    assert_eq!(ALLOCS.load(Ordering::Relaxed) - before, 0);
+    assert_eq!(
+        allocs, 0,
+        "{allocs} allocations in 1000 warm control cycles"
+    );
 }
 
 #[test]

@@ -56,5 +56,5 @@ pub use hierarchy::{FreezeRule, HierarchicalSolver, LevelReport, SolverSettings,
 pub use robot::{FrameId, JointLimits, KinematicsCache, RobotModel};
 pub use task::{
     RowKind, Task, TaskContext, TaskKind, TaskRows, check_finite, check_gain, check_len,
-    resolve_frame,
+    linear_row, resolve_frame,
 };

@@ -156,6 +156,27 @@ pub trait Task: Any + Send {
     fn error_norm(&self) -> f64;
 }
 
+/// Writes `scale · dirᵀ·J_v` into `out`: the row of the frame origin's velocity along `dir`
+/// (`J_v` the first three rows of the geometric Jacobian `jac`).
+///
+/// ```
+/// let mut jac = nalgebra::Matrix6xX::zeros(2);
+/// jac[(2, 0)] = 1.0; // joint 0 moves the frame up
+/// let mut row = [0.0; 2];
+/// sot_core::linear_row(&jac, &nalgebra::Vector3::z(), -1.0, &mut row);
+/// assert_eq!(row, [-1.0, 0.0]);
+/// ```
+pub fn linear_row(
+    jac: &nalgebra::Matrix6xX<f64>,
+    dir: &nalgebra::Vector3<f64>,
+    scale: f64,
+    out: &mut [f64],
+) {
+    for (j, r) in out.iter_mut().enumerate() {
+        *r = scale * (dir.x * jac[(0, j)] + dir.y * jac[(1, j)] + dir.z * jac[(2, j)]);
+    }
+}
+
 /// Fails with [`TaskError::NonFinite`] if any entry is NaN or infinite.
 pub fn check_finite(param: &'static str, values: &[f64]) -> Result<(), TaskError> {
     if values.iter().all(|v| v.is_finite()) {

@@ -69,3 +69,57 @@ pub fn rows_of(task: &mut dyn sot_core::Task, robot: &dyn sot_core::RobotModel, 
     }
     (a, lb, ub)
 }
+
+/// A global allocator that counts allocations made by threads that armed it, for the
+/// zero-allocation tests. Each test binary installs it:
+/// `#[global_allocator] static GLOBAL: sot_bt_tests::counting::Counting = sot_bt_tests::counting::Counting;`
+pub mod counting {
+    use std::alloc::{GlobalAlloc, Layout, System};
+    use std::cell::Cell;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    /// The allocator.
+    pub struct Counting;
+
+    static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+    thread_local! {
+        // Only the measuring thread counts: the test harness's own threads do not interfere.
+        static ARMED: Cell<bool> = const { Cell::new(false) };
+    }
+
+    // SAFETY: forwards every call to the system allocator; counting does not touch memory.
+    #[allow(unsafe_code)]
+    unsafe impl GlobalAlloc for Counting {
+        unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+            if ARMED.with(Cell::get) {
+                ALLOCS.fetch_add(1, Ordering::Relaxed);
+            }
+            // SAFETY: same contract as the caller's.
+            unsafe { System.alloc(layout) }
+        }
+        unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+            // SAFETY: same contract as the caller's.
+            unsafe { System.dealloc(ptr, layout) }
+        }
+        unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+            if ARMED.with(Cell::get) {
+                ALLOCS.fetch_add(1, Ordering::Relaxed);
+            }
+            // SAFETY: same contract as the caller's.
+            unsafe { System.realloc(ptr, layout, new_size) }
+        }
+    }
+
+    /// Tests that measure run one at a time: a failing test's panic report on another
+    /// thread must not land inside a measured window.
+    pub static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+    /// Runs `f` and returns its result with the number of allocations it made on this thread.
+    pub fn counted<R>(f: impl FnOnce() -> R) -> (R, usize) {
+        let before = ALLOCS.load(Ordering::Relaxed);
+        ARMED.with(|a| a.set(true));
+        let r = f();
+        ARMED.with(|a| a.set(false));
+        (r, ALLOCS.load(Ordering::Relaxed) - before)
+    }
+}

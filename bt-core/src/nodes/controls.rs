@@ -7,15 +7,15 @@ use crate::value::{PortType, Value};
 
 pub(super) fn register(v: &mut Vec<NodeManifest>) {
     let c = NodeKind::Control;
-    v.push(NodeManifest::simple::<Sequence>("Sequence", c, vec![]));
+    v.push(NodeManifest::simple::<Chain<true>>("Sequence", c, vec![]));
     v.push(NodeManifest {
         id: "AsyncSequence".into(),
         kind: c,
         ports: vec![],
         builder: Box::new(|_| {
-            Ok(Box::new(Sequence {
+            Ok(Box::new(Chain::<true> {
                 asynch: true,
-                ..Sequence::default()
+                ..Chain::default()
             }))
         }),
     });
@@ -24,15 +24,15 @@ pub(super) fn register(v: &mut Vec<NodeManifest>) {
         c,
         vec![],
     ));
-    v.push(NodeManifest::simple::<Fallback>("Fallback", c, vec![]));
+    v.push(NodeManifest::simple::<Chain<false>>("Fallback", c, vec![]));
     v.push(NodeManifest {
         id: "AsyncFallback".into(),
         kind: c,
         ports: vec![],
         builder: Box::new(|_| {
-            Ok(Box::new(Fallback {
+            Ok(Box::new(Chain::<false> {
                 asynch: true,
-                ..Fallback::default()
+                ..Chain::default()
             }))
         }),
     });
@@ -93,19 +93,26 @@ fn idle_error(ctx: &Ctx<'_>) -> TickError {
     ctx.error("A children should not return IDLE")
 }
 
-/// `Sequence` / `AsyncSequence`: tick children in order, resuming at the running one.
-/// RUNNING → RUNNING; FAILURE → reset children, FAILURE; SUCCESS → next child (the async
-/// variant returns RUNNING with the wake-up flag after a child that completed at once);
-/// all done → reset, SUCCESS (SKIPPED if every child skipped).
+/// `Sequence` / `AsyncSequence` (SEQ = true) and their mirror `Fallback` / `AsyncFallback`:
+/// tick children in order, resuming at the running one. RUNNING → RUNNING; the deciding status
+/// (FAILURE for a sequence, SUCCESS for a fallback) → reset children and return it; the other
+/// → next child (the async variants return RUNNING with the wake-up flag after a child that
+/// completed at once); all done → reset, SUCCESS for a sequence, FAILURE for a fallback
+/// (SKIPPED if every child skipped).
 #[derive(Default)]
-struct Sequence {
+struct Chain<const SEQ: bool> {
     asynch: bool,
     current: usize,
     skipped: usize,
 }
 
-impl Behavior for Sequence {
+impl<const SEQ: bool> Behavior for Chain<SEQ> {
     fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<S, TickError> {
+        let (decisive, onward) = if SEQ {
+            (S::Failure, S::Success)
+        } else {
+            (S::Success, S::Failure)
+        };
         let n = ctx.child_count();
         if !ctx.status().is_active() {
             self.skipped = 0;
@@ -115,30 +122,30 @@ impl Behavior for Sequence {
             let prev = ctx.child_status(self.current);
             match ctx.tick_child(self.current)? {
                 S::Running => return Ok(S::Running),
-                S::Failure => {
+                S::Skipped => {
+                    self.current += 1;
+                    self.skipped += 1;
+                }
+                S::Idle => return Err(idle_error(ctx)),
+                s if s == decisive => {
                     ctx.reset_children()?;
                     self.current = 0;
-                    return Ok(S::Failure);
+                    return Ok(decisive);
                 }
-                S::Success => {
+                _ => {
                     self.current += 1;
                     if self.asynch && prev == S::Idle && self.current < n {
                         ctx.wake_up();
                         return Ok(S::Running);
                     }
                 }
-                S::Skipped => {
-                    self.current += 1;
-                    self.skipped += 1;
-                }
-                S::Idle => return Err(idle_error(ctx)),
             }
         }
         let all_skipped = self.skipped == n;
         ctx.reset_children()?;
         self.current = 0;
         self.skipped = 0;
-        Ok(if all_skipped { S::Skipped } else { S::Success })
+        Ok(if all_skipped { S::Skipped } else { onward })
     }
     fn halt(&mut self, ctx: &mut Ctx<'_>) -> Result<(), TickError> {
         self.current = 0;
@@ -190,58 +197,6 @@ impl Behavior for SequenceWithMemory {
         ctx.reset_children()?;
         self.current = 0;
         Ok(if all_skipped { S::Skipped } else { S::Success })
-    }
-}
-
-/// `Fallback` / `AsyncFallback`: the mirror of `Sequence`. SUCCESS → reset, SUCCESS;
-/// FAILURE → next child; all failed → reset, FAILURE.
-#[derive(Default)]
-struct Fallback {
-    asynch: bool,
-    current: usize,
-    skipped: usize,
-}
-
-impl Behavior for Fallback {
-    fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<S, TickError> {
-        let n = ctx.child_count();
-        if !ctx.status().is_active() {
-            self.skipped = 0;
-        }
-        ctx.set_status(S::Running);
-        while self.current < n {
-            let prev = ctx.child_status(self.current);
-            match ctx.tick_child(self.current)? {
-                S::Running => return Ok(S::Running),
-                S::Success => {
-                    ctx.reset_children()?;
-                    self.current = 0;
-                    return Ok(S::Success);
-                }
-                S::Failure => {
-                    self.current += 1;
-                    if self.asynch && prev == S::Idle && self.current < n {
-                        ctx.wake_up();
-                        return Ok(S::Running);
-                    }
-                }
-                S::Skipped => {
-                    self.current += 1;
-                    self.skipped += 1;
-                }
-                S::Idle => return Err(idle_error(ctx)),
-            }
-        }
-        let all_skipped = self.skipped == n;
-        ctx.reset_children()?;
-        self.current = 0;
-        self.skipped = 0;
-        Ok(if all_skipped { S::Skipped } else { S::Failure })
-    }
-    fn halt(&mut self, ctx: &mut Ctx<'_>) -> Result<(), TickError> {
-        self.current = 0;
-        self.skipped = 0;
-        ctx.reset_children()
     }
 }
 

@@ -72,10 +72,7 @@ impl Task for KeepInSphere {
         let u = r / dist;
         self.margin = self.radius - dist;
         // d = radius − ‖r‖, so ∂d/∂q = −uᵀ·J_v and the row is −∂d/∂q = uᵀ·J_v.
-        let row = rows.row_mut(0);
-        for (j, a) in row.iter_mut().enumerate() {
-            *a = u.x * jac[(0, j)] + u.y * jac[(1, j)] + u.z * jac[(2, j)];
-        }
+        sot_core::linear_row(jac, &u, 1.0, rows.row_mut(0));
         rows.set_bounds(0, f64::NEG_INFINITY, self.gain * self.margin);
         Ok(())
     }

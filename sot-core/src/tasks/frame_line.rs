@@ -103,10 +103,7 @@ impl Task for FrameLine {
         for (i, n) in self.normals.iter().enumerate() {
             let en = n.dot(&e);
             d2 += en * en;
-            let row = rows.row_mut(i);
-            for (j, r) in row.iter_mut().enumerate() {
-                *r = n[0] * jac[(0, j)] + n[1] * jac[(1, j)] + n[2] * jac[(2, j)];
-            }
+            crate::task::linear_row(jac, n, 1.0, rows.row_mut(i));
             rows.set_target(i, -self.gain * en);
         }
         self.distance = d2.sqrt();

@@ -105,12 +105,7 @@ impl Task for FramePlane {
     ) -> Result<(), TaskError> {
         let (pose, jac) = ctx.frame(self.frame)?;
         let d = self.normal.dot(&pose.translation.vector) - self.offset;
-        let row = rows.row_mut(0);
-        for (j, r) in row.iter_mut().enumerate() {
-            *r = -(self.normal[0] * jac[(0, j)]
-                + self.normal[1] * jac[(1, j)]
-                + self.normal[2] * jac[(2, j)]);
-        }
+        crate::task::linear_row(jac, &self.normal, -1.0, rows.row_mut(0));
         rows.set_bounds(0, f64::NEG_INFINITY, self.gain * d);
         self.distance = d;
         Ok(())
