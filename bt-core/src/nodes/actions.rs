@@ -27,7 +27,7 @@ pub(super) fn register(v: &mut Vec<NodeManifest>) {
         v.push(NodeManifest {
             id: id.into(),
             kind,
-            ports: vec![port("code", PortType::String, None)],
+            ports: vec![port("code", PortType::String, None, "the script to run")],
             builder: Box::new(move |info| {
                 let code = info.raw("code").unwrap_or("");
                 let script = Script::parse(code).map_err(|e| e.0)?;
@@ -39,24 +39,34 @@ pub(super) fn register(v: &mut Vec<NodeManifest>) {
         "SetBlackboard",
         a,
         vec![
-            port("value", PortType::Any, None),
+            port(
+                "value",
+                PortType::Any,
+                None,
+                "a literal, or {entry} to copy",
+            ),
             PortDecl::inout("output_key", PortType::Any, None, "entry to write"),
         ],
     ));
     v.push(NodeManifest::simple::<UnsetBlackboard>(
         "UnsetBlackboard",
         a,
-        vec![port("key", PortType::String, None)],
+        vec![port("key", PortType::String, None, "the entry to remove")],
     ));
     v.push(NodeManifest::simple::<Sleep>(
         "Sleep",
         a,
-        vec![port("msec", PortType::UInt, None)],
+        vec![port(
+            "msec",
+            PortType::UInt,
+            None,
+            "how long to stay RUNNING (ms)",
+        )],
     ));
     v.push(NodeManifest::simple::<WasEntryUpdated>(
         "WasEntryUpdated",
         NodeKind::Condition,
-        vec![port("entry", PortType::Any, None)],
+        vec![port("entry", PortType::Any, None, "the entry to watch")],
     ));
 }
 

@@ -50,14 +50,29 @@ pub(super) fn register(v: &mut Vec<NodeManifest>) {
         "Parallel",
         c,
         vec![
-            port("success_count", PortType::Int, Some("-1")),
-            port("failure_count", PortType::Int, Some("1")),
+            port(
+                "success_count",
+                PortType::Int,
+                Some("-1"),
+                "children that must succeed (negative: counted from the total, -1 = all)",
+            ),
+            port(
+                "failure_count",
+                PortType::Int,
+                Some("1"),
+                "children whose failure makes the node fail (negative: from the total)",
+            ),
         ],
     ));
     v.push(NodeManifest::simple::<ParallelAll>(
         "ParallelAll",
         c,
-        vec![port("max_failures", PortType::Int, Some("1"))],
+        vec![port(
+            "max_failures",
+            PortType::Int,
+            Some("1"),
+            "failures at or above which the node fails once all children are done",
+        )],
     ));
     v.push(NodeManifest::simple::<IfThenElse>("IfThenElse", c, vec![]));
     v.push(NodeManifest::simple::<WhileDoElse>(
@@ -68,12 +83,27 @@ pub(super) fn register(v: &mut Vec<NodeManifest>) {
     v.push(NodeManifest::simple::<TryCatch>(
         "TryCatch",
         c,
-        vec![port("catch_on_halt", PortType::Bool, Some("false"))],
+        vec![port(
+            "catch_on_halt",
+            PortType::Bool,
+            Some("false"),
+            "run the catch child when halted during the try block",
+        )],
     ));
     for n in 2..=6usize {
-        let mut ports = vec![port("variable", PortType::String, None)];
+        let mut ports = vec![port(
+            "variable",
+            PortType::String,
+            None,
+            "the value compared with the cases",
+        )];
         for k in 1..=n {
-            ports.push(port(&format!("case_{k}"), PortType::String, None));
+            ports.push(port(
+                &format!("case_{k}"),
+                PortType::String,
+                None,
+                "a value of `variable` that selects this case",
+            ));
         }
         v.push(NodeManifest {
             id: format!("Switch{n}"),

@@ -24,12 +24,22 @@ pub(super) fn register(v: &mut Vec<NodeManifest>) {
     v.push(NodeManifest::simple::<Repeat>(
         "Repeat",
         d,
-        vec![port("num_cycles", PortType::Int, None)],
+        vec![port(
+            "num_cycles",
+            PortType::Int,
+            None,
+            "times to repeat a succeeding child (-1: forever)",
+        )],
     ));
     v.push(NodeManifest::simple::<Retry>(
         "RetryUntilSuccessful",
         d,
-        vec![port("num_attempts", PortType::Int, None)],
+        vec![port(
+            "num_attempts",
+            PortType::Int,
+            None,
+            "attempts for a failing child (-1: forever)",
+        )],
     ));
     v.push(NodeManifest::simple::<KeepRunningUntilFailure>(
         "KeepRunningUntilFailure",
@@ -39,24 +49,44 @@ pub(super) fn register(v: &mut Vec<NodeManifest>) {
     v.push(NodeManifest::simple::<Timeout>(
         "Timeout",
         d,
-        vec![port("msec", PortType::UInt, None)],
+        vec![port(
+            "msec",
+            PortType::UInt,
+            None,
+            "halt the child and fail after this long (ms)",
+        )],
     ));
     v.push(NodeManifest::simple::<Delay>(
         "Delay",
         d,
-        vec![port("delay_msec", PortType::UInt, None)],
+        vec![port(
+            "delay_msec",
+            PortType::UInt,
+            None,
+            "wait this long before ticking the child (ms)",
+        )],
     ));
     v.push(NodeManifest::simple::<RunOnce>(
         "RunOnce",
         d,
-        vec![port("then_skip", PortType::Bool, Some("true"))],
+        vec![port(
+            "then_skip",
+            PortType::Bool,
+            Some("true"),
+            "after the first run, return SKIPPED (true) or the first result (false)",
+        )],
     ));
     v.push(NodeManifest {
         id: "Precondition".into(),
         kind: d,
         ports: vec![
-            port("if", PortType::String, None),
-            port("else", PortType::Status, Some("FAILURE")),
+            port("if", PortType::String, None, "the condition script"),
+            port(
+                "else",
+                PortType::Status,
+                Some("FAILURE"),
+                "returned when the condition is false",
+            ),
         ],
         builder: Box::new(|info| {
             let code = info.raw("if").unwrap_or("");
@@ -78,7 +108,12 @@ pub(super) fn register(v: &mut Vec<NodeManifest>) {
             kind: d,
             ports: vec![
                 PortDecl::inout("queue", PortType::Any, None, "values to loop over"),
-                port("if_empty", PortType::Status, Some("SUCCESS")),
+                port(
+                    "if_empty",
+                    PortType::Status,
+                    Some("SUCCESS"),
+                    "returned when the queue is empty",
+                ),
                 PortDecl::output("value", ty, "the current value"),
             ],
             builder: Box::new(move |info| {
@@ -104,7 +139,7 @@ pub(super) fn register(v: &mut Vec<NodeManifest>) {
         v.push(NodeManifest {
             id: id.into(),
             kind: d,
-            ports: vec![port("entry", PortType::Any, None)],
+            ports: vec![port("entry", PortType::Any, None, "the entry to watch")],
             builder: Box::new(move |_| {
                 Ok(Box::new(EntryUpdated {
                     if_not_updated,

@@ -114,6 +114,6 @@ pub(crate) fn bool_input(ctx: &crate::tree::Ctx<'_>, name: &str) -> Result<bool,
     }
 }
 
-pub(crate) fn port(name: &str, ty: PortType, default: Option<&str>) -> PortDecl {
-    PortDecl::input(name, ty, default, "")
+pub(crate) fn port(name: &str, ty: PortType, default: Option<&str>, description: &str) -> PortDecl {
+    PortDecl::input(name, ty, default, description)
 }
