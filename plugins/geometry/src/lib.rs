@@ -7,10 +7,13 @@
 //! Naming grid: one task type per file, named after the type in snake_case:
 //! - [`link_plane`]: `LinkPlane`, a half-space for a sphere or capsule attached to a frame;
 //! - [`distance`]: `Distance`, keep a robot shape at least `d_min` from an obstacle box, with
-//!   the signed distance and the Jacobian of the witness point.
+//!   the signed distance and the Jacobian of the witness point;
+//! - [`segment_box`]: exact closest points between a segment and a box (not a task type: the
+//!   geometry under `Distance`).
 
 pub mod distance;
 pub mod link_plane;
+pub mod segment_box;
 
 use sot_core::registry::TaskTypeRegistration;
 

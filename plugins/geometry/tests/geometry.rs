@@ -2,6 +2,7 @@
 //! registry, and bad parameters.
 #![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
 
+use nalgebra::{UnitQuaternion, Vector3};
 use proptest::prelude::*;
 use sot_core::tasks::{FramePosition, JointVelocityLimits};
 use sot_core::{HierarchicalSolver, KinematicsCache, RobotModel, Task, TaskContext, TaskRows};
@@ -30,6 +31,40 @@ fn capsule() -> LinkShape {
     LinkShape::new(0.04, 0.05, [0.0, 0.0, -0.05]).unwrap()
 }
 
+/// Checks a Distance row against central differences of the signed distance at `q`.
+fn check_distance_gradient(
+    panda: &Panda,
+    q: &[f64],
+    mk: impl Fn() -> Distance,
+) -> Result<(), TestCaseError> {
+    let mut t = mk();
+    let (a, _) = row(&mut t, panda, q);
+    let d0 = t.distance();
+    prop_assume!(d0.is_finite() && d0 > 0.01);
+    let h = 1e-6;
+    for j in 0..7 {
+        let (mut qp, mut qm) = (q.to_vec(), q.to_vec());
+        qp[j] += h;
+        qm[j] -= h;
+        let (mut tp, mut tm) = (mk(), mk());
+        row(&mut tp, panda, &qp);
+        row(&mut tm, panda, &qm);
+        let (dp, dm) = (tp.distance(), tm.distance());
+        // d is not differentiable where the closest pair jumps (a segment parallel to a
+        // face); one-sided quotients that disagree by far more than curvature·h mark a kink.
+        prop_assume!(((dp - d0) / h - (d0 - dm) / h).abs() < 1e-3);
+        let grad = (dp - dm) / (2.0 * h);
+        prop_assert!(
+            (a[j] + grad).abs() < 1e-7,
+            "joint {}: row {} vs −∂d/∂q {}",
+            j,
+            a[j],
+            -grad
+        );
+    }
+    Ok(())
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(64))]
 
@@ -42,23 +77,22 @@ proptest! {
         let panda = Panda::new();
         let q: Vec<f64> = Panda::NEUTRAL.iter().zip(&dq).map(|(a, b)| a + b).collect();
         let mk = || Distance::new(&panda, "flange", capsule(), [cx, 0.1, 0.3], [0.05, 0.1, 0.1], 0.02, 2.0, 1.0).unwrap();
-        let mut t = mk();
-        let (a, _) = row(&mut t, &panda, &q);
-        let d0 = t.distance();
-        prop_assume!(d0.is_finite() && d0 > 0.01);
-        // parry's box-capsule distance is iterative (GJK, about 1e-8 accurate): a wide step
-        // keeps that noise out of the difference quotient, at an O(h²) curvature cost.
-        let h = 1e-3;
-        for j in 0..7 {
-            let (mut qp, mut qm) = (q.clone(), q.clone());
-            qp[j] += h;
-            qm[j] -= h;
-            let (mut tp, mut tm) = (mk(), mk());
-            row(&mut tp, &panda, &qp);
-            row(&mut tm, &panda, &qm);
-            let grad = (tp.distance() - tm.distance()) / (2.0 * h);
-            prop_assert!((a[j] + grad).abs() < 1e-4, "joint {}: row {} vs −∂d/∂q {}", j, a[j], -grad);
-        }
+        check_distance_gradient(&panda, &q, mk)?;
+    }
+
+    /// The same law for a box turned to any orientation.
+    #[test]
+    fn distance_row_is_minus_the_distance_gradient_for_a_turned_box(
+        dq in prop::collection::vec(-0.4f64..0.4, 7),
+        rpy in prop::array::uniform3(-3.1f64..3.1),
+    ) {
+        let panda = Panda::new();
+        let q: Vec<f64> = Panda::NEUTRAL.iter().zip(&dq).map(|(a, b)| a + b).collect();
+        let rot = UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]);
+        let mk = || Distance::new(&panda, "flange", capsule(), [0.5, 0.1, 0.3], [0.05, 0.1, 0.02], 0.02, 2.0, 1.0)
+            .unwrap()
+            .with_rotation(rot);
+        check_distance_gradient(&panda, &q, mk)?;
     }
 
     /// LinkPlane: the row is −∂d/∂q and the bound is Kp·d.
@@ -190,4 +224,74 @@ fn bad_parameters_name_the_parameter() {
     )
     .unwrap_err();
     assert!(e.to_string().contains("half_extents"), "{e}");
+}
+
+fn point_box_sq(p: &Vector3<f64>, half: &Vector3<f64>) -> f64 {
+    let q = Vector3::new(
+        p.x.clamp(-half.x, half.x),
+        p.y.clamp(-half.y, half.y),
+        p.z.clamp(-half.z, half.z),
+    );
+    (p - q).norm_squared()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    /// segment_box::closest is the minimum over the segment: no sampled point of the segment
+    /// is nearer the box, the witnesses are consistent, and parry's GJK agrees on the distance.
+    #[test]
+    fn segment_box_is_the_minimum_over_the_segment(
+        a in prop::array::uniform3(-2.0f64..2.0),
+        b in prop::array::uniform3(-2.0f64..2.0),
+        half in prop::array::uniform3(0.01f64..1.0),
+    ) {
+        use sot_geometry::segment_box::closest;
+        let (a, b, half) = (Vector3::from(a), Vector3::from(b), Vector3::from(half));
+        let c = closest(&a, &b, &half);
+        prop_assert!((0.0..=1.0).contains(&c.t));
+        prop_assert!((c.on_segment - (a + (b - a) * c.t)).norm() < 1e-12);
+        for i in 0..3 {
+            prop_assert!(c.on_box[i].abs() <= half[i]);
+        }
+        prop_assert!((c.dist_sq - (c.on_segment - c.on_box).norm_squared()).abs() < 1e-15);
+        for k in 0..=2000 {
+            let p = a + (b - a) * (f64::from(k) / 2000.0);
+            prop_assert!(c.dist_sq <= point_box_sq(&p, &half) + 1e-14);
+        }
+        let seg = parry3d_f64::shape::Segment::new(
+            parry3d_f64::math::Vector::new(a.x, a.y, a.z),
+            parry3d_f64::math::Vector::new(b.x, b.y, b.z),
+        );
+        let cube = parry3d_f64::shape::Cuboid::new(parry3d_f64::math::Vector::new(half.x, half.y, half.z));
+        let id = parry3d_f64::math::Pose::identity();
+        let gjk = parry3d_f64::query::distance(&id, &seg, &id, &cube).unwrap().distance;
+        prop_assert!((gjk - c.dist_sq.sqrt()).abs() < 1e-6, "parry {} vs exact {}", gjk, c.dist_sq.sqrt());
+    }
+}
+
+/// A segment through the box is at distance zero, and one beside a face is at its offset.
+#[test]
+fn segment_box_special_positions() {
+    use sot_geometry::segment_box::closest;
+    let half = Vector3::new(1.0, 2.0, 3.0);
+    let through = closest(
+        &Vector3::new(-5.0, 0.5, 0.5),
+        &Vector3::new(5.0, 0.5, 0.5),
+        &half,
+    );
+    assert_eq!(through.dist_sq, 0.0);
+    let beside = closest(
+        &Vector3::new(1.5, -1.0, 0.0),
+        &Vector3::new(1.5, 1.0, 0.0),
+        &half,
+    );
+    assert!((beside.dist_sq - 0.25).abs() < 1e-15);
+    let corner = closest(
+        &Vector3::new(2.0, 3.0, 4.0),
+        &Vector3::new(3.0, 3.0, 4.0),
+        &half,
+    );
+    assert!((corner.dist_sq - 3.0).abs() < 1e-15);
+    assert_eq!(corner.on_box, half);
 }
