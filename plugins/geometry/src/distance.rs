@@ -1,16 +1,19 @@
 //! `Distance`: keep a robot shape (sphere or capsule on a frame) at least `d_min` from an
-//! obstacle box (any pose). The signed distance `d`, the witness point `w` on the robot shape
+//! obstacle: a box, a sphere or a capsule, in any pose. The signed distance `d`, the witness point `w` on the robot shape
 //! and the normal `n` towards the obstacle give `ḋ = −n·J_w·qdot`, so the velocity damper is
 //! `n·J_w·qdot ≤ Kp·(d − d_min)`. Beyond `range` the row is inactive.
 //!
-//! While the shape's core segment is outside the box, `d`, `w` and `n` come from the exact
-//! segment–box routine in [`crate::segment_box`]; only when the segment itself enters the box
-//! (deep penetration) does parry's `contact` give the penetration depth and normal.
+//! While the robot shape's core segment is clear of the obstacle's core (the box itself, or
+//! the obstacle's segment), `d`, `w` and `n` come from closed-form closest points: the
+//! segment–box routine in [`crate::segment_box`], or parry's segment–segment one. Only when the
+//! cores meet (deep penetration) does parry's `contact` give the depth and normal. GJK is not
+//! used on the way: its witness points are not accurate enough for the row (see
+//! [`crate::segment_box`]).
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use parry3d_f64::math::{Pose, Rotation, Vector};
 use parry3d_f64::query;
-use parry3d_f64::shape::{Capsule, Cuboid};
+use parry3d_f64::shape::{Capsule, Cuboid, Segment, Shape};
 use sot_core::registry::{ParamDecl, ParamType, TaskTypeDecl, builder};
 use sot_core::{
     FrameId, RobotModel, RowKind, Task, TaskContext, TaskError, TaskKind, TaskRows, check_finite,
@@ -19,6 +22,37 @@ use sot_core::{
 
 use crate::{LinkShape, point_jacobian_row, segment_box};
 
+/// The obstacle's shape, in its own frame (centred; a capsule lies along its z axis).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Obstacle {
+    /// A box of these half extents (m), each > 0.
+    Box {
+        /// Half extents x, y, z.
+        half_extents: [f64; 3],
+    },
+    /// A sphere.
+    Sphere {
+        /// Radius (m), > 0.
+        radius: f64,
+    },
+    /// A capsule: the points within `radius` of the segment from −`half_height` to
+    /// +`half_height` on z.
+    Capsule {
+        /// Radius (m), > 0.
+        radius: f64,
+        /// Half the segment's length (m), ≥ 0.
+        half_height: f64,
+    },
+}
+
+/// What the update needs of the obstacle: the closed-form core and parry's shape for the
+/// penetration fallback.
+#[derive(Debug, Clone)]
+enum Core {
+    Box(Vector3<f64>, Cuboid),
+    Segment([Vector3<f64>; 2], f64, Capsule),
+}
+
 /// The task.
 #[derive(Debug, Clone)]
 pub struct Distance {
@@ -26,8 +60,7 @@ pub struct Distance {
     capsule: Capsule,
     segment: [Point3<f64>; 2],
     radius: f64,
-    obstacle: Cuboid,
-    half_extents: Vector3<f64>,
+    core: Core,
     box_pose: Isometry3<f64>,
     obstacle_pose: Pose,
     d_min: f64,
@@ -64,14 +97,85 @@ impl Distance {
         range: f64,
         gain: f64,
     ) -> Result<Self, TaskError> {
+        Self::to_obstacle(
+            robot,
+            frame,
+            shape,
+            Obstacle::Box { half_extents },
+            center,
+            d_min,
+            range,
+            gain,
+        )
+    }
+
+    /// Keeps `shape` on `frame` at least `d_min` from `obstacle`, centred at `center`.
+    ///
+    /// ```
+    /// # use sot_geometry::{LinkShape, distance::{Distance, Obstacle}};
+    /// let panda = sot_panda::Panda::new();
+    /// let hand = LinkShape::new(0.04, 0.05, [0.0, 0.0, -0.05]).unwrap();
+    /// let pole = Obstacle::Capsule { radius: 0.03, half_height: 0.4 };
+    /// let task = Distance::to_obstacle(&panda, "flange", hand, pole, [0.5, 0.3, 0.4], 0.02, 0.5, 5.0);
+    /// assert!(task.is_ok());
+    /// ```
+    #[allow(clippy::too_many_arguments)]
+    pub fn to_obstacle(
+        robot: &dyn RobotModel,
+        frame: &str,
+        shape: LinkShape,
+        obstacle: Obstacle,
+        center: [f64; 3],
+        d_min: f64,
+        range: f64,
+        gain: f64,
+    ) -> Result<Self, TaskError> {
         check_finite("center", &center)?;
-        check_finite("half_extents", &half_extents)?;
-        if half_extents.iter().any(|h| *h <= 0.0) {
-            return Err(TaskError::Invalid {
-                param: "half_extents",
-                reason: "every half extent must be > 0".into(),
-            });
-        }
+        let positive = |param: &'static str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(v)
+            } else {
+                Err(TaskError::Invalid {
+                    param,
+                    reason: format!("must be > 0, got {v}"),
+                })
+            }
+        };
+        let core = match obstacle {
+            Obstacle::Box { half_extents } => {
+                check_finite("half_extents", &half_extents)?;
+                if half_extents.iter().any(|h| *h <= 0.0) {
+                    return Err(TaskError::Invalid {
+                        param: "half_extents",
+                        reason: format!(
+                            "every half extent of a box obstacle must be > 0, got {half_extents:?}"
+                        ),
+                    });
+                }
+                let [x, y, z] = half_extents;
+                Core::Box(Vector3::new(x, y, z), Cuboid::new(Vector::new(x, y, z)))
+            }
+            Obstacle::Sphere { radius } | Obstacle::Capsule { radius, .. } => {
+                let radius = positive("obstacle_radius", radius)?;
+                let h = match obstacle {
+                    Obstacle::Capsule { half_height, .. } => {
+                        if !(half_height.is_finite() && half_height >= 0.0) {
+                            return Err(TaskError::Invalid {
+                                param: "obstacle_half_height",
+                                reason: format!("must be ≥ 0, got {half_height}"),
+                            });
+                        }
+                        half_height
+                    }
+                    _ => 0.0,
+                };
+                Core::Segment(
+                    [Vector3::new(0.0, 0.0, -h), Vector3::new(0.0, 0.0, h)],
+                    radius,
+                    Capsule::new(Vector::new(0.0, 0.0, -h), Vector::new(0.0, 0.0, h), radius),
+                )
+            }
+        };
         if !(d_min.is_finite() && d_min >= 0.0) {
             return Err(TaskError::Invalid {
                 param: "d_min",
@@ -93,14 +197,9 @@ impl Distance {
                 Vector::new(b.x, b.y, b.z),
                 shape.radius,
             ),
-            obstacle: Cuboid::new(Vector::new(
-                half_extents[0],
-                half_extents[1],
-                half_extents[2],
-            )),
+            core,
             segment: [Point3::from(a), Point3::from(b)],
             radius: shape.radius,
-            half_extents: Vector3::from(half_extents),
             box_pose: Isometry3::from_parts(
                 Translation3::new(center[0], center[1], center[2]),
                 UnitQuaternion::identity(),
@@ -159,21 +258,45 @@ impl Task for Distance {
         let [a, b] = self
             .segment
             .map(|p| self.box_pose.inverse_transform_point(&(pose * p)));
-        let near = segment_box::closest(&a.coords, &b.coords, &self.half_extents);
+        let near = match &self.core {
+            Core::Box(half, _) => {
+                let c = segment_box::closest(&a.coords, &b.coords, half);
+                (c.on_segment, c.on_box, c.dist_sq, 0.0)
+            }
+            Core::Segment([oa, ob], r, _) => {
+                let v = |p: &Vector3<f64>| Vector::new(p.x, p.y, p.z);
+                let (l1, l2) = query::details::closest_points_segment_segment_with_locations_nD(
+                    (&v(&a.coords), &v(&b.coords)),
+                    (&v(oa), &v(ob)),
+                );
+                let p1 = v3(Segment::new(v(&a.coords), v(&b.coords)).point_at(&l1));
+                let p2 = v3(Segment::new(v(oa), v(ob)).point_at(&l2));
+                (p1, p2, (p2 - p1).norm_squared(), *r)
+            }
+        };
+        let (on_segment, on_core, dist_sq, core_radius) = near;
         let row = rows.row_mut(0);
-        // Below this the segment touches the box and the normal is undefined.
+        // Below this the cores touch and the normal is undefined.
         const TOUCH: f64 = 1e-9;
-        let (d, w, n) = if near.dist_sq > TOUCH * TOUCH {
-            let gap = near.dist_sq.sqrt();
-            let n_box = (near.on_box - near.on_segment) / gap;
-            let w = self.box_pose * Point3::from(near.on_segment + n_box * self.radius);
-            (gap - self.radius, w.coords, self.box_pose.rotation * n_box)
+        let (d, w, n) = if dist_sq > TOUCH * TOUCH {
+            let gap = dist_sq.sqrt();
+            let n_local = (on_core - on_segment) / gap;
+            let w = self.box_pose * Point3::from(on_segment + n_local * self.radius);
+            (
+                gap - self.radius - core_radius,
+                w.coords,
+                self.box_pose.rotation * n_local,
+            )
         } else {
+            let obstacle: &dyn Shape = match &self.core {
+                Core::Box(_, cuboid) => cuboid,
+                Core::Segment(_, _, capsule) => capsule,
+            };
             let found = query::contact(
                 &to_pose(pose),
                 &self.capsule,
                 &self.obstacle_pose,
-                &self.obstacle,
+                obstacle,
                 self.range,
             )
             .map_err(|_| TaskError::Invalid {
@@ -213,19 +336,37 @@ pub fn task_type() -> TaskTypeDecl {
             "center",
             ParamType::Vector(Some(3)),
             None,
-            "obstacle box centre x;y;z (m)",
+            "obstacle centre x;y;z (m)",
+        ),
+        (
+            "obstacle",
+            ParamType::Text,
+            Some("box"),
+            "obstacle shape: box, sphere or capsule (along its own z)",
         ),
         (
             "half_extents",
             ParamType::Vector(Some(3)),
-            None,
-            "obstacle box half extents x;y;z (m)",
+            Some("0;0;0"),
+            "box half extents x;y;z (m); required for a box",
+        ),
+        (
+            "obstacle_radius",
+            ParamType::Number,
+            Some("0.05"),
+            "sphere or capsule obstacle radius (m)",
+        ),
+        (
+            "obstacle_half_height",
+            ParamType::Number,
+            Some("0"),
+            "capsule obstacle half length along its z (m)",
         ),
         (
             "rpy",
             ParamType::Vector(Some(3)),
             Some("0;0;0"),
-            "obstacle box orientation roll;pitch;yaw (rad, fixed axes x then y then z)",
+            "obstacle orientation roll;pitch;yaw (rad, fixed axes x then y then z)",
         ),
         (
             "d_min",
@@ -259,21 +400,38 @@ pub fn task_type() -> TaskTypeDecl {
                 p.number("half_height")?,
                 p.array("shape_offset")?,
             )?;
+            let obstacle = match p.text("obstacle")? {
+                "box" => Obstacle::Box {
+                    half_extents: p.array("half_extents")?,
+                },
+                "sphere" => Obstacle::Sphere {
+                    radius: p.number("obstacle_radius")?,
+                },
+                "capsule" => Obstacle::Capsule {
+                    radius: p.number("obstacle_radius")?,
+                    half_height: p.number("obstacle_half_height")?,
+                },
+                other => {
+                    return Err(TaskError::Invalid {
+                        param: "obstacle",
+                        reason: format!("unknown shape `{other}`; expected box, sphere or capsule"),
+                    });
+                }
+            };
+            let [roll, pitch, yaw] = p.array("rpy")?;
+            check_finite("rpy", &[roll, pitch, yaw])?;
             Ok(Box::new(
-                Distance::new(
+                Distance::to_obstacle(
                     robot,
                     p.text("frame")?,
                     shape,
+                    obstacle,
                     p.array("center")?,
-                    p.array("half_extents")?,
                     p.number("d_min")?,
                     p.number("range")?,
                     gain,
                 )?
-                .with_rotation({
-                    let [r, p_, y] = p.array("rpy")?;
-                    UnitQuaternion::from_euler_angles(r, p_, y)
-                }),
+                .with_rotation(UnitQuaternion::from_euler_angles(roll, pitch, yaw)),
             ))
         }),
     }

@@ -7,7 +7,7 @@ use proptest::prelude::*;
 use sot_core::tasks::{FramePosition, JointVelocityLimits};
 use sot_core::{HierarchicalSolver, KinematicsCache, RobotModel, Task, TaskContext, TaskRows};
 use sot_geometry::LinkShape;
-use sot_geometry::distance::Distance;
+use sot_geometry::distance::{Distance, Obstacle};
 use sot_geometry::link_plane::LinkPlane;
 use sot_panda::Panda;
 
@@ -78,6 +78,42 @@ proptest! {
         let q: Vec<f64> = Panda::NEUTRAL.iter().zip(&dq).map(|(a, b)| a + b).collect();
         let mk = || Distance::new(&panda, "flange", capsule(), [cx, 0.1, 0.3], [0.05, 0.1, 0.1], 0.02, 2.0, 1.0).unwrap();
         check_distance_gradient(&panda, &q, mk)?;
+    }
+
+    /// The same law for sphere and capsule obstacles, and the distance equals an independent
+    /// segment–segment computation. (parry's GJK capsule–capsule distance was up to 7e-6 off
+    /// here, so it is not the reference.)
+    #[test]
+    fn distance_row_is_minus_the_distance_gradient_for_round_obstacles(
+        dq in prop::collection::vec(-0.4f64..0.4, 7),
+        rpy in prop::array::uniform3(-3.1f64..3.1),
+        half_height in prop_oneof![Just(0.0), 0.01f64..0.3],
+        radius in 0.01f64..0.1,
+    ) {
+        let panda = Panda::new();
+        let q: Vec<f64> = Panda::NEUTRAL.iter().zip(&dq).map(|(a, b)| a + b).collect();
+        let rot = UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]);
+        let obstacle = Obstacle::Capsule { radius, half_height };
+        let center = [0.5, 0.2, 0.35];
+        let mk = || Distance::to_obstacle(&panda, "flange", capsule(), obstacle, center, 0.02, 2.0, 1.0)
+            .unwrap()
+            .with_rotation(rot);
+        check_distance_gradient(&panda, &q, mk)?;
+
+        let mut t = mk();
+        row(&mut t, &panda, &q);
+        let mut kin = KinematicsCache::new(&panda);
+        kin.reset(&q);
+        let flange = panda.frame_id("flange").unwrap();
+        let pose = *kin.frame(&panda, flange).unwrap().0;
+        let (ends, r) = (capsule().segment(), capsule().radius);
+        let (p0, p1) = (pose * nalgebra::Point3::from(ends[0]), pose * nalgebra::Point3::from(ends[1]));
+        let (oa, ob) = (
+            rot * Vector3::new(0.0, 0.0, -half_height) + Vector3::from(center),
+            rot * Vector3::new(0.0, 0.0, half_height) + Vector3::from(center),
+        );
+        let reference = segment_segment_distance(p0.coords, p1.coords, oa, ob) - r - radius;
+        prop_assert!((t.distance() - reference).abs() < 1e-12, "{} vs {}", t.distance(), reference);
     }
 
     /// The same law for a box turned to any orientation.
@@ -224,6 +260,84 @@ fn bad_parameters_name_the_parameter() {
     )
     .unwrap_err();
     assert!(e.to_string().contains("half_extents"), "{e}");
+}
+
+/// Through the registry: each obstacle shape builds, a box without half extents and an
+/// unknown shape are errors naming the parameter.
+#[test]
+fn distance_obstacle_shapes_through_the_registry() {
+    use sot_core::registry::{ParamValue, Params, Registry};
+    sot_geometry::link();
+    let panda = Panda::new();
+    let reg = Registry::with_linked();
+    let ty = reg.task_type("Distance").unwrap();
+    let build = |pairs: &[(&str, &str)]| {
+        let mut p = Params::default();
+        for (k, v) in pairs {
+            let decl = ty.params.iter().find(|d| d.name == *k).unwrap();
+            p.set(k, ParamValue::parse(decl.ty, v).unwrap());
+        }
+        let p = p.with_defaults(ty)?;
+        (ty.build)(&p, &panda, 1.0)
+    };
+    let c = [("center", "0.5;0.2;0.3")];
+    build(&[
+        c[0],
+        ("half_extents", "0.1;0.1;0.1"),
+        ("rpy", "0.1;0.2;0.3"),
+    ])
+    .unwrap();
+    build(&[c[0], ("obstacle", "sphere"), ("obstacle_radius", "0.1")]).unwrap();
+    build(&[
+        c[0],
+        ("obstacle", "capsule"),
+        ("obstacle_half_height", "0.2"),
+    ])
+    .unwrap();
+    let e = build(&c).err().unwrap();
+    assert!(e.to_string().contains("half_extents"), "{e}");
+    let e = build(&[c[0], ("obstacle", "cone")]).err().unwrap();
+    assert!(
+        e.to_string().contains("obstacle") && e.to_string().contains("cone"),
+        "{e}"
+    );
+    let e = build(&[c[0], ("obstacle", "sphere"), ("obstacle_radius", "-1")])
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("obstacle_radius"), "{e}");
+}
+
+/// Distance between segments, written independently of the code under test: the minimum of
+/// a convex function over [0,1]² is the interior critical point if there is one inside, or
+/// lies on an edge of the square, where it is an end point's distance to the other segment.
+fn segment_segment_distance(
+    a0: Vector3<f64>,
+    a1: Vector3<f64>,
+    b0: Vector3<f64>,
+    b1: Vector3<f64>,
+) -> f64 {
+    let point_seg = |p: Vector3<f64>, s0: Vector3<f64>, s1: Vector3<f64>| {
+        let d = s1 - s0;
+        let t = if d.norm_squared() > 0.0 {
+            ((p - s0).dot(&d) / d.norm_squared()).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        (p - (s0 + d * t)).norm()
+    };
+    let mut best = point_seg(a0, b0, b1)
+        .min(point_seg(a1, b0, b1))
+        .min(point_seg(b0, a0, a1))
+        .min(point_seg(b1, a0, a1));
+    let (u, v, w) = (a1 - a0, b1 - b0, a0 - b0);
+    let m = nalgebra::Matrix2::new(u.dot(&u), -u.dot(&v), -u.dot(&v), v.dot(&v));
+    if let Some(inv) = m.try_inverse() {
+        let st = inv * nalgebra::Vector2::new(-u.dot(&w), v.dot(&w));
+        if (0.0..=1.0).contains(&st.x) && (0.0..=1.0).contains(&st.y) {
+            best = best.min((a0 + u * st.x - (b0 + v * st.y)).norm());
+        }
+    }
+    best
 }
 
 fn point_box_sq(p: &Vector3<f64>, half: &Vector3<f64>) -> f64 {
