@@ -36,15 +36,12 @@ fn task_updates(c: &mut Criterion) {
     let reg = sot_core::registry::Registry::with_linked();
     let qs = states(&Panda::NEUTRAL, 256, 0.2, 9);
     let mut g = c.benchmark_group("task_update");
-    for t in reg.task_types() {
-        let Some(mut task) = bt_sot_bridge::bench::sample_task(t, &panda) else {
-            continue;
-        };
+    for (name, mut task) in bt_sot_bridge::bench::sample_tasks(&reg, &panda) {
         let d = task.dim();
         let (mut a, mut lb, mut ub) = (vec![0.0; d * 7], vec![0.0; d], vec![0.0; d]);
         let mut kin = sot_core::KinematicsCache::new(&panda);
         let mut i = 0;
-        g.bench_function(t.name, |b| {
+        g.bench_function(&name, |b| {
             b.iter(|| {
                 i = (i + 1) % qs.len();
                 kin.reset(&qs[i]);

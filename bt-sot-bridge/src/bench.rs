@@ -225,7 +225,8 @@ fn sample_params(t: &sot_core::registry::TaskTypeDecl) -> sot_core::registry::Pa
     use sot_core::registry::{ParamType, ParamValue};
     let mut p = sot_core::registry::Params::default();
     for d in &t.params {
-        if d.default.is_some() {
+        // half_extents has a default only so that round obstacles need none.
+        if d.default.is_some() && d.name != "half_extents" {
             continue;
         }
         let v = match (d.name, d.ty) {
@@ -254,16 +255,42 @@ pub fn sample_task(
     (t.build)(&params, robot, t.default_gain).ok()
 }
 
+/// Every registered task type with sample parameters, plus the variants whose cost differs
+/// (each `Distance` obstacle shape), named for a report.
+pub fn sample_tasks(
+    registry: &sot_core::registry::Registry,
+    robot: &Panda,
+) -> Vec<(String, Box<dyn sot_core::Task>)> {
+    use sot_core::registry::ParamValue;
+    let mut out = Vec::new();
+    for t in registry.task_types() {
+        if let Some(task) = sample_task(t, robot) {
+            out.push((t.name.to_owned(), task));
+        }
+        if t.name == "Distance" {
+            for shape in ["sphere", "capsule"] {
+                let mut p = sample_params(t);
+                p.set("obstacle", ParamValue::Text(shape.into()));
+                p.set("obstacle_half_height", ParamValue::Number(0.1));
+                let task = p
+                    .with_defaults(t)
+                    .and_then(|p| (t.build)(&p, robot, t.default_gain));
+                if let Ok(task) = task {
+                    out.push((format!("Distance({shape})"), task));
+                }
+            }
+        }
+    }
+    out
+}
+
 /// Median ns of one `update` of each registered task type on the Panda, including the forward
 /// kinematics of its frame (a fresh configuration every time).
-pub fn task_update_costs(registry: &sot_core::registry::Registry) -> Vec<(&'static str, f64)> {
+pub fn task_update_costs(registry: &sot_core::registry::Registry) -> Vec<(String, f64)> {
     let panda = Panda::new();
     let qs = states(&Panda::NEUTRAL, 2000, 0.2, 3);
     let mut out = Vec::new();
-    for t in registry.task_types() {
-        let Some(mut task) = sample_task(t, &panda) else {
-            continue;
-        };
+    for (name, mut task) in sample_tasks(registry, &panda) {
         let d = task.dim();
         let (mut a, mut lb, mut ub) = (vec![0.0; d * 7], vec![0.0; d], vec![0.0; d]);
         let mut kin = sot_core::KinematicsCache::new(&panda);
@@ -285,7 +312,7 @@ pub fn task_update_costs(registry: &sot_core::registry::Registry) -> Vec<(&'stat
             std::hint::black_box(r.is_ok());
         }
         times.sort_by(f64::total_cmp);
-        out.push((t.name, times[times.len() / 2]));
+        out.push((name, times[times.len() / 2]));
     }
     out
 }
@@ -384,6 +411,22 @@ mod tests {
         s.solve(&panda, &Panda::NEUTRAL, 0.0).unwrap();
         let sizes: Vec<usize> = s.levels().map(|l| l.slacks.len()).collect();
         assert_eq!(sizes, vec![8, 40, 7]);
+    }
+
+    /// The per-type report leaves no registered type out: a sample that fails to build
+    /// would otherwise vanish from the figures.
+    #[test]
+    fn every_registered_task_type_is_timed() {
+        sot_geometry::link();
+        let reg = sot_core::registry::Registry::with_linked();
+        let names: Vec<String> = sample_tasks(&reg, &Panda::new())
+            .into_iter()
+            .map(|(n, _)| n)
+            .collect();
+        for t in reg.task_types() {
+            assert!(names.iter().any(|n| n == t.name), "{} is not timed", t.name);
+        }
+        assert!(names.iter().any(|n| n == "Distance(capsule)"));
     }
 
     proptest::proptest! {
