@@ -101,6 +101,71 @@ pub fn time_cycles<B: QpBackend>(
     stats(&mut times, failures)
 }
 
+/// How two backends compare on the same states. The per-level residual norms of the exact
+/// lexicographic optimum are unique, but they are sensitive: near a degenerate optimum an error
+/// δ in one level's residual lets the next level gain O(√δ), so a backend accurate to 1e-9
+/// per level can differ by 1e-5 a level later. The golden cases, not this, are the arbiter.
+#[derive(Debug, Clone, Default)]
+pub struct Agreement {
+    /// States both backends solved.
+    pub both: usize,
+    /// Largest difference of a level's residual norm.
+    pub max_residual_diff: f64,
+    /// Largest difference of a joint velocity (not unique when a level leaves freedom the
+    /// later levels do not fix; reported, not asserted).
+    pub max_qdot_diff: f64,
+    /// States whose largest residual difference exceeds 1e-6, 1e-5 and 1e-4.
+    pub over: [usize; 3],
+    /// The second backend's errors, by message, with their counts.
+    pub errors: Vec<(String, usize)>,
+}
+
+/// Solves every state with both solvers and compares the answers.
+pub fn agreement<A: QpBackend, B: QpBackend>(
+    reference: &mut HierarchicalSolver<A>,
+    other: &mut HierarchicalSolver<B>,
+    robot: &dyn RobotModel,
+    states: &[Vec<f64>],
+) -> Agreement {
+    let mut out = Agreement::default();
+    for q in states {
+        let want = reference.solve(robot, q, 0.0).map(<[f64]>::to_vec);
+        let got = other.solve(robot, q, 0.0).map(<[f64]>::to_vec);
+        match (want, got) {
+            (Ok(want), Ok(got)) => {
+                out.both += 1;
+                let worst = reference
+                    .levels()
+                    .zip(other.levels())
+                    .map(|(a, b)| (a.residual_norm - b.residual_norm).abs())
+                    .fold(0.0, f64::max);
+                out.max_residual_diff = out.max_residual_diff.max(worst);
+                for (k, tol) in [1e-6, 1e-5, 1e-4].into_iter().enumerate() {
+                    out.over[k] += usize::from(worst > tol);
+                }
+                for (a, b) in want.iter().zip(&got) {
+                    out.max_qdot_diff = out.max_qdot_diff.max((a - b).abs());
+                }
+            }
+            (_, Err(e)) => {
+                // Messages carry numbers; the kind is the message without them.
+                let kind: String = e
+                    .to_string()
+                    .split(|c: char| c.is_ascii_digit() || c == '.' || c == '-')
+                    .filter(|w| !w.is_empty())
+                    .collect::<Vec<_>>()
+                    .join("#");
+                match out.errors.iter_mut().find(|(k, _)| *k == kind) {
+                    Some((_, n)) => *n += 1,
+                    None => out.errors.push((kind, 1)),
+                }
+            }
+            (Err(_), Ok(_)) => {}
+        }
+    }
+    out
+}
+
 fn stats(times: &mut [f64], failures: usize) -> CycleStats {
     times.sort_by(f64::total_cmp);
     let pick = |p: f64| {
@@ -346,6 +411,14 @@ pub fn run_report(
             st.cycles,
             st.median_us / nat.median_us
         ));
+        let ag = agreement(&mut native, &mut c, &panda, &qs);
+        out(&format!(
+            "clarabel vs native on {} states both solved: residual norms within {:.1e} (states over 1e-6/1e-5/1e-4: {}/{}/{}), qdot within {:.1e}",
+            ag.both, ag.max_residual_diff, ag.over[0], ag.over[1], ag.over[2], ag.max_qdot_diff
+        ));
+        for (kind, n) in &ag.errors {
+            out(&format!("clarabel error x{n}: {kind}"));
+        }
         st
     });
     let small = &qs[..qs.len().min(500)];

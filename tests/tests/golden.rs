@@ -161,4 +161,6 @@ fn clarabel_matches_or_errors_never_wrong() {
         "clarabel returned {} wrong answers as successes",
         wrong.len()
     );
+    // With the full KKT check, AlmostSolved answers are accepted; all 60 then pass.
+    assert_eq!(errors, 0, "clarabel refused {errors} of 60 cases");
 }

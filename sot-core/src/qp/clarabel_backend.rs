@@ -1,9 +1,12 @@
 //! The Clarabel interior-point backend: a robust reference for the native solver.
 //!
 //! It builds a fresh Clarabel problem per solve (so it allocates; it is not for the real-time
-//! loop) and accepts Clarabel's answer only after checking it: primal feasibility and
-//! stationarity of the KKT conditions. A "solved" status whose point fails those checks is
-//! reported as [`QpError::Numerical`], never returned as a success.
+//! loop) and accepts Clarabel's answer only after checking every KKT condition itself: primal
+//! feasibility, dual feasibility (multipliers of inequality rows ≥ 0), complementarity and
+//! stationarity. A point that fails them is reported as [`QpError::Numerical`], never returned
+//! as a success. Because the check is complete, an `AlmostSolved` status (Clarabel stopped at
+//! reduced accuracy) is accepted when its point passes: for a convex QP the KKT conditions are
+//! sufficient for optimality.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
@@ -28,6 +31,9 @@ pub struct ClarabelBackend {
     pub feasibility_tol: f64,
     /// Accepted stationarity residual `‖Hx + g + Cᵀλ‖∞`, relative to `1 + ‖g‖∞`.
     pub stationarity_tol: f64,
+    /// Accepted complementarity `λ_k·slack_k` and negative multiplier `−λ_k` of an inequality
+    /// row, relative to `1 + ‖λ‖∞` (and `1 + |bound|` for complementarity).
+    pub complementarity_tol: f64,
     /// Clarabel's iteration limit.
     pub max_iter: u32,
     /// Clarabel's gap and feasibility tolerances. The cascade's frozen sets are thin (the
@@ -40,6 +46,7 @@ impl Default for ClarabelBackend {
         Self {
             feasibility_tol: 1e-7,
             stationarity_tol: 1e-6,
+            complementarity_tol: 1e-7,
             max_iter: 200,
             tolerance: 1e-10,
         }
@@ -112,7 +119,7 @@ impl QpBackend for ClarabelBackend {
         solver.solve();
         let sol = &solver.solution;
         match sol.status {
-            SolverStatus::Solved => {}
+            SolverStatus::Solved | SolverStatus::AlmostSolved => {}
             SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
                 return Err(QpError::Infeasible);
             }
@@ -146,6 +153,20 @@ impl QpBackend for ClarabelBackend {
             let zk = sol.z[k];
             for (gc, cv) in grad.iter_mut().zip(qp.row(i)) {
                 *gc += zk * sign * cv;
+            }
+        }
+        // Dual feasibility and complementarity of the inequality rows `sign·c·x ≤ b`.
+        let zmax = sol.z.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        for (k, &(i, sign, b)) in rows.iter().enumerate().skip(n_eq) {
+            let cx: f64 = qp.row(i).iter().zip(&sol.x).map(|(a, v)| a * v).sum();
+            let slack = (b - sign * cx).max(0.0);
+            let z = sol.z[k];
+            let tol = self.complementarity_tol * (1.0 + zmax);
+            if z.is_nan() || z < -tol || z * slack > tol * (1.0 + b.abs()) {
+                return Err(QpError::Numerical(format!(
+                    "clarabel's multipliers fail the KKT conditions at row {i} \
+                     (multiplier {z:.3e}, slack {slack:.3e})"
+                )));
             }
         }
         let gmax = qp.g.iter().fold(0.0f64, |a, v| a.max(v.abs()));
