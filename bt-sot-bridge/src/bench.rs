@@ -278,6 +278,13 @@ pub fn panda_rows_solver(panda: &Panda, rows: usize) -> HierarchicalSolver {
     s
 }
 
+fn without_shortcut(s: &SolverSettings) -> SolverSettings {
+    SolverSettings {
+        zero_shortcut: false,
+        ..*s
+    }
+}
+
 fn scaling_line(label: &str, st: &CycleStats) -> String {
     format!(
         "{label}median {:7.2} µs  p99 {:7.2} µs",
@@ -400,6 +407,15 @@ pub fn run_report(
         "native    median {:8.2} µs  p99 {:8.2} µs  failures {}/{}",
         nat.median_us, nat.p99_us, nat.failures, nat.cycles
     ));
+    let mut full = nominal_solver(&panda, sot_core::qp::ActiveSetBackend::default());
+    full.set_settings(without_shortcut(full.settings()));
+    let fu = time_cycles(&mut full, &panda, &qs, passes);
+    out(&format!(
+        "native without the zero-velocity shortcut: median {:.2} µs  p99 {:.2} µs  (shortcut saves {:.0} %)",
+        fu.median_us,
+        fu.p99_us,
+        100.0 * (1.0 - nat.median_us / fu.median_us)
+    ));
     let cla = with_clarabel.then(|| {
         let mut c = nominal_solver(&panda, sot_core::qp::ClarabelBackend::default());
         let st = time_cycles(&mut c, &panda, &qs, 1);
@@ -435,7 +451,13 @@ pub fn run_report(
         let qs = states(&center, 500, 0.2, 5);
         let mut s = planar_solver(&arm);
         let st = time_cycles(&mut s, &arm, &qs, passes);
-        out(&scaling_line(&format!("joints={n:<3} "), &st));
+        s.set_settings(without_shortcut(s.settings()));
+        let fu = time_cycles(&mut s, &arm, &qs, passes);
+        out(&format!(
+            "{}  (without the shortcut {:.2} µs)",
+            scaling_line(&format!("joints={n:<3} "), &st),
+            fu.median_us
+        ));
     }
     out("# scaling: rows in one level (Panda, 3 levels)");
     for rows in [1, 5, 10, 20, 40] {

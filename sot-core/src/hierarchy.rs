@@ -30,6 +30,10 @@ pub struct SolverSettings {
     pub freeze_tol: f64,
     /// How frozen inequality bounds are widened.
     pub freeze_rule: FreezeRule,
+    /// Answer a level without equality rows by (qdot, w) = (0, 0), its exact optimum,
+    /// whenever zero meets all its constraints, instead of solving its QP. On by default;
+    /// off only to measure what it saves.
+    pub zero_shortcut: bool,
 }
 
 impl Default for SolverSettings {
@@ -38,6 +42,7 @@ impl Default for SolverSettings {
             eps: 1e-6,
             freeze_tol: 1e-9,
             freeze_rule: FreezeRule::Reference,
+            zero_shortcut: true,
         }
     }
 }
@@ -91,6 +96,9 @@ pub struct LevelReport<'a> {
     pub slacks: &'a [f64],
     /// `qdot` right after this level was solved.
     pub qdot: &'a [f64],
+    /// Whether a QP was solved: `false` when the level has no equality rows and qdot = 0 met
+    /// all its constraints, which makes (0, 0) its exact optimum.
+    pub qp_solved: bool,
 }
 
 /// The hierarchical solver. Holds the task stack and a workspace that it reuses: once warm,
@@ -129,6 +137,7 @@ pub struct HierarchicalSolver<B: QpBackend = ActiveSetBackend> {
     slack: Vec<f64>,
     // Per level.
     residuals: Vec<f64>,
+    qp_solved: Vec<bool>,
     qdot_levels: Vec<f64>,
     // QP buffers, sized for the largest level.
     h: Vec<f64>,
@@ -173,6 +182,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             hard: Vec::new(),
             slack: Vec::new(),
             residuals: Vec::new(),
+            qp_solved: Vec::new(),
             qdot_levels: Vec::new(),
             h: Vec::new(),
             g: Vec::new(),
@@ -188,6 +198,11 @@ impl<B: QpBackend> HierarchicalSolver<B> {
     /// The settings.
     pub fn settings(&self) -> &SolverSettings {
         &self.settings
+    }
+
+    /// Replaces the settings; takes effect at the next solve, without reallocating.
+    pub fn set_settings(&mut self, settings: SolverSettings) {
+        self.settings = settings;
     }
 
     /// The backend.
@@ -324,6 +339,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 residual_norm: self.residuals[k],
                 slacks: &self.slack[lv.rows.0..lv.rows.1],
                 qdot: &self.qdot_levels[k * n..(k + 1) * n],
+                qp_solved: self.qp_solved[k],
             })
     }
 
@@ -372,6 +388,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         }
         let nl = self.levels.len();
         self.residuals.resize(nl, 0.0);
+        self.qp_solved.resize(nl, false);
         self.qdot_levels.resize(nl * n, 0.0);
         self.h.resize(max_vars * max_vars, 0.0);
         self.g.resize(max_vars, 0.0);
@@ -517,34 +534,6 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         let eps = self.settings.eps;
         let tol = self.settings.freeze_tol;
 
-        // Objective: ½‖A_E·qdot − b_E‖² + ½ε‖qdot‖² + ½‖w‖².
-        let h = &mut self.h[..nv * nv];
-        let g = &mut self.g[..nv];
-        h.fill(0.0);
-        g.fill(0.0);
-        for i in 0..n {
-            h[i * nv + i] = eps;
-        }
-        for i in n..nv {
-            h[i * nv + i] = 1.0;
-        }
-        for r in r0..r1 {
-            if self.hard[r] || self.kinds[r] != RowKind::Equality {
-                continue;
-            }
-            let a = &self.a[r * n..(r + 1) * n];
-            let b = self.lb[r];
-            for i in 0..n {
-                if a[i] == 0.0 {
-                    continue;
-                }
-                g[i] -= a[i] * b;
-                for j in 0..n {
-                    h[i * nv + j] += a[i] * a[j];
-                }
-            }
-        }
-
         // Constraints: frozen higher levels, then this level's hard rows and soft inequalities.
         let mut m = 0;
         for r in 0..r0 {
@@ -591,30 +580,75 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             m += 1;
         }
 
-        let qp = QpProblem {
-            n: nv,
-            h: &self.h[..nv * nv],
-            g: &self.g[..nv],
-            c: &self.c[..m * nv],
-            l: &self.l[..m],
-            u: &self.u[..m],
-        };
-        let x = &mut self.x[..nv];
-        self.backend
-            .solve(&qp, x)
-            .map_err(|source| SolveError::Qp {
-                level: lv.priority,
-                task: Arc::from(self.entries[lv.first_entry].task.name()),
-                source,
-            })?;
-        if let Some(i) = x.iter().position(|v| !v.is_finite()) {
-            return Err(SolveError::Qp {
-                level: lv.priority,
-                task: Arc::from(self.entries[lv.first_entry].task.name()),
-                source: crate::qp::QpError::Numerical(format!("x[{i}] is not finite")),
-            });
+        // A level without soft equality rows minimises ½ε‖qdot‖² + ½‖w‖², whose unique
+        // optimum is (0, 0) whenever zero meets every constraint. That is the common case for a
+        // level of limits (a robot inside its limits, above its table), and it skips the
+        // factorisation of an (n + slacks)-sized QP, the largest of the cascade.
+        let has_soft_equality =
+            (r0..r1).any(|r| !self.hard[r] && self.kinds[r] == RowKind::Equality);
+        let zero_is_optimal = self.settings.zero_shortcut
+            && !has_soft_equality
+            && self.l[..m]
+                .iter()
+                .zip(&self.u[..m])
+                .all(|(l, u)| *l <= 0.0 && 0.0 <= *u);
+        self.qp_solved[k] = !zero_is_optimal;
+        if zero_is_optimal {
+            self.x[..nv].fill(0.0);
+        } else {
+            // Objective: ½‖A_E·qdot − b_E‖² + ½ε‖qdot‖² + ½‖w‖².
+            let h = &mut self.h[..nv * nv];
+            let g = &mut self.g[..nv];
+            h.fill(0.0);
+            g.fill(0.0);
+            for i in 0..n {
+                h[i * nv + i] = eps;
+            }
+            for i in n..nv {
+                h[i * nv + i] = 1.0;
+            }
+            for r in r0..r1 {
+                if self.hard[r] || self.kinds[r] != RowKind::Equality {
+                    continue;
+                }
+                let a = &self.a[r * n..(r + 1) * n];
+                let b = self.lb[r];
+                for i in 0..n {
+                    if a[i] == 0.0 {
+                        continue;
+                    }
+                    g[i] -= a[i] * b;
+                    for j in 0..n {
+                        h[i * nv + j] += a[i] * a[j];
+                    }
+                }
+            }
+
+            let qp = QpProblem {
+                n: nv,
+                h: &self.h[..nv * nv],
+                g: &self.g[..nv],
+                c: &self.c[..m * nv],
+                l: &self.l[..m],
+                u: &self.u[..m],
+            };
+            let x = &mut self.x[..nv];
+            self.backend
+                .solve(&qp, x)
+                .map_err(|source| SolveError::Qp {
+                    level: lv.priority,
+                    task: Arc::from(self.entries[lv.first_entry].task.name()),
+                    source,
+                })?;
+            if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+                return Err(SolveError::Qp {
+                    level: lv.priority,
+                    task: Arc::from(self.entries[lv.first_entry].task.name()),
+                    source: crate::qp::QpError::Numerical(format!("x[{i}] is not finite")),
+                });
+            }
         }
-        self.qdot.copy_from_slice(&x[..n]);
+        self.qdot.copy_from_slice(&self.x[..n]);
 
         // Slacks of this level's rows at its own solution; they stay frozen below.
         let mut r2 = 0.0;

@@ -241,6 +241,53 @@ proptest! {
     }
 }
 
+/// A level with no equality rows whose constraints admit qdot = 0 is answered (0, 0)
+/// without a QP; that equals the QP's own answer. Checked twice: with the shortcut switched
+/// off, and with a zero equality row (0·qdot = 0) in every level, which changes no level's
+/// problem but sends it through the QP. The run also counts the levels the shortcut answered,
+/// so the law cannot hold vacuously.
+#[test]
+fn zero_velocity_shortcut_equals_the_qp() {
+    let panda = Panda::new();
+    let skipped = std::cell::Cell::new(0usize);
+    let mut runner = proptest::test_runner::TestRunner::new(ProptestConfig::with_cases(200));
+    let strategy = (stack_strategy(7), q_strategy(), 0usize..4);
+    runner
+        .run(&strategy, |(stack, q, gl)| {
+            let mut a = build(&stack, &q, gl, SolverSettings::default(), false);
+            let mut b = build(&stack, &q, gl, SolverSettings::default(), false);
+            for k in 0..stack.len() {
+                let zero = LinearTask::new("zero", 7, vec![0.0; 7], vec![0.0], vec![0.0]).unwrap();
+                b.solver.add_task(k as u32 + 1, Box::new(zero));
+            }
+            let off = SolverSettings {
+                zero_shortcut: false,
+                ..SolverSettings::default()
+            };
+            let mut c = build(&stack, &q, gl, off, false);
+            let qa = a.solver.solve(&panda, &q, 0.0).expect("solve").to_vec();
+            skipped.set(skipped.get() + a.solver.levels().filter(|l| !l.qp_solved).count());
+            let ra: Vec<f64> = a.solver.levels().map(|l| l.residual_norm).collect();
+            for other in [&mut b.solver, &mut c.solver] {
+                let qb = other.solve(&panda, &q, 0.0).expect("solve").to_vec();
+                prop_assert!(other.levels().all(|l| l.qp_solved));
+                let rb: Vec<f64> = other.levels().map(|l| l.residual_norm).collect();
+                for (x, y) in ra.iter().zip(&rb) {
+                    prop_assert!((x - y).abs() < 1e-9, "residuals {:?} vs {:?}", ra, rb);
+                }
+                for (x, y) in qa.iter().zip(&qb) {
+                    prop_assert!((x - y).abs() < 1e-9, "qdot {:?} vs {:?}", qa, qb);
+                }
+            }
+            Ok(())
+        })
+        .unwrap();
+    assert!(
+        skipped.get() > 0,
+        "no level took the zero-velocity shortcut"
+    );
+}
+
 /// Orthonormal basis of the null space of `a` (columns), rank by singular values > 1e-9.
 fn null_space(a: &DMatrix<f64>) -> DMatrix<f64> {
     let n = a.ncols();
