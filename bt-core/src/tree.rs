@@ -152,6 +152,8 @@ pub(crate) struct Node {
     pub ports: Vec<(PortDecl, String)>,
     pub pre: [Option<Arc<Script>>; 4],
     pub post: [Option<Arc<Script>>; 4],
+    /// Whether any pre or post script is set: most nodes have none, and skip both checks.
+    pub scripted: bool,
     pub behavior: Option<Box<dyn Behavior>>,
 }
 
@@ -174,15 +176,22 @@ impl Core {
         }
     }
 
+    #[inline]
     pub fn set_status(&mut self, idx: usize, status: NodeStatus) {
         let prev = self.nodes[idx].status;
         if prev == status {
             return;
         }
         self.nodes[idx].status = status;
-        if self.observers.is_empty() {
-            return;
+        if !self.observers.is_empty() {
+            self.status_event(idx, prev, status);
         }
+    }
+
+    // Out of line, so that the status store above inlines into every tick.
+    #[cold]
+    #[inline(never)]
+    fn status_event(&mut self, idx: usize, prev: NodeStatus, status: NodeStatus) {
         let (uid, path) = (
             self.nodes[idx].uid,
             std::mem::take(&mut self.nodes[idx].path),
@@ -271,7 +280,9 @@ impl Core {
 
     /// `executeTick`: pre-conditions, the node's logic, post-conditions, and the stored status.
     pub fn execute_tick(&mut self, idx: usize) -> Result<NodeStatus, TickError> {
-        let new_status = match self.check_pre(idx)? {
+        let scripted = self.nodes[idx].scripted;
+        let pre = if scripted { self.check_pre(idx)? } else { None };
+        let new_status = match pre {
             Some(s) => s,
             None => {
                 let mut b = self.nodes[idx]
@@ -304,7 +315,7 @@ impl Core {
                 }
             }
         };
-        if new_status.is_completed() {
+        if scripted && new_status.is_completed() {
             self.check_post(idx, new_status)?;
         }
         if new_status != NodeStatus::Skipped {
@@ -464,7 +475,7 @@ impl Ctx<'_> {
     /// The blackboard key a port points to, if it is written `{key}` or `{=}`.
     pub fn port_key(&self, name: &str) -> Option<String> {
         let (_, raw) = self.port(name)?;
-        blackboard_key(name, raw)
+        blackboard_key(name, raw).map(str::to_owned)
     }
 
     /// Reads an input port: a literal is parsed as the port's type, a `{key}` is read from the
@@ -480,7 +491,7 @@ impl Ctx<'_> {
                     .core
                     .bbs
                     .lock()
-                    .get(bb, &key)
+                    .get(bb, key)
                     .and_then(|e| e.value.clone());
                 match found {
                     None => Ok(None),
@@ -525,13 +536,22 @@ impl Ctx<'_> {
 }
 
 /// `{key}` → `key`, `{=}` → the port name; anything else is a literal.
-pub fn blackboard_key(port: &str, raw: &str) -> Option<String> {
-    let t = raw.trim_matches(' ');
+pub fn blackboard_key<'a>(port: &'a str, raw: &'a str) -> Option<&'a str> {
+    // By bytes rather than `trim_matches`: this runs on every port read.
+    let b = raw.as_bytes();
+    let (mut s, mut e) = (0, b.len());
+    while s < e && b[s] == b' ' {
+        s += 1;
+    }
+    while e > s && b[e - 1] == b' ' {
+        e -= 1;
+    }
+    let t = &raw[s..e];
     if t == "{=}" || t == "=" {
-        return Some(port.to_owned());
+        return Some(port);
     }
     if t.len() >= 3 && t.starts_with('{') && t.ends_with('}') {
-        return Some(t[1..t.len() - 1].to_owned());
+        return Some(&t[1..t.len() - 1]);
     }
     None
 }

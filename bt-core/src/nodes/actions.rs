@@ -197,7 +197,7 @@ struct WasEntryUpdated {
 impl Behavior for WasEntryUpdated {
     fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<S, TickError> {
         let raw = ctx.raw_port("entry").unwrap_or("").to_owned();
-        let key = blackboard_key("entry", &raw).unwrap_or(raw);
+        let key = blackboard_key("entry", &raw).unwrap_or(&raw);
         let (bbs, bb) = ctx.blackboard();
         let Some(seq) = bbs.get(bb, &key).map(|e| e.sequence) else {
             return Ok(S::Failure);

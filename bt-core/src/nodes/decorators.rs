@@ -498,7 +498,7 @@ impl Behavior for EntryUpdated {
             return Ok(st);
         }
         let raw = ctx.raw_port("entry").unwrap_or("").to_owned();
-        let key = blackboard_key("entry", &raw).unwrap_or(raw);
+        let key = blackboard_key("entry", &raw).unwrap_or(&raw);
         let (bbs, bb) = ctx.blackboard();
         let seq = bbs.get(bb, &key).map(|e| e.sequence);
         drop(bbs);

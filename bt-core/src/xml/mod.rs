@@ -389,6 +389,8 @@ impl Build<'_> {
         } else {
             self.factory.manifests[self.factory.index[&el.name]].kind
         };
+        let (pre, post) = (scripts(el, &PRE)?, scripts(el, &POST)?);
+        let scripted = pre.iter().chain(&post).any(Option::is_some);
         self.nodes.push(Node {
             uid,
             path,
@@ -399,8 +401,9 @@ impl Build<'_> {
             status: NodeStatus::Idle,
             bb,
             ports: Vec::new(),
-            pre: scripts(el, &PRE)?,
-            post: scripts(el, &POST)?,
+            pre,
+            post,
+            scripted,
             behavior: None,
         });
         if el.name == "SubTree" {
