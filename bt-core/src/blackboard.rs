@@ -1,6 +1,6 @@
 //! Blackboards: typed entries, one blackboard per tree instance, linked by SubTree remapping.
 
-use std::collections::{BTreeMap, HashMap};
+use rustc_hash::FxHashMap;
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 
 use crate::value::{PortType, Value, json_double, json_string};
@@ -22,9 +22,11 @@ pub struct Entry {
 #[derive(Debug, Clone, Default)]
 struct Board {
     name: String,
-    entries: BTreeMap<String, Entry>,
+    // FxHash: keys are short and hashed on every port read; SipHash's DoS resistance buys
+    // nothing for keys that come from the tree's own XML.
+    entries: FxHashMap<String, Entry>,
     parent: Option<BbId>,
-    remap: HashMap<String, String>,
+    remap: FxHashMap<String, String>,
     autoremap: bool,
 }
 
@@ -264,7 +266,9 @@ impl Blackboards {
                 continue;
             }
             out.push('{');
-            for (j, (k, e)) in b.entries.iter().enumerate() {
+            let mut sorted: Vec<(&String, &Entry)> = b.entries.iter().collect();
+            sorted.sort_by(|x, y| x.0.cmp(y.0));
+            for (j, (k, e)) in sorted.into_iter().enumerate() {
                 if j > 0 {
                     out.push(',');
                 }

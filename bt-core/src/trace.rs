@@ -509,8 +509,8 @@ fn key_input(ctx: &Ctx<'_>) -> Result<String, TickError> {
 
 /// The entry named by the `key` port, read without copying the name when it is a literal.
 fn keyed_value(ctx: &Ctx<'_>) -> Result<Option<Value>, TickError> {
-    match ctx.raw_port("key") {
-        Some(raw) if crate::tree::blackboard_key("key", raw).is_none() => {
+    match ctx.port_full("key") {
+        Some(((_, raw), None)) => {
             let (bbs, bb) = ctx.blackboard();
             Ok(bbs.get(bb, raw).and_then(|e| e.value.clone()))
         }

@@ -150,6 +150,9 @@ pub(crate) struct Node {
     pub bb: BbId,
     /// (port declaration, raw attribute text).
     pub ports: Vec<(PortDecl, String)>,
+    /// For each port, the blackboard key it names (`{key}`, `{=}`), resolved at creation so
+    /// that reads do not parse the attribute on every tick.
+    pub port_keys: Vec<Option<Box<str>>>,
     pub pre: [Option<Arc<Script>>; 4],
     pub post: [Option<Arc<Script>>; 4],
     /// Whether any pre or post script is set: most nodes have none, and skip both checks.
@@ -233,6 +236,7 @@ impl Core {
         ))
     }
 
+    #[inline(never)]
     fn check_pre(&mut self, idx: usize) -> Result<Option<NodeStatus>, TickError> {
         for which in 0..4 {
             let Some(script) = self.nodes[idx].pre[which].clone() else {
@@ -264,6 +268,7 @@ impl Core {
         Ok(None)
     }
 
+    #[inline(never)]
     fn check_post(&mut self, idx: usize, status: NodeStatus) -> Result<(), TickError> {
         let which = match status {
             NodeStatus::Success => Some(POST_ON_SUCCESS),
@@ -276,6 +281,21 @@ impl Core {
             }
         }
         Ok(())
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn ticked_event(&mut self, idx: usize, status: NodeStatus) {
+        let (uid, path) = (
+            self.nodes[idx].uid,
+            std::mem::take(&mut self.nodes[idx].path),
+        );
+        self.emit(Event::Ticked {
+            uid,
+            path: &path,
+            status,
+        });
+        self.nodes[idx].path = path;
     }
 
     /// `executeTick`: pre-conditions, the node's logic, post-conditions, and the stored status.
@@ -298,21 +318,10 @@ impl Core {
                 if s == NodeStatus::Idle {
                     return Err(self.node_error(idx, "a node must not return IDLE"));
                 }
-                if self.observers.is_empty() {
-                    s
-                } else {
-                    let (uid, path) = (
-                        self.nodes[idx].uid,
-                        std::mem::take(&mut self.nodes[idx].path),
-                    );
-                    self.emit(Event::Ticked {
-                        uid,
-                        path: &path,
-                        status: s,
-                    });
-                    self.nodes[idx].path = path;
-                    s
+                if !self.observers.is_empty() {
+                    self.ticked_event(idx, s);
                 }
+                s
             }
         };
         if scripted && new_status.is_completed() {
@@ -335,6 +344,7 @@ impl Core {
     }
 
     /// `haltNode`: the node's halt logic, its status reset, then `_onHalted`.
+    #[inline(never)]
     pub fn halt_node(&mut self, idx: usize) -> Result<(), TickError> {
         if let Some(mut b) = self.nodes[idx].behavior.take() {
             let r = b.halt(&mut Ctx {
@@ -353,6 +363,7 @@ impl Core {
     }
 
     /// A parent halting a child: halt it if it runs, then reset it.
+    #[inline]
     pub fn halt_child(&mut self, child: usize) -> Result<(), TickError> {
         if self.nodes[child].status == NodeStatus::Running {
             self.halt_node(child)?;
@@ -410,6 +421,7 @@ impl Ctx<'_> {
         self.core.execute_tick(c)
     }
     /// Halts child `i` if it runs, then resets it to IDLE.
+    #[inline]
     pub fn halt_child(&mut self, i: usize) -> Result<(), TickError> {
         let c = self.core.nodes[self.node].children[i];
         self.core.halt_child(c)
@@ -461,10 +473,14 @@ impl Ctx<'_> {
     }
 
     fn port(&self, name: &str) -> Option<&(PortDecl, String)> {
-        self.core.nodes[self.node]
-            .ports
-            .iter()
-            .find(|(d, _)| d.name == name)
+        self.port_full(name).map(|(p, _)| p)
+    }
+
+    /// A port's declaration and raw text, and the blackboard key it names, if any.
+    pub(crate) fn port_full(&self, name: &str) -> Option<(&(PortDecl, String), Option<&str>)> {
+        let n = &self.core.nodes[self.node];
+        let i = n.ports.iter().position(|(d, _)| d.name == name)?;
+        Some((&n.ports[i], n.port_keys.get(i).and_then(|k| k.as_deref())))
     }
 
     /// The raw attribute text of a port (or its default).
@@ -474,17 +490,16 @@ impl Ctx<'_> {
 
     /// The blackboard key a port points to, if it is written `{key}` or `{=}`.
     pub fn port_key(&self, name: &str) -> Option<String> {
-        let (_, raw) = self.port(name)?;
-        blackboard_key(name, raw).map(str::to_owned)
+        self.port_full(name)?.1.map(str::to_owned)
     }
 
     /// Reads an input port: a literal is parsed as the port's type, a `{key}` is read from the
     /// blackboard (and converted). `Ok(None)`: the entry does not exist or holds no value.
     pub fn input(&self, name: &str) -> Result<Option<Value>, TickError> {
-        let Some((decl, raw)) = self.port(name) else {
+        let Some(((decl, raw), key)) = self.port_full(name) else {
             return Err(self.error(&format!("port [{name}] is not declared")));
         };
-        match blackboard_key(name, raw) {
+        match key {
             Some(key) => {
                 let bb = self.core.nodes[self.node].bb;
                 let found = self

@@ -401,6 +401,7 @@ impl Build<'_> {
             status: NodeStatus::Idle,
             bb,
             ports: Vec::new(),
+            port_keys: Vec::new(),
             pre,
             post,
             scripted,
@@ -433,6 +434,10 @@ impl Build<'_> {
             }
             ports.push((decl.clone(), raw));
         }
+        let port_keys = ports
+            .iter()
+            .map(|(d, raw)| blackboard_key(&d.name, raw).map(Box::from))
+            .collect();
         let mut children = Vec::with_capacity(el.children.len());
         for c in &el.children {
             children.push(self.node(c, bb, prefix)?);
@@ -447,6 +452,7 @@ impl Build<'_> {
         let n = &mut self.nodes[idx];
         n.children = children;
         n.ports = ports;
+        n.port_keys = port_keys;
         n.behavior = Some(behavior);
         Ok(idx)
     }
