@@ -116,7 +116,7 @@ impl Behavior for SetBlackboard {
         let (mut bbs, bb) = ctx.blackboard();
         let value = match blackboard_key("value", &raw) {
             Some(src) => {
-                let Some(e) = bbs.get(bb, &src).cloned() else {
+                let Some(e) = bbs.get(bb, src).cloned() else {
                     return Err(ctx.error("Can't find the port referred by [value]"));
                 };
                 if bbs.get(bb, &out_key).is_none() {
