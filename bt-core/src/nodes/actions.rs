@@ -199,7 +199,7 @@ impl Behavior for WasEntryUpdated {
         let raw = ctx.raw_port("entry").unwrap_or("").to_owned();
         let key = blackboard_key("entry", &raw).unwrap_or(&raw);
         let (bbs, bb) = ctx.blackboard();
-        let Some(seq) = bbs.get(bb, &key).map(|e| e.sequence) else {
+        let Some(seq) = bbs.get(bb, key).map(|e| e.sequence) else {
             return Ok(S::Failure);
         };
         let prev = std::mem::replace(&mut self.sequence, seq);

@@ -500,7 +500,7 @@ impl Behavior for EntryUpdated {
         let raw = ctx.raw_port("entry").unwrap_or("").to_owned();
         let key = blackboard_key("entry", &raw).unwrap_or(&raw);
         let (bbs, bb) = ctx.blackboard();
-        let seq = bbs.get(bb, &key).map(|e| e.sequence);
+        let seq = bbs.get(bb, key).map(|e| e.sequence);
         drop(bbs);
         let Some(seq) = seq else {
             return Ok(self.if_not_updated);

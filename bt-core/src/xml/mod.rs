@@ -421,7 +421,7 @@ impl Build<'_> {
             };
             if let Some(key) = blackboard_key(&decl.name, &raw) {
                 self.bbs
-                    .create(bb, &key, decl.ty)
+                    .create(bb, key, decl.ty)
                     .map_err(|e| LoadError::at(&el.pos, e))?;
             } else if decl.dir != PortDir::Output
                 && !matches!(decl.ty, PortType::Any | PortType::String)
@@ -494,7 +494,7 @@ impl Build<'_> {
                 continue;
             }
             match blackboard_key(k, v) {
-                Some(ext) => self.bbs.add_remap(child_bb, k, &ext),
+                Some(ext) => self.bbs.add_remap(child_bb, k, ext),
                 None => self
                     .bbs
                     .set(child_bb, k, literal_value(v))
