@@ -150,22 +150,28 @@ impl Blackboards {
 
     /// The entry `key` seen from `bb`.
     pub fn get(&self, bb: BbId, key: &str) -> Option<&Entry> {
-        // One map search per blackboard on the way: this runs on every port read.
+        // One map search per blackboard on the way, in a loop rather than by recursion so that
+        // it inlines: this runs on every port read.
         if let Some(k) = key.strip_prefix('@') {
             return self.boards[self.root_of(bb)].entries.get(k);
         }
-        let b = &self.boards[bb];
-        if let Some(e) = b.entries.get(key) {
-            return Some(e);
+        let (mut bb, mut key) = (bb, key);
+        loop {
+            let b = &self.boards[bb];
+            if let Some(e) = b.entries.get(key) {
+                return Some(e);
+            }
+            let parent = b.parent?;
+            if let Some(ext) = b.remap.get(key) {
+                if let Some(k) = ext.strip_prefix('@') {
+                    return self.boards[self.root_of(parent)].entries.get(k);
+                }
+                key = ext;
+            } else if !(b.autoremap && !key.starts_with('_')) {
+                return None;
+            }
+            bb = parent;
         }
-        let parent = b.parent?;
-        if let Some(ext) = b.remap.get(key) {
-            return self.get(parent, ext);
-        }
-        if b.autoremap && !key.starts_with('_') {
-            return self.get(parent, key);
-        }
-        None
     }
 
     /// The value of `key` seen from `bb`, converted to `T` (`None` if the entry is missing or
