@@ -167,7 +167,7 @@ impl Blackboards {
                     return self.boards[self.root_of(parent)].entries.get(k);
                 }
                 key = ext;
-            } else if !(b.autoremap && !key.starts_with('_')) {
+            } else if !b.autoremap || key.starts_with('_') {
                 return None;
             }
             bb = parent;

@@ -37,6 +37,7 @@ impl KeepInSphere {
                 reason: format!("must be > 0, got {radius}"),
             });
         }
+        sot_core::check_finite("center", &center)?;
         check_gain("gain", gain)?;
         Ok(Self {
             frame: resolve_frame(robot, frame)?,
@@ -78,6 +79,13 @@ impl Task for KeepInSphere {
     }
     fn error_norm(&self) -> f64 {
         (-self.margin).max(0.0)
+    }
+}
+
+impl KeepInSphere {
+    /// `radius − ‖p − center‖` at the last update: > 0 inside the sphere.
+    pub fn margin(&self) -> f64 {
+        self.margin
     }
 }
 
