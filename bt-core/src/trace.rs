@@ -366,18 +366,26 @@ pub struct BenchFigures {
     pub nodes: usize,
     /// Median of 20 parse + instantiate runs, ms.
     pub parse_ms: f64,
-    /// Median of 3 runs of 2 s, ticks per second.
+    /// Median of 3 runs of 2 s, ticks per second (with `--ticks N`: over those N ticks).
     pub ticks_per_s: f64,
 }
 
-/// Runs `bt-trace bench XML [--bb KEY=VALUE]...` as the reference measured it
-/// (`shared/conformance/bt/bench/README.md`).
+/// Runs `bt-trace bench XML [--bb KEY=VALUE]... [--ticks N]` as the reference measured it
+/// (`shared/conformance/bt/bench/README.md`); `--ticks N` ticks exactly N times instead of
+/// the three timed runs, for instruction counts.
 pub fn bench(xml: &Path, args: &[String]) -> Result<BenchFigures, String> {
     let mut bb = Vec::new();
+    let mut fixed_ticks: Option<u64> = None;
     let mut i = 0;
     while i < args.len() {
         if args[i] == "--bb" && i + 1 < args.len() {
             bb.push(args[i + 1].clone());
+            i += 2;
+        } else if args[i] == "--ticks" && i + 1 < args.len() {
+            let n = args[i + 1]
+                .parse()
+                .map_err(|_| format!("--ticks needs a count, got `{}`", args[i + 1]))?;
+            fixed_ticks = Some(n);
             i += 2;
         } else {
             return Err(format!("unknown option {}", args[i]));
@@ -419,6 +427,20 @@ pub fn bench(xml: &Path, args: &[String]) -> Result<BenchFigures, String> {
     let check = tree.tick(TickMode::ExactlyOnce).map_err(|e| e.0)?;
     if check != NodeStatus::Success {
         return Err(format!("the checking tick returned {check}, not SUCCESS"));
+    }
+    // A fixed number of ticks instead of timed runs: for instruction counts under
+    // `valgrind --tool=callgrind`, which do not depend on how busy the machine is.
+    if let Some(n) = fixed_ticks {
+        let t0 = Instant::now();
+        for _ in 0..n {
+            tree.tick(TickMode::ExactlyOnce).map_err(|e| e.0)?;
+        }
+        parse_ms.sort_by(f64::total_cmp);
+        return Ok(BenchFigures {
+            nodes,
+            parse_ms: (parse_ms[9] + parse_ms[10]) / 2.0,
+            ticks_per_s: n as f64 / t0.elapsed().as_secs_f64(),
+        });
     }
     let mut rates = Vec::new();
     for _ in 0..3 {

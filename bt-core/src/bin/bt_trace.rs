@@ -8,7 +8,7 @@ const USAGE: &str = "usage: bt-trace run TREE.xml [--max-ticks K] [--tree ID] [-
                       [--bb KEY=VALUE]... [--set N:KEY=VALUE]... [--sleep-ms MS]
                       [--keep-going] [--no-idle] [--trace] [--dump-bb] [--halt-at-end]
                       [--btlog FILE.btlog]
-       bt-trace bench TREE.xml [--bb KEY=VALUE]...
+       bt-trace bench TREE.xml [--bb KEY=VALUE]... [--ticks N]   (N ticks instead of 3 timed runs)
        bt-trace bench --scaling (load time of generated 1k, 10k and 100k node trees)
        bt-trace models          (the TreeNodesModel XML, for Groot2)";
 
