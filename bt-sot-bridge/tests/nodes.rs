@@ -240,3 +240,138 @@ fn bad_trees_fail_at_creation_naming_node_and_attribute() {
     let e = create_error(r#"<Position name="G" target="0.4;0;0.4" gain="-1"/>"#);
     assert!(e.contains("'G'") && e.contains("gain"), "{e}");
 }
+
+/// Attribute text a user might write, good or bad: numbers (also NaN, infinities, huge),
+/// vectors of any length, words, blackboard references to missing entries, empty text.
+fn attribute_text() -> impl Strategy<Value = String> {
+    let number = prop_oneof![
+        (-10.0f64..10.0).prop_map(|x| format!("{x}")),
+        Just("0".to_owned()),
+        Just("nan".to_owned()),
+        Just("inf".to_owned()),
+        Just("-inf".to_owned()),
+        Just("1e308".to_owned()),
+        Just("-1e-300".to_owned()),
+    ];
+    prop_oneof![
+        number.clone(),
+        prop::collection::vec(number, 0..9).prop_map(|v| v.join(";")),
+        "[a-z_]{0,12}",
+        "\\{[a-z_]{1,8}\\}",
+        Just(String::new()),
+        Just(";;".to_owned()),
+        Just("tcp;flange".to_owned()),
+    ]
+}
+
+/// Whatever a user writes in a SoT node's attributes, loading either fails with a message or
+/// the tree runs: no panic, and every commanded velocity is finite and within the joint limits
+/// (the controller holds the limits itself). The run counts the trees that loaded, so the law
+/// cannot hold only because nothing did.
+#[test]
+fn any_attribute_text_is_an_error_or_a_safe_run() {
+    sot_geometry::link();
+    let reg = sot_core::registry::Registry::with_linked();
+    let types = reg.task_types();
+    let limits = sot_core::RobotModel::limits(&Panda::new()).qd_max.clone();
+    let (loaded, refused) = (std::cell::Cell::new(0), std::cell::Cell::new(0));
+    let strategy = (
+        0usize..64,
+        any::<bool>(),
+        prop::collection::vec((0usize..32, attribute_text()), 0..6),
+    );
+    let mut runner = proptest::test_runner::TestRunner::new(ProptestConfig::with_cases(256));
+    runner
+        .run(&strategy, |(type_pick, blocking, attrs)| {
+            let ty = &types[type_pick % types.len()];
+            let mut names: Vec<&str> = ty.params.iter().map(|p| p.name).collect();
+            names.extend(["priority", "gain", "threshold", "timeout"]);
+            let mut xml_attrs = String::new();
+            let mut used = Vec::new();
+            for (k, text) in &attrs {
+                let name = names[k % names.len()];
+                if !used.contains(&name) {
+                    used.push(name);
+                    xml_attrs.push_str(&format!(" {name}=\"{text}\""));
+                }
+            }
+            // Required parameters get a sensible value unless the case already set them, so
+            // that a fair share of the trees load.
+            for p in ty.params.iter().filter(|p| p.default.is_none()) {
+                if !used.contains(&p.name) {
+                    let v = match p.ty {
+                        sot_core::registry::ParamType::Vector(Some(4)) => "0;1;0;0".to_owned(),
+                        sot_core::registry::ParamType::Vector(Some(n)) => vec!["0.3"; n].join(";"),
+                        sot_core::registry::ParamType::Vector(None) => {
+                            "0;0;0;-2;0;2;0.8".to_owned()
+                        }
+                        sot_core::registry::ParamType::Number => "0.1".to_owned(),
+                        sot_core::registry::ParamType::Text => "tcp".to_owned(),
+                    };
+                    xml_attrs.push_str(&format!(" {}=\"{v}\"", p.name));
+                }
+            }
+            let node = if blocking {
+                format!("{}Blocking", ty.name)
+            } else {
+                ty.name.to_owned()
+            };
+            let body = format!("<{node}{xml_attrs}/>");
+            let loading = Session::new(
+                &doc(&body),
+                Path::new("t.xml"),
+                Arc::new(Panda::new()),
+                &Panda::NEUTRAL,
+            );
+            let mut s = match loading {
+                Ok(s) => s,
+                Err(e) => {
+                    // The message points at the file, line and column, and names the node.
+                    prop_assert!(
+                        e.contains("t.xml:1:") && e.contains(&node),
+                        "{}: {}",
+                        body,
+                        e
+                    );
+                    refused.set(refused.get() + 1);
+                    return Ok(());
+                }
+            };
+            loaded.set(loaded.get() + 1);
+            let mut q = vec![0.0; 7];
+            let mut t = 0.0;
+            for _ in 0..5 {
+                s.clock.set(t);
+                let _ = s.tree.tick(TickMode::ExactlyOnce);
+                s.stack.commit();
+                for _ in 0..5 {
+                    s.robot.read_q(&mut q);
+                    let (qd, _) = s.controller.step(&q, t);
+                    for (v, l) in qd.iter().zip(&limits) {
+                        prop_assert!(
+                            v.is_finite() && v.abs() <= l * (1.0 + 1e-9),
+                            "{}: qdot {:?}",
+                            body,
+                            qd
+                        );
+                    }
+                    let qd = qd.to_vec();
+                    s.robot.command(&qd, 1e-3);
+                    t += 1e-3;
+                }
+            }
+            Ok(())
+        })
+        .unwrap();
+    eprintln!("{} trees loaded, {} refused", loaded.get(), refused.get());
+    assert!(
+        loaded.get() >= 25,
+        "only {} of 256 trees loaded",
+        loaded.get()
+    );
+    assert!(
+        refused.get() >= 25,
+        "only {} of 256 trees were refused",
+        refused.get()
+    );
+}
