@@ -39,6 +39,10 @@ pub struct ClarabelBackend {
     /// Clarabel's gap and feasibility tolerances. The cascade's frozen sets are thin (the
     /// freeze tolerance is 1e-9), so Clarabel's defaults (1e-8) are too loose to resolve them.
     pub tolerance: f64,
+    /// Tolerance of a second attempt, with twice the iterations, when the first stalls or runs
+    /// out of iterations (`None`: no second attempt). Its point passes the same checks before
+    /// it is accepted.
+    pub retry_tolerance: Option<f64>,
 }
 
 impl Default for ClarabelBackend {
@@ -49,6 +53,7 @@ impl Default for ClarabelBackend {
             complementarity_tol: 1e-7,
             max_iter: 200,
             tolerance: 1e-10,
+            retry_tolerance: Some(1e-8),
         }
     }
 }
@@ -105,16 +110,58 @@ impl QpBackend for ClarabelBackend {
         if rows.len() > n_eq {
             cones.push(SupportedConeT::NonnegativeConeT(rows.len() - n_eq));
         }
+        let first = self.attempt(
+            qp,
+            &p,
+            &a,
+            &b,
+            &cones,
+            &rows,
+            n_eq,
+            self.tolerance,
+            self.max_iter,
+            x,
+        );
+        match (first, self.retry_tolerance) {
+            // Clarabel sometimes stalls (InsufficientProgress) or runs out of iterations at
+            // the tight tolerance; a looser attempt is safe because its point passes the same
+            // KKT check before it is accepted.
+            (Err(QpError::MaxIterations(_) | QpError::Numerical(_)), Some(loose)) => {
+                let iters = self.max_iter.saturating_mul(2);
+                self.attempt(qp, &p, &a, &b, &cones, &rows, n_eq, loose, iters, x)
+            }
+            (r, _) => r,
+        }
+    }
+}
+
+impl ClarabelBackend {
+    /// One Clarabel solve at `tol`, verified against the KKT conditions.
+    #[allow(clippy::too_many_arguments)]
+    fn attempt(
+        &self,
+        qp: &QpProblem<'_>,
+        p: &CscMatrix<f64>,
+        a: &CscMatrix<f64>,
+        b: &[f64],
+        cones: &[SupportedConeT<f64>],
+        rows: &[(usize, f64, f64)],
+        n_eq: usize,
+        tol: f64,
+        max_iter: u32,
+        x: &mut [f64],
+    ) -> Result<QpInfo, QpError> {
+        let (n, m) = (qp.n, qp.m());
         let settings = DefaultSettingsBuilder::default()
             .verbose(false)
-            .max_iter(self.max_iter)
-            .tol_gap_abs(self.tolerance)
-            .tol_gap_rel(self.tolerance)
-            .tol_feas(self.tolerance)
-            .tol_ktratio(self.tolerance.sqrt())
+            .max_iter(max_iter)
+            .tol_gap_abs(tol)
+            .tol_gap_rel(tol)
+            .tol_feas(tol)
+            .tol_ktratio(tol.sqrt())
             .build()
             .map_err(|e| QpError::Numerical(format!("clarabel settings: {e:?}")))?;
-        let mut solver = DefaultSolver::new(&p, qp.g, &a, &b, &cones, settings)
+        let mut solver = DefaultSolver::new(p, qp.g, a, b, cones, settings)
             .map_err(|e| QpError::Numerical(format!("clarabel setup: {e:?}")))?;
         solver.solve();
         let sol = &solver.solution;
@@ -181,5 +228,79 @@ impl QpBackend for ClarabelBackend {
             iterations: sol.iterations as usize,
             active: 0,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
+    use super::*;
+
+    /// (H, g, C, l, u) of a QP.
+    type Data = (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>);
+
+    /// min ½‖x‖² − x₀ − x₁ s.t. x₀ + x₁ ≤ 1: x = (½, ½).
+    fn qp() -> Data {
+        (
+            vec![1.0, 0.0, 0.0, 1.0],
+            vec![-1.0, -1.0],
+            vec![1.0, 1.0],
+            vec![f64::NEG_INFINITY],
+            vec![1.0],
+        )
+    }
+
+    fn problem(d: &Data) -> QpProblem<'_> {
+        QpProblem {
+            n: 2,
+            h: &d.0,
+            g: &d.1,
+            c: &d.2,
+            l: &d.3,
+            u: &d.4,
+        }
+    }
+
+    /// An attempt cut short by the iteration limit is retried at the looser tolerance with
+    /// twice the iterations, and the retried point is the optimum; without a retry it is an
+    /// error.
+    #[test]
+    fn a_solve_cut_short_is_retried() {
+        let d = qp();
+        let qp = problem(&d);
+        let short = ClarabelBackend {
+            max_iter: 3,
+            retry_tolerance: None,
+            ..ClarabelBackend::default()
+        };
+        let mut x = [0.0; 2];
+        assert!(matches!(
+            short.clone().solve(&qp, &mut x),
+            Err(QpError::MaxIterations(_))
+        ));
+        let retried = ClarabelBackend {
+            retry_tolerance: Some(1e-8),
+            ..short
+        };
+        retried.clone().solve(&qp, &mut x).unwrap();
+        assert!(
+            (x[0] - 0.5).abs() < 1e-6 && (x[1] - 0.5).abs() < 1e-6,
+            "{x:?}"
+        );
+    }
+
+    /// A point Clarabel calls solved at a loose tolerance fails the complementarity check and
+    /// is refused rather than returned.
+    #[test]
+    fn a_loose_point_is_refused() {
+        let d = qp();
+        let loose = ClarabelBackend {
+            tolerance: 1e-4,
+            retry_tolerance: None,
+            ..ClarabelBackend::default()
+        };
+        let mut x = [0.0; 2];
+        let e = loose.clone().solve(&problem(&d), &mut x).unwrap_err();
+        assert!(e.to_string().contains("KKT"), "{e}");
     }
 }
