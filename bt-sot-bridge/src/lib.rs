@@ -9,7 +9,7 @@
 //! - [`controller`]: applies snapshots, solves, reports ‖e‖, commands zero on failure;
 //! - [`runner`]: the robot interface, the simulated robot, lockstep and threaded runners;
 //! - [`example`]: the paper's framework example;
-//! - [`bench`]: the control-cycle benchmark behind `sotbt bench`.
+//! - [`bench`](mod@bench): the control-cycle benchmark behind `sotbt bench`.
 
 pub mod bench;
 pub mod controller;

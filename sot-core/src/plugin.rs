@@ -1,7 +1,7 @@
 //! Task types from shared libraries loaded at run time.
 //!
 //! `inventory` does not cross a cdylib boundary, so a plugin exports one versioned
-//! `#[repr(C)]` declaration ([`PluginDeclaration`], written by [`export_plugin!`]) whose
+//! `#[repr(C)]` declaration ([`PluginDeclaration`], written by [`export_plugin!`](crate::export_plugin)) whose
 //! register function hands its task types over. The host:
 //! - checks the declaration first (ABI version, rustc version, sot-core version) and refuses a
 //!   mismatch with an error naming both sides;
