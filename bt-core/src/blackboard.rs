@@ -39,6 +39,14 @@ pub struct Blackboards {
 /// Where a key lives once scoping (`@`, remapping, `_autoremap`) is applied.
 type Location = (BbId, String);
 
+/// Where an existing entry lives, without copying its name.
+enum Located<'m> {
+    /// Under the caller's key, less its first `skip` bytes (a leading `@`).
+    Caller { bb: BbId, skip: usize },
+    /// Under a name that a remapping gave it.
+    Renamed { bb: BbId, key: &'m str },
+}
+
 impl Blackboards {
     /// Adds a blackboard. `parent` is the blackboard of the enclosing tree instance.
     pub fn add(&mut self, name: &str, parent: Option<BbId>, autoremap: bool) -> BbId {
@@ -124,28 +132,40 @@ impl Blackboards {
         (bb, key.to_owned())
     }
 
-    /// Which blackboard holds the existing entry `key` seen from `bb`, and under which key.
-    /// Allocation-free: it runs on every port read.
-    fn locate<'k>(&'k self, bb: BbId, key: &'k str) -> Option<(BbId, &'k str)> {
-        if let Some(k) = key.strip_prefix('@') {
-            let root = self.root_of(bb);
-            return self.boards[root]
-                .entries
-                .contains_key(k)
-                .then_some((root, k));
+    /// Which blackboard holds the existing entry `key` seen from `bb`, and under which key:
+    /// the caller's own (less a leading `@`), or a name a remapping gave it.
+    fn locate<'m>(&'m self, bb: BbId, key: &str) -> Option<Located<'m>> {
+        let (mut bb, mut name): (BbId, Option<&'m str>) = (bb, None);
+        loop {
+            let k = name.unwrap_or(key);
+            if let Some(rest) = k.strip_prefix('@') {
+                let root = self.root_of(bb);
+                return self.boards[root]
+                    .entries
+                    .contains_key(rest)
+                    .then_some(match name {
+                        None => Located::Caller { bb: root, skip: 1 },
+                        Some(n) => Located::Renamed {
+                            bb: root,
+                            key: &n[1..],
+                        },
+                    });
+            }
+            let b = &self.boards[bb];
+            if b.entries.contains_key(k) {
+                return Some(match name {
+                    None => Located::Caller { bb, skip: 0 },
+                    Some(n) => Located::Renamed { bb, key: n },
+                });
+            }
+            let parent = b.parent?;
+            if let Some(ext) = b.remap.get(k) {
+                name = Some(ext.as_str());
+            } else if !b.autoremap || k.starts_with('_') {
+                return None;
+            }
+            bb = parent;
         }
-        let b = &self.boards[bb];
-        if b.entries.contains_key(key) {
-            return Some((bb, key));
-        }
-        let parent = b.parent?;
-        if let Some(ext) = b.remap.get(key) {
-            return self.locate(parent, ext);
-        }
-        if b.autoremap && !key.starts_with('_') {
-            return self.locate(parent, key);
-        }
-        None
     }
 
     /// The entry `key` seen from `bb`.
@@ -196,9 +216,15 @@ impl Blackboards {
 
     /// The entry `key` seen from `bb`, mutably.
     pub fn get_mut(&mut self, bb: BbId, key: &str) -> Option<&mut Entry> {
-        let (b, k) = self.locate(bb, key)?;
-        let k = k.to_owned();
-        self.boards[b].entries.get_mut(&k)
+        match self.locate(bb, key)? {
+            // The common case (a script assigning a variable) looks the caller's key up as it
+            // is; only a key a remapping renamed is copied, to end the borrow of `self`.
+            Located::Caller { bb, skip } => self.boards[bb].entries.get_mut(&key[skip..]),
+            Located::Renamed { bb, key } => {
+                let key = key.to_owned();
+                self.boards[bb].entries.get_mut(&key)
+            }
+        }
     }
 
     /// Creates `key` (with type `ty`) if it does not exist. An existing untyped entry takes
@@ -339,5 +365,49 @@ impl SharedBlackboards {
     /// Locks the blackboards. A panic in another holder does not make them unusable.
     pub fn lock(&self) -> BlackboardGuard<'_> {
         self.0.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
+    use super::*;
+
+    /// `get_mut` finds the entry `get` finds, through every scoping rule: a local key, `@`,
+    /// a remapping (also to `@`), `_autoremap`, and a private key that autoremap skips.
+    #[test]
+    fn get_mut_resolves_like_get() {
+        let mut bbs = Blackboards::default();
+        let root = bbs.add("Main", None, false);
+        let child = bbs.add("Main/Sub", Some(root), true);
+        let remapped = bbs.add("Main/Other", Some(root), false);
+        bbs.set(root, "goal", Value::Int(1)).unwrap();
+        bbs.set(root, "_hidden", Value::Int(2)).unwrap();
+        bbs.set(child, "local", Value::Int(3)).unwrap();
+        bbs.add_remap(remapped, "target", "goal");
+        bbs.add_remap(remapped, "top", "@goal");
+        for (bb, key, want) in [
+            (child, "local", Some(3)),
+            (child, "goal", Some(1)),
+            (child, "@goal", Some(1)),
+            (child, "_hidden", None),
+            (remapped, "target", Some(1)),
+            (remapped, "top", Some(1)),
+            (remapped, "goal", None),
+            (remapped, "missing", None),
+        ] {
+            let read = |v: Option<&Entry>| match v.and_then(|e| e.value.as_ref()) {
+                Some(Value::Int(i)) => Some(*i),
+                _ => None,
+            };
+            assert_eq!(read(bbs.get(bb, key)), want, "get {key}");
+            assert_eq!(
+                read(bbs.get_mut(bb, key).map(|e| &*e)),
+                want,
+                "get_mut {key}"
+            );
+        }
+        bbs.get_mut(remapped, "target").unwrap().value = Some(Value::Int(7));
+        assert_eq!(bbs.get(root, "goal").unwrap().value, Some(Value::Int(7)));
     }
 }
