@@ -8,9 +8,11 @@
 //! - [`link_plane`]: `LinkPlane`, a half-space for a sphere or capsule attached to a frame;
 //! - [`distance`]: `Distance`, keep a robot shape at least `d_min` from an obstacle box, with
 //!   the signed distance and the Jacobian of the witness point;
+//! - [`axis_cone`]: `AxisCone`, keep an axis of a frame within an angle of a direction;
 //! - [`segment_box`]: exact closest points between a segment and a box (not a task type: the
 //!   geometry under `Distance`).
 
+pub mod axis_cone;
 pub mod distance;
 pub mod link_plane;
 pub mod segment_box;
@@ -19,6 +21,7 @@ use sot_core::registry::TaskTypeRegistration;
 
 inventory::submit! { TaskTypeRegistration(link_plane::task_type) }
 inventory::submit! { TaskTypeRegistration(distance::task_type) }
+inventory::submit! { TaskTypeRegistration(axis_cone::task_type) }
 
 /// Keeps this crate in the final binary: `inventory` registrations of a crate that nothing
 /// references can be dropped by the linker.
