@@ -306,6 +306,8 @@ fn sample_params(t: &sot_core::registry::TaskTypeDecl) -> sot_core::registry::Pa
                 ParamValue::Vector(vec![0.0, 1.0, 0.0, 0.0])
             }
             ("half_extents", _) => ParamValue::Vector(vec![0.05, 0.1, 0.1]),
+            ("joints", _) => ParamValue::Vector(vec![1.0, 3.0]),
+            ("targets", _) => ParamValue::Vector(vec![-0.5, -1.8]),
             ("center", _) => ParamValue::Vector(vec![0.55, 0.1, 0.3]),
             ("normal" | "direction", _) => ParamValue::Vector(vec![0.0, 0.3, 1.0]),
             (_, ParamType::Vector(Some(n))) => ParamValue::Vector(vec![0.4; n]),
@@ -466,7 +468,7 @@ pub fn run_report(
         out(&scaling_line(&format!("rows={rows:<3}   "), &st));
     }
     out("# task update cost (median, including the frame's forward kinematics)");
-    sot_geometry::link();
+    crate::link_task_types();
     for (name, ns) in task_update_costs(&sot_core::registry::Registry::with_linked()) {
         out(&format!("task={name:<20} update {ns:8.0} ns"));
     }
@@ -512,7 +514,7 @@ mod tests {
     /// would otherwise vanish from the figures.
     #[test]
     fn every_registered_task_type_is_timed() {
-        sot_geometry::link();
+        crate::link_task_types();
         let reg = sot_core::registry::Registry::with_linked();
         let names: Vec<String> = sample_tasks(&reg, &Panda::new())
             .into_iter()

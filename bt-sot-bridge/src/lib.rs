@@ -18,3 +18,11 @@ pub mod nodes;
 pub mod runner;
 pub mod spec;
 pub mod stack;
+
+/// Keeps the task-type crates the bridge ships with (`sot-geometry`, `sot-motion`) in the final
+/// binary, so that [`Registry::with_linked`](sot_core::registry::Registry::with_linked) finds
+/// their types: `inventory` registrations of a crate nothing references can be dropped.
+pub fn link_task_types() {
+    sot_geometry::link();
+    sot_motion::link();
+}

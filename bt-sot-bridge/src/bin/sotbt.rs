@@ -102,7 +102,7 @@ enum Command {
 
 fn main() -> ExitCode {
     // Keep the linked task-type crates: their registrations are found through `inventory`.
-    sot_geometry::link();
+    bt_sot_bridge::link_task_types();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Models => models(),
