@@ -82,3 +82,140 @@ fn removing_and_re_adding_a_task_does_not_reallocate_when_warm() {
     assert!(ok);
     assert_eq!(allocs, 0, "{allocs} allocations while the stack changed");
 }
+
+/// A value for each required parameter of a task type, so that every type can be built.
+fn sample_params(t: &sot_core::registry::TaskTypeDecl) -> sot_core::registry::Params {
+    use sot_core::registry::{ParamType, ParamValue};
+    let mut p = sot_core::registry::Params::default();
+    for d in &t.params {
+        let v = match (d.name, d.ty) {
+            ("half_extents", _) => ParamValue::Vector(vec![0.05, 0.1, 0.1]),
+            _ if d.default.is_some() => continue,
+            ("center", _) => ParamValue::Vector(vec![0.55, 0.1, 0.3]),
+            ("normal" | "direction", _) => ParamValue::Vector(vec![0.0, 0.3, 1.0]),
+            ("joints", _) => ParamValue::Vector(vec![1.0, 3.0]),
+            ("targets", _) => ParamValue::Vector(vec![-0.5, -1.8]),
+            ("target" | "orientation", ParamType::Vector(Some(4))) => {
+                ParamValue::Vector(vec![0.0, 1.0, 0.0, 0.0])
+            }
+            (_, ParamType::Vector(Some(n))) => ParamValue::Vector(vec![0.4; n]),
+            (_, ParamType::Vector(None)) => ParamValue::Vector(sot_panda::Panda::NEUTRAL.to_vec()),
+            (_, ParamType::Number) => ParamValue::Number(0.3),
+            (_, ParamType::Text) => ParamValue::Text("tcp".into()),
+        };
+        p.set(d.name, v);
+    }
+    p
+}
+
+/// Every registered task type, linked plugin crates included, on one stack at its default
+/// priority: 1000 warm cycles allocate nothing. Task types are user code in the control loop,
+/// so each must keep the real-time rule, not only the solver.
+#[test]
+fn every_task_type_updates_without_allocating() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    sot_geometry::link();
+    sot_motion::link();
+    let panda = sot_panda::Panda::new();
+    let reg = sot_core::registry::Registry::with_linked();
+    let mut solver = sot_core::HierarchicalSolver::new();
+    let mut names = Vec::new();
+    for t in reg.task_types() {
+        let p = sample_params(t).with_defaults(t).unwrap();
+        let task =
+            (t.build)(&p, &panda, t.default_gain).unwrap_or_else(|e| panic!("{}: {e}", t.name));
+        solver.add_task(t.default_priority, task);
+        names.push(t.name);
+    }
+    for name in [
+        "Distance",
+        "AxisCone",
+        "Gaze",
+        "JointTargets",
+        "LinkPlane",
+        "Position",
+    ] {
+        assert!(names.contains(&name), "{name} is not registered");
+    }
+    let states: Vec<Vec<f64>> = (0..1000)
+        .map(|k| {
+            sot_panda::Panda::NEUTRAL
+                .iter()
+                .enumerate()
+                .map(|(i, v)| v + 0.2 * ((k * 5 + i * 11) as f64 * 0.29).sin())
+                .collect()
+        })
+        .collect();
+    for q in &states[..10] {
+        solver.solve(&panda, q, 0.0).unwrap();
+    }
+    let (ok, allocs) = counted(|| {
+        let mut ok = 0;
+        for (k, q) in states.iter().enumerate() {
+            ok += usize::from(solver.solve(&panda, q, k as f64 * 1e-3).is_ok());
+        }
+        ok
+    });
+    assert_eq!(ok, 1000, "every cycle solves");
+    assert_eq!(
+        allocs,
+        0,
+        "{allocs} allocations in 1000 warm cycles of {} task types",
+        names.len()
+    );
+}
+
+/// Distance in deep penetration (the hand's core segment inside the box) takes parry's
+/// `contact` path instead of the closed form; it must not allocate either.
+#[test]
+fn distance_in_penetration_does_not_allocate() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    use sot_core::RobotModel;
+    let panda = sot_panda::Panda::new();
+    let flange = panda.frame_id("flange").unwrap();
+    let mut pose = nalgebra::Isometry3::identity();
+    panda
+        .frame_kinematics(&sot_panda::Panda::NEUTRAL, flange, &mut pose, None)
+        .unwrap();
+    let c = pose.translation.vector;
+    let shape = sot_geometry::LinkShape::new(0.04, 0.05, [0.0, 0.0, -0.05]).unwrap();
+    let mut probe = sot_geometry::distance::Distance::new(
+        &panda,
+        "flange",
+        shape,
+        [c.x, c.y, c.z],
+        [0.2, 0.2, 0.2],
+        0.02,
+        0.5,
+        1.0,
+    )
+    .unwrap();
+    let (mut a, mut lb, mut ub) = (vec![0.0; 7], vec![0.0], vec![0.0]);
+    let mut kin = sot_core::KinematicsCache::new(&panda);
+    let mut run = |probe: &mut sot_geometry::distance::Distance,
+                   kin: &mut sot_core::KinematicsCache| {
+        use sot_core::Task;
+        kin.reset(&sot_panda::Panda::NEUTRAL);
+        let mut ctx = sot_core::TaskContext {
+            q: &sot_panda::Panda::NEUTRAL,
+            time: 0.0,
+            robot: &panda,
+            kinematics: kin,
+        };
+        probe
+            .update(
+                &mut ctx,
+                &mut sot_core::TaskRows::new(&mut a, &mut lb, &mut ub, 7),
+            )
+            .is_ok()
+    };
+    assert!(run(&mut probe, &mut kin));
+    assert!(
+        probe.distance() < -0.05,
+        "the hand is deep inside: {}",
+        probe.distance()
+    );
+    let (ok, allocs) = counted(|| (0..100).all(|_| run(&mut probe, &mut kin)));
+    assert!(ok);
+    assert_eq!(allocs, 0, "{allocs} allocations in 100 penetration updates");
+}

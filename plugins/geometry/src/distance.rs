@@ -1,19 +1,21 @@
 //! `Distance`: keep a robot shape (sphere or capsule on a frame) at least `d_min` from an
-//! obstacle: a box, a sphere or a capsule, in any pose. The signed distance `d`, the witness point `w` on the robot shape
-//! and the normal `n` towards the obstacle give `ḋ = −n·J_w·qdot`, so the velocity damper is
-//! `n·J_w·qdot ≤ Kp·(d − d_min)`. Beyond `range` the row is inactive.
+//! obstacle: a box, a sphere or a capsule, in any pose. The signed distance `d`, the witness
+//! point `w` on the robot shape and the normal `n` towards the obstacle give
+//! `ḋ = −n·J_w·qdot`, so the velocity damper is `n·J_w·qdot ≤ Kp·(d − d_min)`. Beyond `range`
+//! the row is inactive.
 //!
-//! While the robot shape's core segment is clear of the obstacle's core (the box itself, or
-//! the obstacle's segment), `d`, `w` and `n` come from closed-form closest points: the
-//! segment–box routine in [`crate::segment_box`], or parry's segment–segment one. Only when the
-//! cores meet (deep penetration) does parry's `contact` give the depth and normal. GJK is not
-//! used on the way: its witness points are not accurate enough for the row (see
-//! [`crate::segment_box`]).
+//! Everything is closed form, without iteration or allocation: while the robot shape's core
+//! segment is clear of the obstacle's core (the box itself, or the obstacle's segment), the
+//! closest points come from [`crate::segment_box::closest`] or parry's segment–segment routine;
+//! when the cores meet (deep penetration), [`crate::segment_box::penetration`] gives the
+//! penetration depth (minus the signed distance), its direction and the contact point for a
+//! box, and for crossing segments any direction across both serves as the (sub)gradient. parry's GJK/EPA `contact` is not used: its witness points are not accurate
+//! enough for the row, and in penetration it allocates (see [`crate::segment_box`]).
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use parry3d_f64::math::{Pose, Rotation, Vector};
+use parry3d_f64::math::Vector;
 use parry3d_f64::query;
-use parry3d_f64::shape::{Capsule, Cuboid, Segment, Shape};
+use parry3d_f64::shape::Segment;
 use sot_core::registry::{ParamDecl, ParamType, TaskTypeDecl, builder};
 use sot_core::{
     FrameId, RobotModel, RowKind, Task, TaskContext, TaskError, TaskKind, TaskRows, check_finite,
@@ -45,37 +47,25 @@ pub enum Obstacle {
     },
 }
 
-/// What the update needs of the obstacle: the closed-form core and parry's shape for the
-/// penetration fallback.
+/// The obstacle's core in its own frame: a box (half extents), or a segment and a radius.
 #[derive(Debug, Clone)]
 enum Core {
-    Box(Vector3<f64>, Cuboid),
-    Segment([Vector3<f64>; 2], f64, Capsule),
+    Box(Vector3<f64>),
+    Segment([Vector3<f64>; 2], f64),
 }
 
 /// The task.
 #[derive(Debug, Clone)]
 pub struct Distance {
     frame: FrameId,
-    capsule: Capsule,
     segment: [Point3<f64>; 2],
     radius: f64,
     core: Core,
     box_pose: Isometry3<f64>,
-    obstacle_pose: Pose,
     d_min: f64,
     range: f64,
     gain: f64,
     distance: f64,
-}
-
-fn to_pose(iso: &Isometry3<f64>) -> Pose {
-    let t = iso.translation.vector;
-    let q = iso.rotation.quaternion();
-    Pose::from_parts(
-        Vector::new(t.x, t.y, t.z),
-        Rotation::from_xyzw(q.i, q.j, q.k, q.w),
-    )
 }
 
 fn v3(v: Vector) -> Vector3<f64> {
@@ -153,7 +143,7 @@ impl Distance {
                     });
                 }
                 let [x, y, z] = half_extents;
-                Core::Box(Vector3::new(x, y, z), Cuboid::new(Vector::new(x, y, z)))
+                Core::Box(Vector3::new(x, y, z))
             }
             Obstacle::Sphere { radius } | Obstacle::Capsule { radius, .. } => {
                 let radius = positive("obstacle_radius", radius)?;
@@ -172,7 +162,6 @@ impl Distance {
                 Core::Segment(
                     [Vector3::new(0.0, 0.0, -h), Vector3::new(0.0, 0.0, h)],
                     radius,
-                    Capsule::new(Vector::new(0.0, 0.0, -h), Vector::new(0.0, 0.0, h), radius),
                 )
             }
         };
@@ -192,11 +181,6 @@ impl Distance {
         let [a, b] = shape.segment();
         Ok(Self {
             frame: resolve_frame(robot, frame)?,
-            capsule: Capsule::new(
-                Vector::new(a.x, a.y, a.z),
-                Vector::new(b.x, b.y, b.z),
-                shape.radius,
-            ),
             core,
             segment: [Point3::from(a), Point3::from(b)],
             radius: shape.radius,
@@ -204,7 +188,6 @@ impl Distance {
                 Translation3::new(center[0], center[1], center[2]),
                 UnitQuaternion::identity(),
             ),
-            obstacle_pose: Pose::from_translation(Vector::new(center[0], center[1], center[2])),
             d_min,
             range,
             gain,
@@ -225,7 +208,6 @@ impl Distance {
     /// ```
     pub fn with_rotation(mut self, rotation: UnitQuaternion<f64>) -> Self {
         self.box_pose.rotation = rotation;
-        self.obstacle_pose = to_pose(&self.box_pose);
         self
     }
 
@@ -259,11 +241,11 @@ impl Task for Distance {
             .segment
             .map(|p| self.box_pose.inverse_transform_point(&(pose * p)));
         let near = match &self.core {
-            Core::Box(half, _) => {
+            Core::Box(half) => {
                 let c = segment_box::closest(&a.coords, &b.coords, half);
                 (c.on_segment, c.on_box, c.dist_sq, 0.0)
             }
-            Core::Segment([oa, ob], r, _) => {
+            Core::Segment([oa, ob], r) => {
                 let v = |p: &Vector3<f64>| Vector::new(p.x, p.y, p.z);
                 let (l1, l2) = query::details::closest_points_segment_segment_with_locations_nD(
                     (&v(&a.coords), &v(&b.coords)),
@@ -288,24 +270,35 @@ impl Task for Distance {
                 self.box_pose.rotation * n_local,
             )
         } else {
-            let obstacle: &dyn Shape = match &self.core {
-                Core::Box(_, cuboid) => cuboid,
-                Core::Segment(_, _, capsule) => capsule,
-            };
-            let found = query::contact(
-                &to_pose(pose),
-                &self.capsule,
-                &self.obstacle_pose,
-                obstacle,
-                self.range,
-            )
-            .map_err(|_| TaskError::Invalid {
-                param: "shape",
-                reason: "parry cannot compute this pair".into(),
-            })?;
-            match found {
-                Some(c) => (c.dist, v3(c.point1), v3(c.normal1)),
-                None => (f64::INFINITY, origin, Vector3::zeros()),
+            // The cores meet: the shape penetrates deeper than its radius.
+            match &self.core {
+                Core::Box(half) => {
+                    let p = segment_box::penetration(&a.coords, &b.coords, half);
+                    let n_local = -p.direction;
+                    let w = self.box_pose * Point3::from(p.contact + n_local * self.radius);
+                    (
+                        -p.depth - self.radius,
+                        w.coords,
+                        self.box_pose.rotation * n_local,
+                    )
+                }
+                Core::Segment(_, r) => {
+                    // The segments cross: the distance has no gradient there; any direction
+                    // across both is a subgradient, and one across both leaves them apart.
+                    let (d1, d2) = (b - a, Vector3::z());
+                    let across = d1.cross(&d2);
+                    let n_local = if across.norm() > 1e-12 {
+                        across.normalize()
+                    } else {
+                        d2.cross(&Vector3::x()).normalize()
+                    };
+                    let w = self.box_pose * Point3::from(on_segment + n_local * self.radius);
+                    (
+                        dist_sq.sqrt() - self.radius - *r,
+                        w.coords,
+                        self.box_pose.rotation * n_local,
+                    )
+                }
             }
         };
         if d <= self.range {

@@ -9,7 +9,7 @@
 //! - [`distance`]: `Distance`, keep a robot shape at least `d_min` from an obstacle box, with
 //!   the signed distance and the Jacobian of the witness point;
 //! - [`axis_cone`]: `AxisCone`, keep an axis of a frame within an angle of a direction;
-//! - [`segment_box`]: exact closest points between a segment and a box (not a task type: the
+//! - [`segment_box`]: exact closest points and penetration of a segment and a box (not a task type: the
 //!   geometry under `Distance`).
 
 pub mod axis_cone;

@@ -409,3 +409,90 @@ fn segment_box_special_positions() {
     assert!((corner.dist_sq - 3.0).abs() < 1e-15);
     assert_eq!(corner.on_box, half);
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    /// segment_box::penetration, for a segment through the box: moving it by the depth along
+    /// the direction separates it (a little less does not), no direction separates it with a
+    /// shorter move, the contact point then lies on the box, and parry's EPA agrees.
+    #[test]
+    fn penetration_is_the_minimum_translation(
+        inside in prop::array::uniform3(-1.0f64..1.0),
+        along in prop::array::uniform3(-1.0f64..1.0),
+        (before, after) in (0.0f64..1.5, 0.0f64..1.5),
+        half in prop::array::uniform3(0.1f64..1.0),
+        dirs in prop::collection::vec(prop::array::uniform3(-1.0f64..1.0), 64),
+    ) {
+        use sot_geometry::segment_box::{closest, penetration};
+        // A segment through a point of the box, so that every case penetrates.
+        let half = Vector3::from(half);
+        let p0 = Vector3::from(inside).component_mul(&half);
+        let u = Vector3::from(along);
+        prop_assume!(u.norm() > 0.1);
+        let u = u.normalize();
+        let (a, b) = (p0 - u * before, p0 + u * after);
+        prop_assert!(closest(&a, &b, &half).dist_sq == 0.0);
+        let p = penetration(&a, &b, &half);
+        prop_assert!(p.depth >= 0.0 && (p.direction.norm() - 1.0).abs() < 1e-12);
+        let moved = |k: f64| (a + p.direction * k, b + p.direction * k);
+        let (oa, ob) = moved(p.depth + 1e-7);
+        prop_assert!(closest(&oa, &ob, &half).dist_sq > 1e-15, "depth {} does not separate", p.depth);
+        if p.depth > 1e-5 {
+            let (ia, ib) = moved(p.depth - 1e-5);
+            // Still touching (up to rounding: 1e-20 is 1e-10 in distance).
+            prop_assert!(closest(&ia, &ib, &half).dist_sq < 1e-20, "less than the depth separates");
+        }
+        let c = p.contact + p.direction * p.depth;
+        let on = closest(&c, &c, &half);
+        prop_assert!(on.dist_sq < 1e-16, "contact {:?} is off the box by {}", c, on.dist_sq.sqrt());
+        let support = |s: &Vector3<f64>| (0..3).map(|k| half[k] * s[k].abs()).sum::<f64>();
+        for s in dirs {
+            let s = Vector3::from(s);
+            if s.norm() > 0.1 {
+                let s = s.normalize();
+                let need = support(&s) - s.dot(&a).min(s.dot(&b));
+                prop_assert!(need >= p.depth - 1e-12, "direction {:?} needs only {} < {}", s, need, p.depth);
+            }
+        }
+        let r = 0.05;
+        let v = |p: &Vector3<f64>| parry3d_f64::math::Vector::new(p.x, p.y, p.z);
+        let hand = parry3d_f64::shape::Capsule::new(v(&a), v(&b), r);
+        let cube = parry3d_f64::shape::Cuboid::new(v(&half));
+        let id = parry3d_f64::math::Pose::identity();
+        let k = parry3d_f64::query::contact(&id, &hand, &id, &cube, 0.0).unwrap().unwrap();
+        prop_assert!((k.dist + p.depth + r).abs() < 1e-6, "parry {} vs {}", k.dist, -p.depth - r);
+    }
+
+    /// In deep penetration the Distance row is still −∂d/∂q (away from where the deepest
+    /// face switches).
+    #[test]
+    fn distance_row_in_penetration_is_minus_the_gradient(
+        dq in prop::collection::vec(-0.3f64..0.3, 7),
+        offset in prop::array::uniform3(-0.05f64..0.05),
+    ) {
+        let panda = Panda::new();
+        let q: Vec<f64> = Panda::NEUTRAL.iter().zip(&dq).map(|(a, b)| a + b).collect();
+        let mut pose = nalgebra::Isometry3::identity();
+        panda.frame_kinematics(&q, panda.frame_id("flange").unwrap(), &mut pose, None).unwrap();
+        let c = pose.translation.vector + Vector3::from(offset);
+        let mk = || Distance::new(&panda, "flange", capsule(), [c.x, c.y, c.z], [0.12, 0.15, 0.2], 0.02, 2.0, 1.0).unwrap();
+        let mut t = mk();
+        let (a, _) = row(&mut t, &panda, &q);
+        let d0 = t.distance();
+        prop_assert!(d0 < -0.04, "the hand is inside the box: {}", d0);
+        let h = 1e-6;
+        for j in 0..7 {
+            let (mut qp, mut qm) = (q.clone(), q.clone());
+            qp[j] += h;
+            qm[j] -= h;
+            let (mut tp, mut tm) = (mk(), mk());
+            row(&mut tp, &panda, &qp);
+            row(&mut tm, &panda, &qm);
+            let (dp, dm) = (tp.distance(), tm.distance());
+            prop_assume!(((dp - d0) / h - (d0 - dm) / h).abs() < 1e-3);
+            let grad = (dp - dm) / (2.0 * h);
+            prop_assert!((a[j] + grad).abs() < 1e-7, "joint {}: row {} vs −∂d/∂q {}", j, a[j], -grad);
+        }
+    }
+}
