@@ -3,23 +3,21 @@
 //!
 //! It never waits on the BT thread: it loads the snapshot wait-free and, if the BT stalls,
 //! keeps solving the last stack it saw. A failed or non-finite solve commands zero velocity
-//! and is counted. Cycles that apply a new snapshot build the new tasks (and allocate); the
-//! others do not allocate.
+//! and is counted. With a stack made [`SharedStack::with_robot`] the tasks arrive built and
+//! what the controller removes goes back to the BT thread, so a cycle that applies a new
+//! snapshot does not allocate either (once the solver's workspace and the controller's table
+//! have grown to the largest stack seen); with a plain stack it builds them itself.
 
 use std::sync::Arc;
 
 use sot_core::tasks::{JointPositionLimits, JointVelocityLimits};
 use sot_core::{HierarchicalSolver, RobotModel, SolveError, TaskId};
 
-use crate::spec::TaskSpec;
-use crate::stack::{Feedback, SharedStack, TaskKey};
+use crate::stack::{Buried, SharedStack, StackEntry, TaskKey};
 
 struct Active {
-    key: TaskKey,
+    entry: Arc<StackEntry>,
     id: Option<TaskId>,
-    spec: TaskSpec,
-    priority: u32,
-    feedback: Arc<Feedback>,
 }
 
 /// The joint limits the controller always keeps, at priority 1, whatever the tree sets.
@@ -86,7 +84,8 @@ impl Controller {
             robot,
             stack,
             solver,
-            active: Vec::new(),
+            // Room for a large tree's tasks, so that applying snapshots does not grow it.
+            active: Vec::with_capacity(64),
             version: 0,
             qdot: vec![0.0; n],
             failures: 0,
@@ -104,31 +103,28 @@ impl Controller {
         // Remove what is gone.
         let mut i = 0;
         while i < self.active.len() {
-            if snap.tasks.iter().any(|e| e.key == self.active[i].key) {
+            if snap.tasks.iter().any(|e| e.key == self.active[i].entry.key) {
                 i += 1;
             } else {
-                if let Some(id) = self.active[i].id {
-                    self.solver.remove_task(id);
-                }
-                self.active.swap_remove(i);
+                let gone = self.active.swap_remove(i);
+                self.retire(gone);
             }
         }
-        // Add what is new, rebuild what changed.
+        // Add what is new, replace what changed (a changed task is a new entry).
         for e in &snap.tasks {
-            let pos = self.active.iter().position(|a| a.key == e.key);
-            if let Some(p) = pos
-                && self.active[p].spec == e.spec
-                && self.active[p].priority == e.priority
-            {
-                continue;
-            }
+            let pos = self.active.iter().position(|a| a.entry.key == e.key);
             if let Some(p) = pos {
-                if let Some(id) = self.active[p].id {
-                    self.solver.remove_task(id);
+                if Arc::ptr_eq(&self.active[p].entry, e) {
+                    continue;
                 }
-                self.active.swap_remove(p);
+                let old = self.active.swap_remove(p);
+                self.retire(old);
             }
-            let id = match e.spec.build(&*self.robot, &e.label) {
+            let built = match e.take_prebuilt() {
+                Some(r) => r,
+                None => e.spec.build(&*self.robot, &e.label),
+            };
+            let id = match built {
                 Ok(t) => Some(self.solver.add_task(e.priority, t)),
                 Err(_) => {
                     e.feedback.report(f64::NAN, true);
@@ -136,13 +132,18 @@ impl Controller {
                 }
             };
             self.active.push(Active {
-                key: e.key,
+                entry: e.clone(),
                 id,
-                spec: e.spec.clone(),
-                priority: e.priority,
-                feedback: e.feedback.clone(),
             });
         }
+    }
+
+    /// Takes a task off the solver and hands it and its entry back to the BT thread.
+    fn retire(&mut self, a: Active) {
+        if let Some(task) = a.id.and_then(|id| self.solver.remove_task(id)) {
+            self.stack.bury(Buried::Task(task));
+        }
+        self.stack.bury(Buried::Entry(a.entry));
     }
 
     /// One control cycle at configuration `q`: returns the velocity to command (zero after a
@@ -170,7 +171,7 @@ impl Controller {
         for a in &self.active {
             if let Some(id) = a.id {
                 let norm = self.solver.error_norm(id).unwrap_or(f64::NAN);
-                a.feedback.report(norm, false);
+                a.entry.feedback.report(norm, false);
             }
         }
         (&self.qdot, outcome)
@@ -180,9 +181,9 @@ impl Controller {
     pub fn active_tasks(&self) -> impl Iterator<Item = (TaskKey, &'static str, u32, f64)> + '_ {
         self.active.iter().map(|a| {
             (
-                a.key,
-                a.spec.type_name(),
-                a.priority,
+                a.entry.key,
+                a.entry.spec.type_name(),
+                a.entry.priority,
                 a.id.and_then(|id| self.solver.error_norm(id))
                     .unwrap_or(f64::NAN),
             )

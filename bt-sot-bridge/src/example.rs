@@ -63,7 +63,8 @@ impl Session {
         q0: &[f64],
         registry: sot_core::registry::Registry,
     ) -> Result<Self, String> {
-        let stack = SharedStack::new();
+        // Tasks are built at commit on the BT side: the controller never allocates for them.
+        let stack = SharedStack::with_robot(robot.clone());
         let clock = BtClock::new();
         let bridge = Bridge {
             stack: stack.clone(),

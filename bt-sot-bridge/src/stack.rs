@@ -9,14 +9,35 @@
 //! - Error norms flow back through per-task atomics that the controller writes every cycle
 //!   and the BT reads: neither side waits for the other, and the control cycle allocates
 //!   nothing to report them.
+//! - Heap work stays on the BT thread. A stack made [`with_robot`](SharedStack::with_robot)
+//!   builds each new or changed task at commit, and the controller only moves it into its
+//!   solver; what the controller removes (tasks, entries) goes back to a graveyard that the
+//!   next commit empties. So applying a new snapshot does not allocate or free on the control
+//!   thread once its buffers are warm (a counting-allocator test shows it).
 
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 
 use arc_swap::ArcSwap;
+use sot_core::{RobotModel, Task, TaskError};
 
 use crate::spec::TaskSpec;
+
+/// A task built on the BT thread, waiting for the controller to take it.
+pub type Prebuilt = Mutex<Option<Result<Box<dyn Task>, TaskError>>>;
+
+/// What the controller hands back for the BT thread to drop.
+pub enum Buried {
+    /// A task it removed from its solver.
+    Task(Box<dyn Task>),
+    /// An entry it no longer uses.
+    Entry(Arc<StackEntry>),
+}
+
+/// How many buried items the graveyard holds between commits; beyond that the controller
+/// drops them itself.
+const GRAVEYARD: usize = 256;
 
 /// Identity of a task on the stack: the uid of the BT node that set it.
 pub type TaskKey = u32;
@@ -51,8 +72,8 @@ impl Feedback {
     }
 }
 
-/// One task of a snapshot.
-#[derive(Debug, Clone)]
+/// One task of a snapshot. Entries are immutable once published: a changed task is a new
+/// entry under the same key, so the controller tells changes apart by pointer.
 pub struct StackEntry {
     /// Who set it.
     pub key: TaskKey,
@@ -64,6 +85,44 @@ pub struct StackEntry {
     pub spec: TaskSpec,
     /// Where the controller reports.
     pub feedback: Arc<Feedback>,
+    /// The task, built at commit on the BT thread (for a stack with a robot).
+    pub prebuilt: Prebuilt,
+}
+
+impl StackEntry {
+    fn new(
+        key: TaskKey,
+        label: String,
+        priority: u32,
+        spec: TaskSpec,
+        feedback: Arc<Feedback>,
+    ) -> Self {
+        Self {
+            key,
+            label,
+            priority,
+            spec,
+            feedback,
+            prebuilt: Mutex::new(None),
+        }
+    }
+
+    /// Takes the task built at commit, if there is one and nobody took it (controller side;
+    /// never waits).
+    pub fn take_prebuilt(&self) -> Option<Result<Box<dyn Task>, TaskError>> {
+        self.prebuilt.try_lock().ok().and_then(|mut g| g.take())
+    }
+}
+
+impl std::fmt::Debug for StackEntry {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("StackEntry")
+            .field("key", &self.key)
+            .field("label", &self.label)
+            .field("priority", &self.priority)
+            .field("spec", &self.spec)
+            .finish()
+    }
 }
 
 /// The stack as of one BT tick.
@@ -72,20 +131,25 @@ pub struct Snapshot {
     /// Increases with every commit that changed something.
     pub version: u64,
     /// Tasks by key.
-    pub tasks: Vec<StackEntry>,
+    pub tasks: Vec<Arc<StackEntry>>,
 }
 
 #[derive(Default)]
 struct Pending {
-    tasks: BTreeMap<TaskKey, StackEntry>,
+    tasks: BTreeMap<TaskKey, Arc<StackEntry>>,
     dirty: bool,
     version: u64,
+    /// The snapshot published last: the BT thread keeps a reference, so that the controller
+    /// is not the one to free it when a newer one replaces it.
+    last: Option<Arc<Snapshot>>,
 }
 
 /// The shared stack. Clone the `Arc` to hand it to the BT nodes and to the controller.
 pub struct SharedStack {
     pending: Mutex<Pending>,
     published: ArcSwap<Snapshot>,
+    robot: Option<Arc<dyn RobotModel>>,
+    graveyard: Mutex<Vec<Buried>>,
 }
 
 impl Default for SharedStack {
@@ -93,14 +157,35 @@ impl Default for SharedStack {
         Self {
             pending: Mutex::new(Pending::default()),
             published: ArcSwap::from_pointee(Snapshot::default()),
+            robot: None,
+            graveyard: Mutex::new(Vec::with_capacity(GRAVEYARD)),
         }
     }
 }
 
 impl SharedStack {
-    /// An empty stack.
+    /// An empty stack; the controller builds the tasks it is handed.
     pub fn new() -> Arc<Self> {
         Arc::new(Self::default())
+    }
+
+    /// An empty stack that builds each new or changed task for `robot` at commit, on the BT
+    /// thread, so that the controller never allocates to apply a snapshot.
+    pub fn with_robot(robot: Arc<dyn RobotModel>) -> Arc<Self> {
+        Arc::new(Self {
+            robot: Some(robot),
+            ..Self::default()
+        })
+    }
+
+    /// Hands `item` back for the BT thread to drop at its next commit (controller side; never
+    /// waits, never allocates: when the graveyard is busy or full, `item` is dropped here).
+    pub fn bury(&self, item: Buried) {
+        if let Ok(mut g) = self.graveyard.try_lock()
+            && g.len() < g.capacity()
+        {
+            g.push(item);
+        }
     }
 
     fn pending(&self) -> std::sync::MutexGuard<'_, Pending> {
@@ -114,8 +199,14 @@ impl SharedStack {
         let p = &mut *guard;
         if let Some(e) = p.tasks.get_mut(&key) {
             if e.spec != spec || e.priority != priority {
-                e.spec = spec;
-                e.priority = priority;
+                // A new entry under the same key, with the same identity and feedback.
+                *e = Arc::new(StackEntry::new(
+                    key,
+                    e.label.clone(),
+                    priority,
+                    spec,
+                    e.feedback.clone(),
+                ));
                 p.dirty = true;
             }
             return e.feedback.clone();
@@ -123,13 +214,13 @@ impl SharedStack {
         let feedback = Arc::new(Feedback::default());
         p.tasks.insert(
             key,
-            StackEntry {
+            Arc::new(StackEntry::new(
                 key,
-                label: label.to_owned(),
+                label.to_owned(),
                 priority,
                 spec,
-                feedback: feedback.clone(),
-            },
+                feedback.clone(),
+            )),
         );
         p.dirty = true;
         feedback
@@ -156,18 +247,35 @@ impl SharedStack {
     /// Publishes this tick's edits as one snapshot (BT side, after each tick). Returns whether
     /// anything changed.
     pub fn commit(&self) -> bool {
+        // What the controller handed back is dropped here, on the BT thread (the capacity
+        // stays, so the controller's pushes never allocate).
+        self.graveyard
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .clear();
         let mut p = self.pending();
         if !p.dirty {
             return false;
         }
         p.dirty = false;
         p.version += 1;
-        let snap = Snapshot {
+        if let Some(robot) = &self.robot {
+            for e in p.tasks.values() {
+                // Entries are new Arcs when they change; build those that have no task yet.
+                let mut slot = e.prebuilt.lock().unwrap_or_else(PoisonError::into_inner);
+                if slot.is_none() && Arc::strong_count(e) == 1 {
+                    *slot = Some(e.spec.build(&**robot, &e.label));
+                }
+            }
+        }
+        let snap = Arc::new(Snapshot {
             version: p.version,
             tasks: p.tasks.values().cloned().collect(),
-        };
+        });
+        let previous = p.last.replace(snap.clone());
         drop(p);
-        self.published.store(Arc::new(snap));
+        self.published.store(snap);
+        drop(previous);
         true
     }
 

@@ -69,3 +69,75 @@ fn a_failed_solve_commands_zero_velocity_and_is_counted() {
     assert_eq!(c.failures, 1);
     assert!(c.last_error.is_some());
 }
+
+/// Runs 300 ticks in which the BT changes the stack (a moving goal, a task removed and set
+/// again), one control cycle each; returns (allocations, frees, snapshots applied) on the
+/// control side over the last 290.
+fn changing_stack(
+    stack: Arc<SharedStack>,
+    robot: Arc<dyn sot_core::RobotModel>,
+) -> (usize, usize, usize) {
+    use sot_bt_tests::counting::counted_with_frees;
+    let reg = sot_core::registry::Registry::with_linked();
+    let table = TaskSpec::parse(
+        &reg,
+        "Plane",
+        &[("normal", "0;0;1"), ("offset", "0.05")],
+        None,
+    )
+    .unwrap();
+    let goal = |k: usize| {
+        let x = 0.4 + 0.001 * (k % 50) as f64;
+        TaskSpec::parse(
+            &reg,
+            "Position",
+            &[("target", &format!("{x};0.1;0.4"))],
+            None,
+        )
+        .unwrap()
+    };
+    let mut c = Controller::new(robot, stack.clone(), BaseTasks::default());
+    let q = Panda::NEUTRAL;
+    let (mut allocs, mut frees, mut applied) = (0, 0, 0);
+    for k in 0..300 {
+        // BT side, not counted: this tick's edits.
+        stack.set(2, "goal", 3, goal(k));
+        if k % 2 == 0 {
+            stack.set(1, "table", 1, table.clone());
+        } else {
+            stack.remove(1);
+        }
+        stack.commit();
+        let before = c.version();
+        let ((), a, f) = counted_with_frees(|| {
+            c.step(&q, k as f64 * 1e-3);
+        });
+        if k >= 10 {
+            allocs += a;
+            frees += f;
+            applied += usize::from(c.version() != before);
+        }
+    }
+    assert_eq!(c.failures, 0);
+    (allocs, frees, applied)
+}
+
+/// With a stack that builds tasks at commit, the control cycles that apply changing snapshots
+/// neither allocate nor free once warm: building and dropping happen on the BT side. With a
+/// plain stack the controller builds them itself, and the same run does allocate (so the
+/// count can fail).
+#[test]
+fn applying_new_snapshots_neither_allocates_nor_frees() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let robot: Arc<dyn sot_core::RobotModel> = Arc::new(Panda::new());
+    let (allocs, frees, applied) =
+        changing_stack(SharedStack::with_robot(robot.clone()), robot.clone());
+    assert_eq!(applied, 290, "every counted cycle applied a new snapshot");
+    assert_eq!(
+        (allocs, frees),
+        (0, 0),
+        "allocations and frees in 290 cycles that changed the stack"
+    );
+    let (allocs, _, _) = changing_stack(SharedStack::new(), robot);
+    assert!(allocs > 0, "building on the control side allocates");
+}

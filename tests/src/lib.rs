@@ -82,6 +82,7 @@ pub mod counting {
     pub struct Counting;
 
     static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+    static FREES: AtomicUsize = AtomicUsize::new(0);
     thread_local! {
         // Only the measuring thread counts: the test harness's own threads do not interfere.
         static ARMED: Cell<bool> = const { Cell::new(false) };
@@ -98,6 +99,9 @@ pub mod counting {
             unsafe { System.alloc(layout) }
         }
         unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+            if ARMED.with(Cell::get) {
+                FREES.fetch_add(1, Ordering::Relaxed);
+            }
             // SAFETY: same contract as the caller's.
             unsafe { System.dealloc(ptr, layout) }
         }
@@ -116,10 +120,24 @@ pub mod counting {
 
     /// Runs `f` and returns its result with the number of allocations it made on this thread.
     pub fn counted<R>(f: impl FnOnce() -> R) -> (R, usize) {
-        let before = ALLOCS.load(Ordering::Relaxed);
+        let (r, allocs, _) = counted_with_frees(f);
+        (r, allocs)
+    }
+
+    /// Runs `f` and returns its result with the numbers of allocations and of frees it made
+    /// on this thread.
+    pub fn counted_with_frees<R>(f: impl FnOnce() -> R) -> (R, usize, usize) {
+        let (a0, f0) = (
+            ALLOCS.load(Ordering::Relaxed),
+            FREES.load(Ordering::Relaxed),
+        );
         ARMED.with(|a| a.set(true));
         let r = f();
         ARMED.with(|a| a.set(false));
-        (r, ALLOCS.load(Ordering::Relaxed) - before)
+        (
+            r,
+            ALLOCS.load(Ordering::Relaxed) - a0,
+            FREES.load(Ordering::Relaxed) - f0,
+        )
     }
 }
