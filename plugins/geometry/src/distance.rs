@@ -23,6 +23,7 @@ use sot_core::{
 };
 
 use crate::{LinkShape, point_jacobian_row, segment_box};
+use sot_core::tasks::Group;
 
 /// The obstacle's shape, in its own frame (centred; a capsule lies along its z axis).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -324,6 +325,9 @@ impl Task for Distance {
 /// The `Distance` task type.
 pub fn task_type() -> TaskTypeDecl {
     let mut params = crate::link_plane::shape_params();
+    if let Some(f) = params.iter_mut().find(|p| p.name == "frame") {
+        f.description = "frame(s) the shape is attached to: flange;link7 gives one row per frame";
+    }
     for (name, ty, default, description) in [
         (
             "center",
@@ -413,19 +417,30 @@ pub fn task_type() -> TaskTypeDecl {
             };
             let [roll, pitch, yaw] = p.array("rpy")?;
             check_finite("rpy", &[roll, pitch, yaw])?;
-            Ok(Box::new(
-                Distance::to_obstacle(
-                    robot,
-                    p.text("frame")?,
-                    shape,
-                    obstacle,
-                    p.array("center")?,
-                    p.number("d_min")?,
-                    p.number("range")?,
-                    gain,
-                )?
-                .with_rotation(UnitQuaternion::from_euler_angles(roll, pitch, yaw)),
-            ))
+            let rotation = UnitQuaternion::from_euler_angles(roll, pitch, yaw);
+            // One row per frame, the same shape on each (as Plane's `frame="tcp;link7"`).
+            let mut each = p
+                .text("frame")?
+                .split(';')
+                .map(|f| {
+                    Ok(Distance::to_obstacle(
+                        robot,
+                        f.trim(),
+                        shape,
+                        obstacle,
+                        p.array("center")?,
+                        p.number("d_min")?,
+                        p.number("range")?,
+                        gain,
+                    )?
+                    .with_rotation(rotation))
+                })
+                .collect::<Result<Vec<_>, TaskError>>()?;
+            Ok(if each.len() == 1 {
+                Box::new(each.remove(0))
+            } else {
+                Box::new(Group::new("distance", each))
+            })
         }),
     }
 }

@@ -496,3 +496,60 @@ proptest! {
         }
     }
 }
+
+/// `frame="flange;link7"` through the registry: one row per frame, each equal to the row of a
+/// single-frame Distance with the same parameters.
+#[test]
+fn distance_on_several_frames_stacks_one_row_per_frame() {
+    use sot_core::registry::{ParamValue, Params, Registry};
+    sot_geometry::link();
+    let panda = Panda::new();
+    let reg = Registry::with_linked();
+    let ty = reg.task_type("Distance").unwrap();
+    let build = |frames: &str| {
+        let mut p = Params::default();
+        p.set("frame", ParamValue::Text(frames.into()));
+        p.set("center", ParamValue::Vector(vec![0.45, 0.1, 0.45]));
+        p.set("half_extents", ParamValue::Vector(vec![0.05, 0.05, 0.05]));
+        p.set("range", ParamValue::Number(2.0));
+        (ty.build)(&p.with_defaults(ty).unwrap(), &panda, 1.0).unwrap()
+    };
+    let q = Panda::NEUTRAL;
+    let rows_of = |t: &mut Box<dyn Task>| {
+        let d = t.dim();
+        let (mut a, mut lb, mut ub) = (vec![0.0; d * 7], vec![0.0; d], vec![0.0; d]);
+        let mut kin = KinematicsCache::new(&panda);
+        kin.reset(&q);
+        let mut ctx = TaskContext {
+            q: &q,
+            time: 0.0,
+            robot: &panda,
+            kinematics: &mut kin,
+        };
+        t.update(&mut ctx, &mut TaskRows::new(&mut a, &mut lb, &mut ub, 7))
+            .unwrap();
+        (a, ub)
+    };
+    let mut both = build("flange; link7");
+    assert_eq!(both.dim(), 2);
+    let (a, ub) = rows_of(&mut both);
+    for (k, frame) in ["flange", "link7"].iter().enumerate() {
+        let (a1, ub1) = rows_of(&mut build(frame));
+        assert_eq!(&a[k * 7..(k + 1) * 7], &a1[..], "{frame}");
+        assert_eq!(ub[k], ub1[0], "{frame}");
+    }
+    let e = (ty.build)(
+        &{
+            let mut p = Params::default();
+            p.set("frame", ParamValue::Text("flange;elbow".into()));
+            p.set("center", ParamValue::Vector(vec![0.45, 0.1, 0.45]));
+            p.set("half_extents", ParamValue::Vector(vec![0.05; 3]));
+            p.with_defaults(ty).unwrap()
+        },
+        &panda,
+        1.0,
+    )
+    .err()
+    .unwrap();
+    assert!(e.to_string().contains("elbow"), "{e}");
+}
