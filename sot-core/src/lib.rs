@@ -55,6 +55,6 @@ pub use error::{KinematicsError, SolveError, TaskError};
 pub use hierarchy::{FreezeRule, HierarchicalSolver, LevelReport, SolverSettings, TaskId};
 pub use robot::{FrameId, JointLimits, KinematicsCache, RobotModel};
 pub use task::{
-    RowKind, Task, TaskContext, TaskKind, TaskRows, check_finite, check_gain, check_len,
-    linear_row, resolve_frame,
+    RowKind, Rows, Task, TaskContext, TaskKind, TaskRows, check_finite, check_gain, check_len,
+    linear_row, resolve_frame, rows_at,
 };

@@ -228,3 +228,78 @@ impl std::fmt::Debug for dyn Task {
             .finish_non_exhaustive()
     }
 }
+
+/// A task's rows at one configuration, as [`rows_at`] returns them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rows {
+    /// `A`, row-major, `dim × dof`.
+    pub a: Vec<f64>,
+    /// Lower bounds (`−∞` for upper-bounded rows).
+    pub lb: Vec<f64>,
+    /// Upper bounds (`+∞` for lower-bounded rows; `= lb` for equalities).
+    pub ub: Vec<f64>,
+    /// Columns of `A` (the robot's joints).
+    pub dof: usize,
+}
+
+impl Rows {
+    /// Row `i` of `A`.
+    pub fn row(&self, i: usize) -> &[f64] {
+        &self.a[i * self.dof..(i + 1) * self.dof]
+    }
+}
+
+/// Evaluates `task` alone at `q` (and `time`): its rows, with the bounds its row kinds
+/// ignore set as the solver reads them. For tests and tools: it allocates, unlike the
+/// solver's own path. A plugin's test compares these rows with finite differences of its
+/// error, as `examples/custom-task-plugin/tests` does.
+///
+/// ```
+/// use sot_core::tasks::LinearTask;
+/// # use sot_core::RobotModel;
+/// # struct Two;
+/// # impl RobotModel for Two {
+/// #     fn name(&self) -> &str { "two" }
+/// #     fn dof(&self) -> usize { 2 }
+/// #     fn limits(&self) -> &sot_core::JointLimits {
+/// #         static L: std::sync::OnceLock<sot_core::JointLimits> = std::sync::OnceLock::new();
+/// #         L.get_or_init(|| sot_core::JointLimits { q_min: vec![-1.0; 2], q_max: vec![1.0; 2],
+/// #             qd_max: vec![1.0; 2] })
+/// #     }
+/// #     fn frame_count(&self) -> usize { 0 }
+/// #     fn frame_name(&self, _: usize) -> Option<&str> { None }
+/// #     fn frame_kinematics(&self, _: &[f64], f: usize, _: &mut nalgebra::Isometry3<f64>,
+/// #         _: Option<&mut nalgebra::Matrix6xX<f64>>) -> Result<(), sot_core::KinematicsError> {
+/// #         Err(sot_core::KinematicsError::UnknownFrame(f)) }
+/// # }
+/// let mut cap = LinearTask::new("cap", 2, vec![1.0, 1.0], vec![f64::NEG_INFINITY], vec![1.0]).unwrap();
+/// let rows = sot_core::rows_at(&mut cap, &Two, &[0.0, 0.0], 0.0).unwrap();
+/// assert_eq!((rows.row(0), rows.ub[0]), (&[1.0, 1.0][..], 1.0));
+/// ```
+pub fn rows_at(
+    task: &mut dyn Task,
+    robot: &dyn RobotModel,
+    q: &[f64],
+    time: f64,
+) -> Result<Rows, TaskError> {
+    let (n, d) = (robot.dof(), task.dim());
+    let (mut a, mut lb, mut ub) = (vec![0.0; d * n], vec![0.0; d], vec![0.0; d]);
+    let mut kin = KinematicsCache::new(robot);
+    kin.reset(q);
+    let mut ctx = TaskContext {
+        q,
+        time,
+        robot,
+        kinematics: &mut kin,
+    };
+    task.update(&mut ctx, &mut TaskRows::new(&mut a, &mut lb, &mut ub, n))?;
+    for r in 0..d {
+        match task.row_kind(r) {
+            RowKind::Upper => lb[r] = f64::NEG_INFINITY,
+            RowKind::Lower => ub[r] = f64::INFINITY,
+            RowKind::Equality => ub[r] = lb[r],
+            RowKind::Double => {}
+        }
+    }
+    Ok(Rows { a, lb, ub, dof: n })
+}

@@ -45,29 +45,8 @@ pub type Rows = (Vec<f64>, Vec<f64>, Vec<f64>);
 /// # Panics
 /// If the task fails to update: in a test, that is a failure.
 pub fn rows_of(task: &mut dyn sot_core::Task, robot: &dyn sot_core::RobotModel, q: &[f64]) -> Rows {
-    use sot_core::{KinematicsCache, RowKind, TaskContext, TaskRows};
-    let n = robot.dof();
-    let d = task.dim();
-    let (mut a, mut lb, mut ub) = (vec![0.0; d * n], vec![0.0; d], vec![0.0; d]);
-    let mut kin = KinematicsCache::new(robot);
-    kin.reset(q);
-    let mut ctx = TaskContext {
-        q,
-        time: 0.0,
-        robot,
-        kinematics: &mut kin,
-    };
-    task.update(&mut ctx, &mut TaskRows::new(&mut a, &mut lb, &mut ub, n))
-        .expect("update");
-    for r in 0..d {
-        match task.row_kind(r) {
-            RowKind::Upper => lb[r] = f64::NEG_INFINITY,
-            RowKind::Lower => ub[r] = f64::INFINITY,
-            RowKind::Equality => ub[r] = lb[r],
-            RowKind::Double => {}
-        }
-    }
-    (a, lb, ub)
+    let r = sot_core::rows_at(task, robot, q, 0.0).expect("update");
+    (r.a, r.lb, r.ub)
 }
 
 /// A global allocator that counts allocations made by threads that armed it, for the

@@ -4,24 +4,13 @@
 
 use custom_task_plugin::KeepInSphere;
 use proptest::prelude::*;
-use sot_core::{KinematicsCache, RobotModel, Task, TaskContext, TaskRows};
+use sot_core::RobotModel;
 use sot_panda::Panda;
 
-/// (row, upper bound) of the task at `q`.
+/// (row, upper bound) of the task at `q`: `sot_core::rows_at` evaluates a task on its own.
 fn update(task: &mut KeepInSphere, robot: &dyn RobotModel, q: &[f64]) -> (Vec<f64>, f64) {
-    let n = robot.dof();
-    let (mut a, mut lb, mut ub) = (vec![0.0; n], vec![0.0], vec![0.0]);
-    let mut kin = KinematicsCache::new(robot);
-    kin.reset(q);
-    let mut ctx = TaskContext {
-        q,
-        time: 0.0,
-        robot,
-        kinematics: &mut kin,
-    };
-    task.update(&mut ctx, &mut TaskRows::new(&mut a, &mut lb, &mut ub, n))
-        .unwrap();
-    (a, ub[0])
+    let r = sot_core::rows_at(task, robot, q, 0.0).unwrap();
+    (r.a, r.ub[0])
 }
 
 proptest! {

@@ -5,23 +5,14 @@
 use nalgebra::{UnitQuaternion, Vector3};
 use proptest::prelude::*;
 use sot_core::tasks::{FrameOrientation, JointVelocityLimits};
-use sot_core::{HierarchicalSolver, KinematicsCache, RobotModel, Task, TaskContext, TaskRows};
+use sot_core::{HierarchicalSolver, RobotModel};
 use sot_geometry::axis_cone::AxisCone;
 use sot_panda::Panda;
 
+/// (row, upper bound) of the task at `q`.
 fn update(task: &mut AxisCone, robot: &dyn RobotModel, q: &[f64]) -> (Vec<f64>, f64) {
-    let (mut a, mut lb, mut ub) = (vec![0.0; 7], vec![0.0], vec![0.0]);
-    let mut kin = KinematicsCache::new(robot);
-    kin.reset(q);
-    let mut ctx = TaskContext {
-        q,
-        time: 0.0,
-        robot,
-        kinematics: &mut kin,
-    };
-    task.update(&mut ctx, &mut TaskRows::new(&mut a, &mut lb, &mut ub, 7))
-        .unwrap();
-    (a, ub[0])
+    let r = sot_core::rows_at(task, robot, q, 0.0).unwrap();
+    (r.a, r.ub[0])
 }
 
 proptest! {

@@ -11,20 +11,10 @@ use sot_geometry::distance::{Distance, Obstacle};
 use sot_geometry::link_plane::LinkPlane;
 use sot_panda::Panda;
 
-/// (row A, upper bound, signed distance) of a one-row task at q.
+/// (row A, upper bound) of a one-row task at q.
 fn row(task: &mut dyn Task, robot: &dyn RobotModel, q: &[f64]) -> (Vec<f64>, f64) {
-    let (mut a, mut lb, mut ub) = (vec![0.0; 7], vec![0.0], vec![0.0]);
-    let mut kin = KinematicsCache::new(robot);
-    kin.reset(q);
-    let mut ctx = TaskContext {
-        q,
-        time: 0.0,
-        robot,
-        kinematics: &mut kin,
-    };
-    task.update(&mut ctx, &mut TaskRows::new(&mut a, &mut lb, &mut ub, 7))
-        .unwrap();
-    (a, ub[0])
+    let r = sot_core::rows_at(task, robot, q, 0.0).unwrap();
+    (r.a, r.ub[0])
 }
 
 fn capsule() -> LinkShape {

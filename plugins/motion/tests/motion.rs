@@ -5,26 +5,15 @@
 use nalgebra::Vector3;
 use proptest::prelude::*;
 use sot_core::tasks::{FramePosition, JointVelocityLimits};
-use sot_core::{HierarchicalSolver, KinematicsCache, RobotModel, Task, TaskContext, TaskRows};
+use sot_core::{HierarchicalSolver, RobotModel, Task};
 use sot_motion::gaze::Gaze;
 use sot_motion::joint_targets::JointTargets;
 use sot_panda::Panda;
 
 /// (rows, targets) of a task at `q`.
 fn update(task: &mut dyn Task, robot: &dyn RobotModel, q: &[f64]) -> (Vec<f64>, Vec<f64>) {
-    let d = task.dim();
-    let (mut a, mut lb, mut ub) = (vec![0.0; d * 7], vec![0.0; d], vec![0.0; d]);
-    let mut kin = KinematicsCache::new(robot);
-    kin.reset(q);
-    let mut ctx = TaskContext {
-        q,
-        time: 0.0,
-        robot,
-        kinematics: &mut kin,
-    };
-    task.update(&mut ctx, &mut TaskRows::new(&mut a, &mut lb, &mut ub, 7))
-        .unwrap();
-    (a, lb)
+    let r = sot_core::rows_at(task, robot, q, 0.0).unwrap();
+    (r.a, r.lb)
 }
 
 /// The gaze error `a − u`, computed here from the forward kinematics.
