@@ -177,6 +177,13 @@ impl Controller {
         (&self.qdot, outcome)
     }
 
+    /// Whether the active task of node `key` is a constraint (`None` if it has none).
+    pub fn is_constraint(&self, key: TaskKey) -> Option<bool> {
+        let a = self.active.iter().find(|a| a.entry.key == key)?;
+        let task = self.solver.task(a.id?)?;
+        Some(task.kind() == sot_core::TaskKind::Constraint)
+    }
+
     /// The active tree tasks: (key, label-free type name, priority, ‖e‖).
     pub fn active_tasks(&self) -> impl Iterator<Item = (TaskKey, &'static str, u32, f64)> + '_ {
         self.active.iter().map(|a| {

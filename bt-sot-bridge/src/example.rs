@@ -128,6 +128,9 @@ pub struct Report {
     pub plane_min: BTreeMap<String, f64>,
     /// Per line task label: the largest distance from the line while it was active.
     pub line_max: BTreeMap<String, f64>,
+    /// Per label of any other constraint (Distance, AxisCone, LinkPlane, a plugin's): the
+    /// largest violation, its ‖e‖, seen in a control cycle while it was active.
+    pub violation_max: BTreeMap<String, f64>,
     /// Per blocking position label: the TCP distance to its target when the task was removed
     /// (or at the end).
     pub goal_error: BTreeMap<String, f64>,
@@ -267,6 +270,15 @@ pub fn run_with_progress(
                         }
                     }
                     _ => {}
+                }
+            }
+            for (key, type_name, _, err) in v.controller.active_tasks() {
+                if !matches!(type_name, "Plane" | "Line")
+                    && v.controller.is_constraint(key) == Some(true)
+                    && let Some((label, _)) = specs.get(&key)
+                {
+                    let m = report.violation_max.entry(label.clone()).or_insert(err);
+                    *m = m.max(err);
                 }
             }
             if cycle.is_multiple_of(sample_every.max(1)) {

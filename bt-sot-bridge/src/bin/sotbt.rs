@@ -311,6 +311,9 @@ fn run_tree(
     for (label, d) in &report.plane_min {
         line += &format!(" min_dist_{}_m={d:.4}", label.replace(' ', "_"));
     }
+    for (label, d) in &report.violation_max {
+        line += &format!(" max_violation_{}={d:.4}", label.replace(' ', "_"));
+    }
     for (label, d) in &report.line_max {
         line += &format!(" max_dev_{}_m={d:.4}", label.replace(' ', "_"));
     }
