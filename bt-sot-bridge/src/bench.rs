@@ -468,7 +468,7 @@ pub fn run_report(
         out(&scaling_line(&format!("rows={rows:<3}   "), &st));
     }
     out("# task update cost (median, including the frame's forward kinematics)");
-    crate::link_task_types();
+    crate::link_types();
     for (name, ns) in task_update_costs(&sot_core::registry::Registry::with_linked()) {
         out(&format!("task={name:<20} update {ns:8.0} ns"));
     }
@@ -514,7 +514,7 @@ mod tests {
     /// would otherwise vanish from the figures.
     #[test]
     fn every_registered_task_type_is_timed() {
-        crate::link_task_types();
+        crate::link_types();
         let reg = sot_core::registry::Registry::with_linked();
         let names: Vec<String> = sample_tasks(&reg, &Panda::new())
             .into_iter()

@@ -45,7 +45,7 @@ impl Session {
         robot: Arc<dyn RobotModel>,
         q0: &[f64],
     ) -> Result<Self, String> {
-        crate::link_task_types();
+        crate::link_types();
         Self::with_registry(
             xml,
             file,

@@ -19,10 +19,12 @@ pub mod runner;
 pub mod spec;
 pub mod stack;
 
-/// Keeps the task-type crates the bridge ships with (`sot-geometry`, `sot-motion`) in the final
-/// binary, so that [`Registry::with_linked`](sot_core::registry::Registry::with_linked) finds
-/// their types: `inventory` registrations of a crate nothing references can be dropped.
-pub fn link_task_types() {
+/// Keeps the crates the bridge ships with (`sot-geometry`, `sot-motion`, `sot-urdf`) in the
+/// final binary, so that [`Registry::with_linked`](sot_core::registry::Registry::with_linked)
+/// finds their task and robot types: `inventory` registrations of a crate nothing references
+/// can be dropped.
+pub fn link_types() {
     sot_geometry::link();
     sot_motion::link();
+    sot_urdf::link();
 }

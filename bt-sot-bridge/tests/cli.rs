@@ -97,3 +97,56 @@ fn bad_q_and_missing_file_are_clear_errors() {
         .expect("run");
     assert!(!out.status.success(), "a 3-entry q is refused");
 }
+
+/// `sotbt run --robot urdf:...`: a robot of the user's, from a URDF file, driven by a tree that
+/// names its links; a bad robot or start configuration is a one-line error naming the option.
+#[test]
+fn run_drives_a_urdf_robot() {
+    let dir = std::env::temp_dir().join(format!("sotbt-urdf-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let tree = dir.join("reach.xml");
+    std::fs::write(
+        &tree,
+        r#"<root BTCPP_format="4"><BehaviorTree ID="Reach"><SoTParallel>
+             <Plane frame="panda_tcp" normal="0;0;1" offset="0.1"/>
+             <PositionBlocking name="Reach" frame="panda_tcp" target="0.45;0.1;0.3" threshold="0.002" timeout="5"/>
+           </SoTParallel></BehaviorTree></root>"#,
+    )
+    .unwrap();
+    let urdf = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../robots/urdf/tests/panda.urdf"
+    );
+    let robot = format!("urdf:{urdf};panda_link0;panda_tcp");
+    let run = |extra: &[&str]| {
+        let mut c = sotbt();
+        c.args(["run"])
+            .arg(&tree)
+            .args(["--robot", &robot, "--out"])
+            .arg(&dir);
+        c.args(extra).output().unwrap()
+    };
+    let out = run(&["--q0", "0;-0.785;0;-2.356;0;1.571;0.785"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("status=SUCCESS points_reached=1/1"),
+        "{stdout}"
+    );
+    let bad = run(&["--q0", "0;1"]);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--q0 0;1: needs 7"));
+    let out = sotbt()
+        .args(["run"])
+        .arg(&tree)
+        .args(["--robot", "cube:x"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown robot type `cube`"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -21,12 +21,6 @@ struct Cli {
 }
 
 #[derive(Clone, Copy, ValueEnum)]
-enum Robot {
-    /// Franka Emika Panda (kinematic simulation).
-    Panda,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
 enum Backend {
     /// The native dense active-set solver (allocation-free; the default).
     Native,
@@ -47,9 +41,15 @@ enum Command {
     Run {
         /// The tree (BehaviorTree.CPP v4 XML). Default: the embedded framework example.
         tree: Option<std::path::PathBuf>,
-        /// Robot model.
-        #[arg(long, value_enum, default_value = "panda")]
-        robot: Robot,
+        /// Robot model: `panda`, or `TYPE:ARG` for a registered robot type, for example
+        /// `urdf:arm.urdf;base_link;tool0` (a serial chain from BASE to TIP; every link of the
+        /// chain is a frame the tree can name).
+        #[arg(long, default_value = "panda")]
+        robot: String,
+        /// Start configuration, `q1;q2;...` (default: the Panda's neutral pose, or the middle
+        /// of the joint limits for other robots).
+        #[arg(long)]
+        q0: Option<String>,
         /// BT tick rate in Hz (lockstep: must divide the SoT rate).
         #[arg(long, default_value_t = 100.0)]
         bt_hz: f64,
@@ -102,13 +102,14 @@ enum Command {
 
 fn main() -> ExitCode {
     // Keep the linked task-type crates: their registrations are found through `inventory`.
-    bt_sot_bridge::link_task_types();
+    bt_sot_bridge::link_types();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Models => models(),
         Command::Run {
             tree,
-            robot: Robot::Panda,
+            robot,
+            q0,
             bt_hz,
             sot_hz,
             duration,
@@ -117,6 +118,7 @@ fn main() -> ExitCode {
             plugins,
         } => run_tree(
             tree.as_deref(),
+            (&robot, q0.as_deref()),
             bt_hz,
             sot_hz,
             duration,
@@ -187,8 +189,69 @@ fn run<B: sot_core::qp::QpBackend>(
     }))
 }
 
+/// The robot `spec` names (`panda`, or `TYPE:ARG` from the registry) and its start
+/// configuration.
+fn robot_and_q0(
+    registry: &sot_core::registry::Registry,
+    spec: &str,
+    q0: Option<&str>,
+) -> Result<(std::sync::Arc<dyn RobotModel>, Vec<f64>), String> {
+    let (robot, default_q0): (std::sync::Arc<dyn RobotModel>, Option<Vec<f64>>) = if spec == "panda"
+    {
+        (
+            std::sync::Arc::new(Panda::new()),
+            Some(Panda::NEUTRAL.to_vec()),
+        )
+    } else {
+        let (name, arg) = spec.split_once(':').unwrap_or((spec, ""));
+        let ty = registry.robot_type(name).ok_or_else(|| {
+            let known: Vec<&str> = registry.robot_types().iter().map(|r| r.name).collect();
+            format!(
+                "--robot {spec}: unknown robot type `{name}` (panda, or TYPE:ARG with TYPE one of: {})",
+                known.join(", ")
+            )
+        })?;
+        let robot = (ty.build)(arg).map_err(|e| format!("--robot {spec}: {e}"))?;
+        (std::sync::Arc::from(robot), None)
+    };
+    let n = robot.dof();
+    let q = match q0 {
+        Some(text) => {
+            let q: Vec<f64> = text
+                .split(';')
+                .map(|v| v.trim().parse::<f64>())
+                .collect::<Result<_, _>>()
+                .map_err(|e| format!("--q0 {text}: {e}"))?;
+            if q.len() != n || q.iter().any(|v| !v.is_finite()) {
+                return Err(format!(
+                    "--q0 {text}: needs {n} finite joint values for {}",
+                    robot.name()
+                ));
+            }
+            q
+        }
+        None => default_q0.unwrap_or_else(|| {
+            let l = robot.limits();
+            l.q_min
+                .iter()
+                .zip(&l.q_max)
+                .map(|(a, b)| {
+                    if a.is_finite() && b.is_finite() {
+                        0.5 * (a + b)
+                    } else {
+                        0.0
+                    }
+                })
+                .collect()
+        }),
+    };
+    Ok((robot, q))
+}
+
+#[allow(clippy::too_many_arguments)]
 fn run_tree(
     tree: Option<&std::path::Path>,
+    (robot_spec, q0): (&str, Option<&str>),
     bt_hz: f64,
     sot_hz: f64,
     duration: f64,
@@ -214,19 +277,20 @@ fn run_tree(
             std::path::PathBuf::from("examples/framework-example/tree.xml"),
         ),
     };
-    let robot: Arc<dyn RobotModel> = Arc::new(Panda::new());
     let mut registry = sot_core::registry::Registry::with_linked();
     for p in plugins {
         let info = registry.load_plugin(p).map_err(|e| e.to_string())?;
         println!("plugin {}: {}", p.display(), info.task_types.join(", "));
     }
-    let mut session = Session::with_registry(&xml, &file, robot, &Panda::NEUTRAL, registry)?;
+    let (robot, q0): (Arc<dyn RobotModel>, Vec<f64>) = robot_and_q0(&registry, robot_spec, q0)?;
+    let robot_name = robot.name().to_owned();
+    let mut session = Session::with_registry(&xml, &file, robot, &q0, registry)?;
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let btlog_path = out.join("run.btlog");
     let btlog = bt_core::log::FileLogger2::attach(&btlog_path, &mut session.tree, &session.factory)
         .map_err(|e| format!("{}: {e}", btlog_path.display()))?;
     println!(
-        "tree {} on the simulated Panda, BT {bt_hz} Hz, SoT {sot_hz} Hz",
+        "tree {} on the simulated {robot_name}, BT {bt_hz} Hz, SoT {sot_hz} Hz",
         file.display()
     );
     if threaded {

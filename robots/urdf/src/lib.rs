@@ -331,3 +331,8 @@ fn robot_type() -> RobotTypeDecl {
 }
 
 inventory::submit! { RobotTypeRegistration(robot_type) }
+
+/// Keeps this crate in the final binary, so that
+/// [`Registry::with_linked`](sot_core::registry::Registry::with_linked) finds the `urdf` robot
+/// type: `inventory` registrations of a crate nothing references can be dropped.
+pub fn link() {}
