@@ -1,0 +1,80 @@
+//! examples/around-the-box: the plugin task types (Distance on two frames, AxisCone, Gaze) in
+//! one tree on the lockstep runner. Both goals are reached, the hand never comes closer to the
+//! box than d_min in any cycle, and without the Distance constraint it goes through the box.
+#![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
+
+use std::path::Path;
+use std::sync::Arc;
+
+use bt_core::NodeStatus;
+use bt_sot_bridge::example::{Report, Session, run};
+use bt_sot_bridge::runner::Lockstep;
+use sot_geometry::LinkShape;
+use sot_geometry::distance::Distance;
+use sot_panda::Panda;
+
+const TREE: &str = include_str!("../../examples/around-the-box/tree.xml");
+
+fn run_xml(xml: &str) -> Report {
+    let robot = Arc::new(Panda::new());
+    let mut s = Session::new(xml, Path::new("tree.xml"), robot, &Panda::NEUTRAL).unwrap();
+    run(&mut s, Lockstep::default(), 10).unwrap()
+}
+
+/// The smallest distance of the hand capsule on `frame` to the box over the whole run,
+/// computed here from the recorded joint positions.
+fn closest_approach(report: &Report, frame: &str) -> f64 {
+    let panda = Panda::new();
+    let shape = LinkShape::new(0.05, 0.05, [0.0, 0.0, -0.05]).unwrap();
+    let mut probe = Distance::new(
+        &panda,
+        frame,
+        shape,
+        [0.45, 0.0, 0.37],
+        [0.04, 0.15, 0.04],
+        0.02,
+        10.0,
+        1.0,
+    )
+    .unwrap();
+    report
+        .q
+        .iter()
+        .map(|q| {
+            sot_core::rows_at(&mut probe, &panda, q, 0.0).unwrap();
+            probe.distance()
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+#[test]
+fn the_hand_goes_around_the_box_to_both_goals() {
+    let r = run_xml(TREE);
+    assert_eq!(r.status, Some(NodeStatus::Success));
+    for (goal, e) in &r.goal_error {
+        assert!(*e <= 0.002 + 1e-4, "{goal}: {e}");
+    }
+    assert_eq!(r.goal_error.len(), 2);
+    for frame in ["flange", "link7"] {
+        let d = closest_approach(&r, frame);
+        assert!(d >= 0.02 - 1e-4, "{frame} came within {d} m of the box");
+    }
+    assert!(
+        r.violation_max["Keep Upright"] < 1e-3,
+        "{:?}",
+        r.violation_max
+    );
+}
+
+#[test]
+fn without_avoid_box_the_hand_goes_through_it() {
+    let start = TREE.find("<Distance").unwrap();
+    let end = start + TREE[start..].find("/>").unwrap() + 2;
+    let r = run_xml(&format!("{}{}", &TREE[..start], &TREE[end..]));
+    assert_eq!(r.status, Some(NodeStatus::Success));
+    let d = closest_approach(&r, "flange").min(closest_approach(&r, "link7"));
+    assert!(
+        d < 0.0,
+        "the hand stayed {d} m clear: the box would not matter"
+    );
+}
