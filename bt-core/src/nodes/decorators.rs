@@ -21,7 +21,7 @@ pub(super) fn register(v: &mut Vec<NodeManifest>) {
         d,
         vec![],
     ));
-    v.push(NodeManifest::simple::<Repeat>(
+    v.push(NodeManifest::simple::<Repeat<false>>(
         "Repeat",
         d,
         vec![port(
@@ -31,7 +31,7 @@ pub(super) fn register(v: &mut Vec<NodeManifest>) {
             "times to repeat a succeeding child (-1: forever)",
         )],
     ));
-    v.push(NodeManifest::simple::<Retry>(
+    v.push(NodeManifest::simple::<Repeat<true>>(
         "RetryUntilSuccessful",
         d,
         vec![port(
@@ -197,93 +197,56 @@ impl<const OK: bool> Behavior for Force<OK> {
     }
 }
 
-/// `Repeat`: runs the child `num_cycles` times (−1: forever) while it succeeds. After a cycle
-/// that completed at once it returns RUNNING with the wake-up flag.
+/// `Repeat` (`RETRY = false`): runs the child `num_cycles` times (−1: forever) while it
+/// succeeds. `RetryUntilSuccessful` (`RETRY = true`): its mirror image, retrying a failing child
+/// up to `num_attempts` times. After a round that completed at once the node returns RUNNING
+/// with the wake-up flag.
 #[derive(Default)]
-struct Repeat {
-    count: i64,
+struct Repeat<const RETRY: bool> {
+    rounds: i64,
 }
 
-impl Behavior for Repeat {
+impl<const RETRY: bool> Behavior for Repeat<RETRY> {
     fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<S, TickError> {
-        let cycles = int_input(ctx, "num_cycles")?;
-        let mut do_loop = self.count < cycles || cycles == -1;
+        // The outcome that starts another round, and the one that ends the node at once.
+        let (again, stop) = if RETRY {
+            (S::Failure, S::Success)
+        } else {
+            (S::Success, S::Failure)
+        };
+        let limit = int_input(ctx, if RETRY { "num_attempts" } else { "num_cycles" })?;
+        let mut do_loop = self.rounds < limit || limit == -1;
         ctx.set_status(S::Running);
         while do_loop {
             let prev = ctx.child_status(0);
             match ctx.tick_child(0)? {
-                S::Success => {
-                    self.count += 1;
-                    do_loop = self.count < cycles || cycles == -1;
+                s if s == again => {
+                    self.rounds += 1;
+                    do_loop = self.rounds < limit || limit == -1;
                     ctx.reset_children()?;
                     if prev == S::Idle && do_loop {
                         ctx.wake_up();
                         return Ok(S::Running);
                     }
                 }
-                S::Failure => {
-                    self.count = 0;
+                s if s == stop => {
+                    self.rounds = 0;
                     ctx.reset_children()?;
-                    return Ok(S::Failure);
+                    return Ok(stop);
                 }
                 S::Running => return Ok(S::Running),
                 S::Skipped => {
                     ctx.reset_children()?;
                     return Ok(S::Skipped);
                 }
-                S::Idle => return Err(ctx.error("A child should not return IDLE")),
+                _ => return Err(ctx.error("A child should not return IDLE")),
             }
         }
-        self.count = 0;
-        Ok(S::Success)
+        self.rounds = 0;
+        Ok(again)
     }
     fn halt(&mut self, ctx: &mut Ctx<'_>) -> Result<(), TickError> {
-        self.count = 0;
-        ctx.reset_children()
-    }
-}
-
-/// `RetryUntilSuccessful`: retries a failing child up to `num_attempts` times (−1: forever).
-#[derive(Default)]
-struct Retry {
-    tries: i64,
-}
-
-impl Behavior for Retry {
-    fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<S, TickError> {
-        let attempts = int_input(ctx, "num_attempts")?;
-        let mut do_loop = self.tries < attempts || attempts == -1;
-        ctx.set_status(S::Running);
-        while do_loop {
-            let prev = ctx.child_status(0);
-            match ctx.tick_child(0)? {
-                S::Success => {
-                    self.tries = 0;
-                    ctx.reset_children()?;
-                    return Ok(S::Success);
-                }
-                S::Failure => {
-                    self.tries += 1;
-                    do_loop = self.tries < attempts || attempts == -1;
-                    ctx.reset_children()?;
-                    if prev == S::Idle && do_loop {
-                        ctx.wake_up();
-                        return Ok(S::Running);
-                    }
-                }
-                S::Running => return Ok(S::Running),
-                S::Skipped => {
-                    ctx.reset_children()?;
-                    return Ok(S::Skipped);
-                }
-                S::Idle => return Err(ctx.error("A child should not return IDLE")),
-            }
-        }
-        self.tries = 0;
-        Ok(S::Failure)
-    }
-    fn halt(&mut self, ctx: &mut Ctx<'_>) -> Result<(), TickError> {
-        self.tries = 0;
+        self.rounds = 0;
         ctx.reset_children()
     }
 }
