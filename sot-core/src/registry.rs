@@ -22,8 +22,8 @@ use crate::error::TaskError;
 use crate::robot::RobotModel;
 use crate::task::{Task, TaskKind};
 use crate::tasks::{
-    FrameLine, FrameOrientation, FramePlane, FramePlaneGroup, FramePose, FramePosition,
-    JointPositionLimits, JointVelocityLimits, Posture,
+    FrameLine, FrameOrientation, FramePlane, FramePose, FramePosition, Group, JointPositionLimits,
+    JointVelocityLimits, Posture,
 };
 
 /// The type of a task parameter.
@@ -386,6 +386,34 @@ impl Task for Named {
     }
 }
 
+/// One task per frame of a `frame="tcp;link7"` list: the task itself for one frame, a
+/// [`Group`] of them (one row block per frame, in list order) for several.
+///
+/// ```
+/// # use sot_core::registry::per_frame;
+/// # use sot_core::tasks::LinearTask;
+/// let t = per_frame("a; b", "both", |f| {
+///     LinearTask::new(f, 1, vec![1.0], vec![0.0], vec![0.0])
+/// })
+/// .unwrap();
+/// assert_eq!(t.dim(), 2);
+/// ```
+pub fn per_frame<T: Task>(
+    frames: &str,
+    name: &str,
+    mut build: impl FnMut(&str) -> Result<T, TaskError>,
+) -> Result<Box<dyn Task>, TaskError> {
+    let mut each = frames
+        .split(';')
+        .map(|f| build(f.trim()))
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(if each.len() == 1 {
+        Box::new(each.remove(0))
+    } else {
+        Box::new(Group::new(name, each))
+    })
+}
+
 /// The built-in task types.
 pub fn builtin_task_types() -> Vec<TaskTypeDecl> {
     use ParamType::{Number, Text, Vector};
@@ -474,15 +502,8 @@ pub fn builtin_task_types() -> Vec<TaskTypeDecl> {
             build: builder(|p, robot, gain| {
                 let normal = p.array("normal")?;
                 let offset = p.number("offset")?;
-                let mut planes = p
-                    .text("frame")?
-                    .split(';')
-                    .map(|f| FramePlane::new(robot, f.trim(), normal, offset, gain))
-                    .collect::<Result<Vec<_>, _>>()?;
-                Ok(if planes.len() == 1 {
-                    Box::new(planes.remove(0))
-                } else {
-                    Box::new(FramePlaneGroup::new("plane", planes))
+                per_frame(p.text("frame")?, "plane", |f| {
+                    FramePlane::new(robot, f, normal, offset, gain)
                 })
             }),
         },

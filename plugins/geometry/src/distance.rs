@@ -16,14 +16,13 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use parry3d_f64::math::Vector;
 use parry3d_f64::query;
 use parry3d_f64::shape::Segment;
-use sot_core::registry::{ParamDecl, ParamType, TaskTypeDecl, builder};
+use sot_core::registry::{ParamDecl, ParamType, TaskTypeDecl, builder, per_frame};
 use sot_core::{
     FrameId, RobotModel, RowKind, Task, TaskContext, TaskError, TaskKind, TaskRows, check_finite,
     check_gain, resolve_frame,
 };
 
 use crate::{LinkShape, point_jacobian_row, segment_box};
-use sot_core::tasks::Group;
 
 /// The obstacle's shape, in its own frame (centred; a capsule lies along its z axis).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -419,27 +418,18 @@ pub fn task_type() -> TaskTypeDecl {
             check_finite("rpy", &[roll, pitch, yaw])?;
             let rotation = UnitQuaternion::from_euler_angles(roll, pitch, yaw);
             // One row per frame, the same shape on each (as Plane's `frame="tcp;link7"`).
-            let mut each = p
-                .text("frame")?
-                .split(';')
-                .map(|f| {
-                    Ok(Distance::to_obstacle(
-                        robot,
-                        f.trim(),
-                        shape,
-                        obstacle,
-                        p.array("center")?,
-                        p.number("d_min")?,
-                        p.number("range")?,
-                        gain,
-                    )?
-                    .with_rotation(rotation))
-                })
-                .collect::<Result<Vec<_>, TaskError>>()?;
-            Ok(if each.len() == 1 {
-                Box::new(each.remove(0))
-            } else {
-                Box::new(Group::new("distance", each))
+            per_frame(p.text("frame")?, "distance", |f| {
+                Ok(Distance::to_obstacle(
+                    robot,
+                    f,
+                    shape,
+                    obstacle,
+                    p.array("center")?,
+                    p.number("d_min")?,
+                    p.number("range")?,
+                    gain,
+                )?
+                .with_rotation(rotation))
             })
         }),
     }

@@ -116,47 +116,4 @@ impl Task for FramePlane {
 }
 
 /// One half-space for several frames (`frame="tcp;link7"`): one row per frame.
-#[derive(Debug, Clone)]
-pub struct FramePlaneGroup {
-    name: String,
-    planes: Vec<FramePlane>,
-}
-
-impl FramePlaneGroup {
-    /// Groups `planes` (at least one) under one task.
-    pub fn new(name: impl Into<String>, planes: Vec<FramePlane>) -> Self {
-        Self {
-            name: name.into(),
-            planes,
-        }
-    }
-}
-
-impl Task for FramePlaneGroup {
-    fn name(&self) -> &str {
-        &self.name
-    }
-    fn dim(&self) -> usize {
-        self.planes.len()
-    }
-    fn row_kind(&self, _row: usize) -> RowKind {
-        RowKind::Upper
-    }
-    fn update(
-        &mut self,
-        ctx: &mut TaskContext<'_>,
-        rows: &mut TaskRows<'_>,
-    ) -> Result<(), TaskError> {
-        for (i, p) in self.planes.iter_mut().enumerate() {
-            p.update(ctx, &mut rows.sub_rows(i, 1))?;
-        }
-        Ok(())
-    }
-    fn error_norm(&self) -> f64 {
-        self.planes
-            .iter()
-            .map(|p| p.error_norm().powi(2))
-            .sum::<f64>()
-            .sqrt()
-    }
-}
+pub type FramePlaneGroup = super::Group<FramePlane>;

@@ -11,6 +11,7 @@ use crate::task::{RowKind, Task, TaskContext, TaskKind, TaskRows};
 /// let group = Group::new("both", vec![rows(0.1), rows(0.2)]);
 /// assert_eq!(group.dim(), 2);
 /// ```
+#[derive(Debug, Clone)]
 pub struct Group<T> {
     name: String,
     tasks: Vec<T>,
