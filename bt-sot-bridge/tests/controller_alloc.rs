@@ -141,3 +141,50 @@ fn applying_new_snapshots_neither_allocates_nor_frees() {
     let (allocs, _, _) = changing_stack(SharedStack::new(), robot);
     assert!(allocs > 0, "building on the control side allocates");
 }
+
+/// Every registered task type, linked plugin crates included (with the bench's sample
+/// parameters), on one stack at its default priority: 1000 warm cycles allocate nothing. Task
+/// types are user code in the control loop, so each must keep the real-time rule, not only the
+/// solver.
+#[test]
+fn every_task_type_updates_without_allocating() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    bt_sot_bridge::link_types();
+    let panda = Panda::new();
+    let reg = sot_core::registry::Registry::with_linked();
+    let mut solver = sot_core::HierarchicalSolver::new();
+    let mut names = Vec::new();
+    for (name, task) in bt_sot_bridge::bench::sample_tasks(&reg, &panda) {
+        // Variants are named `Type(variant)`.
+        let ty = reg
+            .task_type(name.split('(').next().unwrap_or(&name))
+            .unwrap();
+        solver.add_task(ty.default_priority, task);
+        names.push(name);
+    }
+    for t in reg.task_types() {
+        assert!(
+            names.iter().any(|n| n == t.name),
+            "{} was not built",
+            t.name
+        );
+    }
+    let states = bt_sot_bridge::bench::states(&Panda::NEUTRAL, 1000, 0.2, 5);
+    for q in &states[..10] {
+        solver.solve(&panda, q, 0.0).unwrap();
+    }
+    let (ok, allocs) = counted(|| {
+        let mut ok = 0;
+        for (k, q) in states.iter().enumerate() {
+            ok += usize::from(solver.solve(&panda, q, k as f64 * 1e-3).is_ok());
+        }
+        ok
+    });
+    assert_eq!(ok, 1000, "every cycle solves");
+    assert_eq!(
+        allocs,
+        0,
+        "{allocs} allocations in 1000 warm cycles of {} task types",
+        names.len()
+    );
+}
