@@ -91,25 +91,10 @@ impl Blackboards {
 
     /// Where an existing entry `key` seen from `bb` lives.
     pub fn find(&self, bb: BbId, key: &str) -> Option<Location> {
-        if let Some(k) = key.strip_prefix('@') {
-            let root = self.root_of(bb);
-            return self.boards[root]
-                .entries
-                .contains_key(k)
-                .then(|| (root, k.to_owned()));
-        }
-        let b = &self.boards[bb];
-        if b.entries.contains_key(key) {
-            return Some((bb, key.to_owned()));
-        }
-        let parent = b.parent?;
-        if let Some(ext) = b.remap.get(key) {
-            return self.find(parent, ext);
-        }
-        if b.autoremap && !key.starts_with('_') {
-            return self.find(parent, key);
-        }
-        None
+        Some(match self.locate(bb, key)? {
+            Located::Caller { bb, skip } => (bb, key[skip..].to_owned()),
+            Located::Renamed { bb, key } => (bb, key.to_owned()),
+        })
     }
 
     /// Where `key` seen from `bb` would be created.
