@@ -1,15 +1,14 @@
-//! The BehaviorTree.CPP 4.10 conformance cases (`shared/conformance/bt/cases`), run in-process
+//! The BehaviorTree.CPP 4.10 conformance cases (`tests/conformance/cases`, a copy of
+//! `shared/conformance/bt/cases`), run in-process
 //! through `bt_core::trace::run`, compared exactly as `run-cases` compares them.
 #![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
 
 use std::path::PathBuf;
 
-fn cases_dir() -> Option<PathBuf> {
-    let dir = std::env::var_os("SOT_BT_SHARED")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared"))
-        .join("conformance/bt/cases");
-    dir.is_dir().then_some(dir)
+/// The repository's copy of the cases (`tests/conformance`, equal to
+/// `shared/conformance/bt`: the cross-crate test `reference_copy` checks that).
+fn cases_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/conformance/cases")
 }
 
 /// `error stage=...` cut before ` msg=`, plus the exit line: the error-case comparison.
@@ -25,14 +24,7 @@ fn error_prefix(out: &str) -> String {
 
 #[test]
 fn all_conformance_cases_pass() {
-    let Some(dir) = cases_dir() else {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "the conformance cases are missing under CI (set SOT_BT_SHARED)"
-        );
-        eprintln!("conformance cases not found; skipped outside CI");
-        return;
-    };
+    let dir = cases_dir();
     let mut names: Vec<PathBuf> = std::fs::read_dir(&dir)
         .unwrap()
         .map(|e| e.unwrap().path())

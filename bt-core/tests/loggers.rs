@@ -6,10 +6,9 @@ use std::path::PathBuf;
 use bt_core::xml::parse::parse_document;
 use bt_core::{Factory, NodeKind};
 
-fn shared() -> PathBuf {
-    std::env::var_os("SOT_BT_SHARED")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared"))
+/// The repository's copy of `shared/conformance/bt`.
+fn conformance() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/conformance")
 }
 
 /// (header XML, records as (offset µs, uid, status byte)).
@@ -37,14 +36,7 @@ fn decode(bytes: &[u8]) -> (String, Vec<(u64, u16, u8)>) {
 
 #[test]
 fn btlog_records_match_the_reference_sample() {
-    let dir = shared().join("conformance/bt/btlog");
-    if !dir.is_dir() {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "btlog sample missing under CI"
-        );
-        return;
-    }
+    let dir = conformance().join("btlog");
     let out = std::env::temp_dir().join(format!("bt-core-{}.btlog", std::process::id()));
     let args: Vec<String> = ["--bb", "ok=true", "--set", "3:ok=false", "--btlog"]
         .iter()

@@ -73,23 +73,13 @@ fn errors_name_file_line_and_column() {
 }
 
 fn case_trees() -> Vec<String> {
-    let dir = std::env::var_os("SOT_BT_SHARED")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared"))
-        .join("conformance/bt/cases");
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/conformance/cases");
     let mut v: Vec<String> = std::fs::read_dir(&dir)
-        .map(|d| {
-            d.filter_map(|e| std::fs::read_to_string(e.ok()?.path().join("tree.xml")).ok())
-                .collect()
-        })
-        .unwrap_or_default();
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .filter_map(|e| std::fs::read_to_string(e.ok()?.path().join("tree.xml")).ok())
+        .collect();
     v.sort();
-    if v.is_empty() {
-        v.push(
-            "<root BTCPP_format=\"4\"><BehaviorTree ID=\"M\"><Sequence><AlwaysSuccess/></Sequence></BehaviorTree></root>"
-                .into(),
-        );
-    }
+    assert!(v.len() >= 89, "only {} trees in {}", v.len(), dir.display());
     v
 }
 

@@ -1,28 +1,40 @@
 //! Helpers shared by the cross-crate integration tests in `tests/`.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-/// The project's `shared/` folder: `$SOT_BT_SHARED`, or `../shared` beside the repository.
-///
-/// # Panics
-/// When the folder is missing: these tests check against reference data and must fail, not
-/// skip, without it.
-pub fn shared_dir() -> PathBuf {
-    let dir = std::env::var_os("SOT_BT_SHARED")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared"));
-    assert!(
-        dir.join("reference").is_dir(),
-        "shared/ not found at {} (set SOT_BT_SHARED)",
-        dir.display()
-    );
-    dir
+/// The golden data in the repository (`tests/data`), a copy of `shared/reference`: a fresh
+/// clone has what its tests need. The copy is compared with `shared/` by
+/// `tests/reference_copy.rs` whenever `shared/` is there.
+pub fn data_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("data")
 }
 
-/// Parses `shared/reference/sot/golden.json`.
+/// The project's `shared/` folder, when it is there: `$SOT_BT_SHARED` (which must then exist),
+/// or `../shared` beside the repository.
+///
+/// # Panics
+/// When `SOT_BT_SHARED` names a folder without `reference/` in it: the variable says the
+/// reference copy is meant to be there.
+pub fn shared_dir() -> Option<PathBuf> {
+    if let Some(dir) = std::env::var_os("SOT_BT_SHARED").map(PathBuf::from) {
+        assert!(
+            dir.join("reference").is_dir(),
+            "SOT_BT_SHARED={} has no reference/ folder",
+            dir.display()
+        );
+        return Some(dir);
+    }
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared");
+    dir.join("reference").is_dir().then_some(dir)
+}
+
+/// Parses `tests/data/reference/sot/golden.json`.
 pub fn golden() -> serde_json::Value {
-    let path = shared_dir().join("reference/sot/golden.json");
-    let text = std::fs::read_to_string(&path)
+    read_json(&data_dir().join("reference/sot/golden.json"))
+}
+
+fn read_json(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path)
         .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
