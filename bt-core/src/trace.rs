@@ -1,6 +1,6 @@
 //! The conformance tracer behind `bt-trace run` and `bt-trace bench`, as a library so that
 //! tests can run the conformance cases in-process. Its output format is the contract of
-//! `shared/conformance/bt/README.md`; its five test leaf nodes (`BBCondition`, `CheckBool`,
+//! `tests/conformance/README.md` (a copy of `shared/conformance/bt`); its five test leaf nodes (`BBCondition`, `CheckBool`,
 //! `RunningN`, `Counter`, `StatusFromBB`) are registered by [`register_test_nodes`].
 
 use std::path::Path;
@@ -371,7 +371,7 @@ pub struct BenchFigures {
 }
 
 /// Runs `bt-trace bench XML [--bb KEY=VALUE]... [--ticks N]` as the reference measured it
-/// (`shared/conformance/bt/bench/README.md`); `--ticks N` ticks exactly N times instead of
+/// (`tests/conformance/bench/README.md`); `--ticks N` ticks exactly N times instead of
 /// the three timed runs, for instruction counts.
 pub fn bench(xml: &Path, args: &[String]) -> Result<BenchFigures, String> {
     let mut bb = Vec::new();

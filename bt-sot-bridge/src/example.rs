@@ -35,6 +35,8 @@ pub struct Session {
     /// The robot driver: the kinematic [`SimulatedRobot`] by default, or any other
     /// ([`Session::with_driver`]), the physics world for one.
     pub robot: Box<dyn RobotInterface>,
+    /// Why nodes failed ([`crate::diagnostics`]), from the tree's creation on.
+    pub failures: Arc<Mutex<crate::diagnostics::FailureLog>>,
     q: Vec<f64>,
 }
 
@@ -94,7 +96,8 @@ impl Session {
         crate::hardware::register(&mut factory, &hw, &clock).map_err(|e| e.message)?;
         crate::objects::register(&mut factory, &robot, &hw, &clock).map_err(|e| e.message)?;
         factory.load_text_at(xml, file).map_err(|e| e.message)?;
-        let tree = factory.create_tree(None).map_err(|e| e.message)?;
+        let mut tree = factory.create_tree(None).map_err(|e| e.message)?;
+        let failures = crate::diagnostics::FailureLog::attach(&mut tree, &clock);
         let mut controller = Controller::new(robot.clone(), stack.clone(), BaseTasks::default());
         controller.set_hardware(hw);
         Ok(Self {
@@ -105,6 +108,7 @@ impl Session {
             q: vec![0.0; controller.dof()],
             controller,
             robot: driver,
+            failures,
         })
     }
 }
@@ -170,6 +174,8 @@ pub struct Report {
     pub phases: Vec<Phase>,
     /// The final root status.
     pub status: Option<NodeStatus>,
+    /// How the run ended (`None` before it ran).
+    pub end: Option<crate::runner::RunEnd>,
     /// Simulated time (s).
     pub time: f64,
     /// Per plane task label: the smallest signed distance `n·p − offset` while it was active.
@@ -242,6 +248,7 @@ pub fn run_with_progress(
     let mut ticks = 0u64;
     let stack = session.stack.clone();
     let mut pending_phase = false;
+    let mut stride = 1u64;
     let mut specs: BTreeMap<u32, (String, TaskSpec)> = BTreeMap::new();
     {
         let Session {
@@ -271,10 +278,20 @@ pub fn run_with_progress(
                 }
             }
             let robot = v.controller.robot();
-            if let Some(p) = frame_pos(robot, v.q, "tcp") {
-                report.tcp.push((v.t, [p.x, p.y, p.z]));
+            if cycle.is_multiple_of(stride) {
+                if let Some(p) = frame_pos(robot, v.q, "tcp") {
+                    report.tcp.push((v.t, [p.x, p.y, p.z]));
+                }
+                report.q.push(v.q.to_vec());
+                // Memory stays bounded on runs of any length: past the cap, every other
+                // sample goes and the stride doubles.
+                if report.q.len() >= MAX_SAMPLES {
+                    thin(&mut report.q);
+                    thin(&mut report.tcp);
+                    thin_errors(&mut report.errors);
+                    stride *= 2;
+                }
             }
-            report.q.push(v.q.to_vec());
             for e in &snap.tasks {
                 let ps = &e.spec.params;
                 let frames = ps.text("frame").unwrap_or("tcp");
@@ -329,7 +346,7 @@ pub fn run_with_progress(
                     *m = m.max(err);
                 }
             }
-            if cycle.is_multiple_of(sample_every.max(1)) {
+            if cycle.is_multiple_of(sample_every.max(1) * stride) {
                 for (key, _, _, err) in v.controller.active_tasks() {
                     if let Some((label, _)) = specs.get(&key) {
                         report.errors.push((v.t, label.clone(), err));
@@ -366,6 +383,7 @@ pub fn run_with_progress(
         })
         .map_err(|e| e.0)?;
         report.status = Some(result.status);
+        report.end = Some(result.end);
         report.time = result.time;
         report.cycle_us = (result.cycle_median_us, result.cycle_p99_us);
         report.tick_us = (result.tick_median_us, result.tick_p99_us);
@@ -373,6 +391,31 @@ pub fn run_with_progress(
         report.ticks = result.ticks;
     }
     Ok(report)
+}
+
+/// Samples of q and TCP kept per run before thinning (about 30 MB for a 7-DOF arm).
+const MAX_SAMPLES: usize = 1 << 18;
+
+/// Keeps every other element.
+fn thin<T>(v: &mut Vec<T>) {
+    let mut i = 0;
+    v.retain(|_| {
+        i += 1;
+        i % 2 == 1
+    });
+}
+
+/// Keeps the ‖e‖ samples of every other sampling time.
+fn thin_errors(v: &mut Vec<(f64, String, f64)>) {
+    let mut times = 0usize;
+    let mut last = f64::NAN;
+    v.retain(|(t, _, _)| {
+        if *t != last {
+            last = *t;
+            times += 1;
+        }
+        times % 2 == 1
+    });
 }
 
 /// A phase's lines as a person reads them.

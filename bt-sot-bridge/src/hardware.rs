@@ -22,6 +22,7 @@ use bt_core::{
 };
 use sot_core::driver::{ObjectEstimate, RobotInterface};
 
+use crate::diagnostics::fail;
 use crate::nodes::BtClock;
 
 const OPEN: u64 = 1;
@@ -312,7 +313,7 @@ impl Behavior for GripperAction {
         let now = self.clock.now();
         if ctx.status() != NodeStatus::Running {
             if !g.state().present {
-                return Ok(NodeStatus::Failure);
+                return fail(ctx, "the robot has no gripper");
             }
             self.seq = if self.close {
                 let force = ctx.get::<f64>("force")?.unwrap_or(20.0);
@@ -331,7 +332,13 @@ impl Behavior for GripperAction {
         let s = g.state();
         let timeout = ctx.get::<f64>("timeout")?.unwrap_or(5.0);
         if now - self.started > timeout {
-            return Ok(NodeStatus::Failure);
+            return fail(
+                ctx,
+                &format!(
+                    "the gripper did not finish within {timeout} s (width {:.4} m)",
+                    s.width
+                ),
+            );
         }
         // Wait until the gripper has taken this command and its fingers have stopped.
         if s.applied < self.seq || s.moving {
@@ -342,8 +349,13 @@ impl Behavior for GripperAction {
             // min_width 0 means "closing on nothing is fine" (the closed fingers' width is 0 to
             // within the solver's tolerance, either side).
             if min_width > 0.0 && s.width < min_width {
-                // Closed on nothing.
-                return Ok(NodeStatus::Failure);
+                return fail(
+                    ctx,
+                    &format!(
+                        "closed on nothing: width {:.4} m < min_width {min_width} m",
+                        s.width
+                    ),
+                );
             }
         }
         Ok(NodeStatus::Success)
@@ -358,7 +370,7 @@ impl Behavior for GripperWidth {
     fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<NodeStatus, TickError> {
         let s = self.hw.gripper.state();
         if !s.present {
-            return Ok(NodeStatus::Failure);
+            return fail(ctx, "the robot has no gripper");
         }
         ctx.output("width", Value::Double(s.width))?;
         Ok(NodeStatus::Success)

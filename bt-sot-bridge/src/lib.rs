@@ -16,6 +16,7 @@
 
 pub mod bench;
 pub mod controller;
+pub mod diagnostics;
 pub mod example;
 pub mod experiment;
 pub mod hardware;
@@ -24,6 +25,7 @@ pub mod objects;
 pub mod runner;
 pub mod spec;
 pub mod stack;
+pub mod stats;
 
 /// Keeps the crates the bridge ships with (`sot-geometry`, `sot-motion`, `sot-urdf`) in the
 /// final binary, so that [`Registry::with_linked`](sot_core::registry::Registry::with_linked)

@@ -25,6 +25,7 @@ use bt_core::{
 use sot_core::RobotModel;
 use sot_core::registry::{ParamType, ParamValue, Params, Registry, TaskTypeDecl};
 
+use crate::diagnostics::fail;
 use crate::spec::TaskSpec;
 use crate::stack::SharedStack;
 
@@ -74,7 +75,15 @@ fn read_params(ctx: &Ctx<'_>, ty: &TaskTypeDecl) -> Result<Params, String> {
     for d in &ty.params {
         let text = match ctx.get::<String>(d.name) {
             Ok(Some(t)) => t,
-            Ok(None) => return Err(format!("port [{}] has no value", d.name)),
+            Ok(None) => {
+                return Err(match ctx.raw_port(d.name) {
+                    Some(raw) if blackboard_key(d.name, raw).is_some() => format!(
+                        "port [{}]: the blackboard entry {raw} does not exist or holds no value",
+                        d.name
+                    ),
+                    _ => format!("port [{}] has no value", d.name),
+                });
+            }
             Err(e) => return Err(e.0),
         };
         p.set(d.name, ParamValue::parse(d.ty, &text)?);
@@ -85,21 +94,31 @@ fn read_params(ctx: &Ctx<'_>, ty: &TaskTypeDecl) -> Result<Params, String> {
 impl Behavior for SotAction {
     fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<NodeStatus, TickError> {
         let gain = ctx.get::<f64>("gain")?.unwrap_or(self.ty.default_gain);
+        if !(gain.is_finite() && gain >= 0.0) {
+            return fail(ctx, &format!("port [gain]: {gain} is not a gain ≥ 0"));
+        }
         let priority = ctx
             .get::<i64>("priority")?
-            .unwrap_or(i64::from(self.ty.default_priority))
-            .max(1) as u32;
+            .unwrap_or(i64::from(self.ty.default_priority));
+        let Some(priority) = u32::try_from(priority).ok().filter(|p| *p >= 1) else {
+            return fail(
+                ctx,
+                &format!("port [priority]: {priority} is not a priority (1 is the highest)"),
+            );
+        };
         let uid = ctx.uid();
         // A parameter that cannot be read (a missing blackboard entry, a bad vector) means the
-        // task cannot be set: FAILURE, as the paper's nodes do.
-        let Ok(params) = read_params(ctx, &self.ty) else {
-            return Ok(NodeStatus::Failure);
+        // task cannot be set: FAILURE, as the paper's nodes do, with the reason recorded.
+        let params = match read_params(ctx, &self.ty) {
+            Ok(p) => p,
+            Err(e) => return fail(ctx, &e),
         };
-        let Ok(spec) = TaskSpec::new(&self.ty, params, gain) else {
-            return Ok(NodeStatus::Failure);
+        let spec = match TaskSpec::new(&self.ty, params, gain) {
+            Ok(s) => s,
+            Err(e) => return fail(ctx, &e.to_string()),
         };
-        if spec.build(&*self.bridge.robot, ctx.name()).is_err() {
-            return Ok(NodeStatus::Failure);
+        if let Err(e) = spec.build(&*self.bridge.robot, ctx.name()) {
+            return fail(ctx, &format!("{} task: {e}", self.ty.name));
         }
         let feedback = self.bridge.stack.set(uid, ctx.name(), priority, spec);
         if !self.blocking {
@@ -111,13 +130,20 @@ impl Behavior for SotAction {
             return Ok(NodeStatus::Running);
         }
         if feedback.failed() {
-            return Ok(NodeStatus::Failure);
+            return fail(ctx, "the controller could not set the task");
         }
         let timeout = ctx.get::<f64>("timeout")?.unwrap_or(f64::INFINITY);
-        if now - self.started > timeout {
-            return Ok(NodeStatus::Failure);
-        }
         let threshold = ctx.get::<f64>("threshold")?.unwrap_or(0.01);
+        if threshold.is_nan() || threshold < 0.0 {
+            return fail(ctx, &format!("port [threshold]: {threshold} is not ≥ 0"));
+        }
+        if now - self.started > timeout {
+            let e = feedback.error_norm().unwrap_or(f64::NAN);
+            return fail(
+                ctx,
+                &format!("timed out after {timeout} s with ‖e‖ = {e:.4} > threshold {threshold}"),
+            );
+        }
         match feedback.error_norm() {
             Some(e) if e <= threshold => Ok(NodeStatus::Success),
             _ => Ok(NodeStatus::Running),
@@ -258,6 +284,30 @@ fn check_node(
             ty.default_gain
         }
     };
+    for (port, min, what) in [
+        ("priority", 1.0, "a priority (an integer, 1 is the highest)"),
+        ("threshold", 0.0, "a threshold ≥ 0"),
+        ("timeout", 0.0, "a timeout ≥ 0 s"),
+    ] {
+        if let Some(raw) = info.raw(port)
+            && blackboard_key(port, raw).is_none()
+        {
+            let v = raw.trim().parse::<f64>().ok();
+            let integer = port != "priority" || v.is_some_and(|v| v.fract() == 0.0);
+            if !v.is_some_and(|v| v >= min && !v.is_nan() && integer) {
+                return Err(format!(
+                    "node '{}' attribute `{port}`: `{raw}` is not {what}",
+                    info.name
+                ));
+            }
+        }
+    }
+    if !(gain.is_finite() && gain >= 0.0) {
+        return Err(format!(
+            "node '{}' attribute `gain`: {gain} is not a gain ≥ 0",
+            info.name
+        ));
+    }
     if all_literal {
         let spec =
             TaskSpec::new(ty, params, gain).map_err(|e| format!("node '{}': {e}", info.name))?;

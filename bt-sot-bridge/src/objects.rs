@@ -24,6 +24,7 @@ use bt_core::{
 use nalgebra::{Isometry3, Quaternion, UnitQuaternion, Vector3};
 use sot_core::RobotModel;
 
+use crate::diagnostics::fail;
 use crate::hardware::Hardware;
 use crate::nodes::BtClock;
 
@@ -42,6 +43,19 @@ fn vec3(ctx: &Ctx<'_>, port: &str) -> Result<Vector3<f64>, TickError> {
 }
 
 /// The estimate of the object named by the `object` port, if present and fresh.
+/// Why [`seen`] found nothing, for a failure reason.
+fn no_estimate(ctx: &Ctx<'_>) -> String {
+    let object = ctx
+        .get::<String>("object")
+        .ok()
+        .flatten()
+        .unwrap_or_else(|| "cube".into());
+    format!(
+        "no fresh estimate of `{object}` (blackboard entries {object}_position, \
+         {object}_orientation, {object}_age)"
+    )
+}
+
 fn seen(ctx: &Ctx<'_>) -> Result<Option<Seen>, TickError> {
     let object = ctx
         .get::<String>("object")?
@@ -138,7 +152,7 @@ impl Behavior for ObjectGoal {
         let max_jump = ctx.get::<f64>("max_jump")?.unwrap_or(0.02);
         let patience = ctx.get::<f64>("patience")?.unwrap_or(0.2);
         let Some(mut s) = seen(ctx)? else {
-            return Ok(NodeStatus::Failure);
+            return fail(ctx, &no_estimate(ctx));
         };
         (s.position, s.orientation) = self.filter.accept(&s, self.clock.now(), max_jump, patience);
         let yaw = square_yaw(&s.orientation) + yaw_offset;
@@ -203,11 +217,14 @@ impl Behavior for ObjectNearFrame {
             }
             false => {
                 let since = *self.away_since.get_or_insert(now);
-                Ok(if now - since >= patience {
-                    NodeStatus::Failure
-                } else {
-                    NodeStatus::Success
-                })
+                if now - since >= patience {
+                    let frame = ctx.get::<String>("frame")?.unwrap_or_else(|| "tcp".into());
+                    return fail(
+                        ctx,
+                        &format!("the object has been away from frame `{frame}` for {patience} s"),
+                    );
+                }
+                Ok(NodeStatus::Success)
             }
         }
     }
@@ -257,11 +274,11 @@ impl Behavior for ObjectSeen {
             return Ok(NodeStatus::Success);
         }
         let timeout = ctx.get::<f64>("timeout")?.unwrap_or(5.0);
-        Ok(if now - self.started > timeout {
-            NodeStatus::Failure
-        } else {
-            NodeStatus::Running
-        })
+        if now - self.started > timeout {
+            let why = format!("{} for {timeout} s", no_estimate(ctx));
+            return fail(ctx, &why);
+        }
+        Ok(NodeStatus::Running)
     }
 }
 

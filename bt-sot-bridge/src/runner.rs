@@ -11,6 +11,7 @@ use sot_core::{JointLimits, RobotModel};
 use crate::controller::{Controller, CycleOutcome};
 use crate::nodes::BtClock;
 use crate::stack::SharedStack;
+use crate::stats::{Deadlines, Histogram};
 
 pub use sot_core::driver::{Gripper, ObjectEstimate, ObjectTracker, RobotInterface};
 
@@ -54,7 +55,7 @@ impl RobotInterface for SimulatedRobot {
 }
 
 /// Lockstep settings: simulated time, the BT every `bt_every` control cycles.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct Lockstep {
     /// Control period, seconds (default 1 ms).
     pub dt: f64,
@@ -64,6 +65,9 @@ pub struct Lockstep {
     pub max_time: f64,
     /// Keep running (control only) this long after the root completes.
     pub settle_time: f64,
+    /// Set it (from a signal handler, another thread) to stop the run: the runner commands
+    /// zero velocity, halts the tree and returns with [`RunEnd::Interrupted`].
+    pub stop: Option<Arc<AtomicBool>>,
 }
 
 impl Default for Lockstep {
@@ -73,8 +77,24 @@ impl Default for Lockstep {
             bt_every: 10,
             max_time: 30.0,
             settle_time: 0.0,
+            stop: None,
         }
     }
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RunEnd {
+    /// The root returned SUCCESS, FAILURE or SKIPPED ([`RunResult::status`]).
+    Completed,
+    /// The time limit came while the root was RUNNING; the tree was halted.
+    TimeLimit,
+    /// The stop flag was set; the tree was halted.
+    Interrupted,
+}
+
+fn stop_requested(stop: Option<&Arc<AtomicBool>>) -> bool {
+    stop.is_some_and(|s| s.load(Ordering::Relaxed))
 }
 
 /// What a run ended with.
@@ -82,6 +102,8 @@ impl Default for Lockstep {
 pub struct RunResult {
     /// The last root status.
     pub status: NodeStatus,
+    /// Why the run ended. In every case the last command sent to the robot was zero velocity.
+    pub end: RunEnd,
     /// BT ticks done.
     pub ticks: u64,
     /// Control cycles done.
@@ -94,8 +116,12 @@ pub struct RunResult {
     pub cycle_median_us: f64,
     /// 99th percentile, µs.
     pub cycle_p99_us: f64,
-    /// Cycles that overran the control period (threaded runner).
+    /// Control periods in which no cycle started on time (threaded runner; see
+    /// [`Deadlines`]). Always 0 in lockstep, whose time is simulated.
     pub deadline_misses: u64,
+    /// The longest time between two control-cycle starts, µs (wall time when threaded, the
+    /// simulated period in lockstep).
+    pub max_gap_us: f64,
     /// Median BT tick time (tick + commit), µs.
     pub tick_median_us: f64,
     /// 99th percentile BT tick time, µs.
@@ -136,15 +162,22 @@ pub fn run_lockstep(
 ) -> Result<RunResult, TickError> {
     let n = controller.dof();
     let mut q = vec![0.0; n];
+    let zeros = vec![0.0; n];
     let mut status = NodeStatus::Idle;
     let mut ticks = 0;
     let mut cycles = 0u64;
-    let mut times = Vec::new();
-    let mut tick_times = Vec::new();
+    let mut times = Histogram::new();
+    let mut tick_times = Histogram::new();
     let mut done_at: Option<f64> = None;
+    let mut end = RunEnd::TimeLimit;
     let max_cycles = (cfg.max_time / cfg.dt).ceil() as u64;
     let hw = controller.hardware().cloned();
+    let mut failure = None;
     while cycles < max_cycles {
+        if stop_requested(cfg.stop.as_ref()) {
+            end = RunEnd::Interrupted;
+            break;
+        }
         let t = cycles as f64 * cfg.dt;
         let mut ticked = None;
         if done_at.is_none() && cycles.is_multiple_of(cfg.bt_every.max(1) as u64) {
@@ -153,9 +186,15 @@ pub fn run_lockstep(
                 hw.publish(tree, t);
             }
             let t0 = Instant::now();
-            status = tree.tick(TickMode::ExactlyOnce)?;
+            match tree.tick(TickMode::ExactlyOnce) {
+                Ok(s) => status = s,
+                Err(e) => {
+                    failure = Some(e);
+                    break;
+                }
+            }
             stack.commit();
-            tick_times.push(t0.elapsed().as_secs_f64() * 1e6);
+            tick_times.record(t0.elapsed().as_secs_f64() * 1e6);
             ticks += 1;
             ticked = Some(status);
             if status != NodeStatus::Running {
@@ -165,7 +204,7 @@ pub fn run_lockstep(
         robot.read_q(&mut q);
         let t0 = Instant::now();
         let (qdot, outcome) = controller.step(&q, t);
-        times.push(t0.elapsed().as_secs_f64() * 1e6);
+        times.record(t0.elapsed().as_secs_f64() * 1e6);
         robot.command(qdot, cfg.dt);
         cycles += 1;
         robot.read_q(&mut q);
@@ -180,27 +219,42 @@ pub fn run_lockstep(
             outcome: &outcome,
         });
         if done_at.is_some_and(|d| t - d >= cfg.settle_time) {
+            end = RunEnd::Completed;
             break;
         }
     }
-    times.sort_by(f64::total_cmp);
-    tick_times.sort_by(f64::total_cmp);
+    if done_at.is_some() {
+        end = RunEnd::Completed;
+    }
+    // Zero velocity first, whatever ended the run; then the tree is halted, so its
+    // `_onHalted` scripts run and its tasks leave the stack.
+    robot.command(&zeros, cfg.dt);
+    if end != RunEnd::Completed {
+        let halted = tree.halt_tree();
+        stack.commit();
+        failure = failure.or(halted.err());
+    }
+    if let Some(e) = failure {
+        return Err(e);
+    }
     Ok(RunResult {
         status,
+        end,
         ticks,
         cycles,
         time: cycles as f64 * cfg.dt,
         solve_failures: controller.failures,
-        cycle_median_us: percentile(&times, 0.5),
-        cycle_p99_us: percentile(&times, 0.99),
+        cycle_median_us: times.quantile(0.5),
+        cycle_p99_us: times.quantile(0.99),
         deadline_misses: 0,
-        tick_median_us: percentile(&tick_times, 0.5),
-        tick_p99_us: percentile(&tick_times, 0.99),
+        max_gap_us: cfg.dt * 1e6,
+        tick_median_us: tick_times.quantile(0.5),
+        tick_p99_us: tick_times.quantile(0.99),
     })
 }
 
 /// Threaded settings.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct Threaded {
     /// BT period; `None` ticks as fast as ticks complete (as in the paper).
     pub bt_period: Option<Duration>,
@@ -208,6 +262,8 @@ pub struct Threaded {
     pub control_period: Duration,
     /// Stop after this long.
     pub max_time: Duration,
+    /// Set it to stop the run (see [`Lockstep::stop`]).
+    pub stop: Option<Arc<AtomicBool>>,
 }
 
 impl Default for Threaded {
@@ -216,6 +272,7 @@ impl Default for Threaded {
             bt_period: Some(Duration::from_millis(20)),
             control_period: Duration::from_millis(1),
             max_time: Duration::from_secs(30),
+            stop: None,
         }
     }
 }
@@ -235,51 +292,52 @@ pub fn run_threaded<R: RobotInterface + 'static>(
     let stop = Arc::new(AtomicBool::new(false));
     let start = Instant::now();
     let hw = controller.hardware().cloned();
+    let period = cfg.control_period;
     let control = {
         let stop = stop.clone();
         std::thread::spawn(move || {
             let n = controller.dof();
             let mut q = vec![0.0; n];
-            let mut times = Vec::with_capacity(1 << 16);
-            let mut misses = 0u64;
+            let zeros = vec![0.0; n];
+            let mut times = Histogram::new();
+            let period_us = period.as_secs_f64() * 1e6;
+            let mut deadlines = Deadlines::new(period_us, 0.0);
             let mut cycles = 0u64;
-            let period = cfg.control_period;
-            let mut next = Instant::now();
             while !stop.load(Ordering::Relaxed) {
                 let t0 = Instant::now();
+                let now_us = (t0 - start).as_secs_f64() * 1e6;
+                let next_due_us = deadlines.started(now_us);
                 robot.read_q(&mut q);
-                let t = start.elapsed().as_secs_f64();
+                let t = now_us * 1e-6;
                 let (qdot, _) = controller.step(&q, t);
                 robot.command(qdot, period.as_secs_f64());
                 if let Some(hw) = controller.hardware() {
                     hw.sync(&mut robot, &q, start.elapsed().as_secs_f64());
                 }
                 on_cycle(&controller, &q);
-                let spent = t0.elapsed();
-                if times.len() < times.capacity() {
-                    times.push(spent.as_secs_f64() * 1e6);
-                }
-                if spent > period {
-                    misses += 1;
-                }
+                times.record(t0.elapsed().as_secs_f64() * 1e6);
                 cycles += 1;
-                next += period;
+                let due = start + Duration::from_secs_f64(next_due_us * 1e-6);
                 let now = Instant::now();
-                if next > now {
-                    std::thread::sleep(next - now);
-                } else {
-                    next = now;
+                if due > now {
+                    std::thread::sleep(due - now);
                 }
             }
-            times.sort_by(f64::total_cmp);
-            (controller, robot, times, misses, cycles)
+            // The last command of the run: zero velocity.
+            robot.command(&zeros, period.as_secs_f64());
+            (controller, robot, times, deadlines, cycles)
         })
     };
     let mut status = NodeStatus::Idle;
     let mut ticks = 0;
     let mut result = Ok(());
-    let mut tick_times = Vec::new();
+    let mut tick_times = Histogram::new();
+    let mut end = RunEnd::TimeLimit;
     while start.elapsed() < cfg.max_time {
+        if stop_requested(cfg.stop.as_ref()) {
+            end = RunEnd::Interrupted;
+            break;
+        }
         let t0 = Instant::now();
         let now = start.elapsed().as_secs_f64();
         clock.set(now);
@@ -294,35 +352,51 @@ pub fn run_threaded<R: RobotInterface + 'static>(
             }
         }
         stack.commit();
-        tick_times.push(t0.elapsed().as_secs_f64() * 1e6);
+        tick_times.record(t0.elapsed().as_secs_f64() * 1e6);
         ticks += 1;
         if status != NodeStatus::Running {
+            end = RunEnd::Completed;
             break;
         }
-        if let Some(p) = cfg.bt_period
-            && let Some(rest) = p.checked_sub(t0.elapsed())
-        {
-            std::thread::sleep(rest);
+        if let Some(p) = cfg.bt_period {
+            // Sleep in slices so that a stop request is seen within 50 ms.
+            let wake = t0 + p;
+            loop {
+                let now = Instant::now();
+                if now >= wake || stop_requested(cfg.stop.as_ref()) {
+                    break;
+                }
+                std::thread::sleep((wake - now).min(Duration::from_millis(50)));
+            }
         }
     }
+    // Zero velocity first (the control thread's last command), then the tree is halted.
     stop.store(true, Ordering::Relaxed);
-    let (controller, robot, times, misses, cycles) = control
-        .join()
-        .map_err(|_| TickError("the control thread panicked".into()))?;
+    let joined = control.join();
+    if end != RunEnd::Completed {
+        let halted = tree.halt_tree();
+        stack.commit();
+        if result.is_ok() {
+            result = halted;
+        }
+    }
+    let (controller, robot, times, deadlines, cycles) =
+        joined.map_err(|_| TickError("the control thread panicked".into()))?;
     result?;
-    tick_times.sort_by(f64::total_cmp);
     Ok((
         RunResult {
             status,
+            end,
             ticks,
             cycles,
             time: start.elapsed().as_secs_f64(),
             solve_failures: controller.failures,
-            cycle_median_us: percentile(&times, 0.5),
-            cycle_p99_us: percentile(&times, 0.99),
-            deadline_misses: misses,
-            tick_median_us: percentile(&tick_times, 0.5),
-            tick_p99_us: percentile(&tick_times, 0.99),
+            cycle_median_us: times.quantile(0.5),
+            cycle_p99_us: times.quantile(0.99),
+            deadline_misses: deadlines.misses(),
+            max_gap_us: deadlines.max_gap_us(),
+            tick_median_us: tick_times.quantile(0.5),
+            tick_p99_us: tick_times.quantile(0.99),
         },
         controller,
         robot,

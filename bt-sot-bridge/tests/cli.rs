@@ -131,12 +131,12 @@ fn run_drives_a_urdf_robot() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(
-        stdout.contains("status=SUCCESS points_reached=1/1"),
+        stdout.contains("status=SUCCESS end=success points_reached=1/1"),
         "{stdout}"
     );
     let bad = run(&["--q0", "0;1"]);
     assert!(!bad.status.success());
-    assert!(String::from_utf8_lossy(&bad.stderr).contains("--q0 0;1: needs 7"));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--q0 0;1: 2 values, but"));
     let out = sotbt()
         .args(["run"])
         .arg(&tree)
@@ -165,7 +165,7 @@ fn run_on_the_physics_world_reports_success_and_tracking() {
     assert!(stdout.contains("on the physics world panda"), "{stdout}");
     let summary = stdout.lines().last().unwrap();
     assert!(
-        summary.contains("status=SUCCESS points_reached=2/2"),
+        summary.contains("status=SUCCESS end=success points_reached=2/2"),
         "{summary}"
     );
     assert!(summary.contains("tracking_rms_rad="), "{summary}");
@@ -203,7 +203,7 @@ fn bad_scene_files_and_options_are_errors_naming_them() {
         .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        err.contains("robot.q0[3]") && err.contains("outside joint 4's limits"),
+        err.contains("--q0") && err.contains("joint 4 is 0.5, outside its limits"),
         "{err}"
     );
     // The picture of the scene.

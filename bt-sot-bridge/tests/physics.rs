@@ -61,10 +61,13 @@ fn the_framework_example_succeeds_on_the_physics_world() {
     );
     assert!(wall > -5e-4, "the wall was crossed by {} m", -wall);
     assert!(r.plane_min["Avoid Table"] > 0.0);
-    // The recorded joints are the world's.
+    // The recorded joints are the world's: after the last recorded cycle, the runner's final
+    // zero-velocity command advanced the world by one 1 ms step, no more.
     let mut q = [0.0; 7];
     sot_core::driver::RobotInterface::read_q(&mut s.robot, &mut q);
-    assert_eq!(r.q.last().unwrap().as_slice(), q.as_slice());
+    for (a, b) in r.q.last().unwrap().iter().zip(&q) {
+        assert!((a - b).abs() < 1e-3, "{a} vs {b}");
+    }
 }
 
 const GRIPPER_TREE: &str = r#"

@@ -74,6 +74,7 @@ fn controller_sees_whole_ticks_and_never_waits() {
         bt_period: Some(Duration::from_millis(20)),
         control_period: Duration::from_millis(1),
         max_time: Duration::from_secs(6),
+        stop: None,
     };
     let (r, controller, _) = run_threaded(
         &mut tree,
@@ -151,6 +152,7 @@ fn a_stalled_bt_does_not_stall_the_controller() {
         bt_period: None,
         control_period: Duration::from_millis(1),
         max_time: Duration::from_secs(5),
+        stop: None,
     };
     let (r, _, _) = run_threaded(&mut tree, stack, clock, controller, sim, cfg, |_, _| {}).unwrap();
     assert_eq!(r.status, NodeStatus::Success);

@@ -1,7 +1,9 @@
 //! `sotbt`: solve a task stack, or benchmark the control cycle.
 
-use std::io::Read;
+use std::io::{Read, Write};
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use clap::{Parser, Subcommand, ValueEnum};
 use sot_core::qp::{ActiveSetBackend, ClarabelBackend};
@@ -9,11 +11,57 @@ use sot_core::spec::StackSpec;
 use sot_core::{HierarchicalSolver, RobotModel};
 use sot_panda::Panda;
 
+/// Writes a line to stdout. A closed pipe (`sotbt run | head -1`) is not an error: the run
+/// goes on, so the robot is still stopped properly and the files are still written.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        let _ = writeln!(std::io::stdout(), $($arg)*);
+    }};
+}
+
+/// [`say!`] without the newline.
+macro_rules! say_raw {
+    ($($arg:tt)*) => {{
+        let _ = write!(std::io::stdout(), $($arg)*);
+    }};
+}
+
+/// A line on stderr, ignoring a closed stderr.
+macro_rules! warn {
+    ($($arg:tt)*) => {{
+        let _ = writeln!(std::io::stderr(), $($arg)*);
+    }};
+}
+
+/// Exit codes (also in `--help` and README).
+mod code {
+    /// The tree ended in SUCCESS, or a command other than `run` did its job.
+    pub const SUCCESS: u8 = 0;
+    /// The tree ended in FAILURE.
+    pub const FAILURE: u8 = 1;
+    /// Bad input (arguments, files, a tree that does not load) or an error during the run.
+    pub const ERROR: u8 = 2;
+    /// The time limit came while the tree was still RUNNING.
+    pub const RUNNING: u8 = 3;
+    /// Stopped by SIGINT (130) or SIGTERM (143), as 128 + the signal number.
+    pub const SIGNAL_BASE: u8 = 128;
+}
+
+const EXIT_CODES: &str = "Exit codes:
+  0    the tree ended in SUCCESS (run), or the command did its job
+  1    the tree ended in FAILURE (the failing nodes and why are printed)
+  2    bad input or an error (a file, an argument, a tree that does not load)
+  3    the time limit (--duration) came while the tree was still RUNNING
+  130  stopped by SIGINT (Ctrl-C); 143: by SIGTERM. The robot was commanded zero
+       velocity, the tree halted, and every output file written. A second signal exits
+       at once.";
+
 #[derive(Parser)]
 #[command(
     name = "sotbt",
     version,
-    about = "Stack-of-Tasks control driven by behaviour trees"
+    about = "Stack-of-Tasks control driven by behaviour trees",
+    after_help = EXIT_CODES
 )]
 struct Cli {
     #[command(subcommand)]
@@ -66,7 +114,7 @@ enum Command {
         /// chain is a frame the tree can name).
         #[arg(long, default_value = "panda")]
         robot: String,
-        /// Start configuration, `q1;q2;...` (default: the Panda's neutral pose, or the middle
+        /// Start configuration, `q1;q2;...` or a JSON array, within the joint limits (default: the Panda's neutral pose, or the middle
         /// of the joint limits for other robots).
         #[arg(long)]
         q0: Option<String>,
@@ -104,10 +152,11 @@ enum Command {
     ///
     /// Example: sotbt solve --q '[0,-0.785,0,-2.356,0,1.571,0.785]' --tasks stack.json
     Solve {
-        /// Joint configuration as a JSON array of 7 numbers.
+        /// Joint configuration: 7 numbers, as a JSON array or `q1;q2;...`.
         #[arg(long, allow_hyphen_values = true)]
         q: String,
-        /// Task-stack JSON file (see DESIGN.md §3), or `-` for standard input.
+        /// Task-stack JSON file (for example examples/stacks/panda-nominal.json; the format is
+        /// in README, "The stack format"), or `-` for standard input.
         #[arg(long)]
         tasks: String,
         /// QP backend.
@@ -195,7 +244,7 @@ fn main() -> ExitCode {
     bt_sot_bridge::link_types();
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Models => models(),
+        Command::Models => models().map(|()| code::SUCCESS),
         Command::Experiment {
             which,
             trials,
@@ -211,8 +260,9 @@ fn main() -> ExitCode {
             (trials, seed, jobs, noise_mm, sweep),
             (bt_hz, sot_hz),
             &out,
-        ),
-        Command::Scene { scene, out } => draw_scene(scene.as_deref(), &out),
+        )
+        .map(|()| code::SUCCESS),
+        Command::Scene { scene, out } => draw_scene(scene.as_deref(), &out).map(|()| code::SUCCESS),
         Command::Run {
             tree,
             robot,
@@ -226,21 +276,24 @@ fn main() -> ExitCode {
             sim,
             scene,
             seed,
-        } => run_tree(
-            tree.as_deref(),
-            (&robot, q0.as_deref()),
+        } => run_tree(RunArgs {
+            tree: tree.as_deref(),
+            robot: &robot,
+            q0: q0.as_deref(),
             bt_hz,
             sot_hz,
             duration,
-            &out,
+            out: &out,
             threaded,
-            &plugins,
-            (sim, scene.as_deref(), seed),
-        ),
-        Command::Solve { q, tasks, backend } => solve(&q, &tasks, backend),
+            plugins: &plugins,
+            sim,
+            scene: scene.as_deref(),
+            seed,
+        }),
+        Command::Solve { q, tasks, backend } => solve(&q, &tasks, backend).map(|()| code::SUCCESS),
         Command::Bench {
             sim: true, runs, ..
-        } => bt_sot_bridge::bench::run_sim_report(runs, |l| println!("{l}")),
+        } => bt_sot_bridge::bench::run_sim_report(runs, |l| say!("{l}")).map(|()| code::SUCCESS),
         Command::Bench {
             states,
             passes,
@@ -248,22 +301,29 @@ fn main() -> ExitCode {
             ..
         } => {
             bt_sot_bridge::bench::run_report(states.max(1), passes.max(1), !no_clarabel, |l| {
-                println!("{l}")
+                say!("{l}")
             });
-            Ok(())
+            Ok(code::SUCCESS)
         }
     };
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(c) => ExitCode::from(c),
         Err(msg) => {
-            eprintln!("sotbt: {msg}");
-            ExitCode::FAILURE
+            warn!("sotbt: {msg}");
+            ExitCode::from(code::ERROR)
         }
     }
 }
 
 fn solve(q: &str, tasks: &str, backend: Backend) -> Result<(), String> {
-    let q: Vec<f64> = serde_json::from_str(q).map_err(|e| format!("--q: {e}"))?;
+    let q = joint_list(q).map_err(|e| format!("--q {q}: {e}"))?;
+    if q.len() != Panda::NEUTRAL.len() {
+        return Err(format!(
+            "--q: {} values, but the Panda has {} joints",
+            q.len(),
+            Panda::NEUTRAL.len()
+        ));
+    }
     let text = if tasks == "-" {
         let mut s = String::new();
         std::io::stdin()
@@ -281,7 +341,7 @@ fn solve(q: &str, tasks: &str, backend: Backend) -> Result<(), String> {
         Backend::Clarabel => run(spec.solver(&panda, ClarabelBackend::default()), &panda, &q),
     }
     .map_err(|e| format!("{source}: {e}"))?;
-    println!("{json}");
+    say!("{json}");
     Ok(())
 }
 
@@ -302,6 +362,27 @@ fn run<B: sot_core::qp::QpBackend>(
         "residual_norms": residuals,
         "slacks": slacks,
     }))
+}
+
+/// Joint values as a JSON array (`[0, -0.78, ...]`) or separated by `;` or `,`
+/// (`0;-0.78;...`): `--q` and `--q0` take both.
+fn joint_list(text: &str) -> Result<Vec<f64>, String> {
+    let t = text.trim();
+    let q: Vec<f64> = if t.starts_with('[') {
+        serde_json::from_str(t).map_err(|e| format!("not a JSON array of numbers: {e}"))?
+    } else {
+        t.split([';', ','])
+            .map(|v| {
+                v.trim()
+                    .parse::<f64>()
+                    .map_err(|e| format!("`{}`: {e}", v.trim()))
+            })
+            .collect::<Result<_, _>>()?
+    };
+    if let Some(i) = q.iter().position(|v| !v.is_finite()) {
+        return Err(format!("value {} is not finite", i + 1));
+    }
+    Ok(q)
 }
 
 /// The robot `spec` names (`panda`, or `TYPE:ARG` from the registry) and its start
@@ -332,16 +413,24 @@ fn robot_and_q0(
     let n = robot.dof();
     let q = match q0 {
         Some(text) => {
-            let q: Vec<f64> = text
-                .split(';')
-                .map(|v| v.trim().parse::<f64>())
-                .collect::<Result<_, _>>()
-                .map_err(|e| format!("--q0 {text}: {e}"))?;
-            if q.len() != n || q.iter().any(|v| !v.is_finite()) {
+            let q = joint_list(text).map_err(|e| format!("--q0 {text}: {e}"))?;
+            if q.len() != n {
                 return Err(format!(
-                    "--q0 {text}: needs {n} finite joint values for {}",
+                    "--q0 {text}: {} values, but {} has {n} joints",
+                    q.len(),
                     robot.name()
                 ));
+            }
+            let l = robot.limits();
+            for (i, v) in q.iter().enumerate() {
+                if *v < l.q_min[i] || *v > l.q_max[i] {
+                    return Err(format!(
+                        "--q0 {text}: joint {} is {v}, outside its limits [{}, {}]",
+                        i + 1,
+                        l.q_min[i],
+                        l.q_max[i]
+                    ));
+                }
             }
             q
         }
@@ -363,27 +452,108 @@ fn robot_and_q0(
     Ok((robot, q))
 }
 
-#[allow(clippy::too_many_arguments)]
-fn run_tree(
-    tree: Option<&std::path::Path>,
-    (robot_spec, q0): (&str, Option<&str>),
+/// What `sotbt run` was asked to do.
+struct RunArgs<'a> {
+    tree: Option<&'a std::path::Path>,
+    robot: &'a str,
+    q0: Option<&'a str>,
     bt_hz: f64,
     sot_hz: f64,
     duration: f64,
-    out: &std::path::Path,
+    out: &'a std::path::Path,
     threaded: bool,
-    plugins: &[std::path::PathBuf],
-    (sim, scene, seed): (SimKind, Option<&std::path::Path>, u64),
-) -> Result<(), String> {
-    use bt_sot_bridge::example::{self, Session};
-    use bt_sot_bridge::runner::{Lockstep, Threaded, run_threaded};
-    use std::sync::Arc;
-    use std::time::Duration;
+    plugins: &'a [std::path::PathBuf],
+    sim: SimKind,
+    scene: Option<&'a std::path::Path>,
+    seed: u64,
+}
 
-    if !(bt_hz > 0.0 && sot_hz > 0.0 && duration > 0.0) {
-        return Err("--bt-hz, --sot-hz and --duration must be positive".into());
+/// A period of `1 / hz` seconds, or an error naming the flag.
+fn period_of(flag: &str, hz: f64) -> Result<std::time::Duration, String> {
+    std::time::Duration::try_from_secs_f64(1.0 / hz)
+        .ok()
+        .filter(|d| !d.is_zero())
+        .ok_or_else(|| format!("{flag} {hz}: the period 1/{hz} s is not a usable duration"))
+}
+
+/// Checks the rates and the duration before anything is loaded.
+fn check_rates(a: &RunArgs<'_>) -> Result<(), String> {
+    for (flag, hz) in [("--bt-hz", a.bt_hz), ("--sot-hz", a.sot_hz)] {
+        if !(hz.is_finite() && hz > 0.0) {
+            return Err(format!("{flag} {hz}: must be a positive number of Hz"));
+        }
+        if hz > 100_000.0 {
+            return Err(format!("{flag} {hz}: at most 100000 Hz"));
+        }
+        period_of(flag, hz)?;
     }
-    let (xml, file) = match tree {
+    if a.duration.is_nan() || a.duration <= 0.0 {
+        return Err(format!(
+            "--duration {}: must be positive (inf: until the tree ends or a signal)",
+            a.duration
+        ));
+    }
+    if a.bt_hz > a.sot_hz {
+        return Err(format!(
+            "--bt-hz {} is above --sot-hz {}: the BT cannot tick faster than the controller",
+            a.bt_hz, a.sot_hz
+        ));
+    }
+    if !a.threaded {
+        let ratio = a.sot_hz / a.bt_hz;
+        if (ratio - ratio.round()).abs() > 1e-9 * ratio {
+            let n = ratio.floor().max(1.0);
+            return Err(format!(
+                "--bt-hz {} does not divide --sot-hz {}: in lockstep the BT ticks every N-th \
+                 control cycle (the nearest rates are {} and {} Hz)",
+                a.bt_hz,
+                a.sot_hz,
+                a.sot_hz / (n + 1.0),
+                a.sot_hz / n
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Sets `stop` on the first SIGINT or SIGTERM (and records which in `which`); a second one
+/// exits at once with 128 + its number.
+fn install_stop_handlers(stop: &Arc<AtomicBool>, which: &Arc<AtomicUsize>) -> Result<(), String> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    for sig in [SIGINT, SIGTERM] {
+        // Registered first, so it sees the flag as the previous signal left it.
+        signal_hook::flag::register_conditional_shutdown(
+            sig,
+            i32::from(code::SIGNAL_BASE) + sig,
+            stop.clone(),
+        )
+        .and_then(|_| signal_hook::flag::register_usize(sig, which.clone(), sig as usize))
+        .and_then(|_| signal_hook::flag::register(sig, stop.clone()))
+        .map_err(|e| format!("cannot install the signal handlers: {e}"))?;
+    }
+    Ok(())
+}
+
+/// A label as one `key=value` token: anything but letters, digits, `_`, `-` and `.` becomes `_`.
+fn token(label: &str) -> String {
+    label
+        .chars()
+        .map(|c| {
+            if c.is_alphanumeric() || matches!(c, '_' | '-' | '.') {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
+fn run_tree(a: RunArgs<'_>) -> Result<u8, String> {
+    use bt_sot_bridge::example::{self, Session};
+    use bt_sot_bridge::runner::{Lockstep, RunEnd, Threaded, run_threaded};
+
+    check_rates(&a)?;
+    let (xml, file) = match a.tree {
         Some(p) => (
             std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?,
             p.to_owned(),
@@ -393,53 +563,64 @@ fn run_tree(
             std::path::PathBuf::from("examples/framework-example/tree.xml"),
         ),
     };
-    if sim == SimKind::Physics && robot_spec != "panda" {
+    if a.sim == SimKind::Physics && a.robot != "panda" {
         return Err(format!(
-            "--sim physics simulates the Panda only, not --robot {robot_spec}"
+            "--sim physics simulates the Panda only, not --robot {}",
+            a.robot
         ));
     }
     let mut registry = sot_core::registry::Registry::with_linked();
-    for p in plugins {
+    for p in a.plugins {
         let info = registry.load_plugin(p).map_err(|e| e.to_string())?;
-        println!("plugin {}: {}", p.display(), info.task_types.join(", "));
+        say!("plugin {}: {}", p.display(), info.task_types.join(", "));
     }
-    let (robot, q0): (Arc<dyn RobotModel>, Vec<f64>) = robot_and_q0(&registry, robot_spec, q0)?;
+    let (robot, q0): (Arc<dyn RobotModel>, Vec<f64>) = robot_and_q0(&registry, a.robot, a.q0)?;
     let robot_name = robot.name().to_owned();
-    let (mut session, world) = if sim == SimKind::Physics {
-        let mut sc = match scene {
+    let (mut session, world) = if a.sim == SimKind::Physics {
+        let mut sc = match a.scene {
             Some(p) => sot_sim::Scene::from_file(p).map_err(|e| e.to_string())?,
             None => sot_sim::Scene::embedded(),
         };
         sc.robot.q0 = q0.clone();
         sc.check()
             .map_err(|(field, msg)| format!("--q0: {field}: {msg}"))?;
-        let world = sot_sim::SimWorld::new(sc, seed).map_err(|e| e.to_string())?;
+        let world = sot_sim::SimWorld::new(sc, a.seed).map_err(|e| e.to_string())?;
         (
-            Session::with_driver(&xml, &file, robot, Box::new(world), registry)?,
+            Session::with_driver(&xml, &file, robot, Box::new(world), registry)
+                .map_err(|e| unknown_node_hint(e, a.plugins))?,
             "physics world",
         )
     } else {
-        if scene.is_some() {
+        if a.scene.is_some() {
             return Err("--scene needs --sim physics".into());
         }
         (
-            Session::with_registry(&xml, &file, robot, &q0, registry)?,
+            Session::with_registry(&xml, &file, robot, &q0, registry)
+                .map_err(|e| unknown_node_hint(e, a.plugins))?,
             "simulated",
         )
     };
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
-    let btlog_path = out.join("run.btlog");
+    std::fs::create_dir_all(a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
+    let btlog_path = a.out.join("run.btlog");
     let btlog = bt_core::log::FileLogger2::attach(&btlog_path, &mut session.tree, &session.factory)
         .map_err(|e| format!("{}: {e}", btlog_path.display()))?;
-    println!(
-        "tree {} on the {world} {robot_name}, BT {bt_hz} Hz, SoT {sot_hz} Hz",
-        file.display()
+    let stop = Arc::new(AtomicBool::new(false));
+    let which = Arc::new(AtomicUsize::new(0));
+    install_stop_handlers(&stop, &which)?;
+    say!(
+        "tree {} on the {world} {robot_name}, BT {} Hz, SoT {} Hz",
+        file.display(),
+        a.bt_hz,
+        a.sot_hz
     );
-    if threaded {
+    let (status, end, line_tail, report) = if a.threaded {
         let cfg = Threaded {
-            bt_period: Some(Duration::from_secs_f64(1.0 / bt_hz)),
-            control_period: Duration::from_secs_f64(1.0 / sot_hz),
-            max_time: Duration::from_secs_f64(duration),
+            bt_period: Some(period_of("--bt-hz", a.bt_hz)?),
+            control_period: period_of("--sot-hz", a.sot_hz)?,
+            // inf, or more than a Duration holds: no limit (until the tree ends or a signal).
+            max_time: std::time::Duration::try_from_secs_f64(a.duration)
+                .unwrap_or(std::time::Duration::MAX),
+            stop: Some(stop.clone()),
         };
         let Session {
             mut tree,
@@ -455,97 +636,162 @@ fn run_tree(
             cycles += 1;
             // Once per second of control, on stderr so that stdout stays the report.
             if cycles.is_multiple_of((1.0 / period).round().max(1.0) as u64) {
-                eprintln!("[sotbt] {:.0} s", cycles as f64 * period);
+                warn!("[sotbt] {:.0} s", cycles as f64 * period);
             }
         };
-        let (r, _, _) = run_threaded(&mut tree, stack, clock, controller, robot, cfg, progress)
-            .map_err(|e| e.0)?;
+        let (r, controller, _) =
+            run_threaded(&mut tree, stack, clock, controller, robot, cfg, progress)
+                .map_err(|e| e.0)?;
         let _ = btlog.flush();
-        println!(
-            "summary status={} bt_ticks={} sot_cycles={} time_s={:.3} sot_median_us={:.2} sot_p99_us={:.2} deadline_misses={} solve_failures={}",
-            r.status,
+        let tail = format!(
+            " bt_ticks={} sot_cycles={} time_s={:.3} sot_median_us={:.2} sot_p99_us={:.2} deadline_misses={} max_gap_us={:.0} solve_failures={}",
             r.ticks,
             r.cycles,
             r.time,
             r.cycle_median_us,
             r.cycle_p99_us,
             r.deadline_misses,
+            r.max_gap_us,
             r.solve_failures
         );
-        return Ok(());
-    }
-    let bt_every = (sot_hz / bt_hz).round().max(1.0) as usize;
-    let cfg = Lockstep {
-        dt: 1.0 / sot_hz,
-        bt_every,
-        max_time: duration,
-        settle_time: 0.0,
-    };
-    let report = example::run_with_progress(
-        &mut session,
-        cfg,
-        (sot_hz / 100.0).max(1.0) as u64,
-        |t, ticks| {
-            // Progress on stderr every 5 simulated seconds, so stdout stays the report.
-            if (t.round() as u64).is_multiple_of(5) {
-                eprintln!("[sotbt] {t:.0} s simulated, {ticks} BT ticks");
-            }
-        },
-    )?;
-    let _ = btlog.flush();
-    for (i, p) in report.phases.iter().enumerate() {
-        print!("{}", example::describe_phase(i, p));
-    }
-    let csv = out.join("errors.csv");
-    let svg = out.join("errors.svg");
-    std::fs::write(&csv, example::errors_csv(&report))
-        .map_err(|e| format!("{}: {e}", csv.display()))?;
-    std::fs::write(&svg, example::errors_svg(&report))
-        .map_err(|e| format!("{}: {e}", svg.display()))?;
-    println!(
-        "wrote {}, {} and {}",
-        btlog_path.display(),
-        csv.display(),
-        svg.display()
-    );
-    let reached = report.goal_error.values().filter(|e| **e <= 0.005).count();
-    let mut line = format!(
-        "summary status={} points_reached={reached}/{}",
-        report.status.map_or("IDLE", |s| s.as_str()),
-        report.goal_error.len()
-    );
-    for (label, d) in &report.plane_min {
-        line += &format!(" min_dist_{}_m={d:.4}", label.replace(' ', "_"));
-    }
-    for (label, d) in &report.violation_max {
-        line += &format!(" max_violation_{}={d:.4}", label.replace(' ', "_"));
-    }
-    for (label, d) in &report.line_max {
-        line += &format!(" max_dev_{}_m={d:.4}", label.replace(' ', "_"));
-    }
-    line += &format!(
-        " sot_median_us={:.2} sot_p99_us={:.2} bt_tick_median_us={:.2} bt_tick_p99_us={:.2} bt_ticks={} sim_time_s={:.3} solve_failures={}",
-        report.cycle_us.0,
-        report.cycle_us.1,
-        report.tick_us.0,
-        report.tick_us.1,
-        report.ticks,
-        report.time,
-        report.solve_failures
-    );
-    if let Some(w) = session
-        .robot
-        .as_any()
-        .and_then(|a| a.downcast_ref::<sot_sim::SimWorld>())
-    {
-        let tr = w.tracking();
-        line += &format!(
-            " tracking_rms_rad={:.2e} tracking_max_rad={:.2e}",
-            tr.rms_rad, tr.max_rad
+        if let Some(e) = &controller.last_error {
+            say!(
+                "solve failures: {} control cycles commanded zero velocity; the last: {e}",
+                r.solve_failures
+            );
+        }
+        (r.status, r.end, tail, None)
+    } else {
+        let bt_every = (a.sot_hz / a.bt_hz).round().max(1.0) as usize;
+        let cfg = Lockstep {
+            dt: 1.0 / a.sot_hz,
+            bt_every,
+            max_time: a.duration,
+            settle_time: 0.0,
+            stop: Some(stop.clone()),
+        };
+        let report = example::run_with_progress(
+            &mut session,
+            cfg,
+            (a.sot_hz / 100.0).max(1.0) as u64,
+            |t, ticks| {
+                // Progress on stderr every 5 simulated seconds, so stdout stays the report.
+                if (t.round() as u64).is_multiple_of(5) {
+                    warn!("[sotbt] {t:.0} s simulated, {ticks} BT ticks");
+                }
+            },
+        )?;
+        let _ = btlog.flush();
+        for (i, p) in report.phases.iter().enumerate() {
+            say_raw!("{}", example::describe_phase(i, p));
+        }
+        let csv = a.out.join("errors.csv");
+        let svg = a.out.join("errors.svg");
+        std::fs::write(&csv, example::errors_csv(&report))
+            .map_err(|e| format!("{}: {e}", csv.display()))?;
+        std::fs::write(&svg, example::errors_svg(&report))
+            .map_err(|e| format!("{}: {e}", svg.display()))?;
+        say!(
+            "wrote {}, {} and {}",
+            btlog_path.display(),
+            csv.display(),
+            svg.display()
         );
+        if let Some(e) = &session.controller.last_error {
+            say!(
+                "solve failures: {} control cycles commanded zero velocity; the last: {e}",
+                report.solve_failures
+            );
+        }
+        let reached = report.goal_error.values().filter(|e| **e <= 0.005).count();
+        let mut line = format!(" points_reached={reached}/{}", report.goal_error.len());
+        for (label, d) in &report.plane_min {
+            line += &format!(" min_dist_{}_m={d:.4}", token(label));
+        }
+        for (label, d) in &report.violation_max {
+            line += &format!(" max_violation_{}={d:.4}", token(label));
+        }
+        for (label, d) in &report.line_max {
+            line += &format!(" max_dev_{}_m={d:.4}", token(label));
+        }
+        line += &format!(
+            " sot_median_us={:.2} sot_p99_us={:.2} bt_tick_median_us={:.2} bt_tick_p99_us={:.2} bt_ticks={} sim_time_s={:.3} solve_failures={}",
+            report.cycle_us.0,
+            report.cycle_us.1,
+            report.tick_us.0,
+            report.tick_us.1,
+            report.ticks,
+            report.time,
+            report.solve_failures
+        );
+        if let Some(w) = session
+            .robot
+            .as_any()
+            .and_then(|a| a.downcast_ref::<sot_sim::SimWorld>())
+        {
+            let tr = w.tracking();
+            line += &format!(
+                " tracking_rms_rad={:.2e} tracking_max_rad={:.2e}",
+                tr.rms_rad, tr.max_rad
+            );
+        }
+        (
+            report.status.unwrap_or(bt_core::NodeStatus::Idle),
+            report.end.unwrap_or(RunEnd::TimeLimit),
+            line,
+            Some(session.failures.clone()),
+        )
+    };
+    let failed_nodes = report.map_or_else(Vec::new, |log| {
+        let g = log
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        for l in g.lines() {
+            say!("{l}");
+        }
+        let mut paths: Vec<String> = g.failures.iter().map(|f| token(&f.path)).collect();
+        paths.dedup();
+        paths
+    });
+    let (end_word, exit) = match end {
+        RunEnd::Interrupted => {
+            let sig = which.load(Ordering::Relaxed) as u8;
+            ("interrupted", code::SIGNAL_BASE + sig)
+        }
+        RunEnd::TimeLimit => ("time_limit", code::RUNNING),
+        RunEnd::Completed if status == bt_core::NodeStatus::Success => ("success", code::SUCCESS),
+        RunEnd::Completed => ("failure", code::FAILURE),
+    };
+    let mut line = format!("summary status={status} end={end_word}");
+    if !failed_nodes.is_empty() {
+        line += &format!(" failed_nodes={}", failed_nodes.join(","));
     }
-    println!("{line}");
-    Ok(())
+    say!("{line}{line_tail}");
+    Ok(exit)
+}
+
+/// An unknown node type may come from a plugin that was not loaded: say so.
+fn unknown_node_hint(e: String, plugins: &[std::path::PathBuf]) -> String {
+    if e.contains("unknown node") || e.contains("is not registered") {
+        let loaded = if plugins.is_empty() {
+            "no plugin is loaded".to_owned()
+        } else {
+            format!(
+                "loaded plugins: {}",
+                plugins
+                    .iter()
+                    .map(|p| p.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        };
+        format!(
+            "{e}\n  hint: a node type from a plugin needs `--plugin PATH` ({loaded}); \
+             `sotbt models` lists the known node types"
+        )
+    } else {
+        e
+    }
 }
 
 fn experiment(
@@ -603,11 +849,11 @@ fn experiment(
     };
     let t0 = std::time::Instant::now();
     if sweep {
-        println!(
+        say!(
             "noise sweep (robustness protocol, {} trials each)",
             trials.unwrap_or(50)
         );
-        println!("sigma_mm  success");
+        say!("sigma_mm  success");
         let mut csv = String::from("sigma_mm,trials,success,success_pct\n");
         let mut points = Vec::new();
         for sigma in [0.0, 2.0, 5.0, 10.0, 15.0] {
@@ -620,7 +866,7 @@ fn experiment(
             let rs = run(specs, &format!("σ = {sigma} mm"))?;
             let ok = rs.iter().filter(|r| r.success).count();
             let pct = 100.0 * ok as f64 / rs.len().max(1) as f64;
-            println!(
+            say!(
                 "{sigma:>8}  {pct:>6.0}%  {}",
                 "#".repeat((pct / 2.0).round() as usize)
             );
@@ -632,7 +878,7 @@ fn experiment(
             .map_err(|e| format!("{}: {e}", svg.display()))?;
         let path = out.join("sweep.csv");
         std::fs::write(&path, csv).map_err(|e| format!("{}: {e}", path.display()))?;
-        println!(
+        say!(
             "wrote {} and {}; sweep wall time {:.1} s",
             path.display(),
             svg.display(),
@@ -664,7 +910,7 @@ fn experiment(
     };
     let results = run(specs, name)?;
     let wall = t0.elapsed().as_secs_f64();
-    println!(
+    say!(
         "perception noise: σ = {:.1} mm per axis, {:.3} rad per axis, 1 % outliers of σ 30 mm; seed {seed}",
         noise * 1e3,
         sot_sim::Scene::embedded().camera.orientation_sigma_rad * noise
@@ -674,16 +920,16 @@ fn experiment(
         .iter()
         .any(|r| r.spec.protocol == Protocol::Robustness)
     {
-        print!("{}", ex::table_one(&results));
+        say_raw!("{}", ex::table_one(&results));
     }
     if results
         .iter()
         .any(|r| r.spec.protocol != Protocol::Robustness)
     {
-        print!("{}", ex::table_two(&results));
+        say_raw!("{}", ex::table_two(&results));
     }
     for r in results.iter().filter(|r| !r.success) {
-        println!(
+        say!(
             "failure: {} position {} seed {}: {} (last failed node: {}) after {:.1} s, attempt {}",
             r.spec.protocol.name(),
             r.spec.position + 1,
@@ -715,7 +961,7 @@ fn experiment(
         std::fs::write(&svg, ex::storyboard_svg(r)?)
             .map_err(|e| format!("{}: {e}", svg.display()))?;
     }
-    println!(
+    say!(
         "wrote {}, {} and storyboards in {}",
         csv.display(),
         json.display(),
@@ -764,7 +1010,7 @@ fn experiment(
         ex::failure_counts(&results),
         sim / wall
     );
-    println!("{line}");
+    say!("{line}");
     Ok(())
 }
 
@@ -788,7 +1034,7 @@ fn draw_scene(scene: Option<&std::path::Path>, out: &std::path::Path) -> Result<
     }
     std::fs::write(out, sot_sim::draw::scene_svg(&world, &title))
         .map_err(|e| format!("{}: {e}", out.display()))?;
-    println!("wrote {}", out.display());
+    say!("wrote {}", out.display());
     Ok(())
 }
 
@@ -806,6 +1052,6 @@ fn models() -> Result<(), String> {
     bt_sot_bridge::hardware::register(&mut f, &hw, &bridge.clock).map_err(|e| e.message)?;
     bt_sot_bridge::objects::register(&mut f, &bridge.robot, &hw, &bridge.clock)
         .map_err(|e| e.message)?;
-    print!("{}", f.tree_nodes_model_document());
+    say_raw!("{}", f.tree_nodes_model_document());
     Ok(())
 }

@@ -1,0 +1,293 @@
+//! `sotbt run` as a process: exit codes, signals, a closed stdout, absurd options, and the
+//! failure reasons in its output.
+#![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn sotbt() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_sotbt"))
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("sotbt-run-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn write_tree(dir: &Path, body: &str) -> PathBuf {
+    let p = dir.join("tree.xml");
+    std::fs::write(
+        &p,
+        format!(
+            "<root BTCPP_format=\"4\" main_tree_to_execute=\"M\">\n<BehaviorTree ID=\"M\">\n{body}\n</BehaviorTree>\n</root>\n"
+        ),
+    )
+    .unwrap();
+    p
+}
+
+fn run(args: &[&str]) -> (i32, String, String) {
+    let out = sotbt().arg("run").args(args).output().unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// (header XML, number of 9-byte records) of a `.btlog`, or a panic if it is not well formed.
+fn btlog(path: &Path) -> (String, usize) {
+    let b = std::fs::read(path).unwrap();
+    assert_eq!(&b[..18], b"BTCPP4-FileLogger2", "{}", path.display());
+    let n = u32::from_le_bytes(b[19..23].try_into().unwrap()) as usize;
+    let xml = String::from_utf8(b[23..23 + n].to_vec()).unwrap();
+    let rest = b.len() - (23 + n + 8);
+    assert_eq!(rest % 9, 0, "{}: a partial record", path.display());
+    (xml, rest / 9)
+}
+
+#[test]
+fn exit_codes_tell_success_failure_time_limit_and_bad_input() {
+    let dir = scratch("codes");
+    let out = dir.join("out");
+    let o = out.to_str().unwrap();
+    let (c, s, _) = run(&["--out", o]);
+    assert_eq!(c, 0, "{s}");
+    assert!(s.contains("summary status=SUCCESS end=success"), "{s}");
+
+    let failing = write_tree(&dir, "<AlwaysFailure/>");
+    let (c, s, _) = run(&[failing.to_str().unwrap(), "--out", o]);
+    assert_eq!(c, 1, "{s}");
+    assert!(s.contains("end=failure"), "{s}");
+
+    let (c, s, _) = run(&["--duration", "0.5", "--out", o]);
+    assert_eq!(c, 3, "{s}");
+    assert!(s.contains("status=RUNNING end=time_limit"), "{s}");
+
+    let (c, _, e) = run(&["/nonexistent/tree.xml"]);
+    assert_eq!(c, 2);
+    assert!(e.contains("/nonexistent/tree.xml"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_node_that_fails_on_bad_data_says_why_in_the_output_and_the_summary() {
+    let dir = scratch("reasons");
+    // A missing blackboard entry, then a NaN target arriving through the blackboard.
+    let tree = write_tree(
+        &dir,
+        r#"<Fallback>
+  <PositionBlocking name="GoMissing" frame="tcp" target="{nowhere}" timeout="1"/>
+  <Sequence>
+    <Script code="goal:='nan;0;0.3'"/>
+    <PositionBlocking name="GoNaN" frame="tcp" target="{goal}" timeout="1"/>
+  </Sequence>
+</Fallback>"#,
+    );
+    let out = dir.join("out");
+    let (c, s, _) = run(&[tree.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert_eq!(c, 1, "{s}");
+    let missing = s
+        .lines()
+        .find(|l| l.starts_with("failure at") && l.contains("GoMissing"))
+        .unwrap_or_else(|| panic!("no reason for GoMissing:\n{s}"));
+    assert!(missing.contains("target"), "{missing}");
+    let nan = s
+        .lines()
+        .find(|l| l.starts_with("failure at") && l.contains("GoNaN"))
+        .unwrap_or_else(|| panic!("no reason for GoNaN:\n{s}"));
+    assert!(
+        nan.to_lowercase().contains("finite") || nan.contains("NaN"),
+        "{nan}"
+    );
+    let summary = s.lines().find(|l| l.starts_with("summary")).unwrap();
+    assert!(
+        summary.contains("failed_nodes=") && summary.contains("GoMissing"),
+        "{summary}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn the_tree_reads_the_last_failure_from_its_blackboard() {
+    let dir = scratch("bb-reason");
+    // The fallback's second child succeeds only if the first one's reason reached the
+    // blackboard.
+    let tree = write_tree(
+        &dir,
+        r#"<Fallback>
+  <Position name="Broken" frame="tcp" target="{nowhere}"/>
+  <ScriptCondition code="last_failure != ''"/>
+</Fallback>"#,
+    );
+    let out = dir.join("out");
+    let (c, s, _) = run(&[tree.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert_eq!(c, 0, "{s}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// SIGINT to a running child: zero velocity, the tree halted (its `_onHalted` script ran:
+/// the .btlog shows the node back to IDLE), every file written, the summary printed, exit 130.
+#[test]
+fn sigint_stops_cleanly_and_finishes_every_file() {
+    for (sig, code) in [("INT", 130), ("TERM", 143)] {
+        let dir = scratch(&format!("sig{sig}"));
+        let out = dir.join("out");
+        let tree = write_tree(
+            &dir,
+            r#"<Sequence>
+  <PositionBlocking name="Far" frame="tcp" target="0.5;0;0.4" threshold="0" timeout="1000" _onHalted="halted:=true"/>
+</Sequence>"#,
+        );
+        let mut child = sotbt()
+            .args([
+                "run",
+                tree.to_str().unwrap(),
+                "--duration",
+                "inf",
+                "--out",
+                out.to_str().unwrap(),
+            ])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        // Wait until the run is under way (the header line is printed before the loop).
+        let mut stdout = child.stdout.take().unwrap();
+        let mut first = [0u8; 4];
+        stdout.read_exact(&mut first).unwrap();
+        std::thread::sleep(Duration::from_millis(500));
+        let st = Command::new("kill")
+            .args([format!("-{sig}"), child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(st.success());
+        let mut rest = String::new();
+        stdout.read_to_string(&mut rest).unwrap();
+        let status = child.wait().unwrap();
+        assert_eq!(status.code(), Some(code), "SIG{sig}: {rest}");
+        let summary = rest.lines().find(|l| l.starts_with("summary")).unwrap();
+        assert!(summary.contains("end=interrupted"), "{summary}");
+        for f in ["errors.csv", "errors.svg"] {
+            assert!(
+                std::fs::metadata(out.join(f)).unwrap().len() > 0,
+                "{f} empty"
+            );
+        }
+        let (xml, records) = btlog(&out.join("run.btlog"));
+        assert!(xml.contains("Far"), "{xml}");
+        assert!(records >= 2, "only {records} records");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
+
+#[test]
+fn a_closed_stdout_is_not_a_panic() {
+    let dir = scratch("pipe");
+    for args in [
+        vec![
+            "run".to_owned(),
+            "--out".to_owned(),
+            dir.join("out").display().to_string(),
+        ],
+        vec![
+            "bench".to_owned(),
+            "--states".to_owned(),
+            "20".to_owned(),
+            "--passes".to_owned(),
+            "1".to_owned(),
+            "--no-clarabel".to_owned(),
+        ],
+    ] {
+        let mut child = sotbt()
+            .args(&args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        // `| head -1`: read one line, then close the pipe.
+        let mut stdout = child.stdout.take().unwrap();
+        let mut b = [0u8; 1];
+        while stdout.read(&mut b).unwrap() == 1 && b[0] != b'\n' {}
+        drop(stdout);
+        let out = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+        assert_eq!(out.status.code(), Some(0), "{args:?}: {err}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn absurd_rates_and_durations_are_errors_not_panics() {
+    for args in [
+        &["--threaded", "--bt-hz", "1e-20"][..],
+        &["--threaded", "--sot-hz", "1e-20"],
+        &["--sot-hz", "1e-20"],
+        &["--bt-hz", "300"],
+        &["--bt-hz", "nan"],
+        &["--duration=-1"],
+        &["--duration", "nan"],
+        &["--q0", "5;0;0;-2;0;1.5;0.7"],
+        &["--q0", "0;0;0"],
+    ] {
+        let (c, _, e) = run(args);
+        assert_eq!(c, 2, "{args:?}: {e}");
+        assert!(!e.contains("panicked"), "{args:?}: {e}");
+        assert!(e.starts_with("sotbt: --"), "{args:?}: {e}");
+    }
+}
+
+/// `--threaded --duration inf` (or 1e20) means no limit: the run ends with the tree.
+#[test]
+fn threaded_runs_without_a_time_limit_end_with_the_tree() {
+    let dir = scratch("inf");
+    let tree = write_tree(&dir, "<Sleep msec=\"200\"/>");
+    for d in ["inf", "1e20"] {
+        let t0 = Instant::now();
+        let (c, s, e) = run(&[
+            tree.to_str().unwrap(),
+            "--threaded",
+            "--duration",
+            d,
+            "--out",
+            dir.join("out").to_str().unwrap(),
+        ]);
+        assert_eq!(c, 0, "{s}{e}");
+        assert!(t0.elapsed() < Duration::from_secs(20));
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn bad_node_values_are_refused_when_the_tree_is_created() {
+    let dir = scratch("values");
+    for (node, attr) in [
+        (
+            r#"<PositionBlocking frame="tcp" target="0.5;0;0.4" threshold="-0.1"/>"#,
+            "threshold",
+        ),
+        (
+            r#"<Position frame="tcp" target="0.5;0;0.4" priority="0"/>"#,
+            "priority",
+        ),
+        (
+            r#"<Position frame="tcp" target="0.5;0;0.4" priority="-3"/>"#,
+            "priority",
+        ),
+        (
+            r#"<Position frame="tcp" target="0.5;0;0.4" gain="-1"/>"#,
+            "gain",
+        ),
+    ] {
+        let tree = write_tree(&dir, node);
+        let (c, _, e) = run(&[tree.to_str().unwrap()]);
+        assert_eq!(c, 2, "{node}: {e}");
+        assert!(e.contains(attr) && e.contains("tree.xml"), "{node}: {e}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
