@@ -54,6 +54,9 @@ impl Task for JointPositionLimits {
         ctx: &mut TaskContext<'_>,
         rows: &mut TaskRows<'_>,
     ) -> Result<(), TaskError> {
+        // Built for one robot, used with another: an error, as Posture's, not an index panic.
+        crate::task::check_len("q", ctx.q, self.q_min.len())?;
+        crate::task::check_len("q_min", &self.q_min, rows.ncols())?;
         let mut v2 = 0.0;
         for i in 0..self.q_min.len() {
             let q = ctx.q[i];

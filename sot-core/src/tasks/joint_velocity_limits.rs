@@ -38,9 +38,12 @@ impl Task for JointVelocityLimits {
     }
     fn update(
         &mut self,
-        _ctx: &mut TaskContext<'_>,
+        ctx: &mut TaskContext<'_>,
         rows: &mut TaskRows<'_>,
     ) -> Result<(), TaskError> {
+        // Built for one robot, used with another: an error, as Posture's, not an index panic.
+        crate::task::check_len("q", ctx.q, self.limit.len())?;
+        crate::task::check_len("limit", &self.limit, rows.ncols())?;
         for (i, &l) in self.limit.iter().enumerate() {
             let r = rows.row_mut(i);
             r.fill(0.0);
