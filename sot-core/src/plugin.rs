@@ -7,7 +7,20 @@
 //!   mismatch with an error naming both sides;
 //! - never unloads a library (its code stays referenced by the tasks it built);
 //! - keeps panics inside the plugin: registration, builders and task updates run under
-//!   `catch_unwind`, and a panic becomes an error.
+//!   `catch_unwind`, and a panic becomes an error;
+//! - reads the file before the system loader maps it: on ELF platforms it must be a shared
+//!   object for this machine's architecture, every segment must lie within the file (a
+//!   truncated file would otherwise crash the process with SIGBUS when its pages are touched),
+//!   and the declaration symbol must exist with the size of a [`PluginDeclaration`];
+//! - loads a name without a slash (`libfoo.so`) from the current directory when the file is
+//!   there, rather than from the system's library path.
+//!
+//! What no check can prevent: loading a library runs its code (its initialisers, then its
+//! register function). A corrupted or malicious library can still crash the process or do
+//! anything the process may do. Load only files you built or trust.
+//!
+//! A plugin can register robot types too ([`PluginRegistrar::add_robot_type`]); `sotbt run
+//! --plugin lib.so --robot TYPE:ARG` then drives a robot from the plugin.
 //!
 //! ```ignore
 //! // In the plugin crate (crate-type = ["cdylib"]):
@@ -22,7 +35,7 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
 
 use crate::error::TaskError;
-use crate::registry::{Registry, RegistryError, TaskTypeDecl, builder};
+use crate::registry::{Registry, RegistryError, RobotTypeDecl, TaskTypeDecl, builder};
 use crate::task::{RowKind, Task, TaskContext, TaskKind, TaskRows};
 
 /// Version of [`PluginDeclaration`]'s layout and of the registration protocol.
@@ -57,12 +70,17 @@ unsafe impl Sync for PluginDeclaration {}
 #[derive(Default)]
 pub struct PluginRegistrar {
     task_types: Vec<TaskTypeDecl>,
+    robot_types: Vec<RobotTypeDecl>,
 }
 
 impl PluginRegistrar {
     /// Registers a task type.
     pub fn add_task_type(&mut self, t: TaskTypeDecl) {
         self.task_types.push(t);
+    }
+    /// Registers a robot type: `--robot NAME:ARG` builds it from `ARG`.
+    pub fn add_robot_type(&mut self, r: RobotTypeDecl) {
+        self.robot_types.push(r);
     }
 }
 
@@ -101,7 +119,7 @@ macro_rules! export_plugin {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum PluginError {
-    /// The file could not be loaded.
+    /// The file could not be read or loaded, or is not a plugin for this machine.
     #[error("plugin {path}: cannot load: {message}")]
     Load {
         /// The file.
@@ -154,6 +172,120 @@ pub struct PluginInfo {
     pub path: PathBuf,
     /// The task types it registered.
     pub task_types: Vec<&'static str>,
+    /// The robot types it registered.
+    pub robot_types: Vec<&'static str>,
+}
+
+/// The file to open: a name without a slash is looked for in the current directory (dlopen
+/// would search the system's library path instead, and not find `libfoo.so` beside the user).
+fn resolve(path: &Path) -> Result<PathBuf, PluginError> {
+    let bare = path.components().count() == 1 && !path.to_string_lossy().contains('/');
+    if !bare {
+        return Ok(path.to_owned());
+    }
+    let here = Path::new(".").join(path);
+    if here.is_file() {
+        Ok(here)
+    } else {
+        Err(PluginError::Load {
+            path: path.to_owned(),
+            message: format!(
+                "no such file in the current directory (give its path, for example ./{0} or \
+                 target/release/{0})",
+                path.display()
+            ),
+        })
+    }
+}
+
+/// An error and the causes it carries (libloading keeps the OS's reason in `source()`).
+fn chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut cur = e.source();
+    while let Some(c) = cur {
+        let m = c.to_string();
+        if !s.contains(&m) {
+            s.push_str(": ");
+            s.push_str(&m);
+        }
+        cur = c.source();
+    }
+    s
+}
+
+/// Reads the file's headers before the system loader maps it (see the module docs).
+#[cfg(target_os = "linux")]
+fn check_file(path: &Path) -> Result<(), PluginError> {
+    use object::{Object, ObjectSegment, ObjectSymbol};
+    let load = |message: String| PluginError::Load {
+        path: path.to_owned(),
+        message,
+    };
+    let data = std::fs::read(path).map_err(|e| load(e.to_string()))?;
+    let file =
+        object::File::parse(&*data).map_err(|e| load(format!("not a shared library ({e})")))?;
+    if file.format() != object::BinaryFormat::Elf || file.kind() != object::ObjectKind::Dynamic {
+        return Err(load(format!(
+            "not an ELF shared library (a {:?} {:?} file)",
+            file.format(),
+            file.kind()
+        )));
+    }
+    let host = if cfg!(target_arch = "x86_64") {
+        Some(object::Architecture::X86_64)
+    } else if cfg!(target_arch = "aarch64") {
+        Some(object::Architecture::Aarch64)
+    } else {
+        None
+    };
+    if let Some(host) = host
+        && file.architecture() != host
+    {
+        return Err(load(format!(
+            "built for {:?}, this machine is {host:?}",
+            file.architecture()
+        )));
+    }
+    for seg in file.segments() {
+        let (offset, size) = seg.file_range();
+        if offset
+            .checked_add(size)
+            .is_none_or(|end| end > data.len() as u64)
+        {
+            return Err(load(format!(
+                "truncated or corrupt: a segment covers bytes {offset}..{} but the file has {} \
+                 bytes",
+                offset.saturating_add(size),
+                data.len()
+            )));
+        }
+    }
+    let name = std::str::from_utf8(&DECLARATION_SYMBOL[..DECLARATION_SYMBOL.len() - 1])
+        .unwrap_or("SOT_PLUGIN_DECLARATION");
+    let sym = file
+        .dynamic_symbols()
+        .find(|s| s.name() == Ok(name))
+        .ok_or_else(|| PluginError::Symbol {
+            path: path.to_owned(),
+            message: "not in the dynamic symbol table".into(),
+        })?;
+    let want = std::mem::size_of::<PluginDeclaration>() as u64;
+    if sym.size() != want {
+        return Err(PluginError::Symbol {
+            path: path.to_owned(),
+            message: format!(
+                "it is {} bytes, a declaration of this ABI is {want}",
+                sym.size()
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// Other platforms: the loader's own checks only.
+#[cfg(not(target_os = "linux"))]
+fn check_file(_path: &Path) -> Result<(), PluginError> {
+    Ok(())
 }
 
 fn host_str(s: &'static str) -> &'static str {
@@ -161,15 +293,20 @@ fn host_str(s: &'static str) -> &'static str {
 }
 
 impl Registry {
-    /// Loads a plugin and registers its task types. The library is never unloaded.
+    /// Loads a plugin and registers its task and robot types. The library is never unloaded.
+    ///
+    /// Errors name the file and say why (the OS's reason when the loader refused it).
     pub fn load_plugin(&mut self, path: &Path) -> Result<PluginInfo, PluginError> {
         let p = || path.to_owned();
+        let file = resolve(path)?;
+        check_file(&file)?;
         // SAFETY: loading a library runs its initialisers. The user asked for this file by
-        // name; it is the documented way to extend the framework.
+        // name; it is the documented way to extend the framework (see the module docs for
+        // what no check can prevent).
         #[allow(unsafe_code)]
-        let lib = unsafe { libloading::Library::new(path) }.map_err(|e| PluginError::Load {
+        let lib = unsafe { libloading::Library::new(&file) }.map_err(|e| PluginError::Load {
             path: p(),
-            message: e.to_string(),
+            message: chain(&e),
         })?;
         // SAFETY: the symbol is looked up as a pointer to the declaration; nothing is read
         // through it until the ABI version, which every version keeps first, is checked.
@@ -179,7 +316,7 @@ impl Registry {
                 .map(|s| *s)
                 .map_err(|e| PluginError::Symbol {
                     path: p(),
-                    message: e.to_string(),
+                    message: chain(&e),
                 })?
         };
         // SAFETY: `decl` points at the plugin's static declaration, alive while `lib` is (and
@@ -234,11 +371,18 @@ impl Registry {
             self.register_task_type(guarded(t))
                 .map_err(|source| PluginError::Registry { path: p(), source })?;
         }
-        // The plugin's code is referenced by the tasks it builds: never unload it.
+        let mut robots = Vec::new();
+        for r in registrar.robot_types {
+            robots.push(r.name);
+            self.register_robot_type(r)
+                .map_err(|source| PluginError::Registry { path: p(), source })?;
+        }
+        // The plugin's code is referenced by the tasks and robots it builds: never unload it.
         std::mem::forget(lib);
         Ok(PluginInfo {
             path: p(),
             task_types: names,
+            robot_types: robots,
         })
     }
 }

@@ -133,7 +133,9 @@ enum Command {
         /// Run the BT and the SoT on two threads in real time instead of lockstep.
         #[arg(long)]
         threaded: bool,
-        /// Load task types from a plugin shared library (repeatable).
+        /// Load task and robot types from a plugin shared library (repeatable). A name without
+        /// a slash is looked for in the current directory. Loading a library runs its code:
+        /// load only files you trust.
         #[arg(long = "plugin", value_name = "PATH")]
         plugins: Vec<std::path::PathBuf>,
         /// The robot driver: `kinematic` (integrates qdot; the default) or `physics` (the
@@ -214,9 +216,13 @@ enum Command {
         #[arg(long, default_value = "out/scene.svg")]
         out: std::path::PathBuf,
     },
-    /// Print the TreeNodesModel XML of every node `sotbt run` knows (built-ins and SoT nodes),
-    /// for Groot2.
-    Models,
+    /// Print the TreeNodesModel XML of every node `sotbt run` knows (built-ins and SoT nodes,
+    /// and those of the plugins given), for Groot2.
+    Models {
+        /// Load task types from a plugin shared library (repeatable).
+        #[arg(long = "plugin", value_name = "PATH")]
+        plugins: Vec<std::path::PathBuf>,
+    },
     /// Time the full control cycle (FK, Jacobians, task rows, cascade) and print median and p99.
     Bench {
         /// Number of random states near the neutral pose.
@@ -244,7 +250,7 @@ fn main() -> ExitCode {
     bt_sot_bridge::link_types();
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Models => models().map(|()| code::SUCCESS),
+        Command::Models { plugins } => models(&plugins).map(|()| code::SUCCESS),
         Command::Experiment {
             which,
             trials,
@@ -407,7 +413,10 @@ fn robot_and_q0(
                 known.join(", ")
             )
         })?;
-        let robot = (ty.build)(arg).map_err(|e| format!("--robot {spec}: {e}"))?;
+        // A robot type may come from a plugin: its panic is an error, not the end.
+        let built = std::panic::catch_unwind(|| (ty.build)(arg))
+            .map_err(|_| format!("--robot {spec}: the builder of `{name}` panicked"))?;
+        let robot = built.map_err(|e| format!("--robot {spec}: {e}"))?;
         (std::sync::Arc::from(robot), None)
     };
     let n = robot.dof();
@@ -572,7 +581,9 @@ fn run_tree(a: RunArgs<'_>) -> Result<u8, String> {
     let mut registry = sot_core::registry::Registry::with_linked();
     for p in a.plugins {
         let info = registry.load_plugin(p).map_err(|e| e.to_string())?;
-        say!("plugin {}: {}", p.display(), info.task_types.join(", "));
+        let mut types: Vec<String> = info.task_types.iter().map(|t| (*t).to_owned()).collect();
+        types.extend(info.robot_types.iter().map(|r| format!("robot {r}")));
+        say!("plugin {}: {}", p.display(), types.join(", "));
     }
     let (robot, q0): (Arc<dyn RobotModel>, Vec<f64>) = robot_and_q0(&registry, a.robot, a.q0)?;
     let robot_name = robot.name().to_owned();
@@ -1038,13 +1049,17 @@ fn draw_scene(scene: Option<&std::path::Path>, out: &std::path::Path) -> Result<
     Ok(())
 }
 
-fn models() -> Result<(), String> {
+fn models(plugins: &[std::path::PathBuf]) -> Result<(), String> {
+    let mut registry = sot_core::registry::Registry::with_linked();
+    for p in plugins {
+        registry.load_plugin(p).map_err(|e| e.to_string())?;
+    }
     let stack = bt_sot_bridge::stack::SharedStack::new();
     let bridge = bt_sot_bridge::nodes::Bridge {
         stack,
         robot: std::sync::Arc::new(Panda::new()),
         clock: bt_sot_bridge::nodes::BtClock::new(),
-        registry: std::sync::Arc::new(sot_core::registry::Registry::with_linked()),
+        registry: std::sync::Arc::new(registry),
     };
     let mut f = bt_core::Factory::new();
     bt_sot_bridge::nodes::register(&mut f, &bridge).map_err(|e| e.message)?;
