@@ -39,6 +39,8 @@ fn plugins() -> &'static PathBuf {
                 "custom-task-plugin",
                 "-p",
                 "bad-abi-plugin",
+                "-p",
+                "dh-robot-plugin",
             ])
             .arg("--target-dir")
             .arg(&target)
@@ -122,16 +124,334 @@ fn missing_files_and_symbols_are_errors() {
     assert!(matches!(e, PluginError::Load { .. }), "{e:?}");
     assert!(e.to_string().contains("/nonexistent/libnothing.so"), "{e}");
     // A real shared library that is not a plugin: the C maths library of the system.
-    match reg.load_plugin(Path::new("libm.so.6")) {
+    let libm = [
+        "/lib/x86_64-linux-gnu/libm.so.6",
+        "/usr/lib/x86_64-linux-gnu/libm.so.6",
+        "/lib/aarch64-linux-gnu/libm.so.6",
+        "/usr/lib/aarch64-linux-gnu/libm.so.6",
+        "/lib64/libm.so.6",
+        "/usr/lib64/libm.so.6",
+    ]
+    .into_iter()
+    .map(Path::new)
+    .find(|p| p.is_file())
+    .expect("no libm.so.6 on this machine");
+    match reg.load_plugin(libm) {
         Err(PluginError::Symbol { message, .. }) => assert!(!message.is_empty()),
-        Err(PluginError::Load { .. }) => {
-            // Not a glibc system: a file that is no library at all is refused as well.
-            let f = std::env::temp_dir().join(format!("not-a-plugin-{}.so", std::process::id()));
-            std::fs::write(&f, b"not an ELF file").unwrap();
-            let e = reg.load_plugin(&f).unwrap_err();
-            assert!(matches!(e, PluginError::Load { .. }), "{e:?}");
-            std::fs::remove_file(&f).unwrap();
-        }
         other => panic!("{other:?}"),
     }
+    // A file that is no library at all.
+    let f = std::env::temp_dir().join(format!("not-a-plugin-{}.so", std::process::id()));
+    std::fs::write(&f, b"not an ELF file").unwrap();
+    let e = reg.load_plugin(&f).unwrap_err();
+    assert!(matches!(e, PluginError::Load { .. }), "{e:?}");
+    std::fs::remove_file(&f).unwrap();
+}
+
+fn sotbt() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_sotbt"))
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("sotbt-plugin-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The offset in the file of the declaration symbol's `st_size` (ELF64), found with `object`.
+fn declaration_size_offset(bytes: &[u8]) -> usize {
+    use object::{Object, ObjectSection, ObjectSymbol};
+    let file = object::File::parse(bytes).unwrap();
+    let sym = file
+        .dynamic_symbols()
+        .find(|s| s.name() == Ok("SOT_PLUGIN_DECLARATION"))
+        .unwrap();
+    let dynsym = file.section_by_name(".dynsym").unwrap();
+    let (offset, _) = dynsym.file_range().unwrap();
+    // Elf64_Sym: name u32, info u8, other u8, shndx u16, value u64, size u64.
+    offset as usize + sym.index().0 * 24 + 16
+}
+
+/// `sotbt models --plugin FILE` in a child process: (exit code, or None if a signal ended it;
+/// stderr).
+fn load_in_child(file: &Path) -> (Option<i32>, String) {
+    let out = sotbt()
+        .args(["models", "--plugin"])
+        .arg(file)
+        .output()
+        .unwrap();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// Truncated plugin files are refused before dlopen (unchecked, the loader maps the missing
+/// pages and the process dies of SIGBUS when they are touched).
+#[test]
+fn truncated_plugins_are_errors_not_crashes() {
+    let good = std::fs::read(plugins().join(lib_name("custom-task-plugin"))).unwrap();
+    let dir = scratch("truncated");
+    let mut reg = Registry::with_builtins();
+    for keep in [
+        10,
+        64,
+        1000,
+        good.len() / 4,
+        good.len() / 2,
+        good.len() * 9 / 10,
+        good.len() - 1,
+    ] {
+        let f = dir.join(format!("cut-{keep}.so"));
+        std::fs::write(&f, &good[..keep]).unwrap();
+        let e = reg.load_plugin(&f).unwrap_err();
+        assert!(
+            matches!(e, PluginError::Load { .. } | PluginError::Symbol { .. }),
+            "{keep} bytes: {e:?}"
+        );
+        assert!(e.to_string().contains(&*f.to_string_lossy()), "{e}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Corrupt headers are refused before dlopen: a segment past the end of the file, an absurd
+/// program-header table, another architecture, a declaration symbol of the wrong size.
+#[test]
+fn corrupt_headers_and_a_wrong_declaration_size_are_refused() {
+    let good = std::fs::read(plugins().join(lib_name("custom-task-plugin"))).unwrap();
+    let dir = scratch("corrupt");
+    let mut reg = Registry::with_builtins();
+    let le16 = |b: &[u8], at: usize| u16::from_le_bytes([b[at], b[at + 1]]) as usize;
+    let le64 = |b: &[u8], at: usize| u64::from_le_bytes(b[at..at + 8].try_into().unwrap()) as usize;
+    let phoff = le64(&good, 0x20);
+    let phentsize = le16(&good, 0x36);
+    let phnum = le16(&good, 0x38);
+    // The first PT_LOAD (type 1): make its file size run past the end of the file.
+    let load = (0..phnum)
+        .map(|i| phoff + i * phentsize)
+        .find(|&at| u32::from_le_bytes(good[at..at + 4].try_into().unwrap()) == 1)
+        .unwrap();
+    let mut past_end = good.clone();
+    past_end[load + 0x20..load + 0x28].copy_from_slice(&(good.len() as u64 * 2).to_le_bytes());
+    // e_phoff: the program-header table starts 10 bytes before the end of the file.
+    let mut table = good.clone();
+    table[0x20..0x28].copy_from_slice(&(good.len() as u64 - 10).to_le_bytes());
+    let mut arch = good.clone();
+    // e_machine: 0x28 is 32-bit ARM.
+    arch[0x12..0x14].copy_from_slice(&0x28u16.to_le_bytes());
+    let mut size = good.clone();
+    let at = declaration_size_offset(&good);
+    size[at..at + 8].copy_from_slice(&8u64.to_le_bytes());
+    for (name, bytes, want) in [
+        ("past-end", past_end, "segment"),
+        ("table", table, "program header"),
+        ("arch", arch, ""),
+        ("size", size, "bytes"),
+    ] {
+        let f = dir.join(format!("{name}.so"));
+        std::fs::write(&f, &bytes).unwrap();
+        let e = reg.load_plugin(&f).unwrap_err();
+        assert!(e.to_string().contains(want), "{name}: {e}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Random byte flips in the parts of the file the loader reads first (the ELF header, the
+/// program headers, the declaration symbol's entry) end in a clean error or a clean load,
+/// never a crash. Each load runs in a child process, so that a crash is seen, not suffered.
+/// Flips in the code itself cannot be checked by anyone (loading a library runs its code):
+/// see `sot_core::plugin`.
+#[test]
+fn byte_flips_in_the_headers_never_crash_the_loader() {
+    let good = std::fs::read(plugins().join(lib_name("custom-task-plugin"))).unwrap();
+    let dir = scratch("flips");
+    let le16 = |at: usize| u16::from_le_bytes([good[at], good[at + 1]]) as usize;
+    let phoff = u64::from_le_bytes(good[0x20..0x28].try_into().unwrap()) as usize;
+    let ph_end = phoff + le16(0x36) * le16(0x38);
+    let sym = declaration_size_offset(&good) - 16;
+    let mut regions: Vec<usize> = (0..64).collect();
+    regions.extend(phoff..ph_end);
+    regions.extend(sym..sym + 24);
+    // A fixed generator: the same flips on every run.
+    let mut x: u64 = 0x9e37_79b9_7f4a_7c15;
+    let mut next = || {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        x
+    };
+    let mut outcomes = (0, 0);
+    let flips: usize = std::env::var("PLUGIN_FLIPS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(40);
+    for i in 0..flips {
+        let mut bytes = good.clone();
+        for _ in 0..3 {
+            let at = regions[next() as usize % regions.len()];
+            bytes[at] ^= 1 << (next() % 8);
+        }
+        let f = dir.join(format!("flip-{i}.so"));
+        std::fs::write(&f, &bytes).unwrap();
+        let (code, err) = load_in_child(&f);
+        match code {
+            Some(0) => outcomes.0 += 1,
+            Some(2) => {
+                assert!(err.contains("plugin"), "flip {i}: {err}");
+                outcomes.1 += 1;
+            }
+            other => panic!("flip {i}: the loader ended with {other:?}: {err}"),
+        }
+        // Kept only when it crashed (above), for a look.
+        std::fs::remove_file(&f).unwrap();
+    }
+    assert!(outcomes.1 > 0, "no flip was refused: {outcomes:?}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// `--plugin libfoo.so` (a bare name, as the docs show) loads the file from the current
+/// directory; `sotbt models --plugin` lists the plugin's nodes for Groot2.
+#[test]
+fn a_bare_name_loads_from_the_current_directory_and_models_list_its_nodes() {
+    let name = lib_name("custom-task-plugin");
+    let out = sotbt()
+        .current_dir(plugins())
+        .args(["models", "--plugin", &name])
+        .output()
+        .unwrap();
+    let models = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(models.contains("ID=\"KeepInSphere\""), "{models}");
+    assert!(models.contains("ID=\"KeepInSphereBlocking\""));
+    // A bare name that is not there says where it looked.
+    let out = sotbt()
+        .current_dir(std::env::temp_dir())
+        .args(["models", "--plugin", "libnot_there.so"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        err.contains("libnot_there.so") && err.contains("current directory"),
+        "{err}"
+    );
+}
+
+/// The template's tree runs with the template's plugin: the TCP stays in the sphere, the
+/// goal outside times out (its reason is printed), the retreat inside succeeds.
+#[test]
+fn the_template_tree_runs_with_the_template_plugin() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let dir = scratch("template-tree");
+    let out = sotbt()
+        .arg("run")
+        .arg(root.join("examples/custom-task-plugin/tree.xml"))
+        .arg("--plugin")
+        .arg(plugins().join(lib_name("custom-task-plugin")))
+        .arg("--out")
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let s = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{s}");
+    assert!(s.contains("Outside goal: timed out"), "{s}");
+    let summary = s.lines().find(|l| l.starts_with("summary")).unwrap();
+    assert!(summary.contains("max_violation_Sphere=0.0000"), "{summary}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A robot from a plugin: `--plugin libdh_robot_plugin.so --robot dh:FILE` drives a 6-joint
+/// arm given by its DH table (here the UR5e's, from a file), and the tree reaches its goal.
+#[test]
+fn a_robot_from_a_plugin_runs_a_tree() {
+    let mut reg = Registry::with_builtins();
+    let info = reg
+        .load_plugin(&plugins().join(lib_name("dh-robot-plugin")))
+        .unwrap();
+    assert_eq!(info.robot_types, vec!["dh"]);
+    let dir = scratch("dh");
+    let table = dir.join("ur5e.dh");
+    std::fs::write(
+        &table,
+        "# a d alpha offset\n0 0.1625 1.5707963267948966 0\n-0.425 0 0 0\n-0.3922 0 0 0\n\
+         0 0.1333 1.5707963267948966 0\n0 0.0997 -1.5707963267948966 0\n0 0.0996 0 0\n",
+    )
+    .unwrap();
+    let tree = dir.join("tree.xml");
+    std::fs::write(
+        &tree,
+        r#"<root BTCPP_format="4" main_tree_to_execute="M"><BehaviorTree ID="M">
+  <SoTSequence><PositionBlocking name="Reach" frame="tcp" target="0.3;-0.3;0.4" threshold="0.002" timeout="10"/></SoTSequence>
+</BehaviorTree></root>"#,
+    )
+    .unwrap();
+    let out = sotbt()
+        .arg("run")
+        .arg(&tree)
+        .arg("--plugin")
+        .arg(plugins().join(lib_name("dh-robot-plugin")))
+        .arg("--robot")
+        .arg(format!("dh:{}", table.display()))
+        .arg("--out")
+        .arg(dir.join("out"))
+        .output()
+        .unwrap();
+    let s = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{s}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(s.contains("robot dh"), "{s}");
+    assert!(s.contains("on the simulated ur5e"), "{s}");
+    assert!(s.contains("points_reached=1/1"), "{s}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The template builds once copied out of the workspace, after the one documented change
+/// (the path of sot-core).
+#[test]
+fn the_template_builds_outside_the_workspace() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .canonicalize()
+        .unwrap();
+    let dir = scratch("template-copy");
+    let copy = dir.join("my-plugin");
+    std::fs::create_dir_all(copy.join("src")).unwrap();
+    std::fs::create_dir_all(copy.join("tests")).unwrap();
+    let src = root.join("examples/custom-task-plugin");
+    for f in ["src/lib.rs", "tests/keep_in_sphere.rs", "tree.xml"] {
+        std::fs::copy(src.join(f), copy.join(f)).unwrap();
+    }
+    let manifest = std::fs::read_to_string(src.join("Cargo.toml")).unwrap();
+    let line = "path = \"../../sot-core\"";
+    assert_eq!(manifest.matches(line).count(), 1, "the one line to change");
+    let manifest = manifest.replace(
+        line,
+        &format!("path = \"{}\"", root.join("sot-core").display()),
+    );
+    std::fs::write(copy.join("Cargo.toml"), manifest).unwrap();
+    // The workspace's lock file, so that the copy builds with the same (cached) versions.
+    std::fs::copy(root.join("Cargo.lock"), copy.join("Cargo.lock")).unwrap();
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let out = Command::new(cargo)
+        .current_dir(&copy)
+        .args(["build", "-q", "--offline", "--lib"])
+        .arg("--target-dir")
+        .arg(root.join("target/plugin-tests"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -224,6 +224,18 @@ fn check_file(path: &Path) -> Result<(), PluginError> {
     let data = std::fs::read(path).map_err(|e| load(e.to_string()))?;
     let file =
         object::File::parse(&*data).map_err(|e| load(format!("not a shared library ({e})")))?;
+    // `object` reads the program and section header tables lazily: check here that the file
+    // covers both, as the system loader assumes.
+    let loads = match object::FileKind::parse(&*data) {
+        Ok(object::FileKind::Elf64) => {
+            elf_layout::<object::elf::FileHeader64<object::Endianness>>(&data)
+        }
+        Ok(object::FileKind::Elf32) => {
+            elf_layout::<object::elf::FileHeader32<object::Endianness>>(&data)
+        }
+        _ => Err("not an ELF file".to_owned()),
+    }
+    .map_err(|e| load(format!("truncated or corrupt: {e}")))?;
     if file.format() != object::BinaryFormat::Elf || file.kind() != object::ObjectKind::Dynamic {
         return Err(load(format!(
             "not an ELF shared library (a {:?} {:?} file)",
@@ -270,6 +282,16 @@ fn check_file(path: &Path) -> Result<(), PluginError> {
             message: "not in the dynamic symbol table".into(),
         })?;
     let want = std::mem::size_of::<PluginDeclaration>() as u64;
+    let align = std::mem::align_of::<PluginDeclaration>() as u64;
+    if !mapped(&loads, sym.address(), want) || sym.address() % align != 0 {
+        return Err(PluginError::Symbol {
+            path: path.to_owned(),
+            message: format!(
+                "its address {:#x} is outside the loaded segments or not {align}-byte aligned",
+                sym.address()
+            ),
+        });
+    }
     if sym.size() != want {
         return Err(PluginError::Symbol {
             path: path.to_owned(),
@@ -280,6 +302,173 @@ fn check_file(path: &Path) -> Result<(), PluginError> {
         });
     }
     Ok(())
+}
+
+/// A `PT_LOAD` segment: (virtual address, size in memory, file offset, size in the file,
+/// `p_flags`).
+#[cfg(target_os = "linux")]
+type Load = (u64, u64, u64, u64, u32);
+
+/// Whether `len` bytes from `addr` lie within one loaded segment.
+#[cfg(target_os = "linux")]
+fn mapped(loads: &[Load], addr: u64, len: u64) -> bool {
+    loads.iter().any(|&(v, m, _, _, _)| {
+        addr >= v
+            && addr
+                .checked_add(len)
+                .is_some_and(|end| end <= v.saturating_add(m))
+    })
+}
+
+/// Checks what the system loader trusts before it maps an ELF file and follows its pointers:
+/// the program and section header tables lie in the file; the loaded segments are in order,
+/// do not overlap, lie in the file and keep offset and address congruent; the segments the
+/// loader reads through (dynamic table, TLS, RELRO, notes) and the addresses in the dynamic
+/// table lie within the loaded segments. Returns the loaded segments.
+#[cfg(target_os = "linux")]
+fn elf_layout<H: object::read::elf::FileHeader<Endian = object::Endianness>>(
+    data: &[u8],
+) -> Result<Vec<Load>, String> {
+    use object::elf;
+    use object::read::elf::{Dyn, ProgramHeader, SectionHeader};
+    let header = H::parse(data).map_err(|e| e.to_string())?;
+    let endian = header.endian().map_err(|e| e.to_string())?;
+    let phdrs = header
+        .program_headers(endian, data)
+        .map_err(|e| format!("program headers: {e}"))?;
+    let sections = header
+        .section_headers(endian, data)
+        .map_err(|e| format!("section headers: {e}"))?;
+    let mut loads: Vec<Load> = Vec::new();
+    for ph in phdrs.iter().filter(|p| p.p_type(endian) == elf::PT_LOAD) {
+        let (v, m, o, f): (u64, u64, u64, u64) = (
+            ph.p_vaddr(endian).into(),
+            ph.p_memsz(endian).into(),
+            ph.p_offset(endian).into(),
+            ph.p_filesz(endian).into(),
+        );
+        let align: u64 = ph.p_align(endian).into();
+        if f > m {
+            return Err(format!(
+                "a segment at {v:#x} has {f} bytes in the file but {m} in memory"
+            ));
+        }
+        if align > 1 && (!align.is_power_of_two() || v.wrapping_sub(o) % align != 0) {
+            return Err(format!("a segment at {v:#x} is misaligned"));
+        }
+        if let Some(&(pv, pm, _, _, _)) = loads.last()
+            && v < pv.saturating_add(pm)
+        {
+            return Err(format!(
+                "the segments at {pv:#x} and {v:#x} overlap or are out of order"
+            ));
+        }
+        loads.push((v, m, o, f, ph.p_flags(endian)));
+    }
+    if loads.is_empty() {
+        return Err("no loadable segment".into());
+    }
+    for ph in phdrs.iter() {
+        let t = ph.p_type(endian);
+        let reads = matches!(
+            t,
+            elf::PT_PHDR
+                | elf::PT_DYNAMIC
+                | elf::PT_TLS
+                | elf::PT_GNU_RELRO
+                | elf::PT_NOTE
+                | elf::PT_GNU_EH_FRAME
+        );
+        let (v, o): (u64, u64) = (ph.p_vaddr(endian).into(), ph.p_offset(endian).into());
+        // A TLS segment's .tbss takes no room in the loaded segment: only its file part must
+        // lie in one.
+        let m: u64 = if t == elf::PT_TLS {
+            ph.p_filesz(endian).into()
+        } else {
+            ph.p_memsz(endian).into()
+        };
+        if reads && m > 0 {
+            let inside = loads.iter().any(|&(lv, lm, lo, _, _)| {
+                v >= lv
+                    && v.checked_add(m).is_some_and(|e| e <= lv.saturating_add(lm))
+                    && v - lv == o.wrapping_sub(lo)
+            });
+            if !inside {
+                return Err(format!(
+                    "a segment of type {t:#x} at {v:#x} is outside the loaded segments"
+                ));
+            }
+        }
+    }
+    // The loader follows the segments, and the code's addresses were laid out with the
+    // sections: every allocated section must sit in a loaded segment at its place.
+    for sh in sections {
+        let flags: u64 = sh.sh_flags(endian).into();
+        let size: u64 = sh.sh_size(endian).into();
+        if flags & u64::from(elf::SHF_ALLOC) == 0 || flags & u64::from(elf::SHF_TLS) != 0 {
+            continue;
+        }
+        let (addr, off): (u64, u64) = (sh.sh_addr(endian).into(), sh.sh_offset(endian).into());
+        let nobits = sh.sh_type(endian) == elf::SHT_NOBITS;
+        // Every allocated section is read; writable and executable ones need segments that
+        // are so.
+        let mut needs = elf::PF_R;
+        if flags & u64::from(elf::SHF_WRITE) != 0 {
+            needs |= elf::PF_W;
+        }
+        if flags & u64::from(elf::SHF_EXECINSTR) != 0 {
+            needs |= elf::PF_X;
+        }
+        let placed = size == 0
+            || loads.iter().any(|&(lv, lm, lo, lf, pf)| {
+                // Sections with contents must come from the file, not the zero-filled tail.
+                let room = if nobits { lm } else { lf };
+                addr >= lv
+                    && addr
+                        .checked_add(size)
+                        .is_some_and(|e| e <= lv.saturating_add(room))
+                    && (nobits || addr - lv == off.wrapping_sub(lo))
+                    && pf & needs == needs
+            });
+        if !placed {
+            return Err(format!(
+                "a section at {addr:#x} ({size} bytes) is not where the loaded segments put it"
+            ));
+        }
+    }
+    let dynamic = phdrs
+        .iter()
+        .find_map(|p| p.dynamic(endian, data).transpose())
+        .ok_or("no dynamic table")?
+        .map_err(|e| format!("dynamic table: {e}"))?;
+    for d in dynamic {
+        let tag: u64 = d.d_tag(endian).into();
+        let val: u64 = d.d_val(endian).into();
+        let address = [
+            elf::DT_HASH,
+            elf::DT_GNU_HASH,
+            elf::DT_STRTAB,
+            elf::DT_SYMTAB,
+            elf::DT_RELA,
+            elf::DT_REL,
+            elf::DT_JMPREL,
+            elf::DT_INIT,
+            elf::DT_FINI,
+            elf::DT_INIT_ARRAY,
+            elf::DT_FINI_ARRAY,
+            elf::DT_VERSYM,
+            elf::DT_VERNEED,
+            elf::DT_VERDEF,
+        ]
+        .iter()
+        .any(|&t| u64::from(t) == tag);
+        if address && !mapped(&loads, val, 1) {
+            return Err(format!(
+                "the dynamic entry {tag:#x} points at {val:#x}, outside the loaded segments"
+            ));
+        }
+    }
+    Ok(loads)
 }
 
 /// Other platforms: the loader's own checks only.
@@ -437,5 +626,35 @@ impl Task for Guarded {
     }
     fn error_norm(&self) -> f64 {
         self.task.error_norm()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// libloading keeps the system's reason in `source()`; the message must carry it.
+    #[test]
+    fn load_errors_keep_the_os_reason() {
+        #[allow(unsafe_code)]
+        // SAFETY: the file does not exist: nothing is loaded.
+        let e = unsafe { libloading::Library::new("/nonexistent/libnothing.so") }.unwrap_err();
+        let bare = e.to_string();
+        let full = chain(&e);
+        assert!(full.starts_with(&bare), "{full}");
+        assert!(
+            full.contains("No such file") || full.contains("cannot open"),
+            "{full}"
+        );
+    }
+
+    #[test]
+    fn a_bare_name_is_looked_for_here_only() {
+        let e = resolve(Path::new("libnot-here-at-all.so")).unwrap_err();
+        assert!(e.to_string().contains("current directory"), "{e}");
+        assert_eq!(
+            resolve(Path::new("dir/lib.so")).unwrap(),
+            PathBuf::from("dir/lib.so")
+        );
     }
 }
