@@ -1,4 +1,11 @@
 //! Helpers shared by the cross-crate integration tests in `tests/`.
+//!
+//! The README's Rust snippets are compiled (and the runnable ones run) as doctests of this
+//! crate: `cargo test -p sot-bt-tests --doc`.
+
+#[cfg(doctest)]
+#[doc = include_str!("../../README.md")]
+pub struct ReadmeSnippets;
 
 use std::path::{Path, PathBuf};
 
