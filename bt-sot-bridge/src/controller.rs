@@ -221,6 +221,11 @@ impl Controller {
         &*self.robot
     }
 
+    /// The robot model, shared.
+    pub fn robot_arc(&self) -> Arc<dyn RobotModel> {
+        self.robot.clone()
+    }
+
     /// The snapshot version applied last.
     pub fn version(&self) -> u64 {
         self.version

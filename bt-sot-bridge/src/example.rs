@@ -13,7 +13,7 @@ use sot_core::RobotModel;
 
 use crate::controller::{BaseTasks, Controller};
 use crate::nodes::{Bridge, BtClock, register};
-use crate::runner::{CycleView, Lockstep, RobotInterface, SimulatedRobot, run_lockstep};
+use crate::runner::{Lockstep, RobotInterface, SimulatedRobot, run_lockstep};
 use crate::spec::TaskSpec;
 use crate::stack::SharedStack;
 
@@ -192,6 +192,12 @@ pub struct Report {
     pub cycle_us: (f64, f64),
     /// Median and p99 of the BT tick time (µs).
     pub tick_us: (f64, f64),
+    /// Control periods in which no cycle started on time (threaded runs; 0 in lockstep).
+    pub deadline_misses: u64,
+    /// The longest time between two control-cycle starts, µs.
+    pub max_gap_us: f64,
+    /// Cycle samples the report missed because the BT thread was busy (threaded runs).
+    pub dropped_samples: u64,
     /// Solve failures (zero velocity commanded).
     pub solve_failures: u64,
     /// BT ticks.
@@ -211,6 +217,269 @@ fn frame_pos(robot: &dyn RobotModel, q: &[f64], frame: &str) -> Option<Vector3<f
     Some(pose.translation.vector)
 }
 
+/// Joints a [`CycleSample`] holds.
+pub const SAMPLE_DOF: usize = 16;
+/// Active tasks a [`CycleSample`] holds (more are left out of the report, not of control).
+pub const SAMPLE_TASKS: usize = 16;
+
+/// One active task in one control cycle, as the report needs it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TaskSample {
+    /// The node's key.
+    pub key: crate::stack::TaskKey,
+    /// Task type.
+    pub kind: &'static str,
+    /// Priority.
+    pub priority: u32,
+    /// ‖e‖ after the cycle's solve.
+    pub error: f64,
+    /// Whether it is a constraint (an inequality task).
+    pub constraint: bool,
+}
+
+/// What one control cycle leaves for the report: fixed size and `Copy`, so that the control
+/// thread of a threaded run hands it over without allocating.
+#[derive(Debug, Clone, Copy)]
+pub struct CycleSample {
+    /// Time after the cycle, s.
+    pub t: f64,
+    q: [f64; SAMPLE_DOF],
+    dof: usize,
+    tasks: [TaskSample; SAMPLE_TASKS],
+    ntasks: usize,
+}
+
+impl CycleSample {
+    /// The state after a cycle.
+    pub fn capture(t: f64, q: &[f64], controller: &Controller) -> Self {
+        let mut s = Self {
+            t,
+            q: [0.0; SAMPLE_DOF],
+            dof: q.len().min(SAMPLE_DOF),
+            tasks: [TaskSample {
+                key: 0,
+                kind: "",
+                priority: 0,
+                error: f64::NAN,
+                constraint: false,
+            }; SAMPLE_TASKS],
+            ntasks: 0,
+        };
+        s.q[..s.dof].copy_from_slice(&q[..s.dof]);
+        for (key, kind, priority, error) in controller.active_tasks().take(SAMPLE_TASKS) {
+            s.tasks[s.ntasks] = TaskSample {
+                key,
+                kind,
+                priority,
+                error,
+                constraint: controller.is_constraint(key) == Some(true),
+            };
+            s.ntasks += 1;
+        }
+        s
+    }
+    /// Joint positions.
+    pub fn q(&self) -> &[f64] {
+        &self.q[..self.dof]
+    }
+    /// Active tasks.
+    pub fn tasks(&self) -> &[TaskSample] {
+        &self.tasks[..self.ntasks]
+    }
+}
+
+/// Builds a [`Report`] from cycle samples: the same for lockstep and threaded runs.
+struct Recorder {
+    report: Report,
+    robot: Arc<dyn RobotModel>,
+    stack: Arc<SharedStack>,
+    statuses: Arc<Mutex<Vec<(String, NodeStatus)>>>,
+    last_keys: Vec<u32>,
+    keys: Vec<u32>,
+    specs: BTreeMap<u32, (String, TaskSpec)>,
+    cycle: u64,
+    ticks: u64,
+    stride: u64,
+    sample_every: u64,
+    pending_phase: bool,
+}
+
+impl Recorder {
+    fn new(session: &mut Session, sample_every: u64) -> Self {
+        // The latest status of every node, kept by an observer, copied when a phase begins.
+        let statuses: Arc<Mutex<Vec<(String, NodeStatus)>>> = Arc::new(Mutex::new(
+            session
+                .tree
+                .nodes()
+                .map(|n| (n.name.to_owned(), n.status))
+                .collect(),
+        ));
+        {
+            let statuses = statuses.clone();
+            session.tree.observe(move |ev| {
+                if let bt_core::Event::Status { uid, status, .. } = ev {
+                    let mut g = statuses.lock().unwrap_or_else(PoisonError::into_inner);
+                    if let Some(slot) = g.get_mut(*uid as usize - 1) {
+                        slot.1 = *status;
+                    }
+                }
+            });
+        }
+        Self {
+            report: Report::default(),
+            robot: session.controller.robot_arc(),
+            stack: session.stack.clone(),
+            statuses,
+            last_keys: Vec::new(),
+            keys: Vec::new(),
+            specs: BTreeMap::new(),
+            cycle: 0,
+            ticks: 0,
+            stride: 1,
+            sample_every: sample_every.max(1),
+            pending_phase: false,
+        }
+    }
+
+    /// A BT tick happened (before the next sample).
+    fn ticked(&mut self) {
+        self.ticks += 1;
+        if self.ticks == 1 {
+            self.pending_phase = true;
+        }
+    }
+
+    fn record(&mut self, v: &CycleSample) {
+        self.cycle += 1;
+        let q = v.q();
+        self.keys.clear();
+        self.keys.extend(v.tasks().iter().map(|t| t.key));
+        if self.keys != self.last_keys {
+            std::mem::swap(&mut self.keys, &mut self.last_keys);
+            self.pending_phase = true;
+        }
+        let snap = self.stack.load();
+        for e in &snap.tasks {
+            if !self.specs.contains_key(&e.key) || self.pending_phase {
+                self.specs.insert(e.key, (e.label.clone(), e.spec.clone()));
+            }
+        }
+        let robot = &*self.robot;
+        let report = &mut self.report;
+        if self.cycle.is_multiple_of(self.stride) {
+            if let Some(p) = frame_pos(robot, q, "tcp") {
+                report.tcp.push((v.t, [p.x, p.y, p.z]));
+            }
+            report.q.push(q.to_vec());
+            // Memory stays bounded on runs of any length: past the cap, every other
+            // sample goes and the stride doubles.
+            if report.q.len() >= MAX_SAMPLES {
+                thin(&mut report.q);
+                thin(&mut report.tcp);
+                thin_errors(&mut report.errors);
+                self.stride *= 2;
+            }
+        }
+        for t in v.tasks() {
+            let Some((label, spec)) = self.specs.get(&t.key) else {
+                continue;
+            };
+            let ps = &spec.params;
+            let frames = ps.text("frame").unwrap_or("tcp");
+            match t.kind {
+                "Plane" => {
+                    let (Ok(normal), Ok(offset)) = (ps.array::<3>("normal"), ps.number("offset"))
+                    else {
+                        continue;
+                    };
+                    let n = Vector3::from(normal).normalize();
+                    for f in frames.split(';') {
+                        if let Some(p) = frame_pos(robot, q, f.trim()) {
+                            let d = n.dot(&p) - offset;
+                            let m = report.plane_min.entry(label.clone()).or_insert(d);
+                            *m = m.min(d);
+                        }
+                    }
+                }
+                "Line" => {
+                    let (Ok(point), Ok(direction)) =
+                        (ps.array::<3>("point"), ps.array::<3>("direction"))
+                    else {
+                        continue;
+                    };
+                    if let Some(p) = frame_pos(robot, q, frames) {
+                        let dir = Vector3::from(direction).normalize();
+                        let r = p - Vector3::from(point);
+                        let d = (r - dir * dir.dot(&r)).norm();
+                        let m = report.line_max.entry(label.clone()).or_insert(d);
+                        *m = m.max(d);
+                    }
+                }
+                "Position" => {
+                    if let (Ok(target), Some(p)) =
+                        (ps.array::<3>("target"), frame_pos(robot, q, frames))
+                    {
+                        report
+                            .goal_error
+                            .insert(label.clone(), (p - Vector3::from(target)).norm());
+                    }
+                }
+                _ => {
+                    if t.constraint {
+                        let m = report.violation_max.entry(label.clone()).or_insert(t.error);
+                        *m = m.max(t.error);
+                    }
+                }
+            }
+        }
+        if self.cycle.is_multiple_of(self.sample_every * self.stride) {
+            for t in v.tasks() {
+                if let Some((label, _)) = self.specs.get(&t.key) {
+                    report.errors.push((v.t, label.clone(), t.error));
+                }
+            }
+        }
+        if self.pending_phase {
+            self.pending_phase = false;
+            let tasks = v
+                .tasks()
+                .iter()
+                .filter_map(|t| {
+                    self.specs.get(&t.key).map(|(label, _)| TaskRow {
+                        label: label.clone(),
+                        kind: t.kind,
+                        priority: t.priority,
+                        error: t.error,
+                    })
+                })
+                .collect();
+            report.phases.push(Phase {
+                t: v.t,
+                tick: self.ticks,
+                tasks,
+                statuses: self
+                    .statuses
+                    .lock()
+                    .unwrap_or_else(PoisonError::into_inner)
+                    .clone(),
+            });
+        }
+    }
+
+    fn finish(mut self, result: &crate::runner::RunResult) -> Report {
+        self.report.status = Some(result.status);
+        self.report.end = Some(result.end);
+        self.report.time = result.time;
+        self.report.cycle_us = (result.cycle_median_us, result.cycle_p99_us);
+        self.report.tick_us = (result.tick_median_us, result.tick_p99_us);
+        self.report.solve_failures = result.solve_failures;
+        self.report.ticks = result.ticks;
+        self.report.deadline_misses = result.deadline_misses;
+        self.report.max_gap_us = result.max_gap_us;
+        self.report
+    }
+}
+
 /// Runs a session in lockstep and builds the report. `sample_every` thins the ‖e‖ samples.
 pub fn run(session: &mut Session, cfg: Lockstep, sample_every: u64) -> Result<Report, String> {
     run_with_progress(session, cfg, sample_every, |_, _| {})
@@ -223,174 +492,135 @@ pub fn run_with_progress(
     sample_every: u64,
     mut progress: impl FnMut(f64, u64),
 ) -> Result<Report, String> {
-    let mut report = Report::default();
-    // The latest status of every node, kept by an observer, copied when a phase begins.
-    let statuses: Arc<Mutex<Vec<(String, NodeStatus)>>> = Arc::new(Mutex::new(
-        session
-            .tree
-            .nodes()
-            .map(|n| (n.name.to_owned(), n.status))
-            .collect(),
-    ));
-    {
-        let statuses = statuses.clone();
-        session.tree.observe(move |ev| {
-            if let bt_core::Event::Status { uid, status, .. } = ev {
-                let mut g = statuses.lock().unwrap_or_else(PoisonError::into_inner);
-                if let Some(slot) = g.get_mut(*uid as usize - 1) {
-                    slot.1 = *status;
-                }
+    let mut rec = Recorder::new(session, sample_every);
+    let per_second = (1.0 / cfg.dt).round().max(1.0) as u64;
+    let Session {
+        tree,
+        stack,
+        clock,
+        controller,
+        robot,
+        ..
+    } = session;
+    let result = run_lockstep(tree, stack, clock, controller, robot, cfg, |v| {
+        if v.ticked.is_some() {
+            rec.ticked();
+        }
+        rec.record(&CycleSample::capture(v.t, v.q, v.controller));
+        if rec.cycle.is_multiple_of(per_second) {
+            progress(v.t, rec.ticks);
+        }
+    })
+    .map_err(|e| e.0)?;
+    Ok(rec.finish(&result))
+}
+
+/// Samples the control thread leaves for the BT thread: a preallocated buffer behind a lock
+/// that the control thread only ever `try_lock`s (it drops the sample, counted, rather than
+/// wait), and that the BT thread holds only to swap buffers.
+struct SampleQueue {
+    buf: Mutex<Vec<CycleSample>>,
+    dropped: std::sync::atomic::AtomicU64,
+}
+
+/// Capacity of each sample buffer: the BT thread drains at least every 50 ms.
+const QUEUE: usize = 4096;
+
+impl SampleQueue {
+    fn push(&self, s: CycleSample) {
+        let pushed = match self.buf.try_lock() {
+            Ok(mut b) if b.len() < b.capacity() => {
+                b.push(s);
+                true
             }
-        });
+            _ => false,
+        };
+        if !pushed {
+            self.dropped
+                .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        }
     }
-    let mut last_keys: Vec<u32> = Vec::new();
-    let mut cycle = 0u64;
-    let mut ticks = 0u64;
-    let stack = session.stack.clone();
-    let mut pending_phase = false;
-    let mut stride = 1u64;
-    let mut specs: BTreeMap<u32, (String, TaskSpec)> = BTreeMap::new();
-    {
-        let Session {
+    fn drain_into(&self, spare: &mut Vec<CycleSample>) {
+        spare.clear();
+        let mut b = self.buf.lock().unwrap_or_else(PoisonError::into_inner);
+        std::mem::swap(&mut *b, spare);
+    }
+}
+
+/// Runs a session on two threads in real time ([`crate::runner::run_threaded`]) and builds
+/// the same report as a lockstep run: phases, ‖e‖ over time, constraint margins. The control
+/// thread only copies a fixed-size sample per cycle; the report is built on the BT thread.
+/// Returns the session (its controller and robot come back from the control thread).
+pub fn run_threaded_report(
+    session: Session,
+    cfg: crate::runner::Threaded,
+    sample_every: u64,
+    mut progress: impl FnMut(f64, u64),
+) -> Result<(Report, Session), String> {
+    let mut session = session;
+    let mut rec = Recorder::new(&mut session, sample_every);
+    let queue = Arc::new(SampleQueue {
+        buf: Mutex::new(Vec::with_capacity(QUEUE)),
+        dropped: std::sync::atomic::AtomicU64::new(0),
+    });
+    let Session {
+        factory,
+        mut tree,
+        stack,
+        clock,
+        controller,
+        robot,
+        failures,
+        q,
+    } = session;
+    let on_cycle = {
+        let queue = queue.clone();
+        move |c: &Controller, q: &[f64], t: f64| queue.push(CycleSample::capture(t, q, c))
+    };
+    let mut spare: Vec<CycleSample> = Vec::with_capacity(QUEUE);
+    let mut last_progress = 0.0;
+    let mut drain = |rec: &mut Recorder, ticked: bool| {
+        queue.drain_into(&mut spare);
+        for s in &spare {
+            rec.record(s);
+        }
+        if ticked {
+            rec.ticked();
+        }
+        if let Some(s) = spare.last()
+            && s.t - last_progress >= 1.0
+        {
+            last_progress = s.t;
+            progress(s.t, rec.ticks);
+        }
+    };
+    let (result, controller, robot) = crate::runner::run_threaded_with(
+        &mut tree,
+        stack.clone(),
+        clock.clone(),
+        controller,
+        robot,
+        cfg,
+        on_cycle,
+        |ticked| drain(&mut rec, ticked),
+    )
+    .map_err(|e| e.0)?;
+    drain(&mut rec, false);
+    let mut report = rec.finish(&result);
+    report.dropped_samples = queue.dropped.load(std::sync::atomic::Ordering::Relaxed);
+    Ok((
+        report,
+        Session {
+            factory,
             tree,
-            stack: st,
+            stack,
             clock,
             controller,
             robot,
-            ..
-        } = session;
-        let per_second = (1.0 / cfg.dt).round().max(1.0) as u64;
-        let mut on_cycle = |v: &CycleView<'_>| {
-            cycle += 1;
-            if v.ticked.is_some() {
-                ticks += 1;
-            }
-            if cycle.is_multiple_of(per_second) {
-                progress(v.t, ticks);
-            }
-            let snap = stack.load();
-            let keys: Vec<u32> = snap.tasks.iter().map(|e| e.key).collect();
-            if keys != last_keys || v.ticked.is_some() && ticks == 1 {
-                last_keys = keys;
-                pending_phase = true;
-                for e in &snap.tasks {
-                    specs.insert(e.key, (e.label.clone(), e.spec.clone()));
-                }
-            }
-            let robot = v.controller.robot();
-            if cycle.is_multiple_of(stride) {
-                if let Some(p) = frame_pos(robot, v.q, "tcp") {
-                    report.tcp.push((v.t, [p.x, p.y, p.z]));
-                }
-                report.q.push(v.q.to_vec());
-                // Memory stays bounded on runs of any length: past the cap, every other
-                // sample goes and the stride doubles.
-                if report.q.len() >= MAX_SAMPLES {
-                    thin(&mut report.q);
-                    thin(&mut report.tcp);
-                    thin_errors(&mut report.errors);
-                    stride *= 2;
-                }
-            }
-            for e in &snap.tasks {
-                let ps = &e.spec.params;
-                let frames = ps.text("frame").unwrap_or("tcp");
-                match e.spec.type_name() {
-                    "Plane" => {
-                        let (Ok(normal), Ok(offset)) =
-                            (ps.array::<3>("normal"), ps.number("offset"))
-                        else {
-                            continue;
-                        };
-                        let n = Vector3::from(normal).normalize();
-                        for f in frames.split(';') {
-                            if let Some(p) = frame_pos(robot, v.q, f.trim()) {
-                                let d = n.dot(&p) - offset;
-                                let m = report.plane_min.entry(e.label.clone()).or_insert(d);
-                                *m = m.min(d);
-                            }
-                        }
-                    }
-                    "Line" => {
-                        let (Ok(point), Ok(direction)) =
-                            (ps.array::<3>("point"), ps.array::<3>("direction"))
-                        else {
-                            continue;
-                        };
-                        if let Some(p) = frame_pos(robot, v.q, frames) {
-                            let dir = Vector3::from(direction).normalize();
-                            let r = p - Vector3::from(point);
-                            let d = (r - dir * dir.dot(&r)).norm();
-                            let m = report.line_max.entry(e.label.clone()).or_insert(d);
-                            *m = m.max(d);
-                        }
-                    }
-                    "Position" => {
-                        if let (Ok(target), Some(p)) =
-                            (ps.array::<3>("target"), frame_pos(robot, v.q, frames))
-                        {
-                            report
-                                .goal_error
-                                .insert(e.label.clone(), (p - Vector3::from(target)).norm());
-                        }
-                    }
-                    _ => {}
-                }
-            }
-            for (key, type_name, _, err) in v.controller.active_tasks() {
-                if !matches!(type_name, "Plane" | "Line")
-                    && v.controller.is_constraint(key) == Some(true)
-                    && let Some((label, _)) = specs.get(&key)
-                {
-                    let m = report.violation_max.entry(label.clone()).or_insert(err);
-                    *m = m.max(err);
-                }
-            }
-            if cycle.is_multiple_of(sample_every.max(1) * stride) {
-                for (key, _, _, err) in v.controller.active_tasks() {
-                    if let Some((label, _)) = specs.get(&key) {
-                        report.errors.push((v.t, label.clone(), err));
-                    }
-                }
-            }
-            if pending_phase {
-                pending_phase = false;
-                let tasks = v
-                    .controller
-                    .active_tasks()
-                    .filter_map(|(key, kind, priority, error)| {
-                        specs.get(&key).map(|(label, _)| TaskRow {
-                            label: label.clone(),
-                            kind,
-                            priority,
-                            error,
-                        })
-                    })
-                    .collect();
-                report.phases.push(Phase {
-                    t: v.t,
-                    tick: ticks,
-                    tasks,
-                    statuses: statuses
-                        .lock()
-                        .unwrap_or_else(PoisonError::into_inner)
-                        .clone(),
-                });
-            }
-        };
-        let result = run_lockstep(tree, st, clock, controller, robot, cfg, |v| {
-            on_cycle(v);
-        })
-        .map_err(|e| e.0)?;
-        report.status = Some(result.status);
-        report.end = Some(result.end);
-        report.time = result.time;
-        report.cycle_us = (result.cycle_median_us, result.cycle_p99_us);
-        report.tick_us = (result.tick_median_us, result.tick_p99_us);
-        report.solve_failures = result.solve_failures;
-        report.ticks = result.ticks;
-    }
-    Ok(report)
+            failures,
+            q,
+        },
+    ))
 }
 
 /// Samples of q and TCP kept per run before thinning (about 30 MB for a 7-DOF arm).

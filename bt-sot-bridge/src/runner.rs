@@ -284,10 +284,36 @@ pub fn run_threaded<R: RobotInterface + 'static>(
     tree: &mut Tree,
     stack: Arc<SharedStack>,
     clock: Arc<BtClock>,
+    controller: Controller,
+    robot: R,
+    cfg: Threaded,
+    mut on_cycle: impl FnMut(&Controller, &[f64]) + Send + 'static,
+) -> Result<(RunResult, Controller, R), TickError> {
+    run_threaded_with(
+        tree,
+        stack,
+        clock,
+        controller,
+        robot,
+        cfg,
+        move |c, q, _| on_cycle(c, q),
+        |_| {},
+    )
+}
+
+/// [`run_threaded`] with the cycle's time passed to `on_cycle` (control thread), and `on_bt`
+/// called on this (the BT) thread after every tick (`true`) and at least every 50 ms while it
+/// waits for the next one (`false`).
+#[allow(clippy::too_many_arguments)]
+pub fn run_threaded_with<R: RobotInterface + 'static>(
+    tree: &mut Tree,
+    stack: Arc<SharedStack>,
+    clock: Arc<BtClock>,
     mut controller: Controller,
     mut robot: R,
     cfg: Threaded,
-    mut on_cycle: impl FnMut(&Controller, &[f64]) + Send + 'static,
+    mut on_cycle: impl FnMut(&Controller, &[f64], f64) + Send + 'static,
+    mut on_bt: impl FnMut(bool),
 ) -> Result<(RunResult, Controller, R), TickError> {
     let stop = Arc::new(AtomicBool::new(false));
     let start = Instant::now();
@@ -314,7 +340,7 @@ pub fn run_threaded<R: RobotInterface + 'static>(
                 if let Some(hw) = controller.hardware() {
                     hw.sync(&mut robot, &q, start.elapsed().as_secs_f64());
                 }
-                on_cycle(&controller, &q);
+                on_cycle(&controller, &q, start.elapsed().as_secs_f64());
                 times.record(t0.elapsed().as_secs_f64() * 1e6);
                 cycles += 1;
                 let due = start + Duration::from_secs_f64(next_due_us * 1e-6);
@@ -354,6 +380,7 @@ pub fn run_threaded<R: RobotInterface + 'static>(
         stack.commit();
         tick_times.record(t0.elapsed().as_secs_f64() * 1e6);
         ticks += 1;
+        on_bt(true);
         if status != NodeStatus::Running {
             end = RunEnd::Completed;
             break;
@@ -367,6 +394,7 @@ pub fn run_threaded<R: RobotInterface + 'static>(
                     break;
                 }
                 std::thread::sleep((wake - now).min(Duration::from_millis(50)));
+                on_bt(false);
             }
         }
     }

@@ -291,3 +291,35 @@ fn bad_node_values_are_refused_when_the_tree_is_created() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `--threaded` writes what a lockstep run writes: the phases, errors.csv, errors.svg and a
+/// summary with the constraint figures, plus the deadline figures.
+#[test]
+fn threaded_runs_write_the_same_files_and_summary() {
+    let dir = scratch("threaded-files");
+    let out = dir.join("out");
+    let (c, s, e) = run(&["--threaded", "--out", out.to_str().unwrap()]);
+    assert_eq!(c, 0, "{s}{e}");
+    assert!(s.contains("== phase 1 at t = "), "{s}");
+    let summary = s.lines().find(|l| l.starts_with("summary")).unwrap();
+    for key in [
+        "points_reached=2/2",
+        "min_dist_Avoid_Table_m=",
+        "min_dist_Avoid_Wall_m=",
+        "max_dev_Follow_Line_m=",
+        "deadline_misses=",
+        "max_gap_us=",
+    ] {
+        assert!(summary.contains(key), "{key} missing: {summary}");
+    }
+    let csv = std::fs::read_to_string(out.join("errors.csv")).unwrap();
+    assert!(csv.starts_with("t,"), "{csv}");
+    assert!(csv.lines().count() > 100, "{} lines", csv.lines().count());
+    assert!(
+        std::fs::read_to_string(out.join("errors.svg"))
+            .unwrap()
+            .contains("<svg")
+    );
+    btlog(&out.join("run.btlog"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -559,7 +559,7 @@ fn token(label: &str) -> String {
 
 fn run_tree(a: RunArgs<'_>) -> Result<u8, String> {
     use bt_sot_bridge::example::{self, Session};
-    use bt_sot_bridge::runner::{Lockstep, RunEnd, Threaded, run_threaded};
+    use bt_sot_bridge::runner::{Lockstep, RunEnd, Threaded};
 
     check_rates(&a)?;
     let (xml, file) = match a.tree {
@@ -624,7 +624,8 @@ fn run_tree(a: RunArgs<'_>) -> Result<u8, String> {
         a.bt_hz,
         a.sot_hz
     );
-    let (status, end, line_tail, report) = if a.threaded {
+    let sample_every = (a.sot_hz / 100.0).max(1.0) as u64;
+    let (report, session) = if a.threaded {
         let cfg = Threaded {
             bt_period: Some(period_of("--bt-hz", a.bt_hz)?),
             control_period: period_of("--sot-hz", a.sot_hz)?,
@@ -633,45 +634,12 @@ fn run_tree(a: RunArgs<'_>) -> Result<u8, String> {
                 .unwrap_or(std::time::Duration::MAX),
             stop: Some(stop.clone()),
         };
-        let Session {
-            mut tree,
-            stack,
-            clock,
-            controller,
-            robot,
-            ..
-        } = session;
-        let period = cfg.control_period.as_secs_f64();
-        let mut cycles = 0u64;
-        let progress = move |_: &bt_sot_bridge::controller::Controller, _: &[f64]| {
-            cycles += 1;
-            // Once per second of control, on stderr so that stdout stays the report.
-            if cycles.is_multiple_of((1.0 / period).round().max(1.0) as u64) {
-                warn!("[sotbt] {:.0} s", cycles as f64 * period);
+        example::run_threaded_report(session, cfg, sample_every, |t, ticks| {
+            // Progress on stderr every 5 s, so that stdout stays the report.
+            if (t.round() as u64).is_multiple_of(5) {
+                warn!("[sotbt] {t:.0} s, {ticks} BT ticks");
             }
-        };
-        let (r, controller, _) =
-            run_threaded(&mut tree, stack, clock, controller, robot, cfg, progress)
-                .map_err(|e| e.0)?;
-        let _ = btlog.flush();
-        let tail = format!(
-            " bt_ticks={} sot_cycles={} time_s={:.3} sot_median_us={:.2} sot_p99_us={:.2} deadline_misses={} max_gap_us={:.0} solve_failures={}",
-            r.ticks,
-            r.cycles,
-            r.time,
-            r.cycle_median_us,
-            r.cycle_p99_us,
-            r.deadline_misses,
-            r.max_gap_us,
-            r.solve_failures
-        );
-        if let Some(e) = &controller.last_error {
-            say!(
-                "solve failures: {} control cycles commanded zero velocity; the last: {e}",
-                r.solve_failures
-            );
-        }
-        (r.status, r.end, tail, None)
+        })?
     } else {
         let bt_every = (a.sot_hz / a.bt_hz).round().max(1.0) as usize;
         let cfg = Lockstep {
@@ -681,78 +649,82 @@ fn run_tree(a: RunArgs<'_>) -> Result<u8, String> {
             settle_time: 0.0,
             stop: Some(stop.clone()),
         };
-        let report = example::run_with_progress(
-            &mut session,
-            cfg,
-            (a.sot_hz / 100.0).max(1.0) as u64,
-            |t, ticks| {
-                // Progress on stderr every 5 simulated seconds, so stdout stays the report.
-                if (t.round() as u64).is_multiple_of(5) {
-                    warn!("[sotbt] {t:.0} s simulated, {ticks} BT ticks");
-                }
-            },
-        )?;
-        let _ = btlog.flush();
-        for (i, p) in report.phases.iter().enumerate() {
-            say_raw!("{}", example::describe_phase(i, p));
-        }
-        let csv = a.out.join("errors.csv");
-        let svg = a.out.join("errors.svg");
-        std::fs::write(&csv, example::errors_csv(&report))
-            .map_err(|e| format!("{}: {e}", csv.display()))?;
-        std::fs::write(&svg, example::errors_svg(&report))
-            .map_err(|e| format!("{}: {e}", svg.display()))?;
+        let report = example::run_with_progress(&mut session, cfg, sample_every, |t, ticks| {
+            // Progress on stderr every 5 simulated seconds, so stdout stays the report.
+            if (t.round() as u64).is_multiple_of(5) {
+                warn!("[sotbt] {t:.0} s simulated, {ticks} BT ticks");
+            }
+        })?;
+        (report, session)
+    };
+    let _ = btlog.flush();
+    for (i, p) in report.phases.iter().enumerate() {
+        say_raw!("{}", example::describe_phase(i, p));
+    }
+    let csv = a.out.join("errors.csv");
+    let svg = a.out.join("errors.svg");
+    std::fs::write(&csv, example::errors_csv(&report))
+        .map_err(|e| format!("{}: {e}", csv.display()))?;
+    std::fs::write(&svg, example::errors_svg(&report))
+        .map_err(|e| format!("{}: {e}", svg.display()))?;
+    say!(
+        "wrote {}, {} and {}",
+        btlog_path.display(),
+        csv.display(),
+        svg.display()
+    );
+    if let Some(e) = &session.controller.last_error {
         say!(
-            "wrote {}, {} and {}",
-            btlog_path.display(),
-            csv.display(),
-            svg.display()
-        );
-        if let Some(e) = &session.controller.last_error {
-            say!(
-                "solve failures: {} control cycles commanded zero velocity; the last: {e}",
-                report.solve_failures
-            );
-        }
-        let reached = report.goal_error.values().filter(|e| **e <= 0.005).count();
-        let mut line = format!(" points_reached={reached}/{}", report.goal_error.len());
-        for (label, d) in &report.plane_min {
-            line += &format!(" min_dist_{}_m={d:.4}", token(label));
-        }
-        for (label, d) in &report.violation_max {
-            line += &format!(" max_violation_{}={d:.4}", token(label));
-        }
-        for (label, d) in &report.line_max {
-            line += &format!(" max_dev_{}_m={d:.4}", token(label));
-        }
-        line += &format!(
-            " sot_median_us={:.2} sot_p99_us={:.2} bt_tick_median_us={:.2} bt_tick_p99_us={:.2} bt_ticks={} sim_time_s={:.3} solve_failures={}",
-            report.cycle_us.0,
-            report.cycle_us.1,
-            report.tick_us.0,
-            report.tick_us.1,
-            report.ticks,
-            report.time,
+            "solve failures: {} control cycles commanded zero velocity; the last: {e}",
             report.solve_failures
         );
-        if let Some(w) = session
-            .robot
-            .as_any()
-            .and_then(|a| a.downcast_ref::<sot_sim::SimWorld>())
-        {
-            let tr = w.tracking();
-            line += &format!(
-                " tracking_rms_rad={:.2e} tracking_max_rad={:.2e}",
-                tr.rms_rad, tr.max_rad
-            );
-        }
-        (
-            report.status.unwrap_or(bt_core::NodeStatus::Idle),
-            report.end.unwrap_or(RunEnd::TimeLimit),
-            line,
-            Some(session.failures.clone()),
-        )
-    };
+    }
+    let reached = report.goal_error.values().filter(|e| **e <= 0.005).count();
+    let mut line_tail = format!(" points_reached={reached}/{}", report.goal_error.len());
+    for (label, d) in &report.plane_min {
+        line_tail += &format!(" min_dist_{}_m={d:.4}", token(label));
+    }
+    for (label, d) in &report.violation_max {
+        line_tail += &format!(" max_violation_{}={d:.4}", token(label));
+    }
+    for (label, d) in &report.line_max {
+        line_tail += &format!(" max_dev_{}_m={d:.4}", token(label));
+    }
+    line_tail += &format!(
+        " sot_median_us={:.2} sot_p99_us={:.2} bt_tick_median_us={:.2} bt_tick_p99_us={:.2} bt_ticks={} {}={:.3} solve_failures={}",
+        report.cycle_us.0,
+        report.cycle_us.1,
+        report.tick_us.0,
+        report.tick_us.1,
+        report.ticks,
+        if a.threaded {
+            "wall_time_s"
+        } else {
+            "sim_time_s"
+        },
+        report.time,
+        report.solve_failures
+    );
+    if a.threaded {
+        line_tail += &format!(
+            " deadline_misses={} max_gap_us={:.0} report_samples_dropped={}",
+            report.deadline_misses, report.max_gap_us, report.dropped_samples
+        );
+    }
+    if let Some(w) = session
+        .robot
+        .as_any()
+        .and_then(|a| a.downcast_ref::<sot_sim::SimWorld>())
+    {
+        let tr = w.tracking();
+        line_tail += &format!(
+            " tracking_rms_rad={:.2e} tracking_max_rad={:.2e}",
+            tr.rms_rad, tr.max_rad
+        );
+    }
+    let status = report.status.unwrap_or(bt_core::NodeStatus::Idle);
+    let end = report.end.unwrap_or(RunEnd::TimeLimit);
+    let report = Some(session.failures.clone());
     let failed_nodes = report.map_or_else(Vec::new, |log| {
         let g = log
             .lock()
