@@ -718,60 +718,168 @@ pub fn errors_csv(report: &Report) -> String {
     out
 }
 
-/// ‖e‖ over time as an SVG line plot, one colour per task.
+/// Task types whose ‖e‖ is an angle (radians); the others are lengths (metres). A `Pose`
+/// error mixes both and is drawn with the lengths, its label saying so.
+fn is_angular(kind: &str) -> bool {
+    matches!(
+        kind,
+        "Orientation" | "AxisCone" | "Gaze" | "Posture" | "JointTargets" | "JointPositionLimits"
+    )
+}
+
+/// ‖e‖ over time as an SVG plot (plotters): lengths (m) and angles (rad) in two panels with
+/// ticks, grid and units; each phase shaded and named; a legend with line samples beside the
+/// panels; constraints at 0 drawn above the axis.
 pub fn errors_svg(report: &Report) -> String {
-    let (w, h, pad) = (900.0, 420.0, 50.0);
-    let t_max = report.time.max(1e-3);
-    let e_max = report
-        .errors
-        .iter()
-        .map(|(_, _, e)| *e)
-        .filter(|e| e.is_finite())
-        .fold(1e-3, f64::max);
+    let mut svg = String::new();
+    if let Err(e) = draw_errors(report, &mut svg) {
+        // The drawing only fails on a backend error; the message is the picture then.
+        return format!(
+            "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"600\" height=\"40\"><text x=\"10\" y=\"25\">plot failed: {e}</text></svg>\n"
+        );
+    }
+    svg
+}
+
+fn draw_errors(report: &Report, out: &mut String) -> Result<(), Box<dyn std::error::Error>> {
+    use plotters::prelude::*;
+    let mut kinds: BTreeMap<&str, &str> = BTreeMap::new();
+    for p in &report.phases {
+        for t in &p.tasks {
+            kinds.entry(&t.label).or_insert(t.kind);
+        }
+    }
     let mut series: BTreeMap<&str, Vec<(f64, f64)>> = BTreeMap::new();
     for (t, l, e) in &report.errors {
         if e.is_finite() {
             series.entry(l).or_default().push((*t, *e));
         }
     }
-    let colours = [
-        "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2",
+    let angular = |label: &str| kinds.get(label).is_some_and(|k| is_angular(k));
+    let t_max = report.time.max(1e-3);
+    let top = |rad: bool| {
+        series
+            .iter()
+            .filter(|(l, _)| angular(l) == rad)
+            .flat_map(|(_, v)| v.iter().map(|(_, e)| *e))
+            .fold(0.0f64, f64::max)
+            .max(1e-3)
+            * 1.08
+    };
+    let any_rad = series.keys().any(|l| angular(l));
+    let palette = [
+        RGBColor(31, 119, 180),
+        RGBColor(214, 39, 40),
+        RGBColor(44, 160, 44),
+        RGBColor(148, 103, 189),
+        RGBColor(255, 127, 14),
+        RGBColor(140, 86, 75),
+        RGBColor(227, 119, 194),
+        RGBColor(23, 190, 207),
     ];
-    let x = |t: f64| pad + (w - 2.0 * pad) * t / t_max;
-    let y = |e: f64| h - pad - (h - 2.0 * pad) * e / e_max;
-    let mut s = format!(
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"12\">\n\
-         <rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n\
-         <line x1=\"{pad}\" y1=\"{}\" x2=\"{}\" y2=\"{}\" stroke=\"black\"/>\n\
-         <line x1=\"{pad}\" y1=\"{pad}\" x2=\"{pad}\" y2=\"{}\" stroke=\"black\"/>\n\
-         <text x=\"{}\" y=\"{}\" text-anchor=\"middle\">time (s), 0 to {t_max:.2}</text>\n\
-         <text x=\"12\" y=\"{}\" transform=\"rotate(-90 12 {})\" text-anchor=\"middle\">‖e‖, 0 to {e_max:.3}</text>\n",
-        h - pad,
-        w - pad,
-        h - pad,
-        h - pad,
-        w / 2.0,
-        h - 12.0,
-        h / 2.0,
-        h / 2.0
-    );
-    for (i, (label, pts)) in series.iter().enumerate() {
-        let c = colours[i % colours.len()];
-        let mut path = String::new();
-        let mut last_t = f64::NEG_INFINITY;
-        for (t, e) in pts {
-            // A gap longer than a few samples means the task was inactive: lift the pen.
-            let cmd = if t - last_t > 0.05 { 'M' } else { 'L' };
-            let _ = write!(path, "{cmd}{:.1},{:.1} ", x(*t), y(*e));
-            last_t = *t;
-        }
-        let _ = writeln!(
-            s,
-            "<path d=\"{path}\" fill=\"none\" stroke=\"{c}\" stroke-width=\"1.5\"/>\n<text x=\"{}\" y=\"{}\" fill=\"{c}\">{label}</text>",
-            w - pad - 150.0,
-            pad + 16.0 * i as f64
+    let colour = |i: usize| palette[i % palette.len()];
+    let (w, h) = (1100u32, if any_rad { 720u32 } else { 440 });
+    {
+        let root = SVGBackend::with_string(out, (w, h)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let (plots, legend) = root.split_horizontally(w - 240);
+        let title = format!(
+            "Task errors ‖e‖ over {:.2} s, {} phases (status {})",
+            report.time,
+            report.phases.len(),
+            report.status.map_or("IDLE", |s| s.as_str())
         );
+        let plots = plots.titled(&title, ("sans-serif", 18))?;
+        let panels: Vec<(bool, DrawingArea<SVGBackend<'_>, _>)> = if any_rad {
+            let (a, b) = plots.split_vertically((h - 30) / 2);
+            vec![(false, a), (true, b)]
+        } else {
+            vec![(false, plots)]
+        };
+        for (rad, area) in &panels {
+            let y_max = top(*rad);
+            // Below zero a little, so that a constraint at 0 shows above the axis.
+            let y_min = -0.04 * y_max;
+            let mut chart = ChartBuilder::on(area)
+                .margin(8)
+                .x_label_area_size(36)
+                .y_label_area_size(64)
+                .build_cartesian_2d(0.0..t_max, y_min..y_max)?;
+            chart
+                .configure_mesh()
+                .x_desc("time (s)")
+                .y_desc(if *rad { "‖e‖ (rad)" } else { "‖e‖ (m)" })
+                .light_line_style(RGBColor(235, 235, 235))
+                .draw()?;
+            // The phases: alternate shading, each named at its top left.
+            for (i, p) in report.phases.iter().enumerate() {
+                let end = report.phases.get(i + 1).map_or(t_max, |n| n.t);
+                let shade = if i % 2 == 0 {
+                    RGBColor(246, 246, 252)
+                } else {
+                    RGBColor(252, 249, 240)
+                };
+                chart.draw_series(std::iter::once(Rectangle::new(
+                    [(p.t, y_min), (end, y_max)],
+                    shade.filled(),
+                )))?;
+                if end - p.t < 0.02 * t_max {
+                    continue;
+                }
+                let name = p.tasks.last().map_or("no task", |t| t.label.as_str());
+                chart.draw_series(std::iter::once(Text::new(
+                    format!("{}: {name}", i + 1),
+                    (p.t + 0.005 * t_max, y_max * 0.97),
+                    ("sans-serif", 11).into_font().color(&RGBColor(90, 90, 90)),
+                )))?;
+            }
+            chart.draw_series(std::iter::once(PathElement::new(
+                vec![(0.0, 0.0), (t_max, 0.0)],
+                RGBColor(160, 160, 160),
+            )))?;
+            for (i, (label, pts)) in series.iter().enumerate() {
+                if angular(label) != *rad {
+                    continue;
+                }
+                // A gap longer than a few samples means the task was inactive: lift the pen.
+                let mut run: Vec<(f64, f64)> = Vec::new();
+                let mut last_t = f64::NEG_INFINITY;
+                let style = colour(i).stroke_width(2);
+                for &(t, e) in pts {
+                    if t - last_t > 0.05 && !run.is_empty() {
+                        chart.draw_series(LineSeries::new(run.drain(..), style))?;
+                    }
+                    run.push((t, e));
+                    last_t = t;
+                }
+                if run.len() == 1 {
+                    chart.draw_series(std::iter::once(Circle::new(run[0], 2, style)))?;
+                } else if !run.is_empty() {
+                    chart.draw_series(LineSeries::new(run, style))?;
+                }
+            }
+        }
+        // The legend, beside the panels: it covers no data.
+        legend.draw(&Text::new("tasks", (10, 40), ("sans-serif", 14)))?;
+        for (i, label) in series.keys().enumerate() {
+            let y = 66 + 20 * i as i32;
+            let c = colour(i);
+            legend.draw(&PathElement::new(vec![(10, y), (40, y)], c.stroke_width(2)))?;
+            let kind = kinds.get(label).copied().unwrap_or("?");
+            let unit = if is_angular(kind) {
+                "rad"
+            } else if kind == "Pose" {
+                "m and rad"
+            } else {
+                "m"
+            };
+            legend.draw(&Text::new(
+                format!("{label} ({kind}, {unit})"),
+                (46, y - 6),
+                ("sans-serif", 12),
+            ))?;
+        }
+        root.present()?;
     }
-    s.push_str("</svg>\n");
-    s
+    Ok(())
 }

@@ -64,6 +64,21 @@ fn the_hand_goes_around_the_box_to_both_goals() {
         "{:?}",
         r.violation_max
     );
+    // The Gaze is met: when Go Aside is reached, the TCP's y axis points at the box, measured
+    // from the recorded joints (not the controller's ‖e‖).
+    let panda = Panda::new();
+    let tcp = sot_core::RobotModel::frame_id(&panda, "tcp").unwrap();
+    let mut pose = nalgebra::Isometry3::identity();
+    sot_core::RobotModel::frame_kinematics(&panda, r.q.last().unwrap(), tcp, &mut pose, None)
+        .unwrap();
+    let axis = pose.rotation * nalgebra::Vector3::y();
+    let to_box = (nalgebra::Vector3::new(0.45, 0.0, 0.37) - pose.translation.vector).normalize();
+    let off = axis.dot(&to_box).clamp(-1.0, 1.0).acos();
+    assert!(
+        off < 0.02,
+        "the fingers' axis ends {:.1}° off the box",
+        off.to_degrees()
+    );
 }
 
 #[test]
@@ -77,4 +92,39 @@ fn without_avoid_box_the_hand_goes_through_it() {
         d < 0.0,
         "the hand stayed {d} m clear: the box would not matter"
     );
+}
+
+/// The plot: two panels with units (metres, radians), the phases named, a legend with every
+/// task and its unit beside the panels (to the right of the plotting area, so it covers no
+/// curve), and tick labels.
+#[test]
+fn the_plot_has_units_phases_and_a_legend_beside_the_data() {
+    let r = run_xml(TREE);
+    let svg = bt_sot_bridge::example::errors_svg(&r);
+    for text in [
+        "‖e‖ (m)",
+        "‖e‖ (rad)",
+        "time (s)",
+        "1: Go Behind the Box",
+        "2: Go Aside",
+        "Look at the Box (Gaze, rad)",
+        "Avoid Box (Distance, m)",
+        "Keep Upright (AxisCone, rad)",
+    ] {
+        assert!(svg.contains(text), "`{text}` missing");
+    }
+    // Legend labels start right of the panels (which end at x = 1100 − 240).
+    let legend_x: Vec<f64> = svg
+        .match_indices("(Distance, m)")
+        .filter_map(|(i, _)| {
+            let start = svg[..i].rfind("<text x=\"")? + 9;
+            svg[start..].split('"').next()?.parse().ok()
+        })
+        .collect();
+    assert!(
+        !legend_x.is_empty() && legend_x.iter().all(|x| *x > 860.0),
+        "{legend_x:?}"
+    );
+    // Tick labels on both axes.
+    assert!(svg.matches("<text").count() > 30);
 }
