@@ -139,11 +139,11 @@ pub fn parse_int_prefix(s: &str) -> Result<i64, String> {
         i += 1;
     }
     if i == start {
-        return Err(format!("`{s}` is not an integer"));
+        return Err(format!("`{}` is not an integer", shown(s)));
     }
     s[..i]
         .parse::<i64>()
-        .map_err(|_| format!("`{s}` is out of range"))
+        .map_err(|_| format!("`{}` is out of range", shown(s)))
 }
 
 /// Parses a leading floating-point number like `std::from_chars`.
@@ -167,7 +167,7 @@ pub fn parse_double_prefix(s: &str) -> Result<f64, String> {
                 return Ok(if digits_start == 1 { -v } else { v });
             }
         }
-        return Err(format!("`{s}` is not a number"));
+        return Err(format!("`{}` is not a number", shown(s)));
     }
     if i < b.len() && (b[i] == b'e' || b[i] == b'E') {
         let mut j = i + 1;
@@ -184,7 +184,7 @@ pub fn parse_double_prefix(s: &str) -> Result<f64, String> {
     }
     s[..i]
         .parse::<f64>()
-        .map_err(|_| format!("`{s}` is not a number"))
+        .map_err(|_| format!("`{}` is not a number", shown(s)))
 }
 
 /// Parses a bool literal: `1 0 true false TRUE FALSE True False`.
@@ -192,7 +192,7 @@ pub fn parse_bool(s: &str) -> Result<bool, String> {
     match s {
         "1" | "true" | "TRUE" | "True" => Ok(true),
         "0" | "false" | "FALSE" | "False" => Ok(false),
-        _ => Err(format!("`{s}` is not a bool")),
+        _ => Err(format!("`{}` is not a bool", shown(s))),
     }
 }
 
@@ -206,14 +206,14 @@ pub fn parse_as(ty: PortType, s: &str) -> Result<Value, String> {
         }
         PortType::UInt => {
             if s.starts_with('-') {
-                return Err(format!("`{s}` is negative"));
+                return Err(format!("`{}` is negative", shown(s)));
             }
             parse_int_prefix(s).map(Value::Int)
         }
         PortType::Double => parse_double_prefix(s).map(Value::Double),
         PortType::Status => match s {
             "IDLE" | "RUNNING" | "SUCCESS" | "FAILURE" | "SKIPPED" => Ok(Value::Str(s.to_owned())),
-            _ => Err(format!("`{s}` is not a node status")),
+            _ => Err(format!("`{}` is not a node status", shown(s))),
         },
     }
 }
@@ -328,5 +328,16 @@ mod tests {
         assert!(parse_int_prefix("+3").is_err());
         assert!(parse_int_prefix(" 3").is_err());
         assert!(parse_int_prefix("").is_err());
+    }
+}
+
+/// A value as an error message shows it: cut after 80 characters, so that an error never
+/// echoes a whole huge attribute.
+fn shown(s: &str) -> String {
+    if s.chars().count() <= 80 {
+        s.to_owned()
+    } else {
+        let cut: String = s.chars().take(80).collect();
+        format!("{cut}… ({} bytes)", s.len())
     }
 }

@@ -274,8 +274,9 @@ fn check_node(
         Some(raw) if blackboard_key("gain", raw).is_none() => {
             raw.trim().parse::<f64>().map_err(|_| {
                 format!(
-                    "node '{}' attribute `gain`: `{raw}` is not a number",
-                    info.name
+                    "node '{}' attribute `gain`: `{}` is not a number",
+                    info.name,
+                    sot_core::clip(raw, 80)
                 )
             })?
         }
@@ -296,8 +297,9 @@ fn check_node(
             let integer = port != "priority" || v.is_some_and(|v| v.fract() == 0.0);
             if !v.is_some_and(|v| v >= min && !v.is_nan() && integer) {
                 return Err(format!(
-                    "node '{}' attribute `{port}`: `{raw}` is not {what}",
-                    info.name
+                    "node '{}' attribute `{port}`: `{}` is not {what}",
+                    info.name,
+                    sot_core::clip(raw, 80)
                 ));
             }
         }

@@ -323,3 +323,33 @@ fn threaded_runs_write_the_same_files_and_summary() {
     btlog(&out.join("run.btlog"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A 100 KB attribute value is not echoed whole in the error; an unknown frame lists the
+/// frames there are; an unknown node type hints at `--plugin`.
+#[test]
+fn messages_are_short_and_helpful() {
+    let dir = scratch("messages");
+    let huge_num = "1".repeat(100_000);
+    let huge_word = "a".repeat(100_000);
+    for body in [
+        format!(r#"<Position target="{huge_num}"/>"#),
+        format!(r#"<Position target="0;0;0.4" gain="{huge_word}"/>"#),
+        format!(r#"<Sleep msec="{huge_word}"/>"#),
+        format!(r#"<Position target="0;0;0.4" frame="{huge_word}"/>"#),
+    ] {
+        let tree = write_tree(&dir, &body);
+        let (c, _, e) = run(&[tree.to_str().unwrap()]);
+        assert_eq!(c, 2, "{}", &e[..e.len().min(300)]);
+        assert!(e.len() < 1000, "{} bytes of error", e.len());
+    }
+    let tree = write_tree(&dir, r#"<Position target="0;0;0.4" frame="gripper"/>"#);
+    let (_, _, e) = run(&[tree.to_str().unwrap()]);
+    assert!(
+        e.contains("gripper") && e.contains("tcp") && e.contains("link7"),
+        "{e}"
+    );
+    let tree = write_tree(&dir, r#"<KeepInSphere center="0;0;0" radius="1"/>"#);
+    let (_, _, e) = run(&[tree.to_str().unwrap()]);
+    assert!(e.contains("--plugin"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -50,8 +50,13 @@ pub enum TaskError {
         reason: String,
     },
     /// The robot has no frame of this name.
-    #[error("the robot has no frame named `{0}`")]
-    UnknownFrame(String),
+    #[error("the robot has no frame named `{name}` (its frames: {known})")]
+    UnknownFrame {
+        /// The name asked for.
+        name: String,
+        /// The frames the robot has, comma-separated (the first 40).
+        known: String,
+    },
     /// Kinematics failed while the task updated its rows.
     #[error(transparent)]
     Kinematics(#[from] KinematicsError),

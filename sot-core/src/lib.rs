@@ -57,5 +57,5 @@ pub use hierarchy::{FreezeRule, HierarchicalSolver, LevelReport, SolverSettings,
 pub use robot::{FrameId, JointLimits, KinematicsCache, RobotModel};
 pub use task::{
     RowKind, Rows, Task, TaskContext, TaskKind, TaskRows, check_finite, check_gain, check_len,
-    linear_row, resolve_frame, rows_at,
+    clip, linear_row, resolve_frame, rows_at,
 };

@@ -70,14 +70,18 @@ impl ParamValue {
                 .trim()
                 .parse::<f64>()
                 .map(ParamValue::Number)
-                .map_err(|_| format!("`{text}` is not a number")),
+                .map_err(|_| format!("`{}` is not a number", crate::task::clip(text, 80))),
             ParamType::Vector(len) => {
                 let v = text
                     .split(';')
                     .map(|p| {
-                        p.trim()
-                            .parse::<f64>()
-                            .map_err(|_| format!("`{p}` in `{text}` is not a number"))
+                        p.trim().parse::<f64>().map_err(|_| {
+                            format!(
+                                "`{}` in `{}` is not a number",
+                                crate::task::clip(p, 40),
+                                crate::task::clip(text, 80)
+                            )
+                        })
                     })
                     .collect::<Result<Vec<_>, _>>()?;
                 match len {

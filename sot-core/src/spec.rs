@@ -421,7 +421,7 @@ impl StackSpec {
                 let task = t.build(robot, &self.ee).map_err(|e| {
                     let path = format!("levels[{k}].tasks[{i}]");
                     match &e {
-                        TaskError::UnknownFrame(_) => err("ee", e.to_string()),
+                        TaskError::UnknownFrame { .. } => err("ee", e.to_string()),
                         TaskError::NonFinite { param }
                         | TaskError::Dimension { param, .. }
                         | TaskError::Invalid { param, .. } => {

@@ -215,9 +215,17 @@ pub fn check_gain(param: &'static str, gain: f64) -> Result<(), TaskError> {
 
 /// Resolves a frame name on `robot`.
 pub fn resolve_frame(robot: &dyn RobotModel, name: &str) -> Result<FrameId, TaskError> {
-    robot
-        .frame_id(name)
-        .ok_or_else(|| TaskError::UnknownFrame(name.to_owned()))
+    robot.frame_id(name).ok_or_else(|| {
+        let n = robot.frame_count();
+        let mut known: Vec<&str> = (0..n.min(40)).filter_map(|i| robot.frame_name(i)).collect();
+        if n > 40 {
+            known.push("…");
+        }
+        TaskError::UnknownFrame {
+            name: clip(name, 80),
+            known: known.join(", "),
+        }
+    })
 }
 
 impl std::fmt::Debug for dyn Task {
@@ -226,6 +234,17 @@ impl std::fmt::Debug for dyn Task {
             .field("name", &self.name())
             .field("dim", &self.dim())
             .finish_non_exhaustive()
+    }
+}
+
+/// `text`, cut to at most `max` characters (with an ellipsis) so that an error never echoes a
+/// whole huge input.
+pub fn clip(text: &str, max: usize) -> String {
+    if text.chars().count() <= max {
+        text.to_owned()
+    } else {
+        let cut: String = text.chars().take(max).collect();
+        format!("{cut}… ({} bytes)", text.len())
     }
 }
 

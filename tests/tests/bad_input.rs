@@ -189,10 +189,23 @@ fn infeasible_hard_level_is_a_typed_error() {
 #[test]
 fn unknown_frame_is_an_error() {
     let panda = Panda::new();
-    assert_eq!(
-        FramePosition::new(&panda, "gripper", [0.0; 3], 1.0).unwrap_err(),
-        TaskError::UnknownFrame("gripper".into())
+    let e = FramePosition::new(&panda, "gripper", [0.0; 3], 1.0).unwrap_err();
+    assert!(
+        matches!(&e, TaskError::UnknownFrame { name, .. } if name == "gripper"),
+        "{e:?}"
     );
+    // The message lists the frames that exist.
+    let msg = e.to_string();
+    assert!(
+        msg.contains("gripper") && msg.contains("tcp") && msg.contains("link7"),
+        "{msg}"
+    );
+    // A huge name is not echoed whole.
+    let huge = "x".repeat(100_000);
+    let msg = FramePosition::new(&panda, &huge, [0.0; 3], 1.0)
+        .unwrap_err()
+        .to_string();
+    assert!(msg.len() < 1000, "{} bytes", msg.len());
 }
 
 #[test]

@@ -103,8 +103,22 @@ impl UrdfRobot {
             message: e.to_string(),
         })?;
         let chain_err = |message: String| UrdfError::Chain { path: p(), message };
-        if !robot.links.iter().any(|l| l.name == base) {
-            return Err(chain_err(format!("no link named `{base}`")));
+        let links = || {
+            let names: Vec<&str> = robot
+                .links
+                .iter()
+                .take(40)
+                .map(|l| l.name.as_str())
+                .collect();
+            names.join(", ")
+        };
+        for (what, name) in [("base", base), ("tip", tip)] {
+            if !robot.links.iter().any(|l| l.name == name) {
+                return Err(chain_err(format!(
+                    "no {what} link named `{name}` (its links: {})",
+                    links()
+                )));
+            }
         }
         // Walk up from the tip to the base.
         let mut joints = Vec::new();

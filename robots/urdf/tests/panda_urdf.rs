@@ -55,6 +55,16 @@ fn bad_files_are_errors_naming_the_file() {
         matches!(e, UrdfError::Chain { .. }) && e.to_string().contains("panda.urdf"),
         "{e}"
     );
+    // A tip that is not in the file is called missing (not "not below the base"), and the
+    // message lists the links that exist.
+    let msg = e.to_string();
+    assert!(
+        msg.contains("no tip link named `gripper`") && msg.contains("panda_link7"),
+        "{msg}"
+    );
+    // A tip that exists but hangs elsewhere is "not below".
+    let e = UrdfRobot::from_file(&p, "panda_link4", "panda_link2").unwrap_err();
+    assert!(e.to_string().contains("not below"), "{e}");
     let e = UrdfRobot::from_file(Path::new("/nonexistent.urdf"), "a", "b").unwrap_err();
     assert!(e.to_string().contains("/nonexistent.urdf"), "{e}");
     let e = UrdfRobot::from_str_at(
