@@ -287,6 +287,17 @@ pub fn json_string(out: &mut String, s: &str) {
     out.push('"');
 }
 
+/// A value as an error message shows it: cut after 80 characters, so that an error never
+/// echoes a whole huge attribute.
+fn shown(s: &str) -> String {
+    if s.chars().count() <= 80 {
+        s.to_owned()
+    } else {
+        let cut: String = s.chars().take(80).collect();
+        format!("{cut}… ({} bytes)", s.len())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -328,16 +339,5 @@ mod tests {
         assert!(parse_int_prefix("+3").is_err());
         assert!(parse_int_prefix(" 3").is_err());
         assert!(parse_int_prefix("").is_err());
-    }
-}
-
-/// A value as an error message shows it: cut after 80 characters, so that an error never
-/// echoes a whole huge attribute.
-fn shown(s: &str) -> String {
-    if s.chars().count() <= 80 {
-        s.to_owned()
-    } else {
-        let cut: String = s.chars().take(80).collect();
-        format!("{cut}… ({} bytes)", s.len())
     }
 }
