@@ -158,7 +158,7 @@ enum Command {
         #[arg(long, allow_hyphen_values = true)]
         q: String,
         /// Task-stack JSON file (for example examples/stacks/panda-nominal.json; the format is
-        /// in README, "The stack format"), or `-` for standard input.
+        /// in README, "sotbt solve"), or `-` for standard input.
         #[arg(long)]
         tasks: String,
         /// QP backend.
