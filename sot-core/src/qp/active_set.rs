@@ -13,6 +13,8 @@
 
 use super::{QpBackend, QpError, QpInfo, QpProblem};
 
+const NOT_PD: &str = "H is not positive definite";
+
 /// Tuning of [`ActiveSetBackend`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ActiveSetSettings {
@@ -29,6 +31,21 @@ pub struct ActiveSetSettings {
     /// equalities of a cascade are consistent only up to rounding, amplified by the
     /// conditioning of the rows, so this is looser than `violation_tol`.
     pub redundancy_tol: f64,
+    /// A row that depends on the active ones and cannot enter (no multiplier can give way)
+    /// proves the problem infeasible (its dual direction is a Farkas certificate) only when it
+    /// misses by more than `certify_tol` times the rounding scale of that dependency (its
+    /// bound, the active rows' bounds weighted by the certificate, and ‖row‖·‖x‖). Below that,
+    /// the miss is rounding: the row is met as well as the active rows allow.
+    pub certify_tol: f64,
+    /// Rounding allowed in a product `row·x`, relative to `‖row‖₁·‖x‖∞` (used with
+    /// `certify_tol` and `final_tol`).
+    pub rounding_tol: f64,
+    /// The answer is checked before it is returned: every row must be met to `final_tol`
+    /// times its scale (`1 + |bound| + ‖row‖₁·‖x‖∞`), or the solve is a numerical failure.
+    pub final_tol: f64,
+    /// Check a failed solve with Clarabel before reporting it (feature `clarabel`): see
+    /// [`ActiveSetBackend`]'s error path.
+    pub cross_check: bool,
 }
 
 impl Default for ActiveSetSettings {
@@ -38,6 +55,10 @@ impl Default for ActiveSetSettings {
             dependency_tol: 1e-11,
             max_iter_factor: 10,
             redundancy_tol: 1e-9,
+            certify_tol: 1e-9,
+            rounding_tol: 1e-13,
+            final_tol: 1e-9,
+            cross_check: true,
         }
     }
 }
@@ -72,6 +93,11 @@ pub struct ActiveSetBackend {
     act_side: Vec<i8>,
     act_u: Vec<f64>,
     is_active: Vec<bool>,
+    /// Rows found consistent with the active set up to rounding (dependent on it and missed
+    /// by no more than the rounding of that dependency): left out for the rest of the solve.
+    is_settled: Vec<bool>,
+    /// ‖row‖₁ of every row: the scale of its rounding at a given ‖x‖.
+    row_norm: Vec<f64>,
 }
 
 impl ActiveSetBackend {
@@ -97,6 +123,8 @@ impl ActiveSetBackend {
         at_least(&mut self.rr, n);
         at_least(&mut self.normal, n);
         at_least(&mut self.is_active, m);
+        at_least(&mut self.is_settled, m);
+        at_least(&mut self.row_norm, m);
         if self.act_row.capacity() < n {
             self.act_row.reserve(n - self.act_row.len());
             self.act_side.reserve(n - self.act_side.len());
@@ -216,6 +244,74 @@ impl ActiveSetBackend {
         dims.q -= 1;
     }
 
+    /// The bound of a constraint in the orientation of its normal (`normal·x ≥ bound`).
+    fn oriented_bound(qp: &QpProblem<'_>, row: usize, side: i8) -> f64 {
+        if side < 0 { -qp.u[row] } else { qp.l[row] }
+    }
+
+    /// How far the entering row of a dependency `normal ≈ Σ rr_k·n_k` on the active rows may
+    /// miss before the dependency proves a contradiction: the rounding of the bounds the
+    /// certificate combines (`certify_tol` of them) and of the products at this `x`
+    /// (`rounding_tol·‖row‖·‖x‖`).
+    fn dependency_allowance(
+        &self,
+        qp: &QpProblem<'_>,
+        dims: &Dims,
+        bound: f64,
+        row: usize,
+        xmax: f64,
+    ) -> f64 {
+        let mut b = 1.0 + bound.abs();
+        let mut c = self.row_norm[row];
+        for k in 0..dims.q {
+            let (r, side) = (self.act_row[k], self.act_side[k]);
+            b += self.rr[k].abs() * Self::oriented_bound(qp, r, side).abs();
+            c += self.rr[k].abs() * self.row_norm[r];
+        }
+        self.settings.certify_tol * b + self.settings.rounding_tol * c * xmax
+    }
+
+    /// One Newton correction of `x` onto the active rows: `Δx = J₁·R⁻ᵀ·r` with `r` their
+    /// residuals. It moves within `range(H⁻¹N)`, so stationarity holds with updated
+    /// multipliers, and it removes the rounding an ill-conditioned start (`x = −H⁻¹g` may be
+    /// huge) leaves in the active rows.
+    fn refine(&mut self, qp: &QpProblem<'_>, x: &mut [f64], dims: &Dims) {
+        let (n, q) = (dims.n, dims.q);
+        for k in 0..q {
+            let (row, side) = (self.act_row[k], self.act_side[k]);
+            let sign = if side < 0 { -1.0 } else { 1.0 };
+            let r = Self::oriented_bound(qp, row, side) - sign * dot(qp.row(row), x);
+            // Rᵀ·y = r, forward (R is upper triangular, column k at k·n).
+            let mut y = r;
+            for i in 0..k {
+                y -= self.r[k * n + i] * self.rr[i];
+            }
+            self.rr[k] = y / self.r[k * n + k];
+        }
+        for k in 0..q {
+            let y = self.rr[k];
+            for (xi, ji) in x.iter_mut().zip(&self.j[k * n..(k + 1) * n]) {
+                *xi += ji * y;
+            }
+        }
+    }
+
+    /// The largest miss of any row at `x`, as a multiple of what that row may miss:
+    /// `final_tol·(1 + |bound|) + rounding_tol·‖row‖₁·‖x‖∞`. Above 1 is a failure.
+    fn worst_miss(&self, qp: &QpProblem<'_>, x: &[f64]) -> f64 {
+        let xmax = x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let mut worst = 0.0f64;
+        for row in 0..qp.m() {
+            let v = dot(qp.row(row), x);
+            let (l, u) = (qp.l[row], qp.u[row]);
+            let allowed = self.settings.final_tol * (1.0 + l.abs().min(u.abs()))
+                + self.settings.rounding_tol * self.row_norm[row] * xmax;
+            let miss = (l - v).max(v - u).max(0.0);
+            worst = worst.max(miss / allowed);
+        }
+        worst
+    }
+
     fn set_normal(&mut self, qp: &QpProblem<'_>, row: usize, side: i8) {
         let sign = if side < 0 { -1.0 } else { 1.0 };
         for (v, c) in self.normal[..qp.n].iter_mut().zip(qp.row(row)) {
@@ -246,6 +342,54 @@ impl QpBackend for ActiveSetBackend {
     }
 
     fn solve(&mut self, qp: &QpProblem<'_>, x: &mut [f64]) -> Result<QpInfo, QpError> {
+        match self.solve_active(qp, x) {
+            Ok(info) => Ok(info),
+            // Bad data and a Hessian that is not positive definite are the caller's: no
+            // second opinion changes them.
+            Err(e @ QpError::InvalidInput(_)) => Err(e),
+            Err(QpError::Numerical(m)) if m == NOT_PD => Err(QpError::Numerical(m)),
+            Err(e) => self.cross_check(qp, x, e),
+        }
+    }
+}
+
+impl ActiveSetBackend {
+    /// On the error path only: an `Infeasible`, an iteration cap or a failed final check is
+    /// checked with the Clarabel interior-point solver. If it finds a point that passes the
+    /// same final check, that point is the answer; if not, the error stands (for
+    /// `Infeasible`, now confirmed by a second, independent method). Allocates, but only when
+    /// the native method has already failed.
+    #[cfg(feature = "clarabel")]
+    fn cross_check(
+        &mut self,
+        qp: &QpProblem<'_>,
+        x: &mut [f64],
+        error: QpError,
+    ) -> Result<QpInfo, QpError> {
+        if !self.settings.cross_check {
+            return Err(error);
+        }
+        let mut other = super::ClarabelBackend::default();
+        match other.solve(qp, x) {
+            Ok(info) if self.worst_miss(qp, x) <= 1.0 => Ok(info),
+            _ => {
+                x.fill(0.0);
+                Err(error)
+            }
+        }
+    }
+
+    #[cfg(not(feature = "clarabel"))]
+    fn cross_check(
+        &mut self,
+        _qp: &QpProblem<'_>,
+        _x: &mut [f64],
+        error: QpError,
+    ) -> Result<QpInfo, QpError> {
+        Err(error)
+    }
+
+    fn solve_active(&mut self, qp: &QpProblem<'_>, x: &mut [f64]) -> Result<QpInfo, QpError> {
         qp.validate()?;
         let (n, m) = (qp.n, qp.m());
         if x.len() != n {
@@ -256,10 +400,14 @@ impl QpBackend for ActiveSetBackend {
         self.act_side.clear();
         self.act_u.clear();
         self.is_active[..m].fill(false);
+        self.is_settled[..m].fill(false);
+        for row in 0..m {
+            self.row_norm[row] = qp.row(row).iter().map(|v| v.abs()).sum();
+        }
         x.fill(0.0);
 
         if !cholesky(qp.h, &mut self.chol, n) {
-            return Err(QpError::Numerical("H is not positive definite".into()));
+            return Err(QpError::Numerical(NOT_PD.into()));
         }
         // J = L⁻ᵀ: solve Lᵀ·J = I column by column (J is upper triangular).
         self.j[..n * n].fill(0.0);
@@ -301,8 +449,14 @@ impl QpBackend for ActiveSetBackend {
             let zn = self.compute_steps(&dims);
             let dd: f64 = self.d[..n].iter().map(|v| v * v).sum();
             if zn <= dtol2 * dd || zn == 0.0 {
-                if -s <= self.settings.redundancy_tol * (1.0 + b.abs()) {
-                    continue; // redundant with earlier equalities
+                // Dependent on earlier equalities: redundant if it misses by no more than the
+                // rounding of that dependency, a contradiction otherwise.
+                let xmax = x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                let allowed = self.dependency_allowance(qp, &dims, b, row, xmax)
+                    + self.settings.redundancy_tol * (1.0 + b.abs());
+                if -s <= allowed {
+                    self.is_settled[row] = true;
+                    continue;
                 }
                 return Err(QpError::Infeasible);
             }
@@ -324,30 +478,46 @@ impl QpBackend for ActiveSetBackend {
 
         loop {
             // The most violated inactive inequality, if any.
+            // Violations are measured against the row's own rounding scale at this x.
+            let xmax = x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
             let mut worst = 0.0;
             let mut pick: Option<(usize, i8)> = None;
             for row in 0..m {
-                if self.is_active[row] || qp.l[row] == qp.u[row] {
+                if self.is_active[row] || self.is_settled[row] || qp.l[row] == qp.u[row] {
                     continue;
                 }
                 let v = dot(qp.row(row), x);
                 let (l, u) = (qp.l[row], qp.u[row]);
+                let scale = self.row_norm[row] * xmax;
                 if l > f64::NEG_INFINITY {
                     let s = v - l;
-                    if s < -vtol * (1.0 + l.abs()) && s < worst {
-                        worst = s;
+                    // Relative to the scale, so that rows of any size are compared fairly.
+                    let tol = vtol * (1.0 + l.abs() + scale);
+                    if s < -tol && s / tol < worst {
+                        worst = s / tol;
                         pick = Some((row, 1));
                     }
                 }
                 if u < f64::INFINITY {
                     let s = u - v;
-                    if s < -vtol * (1.0 + u.abs()) && s < worst {
-                        worst = s;
+                    let tol = vtol * (1.0 + u.abs() + scale);
+                    if s < -tol && s / tol < worst {
+                        worst = s / tol;
                         pick = Some((row, -1));
                     }
                 }
             }
             let Some((row, side)) = pick else {
+                // The active rows as exactly as the factorisation allows, then a last check
+                // of every row: an answer that misses one is never returned as a solution.
+                self.refine(qp, x, &dims);
+                self.refine(qp, x, &dims);
+                let miss = self.worst_miss(qp, x);
+                if miss > 1.0 {
+                    return Err(QpError::Numerical(format!(
+                        "the active-set answer misses a row by {miss:.1} times its tolerance"
+                    )));
+                }
                 return Ok(QpInfo {
                     iterations,
                     active: dims.q,
@@ -380,6 +550,19 @@ impl QpBackend for ActiveSetBackend {
                 if zn <= dtol2 * dd || zn == 0.0 {
                     // The normal lies in the span of the active ones: a pure dual step.
                     let Some(k) = drop else {
+                        // No multiplier can give way: the row contradicts the active set
+                        // (a Farkas certificate, the dual direction), unless its miss is
+                        // within the rounding of the dependency, as for the second row of a
+                        // pinned pair. Then it is met as well as the active rows allow.
+                        let allowed = self.dependency_allowance(qp, &dims, bound, row, xmax);
+                        // The active rows exactly first: the miss left is then the
+                        // certificate's, not the rounding of a long way to this x.
+                        self.refine(qp, x, &dims);
+                        let s = dot(&self.normal[..n], x) - bound;
+                        if -s <= allowed {
+                            self.is_settled[row] = true;
+                            break;
+                        }
                         return Err(QpError::Infeasible);
                     };
                     for i in 0..dims.q {
