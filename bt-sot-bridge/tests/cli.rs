@@ -218,3 +218,61 @@ fn bad_scene_files_and_options_are_errors_naming_them() {
     assert_eq!(std::fs::read_to_string(&svg).unwrap(), text);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `"hard": true` in the stack JSON makes a task hard (an unreachable hard row is an
+/// infeasible level, not a relaxed one); `--robot` solves for another robot, here the Panda
+/// from its URDF (7 joints, `ee` a link of the chain); a bad `hard` value names its field.
+#[test]
+fn solve_takes_hard_tasks_and_other_robots() {
+    let stack = |hard: &str| {
+        format!(
+            r#"{{"ee": "panda_tcp", "levels": [
+              {{"tasks": [{{"type": "linear", "A": [[1,0,0,0,0,0,0],[1,0,0,0,0,0,0]],
+                           "lb": [1.0, null], "ub": [null, 0.0], {hard}}}]}},
+              {{"tasks": [{{"type": "posture", "q_ref": [0,0,0,0,0,0,0], "gain": 1.0}}]}}]}}"#
+        )
+    };
+    let urdf = concat!(env!("CARGO_MANIFEST_DIR"), "/../robots/panda/panda.urdf");
+    let robot = format!("urdf:{urdf};panda_link0;panda_tcp");
+    let solve = |json: &str| {
+        let mut child = sotbt()
+            .args([
+                "solve",
+                "--q",
+                "0;-0.785;0;-2.356;0;1.571;0.785",
+                "--tasks",
+                "-",
+            ])
+            .args(["--robot", &robot])
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        child
+            .stdin
+            .take()
+            .unwrap()
+            .write_all(json.as_bytes())
+            .unwrap();
+        child.wait_with_output().unwrap()
+    };
+    // Soft: the contradictory rows are relaxed, and a qdot comes out.
+    let soft = solve(&stack(r#""hard": false"#));
+    assert!(
+        soft.status.success(),
+        "{}",
+        String::from_utf8_lossy(&soft.stderr)
+    );
+    // Hard: the level is infeasible, and the error names it.
+    let hard = solve(&stack(r#""hard": true"#));
+    let err = String::from_utf8_lossy(&hard.stderr);
+    assert!(!hard.status.success());
+    assert!(
+        err.contains("level 1") && err.contains("infeasible"),
+        "{err}"
+    );
+    let bad = solve(&stack(r#""hard": "yes""#));
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(err.contains("levels[0].tasks[0].hard"), "{err}");
+}

@@ -107,6 +107,23 @@ pub enum SolveError {
         /// The row within the task.
         row: usize,
     },
+    /// A hard task's row has a lower bound above its upper bound: it cannot be met.
+    #[error("hard task `{task}` at level {level}: row {row} has lb {lb} > ub {ub}")]
+    CrossedBounds {
+        /// The task's name.
+        task: Arc<str>,
+        /// The task's priority level.
+        level: u32,
+        /// The row within the task.
+        row: usize,
+        /// Its lower bound.
+        lb: f64,
+        /// Its upper bound.
+        ub: f64,
+    },
+    /// The settings are outside their documented range.
+    #[error("solver settings: {0}")]
+    Settings(&'static str),
     /// The QP of a level failed: for example, a hard level is infeasible.
     #[error("level {level} (first task `{task}`): {source}")]
     Qp {

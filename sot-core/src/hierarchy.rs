@@ -21,10 +21,16 @@ use crate::qp::{ActiveSetBackend, QpBackend, QpProblem};
 use crate::robot::{KinematicsCache, RobotModel};
 use crate::task::{RowKind, Task, TaskContext, TaskRows};
 
+/// The smallest damping ε accepted: below it `H = εI + AᵀA` is singular to rounding.
+pub const MIN_EPS: f64 = 1e-12;
+/// The largest damping ε accepted: above it the damping outweighs the tasks.
+pub const MAX_EPS: f64 = 1.0;
+
 /// Settings of the cascade.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SolverSettings {
-    /// Damping ε of `½ε‖qdot‖²` in every level. Must be > 0.
+    /// Damping ε of `½ε‖qdot‖²` in every level, within [`MIN_EPS`, `MAX_EPS`] = [1e-12, 1]
+    /// (checked at every solve: outside it, the solve fails with `SolveError::Settings`).
     pub eps: f64,
     /// Widening of frozen bounds around the previous level's solution.
     pub freeze_tol: f64,
@@ -438,6 +444,13 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         if self.entries.is_empty() {
             return Err(SolveError::EmptyStack);
         }
+        let st = &self.settings;
+        if !(MIN_EPS..=MAX_EPS).contains(&st.eps) {
+            return Err(SolveError::Settings("eps must be within [1e-12, 1]"));
+        }
+        if !(0.0..=1e-3).contains(&st.freeze_tol) {
+            return Err(SolveError::Settings("freeze_tol must be within [0, 1e-3]"));
+        }
         if self.dirty || self.n != n || self.entries.iter().any(|e| e.dim != e.task.dim()) {
             self.rebuild(n);
         }
@@ -498,7 +511,17 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                     });
                 }
                 if self.lb[r] > self.ub[r] {
-                    // A damper whose bounds cross; meet it in the middle rather than fail.
+                    if e.hard {
+                        return Err(SolveError::CrossedBounds {
+                            task: Arc::from(e.task.name()),
+                            level,
+                            row: r - r0,
+                            lb: self.lb[r],
+                            ub: self.ub[r],
+                        });
+                    }
+                    // A soft damper whose bounds cross (a joint pushed past both of its
+                    // margins); meet it in the middle rather than fail the cycle.
                     let mid = 0.5 * (self.lb[r] + self.ub[r]);
                     self.lb[r] = mid;
                     self.ub[r] = mid;
@@ -511,9 +534,14 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             // Exact frozen equalities match the reference, but rows that depend linearly on
             // each other are consistent only up to rounding; when that makes a level look
             // infeasible, solve it again with those equalities widened like inequalities.
+            // The same for a backend that ran out of iterations or lost accuracy: the
+            // widened problem is better conditioned. Hard rows are never widened.
             match self.solve_level(k, n, false) {
                 Err(SolveError::Qp {
-                    source: crate::qp::QpError::Infeasible,
+                    source:
+                        crate::qp::QpError::Infeasible
+                        | crate::qp::QpError::MaxIterations(_)
+                        | crate::qp::QpError::Numerical(_),
                     ..
                 }) if k > 0 => self.solve_level(k, n, true)?,
                 other => other?,
@@ -543,10 +571,19 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             let crow = &mut self.c[m * nv..(m + 1) * nv];
             crow[..n].copy_from_slice(a);
             crow[n..].fill(0.0);
-            if self.kinds[r] == RowKind::Equality && !widen_equalities {
-                // An equality stays an equality at its achieved value, as in the reference.
+            if self.kinds[r] == RowKind::Equality && (!widen_equalities || self.hard[r]) {
+                // An equality stays an equality at its achieved value, as in the reference;
+                // a hard one is never widened, not even to retry a level.
                 self.l[m] = self.lb[r] + w;
                 self.u[m] = self.l[m];
+            } else if self.hard[r] {
+                // A hard row keeps its bounds at every depth, to `freeze_tol` relative to the
+                // row's size: the bounded rule, whose margin does not add up level by level,
+                // scaled so that a row of any size gets the same relative margin.
+                let norm = a.iter().map(|x| x * x).sum::<f64>().sqrt();
+                let t = tol * norm;
+                self.l[m] = (self.lb[r] - t).min(v);
+                self.u[m] = (self.ub[r] + t).max(v);
             } else {
                 let (lo, hi) = (self.lb[r] + w, self.ub[r] + w);
                 match self.settings.freeze_rule {

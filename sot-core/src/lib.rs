@@ -53,7 +53,9 @@ mod task;
 pub mod tasks;
 
 pub use error::{KinematicsError, SolveError, TaskError};
-pub use hierarchy::{FreezeRule, HierarchicalSolver, LevelReport, SolverSettings, TaskId};
+pub use hierarchy::{
+    FreezeRule, HierarchicalSolver, LevelReport, MAX_EPS, MIN_EPS, SolverSettings, TaskId,
+};
 pub use robot::{FrameId, JointLimits, KinematicsCache, RobotModel};
 pub use task::{
     RowKind, Rows, Task, TaskContext, TaskKind, TaskRows, check_finite, check_gain, check_len,

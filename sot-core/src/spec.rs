@@ -102,6 +102,8 @@ pub struct LevelSpec {
     pub name: String,
     /// Its tasks.
     pub tasks: Vec<TaskSpec>,
+    /// Per task: `"hard": true` (no slack: the level fails rather than relax it).
+    pub hard: Vec<bool>,
 }
 
 /// A whole stack document.
@@ -191,8 +193,10 @@ fn bounds_field(
 }
 
 fn check_keys(obj: &Map<String, Value>, allowed: &[&str], path: &str) -> Result<(), SpecError> {
+    // Every task may say `"hard": true`.
+    let task = allowed.first() == Some(&"type");
     for k in obj.keys() {
-        if !allowed.contains(&k.as_str()) {
+        if !(allowed.contains(&k.as_str()) || (task && k == "hard")) {
             return Err(err(
                 &format!("{path}.{k}"),
                 format!("unknown field; expected one of: {}", allowed.join(", ")),
@@ -361,8 +365,15 @@ impl StackSpec {
             None => SolverSettings::default().eps,
             Some(v) => number(v, "eps")?,
         };
-        if eps <= 0.0 {
-            return Err(err("eps", format!("must be > 0, got {eps}")));
+        if !(crate::MIN_EPS..=crate::MAX_EPS).contains(&eps) {
+            return Err(err(
+                "eps",
+                format!(
+                    "must be within [{:e}, {}], got {eps}",
+                    crate::MIN_EPS,
+                    crate::MAX_EPS
+                ),
+            ));
         }
         let levels_v = obj
             .get("levels")
@@ -400,7 +411,19 @@ impl StackSpec {
                 .enumerate()
                 .map(|(i, t)| TaskSpec::parse(t, &format!("{path}.tasks[{i}]")))
                 .collect::<Result<Vec<_>, _>>()?;
-            levels.push(LevelSpec { name, tasks });
+            let hard = tv
+                .iter()
+                .enumerate()
+                .map(|(i, t)| match t.get("hard") {
+                    None => Ok(false),
+                    Some(Value::Bool(b)) => Ok(*b),
+                    Some(v) => Err(err(
+                        &format!("{path}.tasks[{i}].hard"),
+                        format!("expected true or false, found {}", kind(v)),
+                    )),
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            levels.push(LevelSpec { name, tasks, hard });
         }
         Ok(Self { ee, eps, levels })
     }
@@ -413,7 +436,8 @@ impl StackSpec {
         }
     }
 
-    /// Builds every task: `(priority, task)`, priority 1 first.
+    /// Builds every task: `(priority, task)`, priority 1 first. (Whether a task is hard is in
+    /// [`LevelSpec::hard`]; [`StackSpec::solver`] uses it.)
     pub fn build(&self, robot: &dyn RobotModel) -> Result<Vec<PrioritisedTask>, SpecError> {
         let mut out = Vec::new();
         for (k, lv) in self.levels.iter().enumerate() {
@@ -443,8 +467,13 @@ impl StackSpec {
         backend: B,
     ) -> Result<HierarchicalSolver<B>, SpecError> {
         let mut s = HierarchicalSolver::with_backend(backend, self.settings());
-        for (p, t) in self.build(robot)? {
-            s.add_task(p, t);
+        let hard = self.levels.iter().flat_map(|l| l.hard.iter().copied());
+        for ((p, t), hard) in self.build(robot)?.into_iter().zip(hard) {
+            if hard {
+                s.add_hard_task(p, t);
+            } else {
+                s.add_task(p, t);
+            }
         }
         Ok(s)
     }

@@ -177,12 +177,23 @@ pub fn linear_row(
     }
 }
 
-/// Fails with [`TaskError::NonFinite`] if any entry is NaN or infinite.
+/// The largest magnitude a task parameter may have. A robot's targets, gains and normals are
+/// far below it; a value above it (a target of 1e300) is a mistake, and would overflow the
+/// rows it makes.
+pub const MAX_MAGNITUDE: f64 = 1e12;
+
+/// Fails with [`TaskError::NonFinite`] if any entry is NaN or infinite, and with
+/// [`TaskError::Invalid`] if one is beyond [`MAX_MAGNITUDE`].
 pub fn check_finite(param: &'static str, values: &[f64]) -> Result<(), TaskError> {
-    if values.iter().all(|v| v.is_finite()) {
-        Ok(())
-    } else {
-        Err(TaskError::NonFinite { param })
+    if !values.iter().all(|v| v.is_finite()) {
+        return Err(TaskError::NonFinite { param });
+    }
+    match values.iter().find(|v| v.abs() > MAX_MAGNITUDE) {
+        Some(v) => Err(TaskError::Invalid {
+            param,
+            reason: format!("{v:e} is beyond {MAX_MAGNITUDE:e}"),
+        }),
+        None => Ok(()),
     }
 }
 

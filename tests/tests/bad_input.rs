@@ -261,3 +261,71 @@ fn malformed_stack_json_names_the_field() {
     let spec = StackSpec::parse(r#"{"ee": "gripper", "levels": [{"tasks": [{"type": "ee_position", "target": [0, 0, 0], "gain": 1}]}]}"#).unwrap();
     assert_eq!(spec.build(&panda).unwrap_err().path, "ee");
 }
+
+/// Crossed bounds on a hard row are an error naming the task and the level (a soft row is
+/// still met in the middle); ε outside [1e-12, 1] is refused at the solve; a target of
+/// 1e300 is refused when the task is made.
+#[test]
+fn crossed_hard_bounds_absurd_eps_and_absurd_targets_are_errors() {
+    /// A damper whose bounds cross at update time (LinearTask refuses them at creation).
+    struct Crossed;
+    impl Task for Crossed {
+        fn name(&self) -> &str {
+            "crossed"
+        }
+        fn dim(&self) -> usize {
+            1
+        }
+        fn row_kind(&self, _: usize) -> RowKind {
+            RowKind::Double
+        }
+        fn update(
+            &mut self,
+            _: &mut TaskContext<'_>,
+            rows: &mut TaskRows<'_>,
+        ) -> Result<(), TaskError> {
+            let r = rows.row_mut(0);
+            r.fill(0.0);
+            r[0] = 1.0;
+            rows.set_bounds(0, 0.2, 0.1);
+            Ok(())
+        }
+        fn error_norm(&self) -> f64 {
+            0.0
+        }
+    }
+    let panda = Panda::new();
+    let crossed = || Crossed;
+    let mut hard = HierarchicalSolver::new();
+    hard.add_hard_task(2, Box::new(crossed()));
+    match hard.solve(&panda, &Panda::NEUTRAL, 0.0) {
+        Err(SolveError::CrossedBounds { task, level, .. }) => {
+            assert_eq!(&*task, "crossed");
+            assert_eq!(level, 2);
+        }
+        other => panic!("{other:?}"),
+    }
+    let mut soft = HierarchicalSolver::new();
+    soft.add_task(1, Box::new(crossed()));
+    let qdot = soft.solve(&panda, &Panda::NEUTRAL, 0.0).unwrap();
+    assert!((qdot[0] - 0.15).abs() < 1e-6, "{qdot:?}");
+    for eps in [0.0, 1e-20, 2.0, f64::NAN] {
+        let mut s = HierarchicalSolver::with_backend(
+            sot_core::qp::ActiveSetBackend::default(),
+            sot_core::SolverSettings {
+                eps,
+                ..Default::default()
+            },
+        );
+        s.add_task(1, Box::new(crossed()));
+        assert!(
+            matches!(
+                s.solve(&panda, &Panda::NEUTRAL, 0.0),
+                Err(SolveError::Settings(_))
+            ),
+            "eps {eps}"
+        );
+    }
+    let e = FramePosition::new(&panda, "tcp", [1e300, 0.0, 0.0], 1.0).unwrap_err();
+    assert!(e.to_string().contains("target"), "{e}");
+}

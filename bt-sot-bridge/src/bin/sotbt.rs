@@ -150,7 +150,8 @@ enum Command {
         #[arg(long, default_value_t = 1)]
         seed: u64,
     },
-    /// Solve one hierarchical QP for the Panda and print {"qdot", "residual_norms", "slacks"}.
+    /// Solve one hierarchical QP (for the Panda, or --robot) and print {"qdot",
+    /// "residual_norms", "slacks"}. A task may say `"hard": true` (no slack).
     ///
     /// Example: sotbt solve --q '[0,-0.785,0,-2.356,0,1.571,0.785]' --tasks stack.json
     Solve {
@@ -164,6 +165,13 @@ enum Command {
         /// QP backend.
         #[arg(long, value_enum, default_value = "native")]
         backend: Backend,
+        /// Robot model, as for `sotbt run`: `panda`, or `TYPE:ARG` (for example
+        /// `urdf:arm.urdf;base_link;tool0`).
+        #[arg(long, default_value = "panda")]
+        robot: String,
+        /// Load robot types from a plugin shared library (repeatable).
+        #[arg(long = "plugin", value_name = "PATH")]
+        plugins: Vec<std::path::PathBuf>,
     },
     /// Run the paper's experiment on the physics world: pick the cube, place it at the ramp's
     /// foot, push it onto the platform (examples/pick-place-push/tree.xml), under the
@@ -296,7 +304,13 @@ fn main() -> ExitCode {
             scene: scene.as_deref(),
             seed,
         }),
-        Command::Solve { q, tasks, backend } => solve(&q, &tasks, backend).map(|()| code::SUCCESS),
+        Command::Solve {
+            q,
+            tasks,
+            backend,
+            robot,
+            plugins,
+        } => solve(&q, &tasks, backend, &robot, &plugins).map(|()| code::SUCCESS),
         Command::Bench {
             sim: true, runs, ..
         } => bt_sot_bridge::bench::run_sim_report(runs, |l| say!("{l}")).map(|()| code::SUCCESS),
@@ -321,13 +335,25 @@ fn main() -> ExitCode {
     }
 }
 
-fn solve(q: &str, tasks: &str, backend: Backend) -> Result<(), String> {
+fn solve(
+    q: &str,
+    tasks: &str,
+    backend: Backend,
+    robot_spec: &str,
+    plugins: &[std::path::PathBuf],
+) -> Result<(), String> {
+    let mut registry = sot_core::registry::Registry::with_linked();
+    for p in plugins {
+        registry.load_plugin(p).map_err(|e| e.to_string())?;
+    }
+    let (robot, _) = robot_and_q0(&registry, robot_spec, None)?;
     let q = joint_list(q).map_err(|e| format!("--q {q}: {e}"))?;
-    if q.len() != Panda::NEUTRAL.len() {
+    if q.len() != robot.dof() {
         return Err(format!(
-            "--q: {} values, but the Panda has {} joints",
+            "--q: {} values, but {} has {} joints",
             q.len(),
-            Panda::NEUTRAL.len()
+            robot.name(),
+            robot.dof()
         ));
     }
     let text = if tasks == "-" {
@@ -341,10 +367,10 @@ fn solve(q: &str, tasks: &str, backend: Backend) -> Result<(), String> {
     };
     let source = if tasks == "-" { "<stdin>" } else { tasks };
     let spec = StackSpec::parse(&text).map_err(|e| format!("{source}: {e}"))?;
-    let panda = Panda::new();
+    let robot = &*robot;
     let json = match backend {
-        Backend::Native => run(spec.solver(&panda, ActiveSetBackend::default()), &panda, &q),
-        Backend::Clarabel => run(spec.solver(&panda, ClarabelBackend::default()), &panda, &q),
+        Backend::Native => run(spec.solver(robot, ActiveSetBackend::default()), robot, &q),
+        Backend::Clarabel => run(spec.solver(robot, ClarabelBackend::default()), robot, &q),
     }
     .map_err(|e| format!("{source}: {e}"))?;
     say!("{json}");
