@@ -280,6 +280,47 @@ pub fn panda_rows_solver(panda: &Panda, rows: usize) -> HierarchicalSolver {
     s
 }
 
+/// Panda: limits and table, then one level of `planes` random half-spaces `a·qdot ≤ b`
+/// (about a tenth of them binding near the neutral pose) with a TCP goal, then posture.
+pub fn panda_planes_solver(
+    panda: &Panda,
+    planes: usize,
+    settings: SolverSettings,
+) -> HierarchicalSolver {
+    let mut s = nominal_solver(panda, sot_core::qp::ActiveSetBackend::default());
+    s.set_settings(settings);
+    let mut rng = Rng::new(13);
+    let a: Vec<f64> = (0..planes * 7).map(|_| rng.range(-1.0, 1.0)).collect();
+    let ub: Vec<f64> = (0..planes)
+        .map(|i| {
+            if i % 10 == 0 {
+                0.0
+            } else {
+                rng.range(0.2, 1.0)
+            }
+        })
+        .collect();
+    s.add_task(
+        2,
+        Box::new(build(LinearTask::new(
+            "planes",
+            7,
+            a,
+            vec![f64::NEG_INFINITY; planes],
+            ub,
+        ))),
+    );
+    s
+}
+
+/// The process's peak resident memory (Linux), MB.
+fn peak_rss_mb() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
 fn without_shortcut(s: &SolverSettings) -> SolverSettings {
     SolverSettings {
         zero_shortcut: false,
@@ -468,6 +509,47 @@ pub fn run_report(
         let mut s = panda_rows_solver(&panda, rows);
         let st = time_cycles(&mut s, &panda, small, passes);
         out(&scaling_line(&format!("rows={rows:<3}   "), &st));
+    }
+    out(
+        "# scaling: soft half-spaces at one priority (Panda, 4 levels); slacks eliminated vs as QP variables",
+    );
+    {
+        // First, so that the peak memory it reports is its own.
+        let before = peak_rss_mb();
+        let mut s = panda_planes_solver(&panda, 20_000, SolverSettings::default());
+        let st = time_cycles(&mut s, &panda, &small[..small.len().min(20)], 1);
+        let grew = match (before, peak_rss_mb()) {
+            (Some(a), Some(b)) => format!("{:.0} MB", b - a),
+            _ => "unknown".into(),
+        };
+        out(&format!(
+            "{}  (peak memory grew by {grew}; failures {})",
+            scaling_line("planes=20000", &st),
+            st.failures
+        ));
+    }
+    for planes in [100, 500, 2000] {
+        let mut s = panda_planes_solver(&panda, planes, SolverSettings::default());
+        let st = time_cycles(
+            &mut s,
+            &panda,
+            &small[..small.len().min(200)],
+            passes.min(2),
+        );
+        let slack = SolverSettings {
+            eliminate_slacks_above: usize::MAX,
+            ..SolverSettings::default()
+        };
+        // The slack formulation's QP grows as (7 + planes)²: a few states only.
+        let mut s = panda_planes_solver(&panda, planes, slack);
+        let few = &small[..small.len().min(if planes > 500 { 2 } else { 20 })];
+        let sl = time_cycles(&mut s, &panda, few, 1);
+        out(&format!(
+            "{}  (as slack variables {:.1} µs: {:.1}x)",
+            scaling_line(&format!("planes={planes:<5}"), &st),
+            sl.median_us,
+            sl.median_us / st.median_us
+        ));
     }
     out("# task update cost (median, including the frame's forward kinematics)");
     crate::link_types();

@@ -121,6 +121,18 @@ pub enum SolveError {
         /// Its upper bound.
         ub: f64,
     },
+    /// The stack has more rows than [`MAX_ROWS`](crate::MAX_ROWS).
+    #[error("task `{task}` at level {level} brings the stack past {max} rows ({rows} rows)")]
+    TooManyRows {
+        /// The task that crossed the cap.
+        task: Arc<str>,
+        /// Its level.
+        level: u32,
+        /// Its rows.
+        rows: usize,
+        /// The cap.
+        max: usize,
+    },
     /// The settings are outside their documented range.
     #[error("solver settings: {0}")]
     Settings(&'static str),

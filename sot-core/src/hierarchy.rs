@@ -40,6 +40,11 @@ pub struct SolverSettings {
     /// whenever zero meets all its constraints, instead of solving its QP. On by default;
     /// off only to measure what it saves.
     pub zero_shortcut: bool,
+    /// A level with more soft inequality rows than this is solved without slack variables
+    /// (default 24): its work then grows with the rows that are violated, not with all rows,
+    /// and its memory with the rows, not their square. Same optimum; `usize::MAX` keeps every
+    /// level on the slack formulation.
+    pub eliminate_slacks_above: usize,
 }
 
 impl Default for SolverSettings {
@@ -49,6 +54,7 @@ impl Default for SolverSettings {
             freeze_tol: 1e-9,
             freeze_rule: FreezeRule::Reference,
             zero_shortcut: true,
+            eliminate_slacks_above: 24,
         }
     }
 }
@@ -88,7 +94,13 @@ struct Level {
     first_entry: usize,
     rows: (usize, usize),
     n_soft_ineq: usize,
+    /// Many soft inequalities: their slacks are eliminated (see `solve_level_eliminated`).
+    eliminate: bool,
 }
+
+/// Rows a stack may have in all. A level's rows are kept dense (rows × joints), so this is a
+/// memory cap: 200,000 rows of a 7-joint robot take about 50 MB.
+pub const MAX_ROWS: usize = 200_000;
 
 /// What one level of the last solve achieved.
 #[derive(Debug, Clone, Copy)]
@@ -154,6 +166,9 @@ pub struct HierarchicalSolver<B: QpBackend = ActiveSetBackend> {
     x: Vec<f64>,
     qdot: Vec<f64>,
     prev: Vec<f64>,
+    // Slack elimination: per row, the side it is violated on (−1 below, +1 above, 0 none).
+    side: Vec<i8>,
+    step: Vec<f64>,
 }
 
 impl HierarchicalSolver<ActiveSetBackend> {
@@ -198,6 +213,8 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             x: Vec::new(),
             qdot: Vec::new(),
             prev: Vec::new(),
+            side: Vec::new(),
+            step: Vec::new(),
         }
     }
 
@@ -206,8 +223,12 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         &self.settings
     }
 
-    /// Replaces the settings; takes effect at the next solve, without reallocating.
+    /// Replaces the settings; takes effect at the next solve, without reallocating (unless
+    /// `eliminate_slacks_above` changed, which rebuilds the workspace).
     pub fn set_settings(&mut self, settings: SolverSettings) {
+        if settings.eliminate_slacks_above != self.settings.eliminate_slacks_above {
+            self.dirty = true;
+        }
         self.settings = settings;
     }
 
@@ -366,6 +387,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                     first_entry: i,
                     rows: (rows, rows),
                     n_soft_ineq: 0,
+                    eliminate: false,
                 });
             }
             rows += e.dim;
@@ -390,8 +412,12 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             lv.n_soft_ineq = (lv.rows.0..lv.rows.1)
                 .filter(|&r| !self.hard[r] && self.kinds[r].is_inequality())
                 .count();
-            max_vars = max_vars.max(n + lv.n_soft_ineq);
+            lv.eliminate = lv.n_soft_ineq > self.settings.eliminate_slacks_above;
+            if !lv.eliminate {
+                max_vars = max_vars.max(n + lv.n_soft_ineq);
+            }
         }
+        self.side.resize(rows, 0);
         let nl = self.levels.len();
         self.residuals.resize(nl, 0.0);
         self.qp_solved.resize(nl, false);
@@ -404,6 +430,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         self.x.resize(max_vars, 0.0);
         self.qdot.resize(n, 0.0);
         self.prev.resize(n, 0.0);
+        self.step.resize(n, 0.0);
         self.n = n;
         self.dirty = false;
     }
@@ -452,6 +479,18 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             return Err(SolveError::Settings("freeze_tol must be within [0, 1e-3]"));
         }
         if self.dirty || self.n != n || self.entries.iter().any(|e| e.dim != e.task.dim()) {
+            let mut rows = 0usize;
+            for e in &self.entries {
+                rows += e.task.dim();
+                if rows > MAX_ROWS {
+                    return Err(SolveError::TooManyRows {
+                        task: Arc::from(e.task.name()),
+                        level: e.priority,
+                        rows: e.task.dim(),
+                        max: MAX_ROWS,
+                    });
+                }
+            }
             self.rebuild(n);
         }
         let kin = match &mut self.kin {
@@ -550,19 +589,10 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         Ok(())
     }
 
-    fn solve_level(
-        &mut self,
-        k: usize,
-        n: usize,
-        widen_equalities: bool,
-    ) -> Result<(), SolveError> {
-        let lv = self.levels[k];
-        let (r0, r1) = lv.rows;
-        let nv = n + lv.n_soft_ineq;
-        let eps = self.settings.eps;
+    /// Writes the frozen rows of the levels above row `r0` as constraints of a QP with `nv`
+    /// variables (the first `n` are qdot). Returns how many.
+    fn freeze_rows(&mut self, r0: usize, n: usize, nv: usize, widen_equalities: bool) -> usize {
         let tol = self.settings.freeze_tol;
-
-        // Constraints: frozen higher levels, then this level's hard rows and soft inequalities.
         let mut m = 0;
         for r in 0..r0 {
             let a = &self.a[r * n..(r + 1) * n];
@@ -599,6 +629,25 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             }
             m += 1;
         }
+        m
+    }
+
+    fn solve_level(
+        &mut self,
+        k: usize,
+        n: usize,
+        widen_equalities: bool,
+    ) -> Result<(), SolveError> {
+        let lv = self.levels[k];
+        if lv.eliminate {
+            return self.solve_level_eliminated(k, n, widen_equalities);
+        }
+        let (r0, r1) = lv.rows;
+        let nv = n + lv.n_soft_ineq;
+        let eps = self.settings.eps;
+
+        // Constraints: frozen higher levels, then this level's hard rows and soft inequalities.
+        let mut m = self.freeze_rows(r0, n, nv, widen_equalities);
         let mut w_col = n;
         for r in r0..r1 {
             let soft_ineq = !self.hard[r] && self.kinds[r].is_inequality();
@@ -686,8 +735,14 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             }
         }
         self.qdot.copy_from_slice(&self.x[..n]);
+        self.finish_level(k, n);
+        Ok(())
+    }
 
-        // Slacks of this level's rows at its own solution; they stay frozen below.
+    /// Slacks of this level's rows at its own solution (they stay frozen below), its
+    /// residual, and its qdot.
+    fn finish_level(&mut self, k: usize, n: usize) {
+        let (r0, r1) = self.levels[k].rows;
         let mut r2 = 0.0;
         for r in r0..r1 {
             let v: f64 = self.a[r * n..(r + 1) * n]
@@ -702,6 +757,175 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         self.residuals[k] = r2.sqrt();
         self.qdot_levels[k * n..(k + 1) * n].copy_from_slice(&self.qdot);
         self.prev.copy_from_slice(&self.qdot);
+    }
+
+    /// `½ε‖x‖² + ½‖A_E·x − b_E‖² + ½Σ dist(A_i·x, [lb_i, ub_i])²` over the level's soft rows:
+    /// the level's objective once its inequality slacks are eliminated (each optimal slack is
+    /// the row's violation).
+    fn eliminated_cost(&self, k: usize, n: usize, x: &[f64]) -> f64 {
+        let (r0, r1) = self.levels[k].rows;
+        let mut f = 0.5 * self.settings.eps * x.iter().map(|v| v * v).sum::<f64>();
+        for r in r0..r1 {
+            if self.hard[r] {
+                continue;
+            }
+            let v: f64 = self.a[r * n..(r + 1) * n]
+                .iter()
+                .zip(x)
+                .map(|(a, b)| a * b)
+                .sum();
+            let d = v - v.clamp(self.lb[r], self.ub[r]);
+            f += 0.5 * d * d;
+        }
+        f
+    }
+
+    /// A level of many soft inequalities, solved without their slack variables. Its QP in
+    /// (qdot, w) has the same unique optimum as `min F(qdot)` under the frozen and hard rows,
+    /// with `F` the [`eliminated_cost`](Self::eliminated_cost), a convex piecewise quadratic.
+    /// That is minimised by Newton steps on the rows violated at the current point (finite
+    /// Newton, Mangasarian 2002): each step is a QP in qdot alone, whose Hessian holds only
+    /// the violated rows, followed by a backtracking line search on `F`. It stops when a full
+    /// step keeps the set of violated rows, which makes the point exactly optimal. Work per
+    /// step: one pass over the rows, plus a QP of `n` variables.
+    fn solve_level_eliminated(
+        &mut self,
+        k: usize,
+        n: usize,
+        widen_equalities: bool,
+    ) -> Result<(), SolveError> {
+        const MAX_STEPS: usize = 50;
+        let lv = self.levels[k];
+        let (r0, r1) = lv.rows;
+        let eps = self.settings.eps;
+        let mut m = self.freeze_rows(r0, n, n, widen_equalities);
+        for r in r0..r1 {
+            if !self.hard[r] {
+                continue;
+            }
+            self.c[m * n..(m + 1) * n].copy_from_slice(&self.a[r * n..(r + 1) * n]);
+            self.l[m] = self.lb[r];
+            self.u[m] = self.ub[r];
+            m += 1;
+        }
+        // The previous level's qdot meets every frozen row: a feasible start.
+        self.x[..n].copy_from_slice(&self.prev);
+        self.qp_solved[k] = true;
+        let mut f = self.eliminated_cost(k, n, &self.prev);
+        let mut f_prev = f64::INFINITY;
+        for _ in 0..MAX_STEPS {
+            // The rows violated at x, and the quadratic model that matches F there.
+            let h = &mut self.h[..n * n];
+            let g = &mut self.g[..n];
+            h.fill(0.0);
+            g.fill(0.0);
+            for i in 0..n {
+                h[i * n + i] = eps;
+            }
+            for r in r0..r1 {
+                if self.hard[r] {
+                    continue;
+                }
+                let a = &self.a[r * n..(r + 1) * n];
+                let v: f64 = a.iter().zip(&self.x[..n]).map(|(p, q)| p * q).sum();
+                let (side, b) = if self.kinds[r] == RowKind::Equality {
+                    (0, self.lb[r])
+                } else if v < self.lb[r] {
+                    (-1, self.lb[r])
+                } else if v > self.ub[r] {
+                    (1, self.ub[r])
+                } else {
+                    self.side[r] = 2;
+                    continue;
+                };
+                self.side[r] = side;
+                for i in 0..n {
+                    if a[i] == 0.0 {
+                        continue;
+                    }
+                    g[i] -= a[i] * b;
+                    for j in 0..n {
+                        h[i * n + j] += a[i] * a[j];
+                    }
+                }
+            }
+            let qp = QpProblem {
+                n,
+                h: &self.h[..n * n],
+                g: &self.g[..n],
+                c: &self.c[..m * n],
+                l: &self.l[..m],
+                u: &self.u[..m],
+            };
+            let step = &mut self.step[..n];
+            self.backend
+                .solve(&qp, step)
+                .map_err(|source| SolveError::Qp {
+                    level: lv.priority,
+                    task: Arc::from(self.entries[lv.first_entry].task.name()),
+                    source,
+                })?;
+            // step holds the model's minimiser; go there, or part way while F does not drop.
+            let mut t = 1.0;
+            let mut accepted = false;
+            for _ in 0..40 {
+                for i in 0..n {
+                    self.qdot[i] = self.x[i] + t * (self.step[i] - self.x[i]);
+                }
+                let f_new = self.eliminated_cost(k, n, &self.qdot);
+                if f_new <= f + 1e-15 * (1.0 + f.abs()) {
+                    f = f_new;
+                    accepted = true;
+                    break;
+                }
+                t *= 0.5;
+            }
+            if !accepted {
+                break;
+            }
+            let xmax = self.x[..n].iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let moved = (0..n).any(|i| (self.qdot[i] - self.x[i]).abs() > 1e-13 * (1.0 + xmax));
+            let f_before = f_prev;
+            f_prev = f;
+            self.x[..n].copy_from_slice(&self.qdot[..n]);
+            // Converged to rounding: rows sitting on their bounds may flip sides by 1e-16
+            // from step to step without changing anything.
+            if f_before - f <= 1e-14 * (1.0 + f.abs()) && t == 1.0 {
+                break;
+            }
+            // Optimal once a full step keeps every row on the side the model assumed.
+            let same = t == 1.0
+                && (r0..r1).all(|r| {
+                    if self.hard[r] || self.kinds[r] == RowKind::Equality {
+                        return true;
+                    }
+                    let v: f64 = self.a[r * n..(r + 1) * n]
+                        .iter()
+                        .zip(&self.x[..n])
+                        .map(|(p, q)| p * q)
+                        .sum();
+                    let now = if v < self.lb[r] {
+                        -1
+                    } else if v > self.ub[r] {
+                        1
+                    } else {
+                        2
+                    };
+                    now == self.side[r]
+                });
+            if same || !moved {
+                break;
+            }
+        }
+        if let Some(i) = self.x[..n].iter().position(|v| !v.is_finite()) {
+            return Err(SolveError::Qp {
+                level: lv.priority,
+                task: Arc::from(self.entries[lv.first_entry].task.name()),
+                source: crate::qp::QpError::Numerical(format!("x[{i}] is not finite")),
+            });
+        }
+        self.qdot.copy_from_slice(&self.x[..n]);
+        self.finish_level(k, n);
         Ok(())
     }
 }

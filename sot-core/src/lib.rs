@@ -54,7 +54,7 @@ pub mod tasks;
 
 pub use error::{KinematicsError, SolveError, TaskError};
 pub use hierarchy::{
-    FreezeRule, HierarchicalSolver, LevelReport, MAX_EPS, MIN_EPS, SolverSettings, TaskId,
+    FreezeRule, HierarchicalSolver, LevelReport, MAX_EPS, MAX_ROWS, MIN_EPS, SolverSettings, TaskId,
 };
 pub use robot::{FrameId, JointLimits, KinematicsCache, RobotModel};
 pub use task::{

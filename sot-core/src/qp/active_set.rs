@@ -254,7 +254,7 @@ impl ActiveSetBackend {
     /// certificate combines (`certify_tol` of them) and of the products at this `x`
     /// (`rounding_tol·‖row‖·‖x‖`).
     fn dependency_allowance(
-        &self,
+        &mut self,
         qp: &QpProblem<'_>,
         dims: &Dims,
         bound: f64,
@@ -262,11 +262,11 @@ impl ActiveSetBackend {
         xmax: f64,
     ) -> f64 {
         let mut b = 1.0 + bound.abs();
-        let mut c = self.row_norm[row];
+        let mut c = self.norm_of(qp, row);
         for k in 0..dims.q {
             let (r, side) = (self.act_row[k], self.act_side[k]);
             b += self.rr[k].abs() * Self::oriented_bound(qp, r, side).abs();
-            c += self.rr[k].abs() * self.row_norm[r];
+            c += self.rr[k].abs() * self.norm_of(qp, r);
         }
         self.settings.certify_tol * b + self.settings.rounding_tol * c * xmax
     }
@@ -296,16 +296,30 @@ impl ActiveSetBackend {
         }
     }
 
-    /// The largest miss of any row at `x`, as a multiple of what that row may miss:
-    /// `final_tol·(1 + |bound|) + rounding_tol·‖row‖₁·‖x‖∞`. Above 1 is a failure.
-    fn worst_miss(&self, qp: &QpProblem<'_>, x: &[f64]) -> f64 {
+    /// ‖row‖₁, computed once per solve when first needed.
+    fn norm_of(&mut self, qp: &QpProblem<'_>, row: usize) -> f64 {
+        if self.row_norm[row] < 0.0 {
+            self.row_norm[row] = qp.row(row).iter().map(|v| v.abs()).sum();
+        }
+        self.row_norm[row]
+    }
+
+    /// The largest miss at `x` of the rows in `rows` (all rows when `None`), as a multiple of
+    /// what a row may miss: `final_tol·(1 + |bound|) + rounding_tol·‖row‖₁·‖x‖∞`. Above 1 is a
+    /// failure.
+    fn worst_miss(&mut self, qp: &QpProblem<'_>, x: &[f64], only_unscanned: bool) -> f64 {
         let xmax = x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let mut worst = 0.0f64;
         for row in 0..qp.m() {
-            let v = dot(qp.row(row), x);
             let (l, u) = (qp.l[row], qp.u[row]);
+            // The last scan for violations has checked every other row, to a tighter
+            // tolerance than this one, at (nearly) this x.
+            if only_unscanned && !(self.is_settled[row] || l == u) {
+                continue;
+            }
+            let v = dot(qp.row(row), x);
             let allowed = self.settings.final_tol * (1.0 + l.abs().min(u.abs()))
-                + self.settings.rounding_tol * self.row_norm[row] * xmax;
+                + self.settings.rounding_tol * self.norm_of(qp, row) * xmax;
             let miss = (l - v).max(v - u).max(0.0);
             worst = worst.max(miss / allowed);
         }
@@ -371,7 +385,7 @@ impl ActiveSetBackend {
         }
         let mut other = super::ClarabelBackend::default();
         match other.solve(qp, x) {
-            Ok(info) if self.worst_miss(qp, x) <= 1.0 => Ok(info),
+            Ok(info) if self.worst_miss(qp, x, false) <= 1.0 => Ok(info),
             _ => {
                 x.fill(0.0);
                 Err(error)
@@ -401,9 +415,8 @@ impl ActiveSetBackend {
         self.act_u.clear();
         self.is_active[..m].fill(false);
         self.is_settled[..m].fill(false);
-        for row in 0..m {
-            self.row_norm[row] = qp.row(row).iter().map(|v| v.abs()).sum();
-        }
+        // Row norms are computed when first needed (negative: not yet).
+        self.row_norm[..m].fill(-1.0);
         x.fill(0.0);
 
         if !cholesky(qp.h, &mut self.chol, n) {
@@ -433,6 +446,10 @@ impl ActiveSetBackend {
         let max_iter = self.settings.max_iter_factor * (n + m) + 20;
         let mut iterations = 0;
         let vtol = self.settings.violation_tol;
+        let rtol = self.settings.rounding_tol;
+        // The largest |x| on the way: rounding in the answer grows with it.
+        let mut x_peak = 0.0f64;
+        let mut settled_any = false;
         let dtol2 = self.settings.dependency_tol * self.settings.dependency_tol;
 
         // Equalities first; they are never dropped.
@@ -456,6 +473,7 @@ impl ActiveSetBackend {
                     + self.settings.redundancy_tol * (1.0 + b.abs());
                 if -s <= allowed {
                     self.is_settled[row] = true;
+                    settled_any = true;
                     continue;
                 }
                 return Err(QpError::Infeasible);
@@ -480,6 +498,7 @@ impl ActiveSetBackend {
             // The most violated inactive inequality, if any.
             // Violations are measured against the row's own rounding scale at this x.
             let xmax = x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            x_peak = x_peak.max(xmax);
             let mut worst = 0.0;
             let mut pick: Option<(usize, i8)> = None;
             for row in 0..m {
@@ -488,35 +507,46 @@ impl ActiveSetBackend {
                 }
                 let v = dot(qp.row(row), x);
                 let (l, u) = (qp.l[row], qp.u[row]);
-                let scale = self.row_norm[row] * xmax;
                 if l > f64::NEG_INFINITY {
                     let s = v - l;
-                    // Relative to the scale, so that rows of any size are compared fairly.
-                    let tol = vtol * (1.0 + l.abs() + scale);
-                    if s < -tol && s / tol < worst {
-                        worst = s / tol;
+                    // A miss within the row's rounding at this x (`‖row‖₁·‖x‖∞`) is none;
+                    // the norm is needed only for rows beyond the plain test.
+                    if s < -vtol * (1.0 + l.abs())
+                        && s < worst
+                        && s < -(vtol * (1.0 + l.abs()) + rtol * self.norm_of(qp, row) * xmax)
+                    {
+                        worst = s;
                         pick = Some((row, 1));
                     }
                 }
                 if u < f64::INFINITY {
                     let s = u - v;
-                    let tol = vtol * (1.0 + u.abs() + scale);
-                    if s < -tol && s / tol < worst {
-                        worst = s / tol;
+                    if s < -vtol * (1.0 + u.abs())
+                        && s < worst
+                        && s < -(vtol * (1.0 + u.abs()) + rtol * self.norm_of(qp, row) * xmax)
+                    {
+                        worst = s;
                         pick = Some((row, -1));
                     }
                 }
             }
             let Some((row, side)) = pick else {
-                // The active rows as exactly as the factorisation allows, then a last check
-                // of every row: an answer that misses one is never returned as a solution.
-                self.refine(qp, x, &dims);
-                self.refine(qp, x, &dims);
-                let miss = self.worst_miss(qp, x);
-                if miss > 1.0 {
-                    return Err(QpError::Numerical(format!(
-                        "the active-set answer misses a row by {miss:.1} times its tolerance"
-                    )));
+                // The scan above found every inequality met. When the way here went through a
+                // much larger x (an ill-conditioned start, `−H⁻¹g` far out) or left rows
+                // settled, the rest is checked too: the active rows are refined as exactly as
+                // the factorisation allows, then the equalities and settled rows, which the
+                // scan does not test. An answer that misses one is never returned. (A smooth
+                // solve has met its equalities to rounding when they entered.)
+                let rough = settled_any || x_peak > 1e3 * (1.0 + xmax);
+                if rough {
+                    self.refine(qp, x, &dims);
+                    self.refine(qp, x, &dims);
+                    let miss = self.worst_miss(qp, x, true);
+                    if miss > 1.0 {
+                        return Err(QpError::Numerical(format!(
+                            "the active-set answer misses a row by {miss:.1} times its tolerance"
+                        )));
+                    }
                 }
                 return Ok(QpInfo {
                     iterations,
@@ -561,6 +591,7 @@ impl ActiveSetBackend {
                         let s = dot(&self.normal[..n], x) - bound;
                         if -s <= allowed {
                             self.is_settled[row] = true;
+                            settled_any = true;
                             break;
                         }
                         return Err(QpError::Infeasible);
