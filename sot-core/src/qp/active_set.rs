@@ -24,6 +24,12 @@ pub struct ActiveSetSettings {
     /// A new normal counts as linearly dependent on the active ones when its component outside
     /// their span is below `dependency_tol` times its size (in the `H⁻¹` metric).
     pub dependency_tol: f64,
+    /// The same test for equality rows, looser: an equality whose component outside the
+    /// earlier ones' span is below `equality_rank_tol` (relative, in the `H⁻¹` metric) is
+    /// redundant when consistent. 1e-9, the reference cascade's rank tolerance: a frozen
+    /// equality `a + δ·r` beside `a` with δ below it then no longer locks the direction `r`
+    /// for every lower level, and the answer is continuous in δ away from that tolerance.
+    pub equality_rank_tol: f64,
     /// Iteration cap is `max_iter_factor·(n + m) + 20`, so work per solve is bounded.
     pub max_iter_factor: usize,
     /// An equality that depends linearly on earlier ones is dropped as redundant when it
@@ -53,6 +59,7 @@ impl Default for ActiveSetSettings {
         Self {
             violation_tol: 1e-12,
             dependency_tol: 1e-11,
+            equality_rank_tol: 1e-9,
             max_iter_factor: 10,
             redundancy_tol: 1e-9,
             certify_tol: 1e-9,
@@ -451,6 +458,7 @@ impl ActiveSetBackend {
         let mut x_peak = 0.0f64;
         let mut settled_any = false;
         let dtol2 = self.settings.dependency_tol * self.settings.dependency_tol;
+        let etol2 = self.settings.equality_rank_tol * self.settings.equality_rank_tol;
 
         // Equalities first; they are never dropped.
         for row in 0..m {
@@ -465,7 +473,7 @@ impl ActiveSetBackend {
             self.compute_d(&dims);
             let zn = self.compute_steps(&dims);
             let dd: f64 = self.d[..n].iter().map(|v| v * v).sum();
-            if zn <= dtol2 * dd || zn == 0.0 {
+            if zn <= etol2 * dd || zn == 0.0 {
                 // Dependent on earlier equalities: redundant if it misses by no more than the
                 // rounding of that dependency, a contradiction otherwise.
                 let xmax = x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
