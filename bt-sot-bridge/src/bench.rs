@@ -524,7 +524,7 @@ pub fn run_report(
         };
         out(&format!(
             "{}  (peak memory grew by {grew}; failures {})",
-            scaling_line("planes=20000", &st),
+            scaling_line("planes=20000 ", &st),
             st.failures
         ));
     }
@@ -546,7 +546,7 @@ pub fn run_report(
         let sl = time_cycles(&mut s, &panda, few, 1);
         out(&format!(
             "{}  (as slack variables {:.1} µs: {:.1}x)",
-            scaling_line(&format!("planes={planes:<5}"), &st),
+            scaling_line(&format!("planes={planes:<6}"), &st),
             sl.median_us,
             sl.median_us / st.median_us
         ));
