@@ -58,6 +58,6 @@ pub use hierarchy::{
 };
 pub use robot::{FrameId, JointLimits, KinematicsCache, RobotModel};
 pub use task::{
-    RowKind, Rows, Task, TaskContext, TaskKind, TaskRows, check_finite, check_gain, check_len,
-    clip, linear_row, resolve_frame, rows_at,
+    MAX_MAGNITUDE, RowKind, Rows, Task, TaskContext, TaskKind, TaskRows, check_finite, check_gain,
+    check_len, clip, linear_row, resolve_frame, rows_at,
 };
