@@ -234,3 +234,60 @@ fn real_contradictions_are_still_infeasible() {
     println!("200 contradictions: {infeasible} infeasible, {numerical} numerical failures");
     assert!(infeasible >= 190, "{infeasible} of 200 called infeasible");
 }
+
+/// The cascade's own case: a hard level whose two opposing inequalities pin `a·qdot = b`,
+/// with a soft task in the same level at gains up to 1e4, then a posture below. A feasible
+/// qdot exists (any with `a·qdot = b`), so the solve must succeed and keep the pin.
+#[test]
+fn pinned_hard_levels_with_soft_tasks_solve() {
+    use sot_core::HierarchicalSolver;
+    use sot_core::tasks::LinearTask;
+    let robot = sot_planar::Planar::new(7, 0.3);
+    let mut rng = Rng(0x00dd_ba11);
+    let mut failures = Vec::new();
+    for i in 0..300 {
+        let gain = [1.0, 100.0, 1e4][i % 3];
+        let a: Vec<f64> = (0..7).map(|_| rng.unit()).collect();
+        let b = 0.5 * rng.unit();
+        let mut rows = a.clone();
+        rows.extend_from_slice(&a);
+        let pin = LinearTask::new(
+            "pin",
+            7,
+            rows,
+            vec![b, f64::NEG_INFINITY],
+            vec![f64::INFINITY, b],
+        )
+        .unwrap();
+        let j: Vec<f64> = (0..21).map(|_| rng.unit()).collect();
+        let e: Vec<f64> = (0..3).map(|_| gain * rng.unit()).collect();
+        let soft = LinearTask::new("goal", 7, j, e.clone(), e).unwrap();
+        let mut eye = vec![0.0; 49];
+        for k in 0..7 {
+            eye[k * 7 + k] = 1.0;
+        }
+        let rest = LinearTask::new("rest", 7, eye, vec![0.0; 7], vec![0.0; 7]).unwrap();
+        let mut s = HierarchicalSolver::new();
+        s.add_hard_task(1, Box::new(pin));
+        s.add_task(1, Box::new(soft));
+        s.add_task(2, Box::new(rest));
+        match s.solve(&robot, &[0.0; 7], 0.0) {
+            Ok(q) => {
+                let v: f64 = a.iter().zip(q).map(|(x, y)| x * y).sum();
+                let norm = a.iter().map(|x| x * x).sum::<f64>().sqrt();
+                assert!(
+                    (v - b).abs() <= 1e-8 * (1.0 + norm),
+                    "case {i}: pin missed by {}",
+                    v - b
+                );
+            }
+            Err(e) => failures.push((i, gain, e.to_string())),
+        }
+    }
+    assert!(
+        failures.is_empty(),
+        "{} of 300 failed: {:?}",
+        failures.len(),
+        &failures[..failures.len().min(5)]
+    );
+}
