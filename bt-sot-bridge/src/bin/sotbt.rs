@@ -11,18 +11,33 @@ use sot_core::spec::StackSpec;
 use sot_core::{HierarchicalSolver, RobotModel};
 use sot_panda::Panda;
 
-/// Writes a line to stdout. A closed pipe (`sotbt run | head -1`) is not an error: the run
-/// goes on, so the robot is still stopped properly and the files are still written.
+/// Set by the commands that drive no robot (`bench`, `solve`, `models`, `scene`,
+/// `experiment`): once stdout is closed, they have nothing left to do and exit 0.
+static QUIT_ON_CLOSED_STDOUT: AtomicBool = AtomicBool::new(false);
+
+/// What a failed write to stdout means: `sotbt run | head -1` must go on (the robot is still
+/// stopped properly and the files are still written); the other commands just stop.
+fn stdout_failed(e: &std::io::Error) {
+    if e.kind() == std::io::ErrorKind::BrokenPipe && QUIT_ON_CLOSED_STDOUT.load(Ordering::Relaxed) {
+        std::process::exit(0);
+    }
+}
+
+/// Writes a line to stdout. A closed pipe is not a panic (see [`stdout_failed`]).
 macro_rules! say {
     ($($arg:tt)*) => {{
-        let _ = writeln!(std::io::stdout(), $($arg)*);
+        if let Err(e) = writeln!(std::io::stdout(), $($arg)*) {
+            stdout_failed(&e);
+        }
     }};
 }
 
 /// [`say!`] without the newline.
 macro_rules! say_raw {
     ($($arg:tt)*) => {{
-        let _ = write!(std::io::stdout(), $($arg)*);
+        if let Err(e) = write!(std::io::stdout(), $($arg)*) {
+            stdout_failed(&e);
+        }
     }};
 }
 
@@ -257,6 +272,10 @@ fn main() -> ExitCode {
     // Keep the linked task-type crates: their registrations are found through `inventory`.
     bt_sot_bridge::link_types();
     let cli = Cli::parse();
+    QUIT_ON_CLOSED_STDOUT.store(
+        !matches!(cli.command, Command::Run { .. }),
+        Ordering::Relaxed,
+    );
     let result = match cli.command {
         Command::Models { plugins } => models(&plugins).map(|()| code::SUCCESS),
         Command::Experiment {
