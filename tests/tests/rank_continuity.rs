@@ -10,13 +10,18 @@ use sot_planar::Planar;
 
 const N: usize = 7;
 
+const A: [f64; N] = [1.0, 0.5, -0.3, 0.2, 0.0, 0.1, -0.4];
+const R: [f64; N] = [0.0, 1.0, 0.0, -1.0, 0.5, 0.0, 0.3];
+
 /// qdot and the lower level's residual for a given δ.
 fn solve(delta: f64) -> (Vec<f64>, f64) {
+    solve_with(&A, &R, delta)
+}
+
+fn solve_with(a: &[f64; N], r: &[f64; N], delta: f64) -> (Vec<f64>, f64) {
     let robot = Planar::new(N, 0.3);
-    let a = [1.0, 0.5, -0.3, 0.2, 0.0, 0.1, -0.4];
-    let r = [0.0, 1.0, 0.0, -1.0, 0.5, 0.0, 0.3];
     let mut rows = a.to_vec();
-    rows.extend(a.iter().zip(&r).map(|(x, y)| x + delta * y));
+    rows.extend(a.iter().zip(r).map(|(x, y)| x + delta * y));
     let mut s = HierarchicalSolver::new();
     // Level 1: the two nearly equal rows, asking for values that agree to within δ.
     s.add_task(
@@ -80,5 +85,31 @@ fn qdot_is_continuous_on_each_side_of_the_rank_tolerance() {
             "δ {delta:e}: qdot jumps by {}",
             dist(&q, &q7)
         );
+    }
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(100))]
+
+    /// The same law for any pair of rows and any pull: below the band the answer is the
+    /// single row's, above it the two rows', and it moves by little on each side.
+    #[test]
+    fn continuity_holds_for_any_rows(
+        a in proptest::array::uniform7(-1.0f64..1.0),
+        r in proptest::array::uniform7(-1.0f64..1.0),
+    ) {
+        let na = a.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let nr = r.iter().map(|v| v * v).sum::<f64>().sqrt();
+        proptest::prop_assume!(na > 0.3 && nr > 0.3);
+        let (q0, _) = solve_with(&a, &r, 0.0);
+        for delta in [1e-11, 1e-12, 1e-13] {
+            let (q, _) = solve_with(&a, &r, delta);
+            proptest::prop_assert!(dist(&q, &q0) < 1e-3, "δ {:e}: {}", delta, dist(&q, &q0));
+        }
+        let (q7, _) = solve_with(&a, &r, 1e-7);
+        for delta in [1e-6, 1e-8] {
+            let (q, _) = solve_with(&a, &r, delta);
+            proptest::prop_assert!(dist(&q, &q7) < 1e-3, "δ {:e}: {}", delta, dist(&q, &q7));
+        }
     }
 }
