@@ -697,17 +697,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 if self.hard[r] || self.kinds[r] != RowKind::Equality {
                     continue;
                 }
-                let a = &self.a[r * n..(r + 1) * n];
-                let b = self.lb[r];
-                for i in 0..n {
-                    if a[i] == 0.0 {
-                        continue;
-                    }
-                    g[i] -= a[i] * b;
-                    for j in 0..n {
-                        h[i * nv + j] += a[i] * a[j];
-                    }
-                }
+                add_square(h, g, nv, &self.a[r * n..(r + 1) * n], self.lb[r]);
             }
 
             let qp = QpProblem {
@@ -721,17 +711,13 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             let x = &mut self.x[..nv];
             self.backend
                 .solve(&qp, x)
-                .map_err(|source| SolveError::Qp {
-                    level: lv.priority,
-                    task: Arc::from(self.entries[lv.first_entry].task.name()),
-                    source,
-                })?;
+                .map_err(|source| level_error(&self.entries, &lv, source))?;
             if let Some(i) = x.iter().position(|v| !v.is_finite()) {
-                return Err(SolveError::Qp {
-                    level: lv.priority,
-                    task: Arc::from(self.entries[lv.first_entry].task.name()),
-                    source: crate::qp::QpError::Numerical(format!("x[{i}] is not finite")),
-                });
+                return Err(level_error(
+                    &self.entries,
+                    &lv,
+                    crate::qp::QpError::Numerical(format!("x[{i}] is not finite")),
+                ));
             }
         }
         self.qdot.copy_from_slice(&self.x[..n]);
@@ -839,15 +825,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                     continue;
                 };
                 self.side[r] = side;
-                for i in 0..n {
-                    if a[i] == 0.0 {
-                        continue;
-                    }
-                    g[i] -= a[i] * b;
-                    for j in 0..n {
-                        h[i * n + j] += a[i] * a[j];
-                    }
-                }
+                add_square(h, g, n, a, b);
             }
             let qp = QpProblem {
                 n,
@@ -860,11 +838,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             let step = &mut self.step[..n];
             self.backend
                 .solve(&qp, step)
-                .map_err(|source| SolveError::Qp {
-                    level: lv.priority,
-                    task: Arc::from(self.entries[lv.first_entry].task.name()),
-                    source,
-                })?;
+                .map_err(|source| level_error(&self.entries, &lv, source))?;
             // step holds the model's minimiser; go there, or part way while F does not drop.
             let mut t = 1.0;
             let mut accepted = false;
@@ -918,14 +892,37 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             }
         }
         if let Some(i) = self.x[..n].iter().position(|v| !v.is_finite()) {
-            return Err(SolveError::Qp {
-                level: lv.priority,
-                task: Arc::from(self.entries[lv.first_entry].task.name()),
-                source: crate::qp::QpError::Numerical(format!("x[{i}] is not finite")),
-            });
+            return Err(level_error(
+                &self.entries,
+                &lv,
+                crate::qp::QpError::Numerical(format!("x[{i}] is not finite")),
+            ));
         }
         self.qdot.copy_from_slice(&self.x[..n]);
         self.finish_level(k, n);
         Ok(())
+    }
+}
+
+/// The error of a level's QP, naming the level and its first task.
+fn level_error(entries: &[Entry], lv: &Level, source: crate::qp::QpError) -> SolveError {
+    SolveError::Qp {
+        level: lv.priority,
+        task: Arc::from(entries[lv.first_entry].task.name()),
+        source,
+    }
+}
+
+/// Adds the square `½(a·x − b)²` of one row to the objective `½xᵀHx + gᵀx` (H is `nv × nv`,
+/// row-major; the row covers the first `a.len()` variables).
+fn add_square(h: &mut [f64], g: &mut [f64], nv: usize, a: &[f64], b: f64) {
+    for (i, &ai) in a.iter().enumerate() {
+        if ai == 0.0 {
+            continue;
+        }
+        g[i] -= ai * b;
+        for (j, &aj) in a.iter().enumerate() {
+            h[i * nv + j] += ai * aj;
+        }
     }
 }
