@@ -337,10 +337,11 @@ pub fn run_threaded_with<R: RobotInterface + 'static>(
                 let t = now_us * 1e-6;
                 let (qdot, _) = controller.step(&q, t);
                 robot.command(qdot, period.as_secs_f64());
+                let t_after = start.elapsed().as_secs_f64();
                 if let Some(hw) = controller.hardware() {
-                    hw.sync(&mut robot, &q, start.elapsed().as_secs_f64());
+                    hw.sync(&mut robot, &q, t_after);
                 }
-                on_cycle(&controller, &q, start.elapsed().as_secs_f64());
+                on_cycle(&controller, &q, t_after);
                 times.record(t0.elapsed().as_secs_f64() * 1e6);
                 cycles += 1;
                 let due = start + Duration::from_secs_f64(next_due_us * 1e-6);

@@ -769,9 +769,9 @@ fn run_tree(a: RunArgs<'_>) -> Result<u8, String> {
     }
     let status = report.status.unwrap_or(bt_core::NodeStatus::Idle);
     let end = report.end.unwrap_or(RunEnd::TimeLimit);
-    let report = Some(session.failures.clone());
-    let failed_nodes = report.map_or_else(Vec::new, |log| {
-        let g = log
+    let failed_nodes = {
+        let g = session
+            .failures
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner);
         for l in g.lines() {
@@ -780,7 +780,7 @@ fn run_tree(a: RunArgs<'_>) -> Result<u8, String> {
         let mut paths: Vec<String> = g.failures.iter().map(|f| token(&f.path)).collect();
         paths.dedup();
         paths
-    });
+    };
     let (end_word, exit) = match end {
         RunEnd::Interrupted => {
             let sig = which.load(Ordering::Relaxed) as u8;
