@@ -169,6 +169,10 @@ pub struct HierarchicalSolver<B: QpBackend = ActiveSetBackend> {
     // Slack elimination: per row, the side it is violated on (−1 below, +1 above, 0 none).
     side: Vec<i8>,
     step: Vec<f64>,
+    // The level's rows column by column (column j at `j·rows`) and their values `A·x`: one
+    // pass of independent sums per trial point, instead of a dependent dot product per row.
+    at: Vec<f64>,
+    av: Vec<f64>,
 }
 
 impl HierarchicalSolver<ActiveSetBackend> {
@@ -215,6 +219,8 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             prev: Vec::new(),
             side: Vec::new(),
             step: Vec::new(),
+            at: Vec::new(),
+            av: Vec::new(),
         }
     }
 
@@ -431,6 +437,15 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         self.qdot.resize(n, 0.0);
         self.prev.resize(n, 0.0);
         self.step.resize(n, 0.0);
+        let widest = self
+            .levels
+            .iter()
+            .filter(|l| l.eliminate)
+            .map(|l| l.rows.1 - l.rows.0)
+            .max()
+            .unwrap_or(0);
+        self.at.resize(widest * n, 0.0);
+        self.av.resize(widest, 0.0);
         self.n = n;
         self.dirty = false;
     }
@@ -600,7 +615,9 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             let w = self.slack[r];
             let crow = &mut self.c[m * nv..(m + 1) * nv];
             crow[..n].copy_from_slice(a);
-            crow[n..].fill(0.0);
+            if nv > n {
+                crow[n..].fill(0.0);
+            }
             if self.kinds[r] == RowKind::Equality && (!widen_equalities || self.hard[r]) {
                 // An equality stays an equality at its achieved value, as in the reference;
                 // a hard one is never widened, not even to retry a level.
@@ -656,7 +673,9 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             }
             let crow = &mut self.c[m * nv..(m + 1) * nv];
             crow[..n].copy_from_slice(&self.a[r * n..(r + 1) * n]);
-            crow[n..].fill(0.0);
+            if nv > n {
+                crow[n..].fill(0.0);
+            }
             if soft_ineq {
                 crow[w_col] = -1.0;
                 w_col += 1;
@@ -747,23 +766,67 @@ impl<B: QpBackend> HierarchicalSolver<B> {
 
     /// `½ε‖x‖² + ½‖A_E·x − b_E‖² + ½Σ dist(A_i·x, [lb_i, ub_i])²` over the level's soft rows:
     /// the level's objective once its inequality slacks are eliminated (each optimal slack is
-    /// the row's violation).
-    fn eliminated_cost(&self, k: usize, n: usize, x: &[f64]) -> f64 {
+    /// the row's violation). Leaves `A·x` of the level's rows in `av` (the level's rows must be
+    /// in `at`, column by column).
+    fn eliminated_cost(&mut self, k: usize, x: &[f64]) -> f64 {
         let (r0, r1) = self.levels[k].rows;
+        let mr = r1 - r0;
+        let av = &mut self.av[..mr];
+        av.fill(0.0);
+        for (j, xj) in x.iter().enumerate() {
+            for (v, a) in av.iter_mut().zip(&self.at[j * mr..(j + 1) * mr]) {
+                *v += a * xj;
+            }
+        }
         let mut f = 0.5 * self.settings.eps * x.iter().map(|v| v * v).sum::<f64>();
-        for r in r0..r1 {
+        let rows = self.av[..mr]
+            .iter()
+            .zip(&self.hard[r0..r1])
+            .zip(self.lb[r0..r1].iter().zip(&self.ub[r0..r1]));
+        for ((&v, &hard), (&lb, &ub)) in rows {
+            if !hard {
+                let d = v - v.clamp(lb, ub);
+                f += 0.5 * d * d;
+            }
+        }
+        f
+    }
+
+    /// The quadratic model of the eliminated cost at the point whose `A·x` is in `av`: the
+    /// squares of the rows violated there (and of the equalities). Records each row's side in
+    /// `side` and returns whether every side is the one recorded before.
+    fn eliminated_model(&mut self, k: usize, n: usize) -> bool {
+        let (r0, r1) = self.levels[k].rows;
+        let eps = self.settings.eps;
+        let h = &mut self.h[..n * n];
+        let g = &mut self.g[..n];
+        h.fill(0.0);
+        g.fill(0.0);
+        for i in 0..n {
+            h[i * n + i] = eps;
+        }
+        let mut same = true;
+        for (i, r) in (r0..r1).enumerate() {
             if self.hard[r] {
                 continue;
             }
-            let v: f64 = self.a[r * n..(r + 1) * n]
-                .iter()
-                .zip(x)
-                .map(|(a, b)| a * b)
-                .sum();
-            let d = v - v.clamp(self.lb[r], self.ub[r]);
-            f += 0.5 * d * d;
+            let v = self.av[i];
+            let (side, b) = if self.kinds[r] == RowKind::Equality {
+                (0, self.lb[r])
+            } else if v < self.lb[r] {
+                (-1, self.lb[r])
+            } else if v > self.ub[r] {
+                (1, self.ub[r])
+            } else {
+                (2, 0.0)
+            };
+            same &= self.side[r] == side;
+            self.side[r] = side;
+            if side != 2 {
+                add_square(h, g, n, &self.a[r * n..(r + 1) * n], b);
+            }
         }
-        f
+        same
     }
 
     /// A level of many soft inequalities, solved without their slack variables. Its QP in
@@ -783,7 +846,6 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         const MAX_STEPS: usize = 50;
         let lv = self.levels[k];
         let (r0, r1) = lv.rows;
-        let eps = self.settings.eps;
         let mut m = self.freeze_rows(r0, n, n, widen_equalities);
         for r in r0..r1 {
             if !self.hard[r] {
@@ -794,39 +856,21 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             self.u[m] = self.ub[r];
             m += 1;
         }
+        let mr = r1 - r0;
+        for (i, r) in (r0..r1).enumerate() {
+            for (j, v) in self.a[r * n..(r + 1) * n].iter().enumerate() {
+                self.at[j * mr + i] = *v;
+            }
+        }
         // The previous level's qdot meets every frozen row: a feasible start.
         self.x[..n].copy_from_slice(&self.prev);
         self.qp_solved[k] = true;
-        let mut f = self.eliminated_cost(k, n, &self.prev);
+        let start = std::mem::take(&mut self.prev);
+        let mut f = self.eliminated_cost(k, &start);
+        self.prev = start;
+        self.eliminated_model(k, n);
         let mut f_prev = f64::INFINITY;
         for _ in 0..MAX_STEPS {
-            // The rows violated at x, and the quadratic model that matches F there.
-            let h = &mut self.h[..n * n];
-            let g = &mut self.g[..n];
-            h.fill(0.0);
-            g.fill(0.0);
-            for i in 0..n {
-                h[i * n + i] = eps;
-            }
-            for r in r0..r1 {
-                if self.hard[r] {
-                    continue;
-                }
-                let a = &self.a[r * n..(r + 1) * n];
-                let v: f64 = a.iter().zip(&self.x[..n]).map(|(p, q)| p * q).sum();
-                let (side, b) = if self.kinds[r] == RowKind::Equality {
-                    (0, self.lb[r])
-                } else if v < self.lb[r] {
-                    (-1, self.lb[r])
-                } else if v > self.ub[r] {
-                    (1, self.ub[r])
-                } else {
-                    self.side[r] = 2;
-                    continue;
-                };
-                self.side[r] = side;
-                add_square(h, g, n, a, b);
-            }
             let qp = QpProblem {
                 n,
                 h: &self.h[..n * n],
@@ -842,11 +886,12 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             // step holds the model's minimiser; go there, or part way while F does not drop.
             let mut t = 1.0;
             let mut accepted = false;
+            let mut trial = std::mem::take(&mut self.qdot);
             for _ in 0..40 {
-                for i in 0..n {
-                    self.qdot[i] = self.x[i] + t * (self.step[i] - self.x[i]);
+                for ((v, x), s) in trial.iter_mut().zip(&self.x[..n]).zip(&self.step[..n]) {
+                    *v = x + t * (s - x);
                 }
-                let f_new = self.eliminated_cost(k, n, &self.qdot);
+                let f_new = self.eliminated_cost(k, &trial);
                 if f_new <= f + 1e-15 * (1.0 + f.abs()) {
                     f = f_new;
                     accepted = true;
@@ -854,6 +899,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 }
                 t *= 0.5;
             }
+            self.qdot = trial;
             if !accepted {
                 break;
             }
@@ -867,27 +913,10 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             if f_before - f <= 1e-14 * (1.0 + f.abs()) && t == 1.0 {
                 break;
             }
-            // Optimal once a full step keeps every row on the side the model assumed.
-            let same = t == 1.0
-                && (r0..r1).all(|r| {
-                    if self.hard[r] || self.kinds[r] == RowKind::Equality {
-                        return true;
-                    }
-                    let v: f64 = self.a[r * n..(r + 1) * n]
-                        .iter()
-                        .zip(&self.x[..n])
-                        .map(|(p, q)| p * q)
-                        .sum();
-                    let now = if v < self.lb[r] {
-                        -1
-                    } else if v > self.ub[r] {
-                        1
-                    } else {
-                        2
-                    };
-                    now == self.side[r]
-                });
-            if same || !moved {
+            // Optimal once a full step keeps every row on the side the model assumed; the
+            // model at the new point is built in the same pass, for the next step.
+            let same = self.eliminated_model(k, n);
+            if (same && t == 1.0) || !moved {
                 break;
             }
         }

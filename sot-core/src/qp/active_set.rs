@@ -99,13 +99,29 @@ pub struct ActiveSetBackend {
     act_row: Vec<usize>,
     act_side: Vec<i8>,
     act_u: Vec<f64>,
-    is_active: Vec<bool>,
+    /// 0 for a row the scan tests, +∞ for one it leaves out (active, settled, an equality):
+    /// subtracted from both of its misses, so the scan needs no branch to skip it.
+    off: Vec<f64>,
+    /// `violation_tol·(1 + |bound|)` of each side of each row.
+    tol_l: Vec<f64>,
+    tol_u: Vec<f64>,
     /// Rows found consistent with the active set up to rounding (dependent on it and missed
     /// by no more than the rounding of that dependency): left out for the rest of the solve.
     is_settled: Vec<bool>,
     /// ‖row‖₁ of every row: the scale of its rounding at a given ‖x‖.
     row_norm: Vec<f64>,
+    /// C column by column (column j at `j·m`), and `C·x` at the last scan. A row-by-row dot
+    /// product is one dependent chain of additions per row; the column form is independent
+    /// across rows and vectorises, several times faster per scan for many rows, at the price
+    /// of one copy of C per solve. The sums are formed in the same order either way, so the
+    /// values are bit for bit those of [`dot`].
+    ct: Vec<f64>,
+    cx: Vec<f64>,
 }
+
+/// From this many rows on, the scan uses the column form (`ct`); below, the copy would cost
+/// more than it saves.
+const COLUMN_SCAN_ROWS: usize = 32;
 
 impl ActiveSetBackend {
     /// A backend with the given settings.
@@ -129,9 +145,15 @@ impl ActiveSetBackend {
         at_least(&mut self.z, n);
         at_least(&mut self.rr, n);
         at_least(&mut self.normal, n);
-        at_least(&mut self.is_active, m);
+        at_least(&mut self.off, m);
+        at_least(&mut self.tol_l, m);
+        at_least(&mut self.tol_u, m);
         at_least(&mut self.is_settled, m);
         at_least(&mut self.row_norm, m);
+        if m >= COLUMN_SCAN_ROWS {
+            at_least(&mut self.ct, n * m);
+            at_least(&mut self.cx, m);
+        }
         if self.act_row.capacity() < n {
             self.act_row.reserve(n - self.act_row.len());
             self.act_side.reserve(n - self.act_side.len());
@@ -224,7 +246,7 @@ impl ActiveSetBackend {
     /// Removes active constraint `k` and restores the triangular form of R.
     fn drop_constraint(&mut self, k: usize, dims: &mut Dims) {
         let (n, q) = (dims.n, dims.q);
-        self.is_active[self.act_row[k]] = false;
+        self.off[self.act_row[k]] = 0.0;
         self.act_row.remove(k);
         self.act_side.remove(k);
         self.act_u.remove(k);
@@ -303,7 +325,7 @@ impl ActiveSetBackend {
         }
     }
 
-    /// ‖row‖₁, computed once per solve when first needed.
+    /// ‖row‖₁, computed once per solve.
     fn norm_of(&mut self, qp: &QpProblem<'_>, row: usize) -> f64 {
         if self.row_norm[row] < 0.0 {
             self.row_norm[row] = qp.row(row).iter().map(|v| v.abs()).sum();
@@ -420,10 +442,23 @@ impl ActiveSetBackend {
         self.act_row.clear();
         self.act_side.clear();
         self.act_u.clear();
-        self.is_active[..m].fill(false);
         self.is_settled[..m].fill(false);
-        // Row norms are computed when first needed (negative: not yet).
-        self.row_norm[..m].fill(-1.0);
+        let vtol = self.settings.violation_tol;
+        let column_scan = m >= COLUMN_SCAN_ROWS;
+        for (row, c) in qp.c.chunks_exact(n).enumerate() {
+            // Row norms: here when the copy reads the row anyway, else when first needed.
+            self.row_norm[row] = -1.0;
+            if column_scan {
+                for (j, v) in c.iter().enumerate() {
+                    self.ct[j * m + row] = *v;
+                }
+                self.row_norm[row] = c.iter().map(|v| v.abs()).sum();
+            }
+            let (l, u) = (qp.l[row], qp.u[row]);
+            self.off[row] = if l == u { f64::INFINITY } else { 0.0 };
+            self.tol_l[row] = vtol * (1.0 + l.abs());
+            self.tol_u[row] = vtol * (1.0 + u.abs());
+        }
         x.fill(0.0);
 
         if !cholesky(qp.h, &mut self.chol, n) {
@@ -452,7 +487,6 @@ impl ActiveSetBackend {
         let mut dims = Dims { n, q: 0 };
         let max_iter = self.settings.max_iter_factor * (n + m) + 20;
         let mut iterations = 0;
-        let vtol = self.settings.violation_tol;
         let rtol = self.settings.rounding_tol;
         // The largest |x| on the way: rounding in the answer grows with it.
         let mut x_peak = 0.0f64;
@@ -497,7 +531,6 @@ impl ActiveSetBackend {
             self.act_row.push(row);
             self.act_side.push(side);
             self.act_u.push(t);
-            self.is_active[row] = true;
             iterations += 1;
         }
         let n_eq = dims.q;
@@ -507,35 +540,44 @@ impl ActiveSetBackend {
             // Violations are measured against the row's own rounding scale at this x.
             let xmax = x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
             x_peak = x_peak.max(xmax);
+            // A miss within the row's rounding at this x (`rtol·‖row‖₁·‖x‖∞`) is none.
+            let round = rtol * xmax;
+            if column_scan {
+                let cx = &mut self.cx[..m];
+                cx.fill(0.0);
+                for (j, xj) in x.iter().enumerate() {
+                    for (v, c) in cx.iter_mut().zip(&self.ct[j * m..(j + 1) * m]) {
+                        *v += c * xj;
+                    }
+                }
+            }
             let mut worst = 0.0;
             let mut pick: Option<(usize, i8)> = None;
             for row in 0..m {
-                if self.is_active[row] || self.is_settled[row] || qp.l[row] == qp.u[row] {
+                let off = self.off[row];
+                if off > 0.0 {
                     continue;
                 }
-                let v = dot(qp.row(row), x);
-                let (l, u) = (qp.l[row], qp.u[row]);
-                if l > f64::NEG_INFINITY {
-                    let s = v - l;
-                    // A miss within the row's rounding at this x (`‖row‖₁·‖x‖∞`) is none;
-                    // the norm is needed only for rows beyond the plain test.
-                    if s < -vtol * (1.0 + l.abs())
-                        && s < worst
-                        && s < -(vtol * (1.0 + l.abs()) + rtol * self.norm_of(qp, row) * xmax)
-                    {
-                        worst = s;
-                        pick = Some((row, 1));
-                    }
+                let v = if column_scan {
+                    self.cx[row]
+                } else {
+                    dot(qp.row(row), x)
+                };
+                let below = qp.l[row] - v - off;
+                let above = v - qp.u[row] - off;
+                if below > worst
+                    && below > self.tol_l[row]
+                    && below - self.tol_l[row] > round * self.norm_of(qp, row)
+                {
+                    worst = below;
+                    pick = Some((row, 1));
                 }
-                if u < f64::INFINITY {
-                    let s = u - v;
-                    if s < -vtol * (1.0 + u.abs())
-                        && s < worst
-                        && s < -(vtol * (1.0 + u.abs()) + rtol * self.norm_of(qp, row) * xmax)
-                    {
-                        worst = s;
-                        pick = Some((row, -1));
-                    }
+                if above > worst
+                    && above > self.tol_u[row]
+                    && above - self.tol_u[row] > round * self.norm_of(qp, row)
+                {
+                    worst = above;
+                    pick = Some((row, -1));
                 }
             }
             let Some((row, side)) = pick else {
@@ -599,6 +641,7 @@ impl ActiveSetBackend {
                         let s = dot(&self.normal[..n], x) - bound;
                         if -s <= allowed {
                             self.is_settled[row] = true;
+                            self.off[row] = f64::INFINITY;
                             settled_any = true;
                             break;
                         }
@@ -626,7 +669,7 @@ impl ActiveSetBackend {
                     self.act_row.push(row);
                     self.act_side.push(side);
                     self.act_u.push(u_new);
-                    self.is_active[row] = true;
+                    self.off[row] = f64::INFINITY;
                     break;
                 }
                 if let Some(k) = drop {
