@@ -37,4 +37,4 @@ pub use tree::{
     Behavior, Ctx, Event, NodeInfo, NodeKind, PortDecl, PortDir, TickError, TickMode, Tree,
 };
 pub use value::{PortType, Value};
-pub use xml::{Factory, LoadError};
+pub use xml::{Factory, Limits, LoadError};

@@ -183,12 +183,46 @@ enum Expr {
     Assign(Assign, String, Box<Expr>),
 }
 
+/// Deepest expression nesting a script may have by default (parentheses, chained unary
+/// operators or assignments, operands of an operator chain): far beyond any script written by
+/// hand, and far below what the parser, the evaluator and the drop of an expression can recurse
+/// through on a 2 MiB thread stack. Deeper scripts are a load error, not a stack overflow.
+pub const MAX_SCRIPT_DEPTH: usize = 64;
+
 struct Parser {
     toks: Vec<(usize, Tok)>,
     pos: usize,
+    /// Open recursive calls (parentheses, unary chains, assignment right sides, branches).
+    nest: usize,
+    /// Depth of the expression the last parse function returned.
+    depth: usize,
+    limit: usize,
 }
 
 impl Parser {
+    /// Enters one level of recursion, refused past the limit.
+    fn enter(&mut self) -> Result<(), ScriptError> {
+        self.nest += 1;
+        if self.nest > self.limit {
+            return self.too_deep();
+        }
+        Ok(())
+    }
+    /// The depth of a node over operands of depth `d`, refused past the limit.
+    fn over(&mut self, d: usize) -> Result<(), ScriptError> {
+        self.depth = d + 1;
+        if self.depth > self.limit {
+            return self.too_deep();
+        }
+        Ok(())
+    }
+    fn too_deep<T>(&self) -> Result<T, ScriptError> {
+        err(format!(
+            "Parse error at position {}: the script nests deeper than {} levels",
+            self.at(),
+            self.limit
+        ))
+    }
     fn peek(&self) -> &Tok {
         &self.toks[self.pos].1
     }
@@ -243,16 +277,24 @@ impl Parser {
                 "Parse error at position {at}: the left side of an assignment must be a name"
             ));
         };
+        self.enter()?;
         let rhs = self.assignment()?;
+        self.nest -= 1;
+        self.over(self.depth)?;
         Ok(Expr::Assign(op, name, Box::new(rhs)))
     }
 
     fn ternary(&mut self) -> Result<Expr, ScriptError> {
         let cond = self.logic_or()?;
         if self.eat("?") {
+            let dc = self.depth;
+            self.enter()?;
             let a = self.assignment()?;
+            let da = self.depth;
             self.expect(":")?;
             let b = self.ternary()?;
+            self.nest -= 1;
+            self.over(dc.max(da).max(self.depth))?;
             return Ok(Expr::If(Box::new(cond), Box::new(a), Box::new(b)));
         }
         Ok(cond)
@@ -260,24 +302,33 @@ impl Parser {
 
     fn logic_or(&mut self) -> Result<Expr, ScriptError> {
         let mut l = self.logic_and()?;
+        let mut dl = self.depth;
         while self.eat("||") {
             let r = self.logic_and()?;
+            self.over(dl.max(self.depth))?;
+            dl = self.depth;
             l = Expr::Bin(Bin::Or, Box::new(l), Box::new(r));
         }
+        self.depth = dl;
         Ok(l)
     }
 
     fn logic_and(&mut self) -> Result<Expr, ScriptError> {
         let mut l = self.comparison()?;
+        let mut dl = self.depth;
         while self.eat("&&") {
             let r = self.comparison()?;
+            self.over(dl.max(self.depth))?;
+            dl = self.depth;
             l = Expr::Bin(Bin::And, Box::new(l), Box::new(r));
         }
+        self.depth = dl;
         Ok(l)
     }
 
     fn comparison(&mut self) -> Result<Expr, ScriptError> {
         let first = self.bit_or()?;
+        let mut d = self.depth;
         let mut ops = Vec::new();
         let mut operands = vec![first];
         loop {
@@ -293,40 +344,51 @@ impl Parser {
             self.pos += 1;
             ops.push(op);
             operands.push(self.bit_or()?);
+            d = d.max(self.depth);
         }
         if ops.is_empty() {
             Ok(operands.pop().unwrap_or(Expr::Lit(Value::Int(0))))
         } else {
+            self.over(d)?;
             Ok(Expr::Cmp(ops, operands))
         }
     }
 
     fn bit_or(&mut self) -> Result<Expr, ScriptError> {
         let mut l = self.bit_and()?;
+        let mut dl = self.depth;
         loop {
             let op = if self.eat("|") {
                 Bin::BitOr
             } else if self.eat("^") {
                 Bin::BitXor
             } else {
+                self.depth = dl;
                 return Ok(l);
             };
             let r = self.bit_and()?;
+            self.over(dl.max(self.depth))?;
+            dl = self.depth;
             l = Expr::Bin(op, Box::new(l), Box::new(r));
         }
     }
 
     fn bit_and(&mut self) -> Result<Expr, ScriptError> {
         let mut l = self.sum()?;
+        let mut dl = self.depth;
         while self.eat("&") {
             let r = self.sum()?;
+            self.over(dl.max(self.depth))?;
+            dl = self.depth;
             l = Expr::Bin(Bin::BitAnd, Box::new(l), Box::new(r));
         }
+        self.depth = dl;
         Ok(l)
     }
 
     fn sum(&mut self) -> Result<Expr, ScriptError> {
         let mut l = self.product()?;
+        let mut dl = self.depth;
         loop {
             let op = if self.eat("+") {
                 Bin::Add
@@ -335,45 +397,57 @@ impl Parser {
             } else if self.eat("..") {
                 Bin::Concat
             } else {
+                self.depth = dl;
                 return Ok(l);
             };
             let r = self.product()?;
+            self.over(dl.max(self.depth))?;
+            dl = self.depth;
             l = Expr::Bin(op, Box::new(l), Box::new(r));
         }
     }
 
     fn product(&mut self) -> Result<Expr, ScriptError> {
         let mut l = self.unary()?;
+        let mut dl = self.depth;
         loop {
             let op = if self.eat("*") {
                 Bin::Mul
             } else if self.eat("/") {
                 Bin::Div
             } else {
+                self.depth = dl;
                 return Ok(l);
             };
             let r = self.unary()?;
+            self.over(dl.max(self.depth))?;
+            dl = self.depth;
             l = Expr::Bin(op, Box::new(l), Box::new(r));
         }
     }
 
     fn unary(&mut self) -> Result<Expr, ScriptError> {
-        if self.eat("-") {
-            return Ok(Expr::Neg(Box::new(self.unary()?)));
-        }
-        if self.eat("!") {
-            return Ok(Expr::Not(Box::new(self.unary()?)));
-        }
-        if self.eat("~") {
-            return Ok(Expr::Complement(Box::new(self.unary()?)));
-        }
-        self.atom()
+        let wrap: fn(Box<Expr>) -> Expr = if self.eat("-") {
+            Expr::Neg
+        } else if self.eat("!") {
+            Expr::Not
+        } else if self.eat("~") {
+            Expr::Complement
+        } else {
+            return self.atom();
+        };
+        self.enter()?;
+        let inner = self.unary()?;
+        self.nest -= 1;
+        self.over(self.depth)?;
+        Ok(wrap(Box::new(inner)))
     }
 
     fn atom(&mut self) -> Result<Expr, ScriptError> {
         let at = self.at();
         let tok = self.peek().clone();
         self.pos += 1;
+        self.depth = 1;
         Ok(match tok {
             Tok::Int(i) => Expr::Lit(Value::Int(i)),
             Tok::Real(r) => Expr::Lit(Value::Double(r)),
@@ -382,7 +456,9 @@ impl Parser {
             Tok::Name(n) if n == "false" => Expr::Lit(Value::Double(0.0)),
             Tok::Name(n) => Expr::Name(n),
             Tok::Op("(") => {
+                self.enter()?;
                 let e = self.assignment()?;
+                self.nest -= 1;
                 self.expect(")")?;
                 e
             }
@@ -408,10 +484,28 @@ pub struct Script {
 pub type Enums = [(&'static str, i64)];
 
 impl Script {
-    /// Compiles `source`. An empty script is valid and evaluates to nothing.
+    /// Compiles `source`. An empty script is valid and evaluates to nothing. A script nested
+    /// deeper than [`MAX_SCRIPT_DEPTH`] is an error.
     pub fn parse(source: &str) -> Result<Self, ScriptError> {
+        Self::parse_with_depth(source, MAX_SCRIPT_DEPTH)
+    }
+
+    /// [`parse`](Self::parse) with another nesting limit (see [`crate::xml::Limits`]).
+    ///
+    /// ```
+    /// use bt_core::script::Script;
+    /// assert!(Script::parse_with_depth("a := ((1))", 8).is_ok());
+    /// assert!(Script::parse_with_depth("a := ((((((((1))))))))", 8).is_err());
+    /// ```
+    pub fn parse_with_depth(source: &str, max_depth: usize) -> Result<Self, ScriptError> {
         let toks = lex(source)?;
-        let mut p = Parser { toks, pos: 0 };
+        let mut p = Parser {
+            toks,
+            pos: 0,
+            nest: 0,
+            depth: 0,
+            limit: max_depth,
+        };
         let mut exprs = Vec::new();
         loop {
             while p.eat(";") {}

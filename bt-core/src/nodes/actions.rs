@@ -30,7 +30,7 @@ pub(super) fn register(v: &mut Vec<NodeManifest>) {
             ports: vec![port("code", PortType::String, None, "the script to run")],
             builder: Box::new(move |info| {
                 let code = info.raw("code").unwrap_or("");
-                let script = Script::parse(code).map_err(|e| e.0)?;
+                let script = info.parse_script(code)?;
                 Ok(Box::new(ScriptNode { script, condition }))
             }),
         });

@@ -90,7 +90,7 @@ pub(super) fn register(v: &mut Vec<NodeManifest>) {
         ],
         builder: Box::new(|info| {
             let code = info.raw("if").unwrap_or("");
-            let script = Script::parse(code).map_err(|e| e.0)?;
+            let script = info.parse_script(code)?;
             Ok(Box::new(Precondition {
                 script,
                 running: false,

@@ -20,9 +20,16 @@ pub struct BuildInfo<'a> {
     pub ports: &'a [(PortDecl, String)],
     /// Number of children in the XML.
     pub children: usize,
+    /// The factory's script nesting limit ([`crate::xml::Limits::max_script_depth`]).
+    pub script_depth: usize,
 }
 
 impl BuildInfo<'_> {
+    /// Compiles a script within the factory's nesting limit.
+    pub fn parse_script(&self, code: &str) -> Result<crate::script::Script, String> {
+        crate::script::Script::parse_with_depth(code, self.script_depth).map_err(|e| e.0)
+    }
+
     /// The raw text of a port.
     pub fn raw(&self, name: &str) -> Option<&str> {
         self.ports

@@ -63,6 +63,44 @@ pub struct Factory {
     index: HashMap<String, usize>,
     trees: Vec<TreeDef>,
     main_tree: Option<String>,
+    limits: Limits,
+}
+
+/// Bounds on what a tree may be, so that no input (a script nested thousands deep, a chain of
+/// SubTrees, SubTrees that each use the next one twice) can overflow the stack or exhaust
+/// memory: past one, loading or creating the tree is an error naming the file, line and column.
+/// The defaults are far beyond any tree written by hand or by Groot2.
+///
+/// ```
+/// let mut f = bt_core::Factory::new();
+/// f.set_limits(bt_core::xml::Limits { max_nodes: 2, ..Default::default() });
+/// f.load_text(r#"<root BTCPP_format="4"><BehaviorTree ID="M">
+///   <Sequence><AlwaysSuccess/><AlwaysSuccess/></Sequence></BehaviorTree></root>"#).unwrap();
+/// let e = f.create_tree(None).err().unwrap();
+/// assert!(e.to_string().contains("more than 2 nodes"), "{e}");
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Limits {
+    /// Deepest nesting of a script expression ([`MAX_SCRIPT_DEPTH`](crate::script::MAX_SCRIPT_DEPTH)).
+    pub max_script_depth: usize,
+    /// Most SubTrees nested inside one another (64).
+    pub max_subtree_depth: usize,
+    /// Deepest nesting of the created tree, counted through its SubTrees (256): ticking and
+    /// halting recurse through it.
+    pub max_depth: usize,
+    /// Most nodes one created tree may have (100,000).
+    pub max_nodes: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            max_script_depth: crate::script::MAX_SCRIPT_DEPTH,
+            max_subtree_depth: 64,
+            max_depth: parse::MAX_DEPTH,
+            max_nodes: 100_000,
+        }
+    }
 }
 
 impl Default for Factory {
@@ -79,6 +117,7 @@ impl Factory {
             index: HashMap::new(),
             trees: Vec::new(),
             main_tree: None,
+            limits: Limits::default(),
         };
         for m in builtins() {
             f.insert(m);
@@ -101,6 +140,16 @@ impl Factory {
         }
         self.insert(m);
         Ok(())
+    }
+
+    /// The limits trees are loaded and created within.
+    pub fn limits(&self) -> &Limits {
+        &self.limits
+    }
+
+    /// Sets the limits for the trees loaded and created from now on.
+    pub fn set_limits(&mut self, limits: Limits) {
+        self.limits = limits;
     }
 
     /// The registered node types, in registration order.
@@ -240,7 +289,7 @@ impl Factory {
         for (k, v) in &el.attrs {
             if let Some(i) = PRE.iter().chain(POST.iter()).position(|p| p == k) {
                 let _ = i;
-                Script::parse(v).map_err(|e| {
+                Script::parse_with_depth(v, self.limits.max_script_depth).map_err(|e| {
                     LoadError::at(&el.pos, format!("script in `{k}` of <{}>: {e}", el.name))
                 })?;
             }
@@ -326,6 +375,7 @@ impl Factory {
             nodes: Vec::new(),
             bbs: Blackboards::default(),
             stack: Vec::new(),
+            depth: 0,
         };
         let def = self
             .trees
@@ -354,14 +404,20 @@ struct Build<'f> {
     nodes: Vec<Node>,
     bbs: Blackboards,
     stack: Vec<String>,
+    /// Nesting of the node being built, through SubTrees.
+    depth: usize,
 }
 
-fn scripts(el: &Element, names: &[&str; 4]) -> Result<[Option<Arc<Script>>; 4], LoadError> {
+fn scripts(
+    el: &Element,
+    names: &[&str; 4],
+    max_depth: usize,
+) -> Result<[Option<Arc<Script>>; 4], LoadError> {
     let mut out: [Option<Arc<Script>>; 4] = Default::default();
     for (i, n) in names.iter().enumerate() {
         if let Some(src) = el.attr(n) {
             out[i] = Some(Arc::new(
-                Script::parse(src).map_err(|e| LoadError::at(&el.pos, e))?,
+                Script::parse_with_depth(src, max_depth).map_err(|e| LoadError::at(&el.pos, e))?,
             ));
         }
     }
@@ -370,6 +426,33 @@ fn scripts(el: &Element, names: &[&str; 4]) -> Result<[Option<Arc<Script>>; 4], 
 
 impl Build<'_> {
     fn node(&mut self, el: &Element, bb: BbId, prefix: &str) -> Result<usize, LoadError> {
+        self.depth += 1;
+        let r = self.node_inner(el, bb, prefix);
+        self.depth -= 1;
+        r
+    }
+
+    fn node_inner(&mut self, el: &Element, bb: BbId, prefix: &str) -> Result<usize, LoadError> {
+        let limits = self.factory.limits;
+        if self.nodes.len() >= limits.max_nodes {
+            return Err(LoadError::at(
+                &el.pos,
+                format!(
+                    "the tree would have more than {} nodes (Factory::set_limits raises the limit)",
+                    limits.max_nodes
+                ),
+            ));
+        }
+        if self.depth > limits.max_depth {
+            return Err(LoadError::at(
+                &el.pos,
+                format!(
+                    "the tree, with its SubTrees, nests deeper than {} levels (through {})",
+                    limits.max_depth,
+                    self.stack.join(" → ")
+                ),
+            ));
+        }
         let idx = self.nodes.len();
         let uid = u32::try_from(idx + 1)
             .map_err(|_| LoadError::at(&el.pos, "the tree has too many nodes"))?;
@@ -389,7 +472,10 @@ impl Build<'_> {
         } else {
             self.factory.manifests[self.factory.index[&el.name]].kind
         };
-        let (pre, post) = (scripts(el, &PRE)?, scripts(el, &POST)?);
+        let (pre, post) = (
+            scripts(el, &PRE, limits.max_script_depth)?,
+            scripts(el, &POST, limits.max_script_depth)?,
+        );
         let scripted = pre.iter().chain(&post).any(Option::is_some);
         self.nodes.push(Node {
             uid,
@@ -446,6 +532,7 @@ impl Build<'_> {
             name: &name,
             ports: &ports,
             children: children.len(),
+            script_depth: limits.max_script_depth,
         };
         let behavior = (m.builder)(&info)
             .map_err(|e| LoadError::at(&el.pos, format!("<{}>: {e}", el.name)))?;
@@ -465,6 +552,15 @@ impl Build<'_> {
         prefix: &str,
         id: &str,
     ) -> Result<(), LoadError> {
+        if self.stack.len() > self.factory.limits.max_subtree_depth {
+            return Err(LoadError::at(
+                &el.pos,
+                format!(
+                    "SubTrees nest deeper than {} levels (Factory::set_limits raises the limit)",
+                    self.factory.limits.max_subtree_depth
+                ),
+            ));
+        }
         if self.stack.iter().any(|s| s == id) {
             return Err(LoadError::at(
                 &el.pos,
