@@ -157,7 +157,7 @@ proptest! {
         );
         let limits = Limits { max_nodes: limit, ..Limits::default() };
         let r = load(&doc(&body), limits);
-        prop_assert_eq!(r.is_ok(), leaves + 1 <= limit);
+        prop_assert_eq!(r.is_ok(), leaves < limit);
         if let Ok(t) = r {
             prop_assert_eq!(t.node_count(), leaves + 1);
         }
