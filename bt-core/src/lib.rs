@@ -34,7 +34,8 @@ pub use blackboard::{BbId, Blackboards, Entry};
 pub use nodes::{BuildInfo, NodeManifest};
 pub use status::NodeStatus;
 pub use tree::{
-    Behavior, Ctx, Event, NodeInfo, NodeKind, PortDecl, PortDir, TickError, TickMode, Tree,
+    Behavior, Clock, Ctx, Event, NodeInfo, NodeKind, PortDecl, PortDir, TickError, TickMode, Tree,
+    WallClock,
 };
 pub use value::{PortType, Value};
 pub use xml::{Factory, Limits, LoadError};

@@ -6,13 +6,14 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::Path;
 use std::sync::{Arc, Mutex, PoisonError};
-use std::time::{Instant, SystemTime, UNIX_EPOCH};
+use std::time::{SystemTime, UNIX_EPOCH};
 
 use crate::NodeStatus;
 use crate::tree::{Event, NodeKind, PortDir, Tree};
 use crate::xml::Factory;
 
-/// Prints every status change to stdout as `[elapsed s] path: PREV -> NEW`.
+/// Prints every status change to stdout as `[elapsed s] path: PREV -> NEW` (elapsed on the
+/// tree's [`Clock`](crate::tree::Clock)).
 ///
 /// ```
 /// # let mut f = bt_core::Factory::new();
@@ -21,7 +22,8 @@ use crate::xml::Factory;
 /// bt_core::log::attach_stdout_logger(&mut tree);
 /// ```
 pub fn attach_stdout_logger(tree: &mut Tree) {
-    let start = Instant::now();
+    let clock = tree.clock();
+    let start = clock.now();
     tree.observe(move |ev| {
         if let Event::Status {
             path, prev, status, ..
@@ -29,7 +31,7 @@ pub fn attach_stdout_logger(tree: &mut Tree) {
         {
             println!(
                 "[{:.3}]: {path:<25} {prev} -> {status}",
-                start.elapsed().as_secs_f64()
+                clock.now().saturating_sub(start).as_secs_f64()
             );
         }
     });
@@ -233,10 +235,13 @@ impl FileLogger2 {
         w.write_all(&epoch_us.to_le_bytes())?;
         let inner = Arc::new(Mutex::new(w));
         let sink = inner.clone();
-        let start = Instant::now();
+        // Timestamps on the tree's clock: simulated time in a simulation, so that a replay in
+        // Groot2 runs at the simulation's speed.
+        let clock = tree.clock();
+        let start = clock.now();
         tree.observe(move |ev| {
             if let Event::Status { uid, status, .. } = ev {
-                let us = start.elapsed().as_micros() as u64;
+                let us = clock.now().saturating_sub(start).as_micros() as u64;
                 let mut rec = [0u8; 9];
                 rec[..6].copy_from_slice(&us.to_le_bytes()[..6]);
                 rec[6..8].copy_from_slice(&(*uid as u16).to_le_bytes());

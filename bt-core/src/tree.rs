@@ -8,6 +8,64 @@ use crate::script::Script;
 use crate::status::NodeStatus;
 use crate::value::{PortType, Value, parse_as};
 
+/// The time a tree's timers (`Sleep`, `Delay`, `Timeout`, every wake-up deadline) and its
+/// loggers' timestamps read. The default is the wall clock ([`WallClock`]); a simulation gives
+/// its own ([`Tree::set_clock`]), so that `<Timeout msec="1000">` means one second of simulated
+/// time, however fast the simulation runs.
+///
+/// ```
+/// use std::sync::Arc;
+/// use std::sync::atomic::{AtomicU64, Ordering};
+/// use std::time::Duration;
+/// /// Simulated time in microseconds, advanced by the simulation loop.
+/// struct SimTime(AtomicU64);
+/// impl bt_core::tree::Clock for SimTime {
+///     fn now(&self) -> Duration {
+///         Duration::from_micros(self.0.load(Ordering::Relaxed))
+///     }
+/// }
+/// let mut f = bt_core::Factory::new();
+/// f.load_text(r#"<root BTCPP_format="4"><BehaviorTree ID="M">
+///   <Sleep msec="1000"/></BehaviorTree></root>"#)?;
+/// let mut tree = f.create_tree(None)?;
+/// let sim = Arc::new(SimTime(AtomicU64::new(0)));
+/// tree.set_clock(sim.clone());
+/// use bt_core::{NodeStatus, TickMode};
+/// assert_eq!(tree.tick(TickMode::ExactlyOnce)?, NodeStatus::Running);
+/// sim.0.store(999_000, Ordering::Relaxed);
+/// assert_eq!(tree.tick(TickMode::ExactlyOnce)?, NodeStatus::Running);
+/// sim.0.store(1_000_000, Ordering::Relaxed);
+/// assert_eq!(tree.tick(TickMode::ExactlyOnce)?, NodeStatus::Success);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+pub trait Clock: Send + Sync {
+    /// The time since the clock's own epoch; it never goes back.
+    fn now(&self) -> Duration;
+}
+
+/// Wall time since the clock was made.
+#[derive(Debug, Clone, Copy)]
+pub struct WallClock(Instant);
+
+impl WallClock {
+    /// A clock at zero now.
+    pub fn new() -> Self {
+        Self(Instant::now())
+    }
+}
+
+impl Default for WallClock {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Clock for WallClock {
+    fn now(&self) -> Duration {
+        self.0.elapsed()
+    }
+}
+
 /// An error raised while ticking: the tree stops and reports it.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{0}")]
@@ -168,8 +226,11 @@ pub(crate) struct Core {
     pub bbs: SharedBlackboards,
     pub wake_up: bool,
     pub observers: Vec<Observer>,
-    pub timers: Vec<(usize, Instant)>,
-    pub start: Instant,
+    /// Armed timers: node and deadline, on `clock`.
+    pub timers: Vec<(usize, Duration)>,
+    pub clock: Arc<dyn Clock>,
+    /// `clock`'s time when the tree was created (or given this clock).
+    pub start: Duration,
 }
 
 impl Core {
@@ -445,13 +506,14 @@ impl Ctx<'_> {
     pub fn note(&mut self, text: &str) {
         self.core.note(self.node, text);
     }
-    /// Time since the tree was created.
+    /// Time since the tree was created, on the tree's [`Clock`].
     pub fn now(&self) -> Duration {
-        self.core.start.elapsed()
+        self.core.clock.now().saturating_sub(self.core.start)
     }
-    /// Arms this node's timer: the wake-up flag is set once `after` has passed.
+    /// Arms this node's timer: the wake-up flag is set once `after` has passed on the tree's
+    /// [`Clock`].
     pub fn arm_timer(&mut self, after: Duration) {
-        let at = Instant::now() + after;
+        let at = self.core.clock.now().saturating_add(after);
         let me = self.node;
         self.core.timers.retain(|(n, _)| *n != me);
         self.core.timers.push((me, at));
@@ -464,7 +526,7 @@ impl Ctx<'_> {
     /// Whether this node's timer has fired (and is no longer armed).
     pub fn timer_fired(&mut self) -> bool {
         let me = self.node;
-        let now = Instant::now();
+        let now = self.core.clock.now();
         let pending = self.core.timers.iter().any(|(n, at)| *n == me && *at > now);
         if !pending {
             self.core.timers.retain(|(n, _)| *n != me);
@@ -625,14 +687,39 @@ impl Tree {
         std::mem::take(&mut self.core.wake_up)
     }
 
-    /// The earliest armed timer.
+    /// The earliest armed timer, as a wall-clock instant: exact on the wall clock; on another
+    /// clock, when the deadline would pass if that clock ran at real speed from now.
     pub fn next_timer(&self) -> Option<Instant> {
+        let left = self.next_deadline()?.saturating_sub(self.core.clock.now());
+        Some(Instant::now() + left)
+    }
+
+    /// The earliest armed timer's deadline, on the tree's clock ([`Tree::clock`]).
+    pub fn next_deadline(&self) -> Option<Duration> {
         self.core.timers.iter().map(|(_, t)| *t).min()
+    }
+
+    /// The clock the tree's timers read.
+    pub fn clock(&self) -> Arc<dyn Clock> {
+        self.core.clock.clone()
+    }
+
+    /// Gives the tree another clock. Armed timers keep the time they have left, and
+    /// [`Ctx::now`] counts from this moment's time on the new clock minus the time the tree
+    /// has already run. Attach loggers after this, so that their timestamps read it too.
+    pub fn set_clock(&mut self, clock: Arc<dyn Clock>) {
+        let (old, new) = (self.core.clock.now(), clock.now());
+        for (_, t) in &mut self.core.timers {
+            *t = new.saturating_add(t.saturating_sub(old));
+        }
+        let ran = old.saturating_sub(self.core.start);
+        self.core.start = new.saturating_sub(ran);
+        self.core.clock = clock;
     }
 
     /// Sets the wake-up flag if a timer has expired.
     pub fn poll_timers(&mut self) -> bool {
-        let now = Instant::now();
+        let now = self.core.clock.now();
         if self.core.timers.iter().any(|(_, t)| *t <= now) {
             self.core.wake_up = true;
         }

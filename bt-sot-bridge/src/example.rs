@@ -97,6 +97,7 @@ impl Session {
         crate::objects::register(&mut factory, &robot, &hw, &clock).map_err(|e| e.message)?;
         factory.load_text_at(xml, file).map_err(|e| e.message)?;
         let mut tree = factory.create_tree(None).map_err(|e| e.message)?;
+        tree.set_clock(clock.clone());
         let failures = crate::diagnostics::FailureLog::attach(&mut tree, &clock);
         let mut controller = Controller::new(robot.clone(), stack.clone(), BaseTasks::default());
         controller.set_hardware(hw);

@@ -48,6 +48,15 @@ impl BtClock {
     }
 }
 
+/// The tree's timers read BT time: simulated time in lockstep, so that `<Sleep>`, `<Delay>`
+/// and `<Timeout>` count simulated seconds however fast the simulation runs; wall time since
+/// the start in threaded runs (the runner sets it before each tick).
+impl bt_core::Clock for BtClock {
+    fn now(&self) -> std::time::Duration {
+        std::time::Duration::try_from_secs_f64(self.now()).unwrap_or_default()
+    }
+}
+
 /// What the nodes share: the stack, the robot (to validate tasks when they are set), the clock,
 /// and the task types.
 #[derive(Clone)]

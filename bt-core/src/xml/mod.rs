@@ -6,7 +6,7 @@ pub mod parse;
 use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::time::Instant;
+use std::time::Duration;
 
 use crate::blackboard::{BbId, Blackboards};
 use crate::nodes::{BuildInfo, NodeManifest, builtins};
@@ -392,7 +392,8 @@ impl Factory {
                 wake_up: false,
                 observers: Vec::new(),
                 timers: Vec::new(),
-                start: Instant::now(),
+                clock: Arc::new(crate::tree::WallClock::new()),
+                start: Duration::ZERO,
             },
             root: 0,
         })
