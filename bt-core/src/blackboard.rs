@@ -215,6 +215,12 @@ impl Blackboards {
     /// Creates `key` (with type `ty`) if it does not exist. An existing untyped entry takes
     /// the type `ty` if that is more specific.
     pub fn create(&mut self, bb: BbId, key: &str, ty: PortType) -> Result<(), String> {
+        // Entries are untyped under either of BehaviorTree.CPP's names for "any".
+        let ty = if ty == PortType::AnyValue {
+            PortType::Any
+        } else {
+            ty
+        };
         let (b, k) = self.target(bb, key);
         let e = self.boards[b].entries.entry(k).or_insert(Entry {
             value: None,

@@ -64,7 +64,19 @@ impl Factory {
     /// The `<TreeNodesModel>` element for every registered node type, sorted by ID, so that
     /// Groot2 can edit trees that use them.
     pub fn tree_nodes_model(&self) -> String {
-        let mut ms: Vec<_> = self.manifests().collect();
+        // SubTree is no registered type here, but BehaviorTree.CPP lists it with its port.
+        let subtree = crate::NodeManifest {
+            id: "SubTree".into(),
+            kind: NodeKind::SubTree,
+            ports: vec![crate::PortDecl::input(
+                "_autoremap",
+                crate::PortType::Bool,
+                Some("false"),
+                "remap every port to the entry of the same name",
+            )],
+            builder: Box::new(|_| Err("SubTree is created by the loader".into())),
+        };
+        let mut ms: Vec<_> = self.manifests().chain(std::iter::once(&subtree)).collect();
         ms.sort_by(|a, b| a.id.cmp(&b.id));
         let mut out = String::from("    <TreeNodesModel>\n");
         for m in ms {

@@ -17,7 +17,12 @@ pub enum Value {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum PortType {
     /// Any type; an entry of this type is not fixed yet and takes the type of what is stored.
+    /// (`BT::AnyTypeAllowed`.)
     Any,
+    /// `BT::Any`: BehaviorTree.CPP's other "any" type, which it gives the `entry` port of
+    /// `WasEntryUpdated`, `SkipUnlessUpdated` and `WaitValueUpdate`. It behaves as
+    /// [`PortType::Any`]; only its name in TreeNodesModel exports differs.
+    AnyValue,
     /// `bool`.
     Bool,
     /// 32-bit signed integer.
@@ -39,6 +44,7 @@ impl PortType {
     pub fn name(self) -> &'static str {
         match self {
             PortType::Any => "BT::AnyTypeAllowed",
+            PortType::AnyValue => "BT::Any",
             PortType::Bool => "bool",
             PortType::Int => "int",
             PortType::Int64 => "long",
@@ -85,7 +91,7 @@ impl Value {
     /// Converts to `ty`, as an assignment into an entry of that type does.
     pub fn convert_to(&self, ty: PortType) -> Result<Value, String> {
         match (ty, self) {
-            (PortType::Any, v) => Ok(v.clone()),
+            (PortType::Any | PortType::AnyValue, v) => Ok(v.clone()),
             (PortType::String, v) => Ok(Value::Str(v.to_text())),
             (_, Value::Str(s)) => parse_as(ty, s),
             (PortType::Double, v) => Ok(Value::Double(v.as_f64().unwrap_or(0.0))),
@@ -199,7 +205,7 @@ pub fn parse_bool(s: &str) -> Result<bool, String> {
 /// Parses text as a value of type `ty`, with BehaviorTree.CPP's `convertFromString` rules.
 pub fn parse_as(ty: PortType, s: &str) -> Result<Value, String> {
     match ty {
-        PortType::Any | PortType::String => Ok(Value::Str(s.to_owned())),
+        PortType::Any | PortType::AnyValue | PortType::String => Ok(Value::Str(s.to_owned())),
         PortType::Bool => parse_bool(s).map(|b| Value::Int(i64::from(b))),
         PortType::Int | PortType::Int64 => {
             parse_int_prefix(s).and_then(|i| check_int_range(ty, i).map(Value::Int))

@@ -109,8 +109,10 @@ fn registry_holds_exactly_the_built_ins() {
         "SetBlackboard",
         "Sleep",
         "UnsetBlackboard",
+        // An Action in BehaviorTree.CPP, whatever its name suggests.
+        "WasEntryUpdated",
     ];
-    let conditions = ["ScriptCondition", "WasEntryUpdated"];
+    let conditions = ["ScriptCondition"];
     let f = Factory::new();
     let mut got: Vec<(String, NodeKind)> = f.manifests().map(|m| (m.id.clone(), m.kind)).collect();
     got.sort_by(|a, b| a.0.cmp(&b.0));
@@ -135,5 +137,6 @@ fn registry_holds_exactly_the_built_ins() {
     assert_eq!(got.len() + 1, 42);
     let model = f.tree_nodes_model_document();
     let root = parse_document(&model, std::path::Path::new("model")).unwrap();
-    assert_eq!(root.children[0].children.len(), 41);
+    // The model lists SubTree too, with its `_autoremap` port, as BehaviorTree.CPP's does.
+    assert_eq!(root.children[0].children.len(), 42);
 }

@@ -20,14 +20,15 @@ pub(super) fn register(v: &mut Vec<NodeManifest>) {
         a,
         vec![],
     ));
-    for (id, kind, condition) in [
-        ("Script", a, false),
-        ("ScriptCondition", NodeKind::Condition, true),
+    // BehaviorTree.CPP declares ScriptCondition's `code` without a type.
+    for (id, kind, condition, ty) in [
+        ("Script", a, false, PortType::String),
+        ("ScriptCondition", NodeKind::Condition, true, PortType::Any),
     ] {
         v.push(NodeManifest {
             id: id.into(),
             kind,
-            ports: vec![port("code", PortType::String, None, "the script to run")],
+            ports: vec![port("code", ty, None, "the script to run")],
             builder: Box::new(move |info| {
                 let code = info.raw("code").unwrap_or("");
                 let script = info.parse_script(code)?;
@@ -65,8 +66,14 @@ pub(super) fn register(v: &mut Vec<NodeManifest>) {
     ));
     v.push(NodeManifest::simple::<WasEntryUpdated>(
         "WasEntryUpdated",
-        NodeKind::Condition,
-        vec![port("entry", PortType::Any, None, "the entry to watch")],
+        // An Action in BehaviorTree.CPP (a SyncActionNode), whatever its name suggests.
+        NodeKind::Action,
+        vec![port(
+            "entry",
+            PortType::AnyValue,
+            None,
+            "the entry to watch",
+        )],
     ));
 }
 

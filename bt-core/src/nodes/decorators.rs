@@ -139,7 +139,12 @@ pub(super) fn register(v: &mut Vec<NodeManifest>) {
         v.push(NodeManifest {
             id: id.into(),
             kind: d,
-            ports: vec![port("entry", PortType::Any, None, "the entry to watch")],
+            ports: vec![port(
+                "entry",
+                PortType::AnyValue,
+                None,
+                "the entry to watch",
+            )],
             builder: Box::new(move |_| {
                 Ok(Box::new(EntryUpdated {
                     if_not_updated,

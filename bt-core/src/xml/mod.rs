@@ -511,7 +511,10 @@ impl Build<'_> {
                     .create(bb, key, decl.ty)
                     .map_err(|e| LoadError::at(&el.pos, e))?;
             } else if decl.dir != PortDir::Output
-                && !matches!(decl.ty, PortType::Any | PortType::String)
+                && !matches!(
+                    decl.ty,
+                    PortType::Any | PortType::AnyValue | PortType::String
+                )
                 && let Err(e) = parse_as(decl.ty, &raw)
             {
                 return Err(LoadError::at(
