@@ -280,7 +280,6 @@ struct Parallel {
     completed: Vec<bool>,
     successes: usize,
     failures: usize,
-    skipped: usize,
 }
 
 fn threshold(t: i64, n: usize) -> usize {
@@ -305,9 +304,6 @@ impl Behavior for Parallel {
         let success_t = int_input(ctx, "success_count")?;
         let failure_t = int_input(ctx, "failure_count")?;
         let (need_s, need_f) = (threshold(success_t, n), threshold(failure_t, n));
-        if !ctx.status().is_active() {
-            self.skipped = 0;
-        }
         if n < need_s {
             return Err(ctx.error("Number of children is less than threshold. Can never succeed."));
         }
@@ -316,10 +312,12 @@ impl Behavior for Parallel {
         }
         self.completed.resize(n, false);
         ctx.set_status(S::Running);
+        // Skipped children are counted afresh on every tick (they are ticked again).
+        let mut skipped = 0;
         for i in 0..n {
             if !self.completed[i] {
                 match ctx.tick_child(i)? {
-                    S::Skipped => self.skipped += 1,
+                    S::Skipped => skipped += 1,
                     S::Success => {
                         self.completed[i] = true;
                         self.successes += 1;
@@ -332,9 +330,7 @@ impl Behavior for Parallel {
                     S::Idle => return Err(idle_error(ctx)),
                 }
             }
-            if self.successes >= need_s
-                || (success_t < 0 && self.successes + self.skipped >= need_s)
-            {
+            if self.successes >= need_s || (success_t < 0 && self.successes + skipped >= need_s) {
                 self.clear();
                 ctx.reset_children()?;
                 return Ok(S::Success);
@@ -345,11 +341,7 @@ impl Behavior for Parallel {
                 return Ok(S::Failure);
             }
         }
-        Ok(if self.skipped == n {
-            S::Skipped
-        } else {
-            S::Running
-        })
+        Ok(if skipped == n { S::Skipped } else { S::Running })
     }
     fn halt(&mut self, ctx: &mut Ctx<'_>) -> Result<(), TickError> {
         self.clear();

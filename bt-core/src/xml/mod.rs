@@ -41,6 +41,53 @@ impl LoadError {
 const PRE: [&str; 4] = ["_failureIf", "_successIf", "_skipIf", "_while"];
 const POST: [&str; 4] = ["_onSuccess", "_onFailure", "_post", "_onHalted"];
 const IGNORED: [&str; 3] = ["name", "_description", "_uid"];
+/// The element names of BehaviorTree.CPP's generic form, `<Action ID="X"/>` for `<X/>`.
+const GENERIC: [&str; 4] = ["Action", "Condition", "Control", "Decorator"];
+
+/// Characters BehaviorTree.CPP refuses in model (tree, node type) and port names: they break
+/// XML serialisation or file names. Control characters too; non-ASCII is allowed.
+fn forbidden_char(name: &str) -> Option<char> {
+    name.chars().find(|&c| {
+        c.is_ascii_control()
+            || matches!(
+                c,
+                ' ' | '<' | '>' | '&' | '"' | '\'' | '/' | '\\' | ':' | '*' | '?' | '|' | '.'
+            )
+    })
+}
+
+/// BehaviorTree.CPP's `validateModelName`.
+fn check_model_name(name: &str, pos: &Pos) -> Result<(), LoadError> {
+    if name.is_empty() {
+        return Err(LoadError::at(
+            pos,
+            "a model or node type name cannot be empty",
+        ));
+    }
+    if name == "Root" || name == "root" {
+        return Err(LoadError::at(
+            pos,
+            "'Root' is a reserved name and cannot be used as a node type or tree ID",
+        ));
+    }
+    if let Some(c) = forbidden_char(name) {
+        return Err(LoadError::at(
+            pos,
+            format!("the name '{name}' contains the forbidden character {c:?}"),
+        ));
+    }
+    Ok(())
+}
+
+/// Whether an attribute is meant as a port (BehaviorTree.CPP's `IsAllowedPortName`): it starts
+/// with a letter, has no forbidden character and is not reserved. Other attributes (`_note`,
+/// `_1`) are ignored, as there.
+fn is_port_name(name: &str) -> bool {
+    name.starts_with(|c: char| c.is_ascii_alphabetic())
+        && forbidden_char(name).is_none()
+        && name != "name"
+        && name != "ID"
+}
 
 struct TreeDef {
     id: String,
@@ -233,6 +280,7 @@ impl Factory {
         if top && let Some(main) = root.attr("main_tree_to_execute") {
             self.main_tree = Some(main.to_owned());
         }
+        let mut models = 0;
         for child in root.children {
             match child.name.as_str() {
                 "include" => {
@@ -243,13 +291,16 @@ impl Factory {
                     self.load_file_inner(&full, false, seen)?;
                 }
                 "BehaviorTree" => {
-                    let id = child.attr("ID").unwrap_or("BehaviorTree_0").to_owned();
-                    if self.trees.iter().any(|t| t.id == id) {
-                        return Err(LoadError::at(
-                            &child.pos,
-                            format!("a tree with ID [{id}] is already loaded"),
-                        ));
+                    if let Some(id) = child.attr("ID") {
+                        check_model_name(id, &child.pos)?;
+                        if self.index.contains_key(id) || id == "SubTree" {
+                            return Err(LoadError::at(
+                                &child.pos,
+                                format!("the tree ID [{id}] is the name of a registered node type"),
+                            ));
+                        }
                     }
+                    let id = child.attr("ID").unwrap_or("BehaviorTree_0").to_owned();
                     if child.children.len() != 1 {
                         return Err(LoadError::at(
                             &child.pos,
@@ -260,16 +311,25 @@ impl Factory {
                         ));
                     }
                     self.validate(&child.children[0], 0)?;
-                    self.trees.push(TreeDef {
-                        id,
-                        root: child
-                            .children
-                            .into_iter()
-                            .next()
-                            .unwrap_or_else(|| unreachable!("checked: exactly one child")),
-                    });
+                    let mut root = child
+                        .children
+                        .into_iter()
+                        .next()
+                        .unwrap_or_else(|| unreachable!("checked: exactly one child"));
+                    normalize(&mut root);
+                    // A second tree with the same ID replaces the first, as in BehaviorTree.CPP.
+                    self.trees.retain(|t| t.id != id);
+                    self.trees.push(TreeDef { id, root });
                 }
-                "TreeNodesModel" => {}
+                "TreeNodesModel" => {
+                    models += 1;
+                    if models > 1 {
+                        return Err(LoadError::at(
+                            &child.pos,
+                            "only one <TreeNodesModel> is supported",
+                        ));
+                    }
+                }
                 other => {
                     return Err(LoadError::at(
                         &child.pos,
@@ -295,18 +355,47 @@ impl Factory {
             }
         }
         if el.name == "SubTree" {
-            if el.attr("ID").is_none() {
+            let Some(id) = el.attr("ID") else {
                 return Err(LoadError::at(&el.pos, "<SubTree> needs an `ID`"));
-            }
+            };
             if !el.children.is_empty() {
                 return Err(LoadError::at(&el.pos, "<SubTree> must not have children"));
             }
+            check_model_name(id, &el.pos)?;
+            if self.index.contains_key(id) {
+                return Err(LoadError::at(
+                    &el.pos,
+                    format!("<SubTree ID=\"{id}\">: the ID is the name of a registered node type"),
+                ));
+            }
+            if let Some(v) = el.attr("_autoremap") {
+                crate::value::parse_bool(v).map_err(|e| {
+                    LoadError::at(&el.pos, format!("<SubTree ID=\"{id}\">: _autoremap: {e}"))
+                })?;
+            }
             return Ok(());
         }
-        let Some(&mi) = self.index.get(&el.name) else {
+        let type_name = if GENERIC.contains(&el.name.as_str()) {
+            el.attr("ID").ok_or_else(|| {
+                LoadError::at(
+                    &el.pos,
+                    format!("the element <{}> must have the attribute [ID]", el.name),
+                )
+            })?
+        } else {
+            check_model_name(&el.name, &el.pos)?;
+            if el.attr("ID").is_some() {
+                return Err(LoadError::at(
+                    &el.pos,
+                    format!("the attribute [ID] is not allowed in <{}>", el.name),
+                ));
+            }
+            el.name.as_str()
+        };
+        let Some(&mi) = self.index.get(type_name) else {
             return Err(LoadError::at(
                 &el.pos,
-                format!("unknown node type [{}]", el.name),
+                format!("unknown node type [{type_name}]"),
             ));
         };
         let m = &self.manifests[mi];
@@ -335,10 +424,47 @@ impl Factory {
             }
             _ => {}
         }
+        if type_name == "TryCatch" && n < 2 {
+            return Err(LoadError::at(
+                &el.pos,
+                "TryCatch needs at least 2 children (the tries and the catch)",
+            ));
+        }
+        if type_name == "ReactiveSequence" {
+            // As BehaviorTree.CPP checks it: children are looked up by element name (so the
+            // generic form is unknown here), and only these names count as asynchronous.
+            const ASYNC: [&str; 4] = [
+                "ThreadedAction",
+                "StatefulActionNode",
+                "CoroActionNode",
+                "AsyncSequence",
+            ];
+            let mut asynchronous = 0;
+            for c in &el.children {
+                let kind = match self.index.get(&c.name) {
+                    Some(&i) => Some(self.manifests[i].kind),
+                    None if c.name == "SubTree" => None,
+                    None => {
+                        return Err(LoadError::at(
+                            &c.pos,
+                            format!("unknown node type [{}] in a ReactiveSequence", c.name),
+                        ));
+                    }
+                };
+                if kind == Some(NodeKind::Control) && ASYNC.contains(&c.name.as_str()) {
+                    asynchronous += 1;
+                    if asynchronous > 1 {
+                        return Err(LoadError::at(
+                            &el.pos,
+                            "a ReactiveSequence cannot have more than one asynchronous child",
+                        ));
+                    }
+                }
+            }
+        }
         for (k, _) in &el.attrs {
-            let known = IGNORED.contains(&k.as_str())
-                || PRE.contains(&k.as_str())
-                || POST.contains(&k.as_str())
+            let known = !is_port_name(k)
+                || IGNORED.contains(&k.as_str())
                 || m.ports.iter().any(|p| p.name == *k);
             if !known {
                 return Err(LoadError::at(
@@ -407,6 +533,19 @@ struct Build<'f> {
     stack: Vec<String>,
     /// Nesting of the node being built, through SubTrees.
     depth: usize,
+}
+
+/// Rewrites the generic form `<Action ID="X" …/>` (and Condition, Control, Decorator) as
+/// `<X …/>`, in the whole subtree. Its depth was bounded when it was parsed.
+fn normalize(el: &mut Element) {
+    if GENERIC.contains(&el.name.as_str())
+        && let Some(i) = el.attrs.iter().position(|(k, _)| k == "ID")
+    {
+        el.name = el.attrs.remove(i).1;
+    }
+    for c in &mut el.children {
+        normalize(c);
+    }
 }
 
 fn scripts(
@@ -586,7 +725,9 @@ impl Build<'_> {
         };
         let autoremap = el
             .attr("_autoremap")
-            .map(|v| crate::value::parse_bool(v).unwrap_or(false))
+            .map(crate::value::parse_bool)
+            .transpose()
+            .map_err(|e| LoadError::at(&el.pos, format!("_autoremap: {e}")))?
             .unwrap_or(false);
         let child_bb = self.bbs.add(&instance, Some(bb), autoremap);
         for (k, v) in &el.attrs {
