@@ -95,7 +95,11 @@ fn lex(src: &str) -> Result<Vec<(usize, Tok)>, ScriptError> {
             out.push((start, tok));
             continue;
         }
-        if c == b'\'' || c == b'"' {
+        // Only single-quoted strings exist in BehaviorTree.CPP's scripts.
+        if c == b'"' {
+            return err(format!("Invalid token '\"' at position {start}"));
+        }
+        if c == b'\'' {
             let q = c;
             i += 1;
             let s0 = i;

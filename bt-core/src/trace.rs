@@ -264,7 +264,16 @@ fn run_into(xml: &Path, args: &[String], sink: &Out) -> u8 {
             && t < opts.max_ticks
         {
             let end = Instant::now() + Duration::from_millis(ms);
-            while !tree.poll_timers() {
+            loop {
+                match tree.poll_timers() {
+                    Ok(false) => {}
+                    Ok(true) => break,
+                    Err(e) => {
+                        out(&format!("error stage=tick tick={t} msg={}", one_line(&e.0)));
+                        failed = true;
+                        break;
+                    }
+                }
                 let now = Instant::now();
                 if now >= end {
                     break;
@@ -277,6 +286,10 @@ fn run_into(xml: &Path, args: &[String], sink: &Out) -> u8 {
                 );
             }
             tree.take_wake_up();
+            if failed {
+                ticks = t;
+                break;
+            }
         }
     }
     if opts.halt_at_end {

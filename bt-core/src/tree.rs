@@ -185,6 +185,14 @@ pub trait Behavior: Send {
     fn halt(&mut self, ctx: &mut Ctx<'_>) -> Result<(), TickError> {
         ctx.reset_children()
     }
+    /// Called between ticks when this node's timer ([`Ctx::arm_timer`]) expires, from
+    /// [`Tree::poll_timers`]: what BehaviorTree.CPP does from its timer threads (`Timeout`
+    /// halts its child at the deadline). The default does nothing; the next tick sees the
+    /// timer fired.
+    fn on_timer(&mut self, ctx: &mut Ctx<'_>) -> Result<(), TickError> {
+        let _ = ctx;
+        Ok(())
+    }
 }
 
 pub(crate) const PRE_FAILURE_IF: usize = 0;
@@ -717,13 +725,24 @@ impl Tree {
         self.core.clock = clock;
     }
 
-    /// Sets the wake-up flag if a timer has expired.
-    pub fn poll_timers(&mut self) -> bool {
+    /// Runs the expired timers (a `Timeout` halts its child at its deadline here) and sets
+    /// the wake-up flag if any had expired. Returns the flag. Call it while the tree sleeps
+    /// between ticks, at [`Tree::next_timer`], as BehaviorTree.CPP's timer threads would.
+    pub fn poll_timers(&mut self) -> Result<bool, TickError> {
         let now = self.core.clock.now();
-        if self.core.timers.iter().any(|(_, t)| *t <= now) {
+        while let Some(i) = self.core.timers.iter().position(|(_, t)| *t <= now) {
+            let (node, _) = self.core.timers.swap_remove(i);
             self.core.wake_up = true;
+            if let Some(mut b) = self.core.nodes[node].behavior.take() {
+                let r = b.on_timer(&mut Ctx {
+                    core: &mut self.core,
+                    node,
+                });
+                self.core.nodes[node].behavior = Some(b);
+                r?;
+            }
         }
-        self.core.wake_up
+        Ok(self.core.wake_up)
     }
 
     /// Halts the whole tree: the root, then every node once more in uid order, then resets

@@ -425,7 +425,11 @@ impl Behavior for IfThenElse {
                 S::Running => return Ok(S::Running),
                 S::Success => self.branch = 1,
                 S::Failure if n == 3 => self.branch = 2,
-                s => return Ok(s),
+                S::Failure => return Ok(S::Failure),
+                // BehaviorTree.CPP has no branch for a skipped (or idle) condition.
+                _ => {
+                    return Err(ctx.error("Something unexpected happened in IfThenElseNode"));
+                }
             }
         }
         let st = ctx.tick_child(self.branch)?;

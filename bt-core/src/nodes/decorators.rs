@@ -284,6 +284,8 @@ impl Behavior for KeepRunningUntilFailure {
 #[derive(Default)]
 struct Timeout {
     started: bool,
+    /// The timer halted the running child between ticks: the next tick fails.
+    child_halted: bool,
 }
 
 impl Behavior for Timeout {
@@ -291,11 +293,16 @@ impl Behavior for Timeout {
         let msec = int_input(ctx, "msec")?;
         if !self.started {
             self.started = true;
+            self.child_halted = false;
             ctx.set_status(S::Running);
             if msec > 0 {
                 ctx.arm_timer(Duration::from_millis(msec as u64));
             }
+        } else if self.child_halted {
+            self.started = false;
+            return Ok(S::Failure);
         } else if msec > 0 && ctx.timer_fired() && ctx.child_status(0) == S::Running {
+            // Nobody polled the timers between ticks: halt at this tick instead.
             ctx.halt_child(0)?;
             self.started = false;
             return Ok(S::Failure);
@@ -312,6 +319,14 @@ impl Behavior for Timeout {
         self.started = false;
         ctx.cancel_timer();
         ctx.reset_children()
+    }
+    fn on_timer(&mut self, ctx: &mut Ctx<'_>) -> Result<(), TickError> {
+        if ctx.child_status(0) == S::Running {
+            self.child_halted = true;
+            ctx.halt_child(0)?;
+            ctx.wake_up();
+        }
+        Ok(())
     }
 }
 
@@ -400,7 +415,8 @@ impl Behavior for Precondition {
 
 /// `LoopInt`/`LoopBool`/`LoopDouble`/`LoopString`: pops one value of `queue` into `value`
 /// per child run and returns RUNNING; when the queue is empty, returns `if_empty`. A literal
-/// queue is consumed for good: a second pass finds it empty, as in BehaviorTree.CPP.
+/// queue is copied afresh each time the node starts, so the loop runs again inside a Repeat or
+/// after a halt, as in BehaviorTree.CPP 4.10.
 struct Loop {
     ty: PortType,
     static_queue: Option<Vec<Value>>,
@@ -415,7 +431,7 @@ impl Behavior for Loop {
             self.child_running = false;
             match &mut self.static_queue {
                 Some(q) => {
-                    self.current = std::mem::take(q);
+                    self.current.clone_from(q);
                 }
                 None => {
                     self.current = match ctx.input("queue")? {
@@ -430,7 +446,10 @@ impl Behavior for Loop {
             && let Some(v) = self.current.pop()
         {
             popped = true;
-            ctx.output("value", v)?;
+            // An unconnected `value` is no error: the loop still runs its child per value.
+            if ctx.port_key("value").is_some() {
+                ctx.output("value", v)?;
+            }
         }
         if !popped && !self.child_running {
             return status_input(ctx, "if_empty");
