@@ -387,15 +387,42 @@ pub fn run_threaded_with<R: RobotInterface + 'static>(
             break;
         }
         if let Some(p) = cfg.bt_period {
-            // Sleep in slices so that a stop request is seen within 50 ms.
+            // Sleep in slices so that a stop request is seen within 50 ms, and wake at the
+            // tree's timers: a Timeout halts its child at its deadline, not at the next tick,
+            // and the stack loses that child's tasks at once.
             let wake = t0 + p;
             loop {
                 let now = Instant::now();
                 if now >= wake || stop_requested(cfg.stop.as_ref()) {
                     break;
                 }
-                std::thread::sleep((wake - now).min(Duration::from_millis(50)));
+                // The tree's timers read BT time: keep it current while the tree sleeps.
+                clock.set(start.elapsed().as_secs_f64());
+                let until = tree.next_timer().map_or(wake, |t| t.min(wake));
+                std::thread::sleep(
+                    until
+                        .saturating_duration_since(now)
+                        .min(Duration::from_millis(50)),
+                );
+                clock.set(start.elapsed().as_secs_f64());
+                if tree.next_timer().is_some_and(|t| t <= Instant::now()) {
+                    match tree.poll_timers() {
+                        Ok(_) => {
+                            stack.commit();
+                        }
+                        Err(e) => {
+                            result = Err(e);
+                            break;
+                        }
+                    }
+                    if tree.take_wake_up() {
+                        break;
+                    }
+                }
                 on_bt(false);
+            }
+            if result.is_err() {
+                break;
             }
         }
     }

@@ -119,3 +119,61 @@ fn btlog_timestamps_are_simulated_time() {
         "last record at {last} s, run ended at {t} s"
     );
 }
+
+#[test]
+fn threaded_timeout_halts_at_its_deadline_not_at_the_next_tick() {
+    // The BT ticks every 400 ms; the Timeout's deadline is 100 ms after the first tick. The
+    // runner wakes at the tree's timer, the Timeout halts its child there, the stack loses
+    // the child's task and the tree, woken, ends: well before the second scheduled tick.
+    let xml = r#"<root BTCPP_format="4"><BehaviorTree ID="T">
+      <Fallback>
+        <Timeout msec="100">
+          <PositionBlocking name="Far" target="0.6;0.3;0.5" threshold="0" timeout="1000"/>
+        </Timeout>
+        <AlwaysSuccess/>
+      </Fallback>
+    </BehaviorTree></root>"#;
+    let Session {
+        mut tree,
+        stack,
+        clock,
+        controller,
+        robot,
+        ..
+    } = session(xml);
+    let last_seen = Arc::new(std::sync::Mutex::new(0.0f64));
+    let on_cycle = {
+        let (stack, last_seen) = (stack.clone(), last_seen.clone());
+        move |_: &bt_sot_bridge::controller::Controller, _: &[f64], t: f64| {
+            if !stack.load().tasks.is_empty()
+                && let Ok(mut l) = last_seen.lock()
+            {
+                *l = t;
+            }
+        }
+    };
+    let cfg = bt_sot_bridge::runner::Threaded {
+        bt_period: Some(std::time::Duration::from_millis(400)),
+        max_time: std::time::Duration::from_secs(5),
+        ..Default::default()
+    };
+    let (r, _, _) = bt_sot_bridge::runner::run_threaded_with(
+        &mut tree,
+        stack.clone(),
+        clock,
+        controller,
+        robot,
+        cfg,
+        on_cycle,
+        |_| {},
+    )
+    .unwrap();
+    assert_eq!(r.status, NodeStatus::Success);
+    assert_eq!(r.ticks, 2, "the first tick and the one the timer woke");
+    let seen = *last_seen.lock().unwrap();
+    assert!(
+        (0.09..0.35).contains(&seen),
+        "the task stayed on the stack until t = {seen} s"
+    );
+    assert!(r.time < 0.35, "the run took {} s", r.time);
+}
