@@ -273,6 +273,19 @@ impl Blackboards {
         }
     }
 
+    /// The entries of the blackboard named `name` (a subtree's instance name, the root tree's
+    /// ID), sorted by key; `None` if there is no such blackboard.
+    pub fn board_entries(&self, name: &str) -> Option<Vec<(String, Option<Value>)>> {
+        let b = self.boards.iter().find(|b| b.name == name)?;
+        let mut out: Vec<(String, Option<Value>)> = b
+            .entries
+            .iter()
+            .map(|(k, e)| (k.clone(), e.value.clone()))
+            .collect();
+        out.sort_by(|x, y| x.0.cmp(&y.0));
+        Some(out)
+    }
+
     /// `{"name":{entries...},...}` sorted by blackboard name, as `bt-trace --dump-bb` prints.
     pub fn dump_json(&self) -> String {
         let mut boards: Vec<&Board> = self.boards.iter().collect();

@@ -20,6 +20,8 @@
 
 pub mod api;
 pub mod blackboard;
+#[cfg(feature = "groot2")]
+pub mod groot2;
 pub mod log;
 pub mod nodes;
 pub mod script;

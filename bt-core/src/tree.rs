@@ -66,6 +66,17 @@ impl Clock for WallClock {
     }
 }
 
+/// Callbacks around a node's own tick: BehaviorTree.CPP's injected pre- and post-tick functions,
+/// which Groot2's breakpoints use ([`crate::groot2`] with the `groot2` feature). They run on the
+/// ticking thread and may block it (a breakpoint does, until released).
+pub trait TickHooks: Send + Sync {
+    /// Before the tick of node `uid` (after its pre-conditions, when it is not completed): a
+    /// completed status replaces the tick.
+    fn pre_tick(&self, uid: u32) -> Option<NodeStatus>;
+    /// After the tick of node `uid` returned `status`: a completed status replaces it.
+    fn post_tick(&self, uid: u32, status: NodeStatus) -> Option<NodeStatus>;
+}
+
 /// An error raised while ticking: the tree stops and reports it.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{0}")]
@@ -237,6 +248,7 @@ pub(crate) struct Core {
     /// Armed timers: node and deadline, on `clock`.
     pub timers: Vec<(usize, Duration)>,
     pub clock: Arc<dyn Clock>,
+    pub hooks: Option<Arc<dyn TickHooks>>,
     /// `clock`'s time when the tree was created (or given this clock).
     pub start: Duration,
 }
@@ -371,7 +383,13 @@ impl Core {
     pub fn execute_tick(&mut self, idx: usize) -> Result<NodeStatus, TickError> {
         let scripted = self.nodes[idx].scripted;
         let pre = if scripted { self.check_pre(idx)? } else { None };
-        let new_status = match pre {
+        let hooked = match (&pre, &self.hooks) {
+            (None, Some(h)) if !self.nodes[idx].status.is_completed() => {
+                h.pre_tick(self.nodes[idx].uid).filter(|s| s.is_completed())
+            }
+            _ => None,
+        };
+        let mut new_status = match pre.or(hooked) {
             Some(s) => s,
             None => {
                 let mut b = self.nodes[idx]
@@ -395,6 +413,12 @@ impl Core {
         };
         if scripted && new_status.is_completed() {
             self.check_post(idx, new_status)?;
+        }
+        if let Some(h) = &self.hooks
+            && let Some(s) = h.post_tick(self.nodes[idx].uid, new_status)
+            && s.is_completed()
+        {
+            new_status = s;
         }
         if new_status != NodeStatus::Skipped {
             self.set_status(idx, new_status);
@@ -705,6 +729,11 @@ impl Tree {
     /// The earliest armed timer's deadline, on the tree's clock ([`Tree::clock`]).
     pub fn next_deadline(&self) -> Option<Duration> {
         self.core.timers.iter().map(|(_, t)| *t).min()
+    }
+
+    /// Installs (or, with `None`, removes) the callbacks around every node's tick.
+    pub fn set_hooks(&mut self, hooks: Option<Arc<dyn TickHooks>>) {
+        self.core.hooks = hooks;
     }
 
     /// The clock the tree's timers read.

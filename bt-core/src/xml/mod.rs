@@ -519,6 +519,7 @@ impl Factory {
                 observers: Vec::new(),
                 timers: Vec::new(),
                 clock: Arc::new(crate::tree::WallClock::new()),
+                hooks: None,
                 start: Duration::ZERO,
             },
             root: 0,
