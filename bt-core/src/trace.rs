@@ -49,6 +49,7 @@ struct Options {
     dump_bb: bool,
     halt_at_end: bool,
     btlog: Option<String>,
+    groot2: Option<u16>,
 }
 
 fn parse_options(args: &[String]) -> Result<Options, String> {
@@ -95,6 +96,10 @@ fn parse_options(args: &[String]) -> Result<Options, String> {
             "--dump-bb" => o.dump_bb = true,
             "--halt-at-end" => o.halt_at_end = true,
             "--btlog" => o.btlog = Some(value()?),
+            "--groot2" => {
+                let v = value()?;
+                o.groot2 = Some(v.parse().map_err(|_| format!("--groot2 {v}: not a port"))?);
+            }
             other => return Err(format!("unknown option {other}")),
         }
         i += 1;
@@ -209,6 +214,23 @@ fn run_into(xml: &Path, args: &[String], sink: &Out) -> u8 {
         },
         None => None,
     };
+    // Kept alive for the whole run: Groot2 watches it (and may pause it at a breakpoint).
+    #[cfg(feature = "groot2")]
+    let _groot2 = match opts.groot2 {
+        Some(port) => match crate::groot2::Groot2Publisher::attach(&mut tree, &factory, port) {
+            Ok(p) => Some(p),
+            Err(e) => {
+                out(&format!("error stage=create msg={e}"));
+                return 2;
+            }
+        },
+        None => None,
+    };
+    #[cfg(not(feature = "groot2"))]
+    if opts.groot2.is_some() {
+        out("error stage=create msg=--groot2: bt-trace was built without the groot2 feature");
+        return 2;
+    }
     for kv in &opts.bb {
         let applied = typed(kv).and_then(|(k, v)| tree.blackboards().set(0, &k, v));
         if let Err(e) = applied {

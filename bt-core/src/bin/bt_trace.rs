@@ -20,6 +20,8 @@ const RUN_OPTIONS: &str =
   --dump-bb              print the blackboards as JSON at the end
   --halt-at-end          halt the tree after the last tick
   --btlog FILE.btlog     write a Groot2 log
+  --groot2 PORT          publish to Groot2 while running (REP on PORT, PUB on PORT + 1;
+                         Groot2's default is 1667; feature groot2)
 Values: true/false are bools, integers ints, numbers doubles, the rest strings; force a type
 with str:, int:, double:, bool: (--bb s=str:RUNNING).
 Exit status: 0 the run ended, 2 the tree could not be created, 3 a tick failed.";

@@ -164,6 +164,10 @@ enum Command {
         /// Seed of the physics world's camera noise.
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Publish the tree to Groot2 while it runs (live view, blackboards, breakpoints):
+        /// REP on PORT, PUB on PORT + 1, on every interface. Groot2's default port is 1667.
+        #[arg(long, value_name = "PORT", num_args = 0..=1, default_missing_value = "1667")]
+        groot2: Option<u16>,
     },
     /// Solve one hierarchical QP (for the Panda, or --robot) and print {"qdot",
     /// "residual_norms", "slacks"}. A task may say `"hard": true` (no slack).
@@ -309,6 +313,7 @@ fn main() -> ExitCode {
             sim,
             scene,
             seed,
+            groot2,
         } => run_tree(RunArgs {
             tree: tree.as_deref(),
             robot: &robot,
@@ -322,6 +327,7 @@ fn main() -> ExitCode {
             sim,
             scene: scene.as_deref(),
             seed,
+            groot2,
         }),
         Command::Solve {
             q,
@@ -520,6 +526,7 @@ struct RunArgs<'a> {
     sim: SimKind,
     scene: Option<&'a std::path::Path>,
     seed: u64,
+    groot2: Option<u16>,
 }
 
 /// A period of `1 / hz` seconds, or an error naming the flag.
@@ -660,6 +667,26 @@ fn run_tree(a: RunArgs<'_>) -> Result<u8, String> {
     let btlog_path = a.out.join("run.btlog");
     let btlog = bt_core::log::FileLogger2::attach(&btlog_path, &mut session.tree, &session.factory)
         .map_err(|e| format!("{}: {e}", btlog_path.display()))?;
+    // Lives as long as the run: Groot2 watches the tree (a breakpoint pauses the BT side
+    // only; the controller keeps its last stack).
+    #[cfg(feature = "groot2")]
+    let _groot2 = match a.groot2 {
+        Some(port) => {
+            let p =
+                bt_core::groot2::Groot2Publisher::attach(&mut session.tree, &session.factory, port)
+                    .map_err(|e| e.to_string())?;
+            say!(
+                "Groot2: publishing on port {port} (and {})",
+                port as u32 + 1
+            );
+            Some(p)
+        }
+        None => None,
+    };
+    #[cfg(not(feature = "groot2"))]
+    if a.groot2.is_some() {
+        return Err("--groot2: sotbt was built without the groot2 feature".into());
+    }
     let stop = Arc::new(AtomicBool::new(false));
     let which = Arc::new(AtomicUsize::new(0));
     install_stop_handlers(&stop, &which)?;

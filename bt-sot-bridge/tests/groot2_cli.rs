@@ -1,0 +1,65 @@
+//! `sotbt run --groot2 PORT`: the running tree answers a Groot2 client (feature `groot2`).
+#![cfg(feature = "groot2")]
+#![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
+
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use zeromq::{Socket, SocketRecv, SocketSend, ZmqMessage};
+
+#[test]
+fn a_running_sotbt_answers_groot2() {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let out = std::env::temp_dir().join(format!("sotbt-groot2-{}", std::process::id()));
+    let mut child = Command::new(env!("CARGO_BIN_EXE_sotbt"))
+        .args(["run", "--threaded", "--duration", "4", "--groot2"])
+        .arg(port.to_string())
+        .arg("--out")
+        .arg(&out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let mut req = zeromq::ReqSocket::new();
+    let ask = |req: &mut zeromq::ReqSocket, kind: u8| {
+        rt.block_on(async {
+            req.send(ZmqMessage::from(vec![2u8, kind, 7, 0, 0, 0]))
+                .await
+                .unwrap();
+            tokio::time::timeout(Duration::from_secs(10), req.recv())
+                .await
+                .expect("no reply")
+                .unwrap()
+                .into_vec()
+                .into_iter()
+                .map(|b| b.to_vec())
+                .collect::<Vec<_>>()
+        })
+    };
+    // The client may start before the server: ZeroMQ reconnects until it is there.
+    rt.block_on(req.connect(&format!("tcp://127.0.0.1:{port}")))
+        .unwrap();
+    let tree = ask(&mut req, b'T');
+    assert_eq!(&tree[0][..2], &[2, b'T']);
+    let xml = String::from_utf8(tree[1].clone()).unwrap();
+    assert!(
+        xml.contains("_uid=\"1\"") && xml.contains("PositionBlocking"),
+        "{xml}"
+    );
+    let status = ask(&mut req, b'S');
+    assert_eq!(status[1].len(), 3 * xml.matches("_uid=").count());
+    // The framework example is under way: some node is RUNNING (1).
+    assert!(status[1].chunks_exact(3).any(|c| c[2] == 1));
+    let code = child.wait().unwrap().code();
+    std::fs::remove_dir_all(&out).ok();
+    // The example's end (0) or still running at --duration (3): a normal end either way.
+    assert!(matches!(code, Some(0 | 3)), "exit {code:?}");
+}
