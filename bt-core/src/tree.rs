@@ -379,17 +379,39 @@ impl Core {
         self.nodes[idx].path = path;
     }
 
+    /// The injected pre-tick callback (Groot2): a completed status replaces the tick. Out of
+    /// line: without hooks, the tick path pays one test.
+    #[cold]
+    #[inline(never)]
+    fn pre_hook(&self, idx: usize) -> Option<NodeStatus> {
+        let h = self.hooks.as_ref()?;
+        if self.nodes[idx].status.is_completed() {
+            return None;
+        }
+        h.pre_tick(self.nodes[idx].uid).filter(|s| s.is_completed())
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn post_hook(&self, idx: usize, status: NodeStatus) -> NodeStatus {
+        match &self.hooks {
+            Some(h) => h
+                .post_tick(self.nodes[idx].uid, status)
+                .filter(|s| s.is_completed())
+                .unwrap_or(status),
+            None => status,
+        }
+    }
+
     /// `executeTick`: pre-conditions, the node's logic, post-conditions, and the stored status.
     pub fn execute_tick(&mut self, idx: usize) -> Result<NodeStatus, TickError> {
         let scripted = self.nodes[idx].scripted;
         let pre = if scripted { self.check_pre(idx)? } else { None };
-        let hooked = match (&pre, &self.hooks) {
-            (None, Some(h)) if !self.nodes[idx].status.is_completed() => {
-                h.pre_tick(self.nodes[idx].uid).filter(|s| s.is_completed())
-            }
-            _ => None,
+        let pre = match pre {
+            None if self.hooks.is_some() => self.pre_hook(idx),
+            p => p,
         };
-        let mut new_status = match pre.or(hooked) {
+        let mut new_status = match pre {
             Some(s) => s,
             None => {
                 let mut b = self.nodes[idx]
@@ -414,11 +436,8 @@ impl Core {
         if scripted && new_status.is_completed() {
             self.check_post(idx, new_status)?;
         }
-        if let Some(h) = &self.hooks
-            && let Some(s) = h.post_tick(self.nodes[idx].uid, new_status)
-            && s.is_completed()
-        {
-            new_status = s;
+        if self.hooks.is_some() {
+            new_status = self.post_hook(idx, new_status);
         }
         if new_status != NodeStatus::Skipped {
             self.set_status(idx, new_status);
