@@ -65,3 +65,11 @@ fn conformance_copy_equals_shared_conformance() {
     let copy = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../bt-core/tests/conformance");
     assert_same_tree(&copy, &shared().join("conformance/bt"));
 }
+
+#[test]
+#[ignore = "needs shared/: .ci/run runs it with --ignored"]
+fn cdr_fixtures_copy_equals_shared_reference() {
+    let copy =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../robots/zenoh/tests/data/ros2-cdr");
+    assert_same_tree(&copy, &shared().join("reference/ros2-cdr"));
+}
