@@ -173,6 +173,8 @@ pub struct HierarchicalSolver<B: QpBackend = ActiveSetBackend> {
     // pass of independent sums per trial point, instead of a dependent dot product per row.
     at: Vec<f64>,
     av: Vec<f64>,
+    /// Frozen rows tight at the level above's answer: the backend's hint.
+    hint: Vec<usize>,
 }
 
 impl HierarchicalSolver<ActiveSetBackend> {
@@ -221,6 +223,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             step: Vec::new(),
             at: Vec::new(),
             av: Vec::new(),
+            hint: Vec::new(),
         }
     }
 
@@ -445,6 +448,8 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             .max()
             .unwrap_or(0);
         self.at.resize(widest * n, 0.0);
+        self.hint.clear();
+        self.hint.reserve(rows);
         self.av.resize(widest, 0.0);
         self.n = n;
         self.dirty = false;
@@ -609,6 +614,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
     fn freeze_rows(&mut self, r0: usize, n: usize, nv: usize, widen_equalities: bool) -> usize {
         let tol = self.settings.freeze_tol;
         let mut m = 0;
+        self.hint.clear();
         for r in 0..r0 {
             let a = &self.a[r * n..(r + 1) * n];
             let v: f64 = a.iter().zip(&self.prev).map(|(x, y)| x * y).sum();
@@ -642,6 +648,13 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                         self.l[m] = (lo - tol).min(v);
                         self.u[m] = (hi + tol).max(v);
                     }
+                }
+            }
+            // Inequalities the level above ended on (or next to) are likely active here.
+            if r0 >= HINT_ROWS && self.l[m] != self.u[m] {
+                let near = 2.0 * tol + 1e-12 * (1.0 + v.abs());
+                if self.u[m] - v <= near || v - self.l[m] <= near {
+                    self.hint.push(m);
                 }
             }
             m += 1;
@@ -729,7 +742,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             };
             let x = &mut self.x[..nv];
             self.backend
-                .solve(&qp, x)
+                .solve_hinted(&qp, x, &self.hint)
                 .map_err(|source| level_error(&self.entries, &lv, source))?;
             if let Some(i) = x.iter().position(|v| !v.is_finite()) {
                 return Err(level_error(
@@ -881,7 +894,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             };
             let step = &mut self.step[..n];
             self.backend
-                .solve(&qp, step)
+                .solve_hinted(&qp, step, &self.hint)
                 .map_err(|source| level_error(&self.entries, &lv, source))?;
             // step holds the model's minimiser; go there, or part way while F does not drop.
             let mut t = 1.0;
@@ -932,6 +945,10 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         Ok(())
     }
 }
+
+/// From this many frozen rows on, the rows tight at the level above's answer are passed to the
+/// backend as a hint ([`QpBackend::solve_hinted`]); smaller levels solve exactly as before.
+const HINT_ROWS: usize = 32;
 
 /// The error of a level's QP, naming the level and its first task.
 fn level_error(entries: &[Entry], lv: &Level, source: crate::qp::QpError) -> SolveError {

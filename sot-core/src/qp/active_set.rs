@@ -385,7 +385,19 @@ impl QpBackend for ActiveSetBackend {
     }
 
     fn solve(&mut self, qp: &QpProblem<'_>, x: &mut [f64]) -> Result<QpInfo, QpError> {
-        match self.solve_active(qp, x) {
+        self.solve_hinted(qp, x, &[])
+    }
+
+    /// Violated hinted rows enter before any scan for the most violated row: adding any
+    /// violated constraint is a valid dual step (choosing the most violated one is only a
+    /// heuristic), and a hint that is right saves a pass over all rows per active row.
+    fn solve_hinted(
+        &mut self,
+        qp: &QpProblem<'_>,
+        x: &mut [f64],
+        hint: &[usize],
+    ) -> Result<QpInfo, QpError> {
+        match self.solve_active(qp, x, hint) {
             Ok(info) => Ok(info),
             // Bad data and a Hessian that is not positive definite are the caller's: no
             // second opinion changes them.
@@ -432,7 +444,12 @@ impl ActiveSetBackend {
         Err(error)
     }
 
-    fn solve_active(&mut self, qp: &QpProblem<'_>, x: &mut [f64]) -> Result<QpInfo, QpError> {
+    fn solve_active(
+        &mut self,
+        qp: &QpProblem<'_>,
+        x: &mut [f64],
+        hint: &[usize],
+    ) -> Result<QpInfo, QpError> {
         qp.validate()?;
         let (n, m) = (qp.n, qp.m());
         if x.len() != n {
@@ -534,6 +551,7 @@ impl ActiveSetBackend {
             iterations += 1;
         }
         let n_eq = dims.q;
+        let mut hints = hint.iter().copied().filter(|&r| r < m);
 
         loop {
             // The most violated inactive inequality, if any.
@@ -542,7 +560,28 @@ impl ActiveSetBackend {
             x_peak = x_peak.max(xmax);
             // A miss within the row's rounding at this x (`rtol·‖row‖₁·‖x‖∞`) is none.
             let round = rtol * xmax;
-            if column_scan {
+            let mut pick: Option<(usize, i8)> = None;
+            for row in hints.by_ref() {
+                if self.off[row] > 0.0 {
+                    continue;
+                }
+                let v = dot(qp.row(row), x);
+                let below = qp.l[row] - v;
+                let above = v - qp.u[row];
+                if below > self.tol_l[row]
+                    && below - self.tol_l[row] > round * self.norm_of(qp, row)
+                {
+                    pick = Some((row, 1));
+                } else if above > self.tol_u[row]
+                    && above - self.tol_u[row] > round * self.norm_of(qp, row)
+                {
+                    pick = Some((row, -1));
+                }
+                if pick.is_some() {
+                    break;
+                }
+            }
+            if pick.is_none() && column_scan {
                 let cx = &mut self.cx[..m];
                 cx.fill(0.0);
                 for (j, xj) in x.iter().enumerate() {
@@ -552,8 +591,9 @@ impl ActiveSetBackend {
                 }
             }
             let mut worst = 0.0;
-            let mut pick: Option<(usize, i8)> = None;
-            for row in 0..m {
+            // No scan when a hinted row entered.
+            let scanned = if pick.is_none() { m } else { 0 };
+            for row in 0..scanned {
                 let off = self.off[row];
                 if off > 0.0 {
                     continue;

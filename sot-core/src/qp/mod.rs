@@ -100,4 +100,16 @@ pub trait QpBackend: Send {
     fn name(&self) -> &'static str;
     /// Solves `qp` into `x` (length `qp.n`). On error `x` is unspecified but finite.
     fn solve(&mut self, qp: &QpProblem<'_>, x: &mut [f64]) -> Result<QpInfo, QpError>;
+    /// [`solve`](Self::solve), told which rows are likely active at the optimum (the cascade
+    /// passes the frozen rows that are tight at the level above's answer). Only a hint: the
+    /// answer is the same QP optimum whatever `hint` holds; the default ignores it.
+    fn solve_hinted(
+        &mut self,
+        qp: &QpProblem<'_>,
+        x: &mut [f64],
+        hint: &[usize],
+    ) -> Result<QpInfo, QpError> {
+        let _ = hint;
+        self.solve(qp, x)
+    }
 }
