@@ -39,6 +39,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use zeromq::{Socket, SocketRecv, SocketSend, ZmqMessage};
 
+use crate::log::status_byte;
 use crate::tree::{Event, TickHooks};
 use crate::{Factory, NodeStatus, SharedBlackboards, Tree, Value};
 
@@ -168,16 +169,6 @@ fn status_name(s: NodeStatus) -> &'static str {
     }
 }
 
-/// BehaviorTree.CPP's numbering of statuses on the wire.
-fn status_byte(s: NodeStatus) -> u8 {
-    match s {
-        NodeStatus::Idle => 0,
-        NodeStatus::Running => 1,
-        NodeStatus::Success => 2,
-        NodeStatus::Failure => 3,
-        NodeStatus::Skipped => 4,
-    }
-}
 
 impl Shared {
     fn hook(&self, position: Position, uid: u32) -> Option<Arc<Hook>> {

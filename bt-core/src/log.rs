@@ -202,7 +202,8 @@ impl Tree {
     }
 }
 
-fn status_byte(s: NodeStatus) -> u8 {
+/// BehaviorTree.CPP's numbering of statuses on the wire (.btlog records, Groot2).
+pub(crate) fn status_byte(s: NodeStatus) -> u8 {
     match s {
         NodeStatus::Idle => 0,
         NodeStatus::Running => 1,
