@@ -169,7 +169,6 @@ fn status_name(s: NodeStatus) -> &'static str {
     }
 }
 
-
 impl Shared {
     fn hook(&self, position: Position, uid: u32) -> Option<Arc<Hook>> {
         if self.hook_count.load(Ordering::Acquire) == 0 {
