@@ -9,11 +9,16 @@ use zeromq::{Socket, SocketRecv, SocketSend, ZmqMessage};
 
 #[test]
 fn a_running_sotbt_answers_groot2() {
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
+    // A port whose next one is free too (the PUB socket's), as far as we can tell now.
+    let port = (0..50)
+        .find_map(|_| {
+            let a = std::net::TcpListener::bind("0.0.0.0:0").ok()?;
+            let p = a.local_addr().ok()?.port();
+            let b = std::net::TcpListener::bind(("0.0.0.0", p.checked_add(1)?)).ok()?;
+            drop((a, b));
+            Some(p)
+        })
+        .expect("no free pair of ports");
     let out = std::env::temp_dir().join(format!("sotbt-groot2-{}", std::process::id()));
     let mut child = Command::new(env!("CARGO_BIN_EXE_sotbt"))
         .args(["run", "--threaded", "--duration", "4", "--groot2"])
