@@ -136,7 +136,6 @@ struct Transition {
 }
 
 struct Recorder {
-    on: bool,
     start: Instant,
     transitions: VecDeque<Transition>,
 }
@@ -145,6 +144,8 @@ struct Recorder {
 struct Shared {
     status: Mutex<Vec<u8>>,
     recorder: Mutex<Recorder>,
+    /// Whether transitions are recorded: while not, a status change takes no recorder lock.
+    recording: AtomicBool,
     hooks: Mutex<HashMap<(Position, u16), Arc<Hook>>>,
     /// How many hooks are in `hooks`: the tick looks at nothing else while it is 0.
     hook_count: AtomicUsize,
@@ -302,11 +303,11 @@ impl Groot2Publisher {
         let shared = Arc::new(Shared {
             status: Mutex::new(status),
             recorder: Mutex::new(Recorder {
-                on: false,
                 start: Instant::now(),
                 transitions: VecDeque::new(),
             }),
             hooks: Mutex::new(HashMap::new()),
+            recording: AtomicBool::new(false),
             hook_count: AtomicUsize::new(0),
             reached,
             last_request: Mutex::new(Instant::now()),
@@ -369,8 +370,8 @@ impl Groot2Publisher {
                 if let Some(b) = lock(&obs.status).get_mut(3 * i + 2) {
                     *b = byte;
                 }
-                let mut rec = lock(&obs.recorder);
-                if rec.on {
+                if obs.recording.load(Ordering::Acquire) {
+                    let mut rec = lock(&obs.recorder);
                     let us = rec.start.elapsed().as_micros() as u64;
                     rec.transitions.push_back(Transition {
                         us,
@@ -644,7 +645,7 @@ impl Served {
                     let mut rec = lock(&shared.recorder);
                     rec.start = Instant::now();
                     rec.transitions.clear();
-                    rec.on = true;
+                    shared.recording.store(true, Ordering::Release);
                     // The client's time origin for the transitions: now, in µs since 1970.
                     let now = SystemTime::now()
                         .duration_since(UNIX_EPOCH)
@@ -653,7 +654,7 @@ impl Served {
                     Some(now.to_string().into_bytes())
                 }
                 "stop" => {
-                    lock(&shared.recorder).on = false;
+                    shared.recording.store(false, Ordering::Release);
                     None
                 }
                 _ => None,
