@@ -10,6 +10,7 @@
 
 use std::sync::Arc;
 
+use sot_core::driver::Health;
 use sot_core::tasks::{JointPositionLimits, JointVelocityLimits};
 use sot_core::{HierarchicalSolver, RobotModel, SolveError, TaskId};
 
@@ -49,6 +50,9 @@ pub enum CycleOutcome {
     Solved,
     /// The solve failed; zero velocity was commanded.
     ZeroVelocity(SolveError),
+    /// The robot's joint state could not be controlled from (a network robot whose states
+    /// stopped, say); zero velocity was commanded without solving.
+    Held(Health),
 }
 
 /// The controller.
@@ -63,6 +67,13 @@ pub struct Controller {
     pub failures: u64,
     /// The last failure.
     pub last_error: Option<SolveError>,
+    /// Control cycles held at zero velocity because the robot was not [`Health::Ok`].
+    pub held_cycles: u64,
+    /// Times the robot went from healthy to not (each one a stop at zero velocity).
+    pub stale_stops: u64,
+    /// What the robot reported when it last went unhealthy.
+    pub last_health: Option<Health>,
+    healthy: bool,
     hardware: Option<Arc<Hardware>>,
 }
 
@@ -91,6 +102,10 @@ impl Controller {
             version: 0,
             qdot: vec![0.0; n],
             failures: 0,
+            held_cycles: 0,
+            stale_stops: 0,
+            last_health: None,
+            healthy: true,
             last_error: None,
             hardware: None,
         }
@@ -158,6 +173,31 @@ impl Controller {
             self.stack.bury(Buried::Task(task));
         }
         self.stack.bury(Buried::Entry(a.entry));
+    }
+
+    /// One control cycle with the robot's `health`: [`step`](Self::step) when it is
+    /// [`Health::Ok`], zero velocity without solving when it is not. The stack sees the health
+    /// ([`SharedStack::robot_health`]), so that Blocking nodes fail with the reason.
+    pub fn cycle(&mut self, q: &[f64], t: f64, health: Health) -> (&[f64], CycleOutcome) {
+        if health.is_ok() {
+            if !self.healthy {
+                self.healthy = true;
+                self.stack.set_robot_health(Health::Ok);
+            }
+            return self.step(q, t);
+        }
+        // The tree's changes still apply (a node that gives up removes its task), but no
+        // solve runs on a state that may be far from the robot's.
+        self.sync();
+        if self.healthy {
+            self.healthy = false;
+            self.stale_stops += 1;
+            self.last_health = Some(health);
+        }
+        self.stack.set_robot_health(health);
+        self.held_cycles += 1;
+        self.qdot.fill(0.0);
+        (&self.qdot, CycleOutcome::Held(health))
     }
 
     /// One control cycle at configuration `q`: returns the velocity to command (zero after a

@@ -134,7 +134,8 @@ impl Session {
     /// devices (for loops that step the world themselves, such as benches and experiments).
     pub fn control_cycle(&mut self, t: f64, dt: f64) {
         self.robot.read_q(&mut self.q);
-        let (qd, _) = self.controller.step(&self.q, t);
+        let health = self.robot.health();
+        let (qd, _) = self.controller.cycle(&self.q, t, health);
         self.robot.command(qd, dt);
         if let Some(hw) = self.controller.hardware() {
             hw.sync(&mut self.robot, &self.q, t + dt);

@@ -141,6 +141,13 @@ impl Behavior for SotAction {
         if feedback.failed() {
             return fail(ctx, "the controller could not set the task");
         }
+        let health = self.bridge.stack.robot_health();
+        if !health.is_ok() {
+            return fail(
+                ctx,
+                &format!("the robot is not available ({health}): zero velocity commanded"),
+            );
+        }
         let timeout = ctx.get::<f64>("timeout")?.unwrap_or(f64::INFINITY);
         let threshold = ctx.get::<f64>("threshold")?.unwrap_or(0.01);
         if threshold.is_nan() || threshold < 0.0 {

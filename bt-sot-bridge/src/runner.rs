@@ -13,7 +13,7 @@ use crate::nodes::BtClock;
 use crate::stack::SharedStack;
 use crate::stats::{Deadlines, Histogram};
 
-pub use sot_core::driver::{Gripper, ObjectEstimate, ObjectTracker, RobotInterface};
+pub use sot_core::driver::{Gripper, Health, ObjectEstimate, ObjectTracker, RobotInterface};
 
 /// The embedded default: a kinematic robot that integrates `qdot`, clamped to the velocity and
 /// position limits.
@@ -203,7 +203,7 @@ pub fn run_lockstep(
         }
         robot.read_q(&mut q);
         let t0 = Instant::now();
-        let (qdot, outcome) = controller.step(&q, t);
+        let (qdot, outcome) = controller.cycle(&q, t, robot.health());
         times.record(t0.elapsed().as_secs_f64() * 1e6);
         robot.command(qdot, cfg.dt);
         cycles += 1;
@@ -335,7 +335,7 @@ pub fn run_threaded_with<R: RobotInterface + 'static>(
                 let next_due_us = deadlines.started(now_us);
                 robot.read_q(&mut q);
                 let t = now_us * 1e-6;
-                let (qdot, _) = controller.step(&q, t);
+                let (qdot, _) = controller.cycle(&q, t, robot.health());
                 robot.command(qdot, period.as_secs_f64());
                 let t_after = start.elapsed().as_secs_f64();
                 if let Some(hw) = controller.hardware() {

@@ -20,6 +20,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 
 use arc_swap::ArcSwap;
+use sot_core::driver::Health;
 use sot_core::{RobotModel, Task, TaskError};
 
 use crate::spec::TaskSpec;
@@ -150,6 +151,11 @@ pub struct SharedStack {
     published: ArcSwap<Snapshot>,
     robot: Option<Arc<dyn RobotModel>>,
     graveyard: Mutex<Vec<Buried>>,
+    // The robot's health as the control side saw it last: a kind and two f64s as bits, so
+    // that the control thread writes it without a lock.
+    health_kind: AtomicU64,
+    health_age: AtomicU64,
+    health_limit: AtomicU64,
 }
 
 impl Default for SharedStack {
@@ -159,6 +165,9 @@ impl Default for SharedStack {
             published: ArcSwap::from_pointee(Snapshot::default()),
             robot: None,
             graveyard: Mutex::new(Vec::with_capacity(GRAVEYARD)),
+            health_kind: AtomicU64::new(0),
+            health_age: AtomicU64::new(0),
+            health_limit: AtomicU64::new(0),
         }
     }
 }
@@ -185,6 +194,33 @@ impl SharedStack {
             && g.len() < g.capacity()
         {
             g.push(item);
+        }
+    }
+
+    /// Control side: the robot's health this cycle (wait-free).
+    pub fn set_robot_health(&self, h: Health) {
+        let (kind, age, limit) = match h {
+            Health::Ok => (0, 0.0, 0.0),
+            Health::NoState => (1, 0.0, 0.0),
+            Health::Stale { age_s, limit_s } => (2, age_s, limit_s),
+            Health::Rejected => (3, 0.0, 0.0),
+        };
+        self.health_age.store(age.to_bits(), Ordering::Relaxed);
+        self.health_limit.store(limit.to_bits(), Ordering::Relaxed);
+        self.health_kind.store(kind, Ordering::Release);
+    }
+
+    /// BT side: the robot's health as the controller saw it last ([`Health::Ok`] until a
+    /// controller says otherwise).
+    pub fn robot_health(&self) -> Health {
+        match self.health_kind.load(Ordering::Acquire) {
+            0 => Health::Ok,
+            1 => Health::NoState,
+            2 => Health::Stale {
+                age_s: f64::from_bits(self.health_age.load(Ordering::Relaxed)),
+                limit_s: f64::from_bits(self.health_limit.load(Ordering::Relaxed)),
+            },
+            _ => Health::Rejected,
         }
     }
 

@@ -44,6 +44,14 @@ pub trait RobotInterface: Send {
     fn tracker(&mut self) -> Option<&mut dyn ObjectTracker> {
         None
     }
+    /// Whether the joint state [`read_q`](Self::read_q) gives can be controlled from. A robot
+    /// linked into the process always can (the default); a robot behind a network cannot when
+    /// its states stop or go stale. While it is not [`Health::Ok`], a runner commands zero
+    /// velocity instead of solving, and resumes when it is again. Called once per control
+    /// cycle, on the control thread: it must not block or allocate.
+    fn health(&self) -> Health {
+        Health::Ok
+    }
     /// The driver as [`Any`](std::any::Any), so that whoever owns it behind a
     /// `Box<dyn RobotInterface>` (a runner, a session) can reach its own API after a run.
     fn as_any(&self) -> Option<&dyn std::any::Any> {
@@ -53,6 +61,55 @@ pub trait RobotInterface: Send {
     /// an object, read its true state).
     fn as_any_mut(&mut self) -> Option<&mut dyn std::any::Any> {
         None
+    }
+}
+
+/// What [`RobotInterface::health`] reports.
+///
+/// ```
+/// use sot_core::driver::Health;
+/// let h = Health::Stale { age_s: 0.035, limit_s: 0.02 };
+/// assert!(!h.is_ok());
+/// assert_eq!(h.to_string(), "the last joint state is 35.0 ms old (limit 20.0 ms)");
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Health {
+    /// The joint state is current.
+    Ok,
+    /// No joint state has arrived yet.
+    NoState,
+    /// The last joint state is older than the driver's limit.
+    Stale {
+        /// Its age, seconds.
+        age_s: f64,
+        /// The limit, seconds.
+        limit_s: f64,
+    },
+    /// The joint states that arrive are rejected (unknown or missing joints, say); the driver
+    /// says why in its own log.
+    Rejected,
+}
+
+impl Health {
+    /// Whether the state can be controlled from.
+    pub fn is_ok(&self) -> bool {
+        matches!(self, Health::Ok)
+    }
+}
+
+impl std::fmt::Display for Health {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Health::Ok => f.write_str("the joint state is current"),
+            Health::NoState => f.write_str("no joint state has arrived"),
+            Health::Stale { age_s, limit_s } => write!(
+                f,
+                "the last joint state is {:.1} ms old (limit {:.1} ms)",
+                age_s * 1e3,
+                limit_s * 1e3
+            ),
+            Health::Rejected => f.write_str("the robot's joint states are rejected"),
+        }
     }
 }
 
@@ -102,6 +159,9 @@ impl<R: RobotInterface + ?Sized> RobotInterface for Box<R> {
     }
     fn tracker(&mut self) -> Option<&mut dyn ObjectTracker> {
         (**self).tracker()
+    }
+    fn health(&self) -> Health {
+        (**self).health()
     }
     fn as_any(&self) -> Option<&dyn std::any::Any> {
         (**self).as_any()

@@ -126,7 +126,9 @@ enum Command {
         tree: Option<std::path::PathBuf>,
         /// Robot model: `panda`, or `TYPE:ARG` for a registered robot type, for example
         /// `urdf:arm.urdf;base_link;tool0` (a serial chain from BASE to TIP; every link of the
-        /// chain is a frame the tree can name).
+        /// chain is a frame the tree can name). `zenoh` or `zenoh:CONFIG`: the robot is in
+        /// another process, reached over Zenoh (the model is CONFIG's `model`, the Panda by
+        /// default; runs threaded, on wall time; needs the `zenoh` feature).
         #[arg(long, default_value = "panda")]
         robot: String,
         /// Start configuration, `q1;q2;...` or a JSON array, within the joint limits (default: the Panda's neutral pose, or the middle
@@ -168,6 +170,34 @@ enum Command {
         /// REP on PORT, PUB on PORT + 1, on every interface. Groot2's default port is 1667.
         #[arg(long, value_name = "PORT", num_args = 0..=1, default_missing_value = "1667")]
         groot2: Option<u16>,
+    },
+    /// Expose a simulated Panda over Zenoh, as a robot in another process or on another
+    /// machine would be: joint states (sensor_msgs/JointState) out at the control rate,
+    /// velocity commands (std_msgs/Float64MultiArray) in, and with `--sim physics` the
+    /// camera's cube pose (geometry_msgs/PoseStamped). With no command for
+    /// `command_timeout_ms` (50 ms) the robot stops. Needs the `zenoh` feature.
+    ///
+    /// Example: sotbt serve --sim kinematic   (then, elsewhere: sotbt run --robot zenoh)
+    Serve {
+        /// The simulated robot: `kinematic` or `physics`.
+        #[arg(long, value_enum, default_value = "kinematic")]
+        sim: SimKind,
+        /// Link settings (JSON; see README, "Running across processes and machines").
+        /// Default: Zenoh's peer defaults and the standard topics.
+        #[arg(long)]
+        config: Option<std::path::PathBuf>,
+        /// Start configuration, as for `sotbt run`.
+        #[arg(long)]
+        q0: Option<String>,
+        /// Scene file for `--sim physics`.
+        #[arg(long)]
+        scene: Option<std::path::PathBuf>,
+        /// Seed of the physics world's camera noise.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Stop after this many seconds (default: until SIGINT or SIGTERM).
+        #[arg(long)]
+        duration: Option<f64>,
     },
     /// Solve one hierarchical QP (for the Panda, or --robot) and print {"qdot",
     /// "residual_norms", "slacks"}. A task may say `"hard": true` (no slack).
@@ -269,6 +299,12 @@ enum Command {
         /// Runs of the physics loop (with --sim).
         #[arg(long, default_value_t = 3)]
         runs: usize,
+        /// Instead, time the Zenoh link over loopback TCP (a robot served in this process on
+        /// its own session): command-to-state round trip and the control rate achieved, as
+        /// `zenoh-loop rtt_p50_us=… rtt_p99_us=… rate_hz=… stale_stops=…`. Needs the `zenoh`
+        /// feature.
+        #[arg(long)]
+        zenoh: bool,
     },
 }
 
@@ -336,6 +372,22 @@ fn main() -> ExitCode {
             robot,
             plugins,
         } => solve(&q, &tasks, backend, &robot, &plugins).map(|()| code::SUCCESS),
+        Command::Serve {
+            sim,
+            config,
+            q0,
+            scene,
+            seed,
+            duration,
+        } => serve(
+            sim,
+            config.as_deref(),
+            q0.as_deref(),
+            scene.as_deref(),
+            seed,
+            duration,
+        ),
+        Command::Bench { zenoh: true, .. } => bench_zenoh(),
         Command::Bench {
             sim: true, runs, ..
         } => bt_sot_bridge::bench::run_sim_report(runs, |l| say!("{l}")).map(|()| code::SUCCESS),
@@ -609,10 +661,25 @@ fn token(label: &str) -> String {
         .collect()
 }
 
-fn run_tree(a: RunArgs<'_>) -> Result<u8, String> {
+fn run_tree(mut a: RunArgs<'_>) -> Result<u8, String> {
     use bt_sot_bridge::example::{self, Session};
     use bt_sot_bridge::runner::{Lockstep, RunEnd, Threaded};
 
+    let network = network_spec(a.robot)?;
+    if network.is_some() {
+        if a.sim != SimKind::Kinematic || a.scene.is_some() {
+            return Err(
+                "--robot zenoh drives the robot at the other end (`sotbt serve --sim …` chooses \
+                 the simulation there): drop --sim and --scene"
+                    .into(),
+            );
+        }
+        if a.q0.is_some() {
+            return Err("--q0 does not apply to --robot zenoh: the robot is where it is".into());
+        }
+        // A robot on wall time: there is no simulated clock to step in lockstep.
+        a.threaded = true;
+    }
     check_rates(&a)?;
     let (xml, file) = match a.tree {
         Some(p) => (
@@ -637,9 +704,17 @@ fn run_tree(a: RunArgs<'_>) -> Result<u8, String> {
         types.extend(info.robot_types.iter().map(|r| format!("robot {r}")));
         say!("plugin {}: {}", p.display(), types.join(", "));
     }
-    let (robot, q0): (Arc<dyn RobotModel>, Vec<f64>) = robot_and_q0(&registry, a.robot, a.q0)?;
+    let model_spec = network_model(network.as_ref()).unwrap_or(a.robot);
+    let (robot, q0): (Arc<dyn RobotModel>, Vec<f64>) = robot_and_q0(&registry, model_spec, a.q0)?;
     let robot_name = robot.name().to_owned();
-    let (mut session, world) = if a.sim == SimKind::Physics {
+    let (mut session, world) = if let Some(net) = &network {
+        let driver = network_connect(net, robot.dof())?;
+        (
+            Session::with_driver(&xml, &file, robot, driver, registry)
+                .map_err(|e| unknown_node_hint(e, a.plugins))?,
+            "networked (Zenoh)",
+        )
+    } else if a.sim == SimKind::Physics {
         let mut sc = match a.scene {
             Some(p) => sot_sim::Scene::from_file(p).map_err(|e| e.to_string())?,
             None => sot_sim::Scene::embedded(),
@@ -751,6 +826,19 @@ fn run_tree(a: RunArgs<'_>) -> Result<u8, String> {
             report.solve_failures
         );
     }
+    if network.is_some() {
+        let c = &session.controller;
+        if let Some(h) = c.last_health {
+            say!(
+                "robot link: {} stops at zero velocity ({} control cycles held); the first: {h}",
+                c.stale_stops,
+                c.held_cycles
+            );
+        }
+        if let Some(l) = network_report(&*session.robot) {
+            say!("{l}");
+        }
+    }
     let reached = report.goal_error.values().filter(|e| **e <= 0.005).count();
     let mut line_tail = format!(" points_reached={reached}/{}", report.goal_error.len());
     for (label, d) in &report.plane_min {
@@ -781,6 +869,12 @@ fn run_tree(a: RunArgs<'_>) -> Result<u8, String> {
         line_tail += &format!(
             " deadline_misses={} max_gap_us={:.0} report_samples_dropped={}",
             report.deadline_misses, report.max_gap_us, report.dropped_samples
+        );
+    }
+    if network.is_some() {
+        line_tail += &format!(
+            " stale_stops={} held_cycles={}",
+            session.controller.stale_stops, session.controller.held_cycles
         );
     }
     if let Some(w) = session
@@ -823,6 +917,228 @@ fn run_tree(a: RunArgs<'_>) -> Result<u8, String> {
     }
     say!("{line}{line_tail}");
     Ok(exit)
+}
+
+/// `--robot zenoh` or `--robot zenoh:CONFIG`: the link's settings.
+#[cfg(feature = "zenoh")]
+type NetworkSpec = sot_zenoh::config::LinkConfig;
+#[cfg(not(feature = "zenoh"))]
+type NetworkSpec = ();
+
+fn is_network(spec: &str) -> bool {
+    spec == "zenoh" || spec.starts_with("zenoh:")
+}
+
+#[cfg(feature = "zenoh")]
+fn network_spec(spec: &str) -> Result<Option<NetworkSpec>, String> {
+    use sot_zenoh::config::LinkConfig;
+    if !is_network(spec) {
+        return Ok(None);
+    }
+    match spec.strip_prefix("zenoh:") {
+        Some(path) => LinkConfig::from_file(std::path::Path::new(path))
+            .map(Some)
+            .map_err(|e| format!("--robot {spec}: {e}")),
+        None => Ok(Some(LinkConfig::default())),
+    }
+}
+
+#[cfg(not(feature = "zenoh"))]
+fn network_spec(spec: &str) -> Result<Option<NetworkSpec>, String> {
+    if is_network(spec) {
+        return Err(format!(
+            "--robot {spec}: this sotbt was built without the `zenoh` feature \
+             (cargo build --release -p bt-sot-bridge --features zenoh)"
+        ));
+    }
+    Ok(None)
+}
+
+#[cfg(feature = "zenoh")]
+fn network_model(net: Option<&NetworkSpec>) -> Option<&str> {
+    net.map(|c| c.model.as_str())
+}
+#[cfg(not(feature = "zenoh"))]
+fn network_model(_: Option<&NetworkSpec>) -> Option<&str> {
+    None
+}
+
+#[cfg(feature = "zenoh")]
+fn network_connect(
+    net: &NetworkSpec,
+    dof: usize,
+) -> Result<Box<dyn bt_sot_bridge::runner::RobotInterface>, String> {
+    say!(
+        "connecting: joint states on `{}` ({}), commands on `{}` ({}), {} ms stale limit",
+        net.state_key(),
+        net.ros_topic(&net.state_topic),
+        net.command_key(),
+        net.ros_topic(&net.command_topic),
+        net.state_timeout_ms
+    );
+    let r = sot_zenoh::ZenohRobot::connect(net, dof).map_err(|e| format!("--robot zenoh: {e}"))?;
+    Ok(Box::new(r))
+}
+#[cfg(not(feature = "zenoh"))]
+fn network_connect(
+    _: &NetworkSpec,
+    _: usize,
+) -> Result<Box<dyn bt_sot_bridge::runner::RobotInterface>, String> {
+    Err("the zenoh feature is off".into())
+}
+
+#[cfg(feature = "zenoh")]
+fn network_report(robot: &dyn bt_sot_bridge::runner::RobotInterface) -> Option<String> {
+    let z = robot.as_any()?.downcast_ref::<sot_zenoh::ZenohRobot>()?;
+    let c = z.counts();
+    let mut l = format!(
+        "zenoh link: joint states accepted={} out_of_order={} stale={} rejected={}",
+        c.accepted, c.out_of_order, c.stale, c.rejected
+    );
+    if let Some(e) = z.last_error() {
+        l += &format!("; the last rejected: {e}");
+    }
+    Some(l)
+}
+#[cfg(not(feature = "zenoh"))]
+fn network_report(_: &dyn bt_sot_bridge::runner::RobotInterface) -> Option<String> {
+    None
+}
+
+/// `sotbt serve`.
+#[cfg(feature = "zenoh")]
+fn serve(
+    sim: SimKind,
+    config: Option<&std::path::Path>,
+    q0: Option<&str>,
+    scene: Option<&std::path::Path>,
+    seed: u64,
+    duration: Option<f64>,
+) -> Result<u8, String> {
+    use sot_zenoh::{ServeEvent, config::LinkConfig};
+    let cfg = match config {
+        Some(p) => LinkConfig::from_file(p).map_err(|e| e.to_string())?,
+        None => LinkConfig::default(),
+    };
+    let duration = match duration {
+        Some(d) if d.is_nan() || d <= 0.0 => {
+            return Err(format!("--duration {d}: must be positive"));
+        }
+        Some(d) => std::time::Duration::try_from_secs_f64(d).ok(),
+        None => None,
+    };
+    if cfg.model != "panda" {
+        return Err(format!(
+            "{}: model `{}`: sotbt serve simulates the Panda only",
+            config.map_or("the default configuration".into(), |p| p
+                .display()
+                .to_string()),
+            cfg.model
+        ));
+    }
+    let registry = sot_core::registry::Registry::with_linked();
+    let (model, q0) = robot_and_q0(&registry, "panda", q0)?;
+    let names = cfg.joint_names(model.dof())?;
+    let mut robot: Box<dyn bt_sot_bridge::runner::RobotInterface> = match sim {
+        SimKind::Kinematic => {
+            if scene.is_some() {
+                return Err("--scene needs --sim physics".into());
+            }
+            Box::new(bt_sot_bridge::runner::SimulatedRobot::new(&*model, &q0))
+        }
+        SimKind::Physics => {
+            let mut sc = match scene {
+                Some(p) => sot_sim::Scene::from_file(p).map_err(|e| e.to_string())?,
+                None => sot_sim::Scene::embedded(),
+            };
+            sc.robot.q0 = q0.clone();
+            sc.check()
+                .map_err(|(field, msg)| format!("--q0: {field}: {msg}"))?;
+            Box::new(sot_sim::SimWorld::new(sc, seed).map_err(|e| e.to_string())?)
+        }
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    let which = Arc::new(AtomicUsize::new(0));
+    install_stop_handlers(&stop, &which)?;
+    say!(
+        "serving the {} Panda at {} Hz: joint states on `{}` ({}), commands on `{}` ({}); \
+         stops after {} ms without a command",
+        if sim == SimKind::Physics {
+            "physics-world"
+        } else {
+            "kinematic"
+        },
+        cfg.rate_hz,
+        cfg.state_key(),
+        cfg.ros_topic(&cfg.state_topic),
+        cfg.command_key(),
+        cfg.ros_topic(&cfg.command_topic),
+        cfg.command_timeout_ms
+    );
+    let report = sot_zenoh::serve(&mut *robot, &names, &cfg, &stop, duration, |e| match e {
+        ServeEvent::Commanded => warn!("sotbt serve: commands arriving"),
+        ServeEvent::Watchdog { silent_ms } => warn!(
+            "sotbt serve: watchdog: no command for {silent_ms:.0} ms: the robot is stopped (zero velocity)"
+        ),
+        ServeEvent::Rejected(m) => warn!("sotbt serve: rejected: {m}"),
+    })
+    .map_err(|e| e.to_string())?;
+    let c = report.commands;
+    let interrupted = stop.load(Ordering::Relaxed);
+    say!(
+        "serve end={} cycles={} time_s={:.3} commands_accepted={} out_of_order={} rejected={} watchdog_stops={}",
+        if interrupted {
+            "interrupted"
+        } else {
+            "time_limit"
+        },
+        report.cycles,
+        report.time_s,
+        c.accepted,
+        c.out_of_order,
+        c.rejected,
+        report.watchdog_stops
+    );
+    Ok(if interrupted {
+        code::SIGNAL_BASE + which.load(Ordering::Relaxed) as u8
+    } else {
+        code::SUCCESS
+    })
+}
+
+#[cfg(not(feature = "zenoh"))]
+fn serve(
+    _: SimKind,
+    _: Option<&std::path::Path>,
+    _: Option<&str>,
+    _: Option<&std::path::Path>,
+    _: u64,
+    _: Option<f64>,
+) -> Result<u8, String> {
+    Err("serve: this sotbt was built without the `zenoh` feature \
+         (cargo build --release -p bt-sot-bridge --features zenoh)"
+        .into())
+}
+
+/// `sotbt bench --zenoh`.
+#[cfg(feature = "zenoh")]
+fn bench_zenoh() -> Result<u8, String> {
+    let b = sot_zenoh::bench_loop(2000, std::time::Duration::from_secs(3))
+        .map_err(|e| e.to_string())?;
+    say!(
+        "zenoh-loop samples={} state_hz={:.1} rtt_p50_us={:.1} rtt_p99_us={:.1} rate_hz={:.1} stale_stops={}",
+        b.samples,
+        b.state_hz,
+        b.rtt_p50_us,
+        b.rtt_p99_us,
+        b.rate_hz,
+        b.stale_stops
+    );
+    Ok(code::SUCCESS)
+}
+#[cfg(not(feature = "zenoh"))]
+fn bench_zenoh() -> Result<u8, String> {
+    Err("bench --zenoh: this sotbt was built without the `zenoh` feature".into())
 }
 
 /// An unknown node type may come from a plugin that was not loaded: say so.

@@ -1,0 +1,229 @@
+//! The link's settings: Zenoh's session (mode, endpoints, scouting), the ROS 2 topics and the
+//! key expressions they map to, the joint names, the rates and the watchdog limits.
+//!
+//! Every field has a default, so `LinkConfig::default()` (or an empty JSON object) is a
+//! working configuration on one machine: Zenoh's own peer defaults (multicast scouting on),
+//! the topics a ros2_control velocity controller uses, the Panda's joint names.
+//!
+//! ```
+//! use sot_zenoh::config::LinkConfig;
+//! let c = LinkConfig::from_json(r#"{ "namespace": "/panda", "state_timeout_ms": 50 }"#, "inline")
+//!     .unwrap();
+//! assert_eq!(c.state_key(), "panda/joint_states");
+//! assert_eq!(c.command_key(), "panda/velocity_controller/commands");
+//! assert_eq!(c.state_timeout_s(), 0.05);
+//! let e = LinkConfig::from_json(r#"{ "rate_hz": -1 }"#, "cfg.json").unwrap_err();
+//! assert!(e.to_string().starts_with("cfg.json: rate_hz"), "{e}");
+//! ```
+
+use std::path::Path;
+
+use serde::Deserialize;
+
+/// The Zenoh mode of the session.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// A peer (Zenoh's default): finds other peers by scouting or connects to endpoints.
+    #[default]
+    Peer,
+    /// A client of a Zenoh router (`connect` names it).
+    Client,
+}
+
+/// The link's settings (a JSON file; every field optional).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LinkConfig {
+    /// `peer` (default) or `client`.
+    pub mode: Mode,
+    /// Endpoints to listen on, for example `tcp/127.0.0.1:7447`. Empty: Zenoh's default.
+    pub listen: Vec<String>,
+    /// Endpoints to connect to. Empty: none (scouting finds peers).
+    pub connect: Vec<String>,
+    /// Multicast scouting (Zenoh's default: on). Off for tests and across networks that
+    /// drop multicast; then `connect`/`listen` must meet.
+    pub scouting: bool,
+    /// A ROS namespace put before every topic (`/panda` turns `/joint_states` into
+    /// `/panda/joint_states`).
+    pub namespace: String,
+    /// The joint states the robot publishes (`sensor_msgs/msg/JointState`).
+    pub state_topic: String,
+    /// The velocity command the robot takes (`std_msgs/msg/Float64MultiArray`).
+    pub command_topic: String,
+    /// The pose of a tracked object (`geometry_msgs/msg/PoseStamped`); `{object}` is
+    /// replaced by the object's name.
+    pub object_topic: String,
+    /// The tracked object whose pose the controller subscribes to (none by default).
+    pub object: Option<String>,
+    /// The robot model on the controller's side: `panda`, or `TYPE:ARG` of a registered type.
+    pub model: String,
+    /// Joint names in the model's order, as the robot names them in its JointState. Empty:
+    /// `panda_joint1` … `panda_jointN`.
+    pub joints: Vec<String>,
+    /// Control rate, Hz: the controller's cycle, and the rate at which `sotbt serve`
+    /// publishes joint states.
+    pub rate_hz: f64,
+    /// Controller side: the joint state may be this old before it commands zero velocity.
+    pub state_timeout_ms: f64,
+    /// Robot side: with no command for this long, the robot stops (zero velocity).
+    pub command_timeout_ms: f64,
+    /// Controller side: how long to wait for the first joint state before giving up.
+    pub connect_timeout_ms: f64,
+    /// Drop joint states whose header stamp is older than `state_timeout_ms` by this
+    /// machine's clock (needs clocks synchronised across machines, by chrony or PTP). Off:
+    /// only the arrival time counts. Out-of-order states are dropped either way.
+    pub check_stamp_age: bool,
+}
+
+impl Default for LinkConfig {
+    fn default() -> Self {
+        Self {
+            mode: Mode::Peer,
+            listen: Vec::new(),
+            connect: Vec::new(),
+            scouting: true,
+            namespace: String::new(),
+            state_topic: "/joint_states".into(),
+            command_topic: "/velocity_controller/commands".into(),
+            object_topic: "/{object}/pose".into(),
+            object: None,
+            model: "panda".into(),
+            joints: Vec::new(),
+            rate_hz: 1000.0,
+            state_timeout_ms: 20.0,
+            command_timeout_ms: 50.0,
+            connect_timeout_ms: 5000.0,
+            check_stamp_age: true,
+        }
+    }
+}
+
+/// A configuration that cannot be used: the file and what is wrong.
+#[derive(Debug, thiserror::Error)]
+#[error("{origin}: {message}")]
+pub struct ConfigError {
+    /// The file (or `inline`).
+    pub origin: String,
+    /// What is wrong, with the line and column for JSON syntax.
+    pub message: String,
+}
+
+/// A ROS 2 topic name as zenoh-bridge-ros2dds maps it to a key expression: the namespace
+/// and the topic joined, without the leading and trailing `/`.
+pub fn topic_key(namespace: &str, topic: &str) -> String {
+    let ns = namespace.trim_matches('/');
+    let t = topic.trim_matches('/');
+    if ns.is_empty() {
+        t.to_owned()
+    } else {
+        format!("{ns}/{t}")
+    }
+}
+
+impl LinkConfig {
+    /// Reads a JSON file.
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            origin: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        Self::from_json(&text, &path.display().to_string())
+    }
+
+    /// Parses JSON text; `origin` names it in errors.
+    pub fn from_json(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let c: Self = serde_json::from_str(text).map_err(|e| ConfigError {
+            origin: origin.to_owned(),
+            message: e.to_string(),
+        })?;
+        c.check().map_err(|message| ConfigError {
+            origin: origin.to_owned(),
+            message,
+        })?;
+        Ok(c)
+    }
+
+    /// Checks the values (positive rates and limits, valid topic names).
+    pub fn check(&self) -> Result<(), String> {
+        for (name, v) in [
+            ("rate_hz", self.rate_hz),
+            ("state_timeout_ms", self.state_timeout_ms),
+            ("command_timeout_ms", self.command_timeout_ms),
+            ("connect_timeout_ms", self.connect_timeout_ms),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{name}: {v} is not a positive number"));
+            }
+        }
+        for (name, t) in [
+            ("state_topic", &self.state_topic),
+            ("command_topic", &self.command_topic),
+            ("object_topic", &self.object_topic),
+            ("namespace", &self.namespace),
+        ] {
+            if let Some(c) = t.chars().find(|c| matches!(c, '*' | '$' | '?' | '#' | ' ')) {
+                return Err(format!(
+                    "{name}: `{t}` has `{c}`, which a ROS 2 name cannot have"
+                ));
+            }
+            if name != "namespace" && t.trim_matches('/').is_empty() {
+                return Err(format!("{name}: empty"));
+            }
+        }
+        let mut seen = std::collections::BTreeSet::new();
+        for j in &self.joints {
+            if j.is_empty() {
+                return Err("joints: an empty joint name".into());
+            }
+            if !seen.insert(j) {
+                return Err(format!("joints: `{j}` twice"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The joint names for a robot with `dof` joints: [`joints`](Self::joints), or
+    /// `panda_joint1` … when it is empty.
+    pub fn joint_names(&self, dof: usize) -> Result<Vec<String>, String> {
+        if self.joints.is_empty() {
+            return Ok((1..=dof).map(|i| format!("panda_joint{i}")).collect());
+        }
+        if self.joints.len() != dof {
+            return Err(format!(
+                "joints: {} names for a robot with {dof} joints",
+                self.joints.len()
+            ));
+        }
+        Ok(self.joints.clone())
+    }
+
+    /// The key expression of the joint states.
+    pub fn state_key(&self) -> String {
+        topic_key(&self.namespace, &self.state_topic)
+    }
+    /// The key expression of the velocity command.
+    pub fn command_key(&self) -> String {
+        topic_key(&self.namespace, &self.command_topic)
+    }
+    /// The key expression of `object`'s pose.
+    pub fn object_key(&self, object: &str) -> String {
+        topic_key(
+            &self.namespace,
+            &self.object_topic.replace("{object}", object),
+        )
+    }
+    /// The ROS 2 topic names (with the namespace) of state, command, and `object`'s pose.
+    pub fn ros_topic(&self, topic: &str) -> String {
+        format!("/{}", topic_key(&self.namespace, topic))
+    }
+
+    /// [`state_timeout_ms`](Self::state_timeout_ms), seconds.
+    pub fn state_timeout_s(&self) -> f64 {
+        self.state_timeout_ms * 1e-3
+    }
+    /// [`command_timeout_ms`](Self::command_timeout_ms), seconds.
+    pub fn command_timeout_s(&self) -> f64 {
+        self.command_timeout_ms * 1e-3
+    }
+}

@@ -1,0 +1,605 @@
+//! What crosses the link, apart from the transport: joint states checked and mapped to the
+//! model's joints, velocity commands handed from the control thread to a sender thread
+//! without a lock or an allocation, and commands checked on the robot's side.
+//!
+//! The transport ([`crate::ZenohRobot`], [`crate::serve`]) only moves bytes; every decision
+//! (drop, reject, stale) is made here, so it is tested without a network.
+//!
+//! ```
+//! use std::time::{Duration, Instant};
+//! use sot_zenoh::cdr::{JointState, Header, Time, Message};
+//! use sot_zenoh::link::StateInbox;
+//! use sot_core::driver::Health;
+//!
+//! let names = vec!["j1".to_string(), "j2".to_string()];
+//! let inbox = StateInbox::new(&names, 0.02, false, "joint_states");
+//! let t0 = Instant::now();
+//! assert_eq!(inbox.health(t0), Health::NoState);
+//! let msg = JointState {
+//!     header: Header { stamp: Time { sec: 10, nanosec: 0 }, frame_id: String::new() },
+//!     // the robot's order need not be the model's: states are mapped by name
+//!     name: vec!["j2".into(), "j1".into()],
+//!     position: vec![0.2, 0.1],
+//!     ..Default::default()
+//! };
+//! inbox.accept(&msg.to_cdr(), 10.0, t0).unwrap();
+//! let mut q = [0.0; 2];
+//! assert!(inbox.read_q(&mut q));
+//! assert_eq!(q, [0.1, 0.2]);
+//! assert!(inbox.health(t0 + Duration::from_millis(5)).is_ok());
+//! assert!(matches!(inbox.health(t0 + Duration::from_millis(30)), Health::Stale { .. }));
+//! ```
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, PoisonError};
+use std::time::{Instant, SystemTime, UNIX_EPOCH};
+
+use arc_swap::ArcSwapOption;
+use sot_core::driver::Health;
+
+use crate::cdr::{Float64MultiArray, JointState, Message, Time};
+
+/// This machine's clock, seconds since the Unix epoch (what ROS 2 stamps with).
+pub fn unix_now() -> f64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
+}
+
+/// A ROS 2 stamp for `secs` since the epoch.
+pub fn stamp(secs: f64) -> Time {
+    let s = secs.max(0.0);
+    let sec = s.floor();
+    Time {
+        sec: sec.min(f64::from(i32::MAX)) as i32,
+        nanosec: (((s - sec) * 1e9) as u32).min(999_999_999),
+    }
+}
+
+/// One accepted joint state, in the model's joint order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StateSample {
+    /// Positions.
+    pub q: Vec<f64>,
+    /// Velocities (zeros when the message had none).
+    pub qd: Vec<f64>,
+    /// The header stamp, seconds since the epoch.
+    pub stamp: f64,
+    /// When it arrived here.
+    pub received: Instant,
+}
+
+/// Why a message was not used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Dropped {
+    /// Not a valid message of its type (CDR).
+    #[error("{key}: not a valid {ty}: {reason}")]
+    Malformed {
+        /// The key expression.
+        key: String,
+        /// The ROS 2 type.
+        ty: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A joint state that does not name exactly the model's joints; the robot stops until a
+    /// good one arrives.
+    #[error("{key}: {reason}")]
+    Rejected {
+        /// The key expression.
+        key: String,
+        /// Which joints are unknown, missing or repeated.
+        reason: String,
+    },
+    /// Older than, or as old as, one already used.
+    #[error("out of order")]
+    OutOfOrder,
+    /// Older than the limit when it arrived.
+    #[error("stale: {age_ms:.1} ms old")]
+    Stale {
+        /// Its age, ms.
+        age_ms: f64,
+    },
+}
+
+/// Counts of what arrived.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Counts {
+    /// Used.
+    pub accepted: u64,
+    /// Dropped as out of order.
+    pub out_of_order: u64,
+    /// Dropped as stale.
+    pub stale: u64,
+    /// Rejected or malformed.
+    pub rejected: u64,
+}
+
+#[derive(Default)]
+struct Tally {
+    accepted: AtomicU64,
+    out_of_order: AtomicU64,
+    stale: AtomicU64,
+    rejected: AtomicU64,
+}
+
+impl Tally {
+    fn counts(&self) -> Counts {
+        Counts {
+            accepted: self.accepted.load(Ordering::Relaxed),
+            out_of_order: self.out_of_order.load(Ordering::Relaxed),
+            stale: self.stale.load(Ordering::Relaxed),
+            rejected: self.rejected.load(Ordering::Relaxed),
+        }
+    }
+    fn count(&self, r: &Result<(), Dropped>) {
+        let c = match r {
+            Ok(()) => &self.accepted,
+            Err(Dropped::OutOfOrder) => &self.out_of_order,
+            Err(Dropped::Stale { .. }) => &self.stale,
+            Err(_) => &self.rejected,
+        };
+        c.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// The controller's side of the joint states: the subscriber's callback
+/// [`accept`](Self::accept)s messages, the control thread reads the latest
+/// ([`read_q`](Self::read_q), [`health`](Self::health)) wait-free and without allocating.
+pub struct StateInbox {
+    key: String,
+    names: Vec<String>,
+    index: HashMap<String, usize>,
+    limit_s: f64,
+    check_stamp_age: bool,
+    latest: ArcSwapOption<StateSample>,
+    last_stamp: Mutex<Option<f64>>,
+    rejected: AtomicBool,
+    last_error: Mutex<Option<String>>,
+    tally: Tally,
+}
+
+impl StateInbox {
+    /// An inbox for the joints `names` (the model's order), states at most `limit_s` old,
+    /// arriving on `key` (named in errors).
+    pub fn new(names: &[String], limit_s: f64, check_stamp_age: bool, key: &str) -> Self {
+        Self {
+            key: key.to_owned(),
+            names: names.to_vec(),
+            index: names
+                .iter()
+                .enumerate()
+                .map(|(i, n)| (n.clone(), i))
+                .collect(),
+            limit_s,
+            check_stamp_age,
+            latest: ArcSwapOption::empty(),
+            last_stamp: Mutex::new(None),
+            rejected: AtomicBool::new(false),
+            last_error: Mutex::new(None),
+            tally: Tally::default(),
+        }
+    }
+
+    /// Takes one message that arrived at `received` (`now_unix` by this machine's clock).
+    pub fn accept(&self, payload: &[u8], now_unix: f64, received: Instant) -> Result<(), Dropped> {
+        let r = self.accept_inner(payload, now_unix, received);
+        self.tally.count(&r);
+        match &r {
+            Ok(()) => self.rejected.store(false, Ordering::Release),
+            Err(e @ (Dropped::Rejected { .. } | Dropped::Malformed { .. })) => {
+                self.rejected.store(true, Ordering::Release);
+                *self
+                    .last_error
+                    .lock()
+                    .unwrap_or_else(PoisonError::into_inner) = Some(e.to_string());
+            }
+            Err(_) => {}
+        }
+        r
+    }
+
+    fn accept_inner(
+        &self,
+        payload: &[u8],
+        now_unix: f64,
+        received: Instant,
+    ) -> Result<(), Dropped> {
+        let m = JointState::from_cdr(payload).map_err(|e| Dropped::Malformed {
+            key: self.key.clone(),
+            ty: JointState::TYPE,
+            reason: e.to_string(),
+        })?;
+        let (q, qd) = self.map(&m)?;
+        let stamp = m.header.stamp.as_secs_f64();
+        if self.check_stamp_age {
+            let age = now_unix - stamp;
+            if age > self.limit_s {
+                return Err(Dropped::Stale { age_ms: age * 1e3 });
+            }
+        }
+        {
+            let mut last = self
+                .last_stamp
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner);
+            if last.is_some_and(|l| stamp <= l) {
+                return Err(Dropped::OutOfOrder);
+            }
+            *last = Some(stamp);
+        }
+        self.latest.store(Some(Arc::new(StateSample {
+            q,
+            qd,
+            stamp,
+            received,
+        })));
+        Ok(())
+    }
+
+    fn map(&self, m: &JointState) -> Result<(Vec<f64>, Vec<f64>), Dropped> {
+        let reject = |reason: String| Dropped::Rejected {
+            key: self.key.clone(),
+            reason,
+        };
+        if m.position.len() != m.name.len() {
+            return Err(reject(format!(
+                "{} joint names but {} positions",
+                m.name.len(),
+                m.position.len()
+            )));
+        }
+        if !m.velocity.is_empty() && m.velocity.len() != m.name.len() {
+            return Err(reject(format!(
+                "{} joint names but {} velocities",
+                m.name.len(),
+                m.velocity.len()
+            )));
+        }
+        let n = self.names.len();
+        let mut q = vec![f64::NAN; n];
+        let mut qd = vec![0.0; n];
+        let mut seen = vec![false; n];
+        let mut unknown = Vec::new();
+        let mut twice = Vec::new();
+        for (k, name) in m.name.iter().enumerate() {
+            match self.index.get(name) {
+                Some(&i) if seen[i] => twice.push(name.as_str()),
+                Some(&i) => {
+                    seen[i] = true;
+                    q[i] = m.position[k];
+                    if let Some(v) = m.velocity.get(k) {
+                        qd[i] = *v;
+                    }
+                }
+                None => unknown.push(name.as_str()),
+            }
+        }
+        let missing: Vec<&str> = (0..n)
+            .filter(|i| !seen[*i])
+            .map(|i| self.names[i].as_str())
+            .collect();
+        let mut why = Vec::new();
+        if !unknown.is_empty() {
+            why.push(format!("unknown joints {}", unknown.join(", ")));
+        }
+        if !missing.is_empty() {
+            why.push(format!("missing joints {}", missing.join(", ")));
+        }
+        if !twice.is_empty() {
+            why.push(format!("joints named twice {}", twice.join(", ")));
+        }
+        if !why.is_empty() {
+            return Err(reject(format!(
+                "JointState with {} (the model's joints: {})",
+                why.join("; "),
+                self.names.join(", ")
+            )));
+        }
+        if let Some(i) = q.iter().position(|v| !v.is_finite()) {
+            return Err(reject(format!(
+                "JointState with a position of {} that is not finite",
+                self.names[i]
+            )));
+        }
+        Ok((q, qd))
+    }
+
+    /// Control thread: the latest positions into `q`; false (and `q` untouched) if none.
+    pub fn read_q(&self, q: &mut [f64]) -> bool {
+        let g = self.latest.load();
+        match &*g {
+            Some(s) if s.q.len() == q.len() => {
+                q.copy_from_slice(&s.q);
+                true
+            }
+            _ => false,
+        }
+    }
+
+    /// The latest accepted sample.
+    pub fn latest(&self) -> Option<Arc<StateSample>> {
+        self.latest.load_full()
+    }
+
+    /// Control thread: whether the latest state can be controlled from at `now`.
+    pub fn health(&self, now: Instant) -> Health {
+        if self.rejected.load(Ordering::Acquire) {
+            return Health::Rejected;
+        }
+        let g = self.latest.load();
+        match &*g {
+            None => Health::NoState,
+            Some(s) => {
+                let age_s = now.saturating_duration_since(s.received).as_secs_f64();
+                if age_s > self.limit_s {
+                    Health::Stale {
+                        age_s,
+                        limit_s: self.limit_s,
+                    }
+                } else {
+                    Health::Ok
+                }
+            }
+        }
+    }
+
+    /// The last rejection, in words (which joints, on which key).
+    pub fn last_error(&self) -> Option<String> {
+        self.last_error
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .clone()
+    }
+
+    /// What arrived so far.
+    pub fn counts(&self) -> Counts {
+        self.tally.counts()
+    }
+}
+
+/// The velocity command, from the control thread to the sender thread: a sequence lock over
+/// atomics, so that the control thread never waits and never allocates.
+pub struct CommandSlot {
+    seq: AtomicU64,
+    vals: Box<[AtomicU64]>,
+}
+
+impl CommandSlot {
+    /// A slot for `n` joints.
+    pub fn new(n: usize) -> Self {
+        Self {
+            seq: AtomicU64::new(0),
+            vals: (0..n).map(|_| AtomicU64::new(0)).collect(),
+        }
+    }
+
+    /// Control thread: the next command. Returns its sequence number (1, 2, …).
+    pub fn write(&self, qdot: &[f64]) -> u64 {
+        let s = self.seq.load(Ordering::Relaxed);
+        self.seq.store(s + 1, Ordering::Relaxed);
+        std::sync::atomic::fence(Ordering::Release);
+        for (slot, v) in self.vals.iter().zip(qdot) {
+            slot.store(v.to_bits(), Ordering::Relaxed);
+        }
+        self.seq.store(s + 2, Ordering::Release);
+        (s + 2) / 2
+    }
+
+    /// Sender thread: the latest command into `out`, with its sequence number (0: none yet).
+    pub fn read(&self, out: &mut [f64]) -> u64 {
+        loop {
+            let s1 = self.seq.load(Ordering::Acquire);
+            if s1 % 2 == 1 {
+                std::hint::spin_loop();
+                continue;
+            }
+            for (o, slot) in out.iter_mut().zip(self.vals.iter()) {
+                *o = f64::from_bits(slot.load(Ordering::Relaxed));
+            }
+            std::sync::atomic::fence(Ordering::Acquire);
+            if self.seq.load(Ordering::Relaxed) == s1 {
+                return s1 / 2;
+            }
+        }
+    }
+}
+
+/// The metadata a command carries, as a Zenoh attachment: a sequence number, the source's
+/// timestamp (ns since the epoch), and a 16-byte id of the source — what rmw_zenoh attaches
+/// to its messages, laid out here as i64 LE, i64 LE, 16 bytes. Not checked byte for byte
+/// against rmw_zenoh.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Attachment {
+    /// 1, 2, … per source.
+    pub seq: i64,
+    /// When it was sent, ns since the epoch.
+    pub stamp_ns: i64,
+    /// The sender.
+    pub source: [u8; 16],
+}
+
+impl Attachment {
+    /// 32 bytes.
+    pub fn to_bytes(&self) -> [u8; 32] {
+        let mut b = [0u8; 32];
+        b[..8].copy_from_slice(&self.seq.to_le_bytes());
+        b[8..16].copy_from_slice(&self.stamp_ns.to_le_bytes());
+        b[16..].copy_from_slice(&self.source);
+        b
+    }
+    /// `None` unless exactly 32 bytes.
+    pub fn from_bytes(b: &[u8]) -> Option<Self> {
+        if b.len() != 32 {
+            return None;
+        }
+        let mut seq = [0u8; 8];
+        seq.copy_from_slice(&b[..8]);
+        let mut st = [0u8; 8];
+        st.copy_from_slice(&b[8..16]);
+        let mut source = [0u8; 16];
+        source.copy_from_slice(&b[16..]);
+        Some(Self {
+            seq: i64::from_le_bytes(seq),
+            stamp_ns: i64::from_le_bytes(st),
+            source,
+        })
+    }
+}
+
+/// One accepted command on the robot's side.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CommandSample {
+    /// Joint velocities, the robot's joint order.
+    pub qdot: Vec<f64>,
+    /// When it arrived.
+    pub received: Instant,
+}
+
+/// The robot's side of the commands: the subscriber's callback [`accept`](Self::accept)s
+/// them; the robot's loop takes the latest, or zero once it is older than the limit.
+pub struct CommandInbox {
+    key: String,
+    n: usize,
+    limit_s: f64,
+    latest: ArcSwapOption<CommandSample>,
+    // The source and sequence number of the last command used: a later one from the same
+    // source must have a higher number; a new source starts afresh (a restarted controller).
+    last: Mutex<Option<([u8; 16], i64)>>,
+    last_error: Mutex<Option<String>>,
+    tally: Tally,
+}
+
+impl CommandInbox {
+    /// An inbox for `n` joints, commands at most `limit_s` old, arriving on `key`.
+    pub fn new(n: usize, limit_s: f64, key: &str) -> Self {
+        Self {
+            key: key.to_owned(),
+            n,
+            limit_s,
+            latest: ArcSwapOption::empty(),
+            last: Mutex::new(None),
+            last_error: Mutex::new(None),
+            tally: Tally::default(),
+        }
+    }
+
+    /// Takes one command (CDR `Float64MultiArray`, with an optional [`Attachment`]).
+    pub fn accept(
+        &self,
+        payload: &[u8],
+        attachment: Option<&[u8]>,
+        received: Instant,
+    ) -> Result<(), Dropped> {
+        let r = self.accept_inner(payload, attachment, received);
+        self.tally.count(&r);
+        if let Err(e @ (Dropped::Rejected { .. } | Dropped::Malformed { .. })) = &r {
+            *self
+                .last_error
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner) = Some(e.to_string());
+        }
+        r
+    }
+
+    fn accept_inner(
+        &self,
+        payload: &[u8],
+        attachment: Option<&[u8]>,
+        received: Instant,
+    ) -> Result<(), Dropped> {
+        let m = Float64MultiArray::from_cdr(payload).map_err(|e| Dropped::Malformed {
+            key: self.key.clone(),
+            ty: Float64MultiArray::TYPE,
+            reason: e.to_string(),
+        })?;
+        if m.data.len() != self.n {
+            return Err(Dropped::Rejected {
+                key: self.key.clone(),
+                reason: format!(
+                    "a command of {} velocities for a robot with {} joints",
+                    m.data.len(),
+                    self.n
+                ),
+            });
+        }
+        if let Some(v) = m.data.iter().find(|v| !v.is_finite()) {
+            return Err(Dropped::Rejected {
+                key: self.key.clone(),
+                reason: format!("a command with a velocity of {v}"),
+            });
+        }
+        if let Some(a) = attachment.and_then(Attachment::from_bytes) {
+            let mut last = self.last.lock().unwrap_or_else(PoisonError::into_inner);
+            if let Some((src, seq)) = *last
+                && src == a.source
+                && a.seq <= seq
+            {
+                return Err(Dropped::OutOfOrder);
+            }
+            *last = Some((a.source, a.seq));
+        }
+        self.latest.store(Some(Arc::new(CommandSample {
+            qdot: m.data,
+            received,
+        })));
+        Ok(())
+    }
+
+    /// The command to apply at `now` into `qdot`: the latest, or zeros when there is none
+    /// or it is older than the limit. Returns whether it was a live command.
+    pub fn take(&self, now: Instant, qdot: &mut [f64]) -> bool {
+        let g = self.latest.load();
+        match &*g {
+            Some(c)
+                if now.saturating_duration_since(c.received).as_secs_f64() <= self.limit_s
+                    && c.qdot.len() == qdot.len() =>
+            {
+                qdot.copy_from_slice(&c.qdot);
+                true
+            }
+            _ => {
+                qdot.fill(0.0);
+                false
+            }
+        }
+    }
+
+    /// How long before `now` the latest command arrived (`None`: none yet).
+    pub fn age(&self, now: Instant) -> Option<f64> {
+        let g = self.latest.load();
+        (*g).as_ref()
+            .map(|c| now.saturating_duration_since(c.received).as_secs_f64())
+    }
+
+    /// The last rejection, in words.
+    pub fn last_error(&self) -> Option<String> {
+        self.last_error
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .clone()
+    }
+
+    /// What arrived so far.
+    pub fn counts(&self) -> Counts {
+        self.tally.counts()
+    }
+}
+
+/// A CDR `Float64MultiArray` of `qdot`, written into `buf` (cleared first): the sender thread
+/// reuses one buffer.
+pub fn encode_command(qdot: &[f64], buf: &mut Vec<u8>) {
+    // Encapsulation header (CDR, little-endian), layout.dim (empty), data_offset, data.
+    buf.clear();
+    buf.extend_from_slice(&[0, 1, 0, 0]);
+    buf.extend_from_slice(&0u32.to_le_bytes());
+    buf.extend_from_slice(&0u32.to_le_bytes());
+    buf.extend_from_slice(&(qdot.len() as u32).to_le_bytes());
+    // The doubles are 8-aligned relative to the body (after the 4-byte header): the body is
+    // 12 bytes so far, so 4 bytes of padding.
+    buf.extend_from_slice(&[0; 4]);
+    for v in qdot {
+        buf.extend_from_slice(&v.to_le_bytes());
+    }
+}

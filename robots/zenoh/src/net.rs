@@ -1,0 +1,660 @@
+//! The transport: a [`RobotInterface`] whose joint states come from a Zenoh subscription and
+//! whose commands go to a Zenoh publication ([`ZenohRobot`]), and the robot's side that
+//! exposes any `RobotInterface` over the same keys ([`serve`]).
+//!
+//! The control thread never touches Zenoh: it reads the latest state from a
+//! [`StateInbox`] and writes its command into a [`CommandSlot`]; a sender thread of this
+//! crate encodes and publishes. So the control loop neither blocks on the network nor
+//! allocates.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, PoisonError};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use arc_swap::ArcSwapOption;
+use sot_core::driver::{Health, ObjectEstimate, ObjectTracker, RobotInterface};
+use zenoh::Wait;
+use zenoh::qos::{CongestionControl, Priority};
+
+use crate::cdr::{Header, JointState, Message, PoseStamped};
+use crate::config::{LinkConfig, Mode};
+use crate::link::{
+    Attachment, CommandInbox, CommandSlot, Counts, StateInbox, encode_command, stamp, unix_now,
+};
+
+/// A link that could not be made or broke.
+#[derive(Debug, thiserror::Error)]
+pub enum LinkError {
+    /// Zenoh refused the configuration or could not open the session.
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+    /// No joint state arrived in time.
+    #[error(
+        "no joint state on `{key}` within {waited_ms:.0} ms: is the robot (`sotbt serve`) running, and do the endpoints and scouting settings meet?"
+    )]
+    NoState {
+        /// The key expression.
+        key: String,
+        /// How long it waited.
+        waited_ms: f64,
+    },
+    /// The configuration does not fit the robot.
+    #[error("{0}")]
+    Config(String),
+}
+
+fn zerr(what: &str) -> impl FnOnce(zenoh::Error) -> LinkError + '_ {
+    move |e| LinkError::Zenoh(format!("{what}: {e}"))
+}
+
+/// Zenoh's session configuration for `cfg`: Zenoh's own defaults, with the mode, endpoints
+/// and scouting set.
+pub fn zenoh_config(cfg: &LinkConfig) -> Result<zenoh::Config, LinkError> {
+    let mut c = zenoh::Config::default();
+    let mode = match cfg.mode {
+        Mode::Peer => "\"peer\"",
+        Mode::Client => "\"client\"",
+    };
+    c.insert_json5("mode", mode).map_err(zerr("mode"))?;
+    let list = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
+    if !cfg.listen.is_empty() {
+        c.insert_json5("listen/endpoints", &list(&cfg.listen))
+            .map_err(zerr("listen"))?;
+    }
+    if !cfg.connect.is_empty() {
+        c.insert_json5("connect/endpoints", &list(&cfg.connect))
+            .map_err(zerr("connect"))?;
+    }
+    c.insert_json5(
+        "scouting/multicast/enabled",
+        if cfg.scouting { "true" } else { "false" },
+    )
+    .map_err(zerr("scouting"))?;
+    Ok(c)
+}
+
+/// Opens a Zenoh session for `cfg`.
+pub fn open(cfg: &LinkConfig) -> Result<zenoh::Session, LinkError> {
+    zenoh::open(zenoh_config(cfg)?)
+        .wait()
+        .map_err(zerr("opening the session"))
+}
+
+/// An object's pose as it arrived: the message's stamp (seconds since the epoch) and pose.
+#[derive(Debug, Clone, Copy)]
+struct PoseSample {
+    stamp_unix: f64,
+    position: [f64; 3],
+    orientation_wxyz: [f64; 4],
+}
+
+/// A tracked object's pose from a `PoseStamped` subscription.
+pub struct NetTracker {
+    object: String,
+    latest: Arc<ArcSwapOption<PoseSample>>,
+    _sub: zenoh::pubsub::Subscriber<()>,
+}
+
+impl ObjectTracker for NetTracker {
+    fn object(&self) -> &str {
+        &self.object
+    }
+    fn latest(&self, t: f64) -> Option<ObjectEstimate> {
+        let g = self.latest.load();
+        let s = (*g).as_deref()?;
+        // The stamp is the robot's clock; the estimate's is the controller's: shift by the
+        // pose's age.
+        let age = (unix_now() - s.stamp_unix).max(0.0);
+        Some(ObjectEstimate {
+            stamp: t - age,
+            position: s.position,
+            orientation: s.orientation_wxyz,
+        })
+    }
+}
+
+/// The robot behind Zenoh, as the controller sees it.
+///
+/// ```no_run
+/// use sot_core::driver::RobotInterface;
+/// use sot_zenoh::{config::LinkConfig, ZenohRobot};
+/// let mut robot = ZenohRobot::connect(&LinkConfig::default(), 7).unwrap();
+/// let mut q = [0.0; 7];
+/// robot.read_q(&mut q);
+/// robot.command(&[0.0; 7], 1e-3);
+/// ```
+pub struct ZenohRobot {
+    state_key: String,
+    command_key: String,
+    inbox: Arc<StateInbox>,
+    slot: Arc<CommandSlot>,
+    stop: Arc<AtomicBool>,
+    sender: Option<JoinHandle<()>>,
+    sender_thread: std::thread::Thread,
+    tracker: Option<NetTracker>,
+    q: Vec<f64>,
+    session: zenoh::Session,
+    _sub: zenoh::pubsub::Subscriber<()>,
+}
+
+impl ZenohRobot {
+    /// Opens the link for a robot with `dof` joints and waits (up to
+    /// [`LinkConfig::connect_timeout_ms`]) for the first joint state.
+    pub fn connect(cfg: &LinkConfig, dof: usize) -> Result<Self, LinkError> {
+        cfg.check().map_err(LinkError::Config)?;
+        let names = cfg.joint_names(dof).map_err(LinkError::Config)?;
+        let session = open(cfg)?;
+        let state_key = cfg.state_key();
+        let command_key = cfg.command_key();
+        let inbox = Arc::new(StateInbox::new(
+            &names,
+            cfg.state_timeout_s(),
+            cfg.check_stamp_age,
+            &state_key,
+        ));
+        let sub = {
+            let inbox = inbox.clone();
+            // One line per new kind of rejection, so that a wrong joint name is seen at once
+            // and a stream of them does not flood the log.
+            let reported = Mutex::new(String::new());
+            session
+                .declare_subscriber(&state_key)
+                .callback(move |sample| {
+                    let bytes = sample.payload().to_bytes();
+                    if let Err(e) = inbox.accept(&bytes, unix_now(), Instant::now())
+                        && matches!(
+                            e,
+                            crate::link::Dropped::Rejected { .. }
+                                | crate::link::Dropped::Malformed { .. }
+                        )
+                    {
+                        let msg = e.to_string();
+                        let mut r = reported.lock().unwrap_or_else(PoisonError::into_inner);
+                        if *r != msg {
+                            eprintln!("sot-zenoh: rejected: {msg}");
+                            *r = msg;
+                        }
+                    }
+                })
+                .wait()
+                .map_err(zerr("subscribing to the joint states"))?
+        };
+        let publisher = session
+            .declare_publisher(command_key.clone())
+            .congestion_control(CongestionControl::Drop)
+            .priority(Priority::RealTime)
+            .express(true)
+            .wait()
+            .map_err(zerr("declaring the command publisher"))?;
+        let slot = Arc::new(CommandSlot::new(dof));
+        let stop = Arc::new(AtomicBool::new(false));
+        let source: [u8; 16] = {
+            // Distinguishes this controller from a restarted one (the robot then accepts
+            // sequence numbers from 1 again).
+            let mut s = [0u8; 16];
+            let zid = session.zid().to_le_bytes();
+            let n = zid.len().min(16);
+            s[..n].copy_from_slice(&zid[..n]);
+            s
+        };
+        let sender = {
+            let slot = slot.clone();
+            let stop = stop.clone();
+            std::thread::Builder::new()
+                .name("sot-zenoh-send".into())
+                .spawn(move || {
+                    let mut qdot = vec![0.0; dof];
+                    let mut buf = Vec::with_capacity(16 + 8 * dof);
+                    let mut sent = 0;
+                    loop {
+                        let stopping = stop.load(Ordering::Acquire);
+                        let seq = slot.read(&mut qdot);
+                        if seq != sent {
+                            encode_command(&qdot, &mut buf);
+                            let a = Attachment {
+                                seq: seq as i64,
+                                stamp_ns: (unix_now() * 1e9) as i64,
+                                source,
+                            };
+                            // A failed put is a lost command: the robot's watchdog covers it.
+                            let _ = publisher
+                                .put(buf.clone())
+                                .attachment(a.to_bytes().to_vec())
+                                .wait();
+                            sent = seq;
+                        }
+                        if stopping {
+                            break;
+                        }
+                        std::thread::park_timeout(Duration::from_millis(100));
+                    }
+                })
+                .map_err(|e| LinkError::Zenoh(format!("starting the sender thread: {e}")))?
+        };
+        let sender_thread = sender.thread().clone();
+        let tracker = match &cfg.object {
+            Some(object) => {
+                let latest = Arc::new(ArcSwapOption::<PoseSample>::empty());
+                let l = latest.clone();
+                let sub = session
+                    .declare_subscriber(cfg.object_key(object))
+                    .callback(move |sample| {
+                        if let Ok(m) = PoseStamped::from_cdr(&sample.payload().to_bytes()) {
+                            let o = m.orientation;
+                            l.store(Some(Arc::new(PoseSample {
+                                stamp_unix: m.header.stamp.as_secs_f64(),
+                                position: m.position,
+                                orientation_wxyz: [o[3], o[0], o[1], o[2]],
+                            })));
+                        }
+                    })
+                    .wait()
+                    .map_err(zerr("subscribing to the object pose"))?;
+                Some(NetTracker {
+                    object: object.clone(),
+                    latest,
+                    _sub: sub,
+                })
+            }
+            None => None,
+        };
+        let mut robot = Self {
+            state_key,
+            command_key,
+            inbox,
+            slot,
+            stop,
+            sender: Some(sender),
+            sender_thread,
+            tracker,
+            q: vec![0.0; dof],
+            session,
+            _sub: sub,
+        };
+        let t0 = Instant::now();
+        let wait = Duration::from_secs_f64(cfg.connect_timeout_ms * 1e-3);
+        while !robot.inbox.read_q(&mut robot.q) {
+            if t0.elapsed() > wait {
+                if let Some(e) = robot.inbox.last_error() {
+                    return Err(LinkError::Config(e));
+                }
+                return Err(LinkError::NoState {
+                    key: robot.state_key.clone(),
+                    waited_ms: t0.elapsed().as_secs_f64() * 1e3,
+                });
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        Ok(robot)
+    }
+
+    /// The key expression of the joint states.
+    pub fn state_key(&self) -> &str {
+        &self.state_key
+    }
+    /// The key expression of the commands.
+    pub fn command_key(&self) -> &str {
+        &self.command_key
+    }
+    /// What arrived on the joint-state key.
+    pub fn counts(&self) -> Counts {
+        self.inbox.counts()
+    }
+    /// The last rejected joint state, in words.
+    pub fn last_error(&self) -> Option<String> {
+        self.inbox.last_error()
+    }
+    /// The latest joint state, with its velocities and stamps.
+    pub fn latest(&self) -> Option<Arc<crate::link::StateSample>> {
+        self.inbox.latest()
+    }
+    /// The Zenoh session.
+    pub fn session(&self) -> &zenoh::Session {
+        &self.session
+    }
+}
+
+impl RobotInterface for ZenohRobot {
+    fn read_q(&mut self, q: &mut [f64]) {
+        // With no fresh state, the last one: `health` says it is stale.
+        self.inbox.read_q(&mut self.q);
+        q.copy_from_slice(&self.q);
+    }
+    fn command(&mut self, qdot: &[f64], _dt: f64) {
+        self.slot.write(qdot);
+        self.sender_thread.unpark();
+    }
+    fn health(&self) -> Health {
+        self.inbox.health(Instant::now())
+    }
+    fn tracker(&mut self) -> Option<&mut dyn ObjectTracker> {
+        self.tracker.as_mut().map(|t| t as &mut dyn ObjectTracker)
+    }
+    fn as_any(&self) -> Option<&dyn std::any::Any> {
+        Some(self)
+    }
+    fn as_any_mut(&mut self) -> Option<&mut dyn std::any::Any> {
+        Some(self)
+    }
+}
+
+impl Drop for ZenohRobot {
+    fn drop(&mut self) {
+        // The last command written (the runners' zero velocity) goes out before the thread
+        // ends.
+        self.stop.store(true, Ordering::Release);
+        self.sender_thread.unpark();
+        if let Some(h) = self.sender.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+/// What [`serve`] reports as it runs.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ServeEvent {
+    /// Commands arrive (again).
+    Commanded,
+    /// No command for longer than the limit: the robot stopped.
+    Watchdog {
+        /// How long since the last command, ms.
+        silent_ms: f64,
+    },
+    /// A command was rejected (wrong length, not finite, not CDR).
+    Rejected(String),
+}
+
+/// What a [`serve`] run did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ServeReport {
+    /// Cycles (joint states published).
+    pub cycles: u64,
+    /// Commands received.
+    pub commands: Counts,
+    /// Times the watchdog stopped the robot.
+    pub watchdog_stops: u64,
+    /// Wall time, s.
+    pub time_s: f64,
+}
+
+/// The robot's side: exposes `robot` (joints `names`) over the keys of `cfg` until `stop`
+/// is set or `duration` passes. Every cycle it applies the latest command (zero when there
+/// is none or it is older than [`LinkConfig::command_timeout_ms`]) for one period, and
+/// publishes the joint state; a tracker's new estimates go out as `PoseStamped`.
+pub fn serve(
+    robot: &mut dyn RobotInterface,
+    names: &[String],
+    cfg: &LinkConfig,
+    stop: &AtomicBool,
+    duration: Option<Duration>,
+    mut on_event: impl FnMut(ServeEvent),
+) -> Result<ServeReport, LinkError> {
+    cfg.check().map_err(LinkError::Config)?;
+    let n = names.len();
+    let session = open(cfg)?;
+    let command_key = cfg.command_key();
+    let inbox = Arc::new(CommandInbox::new(n, cfg.command_timeout_s(), &command_key));
+    let rejected = Arc::new(Mutex::new(Vec::<String>::new()));
+    let _sub = {
+        let inbox = inbox.clone();
+        let rejected = rejected.clone();
+        session
+            .declare_subscriber(&command_key)
+            .callback(move |sample| {
+                let bytes = sample.payload().to_bytes();
+                let att = sample.attachment().map(|a| a.to_bytes());
+                if let Err(
+                    e @ (crate::link::Dropped::Rejected { .. }
+                    | crate::link::Dropped::Malformed { .. }),
+                ) = inbox.accept(&bytes, att.as_deref(), Instant::now())
+                {
+                    let mut r = rejected.lock().unwrap_or_else(PoisonError::into_inner);
+                    if r.len() < 16 {
+                        r.push(e.to_string());
+                    }
+                }
+            })
+            .wait()
+            .map_err(zerr("subscribing to the commands"))?
+    };
+    let state_pub = session
+        .declare_publisher(cfg.state_key())
+        .congestion_control(CongestionControl::Drop)
+        .priority(Priority::RealTime)
+        .express(true)
+        .wait()
+        .map_err(zerr("declaring the joint-state publisher"))?;
+    let pose_pub = match robot.tracker() {
+        Some(t) => Some(
+            session
+                .declare_publisher(cfg.object_key(t.object()))
+                .wait()
+                .map_err(zerr("declaring the object-pose publisher"))?,
+        ),
+        None => None,
+    };
+    let period = Duration::from_secs_f64(1.0 / cfg.rate_hz);
+    let dt = period.as_secs_f64();
+    let start = Instant::now();
+    let unix_start = unix_now();
+    let mut q = vec![0.0; n];
+    let mut qdot = vec![0.0; n];
+    let mut live = false;
+    let mut watchdog_stops = 0;
+    let mut cycles = 0u64;
+    let mut last_pose_stamp = f64::NAN;
+    let mut msg = JointState {
+        header: Header {
+            stamp: stamp(unix_now()),
+            frame_id: String::new(),
+        },
+        name: names.to_vec(),
+        position: vec![0.0; n],
+        velocity: vec![0.0; n],
+        effort: Vec::new(),
+    };
+    let mut buf;
+    while !stop.load(Ordering::Relaxed) && duration.is_none_or(|d| start.elapsed() < d) {
+        let now = Instant::now();
+        let now_live = inbox.take(now, &mut qdot);
+        if now_live != live {
+            if now_live {
+                on_event(ServeEvent::Commanded);
+            } else {
+                watchdog_stops += 1;
+                on_event(ServeEvent::Watchdog {
+                    silent_ms: inbox.age(now).unwrap_or(0.0) * 1e3,
+                });
+            }
+            live = now_live;
+        }
+        for e in rejected
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .drain(..)
+        {
+            on_event(ServeEvent::Rejected(e));
+        }
+        robot.command(&qdot, dt);
+        robot.read_q(&mut q);
+        cycles += 1;
+        msg.header.stamp = stamp(unix_now());
+        msg.position.copy_from_slice(&q);
+        msg.velocity.copy_from_slice(&qdot);
+        buf = msg.to_cdr();
+        let _ = state_pub.put(buf).wait();
+        if let Some(p) = &pose_pub {
+            let t = cycles as f64 * dt;
+            if let Some(e) = robot.tracker().and_then(|tr| tr.latest(t))
+                && e.stamp != last_pose_stamp
+            {
+                last_pose_stamp = e.stamp;
+                let o = e.orientation;
+                let m = PoseStamped {
+                    header: Header {
+                        stamp: stamp(unix_start + e.stamp),
+                        frame_id: "world".into(),
+                    },
+                    position: e.position,
+                    orientation: [o[1], o[2], o[3], o[0]],
+                };
+                let _ = p.put(m.to_cdr()).wait();
+            }
+        }
+        let due = start + period.mul_f64(cycles as f64);
+        let now = Instant::now();
+        if due > now {
+            std::thread::sleep(due - now);
+        }
+    }
+    // Whatever ends the serving, the robot is left at zero velocity.
+    qdot.fill(0.0);
+    robot.command(&qdot, dt);
+    Ok(ServeReport {
+        cycles,
+        commands: inbox.counts(),
+        watchdog_stops,
+        time_s: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// What [`bench_loop`] measured.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoopBench {
+    /// Round trips timed.
+    pub samples: usize,
+    /// Median command-to-state round trip, µs.
+    pub rtt_p50_us: f64,
+    /// 99th percentile, µs.
+    pub rtt_p99_us: f64,
+    /// The control rate the controller's loop achieved with the link, Hz (1 kHz asked).
+    pub rate_hz: f64,
+    /// Joint states received per second during that loop.
+    pub state_hz: f64,
+    /// Times the state went stale during that loop.
+    pub stale_stops: u64,
+}
+
+/// A robot that integrates its command: the far end of [`bench_loop`].
+struct Integrator(Vec<f64>);
+
+impl RobotInterface for Integrator {
+    fn read_q(&mut self, q: &mut [f64]) {
+        q.copy_from_slice(&self.0);
+    }
+    fn command(&mut self, qdot: &[f64], dt: f64) {
+        for (q, v) in self.0.iter_mut().zip(qdot) {
+            *q += v * dt;
+        }
+    }
+}
+
+/// Times the link over loopback TCP: a robot [`serve`]d at 1 kHz on its own session in this
+/// process, a [`ZenohRobot`] on another.
+///
+/// - Round trip: a command with a velocity unique to the sample, until the joint state that
+///   reports that velocity arrives in the controller's subscriber; it includes the wait for
+///   the robot's next cycle (up to one 1 ms period), as on a real robot. `samples` of them.
+/// - Rate: a 1 kHz control loop (read, health, command) for `window`.
+pub fn bench_loop(samples: usize, window: Duration) -> Result<LoopBench, LinkError> {
+    const DOF: usize = 7;
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map_err(|e| LinkError::Zenoh(format!("finding a free port: {e}")))?
+        .port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let robot_cfg = LinkConfig {
+        listen: vec![endpoint.clone()],
+        scouting: false,
+        command_timeout_ms: 1000.0,
+        ..LinkConfig::default()
+    };
+    let ctrl_cfg = LinkConfig {
+        connect: vec![endpoint],
+        scouting: false,
+        ..LinkConfig::default()
+    };
+    let names = robot_cfg.joint_names(DOF).map_err(LinkError::Config)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let server = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            let mut r = Integrator(vec![0.0; DOF]);
+            serve(&mut r, &names, &robot_cfg, &stop, None, |_| {})
+        })
+    };
+    let result = (|| {
+        let mut robot = ZenohRobot::connect(&ctrl_cfg, DOF)?;
+        let mut qdot = [0.0; DOF];
+        let mut rtts = Vec::with_capacity(samples);
+        for i in 0..samples {
+            // Unique per sample, and tiny: the robot barely moves.
+            let v = 1e-6 * (i as f64 + 1.0);
+            qdot[0] = v;
+            let t0 = Instant::now();
+            robot.command(&qdot, 1e-3);
+            loop {
+                if let Some(s) = robot.latest()
+                    && s.qd[0] == v
+                    && s.received >= t0
+                {
+                    rtts.push((s.received - t0).as_secs_f64() * 1e6);
+                    break;
+                }
+                if t0.elapsed() > Duration::from_secs(1) {
+                    return Err(LinkError::Zenoh(format!(
+                        "round trip {i}: no joint state with the command within 1 s"
+                    )));
+                }
+                std::thread::yield_now();
+            }
+        }
+        rtts.sort_by(f64::total_cmp);
+        let pct = |p: f64| rtts[((rtts.len() - 1) as f64 * p).round() as usize];
+        let (p50, p99) = if rtts.is_empty() {
+            (f64::NAN, f64::NAN)
+        } else {
+            (pct(0.5), pct(0.99))
+        };
+        let period = Duration::from_millis(1);
+        let mut q = [0.0; DOF];
+        let mut healthy = true;
+        let mut stale_stops = 0;
+        let before = robot.counts().accepted;
+        let start = Instant::now();
+        let mut cycles = 0u64;
+        qdot = [0.0; DOF];
+        while start.elapsed() < window {
+            robot.read_q(&mut q);
+            let ok = robot.health().is_ok();
+            if healthy && !ok {
+                stale_stops += 1;
+            }
+            healthy = ok;
+            robot.command(&qdot, 1e-3);
+            cycles += 1;
+            let due = start + period.mul_f64(cycles as f64);
+            let now = Instant::now();
+            if due > now {
+                std::thread::sleep(due - now);
+            }
+        }
+        let elapsed = start.elapsed().as_secs_f64();
+        let states = robot.counts().accepted - before;
+        Ok(LoopBench {
+            samples: rtts.len(),
+            rtt_p50_us: p50,
+            rtt_p99_us: p99,
+            rate_hz: cycles as f64 / elapsed,
+            state_hz: states as f64 / elapsed,
+            stale_stops,
+        })
+    })();
+    stop.store(true, Ordering::Relaxed);
+    let served = server
+        .join()
+        .map_err(|_| LinkError::Zenoh("the bench's robot thread panicked".into()))?;
+    served?;
+    result
+}
