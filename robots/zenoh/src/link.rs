@@ -597,8 +597,10 @@ pub fn encode_command(qdot: &[f64], buf: &mut Vec<u8>) {
     buf.extend_from_slice(&0u32.to_le_bytes());
     buf.extend_from_slice(&(qdot.len() as u32).to_le_bytes());
     // The doubles are 8-aligned relative to the body (after the 4-byte header): the body is
-    // 12 bytes so far, so 4 bytes of padding.
-    buf.extend_from_slice(&[0; 4]);
+    // 12 bytes so far, so 4 bytes of padding before the first one (none if there is none).
+    if !qdot.is_empty() {
+        buf.extend_from_slice(&[0; 4]);
+    }
     for v in qdot {
         buf.extend_from_slice(&v.to_le_bytes());
     }

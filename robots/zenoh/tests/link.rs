@@ -1,0 +1,334 @@
+//! The link's decisions, without a network: joint states mapped by name, rejected when they
+//! name other joints, dropped when stale or out of order; commands checked and timed out on
+//! the robot's side; the configuration's defaults and errors.
+
+use std::time::{Duration, Instant};
+
+use proptest::prelude::*;
+use sot_core::driver::Health;
+use sot_zenoh::cdr::{Float64MultiArray, Header, JointState, Message, Time};
+use sot_zenoh::config::{LinkConfig, Mode, topic_key};
+use sot_zenoh::link::{
+    Attachment, CommandInbox, CommandSlot, Dropped, StateInbox, encode_command, stamp,
+};
+
+fn names(n: usize) -> Vec<String> {
+    (1..=n).map(|i| format!("panda_joint{i}")).collect()
+}
+
+fn state(names: &[&str], q: &[f64], t: f64) -> Vec<u8> {
+    JointState {
+        header: Header {
+            stamp: stamp(t),
+            frame_id: String::new(),
+        },
+        name: names.iter().map(|s| (*s).to_owned()).collect(),
+        position: q.to_vec(),
+        velocity: vec![],
+        effort: vec![],
+    }
+    .to_cdr()
+}
+
+#[test]
+fn a_state_naming_an_unknown_joint_is_rejected_with_the_names() {
+    let n = names(3);
+    let inbox = StateInbox::new(&n, 0.02, false, "joint_states");
+    let t0 = Instant::now();
+    let e = inbox
+        .accept(
+            &state(&["panda_joint1", "panda_joint2", "elbow"], &[0.0; 3], 1.0),
+            1.0,
+            t0,
+        )
+        .unwrap_err();
+    let msg = e.to_string();
+    assert!(matches!(e, Dropped::Rejected { .. }), "{e:?}");
+    assert!(msg.starts_with("joint_states: "), "{msg}");
+    assert!(msg.contains("unknown joints elbow"), "{msg}");
+    assert!(msg.contains("missing joints panda_joint3"), "{msg}");
+    assert_eq!(inbox.health(t0), Health::Rejected);
+    assert_eq!(inbox.last_error().as_deref(), Some(msg.as_str()));
+    // A good state afterwards clears it.
+    inbox
+        .accept(
+            &state(
+                &["panda_joint1", "panda_joint2", "panda_joint3"],
+                &[0.1, 0.2, 0.3],
+                2.0,
+            ),
+            2.0,
+            t0,
+        )
+        .unwrap();
+    assert!(inbox.health(t0).is_ok());
+    let mut q = [0.0; 3];
+    assert!(inbox.read_q(&mut q));
+    assert_eq!(q, [0.1, 0.2, 0.3]);
+    assert_eq!(inbox.counts().rejected, 1);
+    assert_eq!(inbox.counts().accepted, 1);
+}
+
+#[test]
+fn repeated_joints_wrong_lengths_and_nan_are_rejected() {
+    let n = names(2);
+    let inbox = StateInbox::new(&n, 0.02, false, "js");
+    let t0 = Instant::now();
+    let twice = inbox
+        .accept(
+            &state(&["panda_joint1", "panda_joint1"], &[0.0, 0.0], 1.0),
+            1.0,
+            t0,
+        )
+        .unwrap_err()
+        .to_string();
+    assert!(twice.contains("named twice panda_joint1"), "{twice}");
+    let short = inbox
+        .accept(
+            &state(&["panda_joint1", "panda_joint2"], &[0.0], 1.0),
+            1.0,
+            t0,
+        )
+        .unwrap_err()
+        .to_string();
+    assert!(short.contains("2 joint names but 1 positions"), "{short}");
+    let nan = inbox
+        .accept(
+            &state(&["panda_joint1", "panda_joint2"], &[0.0, f64::NAN], 1.0),
+            1.0,
+            t0,
+        )
+        .unwrap_err()
+        .to_string();
+    assert!(
+        nan.contains("panda_joint2") && nan.contains("not finite"),
+        "{nan}"
+    );
+    let bad = inbox.accept(&[0, 1, 0, 0, 1], 1.0, t0).unwrap_err();
+    assert!(matches!(bad, Dropped::Malformed { .. }), "{bad:?}");
+    let mut q = [9.0; 2];
+    assert!(!inbox.read_q(&mut q), "nothing was accepted");
+    assert_eq!(q, [9.0; 2], "untouched");
+}
+
+#[test]
+fn out_of_order_and_stale_states_are_dropped_by_stamp() {
+    let n = names(1);
+    let inbox = StateInbox::new(&n, 0.02, true, "js");
+    let t0 = Instant::now();
+    inbox
+        .accept(&state(&["panda_joint1"], &[1.0], 100.0), 100.001, t0)
+        .unwrap();
+    // Older than the one used: dropped, the state stays.
+    assert_eq!(
+        inbox.accept(&state(&["panda_joint1"], &[2.0], 99.999), 100.002, t0),
+        Err(Dropped::OutOfOrder)
+    );
+    // The same stamp again: dropped too.
+    assert_eq!(
+        inbox.accept(&state(&["panda_joint1"], &[2.0], 100.0), 100.002, t0),
+        Err(Dropped::OutOfOrder)
+    );
+    // 50 ms old on arrival (limit 20 ms): dropped as stale.
+    assert!(matches!(
+        inbox.accept(&state(&["panda_joint1"], &[3.0], 100.01), 100.06, t0),
+        Err(Dropped::Stale { age_ms }) if (age_ms - 50.0).abs() < 1e-3
+    ));
+    let mut q = [0.0];
+    inbox.read_q(&mut q);
+    assert_eq!(q, [1.0]);
+    let c = inbox.counts();
+    assert_eq!((c.accepted, c.out_of_order, c.stale), (1, 2, 1));
+    // Without the stamp-age check (clocks not synchronised), only arrival time counts.
+    let lax = StateInbox::new(&n, 0.02, false, "js");
+    lax.accept(&state(&["panda_joint1"], &[3.0], 100.01), 100.06, t0)
+        .unwrap();
+}
+
+#[test]
+fn health_goes_stale_by_arrival_time_and_recovers() {
+    let n = names(1);
+    let inbox = StateInbox::new(&n, 0.02, false, "js");
+    let t0 = Instant::now();
+    assert_eq!(inbox.health(t0), Health::NoState);
+    inbox
+        .accept(&state(&["panda_joint1"], &[0.0], 1.0), 1.0, t0)
+        .unwrap();
+    assert!(inbox.health(t0 + Duration::from_millis(19)).is_ok());
+    match inbox.health(t0 + Duration::from_millis(35)) {
+        Health::Stale { age_s, limit_s } => {
+            assert!((age_s - 0.035).abs() < 1e-9);
+            assert_eq!(limit_s, 0.02);
+        }
+        h => panic!("{h:?}"),
+    }
+    inbox
+        .accept(
+            &state(&["panda_joint1"], &[0.0], 2.0),
+            2.0,
+            t0 + Duration::from_millis(40),
+        )
+        .unwrap();
+    assert!(inbox.health(t0 + Duration::from_millis(41)).is_ok());
+}
+
+#[test]
+fn the_robot_stops_when_commands_stop_and_checks_them() {
+    let inbox = CommandInbox::new(2, 0.05, "velocity_controller/commands");
+    let t0 = Instant::now();
+    let mut qd = [7.0; 2];
+    assert!(!inbox.take(t0, &mut qd));
+    assert_eq!(qd, [0.0; 2], "no command yet: zero");
+    let cmd = |v: &[f64]| {
+        Float64MultiArray {
+            data: v.to_vec(),
+            ..Default::default()
+        }
+        .to_cdr()
+    };
+    let a = |seq, source| {
+        Attachment {
+            seq,
+            stamp_ns: 0,
+            source,
+        }
+        .to_bytes()
+    };
+    inbox
+        .accept(&cmd(&[0.1, 0.2]), Some(&a(1, [1; 16])), t0)
+        .unwrap();
+    assert!(inbox.take(t0 + Duration::from_millis(49), &mut qd));
+    assert_eq!(qd, [0.1, 0.2]);
+    assert!(
+        !inbox.take(t0 + Duration::from_millis(51), &mut qd),
+        "watchdog"
+    );
+    assert_eq!(qd, [0.0; 2]);
+    // Out of order from the same source: dropped.
+    assert_eq!(
+        inbox.accept(&cmd(&[0.3, 0.3]), Some(&a(1, [1; 16])), t0),
+        Err(Dropped::OutOfOrder)
+    );
+    // A restarted controller (a new source) starts from 1 again.
+    inbox
+        .accept(&cmd(&[0.4, 0.4]), Some(&a(1, [2; 16])), t0)
+        .unwrap();
+    // Without an attachment (a ROS 2 node through a bridge): taken in arrival order.
+    inbox.accept(&cmd(&[0.5, 0.5]), None, t0).unwrap();
+    assert!(inbox.take(t0, &mut qd));
+    assert_eq!(qd, [0.5, 0.5]);
+    let e = inbox
+        .accept(&cmd(&[0.1]), None, t0)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("a command of 1 velocities for a robot with 2 joints"),
+        "{e}"
+    );
+    let e = inbox
+        .accept(&cmd(&[0.1, f64::INFINITY]), None, t0)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("inf"), "{e}");
+    assert_eq!(inbox.counts().rejected, 2);
+}
+
+#[test]
+fn config_defaults_and_errors() {
+    let d = LinkConfig::default();
+    assert_eq!(d, LinkConfig::from_json("{}", "x").unwrap());
+    assert_eq!(d.mode, Mode::Peer);
+    assert!(d.scouting, "Zenoh's peer default: multicast scouting on");
+    assert_eq!(d.state_key(), "joint_states");
+    assert_eq!(d.command_key(), "velocity_controller/commands");
+    assert_eq!(d.object_key("cube"), "cube/pose");
+    assert_eq!(d.ros_topic(&d.state_topic), "/joint_states");
+    assert_eq!(d.joint_names(2).unwrap(), ["panda_joint1", "panda_joint2"]);
+    assert_eq!(topic_key("/a/", "/b/c"), "a/b/c");
+    let e = LinkConfig::from_json("{\n \"mode\": \"router\" }", "link.json").unwrap_err();
+    let s = e.to_string();
+    assert!(s.starts_with("link.json: ") && s.contains("line 2"), "{s}");
+    let e = LinkConfig::from_json("{ \"stale_ms\": 3 }", "link.json").unwrap_err();
+    assert!(e.to_string().contains("unknown field `stale_ms`"), "{e}");
+    let e = LinkConfig::from_json("{ \"state_topic\": \"/a/*\" }", "l").unwrap_err();
+    assert!(e.to_string().contains("state_topic"), "{e}");
+    let e = LinkConfig::from_json("{ \"joints\": [\"a\", \"a\"] }", "l").unwrap_err();
+    assert!(e.to_string().contains("`a` twice"), "{e}");
+    let c = LinkConfig::from_json("{ \"joints\": [\"a\", \"b\"] }", "l").unwrap();
+    assert!(
+        c.joint_names(7)
+            .unwrap_err()
+            .contains("2 names for a robot with 7 joints")
+    );
+}
+
+#[test]
+fn stamps_are_ros_times() {
+    assert_eq!(
+        stamp(12.5),
+        Time {
+            sec: 12,
+            nanosec: 500_000_000
+        }
+    );
+    assert_eq!(stamp(-1.0), Time { sec: 0, nanosec: 0 });
+}
+
+proptest! {
+    /// Mapping by name: whatever order the robot lists its joints in, the model's joint i
+    /// gets the position named for it.
+    #[test]
+    fn states_map_to_the_model_by_name(
+        q in prop::collection::vec(-3.0..3.0f64, 1..9),
+        shuffle in any::<u64>(),
+    ) {
+        let n = names(q.len());
+        let mut order: Vec<usize> = (0..q.len()).collect();
+        let mut s = shuffle;
+        for i in (1..order.len()).rev() {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            order.swap(i, (s >> 33) as usize % (i + 1));
+        }
+        let listed: Vec<&str> = order.iter().map(|&i| n[i].as_str()).collect();
+        let pos: Vec<f64> = order.iter().map(|&i| q[i]).collect();
+        let inbox = StateInbox::new(&n, 0.02, false, "js");
+        inbox.accept(&state(&listed, &pos, 1.0), 1.0, Instant::now()).unwrap();
+        let mut out = vec![0.0; q.len()];
+        prop_assert!(inbox.read_q(&mut out));
+        prop_assert_eq!(out, q);
+    }
+
+    /// The sender's hand-written encoding is the CDR of a Float64MultiArray.
+    #[test]
+    fn the_command_encoding_is_float64multiarray_cdr(v in prop::collection::vec(any::<f64>(), 0..16)) {
+        let mut buf = Vec::new();
+        encode_command(&v, &mut buf);
+        let want = Float64MultiArray { data: v.clone(), ..Default::default() }.to_cdr();
+        prop_assert_eq!(&buf, &want);
+    }
+
+    /// The command slot gives back the last command written, with its sequence number.
+    #[test]
+    fn the_command_slot_returns_the_last_write(cmds in prop::collection::vec(prop::collection::vec(-10.0..10.0f64, 3), 1..20)) {
+        let slot = CommandSlot::new(3);
+        let mut out = [0.0; 3];
+        prop_assert_eq!(slot.read(&mut out), 0);
+        let mut seq = 0;
+        for c in &cmds {
+            seq = slot.write(c);
+        }
+        prop_assert_eq!(seq, cmds.len() as u64);
+        prop_assert_eq!(slot.read(&mut out), seq);
+        prop_assert_eq!(&out[..], &cmds[cmds.len() - 1][..]);
+    }
+
+    /// Attachments round-trip; anything not 32 bytes is none.
+    #[test]
+    fn attachments_round_trip(seq in any::<i64>(), st in any::<i64>(), src in any::<[u8; 16]>(), junk in prop::collection::vec(any::<u8>(), 0..40)) {
+        let a = Attachment { seq, stamp_ns: st, source: src };
+        prop_assert_eq!(Attachment::from_bytes(&a.to_bytes()), Some(a));
+        if junk.len() != 32 {
+            prop_assert_eq!(Attachment::from_bytes(&junk), None);
+        }
+    }
+}
