@@ -1,1 +1,306 @@
-//! placeholder
+//! The controller and the robot in two processes over Zenoh (loopback TCP, explicit
+//! endpoints, multicast scouting off, so nothing depends on the network): the framework
+//! example across processes; the robot killed and restarted; the controller killed; a joint
+//! state that names the wrong joints.
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use sot_core::driver::RobotInterface;
+use sot_zenoh::ZenohRobot;
+use sot_zenoh::config::LinkConfig;
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free port")
+        .port()
+}
+
+struct Dir(PathBuf);
+
+impl Dir {
+    fn new(name: &str) -> Self {
+        let d = std::env::temp_dir().join(format!("sotbt-zenoh-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).expect("temp dir");
+        Self(d)
+    }
+    fn file(&self, name: &str, text: &str) -> PathBuf {
+        let p = self.0.join(name);
+        std::fs::write(&p, text).expect("write");
+        p
+    }
+}
+
+impl Drop for Dir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// The robot's and the controller's configurations for one port, with `extra` fields.
+fn configs(dir: &Dir, port: u16, robot_extra: &str, ctrl_extra: &str) -> (PathBuf, PathBuf) {
+    let robot = dir.file(
+        "robot.json",
+        &format!(r#"{{ "listen": ["tcp/127.0.0.1:{port}"], "scouting": false {robot_extra} }}"#),
+    );
+    let ctrl = dir.file(
+        "ctrl.json",
+        &format!(
+            r#"{{ "connect": ["tcp/127.0.0.1:{port}"], "scouting": false, "connect_timeout_ms": 15000 {ctrl_extra} }}"#
+        ),
+    );
+    (robot, ctrl)
+}
+
+fn ctrl_config(port: u16) -> LinkConfig {
+    LinkConfig {
+        connect: vec![format!("tcp/127.0.0.1:{port}")],
+        scouting: false,
+        connect_timeout_ms: 15000.0,
+        ..LinkConfig::default()
+    }
+}
+
+fn serve(cfg: &Path, dir: &Dir, tag: &str) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_sotbt"))
+        .args(["serve", "--sim", "kinematic", "--config"])
+        .arg(cfg)
+        .stdout(std::fs::File::create(dir.0.join(format!("serve-{tag}.out"))).expect("file"))
+        .stderr(std::fs::File::create(dir.0.join(format!("serve-{tag}.err"))).expect("file"))
+        .spawn()
+        .expect("sotbt serve starts")
+}
+
+fn run(cfg: &Path, tree: Option<&Path>, dir: &Dir) -> Child {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_sotbt"));
+    c.arg("run");
+    if let Some(t) = tree {
+        c.arg(t);
+    }
+    c.arg("--robot")
+        .arg(format!("zenoh:{}", cfg.display()))
+        .args(["--duration", "60", "--out"])
+        .arg(dir.0.join("out"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("sotbt run starts")
+}
+
+fn signal(child: &Child, sig: &str) {
+    let ok = Command::new("kill")
+        .args([sig, &child.id().to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(ok.success());
+}
+
+fn output(mut c: Child) -> (i32, String, String) {
+    let mut out = String::new();
+    let mut err = String::new();
+    if let Some(mut s) = c.stdout.take() {
+        s.read_to_string(&mut out).expect("stdout");
+    }
+    if let Some(mut s) = c.stderr.take() {
+        s.read_to_string(&mut err).expect("stderr");
+    }
+    let status = c.wait().expect("exit");
+    (status.code().unwrap_or(-1), out, err)
+}
+
+fn stop_serve(mut s: Child, dir: &Dir, tag: &str) -> (i32, String, String) {
+    signal(&s, "-TERM");
+    let status = s.wait().expect("serve exits");
+    let read = |ext: &str| {
+        std::fs::read_to_string(dir.0.join(format!("serve-{tag}.{ext}"))).unwrap_or_default()
+    };
+    (status.code().unwrap_or(-1), read("out"), read("err"))
+}
+
+#[test]
+fn the_framework_example_runs_with_the_robot_in_another_process() {
+    let dir = Dir::new("example");
+    let port = free_port();
+    let (robot_cfg, ctrl_cfg) = configs(&dir, port, "", "");
+    let robot = serve(&robot_cfg, &dir, "a");
+    let ctrl = run(&ctrl_cfg, None, &dir);
+    let (code, out, err) = output(ctrl);
+    let (scode, sout, serr) = stop_serve(robot, &dir, "a");
+    assert_eq!(code, 0, "run: {out}\n{err}\nserve: {sout}\n{serr}");
+    let summary = out.lines().last().unwrap_or_default();
+    assert!(summary.contains("status=SUCCESS end=success"), "{summary}");
+    assert!(summary.contains("points_reached=2/2"), "{summary}");
+    assert!(summary.contains("stale_stops=0"), "{summary}");
+    assert!(out.contains("zenoh link: joint states accepted="), "{out}");
+    assert!(out.contains("on the networked (Zenoh) panda"), "{out}");
+    // The robot side ends on SIGTERM with 143, after the controller's last command (zero)
+    // and its own watchdog.
+    assert_eq!(scode, 143, "{sout}\n{serr}");
+    assert!(sout.contains("serve end=interrupted"), "{sout}");
+    assert!(serr.contains("commands arriving"), "{serr}");
+}
+
+#[test]
+fn a_killed_robot_stops_the_controller_and_a_restarted_one_resumes_it() {
+    let dir = Dir::new("restart");
+    let port = free_port();
+    let (robot_cfg, ctrl_cfg) = configs(&dir, port, "", "");
+    // A slow reach (gain 1, about 5 s), retried when it fails: it fails when the robot
+    // disappears, and succeeds once the robot is back.
+    let tree = dir.file(
+        "tree.xml",
+        r#"<root BTCPP_format="4"><BehaviorTree ID="T">
+             <RetryUntilSuccessful num_attempts="-1">
+               <PositionBlocking name="Reach" target="0.5;0.2;0.4" gain="1" threshold="0.003"/>
+             </RetryUntilSuccessful>
+           </BehaviorTree></root>"#,
+    );
+    let robot = serve(&robot_cfg, &dir, "a");
+    let ctrl = run(&ctrl_cfg, Some(&tree), &dir);
+    std::thread::sleep(Duration::from_millis(2500));
+    let mut robot = robot;
+    robot.kill().expect("kill the robot");
+    let _ = robot.wait();
+    std::thread::sleep(Duration::from_millis(1000));
+    let robot2 = serve(&robot_cfg, &dir, "b");
+    let (code, out, err) = output(ctrl);
+    let _ = stop_serve(robot2, &dir, "b");
+    assert_eq!(code, 0, "{out}\n{err}");
+    let summary = out.lines().last().unwrap_or_default();
+    assert!(summary.contains("status=SUCCESS"), "{summary}");
+    let stops: u64 = summary
+        .split_whitespace()
+        .find_map(|t| t.strip_prefix("stale_stops="))
+        .and_then(|v| v.parse().ok())
+        .expect("stale_stops in the summary");
+    assert!(stops >= 1, "{summary}");
+    assert!(
+        out.contains("Reach: the robot is not available (the last joint state is"),
+        "the Blocking node failed with the reason: {out}"
+    );
+    assert!(out.contains("robot link: "), "{out}");
+}
+
+#[test]
+fn a_killed_controller_leaves_the_robot_stopped_within_its_limit() {
+    let dir = Dir::new("watchdog");
+    let port = free_port();
+    let (robot_cfg, ctrl_cfg) = configs(&dir, port, r#", "command_timeout_ms": 50"#, "");
+    let robot = serve(&robot_cfg, &dir, "a");
+    let mut ctrl = run(&ctrl_cfg, None, &dir);
+    // An observer: it reads the joint states and never commands.
+    let observer = ZenohRobot::connect(&ctrl_config(port), 7).expect("observer connects");
+    // Wait until the arm moves (the controller's commands arrive).
+    let t0 = Instant::now();
+    loop {
+        let moving = observer
+            .latest()
+            .is_some_and(|s| s.qd.iter().any(|v| v.abs() > 1e-4));
+        if moving {
+            break;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "the arm never moved"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    ctrl.kill().expect("kill the controller");
+    let killed = Instant::now();
+    let _ = ctrl.wait();
+    let stopped_after = loop {
+        let s = observer.latest().expect("states");
+        if s.received > killed && s.qd.iter().all(|v| *v == 0.0) {
+            break s.received - killed;
+        }
+        assert!(
+            killed.elapsed() < Duration::from_secs(2),
+            "the robot did not stop"
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    };
+    eprintln!(
+        "robot stopped {:.1} ms after the controller was killed",
+        stopped_after.as_secs_f64() * 1e3
+    );
+    // Its limit (50 ms since the last command, which came before the kill), one 1 ms
+    // period, and scheduling slack for a loaded 2-core machine.
+    assert!(
+        stopped_after < Duration::from_millis(150),
+        "{stopped_after:?}"
+    );
+    // And it stays stopped.
+    std::thread::sleep(Duration::from_millis(100));
+    let s = observer.latest().expect("states");
+    assert!(s.qd.iter().all(|v| *v == 0.0), "{:?}", s.qd);
+    drop(observer);
+    let (_, _, serr) = stop_serve(robot, &dir, "a");
+    assert!(serr.contains("watchdog: no command for"), "{serr}");
+}
+
+#[test]
+fn a_joint_state_with_wrong_joint_names_is_a_clear_error() {
+    let dir = Dir::new("names");
+    let port = free_port();
+    let (robot_cfg, ctrl_cfg) = configs(
+        &dir,
+        port,
+        r#", "joints": ["panda_joint1", "panda_joint2", "panda_joint3", "panda_joint4", "panda_joint5", "panda_joint6", "wrist_joint"]"#,
+        "",
+    );
+    let ctrl_cfg_text = std::fs::read_to_string(&ctrl_cfg).expect("read");
+    let ctrl_cfg = dir.file("ctrl.json", &ctrl_cfg_text.replace("15000", "3000"));
+    let robot = serve(&robot_cfg, &dir, "a");
+    let (code, out, err) = output(run(&ctrl_cfg, None, &dir));
+    let _ = stop_serve(robot, &dir, "a");
+    assert_eq!(code, 2, "{out}\n{err}");
+    assert!(err.contains("unknown joints wrist_joint"), "{err}");
+    assert!(err.contains("missing joints panda_joint7"), "{err}");
+    assert!(err.contains("joint_states: "), "the key is named: {err}");
+}
+
+#[test]
+fn connecting_to_no_robot_fails_with_what_to_check() {
+    // With no robot at all, connecting fails after its timeout with a message that says what
+    // to check.
+    let cfg = LinkConfig {
+        connect_timeout_ms: 300.0,
+        ..ctrl_config(free_port())
+    };
+    let t0 = Instant::now();
+    let e = match ZenohRobot::connect(&cfg, 7) {
+        Ok(_) => panic!("connected to nothing"),
+        Err(e) => e.to_string(),
+    };
+    assert!(e.contains("no joint state on `joint_states`"), "{e}");
+    assert!(e.contains("sotbt serve"), "{e}");
+    assert!(t0.elapsed() < Duration::from_secs(10));
+}
+
+#[test]
+fn health_reports_stale_when_the_robot_stops_publishing() {
+    let dir = Dir::new("stale");
+    let port = free_port();
+    let (robot_cfg, _) = configs(&dir, port, "", "");
+    let robot = serve(&robot_cfg, &dir, "a");
+    let mut r = ZenohRobot::connect(&ctrl_config(port), 7).expect("connects");
+    assert!(r.health().is_ok(), "{:?}", r.health());
+    let mut q = [0.0; 7];
+    r.read_q(&mut q);
+    let (code, _, _) = stop_serve(robot, &dir, "a");
+    assert_eq!(code, 143);
+    std::thread::sleep(Duration::from_millis(60));
+    match r.health() {
+        sot_core::driver::Health::Stale { age_s, limit_s } => {
+            assert!(age_s > limit_s, "{age_s} {limit_s}");
+        }
+        h => panic!("{h:?}"),
+    }
+    let mut q2 = [1.0; 7];
+    r.read_q(&mut q2);
+    assert_eq!(q, q2, "the last state is kept; health says it is stale");
+}
