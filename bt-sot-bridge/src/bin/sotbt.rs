@@ -1126,9 +1126,11 @@ fn bench_zenoh() -> Result<u8, String> {
     let b = sot_zenoh::bench_loop(2000, std::time::Duration::from_secs(3))
         .map_err(|e| e.to_string())?;
     say!(
-        "zenoh-loop samples={} state_hz={:.1} rtt_p50_us={:.1} rtt_p99_us={:.1} rate_hz={:.1} stale_stops={}",
+        "zenoh-loop samples={} state_hz={:.1} state_p50_us={:.1} state_p99_us={:.1} rtt_p50_us={:.1} rtt_p99_us={:.1} rate_hz={:.1} stale_stops={}",
         b.samples,
         b.state_hz,
+        b.state_p50_us,
+        b.state_p99_us,
         b.rtt_p50_us,
         b.rtt_p99_us,
         b.rate_hz,

@@ -68,6 +68,9 @@ pub struct StateSample {
     pub stamp: f64,
     /// When it arrived here.
     pub received: Instant,
+    /// When it arrived here, by this machine's clock (seconds since the epoch): minus
+    /// `stamp`, the one-way latency when both ends share a clock.
+    pub received_unix: f64,
 }
 
 /// Why a message was not used.
@@ -234,6 +237,7 @@ impl StateInbox {
             qd,
             stamp,
             received,
+            received_unix: now_unix,
         })));
         Ok(())
     }

@@ -528,6 +528,11 @@ pub struct LoopBench {
     pub rtt_p50_us: f64,
     /// 99th percentile, µs.
     pub rtt_p99_us: f64,
+    /// Median one-way latency of a joint state (publication on the robot's side to arrival in
+    /// the controller's subscriber; one machine, one clock), µs.
+    pub state_p50_us: f64,
+    /// 99th percentile, µs.
+    pub state_p99_us: f64,
     /// The control rate the controller's loop achieved with the link, Hz (1 kHz asked).
     pub rate_hz: f64,
     /// Joint states received per second during that loop.
@@ -555,7 +560,10 @@ impl RobotInterface for Integrator {
 ///
 /// - Round trip: a command with a velocity unique to the sample, until the joint state that
 ///   reports that velocity arrives in the controller's subscriber; it includes the wait for
-///   the robot's next cycle (up to one 1 ms period), as on a real robot. `samples` of them.
+///   the robot's next cycle (up to one 1 ms period), as on a real robot. Each command is sent
+///   at a pseudo-random phase of the robot's period, so that this wait is uniform (sent
+///   right after a state, it would always be a whole period). `samples` of them.
+/// - One-way: each state's arrival minus its stamp (both ends read this machine's clock).
 /// - Rate: a 1 kHz control loop (read, health, command) for `window`.
 pub fn bench_loop(samples: usize, window: Duration) -> Result<LoopBench, LinkError> {
     const DOF: usize = 7;
@@ -588,7 +596,13 @@ pub fn bench_loop(samples: usize, window: Duration) -> Result<LoopBench, LinkErr
         let mut robot = ZenohRobot::connect(&ctrl_cfg, DOF)?;
         let mut qdot = [0.0; DOF];
         let mut rtts = Vec::with_capacity(samples);
+        let mut one_way = Vec::with_capacity(samples);
+        let mut phase = 0x2545_f491_4f6c_dd1du64;
         for i in 0..samples {
+            phase ^= phase << 13;
+            phase ^= phase >> 7;
+            phase ^= phase << 17;
+            std::thread::sleep(Duration::from_micros(phase % 1000));
             // Unique per sample, and tiny: the robot barely moves.
             let v = 1e-6 * (i as f64 + 1.0);
             qdot[0] = v;
@@ -600,6 +614,7 @@ pub fn bench_loop(samples: usize, window: Duration) -> Result<LoopBench, LinkErr
                     && s.received >= t0
                 {
                     rtts.push((s.received - t0).as_secs_f64() * 1e6);
+                    one_way.push((s.received_unix - s.stamp) * 1e6);
                     break;
                 }
                 if t0.elapsed() > Duration::from_secs(1) {
@@ -610,13 +625,16 @@ pub fn bench_loop(samples: usize, window: Duration) -> Result<LoopBench, LinkErr
                 std::thread::yield_now();
             }
         }
-        rtts.sort_by(f64::total_cmp);
-        let pct = |p: f64| rtts[((rtts.len() - 1) as f64 * p).round() as usize];
-        let (p50, p99) = if rtts.is_empty() {
-            (f64::NAN, f64::NAN)
-        } else {
-            (pct(0.5), pct(0.99))
+        let pct = |v: &mut Vec<f64>, p: f64| {
+            v.sort_by(f64::total_cmp);
+            if v.is_empty() {
+                f64::NAN
+            } else {
+                v[((v.len() - 1) as f64 * p).round() as usize]
+            }
         };
+        let (p50, p99) = (pct(&mut rtts, 0.5), pct(&mut rtts, 0.99));
+        let (s50, s99) = (pct(&mut one_way, 0.5), pct(&mut one_way, 0.99));
         let period = Duration::from_millis(1);
         let mut q = [0.0; DOF];
         let mut healthy = true;
@@ -646,6 +664,8 @@ pub fn bench_loop(samples: usize, window: Duration) -> Result<LoopBench, LinkErr
             samples: rtts.len(),
             rtt_p50_us: p50,
             rtt_p99_us: p99,
+            state_p50_us: s50,
+            state_p99_us: s99,
             rate_hz: cycles as f64 / elapsed,
             state_hz: states as f64 / elapsed,
             stale_stops,
