@@ -304,3 +304,47 @@ fn health_reports_stale_when_the_robot_stops_publishing() {
     r.read_q(&mut q2);
     assert_eq!(q, q2, "the last state is kept; health says it is stale");
 }
+
+#[test]
+fn the_physics_worlds_camera_reaches_the_controller_as_a_pose() {
+    let dir = Dir::new("pose");
+    let port = free_port();
+    let (robot_cfg, _) = configs(&dir, port, "", "");
+    let robot = Command::new(env!("CARGO_BIN_EXE_sotbt"))
+        .args(["serve", "--sim", "physics", "--config"])
+        .arg(&robot_cfg)
+        .stdout(std::fs::File::create(dir.0.join("serve-p.out")).expect("file"))
+        .stderr(std::fs::File::create(dir.0.join("serve-p.err")).expect("file"))
+        .spawn()
+        .expect("sotbt serve starts");
+    let cfg = LinkConfig {
+        object: Some("cube".into()),
+        ..ctrl_config(port)
+    };
+    let mut r = ZenohRobot::connect(&cfg, 7).expect("connects");
+    let start = sot_sim::Scene::embedded().cube.start;
+    let t0 = Instant::now();
+    let e = loop {
+        let t = t0.elapsed().as_secs_f64();
+        if let Some(e) = r.tracker().and_then(|tr| tr.latest(t)) {
+            break e;
+        }
+        assert!(t < 10.0, "no cube pose arrived");
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    let (code, sout, serr) = stop_serve(robot, &dir, "p");
+    assert_eq!(code, 143, "{sout}\n{serr}");
+    assert_eq!(
+        r.tracker().map(|t| t.object().to_owned()).as_deref(),
+        Some("cube")
+    );
+    // The camera's estimate (2 mm noise, rare 30 mm outliers) of the cube at its start.
+    let d = ((e.position[0] - start[0]).powi(2) + (e.position[1] - start[1]).powi(2)).sqrt();
+    assert!(d < 0.05, "{:?} vs start {:?}", e.position, start);
+    let n: f64 = e.orientation.iter().map(|v| v * v).sum::<f64>().sqrt();
+    assert!(
+        (n - 1.0).abs() < 1e-6,
+        "a unit quaternion: {:?}",
+        e.orientation
+    );
+}

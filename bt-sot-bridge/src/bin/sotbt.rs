@@ -1086,7 +1086,7 @@ fn serve(
     let c = report.commands;
     let interrupted = stop.load(Ordering::Relaxed);
     say!(
-        "serve end={} cycles={} time_s={:.3} commands_accepted={} out_of_order={} rejected={} watchdog_stops={}",
+        "serve end={} cycles={} time_s={:.3} commands_accepted={} out_of_order={} stale={} rejected={} watchdog_stops={}",
         if interrupted {
             "interrupted"
         } else {
@@ -1096,6 +1096,7 @@ fn serve(
         report.time_s,
         c.accepted,
         c.out_of_order,
+        c.stale,
         c.rejected,
         report.watchdog_stops
     );

@@ -473,6 +473,7 @@ pub struct CommandInbox {
     last: Mutex<Option<([u8; 16], i64)>>,
     last_error: Mutex<Option<String>>,
     tally: Tally,
+    check_stamp_age: bool,
 }
 
 impl CommandInbox {
@@ -486,17 +487,28 @@ impl CommandInbox {
             last: Mutex::new(None),
             last_error: Mutex::new(None),
             tally: Tally::default(),
+            check_stamp_age: false,
         }
     }
 
-    /// Takes one command (CDR `Float64MultiArray`, with an optional [`Attachment`]).
+    /// Also drop commands whose attachment's stamp is older than the limit by this
+    /// machine's clock (the clocks must be synchronised; see
+    /// [`LinkConfig::check_stamp_age`](crate::config::LinkConfig::check_stamp_age)).
+    pub fn with_stamp_check(mut self, on: bool) -> Self {
+        self.check_stamp_age = on;
+        self
+    }
+
+    /// Takes one command (CDR `Float64MultiArray`, with an optional [`Attachment`]) that
+    /// arrived at `received`, `now_unix` by this machine's clock.
     pub fn accept(
         &self,
         payload: &[u8],
         attachment: Option<&[u8]>,
+        now_unix: f64,
         received: Instant,
     ) -> Result<(), Dropped> {
-        let r = self.accept_inner(payload, attachment, received);
+        let r = self.accept_inner(payload, attachment, now_unix, received);
         self.tally.count(&r);
         if let Err(e @ (Dropped::Rejected { .. } | Dropped::Malformed { .. })) = &r {
             *self
@@ -511,6 +523,7 @@ impl CommandInbox {
         &self,
         payload: &[u8],
         attachment: Option<&[u8]>,
+        now_unix: f64,
         received: Instant,
     ) -> Result<(), Dropped> {
         let m = Float64MultiArray::from_cdr(payload).map_err(|e| Dropped::Malformed {
@@ -535,6 +548,10 @@ impl CommandInbox {
             });
         }
         if let Some(a) = attachment.and_then(Attachment::from_bytes) {
+            let age = now_unix - a.stamp_ns as f64 * 1e-9;
+            if self.check_stamp_age && age > self.limit_s {
+                return Err(Dropped::Stale { age_ms: age * 1e3 });
+            }
             let mut last = self.last.lock().unwrap_or_else(PoisonError::into_inner);
             if let Some((src, seq)) = *last
                 && src == a.source

@@ -394,7 +394,10 @@ pub fn serve(
     let n = names.len();
     let session = open(cfg)?;
     let command_key = cfg.command_key();
-    let inbox = Arc::new(CommandInbox::new(n, cfg.command_timeout_s(), &command_key));
+    let inbox = Arc::new(
+        CommandInbox::new(n, cfg.command_timeout_s(), &command_key)
+            .with_stamp_check(cfg.check_stamp_age),
+    );
     let rejected = Arc::new(Mutex::new(Vec::<String>::new()));
     let _sub = {
         let inbox = inbox.clone();
@@ -407,7 +410,7 @@ pub fn serve(
                 if let Err(
                     e @ (crate::link::Dropped::Rejected { .. }
                     | crate::link::Dropped::Malformed { .. }),
-                ) = inbox.accept(&bytes, att.as_deref(), Instant::now())
+                ) = inbox.accept(&bytes, att.as_deref(), unix_now(), Instant::now())
                 {
                     let mut r = rejected.lock().unwrap_or_else(PoisonError::into_inner);
                     if r.len() < 16 {

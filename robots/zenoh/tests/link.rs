@@ -195,7 +195,7 @@ fn the_robot_stops_when_commands_stop_and_checks_them() {
         .to_bytes()
     };
     inbox
-        .accept(&cmd(&[0.1, 0.2]), Some(&a(1, [1; 16])), t0)
+        .accept(&cmd(&[0.1, 0.2]), Some(&a(1, [1; 16])), 0.0, t0)
         .unwrap();
     assert!(inbox.take(t0 + Duration::from_millis(49), &mut qd));
     assert_eq!(qd, [0.1, 0.2]);
@@ -206,19 +206,19 @@ fn the_robot_stops_when_commands_stop_and_checks_them() {
     assert_eq!(qd, [0.0; 2]);
     // Out of order from the same source: dropped.
     assert_eq!(
-        inbox.accept(&cmd(&[0.3, 0.3]), Some(&a(1, [1; 16])), t0),
+        inbox.accept(&cmd(&[0.3, 0.3]), Some(&a(1, [1; 16])), 0.0, t0),
         Err(Dropped::OutOfOrder)
     );
     // A restarted controller (a new source) starts from 1 again.
     inbox
-        .accept(&cmd(&[0.4, 0.4]), Some(&a(1, [2; 16])), t0)
+        .accept(&cmd(&[0.4, 0.4]), Some(&a(1, [2; 16])), 0.0, t0)
         .unwrap();
     // Without an attachment (a ROS 2 node through a bridge): taken in arrival order.
-    inbox.accept(&cmd(&[0.5, 0.5]), None, t0).unwrap();
+    inbox.accept(&cmd(&[0.5, 0.5]), None, 0.0, t0).unwrap();
     assert!(inbox.take(t0, &mut qd));
     assert_eq!(qd, [0.5, 0.5]);
     let e = inbox
-        .accept(&cmd(&[0.1]), None, t0)
+        .accept(&cmd(&[0.1]), None, 0.0, t0)
         .unwrap_err()
         .to_string();
     assert!(
@@ -226,11 +226,40 @@ fn the_robot_stops_when_commands_stop_and_checks_them() {
         "{e}"
     );
     let e = inbox
-        .accept(&cmd(&[0.1, f64::INFINITY]), None, t0)
+        .accept(&cmd(&[0.1, f64::INFINITY]), None, 0.0, t0)
         .unwrap_err()
         .to_string();
     assert!(e.contains("inf"), "{e}");
     assert_eq!(inbox.counts().rejected, 2);
+}
+
+#[test]
+fn commands_older_than_the_limit_by_their_stamp_are_dropped_when_asked() {
+    let cmd = Float64MultiArray {
+        data: vec![0.1],
+        ..Default::default()
+    }
+    .to_cdr();
+    let sent_at = |secs: f64| {
+        Attachment {
+            seq: 1,
+            stamp_ns: (secs * 1e9) as i64,
+            source: [3; 16],
+        }
+        .to_bytes()
+    };
+    let t0 = Instant::now();
+    let strict = CommandInbox::new(1, 0.05, "c").with_stamp_check(true);
+    assert!(matches!(
+        strict.accept(&cmd, Some(&sent_at(100.0)), 100.2, t0),
+        Err(Dropped::Stale { age_ms }) if (age_ms - 200.0).abs() < 1e-3
+    ));
+    strict
+        .accept(&cmd, Some(&sent_at(100.19)), 100.2, t0)
+        .unwrap();
+    assert_eq!(strict.counts().stale, 1);
+    let lax = CommandInbox::new(1, 0.05, "c");
+    lax.accept(&cmd, Some(&sent_at(100.0)), 100.2, t0).unwrap();
 }
 
 #[test]
