@@ -348,3 +348,38 @@ fn the_physics_worlds_camera_reaches_the_controller_as_a_pose() {
         e.orientation
     );
 }
+
+#[test]
+fn the_link_works_with_rmw_zenoh_keys() {
+    let dir = Dir::new("rmw");
+    let port = free_port();
+    let (robot_cfg, _) = configs(&dir, port, r#", "key_format": "rmw_zenoh""#, "");
+    let robot = serve(&robot_cfg, &dir, "a");
+    let cfg = LinkConfig {
+        key_format: sot_zenoh::config::KeyFormat::RmwZenoh,
+        ..ctrl_config(port)
+    };
+    let mut r = ZenohRobot::connect(&cfg, 7).expect("connects with rmw_zenoh keys");
+    assert!(
+        r.state_key()
+            .starts_with("0/joint_states/sensor_msgs::msg::dds_::JointState_/RIHS01_")
+    );
+    // A command goes out on the rmw_zenoh key and comes back in the joint state's velocity.
+    let t0 = Instant::now();
+    loop {
+        r.command(&[0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 1e-3);
+        if r.latest().is_some_and(|s| s.qd[0] == 0.01) {
+            break;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "the command never arrived"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    r.command(&[0.0; 7], 1e-3);
+    drop(r);
+    let (code, sout, serr) = stop_serve(robot, &dir, "a");
+    assert_eq!(code, 143, "{sout}\n{serr}");
+    assert!(sout.contains("out_of_order=0"), "{sout}");
+}

@@ -31,6 +31,52 @@ pub enum Mode {
     Client,
 }
 
+/// How ROS 2 topic names become Zenoh key expressions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum KeyFormat {
+    /// zenoh-bridge-ros2dds's default: the topic name without its leading `/`
+    /// (`/joint_states` → `joint_states`).
+    #[default]
+    Ros2dds,
+    /// rmw_zenoh's data keys: `<domain>/<topic>/<DDS type name>/<type hash>`
+    /// (`0/joint_states/sensor_msgs::msg::dds_::JointState_/RIHS01_a13e…`), so that ROS 2
+    /// nodes on rmw_zenoh are reached with no bridge.
+    RmwZenoh,
+}
+
+/// A ROS 2 message type as rmw_zenoh names it in its keys.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RosType {
+    /// The DDS type name.
+    pub dds_name: &'static str,
+    /// The REP-2011 type hash (RIHS01) of the type description.
+    pub hash: &'static str,
+}
+
+/// The three types the link carries. The hashes are those ROS 2 (Jazzy and later) computes
+/// for these definitions; each was found identical in several independent public sources
+/// (`ros2 topic info -v` output, keys captured from rmw_zenoh, and type tables of other
+/// rmw_zenoh-compatible libraries). They change only if the message definitions do.
+pub mod ros_types {
+    use super::RosType;
+    /// `sensor_msgs/msg/JointState`.
+    pub const JOINT_STATE: RosType = RosType {
+        dds_name: "sensor_msgs::msg::dds_::JointState_",
+        hash: "RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e",
+    };
+    /// `std_msgs/msg/Float64MultiArray`.
+    pub const FLOAT64_MULTI_ARRAY: RosType = RosType {
+        dds_name: "std_msgs::msg::dds_::Float64MultiArray_",
+        hash: "RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f",
+    };
+    /// `geometry_msgs/msg/PoseStamped`.
+    pub const POSE_STAMPED: RosType = RosType {
+        dds_name: "geometry_msgs::msg::dds_::PoseStamped_",
+        hash: "RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8",
+    };
+}
+
 /// The link's settings (a JSON file; every field optional).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -44,6 +90,10 @@ pub struct LinkConfig {
     /// Multicast scouting (Zenoh's default: on). Off for tests and across networks that
     /// drop multicast; then `connect`/`listen` must meet.
     pub scouting: bool,
+    /// `ros2dds` (default: zenoh-bridge-ros2dds's keys) or `rmw_zenoh`.
+    pub key_format: KeyFormat,
+    /// The ROS domain (with `rmw_zenoh` keys).
+    pub domain_id: u32,
     /// A ROS namespace put before every topic (`/panda` turns `/joint_states` into
     /// `/panda/joint_states`).
     pub namespace: String,
@@ -83,6 +133,8 @@ impl Default for LinkConfig {
             listen: Vec::new(),
             connect: Vec::new(),
             scouting: true,
+            key_format: KeyFormat::Ros2dds,
+            domain_id: 0,
             namespace: String::new(),
             state_topic: "/joint_states".into(),
             command_topic: "/velocity_controller/commands".into(),
@@ -198,19 +250,26 @@ impl LinkConfig {
         Ok(self.joints.clone())
     }
 
+    fn key(&self, topic: &str, ty: RosType) -> String {
+        let k = topic_key(&self.namespace, topic);
+        match self.key_format {
+            KeyFormat::Ros2dds => k,
+            KeyFormat::RmwZenoh => format!("{}/{k}/{}/{}", self.domain_id, ty.dds_name, ty.hash),
+        }
+    }
     /// The key expression of the joint states.
     pub fn state_key(&self) -> String {
-        topic_key(&self.namespace, &self.state_topic)
+        self.key(&self.state_topic, ros_types::JOINT_STATE)
     }
     /// The key expression of the velocity command.
     pub fn command_key(&self) -> String {
-        topic_key(&self.namespace, &self.command_topic)
+        self.key(&self.command_topic, ros_types::FLOAT64_MULTI_ARRAY)
     }
     /// The key expression of `object`'s pose.
     pub fn object_key(&self, object: &str) -> String {
-        topic_key(
-            &self.namespace,
+        self.key(
             &self.object_topic.replace("{object}", object),
+            ros_types::POSE_STAMPED,
         )
     }
     /// The ROS 2 topic names (with the namespace) of state, command, and `object`'s pose.

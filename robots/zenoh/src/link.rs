@@ -411,9 +411,9 @@ impl CommandSlot {
 }
 
 /// The metadata a command carries, as a Zenoh attachment: a sequence number, the source's
-/// timestamp (ns since the epoch), and a 16-byte id of the source — what rmw_zenoh attaches
-/// to its messages, laid out here as i64 LE, i64 LE, 16 bytes. Not checked byte for byte
-/// against rmw_zenoh.
+/// timestamp (ns since the epoch), and a 16-byte id of the source, in rmw_zenoh's layout as
+/// two independent rmw_zenoh-compatible implementations document it (33 bytes: i64 LE, i64
+/// LE, the id's length 16 as one byte, the id). Not checked against a running rmw_zenoh.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Attachment {
     /// 1, 2, … per source.
@@ -425,17 +425,18 @@ pub struct Attachment {
 }
 
 impl Attachment {
-    /// 32 bytes.
-    pub fn to_bytes(&self) -> [u8; 32] {
-        let mut b = [0u8; 32];
+    /// 33 bytes.
+    pub fn to_bytes(&self) -> [u8; 33] {
+        let mut b = [0u8; 33];
         b[..8].copy_from_slice(&self.seq.to_le_bytes());
         b[8..16].copy_from_slice(&self.stamp_ns.to_le_bytes());
-        b[16..].copy_from_slice(&self.source);
+        b[16] = 16;
+        b[17..].copy_from_slice(&self.source);
         b
     }
-    /// `None` unless exactly 32 bytes.
+    /// `None` unless it is 33 bytes with an id of length 16.
     pub fn from_bytes(b: &[u8]) -> Option<Self> {
-        if b.len() != 32 {
+        if b.len() != 33 || b[16] != 16 {
             return None;
         }
         let mut seq = [0u8; 8];
@@ -443,7 +444,7 @@ impl Attachment {
         let mut st = [0u8; 8];
         st.copy_from_slice(&b[8..16]);
         let mut source = [0u8; 16];
-        source.copy_from_slice(&b[16..]);
+        source.copy_from_slice(&b[17..]);
         Some(Self {
             seq: i64::from_le_bytes(seq),
             stamp_ns: i64::from_le_bytes(st),

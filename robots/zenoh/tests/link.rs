@@ -292,6 +292,35 @@ fn config_defaults_and_errors() {
 }
 
 #[test]
+fn rmw_zenoh_keys_carry_the_domain_the_type_and_its_hash() {
+    let c = LinkConfig::from_json(
+        r#"{ "key_format": "rmw_zenoh", "domain_id": 3, "namespace": "/arm" }"#,
+        "l",
+    )
+    .unwrap();
+    assert_eq!(
+        c.state_key(),
+        "3/arm/joint_states/sensor_msgs::msg::dds_::JointState_/RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e"
+    );
+    assert_eq!(
+        c.command_key(),
+        "3/arm/velocity_controller/commands/std_msgs::msg::dds_::Float64MultiArray_/RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f"
+    );
+    assert!(
+        c.object_key("cube")
+            .starts_with("3/arm/cube/pose/geometry_msgs::msg::dds_::PoseStamped_/RIHS01_10f3786d")
+    );
+    let a = Attachment {
+        seq: 5,
+        stamp_ns: 7,
+        source: [9; 16],
+    }
+    .to_bytes();
+    assert_eq!(a.len(), 33);
+    assert_eq!((a[0], a[8], a[16], a[17]), (5, 7, 16, 9));
+}
+
+#[test]
 fn stamps_are_ros_times() {
     assert_eq!(
         stamp(12.5),
@@ -351,12 +380,12 @@ proptest! {
         prop_assert_eq!(&out[..], &cmds[cmds.len() - 1][..]);
     }
 
-    /// Attachments round-trip; anything not 32 bytes is none.
+    /// Attachments round-trip; anything else is none.
     #[test]
     fn attachments_round_trip(seq in any::<i64>(), st in any::<i64>(), src in any::<[u8; 16]>(), junk in prop::collection::vec(any::<u8>(), 0..40)) {
         let a = Attachment { seq, stamp_ns: st, source: src };
         prop_assert_eq!(Attachment::from_bytes(&a.to_bytes()), Some(a));
-        if junk.len() != 32 {
+        if junk.len() != 33 || junk[16] != 16 {
             prop_assert_eq!(Attachment::from_bytes(&junk), None);
         }
     }
