@@ -49,6 +49,17 @@ fn node_xml() -> impl Strategy<Value = String> {
     })
 }
 
+/// The generated trees BehaviorTree.CPP would load: its load-time checks reject some shapes
+/// the generator can build (a ReactiveSequence with more than one asynchronous child), and
+/// the laws below are about trees that exist.
+fn valid_node_xml() -> impl Strategy<Value = String> {
+    node_xml().prop_filter("rejected at load, as BehaviorTree.CPP rejects it", |b| {
+        let mut f = Factory::new();
+        bt_core::trace::register_test_nodes(&mut f);
+        f.load_text(&doc(b)).is_ok()
+    })
+}
+
 fn doc(body: &str) -> String {
     format!("<root BTCPP_format=\"4\"><BehaviorTree ID=\"Main\">{body}</BehaviorTree></root>")
 }
@@ -71,7 +82,7 @@ proptest! {
 
     /// Halting the whole tree, whatever state it is in, leaves every node IDLE.
     #[test]
-    fn halt_leaves_every_node_idle(body in node_xml(), ticks in 0usize..6) {
+    fn halt_leaves_every_node_idle(body in valid_node_xml(), ticks in 0usize..6) {
         let mut t = tree(&doc(&body));
         let _ = statuses(&mut t, ticks);
         t.halt_tree().unwrap();
@@ -80,9 +91,20 @@ proptest! {
         }
     }
 
+    /// Any generated tree either loads, or is refused with an error that says where (line
+    /// and column); loading never panics.
+    #[test]
+    fn loading_succeeds_or_says_where(body in node_xml()) {
+        let mut f = Factory::new();
+        bt_core::trace::register_test_nodes(&mut f);
+        if let Err(e) = f.load_text(&doc(&body)) {
+            prop_assert!(e.message.starts_with("line 1, column "), "{}", e.message);
+        }
+    }
+
     /// `Inverter(Inverter(x))` returns what `x` returns, tick after tick.
     #[test]
-    fn double_inversion_is_identity(body in node_xml()) {
+    fn double_inversion_is_identity(body in valid_node_xml()) {
         let mut plain = tree(&doc(&body));
         let mut wrapped = tree(&doc(&format!("<Inverter><Inverter>{body}</Inverter></Inverter>")));
         prop_assert_eq!(statuses(&mut plain, 8), statuses(&mut wrapped, 8));
@@ -90,7 +112,7 @@ proptest! {
 
     /// Loading is deterministic: the same XML gives the same uids and paths.
     #[test]
-    fn loading_is_deterministic(body in node_xml()) {
+    fn loading_is_deterministic(body in valid_node_xml()) {
         let xml = doc(&body);
         let (a, b) = (tree(&xml), tree(&xml));
         let ids = |t: &Tree| t.nodes().map(|n| (n.uid, n.path.to_owned())).collect::<Vec<_>>();
