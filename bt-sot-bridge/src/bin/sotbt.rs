@@ -1085,6 +1085,22 @@ fn serve(
     .map_err(|e| e.to_string())?;
     let c = report.commands;
     let interrupted = stop.load(Ordering::Relaxed);
+    // The physics world's truth, which the controller never sees: where the cube ended.
+    if let Some(w) = robot
+        .as_any()
+        .and_then(|a| a.downcast_ref::<sot_sim::SimWorld>())
+    {
+        let p = w.cube_pose().translation.vector;
+        let sc = w.scene();
+        let on_platform = sc.ramp.over_platform(p.x, p.y)
+            && (p.z - (sc.table.top_z + sc.ramp.height() + sc.cube.size / 2.0)).abs() < 0.005;
+        say!(
+            "serve cube_x={:.4} cube_y={:.4} cube_z={:.4} cube_on_platform={on_platform}",
+            p.x,
+            p.y,
+            p.z
+        );
+    }
     say!(
         "serve end={} cycles={} time_s={:.3} commands_accepted={} out_of_order={} stale={} rejected={} watchdog_stops={}",
         if interrupted {

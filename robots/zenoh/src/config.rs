@@ -106,6 +106,18 @@ pub struct LinkConfig {
     pub object_topic: String,
     /// The tracked object whose pose the controller subscribes to (none by default).
     pub object: Option<String>,
+    /// The gripper's command (`std_msgs/msg/Float64MultiArray` `[0]` to open, `[1, force]` to
+    /// close with `force` N per finger: sot-bt's own convention, as ROS 2 has no standard
+    /// topic for a force-limited grasp; franka_ros2 uses actions).
+    pub gripper_command_topic: String,
+    /// The gripper's finger joints (`sensor_msgs/msg/JointState`, each finger's position is
+    /// half the opening, as the Franka Hand's joints are).
+    pub gripper_state_topic: String,
+    /// The finger joints' names on the gripper's state topic.
+    pub gripper_joints: Vec<String>,
+    /// Controller side: whether the robot has a gripper. Unset: it has one if its gripper
+    /// state arrives while the link connects.
+    pub gripper: Option<bool>,
     /// The robot model on the controller's side: `panda`, or `TYPE:ARG` of a registered type.
     pub model: String,
     /// Joint names in the model's order, as the robot names them in its JointState. Empty:
@@ -140,6 +152,10 @@ impl Default for LinkConfig {
             command_topic: "/velocity_controller/commands".into(),
             object_topic: "/{object}/pose".into(),
             object: None,
+            gripper_command_topic: "/gripper/command".into(),
+            gripper_state_topic: "/gripper/joint_states".into(),
+            gripper_joints: vec!["panda_finger_joint1".into(), "panda_finger_joint2".into()],
+            gripper: None,
             model: "panda".into(),
             joints: Vec::new(),
             rate_hz: 1000.0,
@@ -212,6 +228,8 @@ impl LinkConfig {
             ("state_topic", &self.state_topic),
             ("command_topic", &self.command_topic),
             ("object_topic", &self.object_topic),
+            ("gripper_command_topic", &self.gripper_command_topic),
+            ("gripper_state_topic", &self.gripper_state_topic),
             ("namespace", &self.namespace),
         ] {
             if let Some(c) = t.chars().find(|c| matches!(c, '*' | '$' | '?' | '#' | ' ')) {
@@ -222,6 +240,12 @@ impl LinkConfig {
             if name != "namespace" && t.trim_matches('/').is_empty() {
                 return Err(format!("{name}: empty"));
             }
+        }
+        if self.gripper_joints.len() != 2 {
+            return Err(format!(
+                "gripper_joints: {} names; a two-finger gripper has 2",
+                self.gripper_joints.len()
+            ));
         }
         let mut seen = std::collections::BTreeSet::new();
         for j in &self.joints {
@@ -271,6 +295,14 @@ impl LinkConfig {
             &self.object_topic.replace("{object}", object),
             ros_types::POSE_STAMPED,
         )
+    }
+    /// The key expression of the gripper's command.
+    pub fn gripper_command_key(&self) -> String {
+        self.key(&self.gripper_command_topic, ros_types::FLOAT64_MULTI_ARRAY)
+    }
+    /// The key expression of the gripper's finger joints.
+    pub fn gripper_state_key(&self) -> String {
+        self.key(&self.gripper_state_topic, ros_types::JOINT_STATE)
     }
     /// The ROS 2 topic names (with the namespace) of state, command, and `object`'s pose.
     pub fn ros_topic(&self, topic: &str) -> String {

@@ -322,6 +322,19 @@ impl StateInbox {
         }
     }
 
+    /// Control thread: the latest positions and velocities; false if none.
+    pub fn read(&self, q: &mut [f64], qd: &mut [f64]) -> bool {
+        let g = self.latest.load();
+        match &*g {
+            Some(s) if s.q.len() == q.len() && s.qd.len() == qd.len() => {
+                q.copy_from_slice(&s.q);
+                qd.copy_from_slice(&s.qd);
+                true
+            }
+            _ => false,
+        }
+    }
+
     /// The latest accepted sample.
     pub fn latest(&self) -> Option<Arc<StateSample>> {
         self.latest.load_full()
@@ -625,5 +638,80 @@ pub fn encode_command(qdot: &[f64], buf: &mut Vec<u8>) {
     }
     for v in qdot {
         buf.extend_from_slice(&v.to_le_bytes());
+    }
+}
+
+/// A gripper command: open, or close with a force (N per finger).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum GripperCommand {
+    /// Open to the full width.
+    Open,
+    /// Close until the fingers stop, pressing with at most this force.
+    Close(f64),
+}
+
+impl GripperCommand {
+    /// As sent: `[0]` or `[1, force]`.
+    pub fn to_cdr(self) -> Vec<u8> {
+        let data = match self {
+            GripperCommand::Open => vec![0.0],
+            GripperCommand::Close(f) => vec![1.0, f],
+        };
+        Float64MultiArray {
+            data,
+            ..Default::default()
+        }
+        .to_cdr()
+    }
+    /// Parses one; the key names it in errors.
+    pub fn from_cdr(payload: &[u8], key: &str) -> Result<Self, Dropped> {
+        let m = Float64MultiArray::from_cdr(payload).map_err(|e| Dropped::Malformed {
+            key: key.to_owned(),
+            ty: Float64MultiArray::TYPE,
+            reason: e.to_string(),
+        })?;
+        let reject = |reason: String| Dropped::Rejected {
+            key: key.to_owned(),
+            reason,
+        };
+        match m.data.as_slice() {
+            [k] if *k == 0.0 => Ok(GripperCommand::Open),
+            [k, f] if *k == 1.0 && f.is_finite() && *f >= 0.0 => Ok(GripperCommand::Close(*f)),
+            d => Err(reject(format!(
+                "a gripper command {d:?}: expected [0] (open) or [1, force ≥ 0] (close)"
+            ))),
+        }
+    }
+}
+
+/// Gripper commands from the control thread to the sender thread (atomics; the control
+/// thread never waits).
+#[derive(Debug, Default)]
+pub struct GripperSlot {
+    seq: AtomicU64,
+    kind: AtomicU64,
+    force: AtomicU64,
+}
+
+impl GripperSlot {
+    /// Control thread: posts a command; returns its sequence number.
+    pub fn post(&self, c: GripperCommand) -> u64 {
+        let (kind, force) = match c {
+            GripperCommand::Open => (0, 0.0),
+            GripperCommand::Close(f) => (1, f),
+        };
+        self.kind.store(kind, Ordering::Relaxed);
+        self.force.store(f64::to_bits(force), Ordering::Relaxed);
+        self.seq.fetch_add(1, Ordering::Release) + 1
+    }
+    /// Sender thread: the latest command and its sequence number (0: none yet).
+    pub fn latest(&self) -> (u64, GripperCommand) {
+        let seq = self.seq.load(Ordering::Acquire);
+        let c = if self.kind.load(Ordering::Relaxed) == 1 {
+            GripperCommand::Close(f64::from_bits(self.force.load(Ordering::Relaxed)))
+        } else {
+            GripperCommand::Open
+        };
+        (seq, c)
     }
 }

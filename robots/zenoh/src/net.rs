@@ -13,14 +13,15 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use arc_swap::ArcSwapOption;
-use sot_core::driver::{Health, ObjectEstimate, ObjectTracker, RobotInterface};
+use sot_core::driver::{Gripper, Health, ObjectEstimate, ObjectTracker, RobotInterface};
 use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
 
 use crate::cdr::{Header, JointState, Message, PoseStamped};
 use crate::config::{LinkConfig, Mode};
 use crate::link::{
-    Attachment, CommandInbox, CommandSlot, Counts, StateInbox, encode_command, stamp, unix_now,
+    Attachment, CommandInbox, CommandSlot, Counts, GripperCommand, GripperSlot, StateInbox,
+    encode_command, stamp, unix_now,
 };
 
 /// A link that could not be made or broke.
@@ -114,6 +115,54 @@ impl ObjectTracker for NetTracker {
     }
 }
 
+/// The robot's gripper behind Zenoh: commands go out through the sender thread, the finger
+/// joints come in on their own topic.
+pub struct NetGripper {
+    slot: Arc<GripperSlot>,
+    state: Arc<StateInbox>,
+    sender: std::thread::Thread,
+    last_command: Option<Instant>,
+    _sub: zenoh::pubsub::Subscriber<()>,
+}
+
+/// After a command, the gripper counts as moving this long even before a state shows it:
+/// the command and the state that reflects it take a round trip.
+const GRIPPER_SETTLE: Duration = Duration::from_millis(60);
+
+impl NetGripper {
+    fn post(&mut self, c: GripperCommand) {
+        self.slot.post(c);
+        self.sender.unpark();
+        self.last_command = Some(Instant::now());
+    }
+    fn fingers(&self) -> Option<([f64; 2], [f64; 2])> {
+        let (mut q, mut qd) = ([0.0; 2], [0.0; 2]);
+        self.state.read(&mut q, &mut qd).then_some((q, qd))
+    }
+}
+
+impl Gripper for NetGripper {
+    fn open(&mut self) {
+        self.post(GripperCommand::Open);
+    }
+    fn close(&mut self, force: f64) {
+        self.post(GripperCommand::Close(force));
+    }
+    fn width(&self) -> f64 {
+        self.fingers().map_or(0.0, |(q, _)| q[0] + q[1])
+    }
+    fn is_moving(&self) -> bool {
+        if self
+            .last_command
+            .is_some_and(|t| t.elapsed() < GRIPPER_SETTLE)
+        {
+            return true;
+        }
+        self.fingers()
+            .is_some_and(|(_, qd)| qd.iter().any(|v| v.abs() > 1e-3))
+    }
+}
+
 /// The robot behind Zenoh, as the controller sees it.
 ///
 /// ```no_run
@@ -133,6 +182,7 @@ pub struct ZenohRobot {
     sender: Option<JoinHandle<()>>,
     sender_thread: std::thread::Thread,
     tracker: Option<NetTracker>,
+    gripper: Option<NetGripper>,
     q: Vec<f64>,
     session: zenoh::Session,
     _sub: zenoh::pubsub::Subscriber<()>,
@@ -187,7 +237,12 @@ impl ZenohRobot {
             .express(true)
             .wait()
             .map_err(zerr("declaring the command publisher"))?;
+        let gripper_pub = session
+            .declare_publisher(cfg.gripper_command_key())
+            .wait()
+            .map_err(zerr("declaring the gripper publisher"))?;
         let slot = Arc::new(CommandSlot::new(dof));
+        let gslot = Arc::new(GripperSlot::default());
         let stop = Arc::new(AtomicBool::new(false));
         let source: [u8; 16] = {
             // Distinguishes this controller from a restarted one (the robot then accepts
@@ -200,6 +255,7 @@ impl ZenohRobot {
         };
         let sender = {
             let slot = slot.clone();
+            let gslot = gslot.clone();
             let stop = stop.clone();
             std::thread::Builder::new()
                 .name("sot-zenoh-send".into())
@@ -207,8 +263,14 @@ impl ZenohRobot {
                     let mut qdot = vec![0.0; dof];
                     let mut buf = Vec::with_capacity(16 + 8 * dof);
                     let mut sent = 0;
+                    let mut gripper_sent = 0;
                     loop {
                         let stopping = stop.load(Ordering::Acquire);
+                        let (gseq, gc) = gslot.latest();
+                        if gseq != gripper_sent {
+                            let _ = gripper_pub.put(gc.to_cdr()).wait();
+                            gripper_sent = gseq;
+                        }
                         let seq = slot.read(&mut qdot);
                         if seq != sent {
                             encode_command(&qdot, &mut buf);
@@ -259,6 +321,22 @@ impl ZenohRobot {
             }
             None => None,
         };
+        let gripper_state = Arc::new(StateInbox::new(
+            &cfg.gripper_joints,
+            1.0,
+            false,
+            &cfg.gripper_state_key(),
+        ));
+        let gripper_sub = {
+            let g = gripper_state.clone();
+            session
+                .declare_subscriber(cfg.gripper_state_key())
+                .callback(move |sample| {
+                    let _ = g.accept(&sample.payload().to_bytes(), unix_now(), Instant::now());
+                })
+                .wait()
+                .map_err(zerr("subscribing to the gripper state"))?
+        };
         let mut robot = Self {
             state_key,
             command_key,
@@ -268,6 +346,7 @@ impl ZenohRobot {
             sender: Some(sender),
             sender_thread,
             tracker,
+            gripper: None,
             q: vec![0.0; dof],
             session,
             _sub: sub,
@@ -285,6 +364,27 @@ impl ZenohRobot {
                 });
             }
             std::thread::sleep(Duration::from_millis(2));
+        }
+        // Unset: the robot has a gripper if its finger joints arrive while the link settles
+        // (`sotbt serve` publishes them every cycle with its joint states).
+        let has_gripper = cfg.gripper.unwrap_or_else(|| {
+            let t = Instant::now();
+            while t.elapsed() < Duration::from_millis(200) {
+                if gripper_state.latest().is_some() {
+                    return true;
+                }
+                std::thread::sleep(Duration::from_millis(2));
+            }
+            false
+        });
+        if has_gripper {
+            robot.gripper = Some(NetGripper {
+                slot: gslot,
+                state: gripper_state,
+                sender: robot.sender_thread.clone(),
+                last_command: None,
+                _sub: gripper_sub,
+            });
         }
         Ok(robot)
     }
@@ -330,6 +430,9 @@ impl RobotInterface for ZenohRobot {
     }
     fn tracker(&mut self) -> Option<&mut dyn ObjectTracker> {
         self.tracker.as_mut().map(|t| t as &mut dyn ObjectTracker)
+    }
+    fn gripper(&mut self) -> Option<&mut dyn Gripper> {
+        self.gripper.as_mut().map(|g| g as &mut dyn Gripper)
     }
     fn as_any(&self) -> Option<&dyn std::any::Any> {
         Some(self)
@@ -428,6 +531,58 @@ pub fn serve(
         .express(true)
         .wait()
         .map_err(zerr("declaring the joint-state publisher"))?;
+    // The gripper, if the robot has one: commands in, finger joints out every cycle.
+    let has_gripper = robot.gripper().is_some();
+    let gripper_cmd = Arc::new(ArcSwapOption::<(u64, GripperCommand)>::empty());
+    let gripper_count = Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let _gripper_sub = if has_gripper {
+        let latest = gripper_cmd.clone();
+        let count = gripper_count.clone();
+        let rejected = rejected.clone();
+        let key = cfg.gripper_command_key();
+        Some(
+            session
+                .declare_subscriber(cfg.gripper_command_key())
+                .callback(move |sample| {
+                    match GripperCommand::from_cdr(&sample.payload().to_bytes(), &key) {
+                        Ok(c) => {
+                            let k = count.fetch_add(1, Ordering::AcqRel) + 1;
+                            latest.store(Some(Arc::new((k, c))));
+                        }
+                        Err(e) => {
+                            let mut r = rejected.lock().unwrap_or_else(PoisonError::into_inner);
+                            if r.len() < 16 {
+                                r.push(e.to_string());
+                            }
+                        }
+                    }
+                })
+                .wait()
+                .map_err(zerr("subscribing to the gripper commands"))?,
+        )
+    } else {
+        None
+    };
+    let gripper_pub = if has_gripper {
+        Some(
+            session
+                .declare_publisher(cfg.gripper_state_key())
+                .congestion_control(CongestionControl::Drop)
+                .wait()
+                .map_err(zerr("declaring the gripper-state publisher"))?,
+        )
+    } else {
+        None
+    };
+    let mut gripper_applied = 0u64;
+    let mut gripper_width_prev = f64::NAN;
+    let mut gmsg = JointState {
+        header: Header::default(),
+        name: cfg.gripper_joints.clone(),
+        position: vec![0.0; 2],
+        velocity: vec![0.0; 2],
+        effort: Vec::new(),
+    };
     let pose_pub = match robot.tracker() {
         Some(t) => Some(
             session
@@ -479,9 +634,32 @@ pub fn serve(
         {
             on_event(ServeEvent::Rejected(e));
         }
+        if let Some(g) = robot.gripper()
+            && let Some(c) = gripper_cmd.load_full()
+            && c.0 != gripper_applied
+        {
+            gripper_applied = c.0;
+            match c.1 {
+                GripperCommand::Open => g.open(),
+                GripperCommand::Close(f) => g.close(f),
+            }
+        }
         robot.command(&qdot, dt);
         robot.read_q(&mut q);
         cycles += 1;
+        if let (Some(p), Some(g)) = (&gripper_pub, robot.gripper()) {
+            let w = g.width();
+            let v = if gripper_width_prev.is_nan() {
+                0.0
+            } else {
+                (w - gripper_width_prev) / dt * 0.5
+            };
+            gripper_width_prev = w;
+            gmsg.header.stamp = stamp(unix_now());
+            gmsg.position.fill(w * 0.5);
+            gmsg.velocity.fill(v);
+            let _ = p.put(gmsg.to_cdr()).wait();
+        }
         msg.header.stamp = stamp(unix_now());
         msg.position.copy_from_slice(&q);
         msg.velocity.copy_from_slice(&qdot);

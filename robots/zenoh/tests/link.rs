@@ -321,6 +321,31 @@ fn rmw_zenoh_keys_carry_the_domain_the_type_and_its_hash() {
 }
 
 #[test]
+fn gripper_commands_round_trip_and_bad_ones_are_rejected() {
+    use sot_zenoh::link::{GripperCommand, GripperSlot};
+    for c in [GripperCommand::Open, GripperCommand::Close(20.0)] {
+        assert_eq!(GripperCommand::from_cdr(&c.to_cdr(), "g"), Ok(c));
+    }
+    let bad = Float64MultiArray {
+        data: vec![1.0, -3.0],
+        ..Default::default()
+    }
+    .to_cdr();
+    let e = GripperCommand::from_cdr(&bad, "gripper/command")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.starts_with("gripper/command: a gripper command [1.0, -3.0]"),
+        "{e}"
+    );
+    let slot = GripperSlot::default();
+    assert_eq!(slot.latest().0, 0);
+    slot.post(GripperCommand::Open);
+    assert_eq!(slot.post(GripperCommand::Close(5.0)), 2);
+    assert_eq!(slot.latest(), (2, GripperCommand::Close(5.0)));
+}
+
+#[test]
 fn stamps_are_ros_times() {
     assert_eq!(
         stamp(12.5),
