@@ -119,15 +119,37 @@ pub struct Counts {
     pub rejected: u64,
 }
 
+/// What an inbox saw: counts by outcome, and the last rejection in words.
 #[derive(Default)]
 struct Tally {
     accepted: AtomicU64,
     out_of_order: AtomicU64,
     stale: AtomicU64,
     rejected: AtomicU64,
+    last_error: Mutex<Option<String>>,
 }
 
 impl Tally {
+    /// Counts `r`; a rejection is also kept in words. Returns whether `r` is one.
+    fn record(&self, r: &Result<(), Dropped>) -> bool {
+        self.count(r);
+        match r {
+            Err(e @ (Dropped::Rejected { .. } | Dropped::Malformed { .. })) => {
+                *self
+                    .last_error
+                    .lock()
+                    .unwrap_or_else(PoisonError::into_inner) = Some(e.to_string());
+                true
+            }
+            _ => false,
+        }
+    }
+    fn last_error(&self) -> Option<String> {
+        self.last_error
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .clone()
+    }
     fn counts(&self) -> Counts {
         Counts {
             accepted: self.accepted.load(Ordering::Relaxed),
@@ -159,7 +181,6 @@ pub struct StateInbox {
     latest: ArcSwapOption<StateSample>,
     last_stamp: Mutex<Option<f64>>,
     rejected: AtomicBool,
-    last_error: Mutex<Option<String>>,
     tally: Tally,
 }
 
@@ -180,7 +201,6 @@ impl StateInbox {
             latest: ArcSwapOption::empty(),
             last_stamp: Mutex::new(None),
             rejected: AtomicBool::new(false),
-            last_error: Mutex::new(None),
             tally: Tally::default(),
         }
     }
@@ -188,17 +208,10 @@ impl StateInbox {
     /// Takes one message that arrived at `received` (`now_unix` by this machine's clock).
     pub fn accept(&self, payload: &[u8], now_unix: f64, received: Instant) -> Result<(), Dropped> {
         let r = self.accept_inner(payload, now_unix, received);
-        self.tally.count(&r);
-        match &r {
-            Ok(()) => self.rejected.store(false, Ordering::Release),
-            Err(e @ (Dropped::Rejected { .. } | Dropped::Malformed { .. })) => {
-                self.rejected.store(true, Ordering::Release);
-                *self
-                    .last_error
-                    .lock()
-                    .unwrap_or_else(PoisonError::into_inner) = Some(e.to_string());
-            }
-            Err(_) => {}
+        if self.tally.record(&r) {
+            self.rejected.store(true, Ordering::Release);
+        } else if r.is_ok() {
+            self.rejected.store(false, Ordering::Release);
         }
         r
     }
@@ -364,10 +377,7 @@ impl StateInbox {
 
     /// The last rejection, in words (which joints, on which key).
     pub fn last_error(&self) -> Option<String> {
-        self.last_error
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .clone()
+        self.tally.last_error()
     }
 
     /// What arrived so far.
@@ -485,7 +495,6 @@ pub struct CommandInbox {
     // The source and sequence number of the last command used: a later one from the same
     // source must have a higher number; a new source starts afresh (a restarted controller).
     last: Mutex<Option<([u8; 16], i64)>>,
-    last_error: Mutex<Option<String>>,
     tally: Tally,
     check_stamp_age: bool,
 }
@@ -499,7 +508,6 @@ impl CommandInbox {
             limit_s,
             latest: ArcSwapOption::empty(),
             last: Mutex::new(None),
-            last_error: Mutex::new(None),
             tally: Tally::default(),
             check_stamp_age: false,
         }
@@ -523,13 +531,7 @@ impl CommandInbox {
         received: Instant,
     ) -> Result<(), Dropped> {
         let r = self.accept_inner(payload, attachment, now_unix, received);
-        self.tally.count(&r);
-        if let Err(e @ (Dropped::Rejected { .. } | Dropped::Malformed { .. })) = &r {
-            *self
-                .last_error
-                .lock()
-                .unwrap_or_else(PoisonError::into_inner) = Some(e.to_string());
-        }
+        self.tally.record(&r);
         r
     }
 
@@ -610,10 +612,7 @@ impl CommandInbox {
 
     /// The last rejection, in words.
     pub fn last_error(&self) -> Option<String> {
-        self.last_error
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .clone()
+        self.tally.last_error()
     }
 
     /// What arrived so far.
