@@ -174,8 +174,11 @@ enum Command {
     /// Expose a simulated Panda over Zenoh, as a robot in another process or on another
     /// machine would be: joint states (sensor_msgs/JointState) out at the control rate,
     /// velocity commands (std_msgs/Float64MultiArray) in, and with `--sim physics` the
-    /// camera's cube pose (geometry_msgs/PoseStamped). With no command for
-    /// `command_timeout_ms` (50 ms) the robot stops. Needs the `zenoh` feature.
+    /// camera's cube pose (geometry_msgs/PoseStamped) and the Franka Hand (gripper commands
+    /// in, finger joints out). With no command for `command_timeout_ms` (50 ms) the robot
+    /// stops. Ends on SIGINT/SIGTERM (exit 130/143) or after --duration (0), with a summary
+    /// line (and, for the physics world, where the cube truly ended). Needs the `zenoh`
+    /// feature.
     ///
     /// Example: sotbt serve --sim kinematic   (then, elsewhere: sotbt run --robot zenoh)
     Serve {
