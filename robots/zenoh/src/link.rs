@@ -57,6 +57,15 @@ pub fn stamp(secs: f64) -> Time {
     }
 }
 
+/// Decodes one message that arrived on `key`; a payload that is not one is `Malformed`.
+fn decode<M: Message>(payload: &[u8], key: &str) -> Result<M, Dropped> {
+    M::from_cdr(payload).map_err(|e| Dropped::Malformed {
+        key: key.to_owned(),
+        ty: M::TYPE,
+        reason: e.to_string(),
+    })
+}
+
 /// One accepted joint state, in the model's joint order.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StateSample {
@@ -222,11 +231,7 @@ impl StateInbox {
         now_unix: f64,
         received: Instant,
     ) -> Result<(), Dropped> {
-        let m = JointState::from_cdr(payload).map_err(|e| Dropped::Malformed {
-            key: self.key.clone(),
-            ty: JointState::TYPE,
-            reason: e.to_string(),
-        })?;
+        let m: JointState = decode(payload, &self.key)?;
         let (q, qd) = self.map(&m)?;
         let stamp = m.header.stamp.as_secs_f64();
         if self.check_stamp_age {
@@ -542,11 +547,7 @@ impl CommandInbox {
         now_unix: f64,
         received: Instant,
     ) -> Result<(), Dropped> {
-        let m = Float64MultiArray::from_cdr(payload).map_err(|e| Dropped::Malformed {
-            key: self.key.clone(),
-            ty: Float64MultiArray::TYPE,
-            reason: e.to_string(),
-        })?;
+        let m: Float64MultiArray = decode(payload, &self.key)?;
         if m.data.len() != self.n {
             return Err(Dropped::Rejected {
                 key: self.key.clone(),
@@ -664,11 +665,7 @@ impl GripperCommand {
     }
     /// Parses one; the key names it in errors.
     pub fn from_cdr(payload: &[u8], key: &str) -> Result<Self, Dropped> {
-        let m = Float64MultiArray::from_cdr(payload).map_err(|e| Dropped::Malformed {
-            key: key.to_owned(),
-            ty: Float64MultiArray::TYPE,
-            reason: e.to_string(),
-        })?;
+        let m: Float64MultiArray = decode(payload, key)?;
         let reject = |reason: String| Dropped::Rejected {
             key: key.to_owned(),
             reason,
