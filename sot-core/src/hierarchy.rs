@@ -45,6 +45,14 @@ pub struct SolverSettings {
     /// and its memory with the rows, not their square. Same optimum; `usize::MAX` keeps every
     /// level on the slack formulation.
     pub eliminate_slacks_above: usize,
+    /// A level below more than this many frozen inequality rows (default 64) puts into its QP
+    /// only the frozen rows that can matter: equalities, rows tight at the level above's
+    /// answer, and rows that were needed by a level above in this solve. Its answer is then
+    /// checked against every frozen row, and any row it misses joins the QP, which is solved
+    /// again (constraint generation). The optimum is the same: a point that is optimal for
+    /// fewer constraints and meets the rest is optimal for all of them. The work then grows
+    /// with the rows that matter, not with all rows. `usize::MAX` puts every row in every QP.
+    pub screen_frozen_above: usize,
 }
 
 impl Default for SolverSettings {
@@ -55,6 +63,7 @@ impl Default for SolverSettings {
             freeze_rule: FreezeRule::Reference,
             zero_shortcut: true,
             eliminate_slacks_above: 24,
+            screen_frozen_above: 64,
         }
     }
 }
@@ -175,6 +184,14 @@ pub struct HierarchicalSolver<B: QpBackend = ActiveSetBackend> {
     av: Vec<f64>,
     /// Frozen rows tight at the level above's answer: the backend's hint.
     hint: Vec<usize>,
+    // Screening of frozen rows (`screen_frozen_above`), per stack row: the frozen bounds at
+    // the current level, whether the row is in the level's QP, and whether a level above
+    // needed it in this solve.
+    fl: Vec<f64>,
+    fu: Vec<f64>,
+    in_qp: Vec<bool>,
+    needed: Vec<bool>,
+    tight: Vec<bool>,
 }
 
 impl HierarchicalSolver<ActiveSetBackend> {
@@ -224,6 +241,11 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             at: Vec::new(),
             av: Vec::new(),
             hint: Vec::new(),
+            fl: Vec::new(),
+            fu: Vec::new(),
+            in_qp: Vec::new(),
+            needed: Vec::new(),
+            tight: Vec::new(),
         }
     }
 
@@ -427,6 +449,11 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             }
         }
         self.side.resize(rows, 0);
+        self.fl.resize(rows, 0.0);
+        self.fu.resize(rows, 0.0);
+        self.in_qp.resize(rows, true);
+        self.needed.resize(rows, false);
+        self.tight.resize(rows, false);
         let nl = self.levels.len();
         self.residuals.resize(nl, 0.0);
         self.qp_solved.resize(nl, false);
@@ -589,6 +616,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         }
 
         self.prev.iter_mut().for_each(|v| *v = 0.0);
+        self.needed.iter_mut().for_each(|v| *v = false);
         for k in 0..self.levels.len() {
             // Exact frozen equalities match the reference, but rows that depend linearly on
             // each other are consistent only up to rounding; when that makes a level look
@@ -609,57 +637,112 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         Ok(())
     }
 
-    /// Writes the frozen rows of the levels above row `r0` as constraints of a QP with `nv`
-    /// variables (the first `n` are qdot). Returns how many.
-    fn freeze_rows(&mut self, r0: usize, n: usize, nv: usize, widen_equalities: bool) -> usize {
+    /// Freezes the rows of the levels above row `r0` at the previous level's answer: their
+    /// bounds go to `fl`/`fu`, and `in_qp` says which of them the level's QP holds (all of
+    /// them, unless the level screens: see [`SolverSettings::screen_frozen_above`]). Returns
+    /// whether the level screens.
+    fn freeze_bounds(&mut self, r0: usize, n: usize, widen_equalities: bool) -> bool {
         let tol = self.settings.freeze_tol;
-        let mut m = 0;
-        self.hint.clear();
+        let mut n_ineq = 0;
         for r in 0..r0 {
             let a = &self.a[r * n..(r + 1) * n];
             let v: f64 = a.iter().zip(&self.prev).map(|(x, y)| x * y).sum();
             let w = self.slack[r];
-            let crow = &mut self.c[m * nv..(m + 1) * nv];
-            crow[..n].copy_from_slice(a);
-            if nv > n {
-                crow[n..].fill(0.0);
-            }
+            let (l, u);
             if self.kinds[r] == RowKind::Equality && (!widen_equalities || self.hard[r]) {
                 // An equality stays an equality at its achieved value, as in the reference;
                 // a hard one is never widened, not even to retry a level.
-                self.l[m] = self.lb[r] + w;
-                self.u[m] = self.l[m];
+                l = self.lb[r] + w;
+                u = l;
             } else if self.hard[r] {
                 // A hard row keeps its bounds at every depth, to `freeze_tol` relative to the
                 // row's size: the bounded rule, whose margin does not add up level by level,
                 // scaled so that a row of any size gets the same relative margin.
                 let norm = a.iter().map(|x| x * x).sum::<f64>().sqrt();
                 let t = tol * norm;
-                self.l[m] = (self.lb[r] - t).min(v);
-                self.u[m] = (self.ub[r] + t).max(v);
+                l = (self.lb[r] - t).min(v);
+                u = (self.ub[r] + t).max(v);
             } else {
                 let (lo, hi) = (self.lb[r] + w, self.ub[r] + w);
                 match self.settings.freeze_rule {
                     FreezeRule::Reference => {
-                        self.l[m] = lo.min(v) - tol;
-                        self.u[m] = hi.max(v) + tol;
+                        l = lo.min(v) - tol;
+                        u = hi.max(v) + tol;
                     }
                     FreezeRule::Bounded => {
-                        self.l[m] = (lo - tol).min(v);
-                        self.u[m] = (hi + tol).max(v);
+                        l = (lo - tol).min(v);
+                        u = (hi + tol).max(v);
                     }
                 }
             }
+            self.fl[r] = l;
+            self.fu[r] = u;
             // Inequalities the level above ended on (or next to) are likely active here.
-            if r0 >= HINT_ROWS && self.l[m] != self.u[m] {
+            let tight = l != u && {
                 let near = 2.0 * tol + 1e-12 * (1.0 + v.abs());
-                if self.u[m] - v <= near || v - self.l[m] <= near {
-                    self.hint.push(m);
-                }
+                u - v <= near || v - l <= near
+            };
+            self.tight[r] = tight;
+            n_ineq += usize::from(l != u);
+        }
+        let screen = n_ineq > self.settings.screen_frozen_above;
+        for r in 0..r0 {
+            self.in_qp[r] = !screen || self.fl[r] == self.fu[r] || self.tight[r] || self.needed[r];
+        }
+        screen
+    }
+
+    /// Writes the frozen rows in the QP (`in_qp`) of the levels above row `r0` as constraints
+    /// of a QP with `nv` variables (the first `n` are qdot), with their hint. Returns how many.
+    fn write_frozen(&mut self, r0: usize, n: usize, nv: usize) -> usize {
+        let mut m = 0;
+        self.hint.clear();
+        for r in 0..r0 {
+            if !self.in_qp[r] {
+                continue;
+            }
+            let crow = &mut self.c[m * nv..(m + 1) * nv];
+            crow[..n].copy_from_slice(&self.a[r * n..(r + 1) * n]);
+            if nv > n {
+                crow[n..].fill(0.0);
+            }
+            self.l[m] = self.fl[r];
+            self.u[m] = self.fu[r];
+            if r0 >= HINT_ROWS && self.tight[r] {
+                self.hint.push(m);
             }
             m += 1;
         }
         m
+    }
+
+    /// After a screened level's QP: every frozen row left out of it that `x` misses joins it
+    /// (and stays needed for the levels below). Returns how many joined. A miss is what the
+    /// native backend would count as a violation: beyond `1e-12·(1 + |bound|)` and the
+    /// rounding of the row's product at `x`.
+    fn screen_misses(&mut self, r0: usize, n: usize, x: &[f64]) -> usize {
+        let xmax = x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let mut joined = 0;
+        for r in 0..r0 {
+            if self.in_qp[r] {
+                continue;
+            }
+            let a = &self.a[r * n..(r + 1) * n];
+            let v: f64 = a.iter().zip(x).map(|(p, q)| p * q).sum();
+            let (l, u) = (self.fl[r], self.fu[r]);
+            let miss = (l - v).max(v - u);
+            if miss <= 0.0 {
+                continue;
+            }
+            let bound = if l - v > v - u { l } else { u };
+            let round = 1e-13 * xmax * a.iter().map(|p| p.abs()).sum::<f64>();
+            if miss > 1e-12 * (1.0 + bound.abs()) + round {
+                self.in_qp[r] = true;
+                self.needed[r] = true;
+                joined += 1;
+            }
+        }
+        joined
     }
 
     fn solve_level(
@@ -676,27 +759,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         let nv = n + lv.n_soft_ineq;
         let eps = self.settings.eps;
 
-        // Constraints: frozen higher levels, then this level's hard rows and soft inequalities.
-        let mut m = self.freeze_rows(r0, n, nv, widen_equalities);
-        let mut w_col = n;
-        for r in r0..r1 {
-            let soft_ineq = !self.hard[r] && self.kinds[r].is_inequality();
-            if !self.hard[r] && !soft_ineq {
-                continue;
-            }
-            let crow = &mut self.c[m * nv..(m + 1) * nv];
-            crow[..n].copy_from_slice(&self.a[r * n..(r + 1) * n]);
-            if nv > n {
-                crow[n..].fill(0.0);
-            }
-            if soft_ineq {
-                crow[w_col] = -1.0;
-                w_col += 1;
-            }
-            self.l[m] = self.lb[r];
-            self.u[m] = self.ub[r];
-            m += 1;
-        }
+        let screen = self.freeze_bounds(r0, n, widen_equalities);
 
         // A level without soft equality rows minimises ½ε‖qdot‖² + ½‖w‖², whose unique
         // optimum is (0, 0) whenever zero meets every constraint. That is the common case for a
@@ -706,10 +769,13 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             (r0..r1).any(|r| !self.hard[r] && self.kinds[r] == RowKind::Equality);
         let zero_is_optimal = self.settings.zero_shortcut
             && !has_soft_equality
-            && self.l[..m]
+            && self.fl[..r0]
                 .iter()
-                .zip(&self.u[..m])
-                .all(|(l, u)| *l <= 0.0 && 0.0 <= *u);
+                .zip(&self.fu[..r0])
+                .all(|(l, u)| *l <= 0.0 && 0.0 <= *u)
+            && (r0..r1)
+                .filter(|&r| self.hard[r] || self.kinds[r].is_inequality())
+                .all(|r| self.lb[r] <= 0.0 && 0.0 <= self.ub[r]);
         self.qp_solved[k] = !zero_is_optimal;
         if zero_is_optimal {
             self.x[..nv].fill(0.0);
@@ -731,7 +797,30 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 }
                 add_square(h, g, nv, &self.a[r * n..(r + 1) * n], self.lb[r]);
             }
-
+        }
+        while !zero_is_optimal {
+            // Constraints: frozen higher levels, then this level's hard rows and soft
+            // inequalities.
+            let mut m = self.write_frozen(r0, n, nv);
+            let mut w_col = n;
+            for r in r0..r1 {
+                let soft_ineq = !self.hard[r] && self.kinds[r].is_inequality();
+                if !self.hard[r] && !soft_ineq {
+                    continue;
+                }
+                let crow = &mut self.c[m * nv..(m + 1) * nv];
+                crow[..n].copy_from_slice(&self.a[r * n..(r + 1) * n]);
+                if nv > n {
+                    crow[n..].fill(0.0);
+                }
+                if soft_ineq {
+                    crow[w_col] = -1.0;
+                    w_col += 1;
+                }
+                self.l[m] = self.lb[r];
+                self.u[m] = self.ub[r];
+                m += 1;
+            }
             let qp = QpProblem {
                 n: nv,
                 h: &self.h[..nv * nv],
@@ -750,6 +839,17 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                     &lv,
                     crate::qp::QpError::Numerical(format!("x[{i}] is not finite")),
                 ));
+            }
+            if !screen {
+                break;
+            }
+            let x = std::mem::take(&mut self.qdot);
+            let mut x = x;
+            x.copy_from_slice(&self.x[..n]);
+            let joined = self.screen_misses(r0, n, &x);
+            self.qdot = x;
+            if joined == 0 {
+                break;
             }
         }
         self.qdot.copy_from_slice(&self.x[..n]);
@@ -856,28 +956,54 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         n: usize,
         widen_equalities: bool,
     ) -> Result<(), SolveError> {
-        const MAX_STEPS: usize = 50;
         let lv = self.levels[k];
         let (r0, r1) = lv.rows;
-        let mut m = self.freeze_rows(r0, n, n, widen_equalities);
-        for r in r0..r1 {
-            if !self.hard[r] {
-                continue;
-            }
-            self.c[m * n..(m + 1) * n].copy_from_slice(&self.a[r * n..(r + 1) * n]);
-            self.l[m] = self.lb[r];
-            self.u[m] = self.ub[r];
-            m += 1;
-        }
+        let screen = self.freeze_bounds(r0, n, widen_equalities);
         let mr = r1 - r0;
         for (i, r) in (r0..r1).enumerate() {
             for (j, v) in self.a[r * n..(r + 1) * n].iter().enumerate() {
                 self.at[j * mr + i] = *v;
             }
         }
+        self.qp_solved[k] = true;
+        loop {
+            let mut m = self.write_frozen(r0, n, n);
+            for r in r0..r1 {
+                if !self.hard[r] {
+                    continue;
+                }
+                self.c[m * n..(m + 1) * n].copy_from_slice(&self.a[r * n..(r + 1) * n]);
+                self.l[m] = self.lb[r];
+                self.u[m] = self.ub[r];
+                m += 1;
+            }
+            self.minimise_eliminated(k, n, m)?;
+            if !screen {
+                break;
+            }
+            // Rows that joined cut off the answer: start again from the previous level's
+            // answer, which meets them all.
+            let x = std::mem::take(&mut self.qdot);
+            let mut x = x;
+            x.copy_from_slice(&self.x[..n]);
+            let joined = self.screen_misses(r0, n, &x);
+            self.qdot = x;
+            if joined == 0 {
+                break;
+            }
+        }
+        self.qdot.copy_from_slice(&self.x[..n]);
+        self.finish_level(k, n);
+        Ok(())
+    }
+
+    /// Finite Newton on the eliminated cost of level `k` under the first `m` rows of `c`,
+    /// from the previous level's answer; leaves the minimiser in `x`.
+    fn minimise_eliminated(&mut self, k: usize, n: usize, m: usize) -> Result<(), SolveError> {
+        const MAX_STEPS: usize = 50;
+        let lv = self.levels[k];
         // The previous level's qdot meets every frozen row: a feasible start.
         self.x[..n].copy_from_slice(&self.prev);
-        self.qp_solved[k] = true;
         let start = std::mem::take(&mut self.prev);
         let mut f = self.eliminated_cost(k, &start);
         self.prev = start;
@@ -940,8 +1066,6 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 crate::qp::QpError::Numerical(format!("x[{i}] is not finite")),
             ));
         }
-        self.qdot.copy_from_slice(&self.x[..n]);
-        self.finish_level(k, n);
         Ok(())
     }
 }

@@ -4,6 +4,7 @@
 #![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
 
 use proptest::prelude::*;
+use proptest::test_runner::TestCaseError;
 use sot_core::tasks::LinearTask;
 use sot_core::{HierarchicalSolver, SolverSettings};
 use sot_planar::Planar;
@@ -73,6 +74,99 @@ proptest! {
         for (x, y) in ra.iter().zip(&rb) {
             prop_assert!((x - y).abs() < 1e-6 * (1.0 + y), "{ra:?} vs {rb:?}");
         }
+    }
+}
+
+/// Hard planes at level 1 (so the levels below see them frozen, with a slack-formulation QP
+/// of their own), a pull at level 2 and another at level 3.
+fn hard_stack(
+    settings: SolverSettings,
+    planes: &[([f64; 7], f64)],
+    goal: &[f64; 7],
+) -> HierarchicalSolver {
+    let mut s = HierarchicalSolver::with_backend(Default::default(), settings);
+    let mut a = Vec::new();
+    let mut ub = Vec::new();
+    for (row, b) in planes {
+        a.extend_from_slice(row);
+        ub.push(b.abs());
+    }
+    let m = planes.len();
+    s.add_hard_task(
+        1,
+        Box::new(LinearTask::new("planes", N, a, vec![f64::NEG_INFINITY; m], ub).unwrap()),
+    );
+    let mut eye = vec![0.0; N * N];
+    for i in 0..N {
+        eye[i * N + i] = 1.0;
+    }
+    let half: Vec<f64> = goal.iter().map(|g| 0.5 * g).collect();
+    s.add_task(
+        2,
+        Box::new(
+            LinearTask::new(
+                "pull",
+                N,
+                eye[..3 * N].to_vec(),
+                goal[..3].to_vec(),
+                goal[..3].to_vec(),
+            )
+            .unwrap(),
+        ),
+    );
+    // Soft limits beside the last pull: a level with slack variables of its own.
+    s.add_task(
+        3,
+        Box::new(LinearTask::new("box", N, eye.clone(), vec![-1.0; N], vec![1.0; N]).unwrap()),
+    );
+    s.add_task(
+        3,
+        Box::new(LinearTask::new("rest", N, eye, half.clone(), half).unwrap()),
+    );
+    s
+}
+
+fn assert_same_answer(
+    a: &mut HierarchicalSolver,
+    b: &mut HierarchicalSolver,
+) -> Result<(), TestCaseError> {
+    let robot = Planar::new(N, 0.3);
+    let qa = a.solve(&robot, &[0.1; N], 0.0).unwrap().to_vec();
+    let qb = b.solve(&robot, &[0.1; N], 0.0).unwrap().to_vec();
+    for (x, y) in qa.iter().zip(&qb) {
+        prop_assert!((x - y).abs() < 1e-8, "{qa:?} vs {qb:?}");
+    }
+    for (la, lb) in a.levels().zip(b.levels()) {
+        let (x, y) = (la.residual_norm, lb.residual_norm);
+        prop_assert!(
+            (x - y).abs() < 1e-8 * (1.0 + y),
+            "level {}: {x} vs {y}",
+            la.priority
+        );
+    }
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(100))]
+
+    /// Screening frozen rows (constraint generation) changes the work, not the answer: the
+    /// optimum of a QP over the rows that matter, when it meets the rest, is the optimum over
+    /// all rows. Checked below soft planes (eliminated slacks) and below hard ones.
+    #[test]
+    fn screening_frozen_rows_keeps_the_answer(
+        planes in prop::collection::vec((prop::array::uniform7(-1.0f64..1.0), -0.5f64..0.5), 65..200),
+        goal in prop::array::uniform7(-1.5f64..1.5),
+    ) {
+        let all = SolverSettings { screen_frozen_above: usize::MAX, ..Default::default() };
+        assert_same_answer(
+            &mut stack(SolverSettings::default(), &planes, &goal),
+            &mut stack(all, &planes, &goal),
+        )?;
+        assert_same_answer(
+            &mut hard_stack(SolverSettings::default(), &planes, &goal),
+            &mut hard_stack(all, &planes, &goal),
+        )?;
     }
 }
 
