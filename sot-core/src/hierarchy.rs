@@ -798,7 +798,8 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 add_square(h, g, nv, &self.a[r * n..(r + 1) * n], self.lb[r]);
             }
         }
-        while !zero_is_optimal {
+        // Screened: again with the frozen rows the answer missed, until it misses none.
+        while self.qp_solved[k] {
             // Constraints: frozen higher levels, then this level's hard rows and soft
             // inequalities.
             let mut m = self.write_frozen(r0, n, nv);
