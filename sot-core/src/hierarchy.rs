@@ -103,6 +103,10 @@ struct Level {
     first_entry: usize,
     rows: (usize, usize),
     n_soft_ineq: usize,
+    /// Rows of the levels above that are not equalities, and soft equalities among them (a
+    /// retry widens those into inequalities).
+    ineq_above: usize,
+    soft_eq_above: usize,
     /// Many soft inequalities: their slacks are eliminated (see `solve_level_eliminated`).
     eliminate: bool,
 }
@@ -178,12 +182,24 @@ pub struct HierarchicalSolver<B: QpBackend = ActiveSetBackend> {
     // Slack elimination: per row, the side it is violated on (−1 below, +1 above, 0 none).
     side: Vec<i8>,
     step: Vec<f64>,
-    // The level's rows column by column (column j at `j·rows`) and their values `A·x`: one
-    // pass of independent sums per trial point, instead of a dependent dot product per row.
+    // Stacks of many rows (`cols`) also keep every row column by column (column j at
+    // `j·rows`): `A·x` over many rows is then one pass of independent sums per column instead
+    // of a dependent dot product per row, and vectorises. The sums are formed in the same
+    // order either way, so the values are those of the row form.
+    cols: bool,
     at: Vec<f64>,
+    // `A·x` of stack rows (which ones and at which x: see each use).
+    vals: Vec<f64>,
+    // An eliminated level's `A·x` at its current point, and `A·d` along its Newton step.
     av: Vec<f64>,
+    ad: Vec<f64>,
     /// Frozen rows tight at the level above's answer: the backend's hint.
     hint: Vec<usize>,
+    /// An eliminated level's rows violated at its current point (the first ones: see
+    /// `eliminated_model`).
+    violated: Vec<usize>,
+    /// An eliminated level's rows that count on the current Newton step's segment.
+    cand: Vec<usize>,
     // Screening of frozen rows (`screen_frozen_above`), per stack row: the frozen bounds at
     // the current level, whether the row is in the level's QP, and whether a level above
     // needed it in this solve.
@@ -238,9 +254,14 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             prev: Vec::new(),
             side: Vec::new(),
             step: Vec::new(),
+            cols: false,
             at: Vec::new(),
+            vals: Vec::new(),
             av: Vec::new(),
+            ad: Vec::new(),
             hint: Vec::new(),
+            violated: Vec::new(),
+            cand: Vec::new(),
             fl: Vec::new(),
             fu: Vec::new(),
             in_qp: Vec::new(),
@@ -418,6 +439,8 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                     first_entry: i,
                     rows: (rows, rows),
                     n_soft_ineq: 0,
+                    ineq_above: 0,
+                    soft_eq_above: 0,
                     eliminate: false,
                 });
             }
@@ -439,7 +462,17 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             }
         }
         let mut max_vars = n;
+        let (mut ineq, mut soft_eq) = (0, 0);
         for lv in &mut self.levels {
+            lv.ineq_above = ineq;
+            lv.soft_eq_above = soft_eq;
+            for r in lv.rows.0..lv.rows.1 {
+                if self.kinds[r] != RowKind::Equality {
+                    ineq += 1;
+                } else if !self.hard[r] {
+                    soft_eq += 1;
+                }
+            }
             lv.n_soft_ineq = (lv.rows.0..lv.rows.1)
                 .filter(|&r| !self.hard[r] && self.kinds[r].is_inequality())
                 .count();
@@ -474,9 +507,14 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             .map(|l| l.rows.1 - l.rows.0)
             .max()
             .unwrap_or(0);
-        self.at.resize(widest * n, 0.0);
+        self.cols = rows >= COLUMN_ROWS || widest > 0;
+        self.at.resize(if self.cols { rows * n } else { 0 }, 0.0);
+        self.vals.resize(rows, 0.0);
+        self.ad.resize(widest, 0.0);
         self.hint.clear();
         self.hint.reserve(rows);
+        self.violated.resize(widest, 0);
+        self.cand.resize(widest, 0);
         self.av.resize(widest, 0.0);
         self.n = n;
         self.dirty = false;
@@ -615,6 +653,14 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             }
         }
 
+        if self.cols {
+            let rows = self.lb.len();
+            for (r, row) in self.a.chunks_exact(n).enumerate() {
+                for (j, v) in row.iter().enumerate() {
+                    self.at[j * rows + r] = *v;
+                }
+            }
+        }
         self.prev.iter_mut().for_each(|v| *v = 0.0);
         self.needed.iter_mut().for_each(|v| *v = false);
         for k in 0..self.levels.len() {
@@ -637,34 +683,67 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         Ok(())
     }
 
-    /// Freezes the rows of the levels above row `r0` at the previous level's answer: their
+    /// Freezes the rows of the levels above level `k` at the previous level's answer: their
     /// bounds go to `fl`/`fu`, and `in_qp` says which of them the level's QP holds (all of
     /// them, unless the level screens: see [`SolverSettings::screen_frozen_above`]). Returns
     /// whether the level screens.
-    fn freeze_bounds(&mut self, r0: usize, n: usize, widen_equalities: bool) -> bool {
+    fn freeze_bounds(&mut self, k: usize, n: usize, widen_equalities: bool) -> bool {
         let tol = self.settings.freeze_tol;
-        let mut n_ineq = 0;
-        for r in 0..r0 {
-            let a = &self.a[r * n..(r + 1) * n];
-            let v: f64 = a.iter().zip(&self.prev).map(|(x, y)| x * y).sum();
-            let w = self.slack[r];
+        let rule = self.settings.freeze_rule;
+        let lv = self.levels[k];
+        let r0 = lv.rows.0;
+        // Decided by the rows' kinds, before their bounds: a widened equality is an inequality.
+        let frozen_ineq = lv.ineq_above
+            + if widen_equalities {
+                lv.soft_eq_above
+            } else {
+                0
+            };
+        let screen = frozen_ineq > self.settings.screen_frozen_above;
+        row_values(
+            self.cols,
+            &self.a,
+            &self.at,
+            n,
+            0..r0,
+            &self.prev,
+            &mut self.vals,
+        );
+        // One pass of zipped slices: this runs over every frozen row at every level.
+        let a = &self.a;
+        let rows = self.vals[..r0]
+            .iter()
+            .zip(&self.slack[..r0])
+            .zip(self.kinds[..r0].iter().zip(&self.hard[..r0]))
+            .zip(self.lb[..r0].iter().zip(&self.ub[..r0]))
+            .zip(self.fl[..r0].iter_mut().zip(&mut self.fu[..r0]))
+            .zip(self.tight[..r0].iter_mut().zip(&mut self.in_qp[..r0]))
+            .zip(&self.needed[..r0])
+            .enumerate();
+        for (r, row) in rows {
+            let ((((((&v, &w), (&kind, &hard)), (&lb, &ub)), (fl, fu)), (tight, in_qp)), &needed) =
+                row;
             let (l, u);
-            if self.kinds[r] == RowKind::Equality && (!widen_equalities || self.hard[r]) {
+            if kind == RowKind::Equality && (!widen_equalities || hard) {
                 // An equality stays an equality at its achieved value, as in the reference;
                 // a hard one is never widened, not even to retry a level.
-                l = self.lb[r] + w;
+                l = lb + w;
                 u = l;
-            } else if self.hard[r] {
+            } else if hard {
                 // A hard row keeps its bounds at every depth, to `freeze_tol` relative to the
                 // row's size: the bounded rule, whose margin does not add up level by level,
                 // scaled so that a row of any size gets the same relative margin.
-                let norm = a.iter().map(|x| x * x).sum::<f64>().sqrt();
+                let norm = a[r * n..(r + 1) * n]
+                    .iter()
+                    .map(|x| x * x)
+                    .sum::<f64>()
+                    .sqrt();
                 let t = tol * norm;
-                l = (self.lb[r] - t).min(v);
-                u = (self.ub[r] + t).max(v);
+                l = (lb - t).min(v);
+                u = (ub + t).max(v);
             } else {
-                let (lo, hi) = (self.lb[r] + w, self.ub[r] + w);
-                match self.settings.freeze_rule {
+                let (lo, hi) = (lb + w, ub + w);
+                match rule {
                     FreezeRule::Reference => {
                         l = lo.min(v) - tol;
                         u = hi.max(v) + tol;
@@ -675,19 +754,12 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                     }
                 }
             }
-            self.fl[r] = l;
-            self.fu[r] = u;
+            *fl = l;
+            *fu = u;
             // Inequalities the level above ended on (or next to) are likely active here.
-            let tight = l != u && {
-                let near = 2.0 * tol + 1e-12 * (1.0 + v.abs());
-                u - v <= near || v - l <= near
-            };
-            self.tight[r] = tight;
-            n_ineq += usize::from(l != u);
-        }
-        let screen = n_ineq > self.settings.screen_frozen_above;
-        for r in 0..r0 {
-            self.in_qp[r] = !screen || self.fl[r] == self.fu[r] || self.tight[r] || self.needed[r];
+            let near = 2.0 * tol + 1e-12 * (1.0 + v.abs());
+            *tight = l != u && (u - v <= near || v - l <= near);
+            *in_qp = !screen || l == u || *tight || needed;
         }
         screen
     }
@@ -723,22 +795,22 @@ impl<B: QpBackend> HierarchicalSolver<B> {
     fn screen_misses(&mut self, r0: usize, n: usize, x: &[f64]) -> usize {
         let xmax = x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let mut joined = 0;
-        for r in 0..r0 {
-            if self.in_qp[r] {
-                continue;
-            }
-            let a = &self.a[r * n..(r + 1) * n];
-            let v: f64 = a.iter().zip(x).map(|(p, q)| p * q).sum();
-            let (l, u) = (self.fl[r], self.fu[r]);
+        row_values(self.cols, &self.a, &self.at, n, 0..r0, x, &mut self.vals);
+        let rows = self.vals[..r0]
+            .iter()
+            .zip(self.fl[..r0].iter().zip(&self.fu[..r0]))
+            .zip(self.in_qp[..r0].iter_mut().zip(&mut self.needed[..r0]))
+            .enumerate();
+        for (r, ((&v, (&l, &u)), (in_qp, needed))) in rows {
             let miss = (l - v).max(v - u);
-            if miss <= 0.0 {
+            if *in_qp || miss <= 0.0 {
                 continue;
             }
             let bound = if l - v > v - u { l } else { u };
-            let round = 1e-13 * xmax * a.iter().map(|p| p.abs()).sum::<f64>();
-            if miss > 1e-12 * (1.0 + bound.abs()) + round {
-                self.in_qp[r] = true;
-                self.needed[r] = true;
+            let norm: f64 = self.a[r * n..(r + 1) * n].iter().map(|p| p.abs()).sum();
+            if miss > 1e-12 * (1.0 + bound.abs()) + 1e-13 * xmax * norm {
+                *in_qp = true;
+                *needed = true;
                 joined += 1;
             }
         }
@@ -759,7 +831,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         let nv = n + lv.n_soft_ineq;
         let eps = self.settings.eps;
 
-        let screen = self.freeze_bounds(r0, n, widen_equalities);
+        let screen = self.freeze_bounds(k, n, widen_equalities);
 
         // A level without soft equality rows minimises ½ε‖qdot‖² + ½‖w‖², whose unique
         // optimum is (0, 0) whenever zero meets every constraint. That is the common case for a
@@ -863,12 +935,17 @@ impl<B: QpBackend> HierarchicalSolver<B> {
     fn finish_level(&mut self, k: usize, n: usize) {
         let (r0, r1) = self.levels[k].rows;
         let mut r2 = 0.0;
+        row_values(
+            self.cols,
+            &self.a,
+            &self.at,
+            n,
+            r0..r1,
+            &self.qdot,
+            &mut self.vals,
+        );
         for r in r0..r1 {
-            let v: f64 = self.a[r * n..(r + 1) * n]
-                .iter()
-                .zip(&self.qdot)
-                .map(|(x, y)| x * y)
-                .sum();
+            let v = self.vals[r];
             let w = v - v.clamp(self.lb[r], self.ub[r]);
             self.slack[r] = w;
             r2 += w * w;
@@ -880,38 +957,53 @@ impl<B: QpBackend> HierarchicalSolver<B> {
 
     /// `½ε‖x‖² + ½‖A_E·x − b_E‖² + ½Σ dist(A_i·x, [lb_i, ub_i])²` over the level's soft rows:
     /// the level's objective once its inequality slacks are eliminated (each optimal slack is
-    /// the row's violation). Leaves `A·x` of the level's rows in `av` (the level's rows must be
-    /// in `at`, column by column).
+    /// the row's violation). Leaves `A·x` of the level's rows in `av`.
     fn eliminated_cost(&mut self, k: usize, x: &[f64]) -> f64 {
         let (r0, r1) = self.levels[k].rows;
         let mr = r1 - r0;
         let av = &mut self.av[..mr];
-        av.fill(0.0);
-        for (j, xj) in x.iter().enumerate() {
-            for (v, a) in av.iter_mut().zip(&self.at[j * mr..(j + 1) * mr]) {
-                *v += a * xj;
-            }
+        matvec::<false>(&self.at, self.lb.len(), r0..r1, x, av);
+        let f = 0.5 * self.settings.eps * x.iter().map(|v| v * v).sum::<f64>();
+        let (hard, lb, ub) = (&self.hard[r0..r1], &self.lb[r0..r1], &self.ub[r0..r1]);
+        let mut rows = 0.0;
+        for (i, &v) in self.av[..mr].iter().enumerate() {
+            let d = (v - ub[i]).max(0.0) + (v - lb[i]).min(0.0);
+            rows += if hard[i] { 0.0 } else { d * d };
         }
-        let mut f = 0.5 * self.settings.eps * x.iter().map(|v| v * v).sum::<f64>();
-        let rows = self.av[..mr]
-            .iter()
-            .zip(&self.hard[r0..r1])
-            .zip(self.lb[r0..r1].iter().zip(&self.ub[r0..r1]));
-        for ((&v, &hard), (&lb, &ub)) in rows {
-            if !hard {
-                let d = v - v.clamp(lb, ub);
-                f += 0.5 * d * d;
-            }
-        }
-        f
+        f + 0.5 * rows
     }
 
     /// The quadratic model of the eliminated cost at the point whose `A·x` is in `av`: the
-    /// squares of the rows violated there (and of the equalities). Records each row's side in
-    /// `side` and returns whether every side is the one recorded before.
-    fn eliminated_model(&mut self, k: usize, n: usize) -> bool {
+    /// squares of the rows violated there (and of the equalities). Looks only at the level's
+    /// rows listed in `cand[..n_cand]` (the others are known to be met, and were): records
+    /// their sides in `side` and returns whether each is the one recorded before.
+    fn eliminated_model(&mut self, k: usize, n: usize, n_cand: usize) -> bool {
         let (r0, r1) = self.levels[k].rows;
+        let mr = r1 - r0;
         let eps = self.settings.eps;
+        let (av, kinds, hard) = (&self.av[..mr], &self.kinds[r0..r1], &self.hard[r0..r1]);
+        let (lb, ub, side) = (&self.lb[r0..r1], &self.ub[r0..r1], &mut self.side[r0..r1]);
+        let violated = &mut self.violated[..mr];
+        // Without branches on the data: the side is 2 − 3·below − above (−1 below, 1 above,
+        // 2 neither; 0 for an equality), a hard row keeps its side, and the rows of the model
+        // are compacted into `violated`.
+        let mut count = 0;
+        let mut changed = 0u8;
+        for &i in &self.cand[..n_cand] {
+            let v = av[i];
+            let free = 2 - 3 * i8::from(v < lb[i]) - i8::from(v > ub[i]);
+            let new = if hard[i] {
+                side[i]
+            } else if kinds[i] == RowKind::Equality {
+                0
+            } else {
+                free
+            };
+            changed |= u8::from(side[i] != new);
+            side[i] = new;
+            violated[count] = i;
+            count += usize::from(new != 2 && !hard[i]);
+        }
         let h = &mut self.h[..n * n];
         let g = &mut self.g[..n];
         h.fill(0.0);
@@ -919,28 +1011,63 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         for i in 0..n {
             h[i * n + i] = eps;
         }
-        let mut same = true;
-        for (i, r) in (r0..r1).enumerate() {
-            if self.hard[r] {
-                continue;
-            }
-            let v = self.av[i];
-            let (side, b) = if self.kinds[r] == RowKind::Equality {
-                (0, self.lb[r])
-            } else if v < self.lb[r] {
-                (-1, self.lb[r])
-            } else if v > self.ub[r] {
-                (1, self.ub[r])
+        for &i in &self.violated[..count] {
+            let r = r0 + i;
+            let b = if self.side[r] == 1 {
+                self.ub[r]
             } else {
-                (2, 0.0)
+                self.lb[r]
             };
-            same &= self.side[r] == side;
-            self.side[r] = side;
-            if side != 2 {
-                add_square(h, g, n, &self.a[r * n..(r + 1) * n], b);
+            add_square_upper(h, g, n, &self.a[r * n..(r + 1) * n], b);
+        }
+        for i in 0..n {
+            for j in 0..i {
+                h[i * n + j] = h[j * n + i];
             }
         }
-        same
+        changed == 0
+    }
+
+    /// The eliminated cost's rows part at `x + d` (`av + ad`), and the list in `cand` of the
+    /// level's rows that count anywhere on the segment from `x` to `x + d`: the equalities and
+    /// the soft rows violated at either end (a linear function leaves an interval on a segment
+    /// only if it does at an end, also in rounded arithmetic, rounding being monotone).
+    /// Returns (cost part, rows listed).
+    fn violations_at_end(&mut self, k: usize) -> (f64, usize) {
+        let (r0, r1) = self.levels[k].rows;
+        let mr = r1 - r0;
+        let (av, ad) = (&self.av[..mr], &self.ad[..mr]);
+        let (hard, lb, ub) = (&self.hard[r0..r1], &self.lb[r0..r1], &self.ub[r0..r1]);
+        let cand = &mut self.cand[..mr];
+        let mut f = 0.0;
+        let mut count = 0;
+        for i in 0..mr {
+            let (v0, v1) = (av[i], av[i] + ad[i]);
+            // dist(v, [lb, ub]) for lb ≤ ub; an infinite bound contributes 0.
+            let d1 = (v1 - ub[i]).max(0.0) + (v1 - lb[i]).min(0.0);
+            let out0 = v0 < lb[i] || v0 > ub[i];
+            let soft = !hard[i];
+            f += if soft { d1 * d1 } else { 0.0 };
+            cand[count] = i;
+            count += usize::from(soft && (out0 || d1 != 0.0 || lb[i] == ub[i]));
+        }
+        (0.5 * f, count)
+    }
+
+    /// The rows part of the eliminated cost at `x + t·d` (`av + t·ad`), over the rows listed in
+    /// `cand[..n_cand]` (the only ones that count on the segment).
+    fn violations_along(&self, k: usize, t: f64, n_cand: usize) -> f64 {
+        let (r0, r1) = self.levels[k].rows;
+        let mr = r1 - r0;
+        let (av, ad) = (&self.av[..mr], &self.ad[..mr]);
+        let (lb, ub) = (&self.lb[r0..r1], &self.ub[r0..r1]);
+        let mut f = 0.0;
+        for &i in &self.cand[..n_cand] {
+            let v = av[i] + t * ad[i];
+            let d = (v - ub[i]).max(0.0) + (v - lb[i]).min(0.0);
+            f += d * d;
+        }
+        0.5 * f
     }
 
     /// A level of many soft inequalities, solved without their slack variables. Its QP in
@@ -959,13 +1086,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
     ) -> Result<(), SolveError> {
         let lv = self.levels[k];
         let (r0, r1) = lv.rows;
-        let screen = self.freeze_bounds(r0, n, widen_equalities);
-        let mr = r1 - r0;
-        for (i, r) in (r0..r1).enumerate() {
-            for (j, v) in self.a[r * n..(r + 1) * n].iter().enumerate() {
-                self.at[j * mr + i] = *v;
-            }
-        }
+        let screen = self.freeze_bounds(k, n, widen_equalities);
         self.qp_solved[k] = true;
         loop {
             let mut m = self.write_frozen(r0, n, n);
@@ -1003,12 +1124,19 @@ impl<B: QpBackend> HierarchicalSolver<B> {
     fn minimise_eliminated(&mut self, k: usize, n: usize, m: usize) -> Result<(), SolveError> {
         const MAX_STEPS: usize = 50;
         let lv = self.levels[k];
+        let (r0, r1) = lv.rows;
+        let eps = self.settings.eps;
         // The previous level's qdot meets every frozen row: a feasible start.
         self.x[..n].copy_from_slice(&self.prev);
         let start = std::mem::take(&mut self.prev);
         let mut f = self.eliminated_cost(k, &start);
         self.prev = start;
-        self.eliminated_model(k, n);
+        // At the start every row is looked at.
+        let mr = r1 - r0;
+        for (i, c) in self.cand[..mr].iter_mut().enumerate() {
+            *c = i;
+        }
+        self.eliminated_model(k, n, mr);
         let mut f_prev = f64::INFINITY;
         for _ in 0..MAX_STEPS {
             let qp = QpProblem {
@@ -1024,14 +1152,29 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 .solve_hinted(&qp, step, &self.hint)
                 .map_err(|source| level_error(&self.entries, &lv, source))?;
             // step holds the model's minimiser; go there, or part way while F does not drop.
+            // Along d = step − x the rows' values are av + t·A·d: one product per step, not
+            // one per trial.
+            for (s, x) in self.step[..n].iter_mut().zip(&self.x[..n]) {
+                *s -= x;
+            }
+            let ad = &mut self.ad[..mr];
+            matvec::<false>(&self.at, self.lb.len(), r0..r1, &self.step[..n], ad);
+            // The full step's cost in one pass over the rows, which also lists the rows that
+            // count on the way: the shorter trials and the next model look only at those.
+            let (rows_at_end, n_cand) = self.violations_at_end(k);
             let mut t = 1.0;
             let mut accepted = false;
             let mut trial = std::mem::take(&mut self.qdot);
             for _ in 0..40 {
-                for ((v, x), s) in trial.iter_mut().zip(&self.x[..n]).zip(&self.step[..n]) {
-                    *v = x + t * (s - x);
+                for ((v, x), d) in trial.iter_mut().zip(&self.x[..n]).zip(&self.step[..n]) {
+                    *v = x + t * d;
                 }
-                let f_new = self.eliminated_cost(k, &trial);
+                let rows = if t == 1.0 {
+                    rows_at_end
+                } else {
+                    self.violations_along(k, t, n_cand)
+                };
+                let f_new = 0.5 * eps * trial.iter().map(|v| v * v).sum::<f64>() + rows;
                 if f_new <= f + 1e-15 * (1.0 + f.abs()) {
                     f = f_new;
                     accepted = true;
@@ -1042,6 +1185,9 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             self.qdot = trial;
             if !accepted {
                 break;
+            }
+            for (v, dv) in self.av[..mr].iter_mut().zip(&self.ad[..mr]) {
+                *v += t * dv;
             }
             let xmax = self.x[..n].iter().fold(0.0f64, |m, v| m.max(v.abs()));
             let moved = (0..n).any(|i| (self.qdot[i] - self.x[i]).abs() > 1e-13 * (1.0 + xmax));
@@ -1055,7 +1201,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             }
             // Optimal once a full step keeps every row on the side the model assumed; the
             // model at the new point is built in the same pass, for the next step.
-            let same = self.eliminated_model(k, n);
+            let same = self.eliminated_model(k, n, n_cand);
             if (same && t == 1.0) || !moved {
                 break;
             }
@@ -1068,6 +1214,90 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             ));
         }
         Ok(())
+    }
+}
+
+/// From this many rows on, a stack keeps its rows column by column too (`cols`).
+const COLUMN_ROWS: usize = 64;
+
+/// `A·x` of the stack rows `range` into `out[range]`: from the column form when there is one.
+fn row_values(
+    cols: bool,
+    a: &[f64],
+    at: &[f64],
+    n: usize,
+    range: std::ops::Range<usize>,
+    x: &[f64],
+    out: &mut [f64],
+) {
+    let out = &mut out[range.clone()];
+    if cols {
+        matvec::<false>(at, at.len() / n.max(1), range, x, out);
+    } else {
+        for (v, row) in out
+            .iter_mut()
+            .zip(a[range.start * n..range.end * n].chunks_exact(n))
+        {
+            *v = row.iter().zip(x).map(|(p, q)| p * q).sum();
+        }
+    }
+}
+
+/// `out = A·x` (`ADD`: `out += A·x`) over the stack rows `range`, from the column form `at`
+/// of a stack of `rows` rows (`out` holds the range). Columns go four at a time, so `out` is
+/// read and written once per four; each sum still adds its terms in column order, the
+/// order of the row form's dot product, so the values are the same bit for bit.
+fn matvec<const ADD: bool>(
+    at: &[f64],
+    rows: usize,
+    range: std::ops::Range<usize>,
+    x: &[f64],
+    out: &mut [f64],
+) {
+    let len = range.len();
+    let out = &mut out[..len];
+    let col = |j: usize| &at[j * rows + range.start..j * rows + range.end];
+    let mut j = 0;
+    while j < x.len() {
+        let first = !ADD && j == 0;
+        match x.len() - j {
+            1 => {
+                let (c0, x0) = (col(j), x[j]);
+                for (v, a) in out.iter_mut().zip(c0) {
+                    *v = if first { a * x0 } else { *v + a * x0 };
+                }
+                j += 1;
+            }
+            2 => {
+                let (c0, c1, x0, x1) = (col(j), col(j + 1), x[j], x[j + 1]);
+                for ((v, a), b) in out.iter_mut().zip(c0).zip(c1) {
+                    let s = if first { a * x0 } else { *v + a * x0 };
+                    *v = s + b * x1;
+                }
+                j += 2;
+            }
+            3 => {
+                let (c0, c1, c2) = (col(j), col(j + 1), col(j + 2));
+                let (x0, x1, x2) = (x[j], x[j + 1], x[j + 2]);
+                for (((v, a), b), c) in out.iter_mut().zip(c0).zip(c1).zip(c2) {
+                    let s = if first { a * x0 } else { *v + a * x0 };
+                    *v = (s + b * x1) + c * x2;
+                }
+                j += 3;
+            }
+            _ => {
+                let (c0, c1, c2, c3) = (col(j), col(j + 1), col(j + 2), col(j + 3));
+                let (x0, x1, x2, x3) = (x[j], x[j + 1], x[j + 2], x[j + 3]);
+                for ((((v, a), b), c), d) in out.iter_mut().zip(c0).zip(c1).zip(c2).zip(c3) {
+                    let s = if first { a * x0 } else { *v + a * x0 };
+                    *v = ((s + b * x1) + c * x2) + d * x3;
+                }
+                j += 4;
+            }
+        }
+    }
+    if x.is_empty() {
+        out.fill(0.0);
     }
 }
 
@@ -1084,6 +1314,16 @@ fn level_error(entries: &[Entry], lv: &Level, source: crate::qp::QpError) -> Sol
     }
 }
 
+/// [`add_square`] on the upper triangle of `H` only (`j ≥ i`), for a caller that mirrors it.
+fn add_square_upper(h: &mut [f64], g: &mut [f64], nv: usize, a: &[f64], b: f64) {
+    for (i, &ai) in a.iter().enumerate() {
+        g[i] -= ai * b;
+        for (hij, &aj) in h[i * nv + i..i * nv + a.len()].iter_mut().zip(&a[i..]) {
+            *hij += ai * aj;
+        }
+    }
+}
+
 /// Adds the square `½(a·x − b)²` of one row to the objective `½xᵀHx + gᵀx` (H is `nv × nv`,
 /// row-major; the row covers the first `a.len()` variables).
 fn add_square(h: &mut [f64], g: &mut [f64], nv: usize, a: &[f64], b: f64) {
@@ -1092,8 +1332,9 @@ fn add_square(h: &mut [f64], g: &mut [f64], nv: usize, a: &[f64], b: f64) {
             continue;
         }
         g[i] -= ai * b;
-        for (j, &aj) in a.iter().enumerate() {
-            h[i * nv + j] += ai * aj;
+        // Zipped slices: no index checks, and the row update vectorises.
+        for (hij, &aj) in h[i * nv..i * nv + a.len()].iter_mut().zip(a) {
+            *hij += ai * aj;
         }
     }
 }
