@@ -188,8 +188,10 @@ pub struct HierarchicalSolver<B: QpBackend = ActiveSetBackend> {
     // order either way, so the values are those of the row form.
     cols: bool,
     at: Vec<f64>,
-    // `A·x` of stack rows (which ones and at which x: see each use).
+    // `A·x` of stack rows (which ones and at which x: see each use); its first `vals_valid`
+    // are `A·prev`, so a level's freeze need not compute them again.
     vals: Vec<f64>,
+    vals_valid: usize,
     // An eliminated level's `A·x` at its current point, and `A·d` along its Newton step.
     av: Vec<f64>,
     ad: Vec<f64>,
@@ -200,6 +202,8 @@ pub struct HierarchicalSolver<B: QpBackend = ActiveSetBackend> {
     violated: Vec<usize>,
     /// An eliminated level's rows that count on the current Newton step's segment.
     cand: Vec<usize>,
+    /// The equality and hard rows, in stack order: those a freeze treats apart.
+    special: Vec<usize>,
     // Screening of frozen rows (`screen_frozen_above`), per stack row: the frozen bounds at
     // the current level, whether the row is in the level's QP, and whether a level above
     // needed it in this solve.
@@ -257,11 +261,13 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             cols: false,
             at: Vec::new(),
             vals: Vec::new(),
+            vals_valid: 0,
             av: Vec::new(),
             ad: Vec::new(),
             hint: Vec::new(),
             violated: Vec::new(),
             cand: Vec::new(),
+            special: Vec::new(),
             fl: Vec::new(),
             fu: Vec::new(),
             in_qp: Vec::new(),
@@ -515,6 +521,9 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         self.hint.reserve(rows);
         self.violated.resize(widest, 0);
         self.cand.resize(widest, 0);
+        self.special.clear();
+        self.special
+            .extend((0..rows).filter(|&r| self.kinds[r] == RowKind::Equality || self.hard[r]));
         self.av.resize(widest, 0.0);
         self.n = n;
         self.dirty = false;
@@ -608,6 +617,10 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                     source,
                 })?;
             e.error_norm = e.task.error_norm();
+            // The whole block at once, without an early exit (it vectorises); the row is
+            // looked for only when there is one to name.
+            let block = &self.a[r0 * n..r1 * n];
+            let a_finite = block.iter().fold(true, |ok, v| ok & v.is_finite());
             for r in r0..r1 {
                 match self.kinds[r] {
                     RowKind::Equality => self.ub[r] = self.lb[r],
@@ -615,38 +628,45 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                     RowKind::Lower => self.ub[r] = f64::INFINITY,
                     RowKind::Double => {}
                 }
-                let bad = if !self.a[r * n..(r + 1) * n].iter().all(|v| v.is_finite()) {
-                    Some("A")
-                } else if self.lb[r].is_nan() || self.lb[r] == f64::INFINITY {
-                    Some("lb")
-                } else if self.ub[r].is_nan() || self.ub[r] == f64::NEG_INFINITY {
-                    Some("ub")
-                } else if self.kinds[r] == RowKind::Equality && !self.lb[r].is_finite() {
-                    Some("lb")
-                } else {
-                    None
-                };
-                if let Some(what) = bad {
-                    return Err(SolveError::NonFiniteRows {
-                        task: Arc::from(e.task.name()),
-                        level,
-                        what,
-                        row: r - r0,
-                    });
+                let (lb, ub) = (self.lb[r], self.ub[r]);
+                // NaN fails every comparison: one test covers NaN and the wrong infinity.
+                let bounds_ok = lb < f64::INFINITY
+                    && ub > f64::NEG_INFINITY
+                    && (self.kinds[r] != RowKind::Equality || lb > f64::NEG_INFINITY);
+                if !(a_finite && bounds_ok) {
+                    let bad = if !self.a[r * n..(r + 1) * n].iter().all(|v| v.is_finite()) {
+                        Some("A")
+                    } else if lb.is_nan() || lb == f64::INFINITY {
+                        Some("lb")
+                    } else if ub.is_nan() || ub == f64::NEG_INFINITY {
+                        Some("ub")
+                    } else if self.kinds[r] == RowKind::Equality && !lb.is_finite() {
+                        Some("lb")
+                    } else {
+                        None
+                    };
+                    if let Some(what) = bad {
+                        return Err(SolveError::NonFiniteRows {
+                            task: Arc::from(e.task.name()),
+                            level,
+                            what,
+                            row: r - r0,
+                        });
+                    }
                 }
-                if self.lb[r] > self.ub[r] {
+                if lb > ub {
                     if e.hard {
                         return Err(SolveError::CrossedBounds {
                             task: Arc::from(e.task.name()),
                             level,
                             row: r - r0,
-                            lb: self.lb[r],
-                            ub: self.ub[r],
+                            lb,
+                            ub,
                         });
                     }
                     // A soft damper whose bounds cross (a joint pushed past both of its
                     // margins); meet it in the middle rather than fail the cycle.
-                    let mid = 0.5 * (self.lb[r] + self.ub[r]);
+                    let mid = 0.5 * (lb + ub);
                     self.lb[r] = mid;
                     self.ub[r] = mid;
                 }
@@ -662,6 +682,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             }
         }
         self.prev.iter_mut().for_each(|v| *v = 0.0);
+        self.vals_valid = 0;
         self.needed.iter_mut().for_each(|v| *v = false);
         for k in 0..self.levels.len() {
             // Exact frozen equalities match the reference, but rows that depend linearly on
@@ -700,66 +721,69 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 0
             };
         let screen = frozen_ineq > self.settings.screen_frozen_above;
+        // The rows the level above evaluated at its answer (its own, and those its last check
+        // looked at) are `A·prev` already.
+        let from = self.vals_valid.min(r0);
         row_values(
             self.cols,
             &self.a,
             &self.at,
             n,
-            0..r0,
+            from..r0,
             &self.prev,
             &mut self.vals,
         );
-        // One pass of zipped slices: this runs over every frozen row at every level.
-        let a = &self.a;
-        let rows = self.vals[..r0]
-            .iter()
-            .zip(&self.slack[..r0])
-            .zip(self.kinds[..r0].iter().zip(&self.hard[..r0]))
-            .zip(self.lb[..r0].iter().zip(&self.ub[..r0]))
-            .zip(self.fl[..r0].iter_mut().zip(&mut self.fu[..r0]))
-            .zip(self.tight[..r0].iter_mut().zip(&mut self.in_qp[..r0]))
-            .zip(&self.needed[..r0])
-            .enumerate();
-        for (r, row) in rows {
-            let ((((((&v, &w), (&kind, &hard)), (&lb, &ub)), (fl, fu)), (tight, in_qp)), &needed) =
-                row;
-            let (l, u);
-            if kind == RowKind::Equality && (!widen_equalities || hard) {
+        // Valid until this level moves qdot; a final check at its answer makes them valid
+        // again (see `finish_level`).
+        self.vals_valid = 0;
+        // This runs over every frozen row at every level: first every row as a soft
+        // inequality, in passes without branches (they vectorise), then the equalities and
+        // hard rows, listed at rebuild, are set right.
+        let (v, w) = (&self.vals[..r0], &self.slack[..r0]);
+        let (lb, ub) = (&self.lb[..r0], &self.ub[..r0]);
+        let (fl, fu) = (&mut self.fl[..r0], &mut self.fu[..r0]);
+        match rule {
+            FreezeRule::Reference => {
+                for i in 0..r0 {
+                    fl[i] = (lb[i] + w[i]).min(v[i]) - tol;
+                    fu[i] = (ub[i] + w[i]).max(v[i]) + tol;
+                }
+            }
+            FreezeRule::Bounded => {
+                for i in 0..r0 {
+                    fl[i] = (lb[i] + w[i] - tol).min(v[i]);
+                    fu[i] = (ub[i] + w[i] + tol).max(v[i]);
+                }
+            }
+        }
+        for &r in &self.special {
+            if r >= r0 {
+                break;
+            }
+            if self.kinds[r] == RowKind::Equality && (!widen_equalities || self.hard[r]) {
                 // An equality stays an equality at its achieved value, as in the reference;
                 // a hard one is never widened, not even to retry a level.
-                l = lb + w;
-                u = l;
-            } else if hard {
+                fl[r] = lb[r] + w[r];
+                fu[r] = fl[r];
+            } else if self.hard[r] {
                 // A hard row keeps its bounds at every depth, to `freeze_tol` relative to the
                 // row's size: the bounded rule, whose margin does not add up level by level,
                 // scaled so that a row of any size gets the same relative margin.
-                let norm = a[r * n..(r + 1) * n]
-                    .iter()
-                    .map(|x| x * x)
-                    .sum::<f64>()
-                    .sqrt();
-                let t = tol * norm;
-                l = (lb - t).min(v);
-                u = (ub + t).max(v);
-            } else {
-                let (lo, hi) = (lb + w, ub + w);
-                match rule {
-                    FreezeRule::Reference => {
-                        l = lo.min(v) - tol;
-                        u = hi.max(v) + tol;
-                    }
-                    FreezeRule::Bounded => {
-                        l = (lo - tol).min(v);
-                        u = (hi + tol).max(v);
-                    }
-                }
+                let a = &self.a[r * n..(r + 1) * n];
+                let t = tol * a.iter().map(|x| x * x).sum::<f64>().sqrt();
+                fl[r] = (lb[r] - t).min(v[r]);
+                fu[r] = (ub[r] + t).max(v[r]);
             }
-            *fl = l;
-            *fu = u;
+        }
+        let (tight, in_qp) = (&mut self.tight[..r0], &mut self.in_qp[..r0]);
+        let needed = &self.needed[..r0];
+        for i in 0..r0 {
+            let (l, u, v) = (fl[i], fu[i], v[i]);
             // Inequalities the level above ended on (or next to) are likely active here.
             let near = 2.0 * tol + 1e-12 * (1.0 + v.abs());
-            *tight = l != u && (u - v <= near || v - l <= near);
-            *in_qp = !screen || l == u || *tight || needed;
+            let t = (l != u) & ((u - v <= near) | (v - l <= near));
+            tight[i] = t;
+            in_qp[i] = !screen | (l == u) | t | needed[i];
         }
         screen
     }
@@ -796,6 +820,9 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         let xmax = x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let mut joined = 0;
         row_values(self.cols, &self.a, &self.at, n, 0..r0, x, &mut self.vals);
+        // Now `A·x`, which is `A·prev` for the next level only if `x` is this level's answer
+        // (the caller says so).
+        self.vals_valid = 0;
         let rows = self.vals[..r0]
             .iter()
             .zip(self.fl[..r0].iter().zip(&self.fu[..r0]))
@@ -922,6 +949,8 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             let joined = self.screen_misses(r0, n, &x);
             self.qdot = x;
             if joined == 0 {
+                // Checked at the answer: `vals[..r0]` is `A·qdot`.
+                self.vals_valid = r0;
                 break;
             }
         }
@@ -935,15 +964,25 @@ impl<B: QpBackend> HierarchicalSolver<B> {
     fn finish_level(&mut self, k: usize, n: usize) {
         let (r0, r1) = self.levels[k].rows;
         let mut r2 = 0.0;
+        // The rows above are `A·qdot` already when the level's last check was at its answer;
+        // if not, they are computed here for the next level's freeze (which would compute
+        // them anyway), unless there is none.
+        let last = k + 1 == self.levels.len();
+        let from = if self.vals_valid == r0 || last { r0 } else { 0 };
         row_values(
             self.cols,
             &self.a,
             &self.at,
             n,
-            r0..r1,
+            from..r1,
             &self.qdot,
             &mut self.vals,
         );
+        self.vals_valid = if from == 0 || self.vals_valid == r0 {
+            r1
+        } else {
+            0
+        };
         for r in r0..r1 {
             let v = self.vals[r];
             let w = v - v.clamp(self.lb[r], self.ub[r]);
@@ -962,7 +1001,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         let (r0, r1) = self.levels[k].rows;
         let mr = r1 - r0;
         let av = &mut self.av[..mr];
-        matvec::<false>(&self.at, self.lb.len(), r0..r1, x, av);
+        matvec(&self.at, self.lb.len(), r0..r1, x, av);
         let f = 0.5 * self.settings.eps * x.iter().map(|v| v * v).sum::<f64>();
         let (hard, lb, ub) = (&self.hard[r0..r1], &self.lb[r0..r1], &self.ub[r0..r1]);
         let mut rows = 0.0;
@@ -1018,7 +1057,15 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             } else {
                 self.lb[r]
             };
-            add_square_upper(h, g, n, &self.a[r * n..(r + 1) * n], b);
+            let a = &self.a[r * n..(r + 1) * n];
+            // Arms have 6 to 8 joints: at a fixed size the 21–36 products unroll without
+            // index checks, several times fewer instructions than the general loop.
+            match n {
+                6 => add_square_upper_fixed::<6>(h, g, a, b),
+                7 => add_square_upper_fixed::<7>(h, g, a, b),
+                8 => add_square_upper_fixed::<8>(h, g, a, b),
+                _ => add_square_upper(h, g, n, a, b),
+            }
         }
         for i in 0..n {
             for j in 0..i {
@@ -1111,6 +1158,8 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             let joined = self.screen_misses(r0, n, &x);
             self.qdot = x;
             if joined == 0 {
+                // Checked at the answer: `vals[..r0]` is `A·qdot`.
+                self.vals_valid = r0;
                 break;
             }
         }
@@ -1158,7 +1207,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 *s -= x;
             }
             let ad = &mut self.ad[..mr];
-            matvec::<false>(&self.at, self.lb.len(), r0..r1, &self.step[..n], ad);
+            matvec(&self.at, self.lb.len(), r0..r1, &self.step[..n], ad);
             // The full step's cost in one pass over the rows, which also lists the rows that
             // count on the way: the shorter trials and the next model look only at those.
             let (rows_at_end, n_cand) = self.violations_at_end(k);
@@ -1232,7 +1281,7 @@ fn row_values(
 ) {
     let out = &mut out[range.clone()];
     if cols {
-        matvec::<false>(at, at.len() / n.max(1), range, x, out);
+        matvec(at, at.len() / n.max(1), range, x, out);
     } else {
         for (v, row) in out
             .iter_mut()
@@ -1243,54 +1292,70 @@ fn row_values(
     }
 }
 
-/// `out = A·x` (`ADD`: `out += A·x`) over the stack rows `range`, from the column form `at`
-/// of a stack of `rows` rows (`out` holds the range). Columns go four at a time, so `out` is
-/// read and written once per four; each sum still adds its terms in column order, the
-/// order of the row form's dot product, so the values are the same bit for bit.
-fn matvec<const ADD: bool>(
-    at: &[f64],
-    rows: usize,
-    range: std::ops::Range<usize>,
-    x: &[f64],
-    out: &mut [f64],
-) {
+/// `out = A·x` over the stack rows `range`, from the column form `at` of a stack of `rows`
+/// rows (`out` holds the range). Columns go up to four at a time, so `out` is read and
+/// written once per four; each sum still adds its terms in column order, the order of the
+/// row form's dot product, so the values are the same bit for bit.
+fn matvec(at: &[f64], rows: usize, range: std::ops::Range<usize>, x: &[f64], out: &mut [f64]) {
     let len = range.len();
     let out = &mut out[..len];
-    let col = |j: usize| &at[j * rows + range.start..j * rows + range.end];
+    // Slices of one known length, indexed: the loops vectorise without index checks.
+    let col = |j: usize| &at[j * rows + range.start..][..len];
     let mut j = 0;
     while j < x.len() {
-        let first = !ADD && j == 0;
+        let first = j == 0;
         match x.len() - j {
             1 => {
                 let (c0, x0) = (col(j), x[j]);
-                for (v, a) in out.iter_mut().zip(c0) {
-                    *v = if first { a * x0 } else { *v + a * x0 };
+                if first {
+                    for i in 0..len {
+                        out[i] = c0[i] * x0;
+                    }
+                } else {
+                    for i in 0..len {
+                        out[i] += c0[i] * x0;
+                    }
                 }
                 j += 1;
             }
             2 => {
                 let (c0, c1, x0, x1) = (col(j), col(j + 1), x[j], x[j + 1]);
-                for ((v, a), b) in out.iter_mut().zip(c0).zip(c1) {
-                    let s = if first { a * x0 } else { *v + a * x0 };
-                    *v = s + b * x1;
+                if first {
+                    for i in 0..len {
+                        out[i] = c0[i] * x0 + c1[i] * x1;
+                    }
+                } else {
+                    for i in 0..len {
+                        out[i] = (out[i] + c0[i] * x0) + c1[i] * x1;
+                    }
                 }
                 j += 2;
             }
             3 => {
                 let (c0, c1, c2) = (col(j), col(j + 1), col(j + 2));
                 let (x0, x1, x2) = (x[j], x[j + 1], x[j + 2]);
-                for (((v, a), b), c) in out.iter_mut().zip(c0).zip(c1).zip(c2) {
-                    let s = if first { a * x0 } else { *v + a * x0 };
-                    *v = (s + b * x1) + c * x2;
+                if first {
+                    for i in 0..len {
+                        out[i] = (c0[i] * x0 + c1[i] * x1) + c2[i] * x2;
+                    }
+                } else {
+                    for i in 0..len {
+                        out[i] = ((out[i] + c0[i] * x0) + c1[i] * x1) + c2[i] * x2;
+                    }
                 }
                 j += 3;
             }
             _ => {
                 let (c0, c1, c2, c3) = (col(j), col(j + 1), col(j + 2), col(j + 3));
                 let (x0, x1, x2, x3) = (x[j], x[j + 1], x[j + 2], x[j + 3]);
-                for ((((v, a), b), c), d) in out.iter_mut().zip(c0).zip(c1).zip(c2).zip(c3) {
-                    let s = if first { a * x0 } else { *v + a * x0 };
-                    *v = ((s + b * x1) + c * x2) + d * x3;
+                if first {
+                    for i in 0..len {
+                        out[i] = ((c0[i] * x0 + c1[i] * x1) + c2[i] * x2) + c3[i] * x3;
+                    }
+                } else {
+                    for i in 0..len {
+                        out[i] = (((out[i] + c0[i] * x0) + c1[i] * x1) + c2[i] * x2) + c3[i] * x3;
+                    }
                 }
                 j += 4;
             }
@@ -1320,6 +1385,20 @@ fn add_square_upper(h: &mut [f64], g: &mut [f64], nv: usize, a: &[f64], b: f64) 
         g[i] -= ai * b;
         for (hij, &aj) in h[i * nv + i..i * nv + a.len()].iter_mut().zip(&a[i..]) {
             *hij += ai * aj;
+        }
+    }
+}
+
+/// [`add_square_upper`] for `N` variables (`h` is `N × N`, `a` has `N` entries).
+fn add_square_upper_fixed<const N: usize>(h: &mut [f64], g: &mut [f64], a: &[f64], b: f64) {
+    let (Ok(a), Some(h), Some(g)) = (<&[f64; N]>::try_from(a), h.get_mut(..N * N), g.get_mut(..N))
+    else {
+        return add_square_upper(h, g, N, a, b);
+    };
+    for i in 0..N {
+        g[i] -= a[i] * b;
+        for j in i..N {
+            h[i * N + j] += a[i] * a[j];
         }
     }
 }

@@ -69,6 +69,19 @@ impl<'a> TaskRows<'a> {
     pub fn row_mut(&mut self, i: usize) -> &mut [f64] {
         &mut self.a[i * self.ncols..(i + 1) * self.ncols]
     }
+    /// All of `A` at once, row-major (`nrows × ncols`): one copy for a task whose rows are
+    /// stored whole.
+    ///
+    /// ```
+    /// # use sot_core::TaskRows;
+    /// let (mut a, mut lb, mut ub) = (vec![0.0; 4], vec![0.0; 2], vec![0.0; 2]);
+    /// let mut rows = TaskRows::new(&mut a, &mut lb, &mut ub, 2);
+    /// rows.a_rows_mut().copy_from_slice(&[1.0, 0.0, 0.0, 1.0]);
+    /// assert_eq!(rows.row_mut(1), &[0.0, 1.0]);
+    /// ```
+    pub fn a_rows_mut(&mut self) -> &mut [f64] {
+        self.a
+    }
     /// All bounds at once.
     pub fn bounds_mut(&mut self) -> (&mut [f64], &mut [f64]) {
         (self.lb, self.ub)

@@ -114,11 +114,11 @@ impl Task for LinearTask {
                 got: self.ncols,
             });
         }
-        for i in 0..self.lb.len() {
-            rows.row_mut(i)
-                .copy_from_slice(&self.a[i * self.ncols..(i + 1) * self.ncols]);
-            rows.set_bounds(i, self.lb[i], self.ub[i]);
-        }
+        // Whole blocks: a task of many rows is copied in three moves, not three per row.
+        rows.a_rows_mut().copy_from_slice(&self.a);
+        let (lb, ub) = rows.bounds_mut();
+        lb.copy_from_slice(&self.lb);
+        ub.copy_from_slice(&self.ub);
         Ok(())
     }
     fn error_norm(&self) -> f64 {
