@@ -204,6 +204,8 @@ pub struct HierarchicalSolver<B: QpBackend = ActiveSetBackend> {
     cand: Vec<usize>,
     /// The equality and hard rows, in stack order: those a freeze treats apart.
     special: Vec<usize>,
+    /// Cholesky factor of an eliminated level's model (`n × n`).
+    lchol: Vec<f64>,
     // Screening of frozen rows (`screen_frozen_above`), per stack row: the frozen bounds at
     // the current level, whether the row is in the level's QP, and whether a level above
     // needed it in this solve.
@@ -268,6 +270,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             violated: Vec::new(),
             cand: Vec::new(),
             special: Vec::new(),
+            lchol: Vec::new(),
             fl: Vec::new(),
             fu: Vec::new(),
             in_qp: Vec::new(),
@@ -506,6 +509,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         self.qdot.resize(n, 0.0);
         self.prev.resize(n, 0.0);
         self.step.resize(n, 0.0);
+        self.lchol.resize(n * n, 0.0);
         let widest = self
             .levels
             .iter()
@@ -1196,10 +1200,15 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 l: &self.l[..m],
                 u: &self.u[..m],
             };
-            let step = &mut self.step[..n];
-            self.backend
-                .solve_hinted(&qp, step, &self.hint)
-                .map_err(|source| level_error(&self.entries, &lv, source))?;
+            // Most models' minimisers meet the few frozen rows (a level of limits and a table,
+            // inactive mid-range): then that is the model's QP solution, found with one
+            // Cholesky solve instead of a run of the active set.
+            let free = unconstrained_minimiser(&qp, &mut self.lchol, &mut self.step[..n]);
+            if !free {
+                self.backend
+                    .solve_hinted(&qp, &mut self.step[..n], &self.hint)
+                    .map_err(|source| level_error(&self.entries, &lv, source))?;
+            }
             // step holds the model's minimiser; go there, or part way while F does not drop.
             // Along d = step − x the rows' values are av + t·A·d: one product per step, not
             // one per trial.
@@ -1264,6 +1273,50 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         }
         Ok(())
     }
+}
+
+/// `x = −H⁻¹g` by Cholesky (`l` is scratch, `n × n`). True when it meets every row of the QP
+/// exactly, which makes it the QP's solution; false (and `x` unspecified) when a row is missed
+/// or `H` is not positive definite, for the active set to settle.
+fn unconstrained_minimiser(qp: &QpProblem<'_>, l: &mut [f64], x: &mut [f64]) -> bool {
+    let n = qp.n;
+    let (h, g, l) = (&qp.h[..n * n], &qp.g[..n], &mut l[..n * n]);
+    for i in 0..n {
+        for k in 0..=i {
+            let mut s = h[i * n + k];
+            for p in 0..k {
+                s -= l[i * n + p] * l[k * n + p];
+            }
+            if i == k {
+                if !(s > 0.0 && s.is_finite()) {
+                    return false;
+                }
+                l[i * n + i] = s.sqrt();
+            } else {
+                l[i * n + k] = s / l[k * n + k];
+            }
+        }
+    }
+    // L·z = −g, then Lᵀ·x = z.
+    for i in 0..n {
+        let mut s = -g[i];
+        for p in 0..i {
+            s -= l[i * n + p] * x[p];
+        }
+        x[i] = s / l[i * n + i];
+    }
+    for i in (0..n).rev() {
+        let mut s = x[i];
+        for p in i + 1..n {
+            s -= l[p * n + i] * x[p];
+        }
+        x[i] = s / l[i * n + i];
+    }
+    x.iter().all(|v| v.is_finite())
+        && (0..qp.m()).all(|r| {
+            let v: f64 = qp.row(r).iter().zip(&*x).map(|(a, b)| a * b).sum();
+            qp.l[r] <= v && v <= qp.u[r]
+        })
 }
 
 /// From this many rows on, a stack keeps its rows column by column too (`cols`).
