@@ -112,7 +112,8 @@ struct Level {
 }
 
 /// Rows a stack may have in all. A level's rows are kept dense (rows × joints), so this is a
-/// memory cap: 200,000 rows of a 7-joint robot take about 50 MB.
+/// memory cap: 200,000 rows of a 7-joint robot take about 60 MB (each row is kept three times,
+/// as a row, as a column and as a QP constraint, with a dozen numbers of bookkeeping).
 pub const MAX_ROWS: usize = 200_000;
 
 /// What one level of the last solve achieved.
@@ -204,6 +205,8 @@ pub struct HierarchicalSolver<B: QpBackend = ActiveSetBackend> {
     cand: Vec<usize>,
     /// The equality and hard rows, in stack order: those a freeze treats apart.
     special: Vec<usize>,
+    /// The frozen rows in the current QP, in stack order (`write_frozen`).
+    qp_rows: Vec<usize>,
     /// Cholesky factor of an eliminated level's model (`n × n`).
     lchol: Vec<f64>,
     // Screening of frozen rows (`screen_frozen_above`), per stack row: the frozen bounds at
@@ -270,6 +273,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             violated: Vec::new(),
             cand: Vec::new(),
             special: Vec::new(),
+            qp_rows: Vec::new(),
             lchol: Vec::new(),
             fl: Vec::new(),
             fu: Vec::new(),
@@ -525,6 +529,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         self.hint.reserve(rows);
         self.violated.resize(widest, 0);
         self.cand.resize(widest, 0);
+        self.qp_rows.resize(rows, 0);
         self.special.clear();
         self.special
             .extend((0..rows).filter(|&r| self.kinds[r] == RowKind::Equality || self.hard[r]));
@@ -797,10 +802,13 @@ impl<B: QpBackend> HierarchicalSolver<B> {
     fn write_frozen(&mut self, r0: usize, n: usize, nv: usize) -> usize {
         let mut m = 0;
         self.hint.clear();
-        for r in 0..r0 {
-            if !self.in_qp[r] {
-                continue;
-            }
+        // The rows in the QP, listed (without branches) in stack order.
+        let mut count = 0;
+        for (r, &inside) in self.in_qp[..r0].iter().enumerate() {
+            self.qp_rows[count] = r;
+            count += usize::from(inside);
+        }
+        for &r in &self.qp_rows[..count] {
             let crow = &mut self.c[m * nv..(m + 1) * nv];
             crow[..n].copy_from_slice(&self.a[r * n..(r + 1) * n]);
             if nv > n {
@@ -827,6 +835,30 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         // Now `A·x`, which is `A·prev` for the next level only if `x` is this level's answer
         // (the caller says so).
         self.vals_valid = 0;
+        // Most checks find nothing: first the worst miss of the rows left out, in four lanes
+        // without branches (it vectorises), then the rows one by one only if one is missed.
+        let (v, fl, fu, in_qp) = (
+            &self.vals[..r0],
+            &self.fl[..r0],
+            &self.fu[..r0],
+            &self.in_qp[..r0],
+        );
+        let mut worst = [f64::NEG_INFINITY; 4];
+        let miss_of = |i: usize| {
+            let miss = (fl[i] - v[i]).max(v[i] - fu[i]);
+            if in_qp[i] { f64::NEG_INFINITY } else { miss }
+        };
+        for b in 0..r0 / 4 {
+            for (l, w) in worst.iter_mut().enumerate() {
+                *w = w.max(miss_of(4 * b + l));
+            }
+        }
+        for i in 4 * (r0 / 4)..r0 {
+            worst[0] = worst[0].max(miss_of(i));
+        }
+        if worst.iter().all(|w| *w <= 0.0) {
+            return 0;
+        }
         let rows = self.vals[..r0]
             .iter()
             .zip(self.fl[..r0].iter().zip(&self.fu[..r0]))

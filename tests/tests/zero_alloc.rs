@@ -137,3 +137,58 @@ fn distance_in_penetration_does_not_allocate() {
     assert!(ok);
     assert_eq!(allocs, 0, "{allocs} allocations in 100 penetration updates");
 }
+
+/// The many-row paths (a level of 500 soft half-spaces solved without slacks, and the levels
+/// below it screening the frozen rows) reuse their workspace too.
+#[test]
+fn many_row_levels_allocate_nothing_when_warm() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let panda = sot_panda::Panda::new();
+    let mut solver = nominal(&panda);
+    let planes = 500;
+    let a: Vec<f64> = (0..planes * 7)
+        .map(|i| ((i * 37 % 101) as f64 / 50.0) - 1.0)
+        .collect();
+    let ub: Vec<f64> = (0..planes)
+        .map(|i| {
+            if i % 10 == 0 {
+                0.0
+            } else {
+                0.2 + 0.8 * ((i * 13 % 17) as f64 / 17.0)
+            }
+        })
+        .collect();
+    let task =
+        sot_core::tasks::LinearTask::new("planes", 7, a, vec![f64::NEG_INFINITY; planes], ub)
+            .unwrap();
+    solver.add_task(2, Box::new(task));
+    let states: Vec<Vec<f64>> = (0..200)
+        .map(|k| {
+            sot_panda::Panda::NEUTRAL
+                .iter()
+                .enumerate()
+                .map(|(i, v)| v + 0.2 * ((k * 7 + i * 13) as f64 * 0.37).sin())
+                .collect()
+        })
+        .collect();
+    for q in &states[..10] {
+        solver.solve(&panda, q, 0.0).unwrap();
+    }
+    let (ok, allocs) = counted(|| {
+        let mut ok = 0;
+        for (k, q) in states.iter().enumerate() {
+            ok += usize::from(solver.solve(&panda, q, k as f64 * 1e-3).is_ok());
+        }
+        ok
+    });
+    assert_eq!(ok, 200);
+    assert_eq!(allocs, 0, "{allocs} allocations in 200 warm cycles");
+    // Some planes give way, so the many-row paths had work to do (the level's first three
+    // rows are the TCP task's, added before the planes).
+    let levels: Vec<_> = solver.levels().collect();
+    assert_eq!(levels[1].slacks.len(), 3 + planes);
+    assert!(
+        levels[1].slacks[3..].iter().any(|w| *w > 0.0),
+        "no plane gives way"
+    );
+}
