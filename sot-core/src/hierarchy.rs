@@ -207,6 +207,11 @@ pub struct HierarchicalSolver<B: QpBackend = ActiveSetBackend> {
     special: Vec<usize>,
     /// The frozen rows in the current QP, in stack order (`write_frozen`).
     qp_rows: Vec<usize>,
+    // Per stack row, as numbers for passes without branches: 1 for a soft row (0 hard), 1 for
+    // an equality (0 not); and an eliminated level's per-row scores (`violations_at_end`).
+    soft_w: Vec<f64>,
+    eq_w: Vec<f64>,
+    score: Vec<f64>,
     /// Cholesky factor of an eliminated level's model (`n × n`).
     lchol: Vec<f64>,
     // Screening of frozen rows (`screen_frozen_above`), per stack row: the frozen bounds at
@@ -274,6 +279,9 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             cand: Vec::new(),
             special: Vec::new(),
             qp_rows: Vec::new(),
+            soft_w: Vec::new(),
+            eq_w: Vec::new(),
+            score: Vec::new(),
             lchol: Vec::new(),
             fl: Vec::new(),
             fu: Vec::new(),
@@ -530,6 +538,16 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         self.violated.resize(widest, 0);
         self.cand.resize(widest, 0);
         self.qp_rows.resize(rows, 0);
+        self.soft_w.clear();
+        self.soft_w
+            .extend(self.hard.iter().map(|&h| if h { 0.0 } else { 1.0 }));
+        self.eq_w.clear();
+        self.eq_w.extend(
+            self.kinds
+                .iter()
+                .map(|&k| if k == RowKind::Equality { 1.0 } else { 0.0 }),
+        );
+        self.score.resize(widest, 0.0);
         self.special.clear();
         self.special
             .extend((0..rows).filter(|&r| self.kinds[r] == RowKind::Equality || self.hard[r]));
@@ -1039,13 +1057,22 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         let av = &mut self.av[..mr];
         matvec(&self.at, self.lb.len(), r0..r1, x, av);
         let f = 0.5 * self.settings.eps * x.iter().map(|v| v * v).sum::<f64>();
-        let (hard, lb, ub) = (&self.hard[r0..r1], &self.lb[r0..r1], &self.ub[r0..r1]);
-        let mut rows = 0.0;
-        for (i, &v) in self.av[..mr].iter().enumerate() {
-            let d = (v - ub[i]).max(0.0) + (v - lb[i]).min(0.0);
-            rows += if hard[i] { 0.0 } else { d * d };
+        let (soft, lb, ub) = (&self.soft_w[r0..r1], &self.lb[r0..r1], &self.ub[r0..r1]);
+        let av = &self.av[..mr];
+        let row = |i: usize| {
+            let d = (av[i] - ub[i]).max(0.0) + (av[i] - lb[i]).min(0.0);
+            soft[i] * (d * d)
+        };
+        let mut acc = [0.0f64; 4];
+        for b in 0..mr / 4 {
+            for (l, a) in acc.iter_mut().enumerate() {
+                *a += row(4 * b + l);
+            }
         }
-        f + 0.5 * rows
+        for i in 4 * (mr / 4)..mr {
+            acc[0] += row(i);
+        }
+        f + 0.5 * ((acc[0] + acc[1]) + (acc[2] + acc[3]))
     }
 
     /// The quadratic model of the eliminated cost at the point whose `A·x` is in `av`: the
@@ -1120,21 +1147,40 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         let (r0, r1) = self.levels[k].rows;
         let mr = r1 - r0;
         let (av, ad) = (&self.av[..mr], &self.ad[..mr]);
-        let (hard, lb, ub) = (&self.hard[r0..r1], &self.lb[r0..r1], &self.ub[r0..r1]);
-        let cand = &mut self.cand[..mr];
-        let mut f = 0.0;
-        let mut count = 0;
-        for i in 0..mr {
+        let (lb, ub) = (&self.lb[r0..r1], &self.ub[r0..r1]);
+        let (soft, eq) = (&self.soft_w[r0..r1], &self.eq_w[r0..r1]);
+        let score = &mut self.score[..mr];
+        // Arithmetic only, in four lanes (it vectorises; this runs over every row of the
+        // level at every Newton step): a row's score is positive when it counts on the
+        // segment, and the list is made from the scores in a second pass.
+        let row = |i: usize| {
             let (v0, v1) = (av[i], av[i] + ad[i]);
             // dist(v, [lb, ub]) for lb ≤ ub; an infinite bound contributes 0.
+            let d0 = (v0 - ub[i]).max(0.0) + (v0 - lb[i]).min(0.0);
             let d1 = (v1 - ub[i]).max(0.0) + (v1 - lb[i]).min(0.0);
-            let out0 = v0 < lb[i] || v0 > ub[i];
-            let soft = !hard[i];
-            f += if soft { d1 * d1 } else { 0.0 };
-            cand[count] = i;
-            count += usize::from(soft && (out0 || d1 != 0.0 || lb[i] == ub[i]));
+            (soft[i] * (d1 * d1), soft[i] * (d0.abs() + d1.abs() + eq[i]))
+        };
+        let mut acc = [0.0f64; 4];
+        let blocks = mr / 4;
+        for b in 0..blocks {
+            for (l, a) in acc.iter_mut().enumerate() {
+                let (c, s) = row(4 * b + l);
+                *a += c;
+                score[4 * b + l] = s;
+            }
         }
-        (0.5 * f, count)
+        for i in 4 * blocks..mr {
+            let (c, s) = row(i);
+            acc[0] += c;
+            score[i] = s;
+        }
+        let cand = &mut self.cand[..mr];
+        let mut count = 0;
+        for (i, &s) in score.iter().enumerate() {
+            cand[count] = i;
+            count += usize::from(s > 0.0);
+        }
+        (0.5 * ((acc[0] + acc[1]) + (acc[2] + acc[3])), count)
     }
 
     /// The rows part of the eliminated cost at `x + t·d` (`av + t·ad`), over the rows listed in
