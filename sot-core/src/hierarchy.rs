@@ -1169,10 +1169,10 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 score[4 * b + l] = s;
             }
         }
-        for i in 4 * blocks..mr {
+        for (i, sc) in score.iter_mut().enumerate().skip(4 * blocks) {
             let (c, s) = row(i);
             acc[0] += c;
-            score[i] = s;
+            *sc = s;
         }
         let cand = &mut self.cand[..mr];
         let mut count = 0;
