@@ -834,7 +834,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             }
             self.l[m] = self.fl[r];
             self.u[m] = self.fu[r];
-            if r0 >= HINT_ROWS && self.tight[r] {
+            if count >= HINT_ROWS && self.tight[r] {
                 self.hint.push(m);
             }
             m += 1;
@@ -1497,8 +1497,10 @@ fn matvec(at: &[f64], rows: usize, range: std::ops::Range<usize>, x: &[f64], out
     }
 }
 
-/// From this many frozen rows on, the rows tight at the level above's answer are passed to the
-/// backend as a hint ([`QpBackend::solve_hinted`]); smaller levels solve exactly as before.
+/// From this many frozen rows in a level's QP on, the rows tight at the level above's answer
+/// are passed to the backend as a hint ([`QpBackend::solve_hinted`]); smaller QPs (and a
+/// screened level's QP is usually small) take the most violated row first, which costs a scan
+/// of few rows and, measured, enters fewer rows.
 const HINT_ROWS: usize = 32;
 
 /// The error of a level's QP, naming the level and its first task.
