@@ -528,14 +528,14 @@ pub fn run_report(
             st.failures
         ));
     }
+    // The nominal cycle timed on the same states right after each line: on a shared machine
+    // whose speed drifts, the ratio is the figure to compare between runs.
+    let mut base = nominal_solver(&panda, sot_core::qp::ActiveSetBackend::default());
     for planes in [100, 500, 2000] {
         let mut s = panda_planes_solver(&panda, planes, SolverSettings::default());
-        let st = time_cycles(
-            &mut s,
-            &panda,
-            &small[..small.len().min(200)],
-            passes.min(2),
-        );
+        let these = &small[..small.len().min(200)];
+        let st = time_cycles(&mut s, &panda, these, passes.min(2));
+        let nominal = time_cycles(&mut base, &panda, these, passes.min(2));
         let slack = SolverSettings {
             eliminate_slacks_above: usize::MAX,
             ..SolverSettings::default()
@@ -545,10 +545,12 @@ pub fn run_report(
         let few = &small[..small.len().min(if planes > 500 { 2 } else { 20 })];
         let sl = time_cycles(&mut s, &panda, few, 1);
         out(&format!(
-            "{}  (as slack variables {:.1} µs: {:.1}x)",
+            "{}  (as slack variables {:.1} µs: {:.1}x; {:.1}x the nominal cycle, {:.2} µs alongside)",
             scaling_line(&format!("planes={planes:<6}"), &st),
             sl.median_us,
-            sl.median_us / st.median_us
+            sl.median_us / st.median_us,
+            st.median_us / nominal.median_us,
+            nominal.median_us
         ));
     }
     out("# task update cost (median, including the frame's forward kinematics)");
