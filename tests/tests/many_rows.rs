@@ -5,6 +5,7 @@
 
 use proptest::prelude::*;
 use proptest::test_runner::TestCaseError;
+use sot_core::qp::{ClarabelBackend, QpBackend};
 use sot_core::tasks::LinearTask;
 use sot_core::{HierarchicalSolver, SolverSettings};
 use sot_planar::Planar;
@@ -84,7 +85,16 @@ fn hard_stack(
     planes: &[([f64; 7], f64)],
     goal: &[f64; 7],
 ) -> HierarchicalSolver {
-    let mut s = HierarchicalSolver::with_backend(Default::default(), settings);
+    hard_stack_on(Default::default(), settings, planes, goal)
+}
+
+fn hard_stack_on<B: QpBackend>(
+    backend: B,
+    settings: SolverSettings,
+    planes: &[([f64; 7], f64)],
+    goal: &[f64; 7],
+) -> HierarchicalSolver<B> {
+    let mut s = HierarchicalSolver::with_backend(backend, settings);
     let mut a = Vec::new();
     let mut ub = Vec::new();
     for (row, b) in planes {
@@ -126,20 +136,28 @@ fn hard_stack(
     s
 }
 
-fn assert_same_answer(
-    a: &mut HierarchicalSolver,
-    b: &mut HierarchicalSolver,
+fn assert_same_answer<A: QpBackend, B: QpBackend>(
+    a: &mut HierarchicalSolver<A>,
+    b: &mut HierarchicalSolver<B>,
+) -> Result<(), TestCaseError> {
+    assert_close_answer(a, b, 1e-8)
+}
+
+fn assert_close_answer<A: QpBackend, B: QpBackend>(
+    a: &mut HierarchicalSolver<A>,
+    b: &mut HierarchicalSolver<B>,
+    tol: f64,
 ) -> Result<(), TestCaseError> {
     let robot = Planar::new(N, 0.3);
     let qa = a.solve(&robot, &[0.1; N], 0.0).unwrap().to_vec();
     let qb = b.solve(&robot, &[0.1; N], 0.0).unwrap().to_vec();
     for (x, y) in qa.iter().zip(&qb) {
-        prop_assert!((x - y).abs() < 1e-8, "{qa:?} vs {qb:?}");
+        prop_assert!((x - y).abs() < tol, "{qa:?} vs {qb:?}");
     }
     for (la, lb) in a.levels().zip(b.levels()) {
         let (x, y) = (la.residual_norm, lb.residual_norm);
         prop_assert!(
-            (x - y).abs() < 1e-8 * (1.0 + y),
+            (x - y).abs() < tol * (1.0 + y),
             "level {}: {x} vs {y}",
             la.priority
         );
@@ -166,6 +184,25 @@ proptest! {
         assert_same_answer(
             &mut hard_stack(SolverSettings::default(), &planes, &goal),
             &mut hard_stack(all, &planes, &goal),
+        )?;
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(20))]
+
+    /// Screening works with any backend: Clarabel, screened, gives the native backend's
+    /// answer over every row, to Clarabel's accuracy.
+    #[test]
+    fn screening_keeps_the_answer_with_clarabel(
+        planes in prop::collection::vec((prop::array::uniform7(-1.0f64..1.0), -0.5f64..0.5), 65..120),
+        goal in prop::array::uniform7(-1.5f64..1.5),
+    ) {
+        let all = SolverSettings { screen_frozen_above: usize::MAX, ..Default::default() };
+        assert_close_answer(
+            &mut hard_stack_on(ClarabelBackend::default(), SolverSettings::default(), &planes, &goal),
+            &mut hard_stack(all, &planes, &goal),
+            1e-5,
         )?;
     }
 }
