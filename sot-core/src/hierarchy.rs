@@ -13,6 +13,15 @@
 //! solvers call a large share of states infeasible. Frozen equality rows stay equalities at
 //! the value their level achieved (`A_i·qdot = b_i + w_i*`), which is what the reference
 //! cascade does and keeps every equality level's residual exactly where it was.
+//!
+//! Many rows (a point cloud's half-spaces, a mesh's distances) change how, not what, a level
+//! solves: a level of many soft inequalities drops their slack variables and minimises the
+//! piecewise-quadratic cost they leave by finite Newton steps
+//! ([`SolverSettings::eliminate_slacks_above`]), and a level below many frozen inequality
+//! rows puts into its QP only those that can matter, checks its answer against the rest and
+//! solves again with any it misses ([`SolverSettings::screen_frozen_above`]). Both give the
+//! same optimum as the plain formulation; their work grows with the rows that are violated
+//! or tight, plus a few vectorised passes over all rows.
 
 use std::sync::Arc;
 
