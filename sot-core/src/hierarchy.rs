@@ -851,6 +851,19 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         m
     }
 
+    /// After a screened level's QP, whose answer is in `x`: true when it meets every frozen
+    /// row left out (then `vals[..r0]` is `A·qdot` of that answer); false when some joined.
+    fn answer_meets_the_rest(&mut self, r0: usize, n: usize) -> bool {
+        let mut x = std::mem::take(&mut self.qdot);
+        x.copy_from_slice(&self.x[..n]);
+        let joined = self.screen_misses(r0, n, &x);
+        self.qdot = x;
+        if joined == 0 {
+            self.vals_valid = r0;
+        }
+        joined == 0
+    }
+
     /// After a screened level's QP: every frozen row left out of it that `x` misses joins it
     /// (and stays needed for the levels below). Returns how many joined. A miss is what the
     /// native backend would count as a violation: beyond `1e-12·(1 + |bound|)` and the
@@ -1006,14 +1019,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             if !screen {
                 break;
             }
-            let x = std::mem::take(&mut self.qdot);
-            let mut x = x;
-            x.copy_from_slice(&self.x[..n]);
-            let joined = self.screen_misses(r0, n, &x);
-            self.qdot = x;
-            if joined == 0 {
-                // Checked at the answer: `vals[..r0]` is `A·qdot`.
-                self.vals_valid = r0;
+            if self.answer_meets_the_rest(r0, n) {
                 break;
             }
         }
@@ -1243,14 +1249,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             }
             // Rows that joined cut off the answer: start again from the previous level's
             // answer, which meets them all.
-            let x = std::mem::take(&mut self.qdot);
-            let mut x = x;
-            x.copy_from_slice(&self.x[..n]);
-            let joined = self.screen_misses(r0, n, &x);
-            self.qdot = x;
-            if joined == 0 {
-                // Checked at the answer: `vals[..r0]` is `A·qdot`.
-                self.vals_valid = r0;
+            if self.answer_meets_the_rest(r0, n) {
                 break;
             }
         }
@@ -1367,22 +1366,9 @@ impl<B: QpBackend> HierarchicalSolver<B> {
 /// or `H` is not positive definite, for the active set to settle.
 fn unconstrained_minimiser(qp: &QpProblem<'_>, l: &mut [f64], x: &mut [f64]) -> bool {
     let n = qp.n;
-    let (h, g, l) = (&qp.h[..n * n], &qp.g[..n], &mut l[..n * n]);
-    for i in 0..n {
-        for k in 0..=i {
-            let mut s = h[i * n + k];
-            for p in 0..k {
-                s -= l[i * n + p] * l[k * n + p];
-            }
-            if i == k {
-                if !(s > 0.0 && s.is_finite()) {
-                    return false;
-                }
-                l[i * n + i] = s.sqrt();
-            } else {
-                l[i * n + k] = s / l[k * n + k];
-            }
-        }
+    let (g, l) = (&qp.g[..n], &mut l[..n * n]);
+    if !crate::qp::active_set::cholesky(&qp.h[..n * n], l, n) {
+        return false;
     }
     // L·z = −g, then Lᵀ·x = z.
     for i in 0..n {

@@ -22,12 +22,9 @@ mod bt_sot_bench_stack {
     }
 }
 
-#[test]
-fn thousand_warm_cycles_allocate_nothing() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let panda = sot_panda::Panda::new();
-    let mut solver = nominal(&panda);
-    let states: Vec<Vec<f64>> = (0..1000)
+/// `count` configurations within ±0.2 rad of the neutral pose, deterministic.
+fn states(count: usize) -> Vec<Vec<f64>> {
+    (0..count)
         .map(|k| {
             sot_panda::Panda::NEUTRAL
                 .iter()
@@ -35,7 +32,15 @@ fn thousand_warm_cycles_allocate_nothing() {
                 .map(|(i, v)| v + 0.2 * ((k * 7 + i * 13) as f64 * 0.37).sin())
                 .collect()
         })
-        .collect();
+        .collect()
+}
+
+#[test]
+fn thousand_warm_cycles_allocate_nothing() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let panda = sot_panda::Panda::new();
+    let mut solver = nominal(&panda);
+    let states = states(1000);
     for q in &states[..10] {
         solver.solve(&panda, q, 0.0).unwrap();
     }
@@ -162,15 +167,7 @@ fn many_row_levels_allocate_nothing_when_warm() {
         sot_core::tasks::LinearTask::new("planes", 7, a, vec![f64::NEG_INFINITY; planes], ub)
             .unwrap();
     solver.add_task(2, Box::new(task));
-    let states: Vec<Vec<f64>> = (0..200)
-        .map(|k| {
-            sot_panda::Panda::NEUTRAL
-                .iter()
-                .enumerate()
-                .map(|(i, v)| v + 0.2 * ((k * 7 + i * 13) as f64 * 0.37).sin())
-                .collect()
-        })
-        .collect();
+    let states = states(200);
     for q in &states[..10] {
         solver.solve(&panda, q, 0.0).unwrap();
     }

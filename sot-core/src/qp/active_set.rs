@@ -163,7 +163,7 @@ impl ActiveSetBackend {
 }
 
 /// In-place Cholesky of a row-major SPD matrix into its lower triangle. False if not SPD.
-fn cholesky(h: &[f64], l: &mut [f64], n: usize) -> bool {
+pub(crate) fn cholesky(h: &[f64], l: &mut [f64], n: usize) -> bool {
     for i in 0..n {
         for k in 0..=i {
             let mut s = h[i * n + k];

@@ -3,7 +3,7 @@
 //! The cascade calls a backend once per priority level. Backends are chosen by type
 //! ([`ActiveSetBackend`], [`ClarabelBackend`]), never by a string.
 
-mod active_set;
+pub(crate) mod active_set;
 #[cfg(feature = "clarabel")]
 mod clarabel_backend;
 
