@@ -21,7 +21,7 @@
 //! rows puts into its QP only those that can matter, checks its answer against the rest and
 //! solves again with any it misses ([`SolverSettings::screen_frozen_above`]). Both give the
 //! same optimum as the plain formulation; their work grows with the rows that are violated
-//! or tight, plus a few vectorised passes over all rows.
+//! or tight, plus a few passes without branches over all rows.
 
 use std::sync::Arc;
 
@@ -189,7 +189,8 @@ pub struct HierarchicalSolver<B: QpBackend = ActiveSetBackend> {
     x: Vec<f64>,
     qdot: Vec<f64>,
     prev: Vec<f64>,
-    // Slack elimination: per row, the side it is violated on (−1 below, +1 above, 0 none).
+    // Slack elimination: per row, the side it is violated on (−1 below, 1 above, 2 neither;
+    // 0 for an equality, which always counts).
     side: Vec<i8>,
     step: Vec<f64>,
     // Stacks of many rows (`cols`) also keep every row column by column (column j at
@@ -653,8 +654,8 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                     source,
                 })?;
             e.error_norm = e.task.error_norm();
-            // The whole block at once, without an early exit (it vectorises); the row is
-            // looked for only when there is one to name.
+            // The whole block at once, without an early exit; the row is looked for only when
+            // there is one to name.
             let block = &self.a[r0 * n..r1 * n];
             let a_finite = block.iter().fold(true, |ok, v| ok & v.is_finite());
             for r in r0..r1 {
@@ -773,7 +774,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         // again (see `finish_level`).
         self.vals_valid = 0;
         // This runs over every frozen row at every level: first every row as a soft
-        // inequality, in passes without branches (they vectorise), then the equalities and
+        // inequality, in passes without branches on the data, then the equalities and
         // hard rows, listed at rebuild, are set right.
         let (v, w) = (&self.vals[..r0], &self.slack[..r0]);
         let (lb, ub) = (&self.lb[..r0], &self.ub[..r0]);
@@ -876,7 +877,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         // (the caller says so).
         self.vals_valid = 0;
         // Most checks find nothing: first the worst miss of the rows left out, in four lanes
-        // without branches (it vectorises), then the rows one by one only if one is missed.
+        // without branches, then the rows one by one only if one is missed.
         let (v, fl, fu, in_qp) = (
             &self.vals[..r0],
             &self.fl[..r0],
@@ -972,55 +973,52 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 }
                 add_square(h, g, nv, &self.a[r * n..(r + 1) * n], self.lb[r]);
             }
-        }
-        // Screened: again with the frozen rows the answer missed, until it misses none.
-        while self.qp_solved[k] {
-            // Constraints: frozen higher levels, then this level's hard rows and soft
-            // inequalities.
-            let mut m = self.write_frozen(r0, n, nv);
-            let mut w_col = n;
-            for r in r0..r1 {
-                let soft_ineq = !self.hard[r] && self.kinds[r].is_inequality();
-                if !self.hard[r] && !soft_ineq {
-                    continue;
+            // Screened: again with the frozen rows the answer missed, until it misses none.
+            loop {
+                // Constraints: frozen higher levels, then this level's hard rows and soft
+                // inequalities.
+                let mut m = self.write_frozen(r0, n, nv);
+                let mut w_col = n;
+                for r in r0..r1 {
+                    let soft_ineq = !self.hard[r] && self.kinds[r].is_inequality();
+                    if !self.hard[r] && !soft_ineq {
+                        continue;
+                    }
+                    let crow = &mut self.c[m * nv..(m + 1) * nv];
+                    crow[..n].copy_from_slice(&self.a[r * n..(r + 1) * n]);
+                    if nv > n {
+                        crow[n..].fill(0.0);
+                    }
+                    if soft_ineq {
+                        crow[w_col] = -1.0;
+                        w_col += 1;
+                    }
+                    self.l[m] = self.lb[r];
+                    self.u[m] = self.ub[r];
+                    m += 1;
                 }
-                let crow = &mut self.c[m * nv..(m + 1) * nv];
-                crow[..n].copy_from_slice(&self.a[r * n..(r + 1) * n]);
-                if nv > n {
-                    crow[n..].fill(0.0);
+                let qp = QpProblem {
+                    n: nv,
+                    h: &self.h[..nv * nv],
+                    g: &self.g[..nv],
+                    c: &self.c[..m * nv],
+                    l: &self.l[..m],
+                    u: &self.u[..m],
+                };
+                let x = &mut self.x[..nv];
+                self.backend
+                    .solve_hinted(&qp, x, &self.hint)
+                    .map_err(|source| level_error(&self.entries, &lv, source))?;
+                if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+                    return Err(level_error(
+                        &self.entries,
+                        &lv,
+                        crate::qp::QpError::Numerical(format!("x[{i}] is not finite")),
+                    ));
                 }
-                if soft_ineq {
-                    crow[w_col] = -1.0;
-                    w_col += 1;
+                if !screen || self.answer_meets_the_rest(r0, n) {
+                    break;
                 }
-                self.l[m] = self.lb[r];
-                self.u[m] = self.ub[r];
-                m += 1;
-            }
-            let qp = QpProblem {
-                n: nv,
-                h: &self.h[..nv * nv],
-                g: &self.g[..nv],
-                c: &self.c[..m * nv],
-                l: &self.l[..m],
-                u: &self.u[..m],
-            };
-            let x = &mut self.x[..nv];
-            self.backend
-                .solve_hinted(&qp, x, &self.hint)
-                .map_err(|source| level_error(&self.entries, &lv, source))?;
-            if let Some(i) = x.iter().position(|v| !v.is_finite()) {
-                return Err(level_error(
-                    &self.entries,
-                    &lv,
-                    crate::qp::QpError::Numerical(format!("x[{i}] is not finite")),
-                ));
-            }
-            if !screen {
-                break;
-            }
-            if self.answer_meets_the_rest(r0, n) {
-                break;
             }
         }
         self.qdot.copy_from_slice(&self.x[..n]);
@@ -1075,19 +1073,10 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         let (soft, lb, ub) = (&self.soft_w[r0..r1], &self.lb[r0..r1], &self.ub[r0..r1]);
         let av = &self.av[..mr];
         let row = |i: usize| {
-            let d = (av[i] - ub[i]).max(0.0) + (av[i] - lb[i]).min(0.0);
+            let d = miss(av[i], lb[i], ub[i]);
             soft[i] * (d * d)
         };
-        let mut acc = [0.0f64; 4];
-        for b in 0..mr / 4 {
-            for (l, a) in acc.iter_mut().enumerate() {
-                *a += row(4 * b + l);
-            }
-        }
-        for i in 4 * (mr / 4)..mr {
-            acc[0] += row(i);
-        }
-        f + 0.5 * ((acc[0] + acc[1]) + (acc[2] + acc[3]))
+        f + 0.5 * sum_in_lanes(mr, row)
     }
 
     /// The quadratic model of the eliminated cost at the point whose `A·x` is in `av`: the
@@ -1165,37 +1154,22 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         let (lb, ub) = (&self.lb[r0..r1], &self.ub[r0..r1]);
         let (soft, eq) = (&self.soft_w[r0..r1], &self.eq_w[r0..r1]);
         let score = &mut self.score[..mr];
-        // Arithmetic only, in four lanes (it vectorises; this runs over every row of the
+        // Arithmetic only, without branches on the data (this runs over every row of the
         // level at every Newton step): a row's score is positive when it counts on the
         // segment, and the list is made from the scores in a second pass.
-        let row = |i: usize| {
+        let f = sum_in_lanes(mr, |i| {
             let (v0, v1) = (av[i], av[i] + ad[i]);
-            // dist(v, [lb, ub]) for lb ≤ ub; an infinite bound contributes 0.
-            let d0 = (v0 - ub[i]).max(0.0) + (v0 - lb[i]).min(0.0);
-            let d1 = (v1 - ub[i]).max(0.0) + (v1 - lb[i]).min(0.0);
-            (soft[i] * (d1 * d1), soft[i] * (d0.abs() + d1.abs() + eq[i]))
-        };
-        let mut acc = [0.0f64; 4];
-        let blocks = mr / 4;
-        for b in 0..blocks {
-            for (l, a) in acc.iter_mut().enumerate() {
-                let (c, s) = row(4 * b + l);
-                *a += c;
-                score[4 * b + l] = s;
-            }
-        }
-        for (i, sc) in score.iter_mut().enumerate().skip(4 * blocks) {
-            let (c, s) = row(i);
-            acc[0] += c;
-            *sc = s;
-        }
+            let (d0, d1) = (miss(v0, lb[i], ub[i]), miss(v1, lb[i], ub[i]));
+            score[i] = soft[i] * (d0.abs() + d1.abs() + eq[i]);
+            soft[i] * (d1 * d1)
+        });
         let cand = &mut self.cand[..mr];
         let mut count = 0;
         for (i, &s) in score.iter().enumerate() {
             cand[count] = i;
             count += usize::from(s > 0.0);
         }
-        (0.5 * ((acc[0] + acc[1]) + (acc[2] + acc[3])), count)
+        (0.5 * f, count)
     }
 
     /// The rows part of the eliminated cost at `x + t·d` (`av + t·ad`), over the rows listed in
@@ -1207,8 +1181,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         let (lb, ub) = (&self.lb[r0..r1], &self.ub[r0..r1]);
         let mut f = 0.0;
         for &i in &self.cand[..n_cand] {
-            let v = av[i] + t * ad[i];
-            let d = (v - ub[i]).max(0.0) + (v - lb[i]).min(0.0);
+            let d = miss(av[i] + t * ad[i], lb[i], ub[i]);
             f += d * d;
         }
         0.5 * f
@@ -1244,12 +1217,9 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 m += 1;
             }
             self.minimise_eliminated(k, n, m)?;
-            if !screen {
-                break;
-            }
             // Rows that joined cut off the answer: start again from the previous level's
             // answer, which meets them all.
-            if self.answer_meets_the_rest(r0, n) {
+            if !screen || self.answer_meets_the_rest(r0, n) {
                 break;
             }
         }
@@ -1505,6 +1475,27 @@ fn level_error(entries: &[Entry], lv: &Level, source: crate::qp::QpError) -> Sol
         task: Arc::from(entries[lv.first_entry].task.name()),
         source,
     }
+}
+
+/// How far `v` is outside `[lb, ub]` (lb ≤ ub), signed: positive above, negative below, 0
+/// inside or against an infinite bound. Without branches, for passes over many rows.
+fn miss(v: f64, lb: f64, ub: f64) -> f64 {
+    (v - ub).max(0.0) + (v - lb).min(0.0)
+}
+
+/// Sums `term(i)` for `i < len` in four interleaved partial sums, combined pairwise: the
+/// additions do not wait on each other, and the result does not depend on who calls.
+fn sum_in_lanes(len: usize, mut term: impl FnMut(usize) -> f64) -> f64 {
+    let mut acc = [0.0f64; 4];
+    for b in 0..len / 4 {
+        for (l, a) in acc.iter_mut().enumerate() {
+            *a += term(4 * b + l);
+        }
+    }
+    for i in 4 * (len / 4)..len {
+        acc[0] += term(i);
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3])
 }
 
 /// [`add_square`] on the upper triangle of `H` only (`j ≥ i`), for a caller that mirrors it.
