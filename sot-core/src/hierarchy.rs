@@ -199,10 +199,29 @@ pub struct HierarchicalSolver<B: QpBackend = ActiveSetBackend> {
     // order either way, so the values are those of the row form.
     cols: bool,
     at: Vec<f64>,
-    // `A·x` of stack rows (which ones and at which x: see each use); its first `vals_valid`
-    // are `A·prev`, so a level's freeze need not compute them again.
+    // `A·x` of stack rows (which ones and at which x: see each use); `vals[vals_ok]` are
+    // `A·prev`, so a level's freeze need not compute them again.
     vals: Vec<f64>,
-    vals_valid: usize,
+    vals_ok: std::ops::Range<usize>,
+    /// `1/‖a_r‖₂` of each stack row (`f64::MAX` for a zero row), in stacks of many rows.
+    inv_norm: Vec<f64>,
+    // Lazy freezing (stacks of many rows, below a screened level): the frozen bounds of rows
+    // `..lazy_rows` and whether they are in the QP hold for any qdot within `lazy_radius`
+    // (2-norm) of `lazy_at`, except for the rows in the QP, whose bounds are recomputed. The
+    // rows left out of the QP are then far enough inside their bounds that no point in that
+    // ball can change their frozen bounds, make them tight, or miss them; so a level below
+    // that moves qdot less than that (the usual case: the levels below a goal that many rows
+    // oppose can barely move) needs no pass over them. `lazy_rows` 0: none kept.
+    lazy_rows: usize,
+    lazy_radius: f64,
+    lazy_at: Vec<f64>,
+    /// `qp_rows[..qp_count]` lists every row `r < qp_list` with `in_qp[r]` (`usize::MAX`:
+    /// no valid list).
+    qp_count: usize,
+    qp_list: usize,
+    /// Lazy freezes so far (for the tests: that the path is taken).
+    #[cfg(test)]
+    lazy_freezes: usize,
     // An eliminated level's `A·x` at its current point, and `A·d` along its Newton step.
     av: Vec<f64>,
     ad: Vec<f64>,
@@ -281,7 +300,15 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             cols: false,
             at: Vec::new(),
             vals: Vec::new(),
-            vals_valid: 0,
+            vals_ok: 0..0,
+            inv_norm: Vec::new(),
+            lazy_rows: 0,
+            lazy_radius: 0.0,
+            lazy_at: Vec::new(),
+            qp_count: 0,
+            qp_list: usize::MAX,
+            #[cfg(test)]
+            lazy_freezes: 0,
             av: Vec::new(),
             ad: Vec::new(),
             hint: Vec::new(),
@@ -541,6 +568,9 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             .unwrap_or(0);
         self.cols = rows >= COLUMN_ROWS || widest > 0;
         self.at.resize(if self.cols { rows * n } else { 0 }, 0.0);
+        self.inv_norm
+            .resize(if self.cols { rows } else { 0 }, f64::MAX);
+        self.lazy_at.resize(n, 0.0);
         self.vals.resize(rows, 0.0);
         self.ad.resize(widest, 0.0);
         self.hint.clear();
@@ -712,14 +742,22 @@ impl<B: QpBackend> HierarchicalSolver<B> {
 
         if self.cols {
             let rows = self.lb.len();
-            for (r, row) in self.a.chunks_exact(n).enumerate() {
-                for (j, v) in row.iter().enumerate() {
-                    self.at[j * rows + r] = *v;
+            // Column by column: the writes are contiguous, the strided reads hit the cache.
+            for j in 0..n {
+                let col = &mut self.at[j * rows..(j + 1) * rows];
+                for (c, row) in col.iter_mut().zip(self.a.chunks_exact(n)) {
+                    *c = row[j];
                 }
+            }
+            for (inv, row) in self.inv_norm.iter_mut().zip(self.a.chunks_exact(n)) {
+                let norm = row.iter().map(|v| v * v).sum::<f64>().sqrt();
+                *inv = if norm > 0.0 { 1.0 / norm } else { f64::MAX };
             }
         }
         self.prev.iter_mut().for_each(|v| *v = 0.0);
-        self.vals_valid = 0;
+        self.vals_ok = 0..0;
+        self.lazy_rows = 0;
+        self.qp_list = usize::MAX;
         self.needed.iter_mut().for_each(|v| *v = false);
         for k in 0..self.levels.len() {
             // Exact frozen equalities match the reference, but rows that depend linearly on
@@ -758,63 +796,69 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 0
             };
         let screen = frozen_ineq > self.settings.screen_frozen_above;
-        // The rows the level above evaluated at its answer (its own, and those its last check
-        // looked at) are `A·prev` already.
-        let from = self.vals_valid.min(r0);
-        row_values(
-            self.cols,
-            &self.a,
-            &self.at,
-            n,
-            from..r0,
-            &self.prev,
-            &mut self.vals,
-        );
+        let keeps = screen && self.cols && !widen_equalities;
+        // Rows frozen by the level above, whose bounds hold as long as qdot stays in the ball
+        // (see `lazy_rows`): only those in the QP are frozen again, then the level above's
+        // own rows.
+        let moved = distance(&self.prev, &self.lazy_at);
+        let lazy = keeps && self.lazy_rows > 0 && self.lazy_rows <= r0 && moved < self.lazy_radius;
+        let lo = if lazy { self.lazy_rows } else { 0 };
+        if lazy {
+            self.refreeze_qp_rows(lo, n);
+            #[cfg(test)]
+            {
+                self.lazy_freezes += 1;
+            }
+        }
+        self.values_at_prev(n, lo..r0);
         // Valid until this level moves qdot; a final check at its answer makes them valid
         // again (see `finish_level`).
-        self.vals_valid = 0;
-        // This runs over every frozen row at every level: first every row as a soft
-        // inequality, in passes without branches on the data, then the equalities and
-        // hard rows, listed at rebuild, are set right.
-        let (v, w) = (&self.vals[..r0], &self.slack[..r0]);
-        let (lb, ub) = (&self.lb[..r0], &self.ub[..r0]);
-        let (fl, fu) = (&mut self.fl[..r0], &mut self.fu[..r0]);
+        self.vals_ok = 0..0;
+        // This runs over every newly frozen row: first every row as a soft inequality, in
+        // passes without branches on the data, then the equalities and hard rows, listed at
+        // rebuild, are set right.
+        let (v, w) = (&self.vals[lo..r0], &self.slack[lo..r0]);
+        let (lb, ub) = (&self.lb[lo..r0], &self.ub[lo..r0]);
+        let (fl, fu) = (&mut self.fl[lo..r0], &mut self.fu[lo..r0]);
         match rule {
             FreezeRule::Reference => {
-                for i in 0..r0 {
+                for i in 0..r0 - lo {
                     fl[i] = (lb[i] + w[i]).min(v[i]) - tol;
                     fu[i] = (ub[i] + w[i]).max(v[i]) + tol;
                 }
             }
             FreezeRule::Bounded => {
-                for i in 0..r0 {
+                for i in 0..r0 - lo {
                     fl[i] = (lb[i] + w[i] - tol).min(v[i]);
                     fu[i] = (ub[i] + w[i] + tol).max(v[i]);
                 }
             }
         }
-        for &r in &self.special {
+        let first = self.special.partition_point(|&r| r < lo);
+        for idx in first..self.special.len() {
+            let r = self.special[idx];
             if r >= r0 {
                 break;
             }
-            if self.kinds[r] == RowKind::Equality && (!widen_equalities || self.hard[r]) {
-                // An equality stays an equality at its achieved value, as in the reference;
-                // a hard one is never widened, not even to retry a level.
-                fl[r] = lb[r] + w[r];
-                fu[r] = fl[r];
-            } else if self.hard[r] {
-                // A hard row keeps its bounds at every depth, to `freeze_tol` relative to the
-                // row's size: the bounded rule, whose margin does not add up level by level,
-                // scaled so that a row of any size gets the same relative margin.
-                let a = &self.a[r * n..(r + 1) * n];
-                let t = tol * a.iter().map(|x| x * x).sum::<f64>().sqrt();
-                fl[r] = (lb[r] - t).min(v[r]);
-                fu[r] = (ub[r] + t).max(v[r]);
-            }
+            let (l, u) = self.special_bounds(r, n, widen_equalities);
+            self.fl[r] = l;
+            self.fu[r] = u;
         }
-        let (tight, in_qp) = (&mut self.tight[..r0], &mut self.in_qp[..r0]);
-        let needed = &self.needed[..r0];
-        for i in 0..r0 {
+        let (v, w, soft) = (
+            &self.vals[lo..r0],
+            &self.slack[lo..r0],
+            &self.soft_w[lo..r0],
+        );
+        let (lb, ub) = (&self.lb[lo..r0], &self.ub[lo..r0]);
+        let (fl, fu) = (&self.fl[lo..r0], &self.fu[lo..r0]);
+        let (tight, in_qp) = (&mut self.tight[lo..r0], &mut self.in_qp[lo..r0]);
+        let needed = &self.needed[lo..r0];
+        let inv_norm = if keeps {
+            &self.inv_norm[lo..r0]
+        } else {
+            &[][..]
+        };
+        for i in 0..r0 - lo {
             let (l, u, v) = (fl[i], fu[i], v[i]);
             // Inequalities the level above ended on (or next to) are likely active here.
             let near = 2.0 * tol + 1e-12 * (1.0 + v.abs());
@@ -822,7 +866,142 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             tight[i] = t;
             in_qp[i] = !screen | (l == u) | t | needed[i];
         }
+        let mut radius = f64::INFINITY;
+        if keeps {
+            // How far qdot may move before a row left out of the QP could leave the interval
+            // in which its frozen bounds do not depend on its value, or come within `2·tol`
+            // (and rounding) of its end, where it would be tight: that interval is
+            // `[lb + w, ub + w]` for a soft row, `[lb, ub]` for a hard one.
+            let mut lanes = [f64::INFINITY; 4];
+            let reach = |i: usize| {
+                let shift = soft[i] * w[i];
+                let inside = (v[i] - (lb[i] + shift)).min((ub[i] + shift) - v[i]);
+                let r = (inside - 2.0 * tol - 2e-12 * (1.0 + v[i].abs())) * inv_norm[i];
+                if in_qp[i] { f64::INFINITY } else { r }
+            };
+            let len = r0 - lo;
+            for b in 0..len / 4 {
+                for (l, m) in lanes.iter_mut().enumerate() {
+                    *m = m.min(reach(4 * b + l));
+                }
+            }
+            for i in 4 * (len / 4)..len {
+                lanes[0] = lanes[0].min(reach(i));
+            }
+            radius = lanes.iter().fold(f64::INFINITY, |m, v| m.min(*v));
+        }
+        if lazy {
+            radius = radius.min(self.lazy_radius - moved);
+            // The list of rows in the QP goes on with the new ones, still in stack order.
+            for r in lo..r0 {
+                self.qp_rows[self.qp_count] = r;
+                self.qp_count += usize::from(self.in_qp[r]);
+            }
+            self.qp_list = r0;
+        } else {
+            self.qp_list = usize::MAX;
+        }
+        if keeps {
+            // The rounding of a row's value, at most about `n·2⁻⁵³·‖a‖₁·‖qdot‖∞`, is covered
+            // many times over.
+            let xmax = self.prev.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            self.lazy_radius = radius - 1e-12 * (n as f64).sqrt() * (1.0 + xmax);
+            self.lazy_rows = r0;
+            self.lazy_at.copy_from_slice(&self.prev);
+        } else {
+            self.lazy_rows = 0;
+        }
         screen
+    }
+
+    /// The frozen bounds of an equality or hard row `r` (one of `special`) at `vals[r]`.
+    fn special_bounds(&self, r: usize, n: usize, widen_equalities: bool) -> (f64, f64) {
+        let tol = self.settings.freeze_tol;
+        let (lb, ub, w, v) = (self.lb[r], self.ub[r], self.slack[r], self.vals[r]);
+        if self.kinds[r] == RowKind::Equality && (!widen_equalities || self.hard[r]) {
+            // An equality stays an equality at its achieved value, as in the reference;
+            // a hard one is never widened, not even to retry a level.
+            (lb + w, lb + w)
+        } else if self.hard[r] {
+            // A hard row keeps its bounds at every depth, to `freeze_tol` relative to the
+            // row's size: the bounded rule, whose margin does not add up level by level,
+            // scaled so that a row of any size gets the same relative margin.
+            let a = &self.a[r * n..(r + 1) * n];
+            let t = tol * a.iter().map(|x| x * x).sum::<f64>().sqrt();
+            ((lb - t).min(v), (ub + t).max(v))
+        } else {
+            // A widened soft equality: the general rule, already applied.
+            (self.fl[r], self.fu[r])
+        }
+    }
+
+    /// The lazy freeze's first part: the rows `..old` in the QP are frozen again at `prev`
+    /// (the others keep their bounds, and stay out). Rows once in the QP stay in: a
+    /// constraint of the level more or less does not change its optimum.
+    fn refreeze_qp_rows(&mut self, old: usize, n: usize) {
+        let tol = self.settings.freeze_tol;
+        if self.qp_list != old {
+            self.list_qp_rows(old);
+        }
+        for idx in 0..self.qp_count {
+            let r = self.qp_rows[idx];
+            let v: f64 = self.a[r * n..(r + 1) * n]
+                .iter()
+                .zip(&self.prev)
+                .map(|(p, q)| p * q)
+                .sum();
+            self.vals[r] = v;
+            let (lb, ub, w) = (self.lb[r], self.ub[r], self.slack[r]);
+            let (l, u) = if self.kinds[r] == RowKind::Equality || self.hard[r] {
+                self.special_bounds(r, n, false)
+            } else {
+                match self.settings.freeze_rule {
+                    FreezeRule::Reference => ((lb + w).min(v) - tol, (ub + w).max(v) + tol),
+                    FreezeRule::Bounded => ((lb + w - tol).min(v), (ub + w + tol).max(v)),
+                }
+            };
+            self.fl[r] = l;
+            self.fu[r] = u;
+            let near = 2.0 * tol + 1e-12 * (1.0 + v.abs());
+            self.tight[r] = (l != u) & ((u - v <= near) | (v - l <= near));
+        }
+    }
+
+    /// Lists in `qp_rows` the rows `..r0` in the QP, in stack order (without branches).
+    fn list_qp_rows(&mut self, r0: usize) {
+        let mut count = 0;
+        for (r, &inside) in self.in_qp[..r0].iter().enumerate() {
+            self.qp_rows[count] = r;
+            count += usize::from(inside);
+        }
+        self.qp_count = count;
+        self.qp_list = r0;
+    }
+
+    /// `vals[range] = A·prev`, for the rows of `range` whose values are not there already.
+    fn values_at_prev(&mut self, n: usize, range: std::ops::Range<usize>) {
+        let (lo, hi) = (
+            self.vals_ok.start.max(range.start),
+            self.vals_ok.end.min(range.end),
+        );
+        let parts = if lo < hi {
+            [range.start..lo, hi..range.end]
+        } else {
+            [range, 0..0]
+        };
+        for part in parts {
+            if !part.is_empty() {
+                row_values(
+                    self.cols,
+                    &self.a,
+                    &self.at,
+                    n,
+                    part,
+                    &self.prev,
+                    &mut self.vals,
+                );
+            }
+        }
     }
 
     /// Writes the frozen rows in the QP (`in_qp`) of the levels above row `r0` as constraints
@@ -830,12 +1009,10 @@ impl<B: QpBackend> HierarchicalSolver<B> {
     fn write_frozen(&mut self, r0: usize, n: usize, nv: usize) -> usize {
         let mut m = 0;
         self.hint.clear();
-        // The rows in the QP, listed (without branches) in stack order.
-        let mut count = 0;
-        for (r, &inside) in self.in_qp[..r0].iter().enumerate() {
-            self.qp_rows[count] = r;
-            count += usize::from(inside);
+        if self.qp_list != r0 {
+            self.list_qp_rows(r0);
         }
+        let count = self.qp_count;
         for &r in &self.qp_rows[..count] {
             let crow = &mut self.c[m * nv..(m + 1) * nv];
             crow[..n].copy_from_slice(&self.a[r * n..(r + 1) * n]);
@@ -853,14 +1030,20 @@ impl<B: QpBackend> HierarchicalSolver<B> {
     }
 
     /// After a screened level's QP, whose answer is in `x`: true when it meets every frozen
-    /// row left out (then `vals[..r0]` is `A·qdot` of that answer); false when some joined.
+    /// row left out (then `vals[..r0]` is `A·qdot` of that answer, unless the answer is within
+    /// the lazy freeze's ball, which proves it without them); false when some joined.
     fn answer_meets_the_rest(&mut self, r0: usize, n: usize) -> bool {
+        if self.lazy_rows == r0 && distance(&self.x[..n], &self.lazy_at) < self.lazy_radius {
+            return true;
+        }
         let mut x = std::mem::take(&mut self.qdot);
         x.copy_from_slice(&self.x[..n]);
         let joined = self.screen_misses(r0, n, &x);
         self.qdot = x;
         if joined == 0 {
-            self.vals_valid = r0;
+            self.vals_ok = 0..r0;
+        } else {
+            self.qp_list = usize::MAX;
         }
         joined == 0
     }
@@ -875,7 +1058,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         row_values(self.cols, &self.a, &self.at, n, 0..r0, x, &mut self.vals);
         // Now `A·x`, which is `A·prev` for the next level only if `x` is this level's answer
         // (the caller says so).
-        self.vals_valid = 0;
+        self.vals_ok = 0..0;
         // Most checks find nothing: first the worst miss of the rows left out, in four lanes
         // without branches, then the rows one by one only if one is missed.
         let (v, fl, fu, in_qp) = (
@@ -1032,24 +1215,18 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         let (r0, r1) = self.levels[k].rows;
         let mut r2 = 0.0;
         // The rows above are `A·qdot` already when the level's last check was at its answer;
-        // if not, they are computed here for the next level's freeze (which would compute
-        // them anyway), unless there is none.
-        let last = k + 1 == self.levels.len();
-        let from = if self.vals_valid == r0 || last { r0 } else { 0 };
+        // if not, the next level's freeze computes those it needs.
+        let above = self.vals_ok.start == 0 && self.vals_ok.end >= r0;
         row_values(
             self.cols,
             &self.a,
             &self.at,
             n,
-            from..r1,
+            r0..r1,
             &self.qdot,
             &mut self.vals,
         );
-        self.vals_valid = if from == 0 || self.vals_valid == r0 {
-            r1
-        } else {
-            0
-        };
+        self.vals_ok = if above { 0..r1 } else { r0..r1 };
         for r in r0..r1 {
             let v = self.vals[r];
             let w = v - v.clamp(self.lb[r], self.ub[r]);
@@ -1533,6 +1710,182 @@ fn add_square(h: &mut [f64], g: &mut [f64], nv: usize, a: &[f64], b: f64) {
         // Zipped slices: no index checks, and the row update vectorises.
         for (hij, &aj) in h[i * nv..i * nv + a.len()].iter_mut().zip(a) {
             *hij += ai * aj;
+        }
+    }
+}
+
+/// `‖x − y‖₂`.
+fn distance(x: &[f64], y: &[f64]) -> f64 {
+    x.iter()
+        .zip(y)
+        .map(|(a, b)| (a - b) * (a - b))
+        .sum::<f64>()
+        .sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::error::KinematicsError;
+    use crate::robot::{FrameId, JointLimits};
+    use crate::tasks::LinearTask;
+    use nalgebra::{Isometry3, Matrix6xX};
+    use proptest::prelude::*;
+
+    const N: usize = 7;
+
+    /// Joints without frames: enough for linear tasks.
+    struct Joints(JointLimits);
+
+    impl RobotModel for Joints {
+        fn name(&self) -> &str {
+            "joints"
+        }
+        fn dof(&self) -> usize {
+            N
+        }
+        fn limits(&self) -> &JointLimits {
+            &self.0
+        }
+        fn frame_count(&self) -> usize {
+            0
+        }
+        fn frame_name(&self, _: FrameId) -> Option<&str> {
+            None
+        }
+        fn frame_kinematics(
+            &self,
+            _: &[f64],
+            frame: FrameId,
+            _: &mut Isometry3<f64>,
+            _: Option<&mut Matrix6xX<f64>>,
+        ) -> Result<(), KinematicsError> {
+            Err(KinematicsError::UnknownFrame(frame))
+        }
+    }
+
+    fn joints() -> Joints {
+        Joints(JointLimits {
+            q_min: vec![-3.0; N],
+            q_max: vec![3.0; N],
+            qd_max: vec![2.0; N],
+        })
+    }
+
+    fn linear(name: &str, a: Vec<f64>, lb: Vec<f64>, ub: Vec<f64>) -> Box<dyn Task> {
+        Box::new(LinearTask::new(name, N, a, lb, ub).expect("valid rows"))
+    }
+
+    /// A goal of `pull` rows pushed through many soft half-spaces at its own priority, then
+    /// two goals below it: the shape of a point cloud around a reaching arm, whose lower
+    /// levels can barely move once the half-spaces the goal violates are frozen (with no
+    /// goal at level 1, the levels below move freely, up to the half-spaces).
+    fn pinned(
+        settings: SolverSettings,
+        planes: &[([f64; N], f64)],
+        pull: usize,
+        goal: &[f64; N],
+        below: &[f64; N],
+    ) -> HierarchicalSolver {
+        let mut s = HierarchicalSolver::with_backend(ActiveSetBackend::default(), settings);
+        let mut a = Vec::new();
+        let mut ub = Vec::new();
+        for (row, b) in planes {
+            a.extend_from_slice(row);
+            ub.push(*b);
+        }
+        let m = planes.len();
+        let mut eye = vec![0.0; N * N];
+        for i in 0..N {
+            eye[i * N + i] = 1.0;
+        }
+        s.add_task(1, linear("planes", a, vec![f64::NEG_INFINITY; m], ub));
+        let goal_rows = |goal: &[f64; N], rows: std::ops::Range<usize>| {
+            let b = goal[rows.clone()].to_vec();
+            linear(
+                "goal",
+                eye[rows.start * N..rows.end * N].to_vec(),
+                b.clone(),
+                b,
+            )
+        };
+        if pull > 0 {
+            s.add_task(1, goal_rows(goal, 0..pull));
+        }
+        s.add_task(2, goal_rows(below, 3..6));
+        s.add_task(3, goal_rows(below, 0..N));
+        s
+    }
+
+    fn planes_from(seed: u64, m: usize) -> Vec<([f64; N], f64)> {
+        let mut x = seed;
+        let mut unit = move || {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        };
+        (0..m)
+            .map(|i| {
+                let mut row = [0.0; N];
+                row.iter_mut().for_each(|v| *v = 2.0 * unit() - 1.0);
+                (row, if i % 10 == 0 { 0.0 } else { 0.2 + 0.8 * unit() })
+            })
+            .collect()
+    }
+
+    fn unscreened() -> SolverSettings {
+        SolverSettings {
+            screen_frozen_above: usize::MAX,
+            ..Default::default()
+        }
+    }
+
+    /// The lazy freeze is taken where it should be: below a pinned goal, every cycle.
+    #[test]
+    fn pinned_levels_freeze_lazily() {
+        let planes = planes_from(3, 300);
+        let goal = [1.5, -1.0, 0.8, 0.6, -0.4, 0.9, 0.3];
+        let below = [-0.3; N];
+        let mut s = pinned(SolverSettings::default(), &planes, 3, &goal, &below);
+        let robot = joints();
+        for _ in 0..10 {
+            s.solve(&robot, &[0.0; N], 0.0).expect("solves");
+        }
+        // Levels 2 and 3 freeze below level 1's rows; level 3's freeze is the lazy one.
+        assert_eq!(s.lazy_freezes, 10);
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(200))]
+
+        /// Keeping frozen bounds across levels while qdot stays in the ball changes the work,
+        /// not the answer: qdot and every level's residual are the unscreened solver's.
+        #[test]
+        fn lazy_freeze_keeps_the_answer(
+            seed in any::<u64>(),
+            m in 65usize..300,
+            pull in 0usize..=3,
+            goal in prop::array::uniform7(-2.0f64..2.0),
+            below in prop::array::uniform7(-2.0f64..2.0),
+            scale in prop::sample::select(vec![1e-3, 1.0, 1e3]),
+        ) {
+            let planes: Vec<_> = planes_from(seed, m)
+                .into_iter()
+                .map(|(row, b)| (row.map(|v| v * scale), b * scale))
+                .collect();
+            let robot = joints();
+            let mut a = pinned(SolverSettings::default(), &planes, pull, &goal, &below);
+            let mut b = pinned(unscreened(), &planes, pull, &goal, &below);
+            let qa = a.solve(&robot, &[0.0; N], 0.0).expect("solves").to_vec();
+            let qb = b.solve(&robot, &[0.0; N], 0.0).expect("solves").to_vec();
+            for (x, y) in qa.iter().zip(&qb) {
+                prop_assert!((x - y).abs() < 1e-8, "{qa:?} vs {qb:?}");
+            }
+            for (la, lb) in a.levels().zip(b.levels()) {
+                let (x, y) = (la.residual_norm, lb.residual_norm);
+                prop_assert!((x - y).abs() < 1e-8 * (1.0 + y), "level {}: {x} vs {y}", la.priority);
+            }
         }
     }
 }
