@@ -222,6 +222,11 @@ pub struct HierarchicalSolver<B: QpBackend = ActiveSetBackend> {
     /// Lazy freezes so far (for the tests: that the path is taken).
     #[cfg(test)]
     lazy_freezes: usize,
+    /// Newton steps taken on the watched rows, and steps that left the ball (for the tests).
+    #[cfg(test)]
+    watched_steps: usize,
+    #[cfg(test)]
+    watch_exits: usize,
     // An eliminated level's `A·x` at its current point, and `A·d` along its Newton step.
     av: Vec<f64>,
     ad: Vec<f64>,
@@ -232,6 +237,12 @@ pub struct HierarchicalSolver<B: QpBackend = ActiveSetBackend> {
     violated: Vec<usize>,
     /// An eliminated level's rows that count on the current Newton step's segment.
     cand: Vec<usize>,
+    // An eliminated level's rows that can count anywhere within `watch_radius` (2-norm) of
+    // `watch_at`: the equalities and the soft rows that are violated or near their bounds
+    // there. While the Newton steps stay in that ball, only these rows are looked at.
+    watch: Vec<usize>,
+    watch_at: Vec<f64>,
+    watch_radius: f64,
     /// The equality and hard rows, in stack order: those a freeze treats apart.
     special: Vec<usize>,
     /// The frozen rows in the current QP, in stack order (`write_frozen`).
@@ -309,11 +320,18 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             qp_list: usize::MAX,
             #[cfg(test)]
             lazy_freezes: 0,
+            #[cfg(test)]
+            watched_steps: 0,
+            #[cfg(test)]
+            watch_exits: 0,
             av: Vec::new(),
             ad: Vec::new(),
             hint: Vec::new(),
             violated: Vec::new(),
             cand: Vec::new(),
+            watch: Vec::new(),
+            watch_at: Vec::new(),
+            watch_radius: 0.0,
             special: Vec::new(),
             qp_rows: Vec::new(),
             soft_w: Vec::new(),
@@ -577,6 +595,8 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         self.hint.reserve(rows);
         self.violated.resize(widest, 0);
         self.cand.resize(widest, 0);
+        self.watch.resize(widest, 0);
+        self.watch_at.resize(n, 0.0);
         self.qp_rows.resize(rows, 0);
         self.soft_w.clear();
         self.soft_w
@@ -1322,31 +1342,102 @@ impl<B: QpBackend> HierarchicalSolver<B> {
     /// The eliminated cost's rows part at `x + d` (`av + ad`), and the list in `cand` of the
     /// level's rows that count anywhere on the segment from `x` to `x + d`: the equalities and
     /// the soft rows violated at either end (a linear function leaves an interval on a segment
-    /// only if it does at an end, also in rounded arithmetic, rounding being monotone).
+    /// only if it does at an end, also in rounded arithmetic, rounding being monotone). Over
+    /// the level's rows, or the first `watched` of `watch` (the only ones that can count).
     /// Returns (cost part, rows listed).
-    fn violations_at_end(&mut self, k: usize) -> (f64, usize) {
+    fn violations_at_end(&mut self, k: usize, watched: Option<usize>) -> (f64, usize) {
         let (r0, r1) = self.levels[k].rows;
         let mr = r1 - r0;
         let (av, ad) = (&self.av[..mr], &self.ad[..mr]);
         let (lb, ub) = (&self.lb[r0..r1], &self.ub[r0..r1]);
         let (soft, eq) = (&self.soft_w[r0..r1], &self.eq_w[r0..r1]);
         let score = &mut self.score[..mr];
+        let cand = &mut self.cand[..mr];
+        let mut count = 0;
+        if let Some(w) = watched {
+            let mut f = 0.0;
+            for &i in &self.watch[..w] {
+                let (v0, v1) = (av[i], av[i] + ad[i]);
+                let (d0, d1) = (miss(v0, lb[i], ub[i]), miss(v1, lb[i], ub[i]));
+                f += soft[i] * (d1 * d1);
+                cand[count] = i;
+                count += usize::from(soft[i] * (d0.abs() + d1.abs() + eq[i]) > 0.0);
+            }
+            return (0.5 * f, count);
+        }
         // Arithmetic only, without branches on the data (this runs over every row of the
-        // level at every Newton step): a row's score is positive when it counts on the
-        // segment, and the list is made from the scores in a second pass.
+        // level): a row's score is positive when it counts on the segment, and the list is
+        // made from the scores in a second pass.
         let f = sum_in_lanes(mr, |i| {
             let (v0, v1) = (av[i], av[i] + ad[i]);
             let (d0, d1) = (miss(v0, lb[i], ub[i]), miss(v1, lb[i], ub[i]));
             score[i] = soft[i] * (d0.abs() + d1.abs() + eq[i]);
             soft[i] * (d1 * d1)
         });
-        let cand = &mut self.cand[..mr];
-        let mut count = 0;
         for (i, &s) in score.iter().enumerate() {
             cand[count] = i;
             count += usize::from(s > 0.0);
         }
         (0.5 * f, count)
+    }
+
+    /// For the tests: at both ends of a watched step (`x`, and `x + d` with `d` in `step`),
+    /// every soft row of level `k` that is not watched is strictly within its bounds.
+    #[cfg(test)]
+    fn check_unwatched(&mut self, k: usize, n: usize, n_watch: usize) {
+        self.watched_steps += 1;
+        let (r0, r1) = self.levels[k].rows;
+        let mut watched = vec![false; r1 - r0];
+        for &i in &self.watch[..n_watch] {
+            watched[i] = true;
+        }
+        for (i, &w) in watched.iter().enumerate() {
+            let r = r0 + i;
+            if w || self.hard[r] {
+                continue;
+            }
+            let a = &self.a[r * n..(r + 1) * n];
+            let at_x: f64 = a.iter().zip(&self.x[..n]).map(|(p, q)| p * q).sum();
+            let along: f64 = a.iter().zip(&self.step[..n]).map(|(p, q)| p * q).sum();
+            for v in [at_x, at_x + along] {
+                assert!(
+                    self.lb[r] < v && v < self.ub[r],
+                    "row {i} is not watched but reaches its bounds: {v} in [{}, {}]",
+                    self.lb[r],
+                    self.ub[r]
+                );
+            }
+        }
+    }
+
+    /// Lists in `watch` the rows of level `k` that can count anywhere within `radius` of the
+    /// current point `x` (whose `A·x` is in `av`): the equalities, and the soft rows violated
+    /// or within `radius·‖a‖₂` of a bound (with a margin for rounding, many times over).
+    /// Returns how many.
+    fn watch_rows(&mut self, k: usize, radius: f64) -> usize {
+        let (r0, r1) = self.levels[k].rows;
+        let mr = r1 - r0;
+        let (av, lb, ub) = (&self.av[..mr], &self.lb[r0..r1], &self.ub[r0..r1]);
+        let (soft, eq, inv) = (
+            &self.soft_w[r0..r1],
+            &self.eq_w[r0..r1],
+            &self.inv_norm[r0..r1],
+        );
+        let xnorm = self.x[..self.n].iter().map(|v| v * v).sum::<f64>().sqrt();
+        let reach = radius + 1e-9 * (1.0 + xnorm + radius);
+        let mut count = 0;
+        for i in 0..mr {
+            let v = av[i];
+            // Negative when violated; infinite against infinite bounds.
+            let inside = (v - lb[i]).min(ub[i] - v) - 1e-9 * (1.0 + v.abs());
+            self.watch[count] = i;
+            count += usize::from(
+                soft[i] * (eq[i] + f64::from(u8::from(inside * inv[i] <= reach))) > 0.0,
+            );
+        }
+        self.watch_at.copy_from_slice(&self.x[..self.n]);
+        self.watch_radius = radius;
+        count
     }
 
     /// The rows part of the eliminated cost at `x + t·d` (`av + t·ad`), over the rows listed in
@@ -1424,6 +1515,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         }
         self.eliminated_model(k, n, mr);
         let mut f_prev = f64::INFINITY;
+        let mut n_watch = 0;
         for _ in 0..MAX_STEPS {
             let qp = QpProblem {
                 n,
@@ -1444,15 +1536,48 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             }
             // step holds the model's minimiser; go there, or part way while F does not drop.
             // Along d = step − x the rows' values are av + t·A·d: one product per step, not
-            // one per trial.
+            // one per trial. Within the watched ball (x is in it, and so is the segment if
+            // its end is) only the watched rows can count.
+            let within =
+                n_watch > 0 && distance(&self.step[..n], &self.watch_at) < self.watch_radius;
             for (s, x) in self.step[..n].iter_mut().zip(&self.x[..n]) {
                 *s -= x;
             }
-            let ad = &mut self.ad[..mr];
-            matvec(&self.at, self.lb.len(), r0..r1, &self.step[..n], ad);
-            // The full step's cost in one pass over the rows, which also lists the rows that
-            // count on the way: the shorter trials and the next model look only at those.
-            let (rows_at_end, n_cand) = self.violations_at_end(k);
+            let (rows_at_end, n_cand) = if within {
+                for &i in &self.watch[..n_watch] {
+                    let r = r0 + i;
+                    self.ad[i] = self.a[r * n..(r + 1) * n]
+                        .iter()
+                        .zip(&self.step[..n])
+                        .map(|(p, q)| p * q)
+                        .sum();
+                }
+                #[cfg(test)]
+                self.check_unwatched(k, n, n_watch);
+                self.violations_at_end(k, Some(n_watch))
+            } else {
+                #[cfg(test)]
+                {
+                    self.watch_exits += usize::from(n_watch > 0);
+                }
+                if n_watch > 0 {
+                    // Leaving the ball: the rows not watched were not followed.
+                    matvec(
+                        &self.at,
+                        self.lb.len(),
+                        r0..r1,
+                        &self.x[..n],
+                        &mut self.av[..mr],
+                    );
+                    n_watch = 0;
+                }
+                let ad = &mut self.ad[..mr];
+                matvec(&self.at, self.lb.len(), r0..r1, &self.step[..n], ad);
+                // The full step's cost in one pass over the rows, which also lists the rows
+                // that count on the way: the shorter trials and the next model look only at
+                // those.
+                self.violations_at_end(k, None)
+            };
             let mut t = 1.0;
             let mut accepted = false;
             let mut trial = std::mem::take(&mut self.qdot);
@@ -1477,14 +1602,25 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             if !accepted {
                 break;
             }
-            for (v, dv) in self.av[..mr].iter_mut().zip(&self.ad[..mr]) {
-                *v += t * dv;
+            if n_watch > 0 {
+                for &i in &self.watch[..n_watch] {
+                    self.av[i] += t * self.ad[i];
+                }
+            } else {
+                for (v, dv) in self.av[..mr].iter_mut().zip(&self.ad[..mr]) {
+                    *v += t * dv;
+                }
             }
             let xmax = self.x[..n].iter().fold(0.0f64, |m, v| m.max(v.abs()));
             let moved = (0..n).any(|i| (self.qdot[i] - self.x[i]).abs() > 1e-13 * (1.0 + xmax));
             let f_before = f_prev;
             f_prev = f;
             self.x[..n].copy_from_slice(&self.qdot[..n]);
+            if n_watch == 0 {
+                // Newton's steps shrink: the next ones are expected within twice this one.
+                let length = t * self.step[..n].iter().map(|v| v * v).sum::<f64>().sqrt();
+                n_watch = self.watch_rows(k, 2.0 * length);
+            }
             // Converged to rounding: rows sitting on their bounds may flip sides by 1e-16
             // from step to step without changing anything.
             if f_before - f <= 1e-14 * (1.0 + f.abs()) && t == 1.0 {
@@ -1656,12 +1792,15 @@ fn level_error(entries: &[Entry], lv: &Level, source: crate::qp::QpError) -> Sol
 
 /// How far `v` is outside `[lb, ub]` (lb ≤ ub), signed: positive above, negative below, 0
 /// inside or against an infinite bound. Without branches, for passes over many rows.
+#[inline(always)]
 fn miss(v: f64, lb: f64, ub: f64) -> f64 {
     (v - ub).max(0.0) + (v - lb).min(0.0)
 }
 
 /// Sums `term(i)` for `i < len` in four interleaved partial sums, combined pairwise: the
 /// additions do not wait on each other, and the result does not depend on who calls.
+// Always inlined, with its closure: called once per row otherwise, it costs more than the row.
+#[inline(always)]
 fn sum_in_lanes(len: usize, mut term: impl FnMut(usize) -> f64) -> f64 {
     let mut acc = [0.0f64; 4];
     for b in 0..len / 4 {
@@ -1783,8 +1922,7 @@ mod tests {
     fn pinned(
         settings: SolverSettings,
         planes: &[([f64; N], f64)],
-        pull: usize,
-        goal: &[f64; N],
+        pull: &[([f64; N], f64)],
         below: &[f64; N],
     ) -> HierarchicalSolver {
         let mut s = HierarchicalSolver::with_backend(ActiveSetBackend::default(), settings);
@@ -1809,12 +1947,25 @@ mod tests {
                 b,
             )
         };
-        if pull > 0 {
-            s.add_task(1, goal_rows(goal, 0..pull));
+        if !pull.is_empty() {
+            let a: Vec<f64> = pull.iter().flat_map(|(row, _)| *row).collect();
+            let b: Vec<f64> = pull.iter().map(|(_, b)| *b).collect();
+            s.add_task(1, linear("pull", a, b.clone(), b));
         }
         s.add_task(2, goal_rows(below, 3..6));
         s.add_task(3, goal_rows(below, 0..N));
         s
+    }
+
+    /// The first `rows` joints pulled to `goal`.
+    fn axes(rows: usize, goal: &[f64; N]) -> Vec<([f64; N], f64)> {
+        (0..rows)
+            .map(|i| {
+                let mut row = [0.0; N];
+                row[i] = 1.0;
+                (row, goal[i])
+            })
+            .collect()
     }
 
     fn planes_from(seed: u64, m: usize) -> Vec<([f64; N], f64)> {
@@ -1841,19 +1992,92 @@ mod tests {
         }
     }
 
+    /// The watched Newton steps are taken, and so are steps that leave the ball (then every
+    /// row is looked at again), on stacks of the benchmark's shape: the answers are the slack
+    /// formulation's, and at every watched step the rows not watched are checked to be
+    /// strictly inside their bounds (`check_unwatched`).
+    #[test]
+    fn watched_steps_and_exits_are_both_exercised() {
+        let robot = joints();
+        let slack = SolverSettings {
+            eliminate_slacks_above: usize::MAX,
+            ..Default::default()
+        };
+        let (mut watched, mut exits) = (0, 0);
+        for seed in 0..40u64 {
+            let planes = planes_from(seed, 100 + 2 * seed as usize);
+            let goal: [f64; N] =
+                std::array::from_fn(|i| 2.5 * ((seed as f64 + 1.3 * i as f64).sin()));
+            let below = [0.4; N];
+            // A pull along three random directions, as a Jacobian's rows would be.
+            let pull: Vec<_> = planes_from(seed ^ 0x5eed, 3)
+                .into_iter()
+                .zip(goal)
+                .map(|((row, _), g)| (row, g))
+                .collect();
+            let mut a = pinned(SolverSettings::default(), &planes, &pull, &below);
+            let mut b = pinned(slack, &planes, &pull, &below);
+            let qa = a.solve(&robot, &[0.0; N], 0.0).expect("solves").to_vec();
+            let qb = b.solve(&robot, &[0.0; N], 0.0).expect("solves").to_vec();
+            for (x, y) in qa.iter().zip(&qb) {
+                assert!((x - y).abs() < 1e-6, "seed {seed}: {qa:?} vs {qb:?}");
+            }
+            watched += a.watched_steps;
+            exits += a.watch_exits;
+        }
+        assert!(
+            watched > 0 && exits > 0,
+            "watched steps {watched}, exits {exits}"
+        );
+    }
+
     /// The lazy freeze is taken where it should be: below a pinned goal, every cycle.
     #[test]
     fn pinned_levels_freeze_lazily() {
         let planes = planes_from(3, 300);
         let goal = [1.5, -1.0, 0.8, 0.6, -0.4, 0.9, 0.3];
         let below = [-0.3; N];
-        let mut s = pinned(SolverSettings::default(), &planes, 3, &goal, &below);
+        let mut s = pinned(SolverSettings::default(), &planes, &axes(3, &goal), &below);
         let robot = joints();
         for _ in 0..10 {
             s.solve(&robot, &[0.0; N], 0.0).expect("solves");
         }
         // Levels 2 and 3 freeze below level 1's rows; level 3's freeze is the lazy one.
         assert_eq!(s.lazy_freezes, 10);
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(100))]
+
+        /// Newton steps that look only at the rows watched near their point (while they stay
+        /// in the ball those rows were chosen for) reach the slack formulation's optimum.
+        #[test]
+        fn watched_newton_steps_keep_the_answer(
+            seed in any::<u64>(),
+            m in 30usize..160,
+            pull in 1usize..=7,
+            goal in prop::array::uniform7(-3.0f64..3.0),
+            below in prop::array::uniform7(-2.0f64..2.0),
+            ub_scale in prop::sample::select(vec![0.01, 0.1, 1.0]),
+        ) {
+            let planes: Vec<_> = planes_from(seed, m)
+                .into_iter()
+                .map(|(row, b)| (row, b * ub_scale))
+                .collect();
+            let robot = joints();
+            let slack = SolverSettings { eliminate_slacks_above: usize::MAX, ..Default::default() };
+            let mut a = pinned(SolverSettings::default(), &planes, &axes(pull, &goal), &below);
+            let mut b = pinned(slack, &planes, &axes(pull, &goal), &below);
+            let qa = a.solve(&robot, &[0.0; N], 0.0).expect("solves").to_vec();
+            let qb = b.solve(&robot, &[0.0; N], 0.0).expect("solves").to_vec();
+            for (x, y) in qa.iter().zip(&qb) {
+                prop_assert!((x - y).abs() < 1e-6, "{qa:?} vs {qb:?}");
+            }
+            for (la, lb) in a.levels().zip(b.levels()) {
+                let (x, y) = (la.residual_norm, lb.residual_norm);
+                prop_assert!((x - y).abs() < 1e-6 * (1.0 + y), "level {}: {x} vs {y}", la.priority);
+            }
+        }
     }
 
     proptest! {
@@ -1875,8 +2099,8 @@ mod tests {
                 .map(|(row, b)| (row.map(|v| v * scale), b * scale))
                 .collect();
             let robot = joints();
-            let mut a = pinned(SolverSettings::default(), &planes, pull, &goal, &below);
-            let mut b = pinned(unscreened(), &planes, pull, &goal, &below);
+            let mut a = pinned(SolverSettings::default(), &planes, &axes(pull, &goal), &below);
+            let mut b = pinned(unscreened(), &planes, &axes(pull, &goal), &below);
             let qa = a.solve(&robot, &[0.0; N], 0.0).expect("solves").to_vec();
             let qb = b.solve(&robot, &[0.0; N], 0.0).expect("solves").to_vec();
             for (x, y) in qa.iter().zip(&qb) {
