@@ -762,16 +762,34 @@ impl<B: QpBackend> HierarchicalSolver<B> {
 
         if self.cols {
             let rows = self.lb.len();
-            // Column by column: the writes are contiguous, the strided reads hit the cache.
-            for j in 0..n {
-                let col = &mut self.at[j * rows..(j + 1) * rows];
-                for (c, row) in col.iter_mut().zip(self.a.chunks_exact(n)) {
-                    *c = row[j];
+            // Four rows at a time: each row is read once, and each column gets four
+            // neighbouring entries per pass.
+            let blocks = rows / 4;
+            for (b, block) in self.a[..4 * blocks * n].chunks_exact(4 * n).enumerate() {
+                for j in 0..n {
+                    let col = &mut self.at[j * rows + 4 * b..][..4];
+                    for (q, c) in col.iter_mut().enumerate() {
+                        *c = block[q * n + j];
+                    }
                 }
             }
-            for (inv, row) in self.inv_norm.iter_mut().zip(self.a.chunks_exact(n)) {
-                let norm = row.iter().map(|v| v * v).sum::<f64>().sqrt();
-                *inv = if norm > 0.0 { 1.0 / norm } else { f64::MAX };
+            for r in 4 * blocks..rows {
+                for j in 0..n {
+                    self.at[j * rows + r] = self.a[r * n + j];
+                }
+            }
+            // The rows' norms from the columns: passes of independent sums, in the order a
+            // row's own sum would take.
+            let inv = &mut self.inv_norm[..rows];
+            inv.fill(0.0);
+            for col in self.at.chunks_exact(rows) {
+                for (s, c) in inv.iter_mut().zip(col) {
+                    *s += c * c;
+                }
+            }
+            // A zero row gets the largest number, not an infinity: its products stay finite.
+            for s in inv.iter_mut() {
+                *s = (1.0 / s.sqrt()).min(f64::MAX);
             }
         }
         self.prev.iter_mut().for_each(|v| *v = 0.0);
