@@ -861,14 +861,14 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         match rule {
             FreezeRule::Reference => {
                 for i in 0..r0 - lo {
-                    fl[i] = (lb[i] + w[i]).min(v[i]) - tol;
-                    fu[i] = (ub[i] + w[i]).max(v[i]) + tol;
+                    fl[i] = lower(lb[i] + w[i], v[i]) - tol;
+                    fu[i] = upper(ub[i] + w[i], v[i]) + tol;
                 }
             }
             FreezeRule::Bounded => {
                 for i in 0..r0 - lo {
-                    fl[i] = (lb[i] + w[i] - tol).min(v[i]);
-                    fu[i] = (ub[i] + w[i] + tol).max(v[i]);
+                    fl[i] = lower(lb[i] + w[i] - tol, v[i]);
+                    fu[i] = upper(ub[i] + w[i] + tol, v[i]);
                 }
             }
         }
@@ -913,18 +913,18 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             let mut lanes = [f64::INFINITY; 4];
             let reach = |i: usize| {
                 let shift = soft[i] * w[i];
-                let inside = (v[i] - (lb[i] + shift)).min((ub[i] + shift) - v[i]);
+                let inside = lower(v[i] - (lb[i] + shift), (ub[i] + shift) - v[i]);
                 let r = (inside - 2.0 * tol - 2e-12 * (1.0 + v[i].abs())) * inv_norm[i];
                 if in_qp[i] { f64::INFINITY } else { r }
             };
             let len = r0 - lo;
             for b in 0..len / 4 {
                 for (l, m) in lanes.iter_mut().enumerate() {
-                    *m = m.min(reach(4 * b + l));
+                    *m = lower(*m, reach(4 * b + l));
                 }
             }
             for i in 4 * (len / 4)..len {
-                lanes[0] = lanes[0].min(reach(i));
+                lanes[0] = lower(lanes[0], reach(i));
             }
             radius = lanes.iter().fold(f64::INFINITY, |m, v| m.min(*v));
         }
@@ -966,7 +966,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             // scaled so that a row of any size gets the same relative margin.
             let a = &self.a[r * n..(r + 1) * n];
             let t = tol * a.iter().map(|x| x * x).sum::<f64>().sqrt();
-            ((lb - t).min(v), (ub + t).max(v))
+            (lower(lb - t, v), upper(ub + t, v))
         } else {
             // A widened soft equality: the general rule, already applied.
             (self.fl[r], self.fu[r])
@@ -994,8 +994,8 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 self.special_bounds(r, n, false)
             } else {
                 match self.settings.freeze_rule {
-                    FreezeRule::Reference => ((lb + w).min(v) - tol, (ub + w).max(v) + tol),
-                    FreezeRule::Bounded => ((lb + w - tol).min(v), (ub + w + tol).max(v)),
+                    FreezeRule::Reference => (lower(lb + w, v) - tol, upper(ub + w, v) + tol),
+                    FreezeRule::Bounded => (lower(lb + w - tol, v), upper(ub + w + tol, v)),
                 }
             };
             self.fl[r] = l;
@@ -1107,16 +1107,16 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         );
         let mut worst = [f64::NEG_INFINITY; 4];
         let miss_of = |i: usize| {
-            let miss = (fl[i] - v[i]).max(v[i] - fu[i]);
+            let miss = upper(fl[i] - v[i], v[i] - fu[i]);
             if in_qp[i] { f64::NEG_INFINITY } else { miss }
         };
         for b in 0..r0 / 4 {
             for (l, w) in worst.iter_mut().enumerate() {
-                *w = w.max(miss_of(4 * b + l));
+                *w = upper(*w, miss_of(4 * b + l));
             }
         }
         for i in 4 * (r0 / 4)..r0 {
-            worst[0] = worst[0].max(miss_of(i));
+            worst[0] = upper(worst[0], miss_of(i));
         }
         if worst.iter().all(|w| *w <= 0.0) {
             return 0;
@@ -1447,7 +1447,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         for i in 0..mr {
             let v = av[i];
             // Negative when violated; infinite against infinite bounds.
-            let inside = (v - lb[i]).min(ub[i] - v) - 1e-9 * (1.0 + v.abs());
+            let inside = lower(v - lb[i], ub[i] - v) - 1e-9 * (1.0 + v.abs());
             self.watch[count] = i;
             count += usize::from(
                 soft[i] * (eq[i] + f64::from(u8::from(inside * inv[i] <= reach))) > 0.0,
@@ -1797,7 +1797,7 @@ fn matvec(at: &[f64], rows: usize, range: std::ops::Range<usize>, x: &[f64], out
 /// are passed to the backend as a hint ([`QpBackend::solve_hinted`]); smaller QPs (and a
 /// screened level's QP is usually small) take the most violated row first, which costs a scan
 /// of few rows and, measured, enters fewer rows.
-const HINT_ROWS: usize = 32;
+const HINT_ROWS: usize = 64;
 
 /// The error of a level's QP, naming the level and its first task.
 fn level_error(entries: &[Entry], lv: &Level, source: crate::qp::QpError) -> SolveError {
@@ -1812,7 +1812,21 @@ fn level_error(entries: &[Entry], lv: &Level, source: crate::qp::QpError) -> Sol
 /// inside or against an infinite bound. Without branches, for passes over many rows.
 #[inline(always)]
 fn miss(v: f64, lb: f64, ub: f64) -> f64 {
-    (v - ub).max(0.0) + (v - lb).min(0.0)
+    upper(v - ub, 0.0) + lower(v - lb, 0.0)
+}
+
+/// The smaller of two numbers that are not NaN (the passes over rows never see one: rows are
+/// checked finite, and no bound is NaN). One `minsd`, where `f64::min`'s NaN rule costs
+/// several instructions more in every row of every pass.
+#[inline(always)]
+fn lower(a: f64, b: f64) -> f64 {
+    if a < b { a } else { b }
+}
+
+/// The larger of two numbers that are not NaN (see [`lower`]).
+#[inline(always)]
+fn upper(a: f64, b: f64) -> f64 {
+    if a > b { a } else { b }
 }
 
 /// Sums `term(i)` for `i < len` in four interleaved partial sums, combined pairwise: the
