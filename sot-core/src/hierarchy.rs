@@ -1278,20 +1278,31 @@ impl<B: QpBackend> HierarchicalSolver<B> {
 
     /// `½ε‖x‖² + ½‖A_E·x − b_E‖² + ½Σ dist(A_i·x, [lb_i, ub_i])²` over the level's soft rows:
     /// the level's objective once its inequality slacks are eliminated (each optimal slack is
-    /// the row's violation). Leaves `A·x` of the level's rows in `av`.
-    fn eliminated_cost(&mut self, k: usize, x: &[f64]) -> f64 {
+    /// the row's violation). Leaves `A·x` of the level's rows in `av`, and lists in `cand` the
+    /// soft rows that count at `x` (the equalities and the rows violated there). Returns the
+    /// cost and how many are listed.
+    fn eliminated_cost(&mut self, k: usize, x: &[f64]) -> (f64, usize) {
         let (r0, r1) = self.levels[k].rows;
         let mr = r1 - r0;
         let av = &mut self.av[..mr];
         matvec(&self.at, self.lb.len(), r0..r1, x, av);
         let f = 0.5 * self.settings.eps * x.iter().map(|v| v * v).sum::<f64>();
-        let (soft, lb, ub) = (&self.soft_w[r0..r1], &self.lb[r0..r1], &self.ub[r0..r1]);
-        let av = &self.av[..mr];
+        let (soft, eq) = (&self.soft_w[r0..r1], &self.eq_w[r0..r1]);
+        let (lb, ub) = (&self.lb[r0..r1], &self.ub[r0..r1]);
+        let (av, score) = (&self.av[..mr], &mut self.score[..mr]);
         let row = |i: usize| {
             let d = miss(av[i], lb[i], ub[i]);
+            score[i] = soft[i] * (d.abs() + eq[i]);
             soft[i] * (d * d)
         };
-        f + 0.5 * sum_in_lanes(mr, row)
+        let f = f + 0.5 * sum_in_lanes(mr, row);
+        let cand = &mut self.cand[..mr];
+        let mut count = 0;
+        for (i, &s) in self.score[..mr].iter().enumerate() {
+            cand[count] = i;
+            count += usize::from(s > 0.0);
+        }
+        (f, count)
     }
 
     /// The quadratic model of the eliminated cost at the point whose `A·x` is in `av`: the
@@ -1524,14 +1535,13 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         // The previous level's qdot meets every frozen row: a feasible start.
         self.x[..n].copy_from_slice(&self.prev);
         let start = std::mem::take(&mut self.prev);
-        let mut f = self.eliminated_cost(k, &start);
+        let (mut f, n_cand) = self.eliminated_cost(k, &start);
         self.prev = start;
-        // At the start every row is looked at.
+        // Every soft row is met at the start but those listed: the model's sides hold for the
+        // others as they are (2, neither), and stay so for every row the steps do not list.
         let mr = r1 - r0;
-        for (i, c) in self.cand[..mr].iter_mut().enumerate() {
-            *c = i;
-        }
-        self.eliminated_model(k, n, mr);
+        self.side[r0..r1].fill(2);
+        self.eliminated_model(k, n, n_cand);
         let mut f_prev = f64::INFINITY;
         let mut n_watch = 0;
         for _ in 0..MAX_STEPS {
