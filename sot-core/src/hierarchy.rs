@@ -104,6 +104,9 @@ struct Entry {
     dim: usize,
     row: usize,
     error_norm: f64,
+    /// Every row of the task is an upper bound (a point cloud's or a mesh's half-spaces):
+    /// its rows are checked as a block.
+    all_upper: bool,
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -389,6 +392,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             dim,
             row: 0,
             error_norm: f64::NAN,
+            all_upper: false,
         });
         self.dirty = true;
         id
@@ -531,11 +535,14 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         self.kinds.resize(rows, RowKind::Equality);
         self.hard.resize(rows, false);
         self.slack.resize(rows, 0.0);
-        for e in &self.entries {
+        for e in &mut self.entries {
             for r in 0..e.dim {
                 self.kinds[e.row + r] = e.task.row_kind(r);
                 self.hard[e.row + r] = e.hard;
             }
+            e.all_upper = self.kinds[e.row..e.row + e.dim]
+                .iter()
+                .all(|k| *k == RowKind::Upper);
         }
         let mut max_vars = n;
         let (mut ineq, mut soft_eq) = (0, 0);
@@ -708,6 +715,17 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             // there is one to name.
             let block = &self.a[r0 * n..r1 * n];
             let a_finite = block.iter().fold(true, |ok, v| ok & v.is_finite());
+            if e.all_upper && a_finite {
+                // Rows `a·x ≤ ub`: lb is −∞, and ub may be any number or +∞ (a free row);
+                // only NaN and −∞ are wrong, and no bounds can cross.
+                self.lb[r0..r1].fill(f64::NEG_INFINITY);
+                let ub_ok = self.ub[r0..r1]
+                    .iter()
+                    .fold(true, |ok, u| ok & (*u > f64::NEG_INFINITY));
+                if ub_ok {
+                    continue;
+                }
+            }
             for r in r0..r1 {
                 match self.kinds[r] {
                     RowKind::Equality => self.ub[r] = self.lb[r],

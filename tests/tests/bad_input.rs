@@ -329,3 +329,78 @@ fn crossed_hard_bounds_absurd_eps_and_absurd_targets_are_errors() {
     let e = FramePosition::new(&panda, "tcp", [1e300, 0.0, 0.0], 1.0).unwrap_err();
     assert!(e.to_string().contains("target"), "{e}");
 }
+
+/// A user's half-space task (every row `a·x ≤ ub`, checked as a block) with one bad row.
+struct Cloud {
+    fault: Option<(&'static str, f64)>,
+}
+impl Task for Cloud {
+    fn name(&self) -> &str {
+        "cloud"
+    }
+    fn dim(&self) -> usize {
+        100
+    }
+    fn row_kind(&self, _: usize) -> RowKind {
+        RowKind::Upper
+    }
+    fn update(
+        &mut self,
+        _: &mut TaskContext<'_>,
+        rows: &mut TaskRows<'_>,
+    ) -> Result<(), TaskError> {
+        for r in 0..100 {
+            rows.row_mut(r).fill(0.1);
+            // Whatever a task leaves in an upper row's lb is ignored.
+            rows.set_bounds(r, f64::NAN, 0.5);
+        }
+        match self.fault {
+            Some(("A", v)) => rows.row_mut(37)[2] = v,
+            Some(("ub", v)) => rows.set_bounds(37, 0.0, v),
+            _ => {}
+        }
+        Ok(())
+    }
+    fn error_norm(&self) -> f64 {
+        0.0
+    }
+}
+
+#[test]
+fn a_bad_row_in_a_block_of_half_spaces_is_named() {
+    let panda = Panda::new();
+    for (what, v) in [
+        ("A", f64::NAN),
+        ("A", f64::INFINITY),
+        ("ub", f64::NAN),
+        ("ub", f64::NEG_INFINITY),
+    ] {
+        let mut s = goal_stack(&panda);
+        s.add_task(
+            2,
+            Box::new(Cloud {
+                fault: Some((what, v)),
+            }),
+        );
+        let e = s.solve(&panda, &Panda::NEUTRAL, 0.0).unwrap_err();
+        assert!(
+            matches!(
+                &e,
+                SolveError::NonFiniteRows { level: 2, what: w, row: 37, .. } if *w == what
+            ),
+            "{what} = {v}: {e:?}"
+        );
+        assert!(e.to_string().contains("`cloud`"), "{e}");
+        assert_zero_qdot(&s);
+    }
+    // +∞ leaves a row free: not an error.
+    let mut s = goal_stack(&panda);
+    s.add_task(
+        2,
+        Box::new(Cloud {
+            fault: Some(("ub", f64::INFINITY)),
+        }),
+    );
+    s.add_task(2, Box::new(Cloud { fault: None }));
+    assert!(s.solve(&panda, &Panda::NEUTRAL, 0.0).is_ok());
+}
