@@ -1457,14 +1457,16 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         }
     }
 
-    /// Lists in `watch` the rows of level `k` that can count anywhere within `radius` of the
-    /// current point `x` (whose `A·x` is in `av`): the equalities, and the soft rows violated
-    /// or within `radius·‖a‖₂` of a bound (with a margin for rounding, many times over).
-    /// Returns how many.
-    fn watch_rows(&mut self, k: usize, radius: f64) -> usize {
+    /// After a full step of length `t` (along `d`, whose `A·d` is in `ad`) to the point now in
+    /// `x`: moves `av` on to `A·x`, and lists in `watch` the rows of level `k` that can count
+    /// anywhere within `radius` of `x`: the equalities, and the soft rows violated or within
+    /// `radius·‖a‖₂` of a bound (with a margin for rounding, many times over). Returns how
+    /// many.
+    fn watch_rows(&mut self, k: usize, t: f64, radius: f64) -> usize {
         let (r0, r1) = self.levels[k].rows;
         let mr = r1 - r0;
-        let (av, lb, ub) = (&self.av[..mr], &self.lb[r0..r1], &self.ub[r0..r1]);
+        let (av, ad) = (&mut self.av[..mr], &self.ad[..mr]);
+        let (lb, ub) = (&self.lb[r0..r1], &self.ub[r0..r1]);
         let (soft, eq, inv) = (
             &self.soft_w[r0..r1],
             &self.eq_w[r0..r1],
@@ -1474,6 +1476,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         let reach = radius + 1e-9 * (1.0 + xnorm + radius);
         let mut count = 0;
         for i in 0..mr {
+            av[i] += t * ad[i];
             let v = av[i];
             // Negative when violated; infinite against infinite bounds.
             let inside = lower(v - lb[i], ub[i] - v) - 1e-9 * (1.0 + v.abs());
@@ -1648,14 +1651,9 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             if !accepted {
                 break;
             }
-            if n_watch > 0 {
-                for &i in &self.watch[..n_watch] {
-                    self.av[i] += t * self.ad[i];
-                }
-            } else {
-                for (v, dv) in self.av[..mr].iter_mut().zip(&self.ad[..mr]) {
-                    *v += t * dv;
-                }
+            // (After a full step, the rows' values move on in the pass that lists the watch.)
+            for &i in &self.watch[..n_watch] {
+                self.av[i] += t * self.ad[i];
             }
             let xmax = self.x[..n].iter().fold(0.0f64, |m, v| m.max(v.abs()));
             let moved = (0..n).any(|i| (self.qdot[i] - self.x[i]).abs() > 1e-13 * (1.0 + xmax));
@@ -1665,7 +1663,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             if n_watch == 0 {
                 // Newton's steps shrink: the next ones are expected within twice this one.
                 let length = t * self.step[..n].iter().map(|v| v * v).sum::<f64>().sqrt();
-                n_watch = self.watch_rows(k, 2.0 * length);
+                n_watch = self.watch_rows(k, t, 2.0 * length);
             }
             // Converged to rounding: rows sitting on their bounds may flip sides by 1e-16
             // from step to step without changing anything.
