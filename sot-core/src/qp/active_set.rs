@@ -231,7 +231,7 @@ impl ActiveSetBackend {
             if b == 0.0 {
                 continue;
             }
-            let h = norm2(a, b);
+            let h = a.hypot(b);
             let (c, s) = (a / h, b / h);
             self.d[col - 1] = h;
             self.d[col] = 0.0;
@@ -260,7 +260,7 @@ impl ActiveSetBackend {
             if b == 0.0 {
                 continue;
             }
-            let h = norm2(a, b);
+            let h = a.hypot(b);
             let (c, s) = (a / h, b / h);
             for col in row..q - 1 {
                 let (x, y) = (self.r[col * n + row], self.r[col * n + row + 1]);
@@ -717,19 +717,6 @@ impl ActiveSetBackend {
                 }
             }
         }
-    }
-}
-
-/// `√(a² + b²)` for a Givens rotation: the plain formula where the squares can neither
-/// overflow nor underflow (a rounding or two, like `hypot`'s), `hypot` only outside that
-/// range. `hypot` guards every call and costs several times more; a rotation's inputs are
-/// far inside the range unless a row is scaled beyond 1e±150.
-fn norm2(a: f64, b: f64) -> f64 {
-    let big = a.abs().max(b.abs());
-    if (1e-150..1e150).contains(&big) {
-        (a * a + b * b).sqrt()
-    } else {
-        a.hypot(b)
     }
 }
 
