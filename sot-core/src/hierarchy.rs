@@ -856,8 +856,13 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         // Rows frozen by the level above, whose bounds hold as long as qdot stays in the ball
         // (see `lazy_rows`): only those in the QP are frozen again, then the level above's
         // own rows.
-        let moved = distance(&self.prev, &self.lazy_at);
-        let lazy = keeps && self.lazy_rows > 0 && self.lazy_rows <= r0 && moved < self.lazy_radius;
+        let kept = keeps && self.lazy_rows > 0 && self.lazy_rows <= r0;
+        let moved = if kept {
+            distance(&self.prev, &self.lazy_at)
+        } else {
+            f64::INFINITY
+        };
+        let lazy = kept && moved < self.lazy_radius;
         let lo = if lazy { self.lazy_rows } else { 0 };
         if lazy {
             self.refreeze_qp_rows(lo, n);
@@ -971,6 +976,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
     }
 
     /// The frozen bounds of an equality or hard row `r` (one of `special`) at `vals[r]`.
+    #[inline(always)]
     fn special_bounds(&self, r: usize, n: usize, widen_equalities: bool) -> (f64, f64) {
         let tol = self.settings.freeze_tol;
         let (lb, ub, w, v) = (self.lb[r], self.ub[r], self.slack[r], self.vals[r]);
