@@ -230,6 +230,11 @@ pub struct HierarchicalSolver<B: QpBackend = ActiveSetBackend> {
     watched_steps: usize,
     #[cfg(test)]
     watch_exits: usize,
+    /// Eliminated levels finished from their watched rows, and frozen so below.
+    #[cfg(test)]
+    watched_finishes: usize,
+    #[cfg(test)]
+    watched_freezes: usize,
     // An eliminated level's `A·x` at its current point, and `A·d` along its Newton step.
     av: Vec<f64>,
     ad: Vec<f64>,
@@ -246,6 +251,12 @@ pub struct HierarchicalSolver<B: QpBackend = ActiveSetBackend> {
     watch: Vec<usize>,
     watch_at: Vec<f64>,
     watch_radius: f64,
+    /// Rows watched when the last eliminated level's Newton steps ended (0: none).
+    watched_end: usize,
+    /// An eliminated level finished from its watched rows (`finish_watched`): its rows, and
+    /// how far qdot may move from its answer before one of the rows not watched could come
+    /// near a bound. The next freeze takes it.
+    sparse: Option<(usize, usize, f64)>,
     /// The equality and hard rows, in stack order: those a freeze treats apart.
     special: Vec<usize>,
     /// The frozen rows in the current QP, in stack order (`write_frozen`).
@@ -327,6 +338,10 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             watched_steps: 0,
             #[cfg(test)]
             watch_exits: 0,
+            #[cfg(test)]
+            watched_finishes: 0,
+            #[cfg(test)]
+            watched_freezes: 0,
             av: Vec::new(),
             ad: Vec::new(),
             hint: Vec::new(),
@@ -335,6 +350,8 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             watch: Vec::new(),
             watch_at: Vec::new(),
             watch_radius: 0.0,
+            watched_end: 0,
+            sparse: None,
             special: Vec::new(),
             qp_rows: Vec::new(),
             soft_w: Vec::new(),
@@ -814,6 +831,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         self.vals_ok = 0..0;
         self.lazy_rows = 0;
         self.qp_list = usize::MAX;
+        self.sparse = None;
         self.needed.iter_mut().for_each(|v| *v = false);
         for k in 0..self.levels.len() {
             // Exact frozen equalities match the reference, but rows that depend linearly on
@@ -864,6 +882,13 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         };
         let lazy = kept && moved < self.lazy_radius;
         let lo = if lazy { self.lazy_rows } else { 0 };
+        // The level above, eliminated, finished from its watched rows: its other rows'
+        // values were not computed, and are not needed (`freeze_watched`).
+        let sparse = self
+            .sparse
+            .take()
+            .filter(|&(s0, s1, _)| s1 == r0 && s0 >= lo && self.cols && !widen_equalities);
+        let g1 = sparse.map_or(r0, |(s0, _, _)| s0);
         if lazy {
             self.refreeze_qp_rows(lo, n);
             #[cfg(test)]
@@ -871,25 +896,25 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 self.lazy_freezes += 1;
             }
         }
-        self.values_at_prev(n, lo..r0);
+        self.values_at_prev(n, lo..g1);
         // Valid until this level moves qdot; a final check at its answer makes them valid
         // again (see `finish_level`).
         self.vals_ok = 0..0;
         // This runs over every newly frozen row: first every row as a soft inequality, in
         // passes without branches on the data, then the equalities and hard rows, listed at
         // rebuild, are set right.
-        let (v, w) = (&self.vals[lo..r0], &self.slack[lo..r0]);
-        let (lb, ub) = (&self.lb[lo..r0], &self.ub[lo..r0]);
-        let (fl, fu) = (&mut self.fl[lo..r0], &mut self.fu[lo..r0]);
+        let (v, w) = (&self.vals[lo..g1], &self.slack[lo..g1]);
+        let (lb, ub) = (&self.lb[lo..g1], &self.ub[lo..g1]);
+        let (fl, fu) = (&mut self.fl[lo..g1], &mut self.fu[lo..g1]);
         match rule {
             FreezeRule::Reference => {
-                for i in 0..r0 - lo {
+                for i in 0..g1 - lo {
                     fl[i] = lower(lb[i] + w[i], v[i]) - tol;
                     fu[i] = upper(ub[i] + w[i], v[i]) + tol;
                 }
             }
             FreezeRule::Bounded => {
-                for i in 0..r0 - lo {
+                for i in 0..g1 - lo {
                     fl[i] = lower(lb[i] + w[i] - tol, v[i]);
                     fu[i] = upper(ub[i] + w[i] + tol, v[i]);
                 }
@@ -898,7 +923,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         let first = self.special.partition_point(|&r| r < lo);
         for idx in first..self.special.len() {
             let r = self.special[idx];
-            if r >= r0 {
+            if r >= g1 {
                 break;
             }
             let (l, u) = self.special_bounds(r, n, widen_equalities);
@@ -906,20 +931,20 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             self.fu[r] = u;
         }
         let (v, w, soft) = (
-            &self.vals[lo..r0],
-            &self.slack[lo..r0],
-            &self.soft_w[lo..r0],
+            &self.vals[lo..g1],
+            &self.slack[lo..g1],
+            &self.soft_w[lo..g1],
         );
-        let (lb, ub) = (&self.lb[lo..r0], &self.ub[lo..r0]);
-        let (fl, fu) = (&self.fl[lo..r0], &self.fu[lo..r0]);
-        let (tight, in_qp) = (&mut self.tight[lo..r0], &mut self.in_qp[lo..r0]);
-        let needed = &self.needed[lo..r0];
+        let (lb, ub) = (&self.lb[lo..g1], &self.ub[lo..g1]);
+        let (fl, fu) = (&self.fl[lo..g1], &self.fu[lo..g1]);
+        let (tight, in_qp) = (&mut self.tight[lo..g1], &mut self.in_qp[lo..g1]);
+        let needed = &self.needed[lo..g1];
         let inv_norm = if keeps {
-            &self.inv_norm[lo..r0]
+            &self.inv_norm[lo..g1]
         } else {
             &[][..]
         };
-        for i in 0..r0 - lo {
+        for i in 0..g1 - lo {
             let (l, u, v) = (fl[i], fu[i], v[i]);
             // Inequalities the level above ended on (or next to) are likely active here.
             let near = 2.0 * tol + 1e-12 * (1.0 + v.abs());
@@ -940,7 +965,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 let r = (inside - 2.0 * tol - 2e-12 * (1.0 + v[i].abs())) * inv_norm[i];
                 if in_qp[i] { f64::INFINITY } else { r }
             };
-            let len = r0 - lo;
+            let len = g1 - lo;
             for b in 0..len / 4 {
                 for (l, m) in lanes.iter_mut().enumerate() {
                     *m = lower(*m, reach(4 * b + l));
@@ -950,6 +975,9 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 lanes[0] = lower(lanes[0], reach(i));
             }
             radius = lanes.iter().fold(f64::INFINITY, |m, v| m.min(*v));
+        }
+        if let Some((s0, _, reach)) = sparse {
+            radius = lower(radius, self.freeze_watched(s0, r0, n, screen, reach));
         }
         if lazy {
             radius = radius.min(self.lazy_radius - moved);
@@ -1479,19 +1507,51 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             &self.inv_norm[r0..r1],
         );
         let xnorm = self.x[..self.n].iter().map(|v| v * v).sum::<f64>().sqrt();
+        // Also `2·freeze_tol` from every bound: a row not watched is then never tight when
+        // frozen below (see `freeze_watched`).
+        let tol = self.settings.freeze_tol;
         let reach = radius + 1e-9 * (1.0 + xnorm + radius);
         let mut count = 0;
         for i in 0..mr {
             av[i] += t * ad[i];
             let v = av[i];
             // Negative when violated; infinite against infinite bounds.
-            let inside = lower(v - lb[i], ub[i] - v) - 1e-9 * (1.0 + v.abs());
+            let inside = lower(v - lb[i], ub[i] - v) - 2.0 * tol - 1e-9 * (1.0 + v.abs());
             self.watch[count] = i;
             count += usize::from(
                 soft[i] * (eq[i] + f64::from(u8::from(inside * inv[i] <= reach))) > 0.0,
             );
         }
         self.watch_at.copy_from_slice(&self.x[..self.n]);
+        self.watch_radius = radius;
+        count
+    }
+
+    /// After a watched step to `x`: when the ball of `radius` around `x` lies within the
+    /// watched one, it becomes the watched ball, and the rows watched so far that cannot count
+    /// in it (by the test of [`watch_rows`](Self::watch_rows)) leave the list; the rows never
+    /// watched stay met in it, being met in the larger ball. Returns how many stay.
+    fn shrink_watch(&mut self, k: usize, n_watch: usize, radius: f64) -> usize {
+        let n = self.n;
+        let off = distance(&self.x[..n], &self.watch_at);
+        if off + radius > self.watch_radius * (1.0 - 1e-9) {
+            return n_watch;
+        }
+        let r0 = self.levels[k].rows.0;
+        let xnorm = self.x[..n].iter().map(|v| v * v).sum::<f64>().sqrt();
+        let tol = self.settings.freeze_tol;
+        let reach = radius + 1e-9 * (1.0 + xnorm + radius);
+        let mut count = 0;
+        for idx in 0..n_watch {
+            let i = self.watch[idx];
+            let r = r0 + i;
+            let v = self.av[i];
+            let inside = lower(v - self.lb[r], self.ub[r] - v) - 2.0 * tol - 1e-9 * (1.0 + v.abs());
+            self.watch[count] = i;
+            let keep = self.eq_w[r] + f64::from(u8::from(inside * self.inv_norm[r] <= reach));
+            count += usize::from(self.soft_w[r] * keep > 0.0);
+        }
+        self.watch_at.copy_from_slice(&self.x[..n]);
         self.watch_radius = radius;
         count
     }
@@ -1548,8 +1608,193 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             }
         }
         self.qdot.copy_from_slice(&self.x[..n]);
-        self.finish_level(k, n);
+        // Ended inside the watched ball: the rows not watched are inside their bounds there,
+        // by a margin, so their slacks are zero and the next freeze knows their bounds.
+        let dist = distance(&self.x[..n], &self.watch_at);
+        if self.watched_end > 0 && dist < self.watch_radius * (1.0 - 1e-6) {
+            self.finish_watched(k, n, self.watch_radius - dist * (1.0 + 1e-11));
+        } else {
+            self.finish_level(k, n);
+        }
         Ok(())
+    }
+
+    /// [`finish_level`](Self::finish_level) for an eliminated level whose Newton steps ended
+    /// within the watched ball: only the watched rows (and the hard rows, which are never
+    /// watched) are evaluated; every other row is inside its bounds by more than
+    /// `2·freeze_tol` anywhere within `radius` of the answer, so its slack is zero. The next
+    /// freeze takes `sparse` for the bounds of those rows.
+    fn finish_watched(&mut self, k: usize, n: usize, radius: f64) {
+        let (r0, r1) = self.levels[k].rows;
+        self.slack[r0..r1].fill(0.0);
+        for idx in 0..self.watched_end {
+            self.finish_row(r0 + self.watch[idx], n);
+        }
+        let first = self.special.partition_point(|&r| r < r0);
+        for idx in first..self.special.len() {
+            let r = self.special[idx];
+            if r >= r1 {
+                break;
+            }
+            self.finish_row(r, n);
+        }
+        #[cfg(test)]
+        {
+            self.check_watched_finish(k, n);
+            self.watched_finishes += 1;
+        }
+        // In row order, as the full finish adds them (the zeros change nothing).
+        let r2: f64 = self.slack[r0..r1].iter().map(|w| w * w).sum();
+        self.residuals[k] = r2.sqrt();
+        self.qdot_levels[k * n..(k + 1) * n].copy_from_slice(&self.qdot);
+        self.prev.copy_from_slice(&self.qdot);
+        self.vals_ok = 0..0;
+        self.sparse = Some((r0, r1, radius));
+    }
+
+    /// Row `r`'s value at qdot and its slack.
+    fn finish_row(&mut self, r: usize, n: usize) {
+        let v: f64 = self.a[r * n..(r + 1) * n]
+            .iter()
+            .zip(&self.qdot)
+            .map(|(p, q)| p * q)
+            .sum();
+        self.vals[r] = v;
+        self.slack[r] = v - v.clamp(self.lb[r], self.ub[r]);
+    }
+
+    /// For the tests: a finish from the watched rows leaves the slacks a full one would, and
+    /// the rows not evaluated are inside their bounds by more than `2·freeze_tol`.
+    #[cfg(test)]
+    fn check_watched_finish(&self, k: usize, n: usize) {
+        let (r0, r1) = self.levels[k].rows;
+        let tol = self.settings.freeze_tol;
+        for r in r0..r1 {
+            let v: f64 = self.a[r * n..(r + 1) * n]
+                .iter()
+                .zip(&self.qdot)
+                .map(|(p, q)| p * q)
+                .sum();
+            let w = v - v.clamp(self.lb[r], self.ub[r]);
+            assert_eq!(
+                w, self.slack[r],
+                "row {r}: slack {} instead of {w}",
+                self.slack[r]
+            );
+            let listed =
+                self.watch[..self.watched_end].contains(&(r - r0)) || self.special.contains(&r);
+            if !listed {
+                let room = (v - self.lb[r]).min(self.ub[r] - v);
+                assert!(
+                    room > 2.0 * tol,
+                    "row {r} not watched but {room} from a bound"
+                );
+            }
+        }
+    }
+
+    /// The bounds of rows `s0..r0`, an eliminated level finished from its watched rows
+    /// (`finish_watched`), frozen for the level below: a row not watched is inside its bounds
+    /// with zero slack, far from tight, so its frozen bounds are its own widened by `tol`;
+    /// the watched and hard rows are frozen at their values. Returns how far qdot may move
+    /// before a row left out of the QP could matter (see `freeze_bounds`), for these rows.
+    fn freeze_watched(&mut self, s0: usize, r0: usize, n: usize, screen: bool, radius: f64) -> f64 {
+        let tol = self.settings.freeze_tol;
+        let (before, after) = match self.settings.freeze_rule {
+            FreezeRule::Reference => (0.0, tol),
+            FreezeRule::Bounded => (tol, 0.0),
+        };
+        for r in s0..r0 {
+            self.fl[r] = self.lb[r] - tol;
+            self.fu[r] = self.ub[r] + tol;
+            self.tight[r] = false;
+            self.in_qp[r] = !screen | self.needed[r];
+        }
+        let mut radius = radius;
+        let first = self.special.partition_point(|&r| r < s0);
+        let (mut iw, mut is) = (0, first);
+        // The watched rows and the equality and hard rows, merged in stack order.
+        loop {
+            let w = (iw < self.watched_end).then(|| s0 + self.watch[iw]);
+            let sp = self.special.get(is).copied().filter(|&r| r < r0);
+            let r = match (w, sp) {
+                (Some(a), Some(b)) if a == b => {
+                    iw += 1;
+                    is += 1;
+                    a
+                }
+                (Some(a), Some(b)) if a < b => {
+                    iw += 1;
+                    a
+                }
+                (Some(_), Some(b)) | (None, Some(b)) => {
+                    is += 1;
+                    b
+                }
+                (Some(a), None) => {
+                    iw += 1;
+                    a
+                }
+                (None, None) => break,
+            };
+            let v = self.vals[r];
+            let (l, u) = if self.kinds[r] == RowKind::Equality || self.hard[r] {
+                self.special_bounds(r, n, false)
+            } else {
+                let w = self.slack[r];
+                (
+                    lower(self.lb[r] + w - before, v) - after,
+                    upper(self.ub[r] + w + before, v) + after,
+                )
+            };
+            self.fl[r] = l;
+            self.fu[r] = u;
+            let near = 2.0 * tol + 1e-12 * (1.0 + v.abs());
+            let t = (l != u) & ((u - v <= near) | (v - l <= near));
+            self.tight[r] = t;
+            let inside = !screen | (l == u) | t | self.needed[r];
+            self.in_qp[r] = inside;
+            if !inside {
+                let shift = self.soft_w[r] * self.slack[r];
+                let room = lower(v - (self.lb[r] + shift), (self.ub[r] + shift) - v);
+                radius = lower(
+                    radius,
+                    (room - 2.0 * tol - 2e-12 * (1.0 + v.abs())) * self.inv_norm[r],
+                );
+            }
+        }
+        // For the tests: every row's frozen bounds and tightness are those of the full
+        // freeze at its exact value.
+        #[cfg(test)]
+        {
+            self.watched_freezes += 1;
+        }
+        #[cfg(test)]
+        for r in s0..r0 {
+            let v: f64 = self.a[r * n..(r + 1) * n]
+                .iter()
+                .zip(&self.prev)
+                .map(|(p, q)| p * q)
+                .sum();
+            let w = self.slack[r];
+            let (l, u) = if self.kinds[r] == RowKind::Equality || self.hard[r] {
+                let mut me = (self.fl[r], self.fu[r]);
+                if self.kinds[r] == RowKind::Equality {
+                    me = (self.lb[r] + w, self.lb[r] + w);
+                }
+                me
+            } else {
+                (
+                    lower(self.lb[r] + w - before, v) - after,
+                    upper(self.ub[r] + w + before, v) + after,
+                )
+            };
+            assert_eq!((l, u), (self.fl[r], self.fu[r]), "row {r} at {v}");
+            let near = 2.0 * tol + 1e-12 * (1.0 + v.abs());
+            let t = (l != u) & ((u - v <= near) | (v - l <= near));
+            assert_eq!(t, self.tight[r], "row {r}: tight");
+        }
+        radius
     }
 
     /// Finite Newton on the eliminated cost of level `k` under the first `m` rows of `c`,
@@ -1666,7 +1911,14 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             let f_before = f_prev;
             f_prev = f;
             self.x[..n].copy_from_slice(&self.qdot[..n]);
-            if n_watch == 0 {
+            if n_watch > 0 {
+                // Newton's steps shrink, and so can the ball: the next steps are expected
+                // within twice this one.
+                // (At most sixteen times smaller at once: a tiny step is not always the last.)
+                let length = t * self.step[..n].iter().map(|v| v * v).sum::<f64>().sqrt();
+                let radius = (2.0 * length).max(self.watch_radius / 16.0);
+                n_watch = self.shrink_watch(k, n_watch, radius);
+            } else {
                 // Newton's steps shrink: the next ones are expected within twice this one.
                 let length = t * self.step[..n].iter().map(|v| v * v).sum::<f64>().sqrt();
                 n_watch = self.watch_rows(k, t, 2.0 * length);
@@ -1683,6 +1935,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 break;
             }
         }
+        self.watched_end = n_watch;
         if let Some(i) = self.x[..n].iter().position(|v| !v.is_finite()) {
             return Err(level_error(
                 &self.entries,
@@ -1991,17 +2244,22 @@ mod tests {
     ) -> HierarchicalSolver {
         let mut s = HierarchicalSolver::with_backend(ActiveSetBackend::default(), settings);
         let mut a = Vec::new();
-        let mut ub = Vec::new();
-        for (row, b) in planes {
+        let (mut lb, mut ub) = (Vec::new(), Vec::new());
+        for (i, (row, b)) in planes.iter().enumerate() {
             a.extend_from_slice(row);
+            // Some slabs among the half-spaces: rows with both bounds.
+            lb.push(if i % 7 == 3 {
+                -0.3 - b.abs()
+            } else {
+                f64::NEG_INFINITY
+            });
             ub.push(*b);
         }
-        let m = planes.len();
         let mut eye = vec![0.0; N * N];
         for i in 0..N {
             eye[i * N + i] = 1.0;
         }
-        s.add_task(1, linear("planes", a, vec![f64::NEG_INFINITY; m], ub));
+        s.add_task(1, linear("planes", a, lb, ub));
         let goal_rows = |goal: &[f64; N], rows: std::ops::Range<usize>| {
             let b = goal[rows.clone()].to_vec();
             linear(
@@ -2067,7 +2325,7 @@ mod tests {
             eliminate_slacks_above: usize::MAX,
             ..Default::default()
         };
-        let (mut watched, mut exits) = (0, 0);
+        let (mut watched, mut exits, mut finishes, mut freezes) = (0, 0, 0, 0);
         for seed in 0..40u64 {
             let planes = planes_from(seed, 100 + 2 * seed as usize);
             let goal: [f64; N] =
@@ -2088,10 +2346,17 @@ mod tests {
             }
             watched += a.watched_steps;
             exits += a.watch_exits;
+            finishes += a.watched_finishes;
+            freezes += a.watched_freezes;
         }
         assert!(
             watched > 0 && exits > 0,
             "watched steps {watched}, exits {exits}"
+        );
+        // The levels below freeze the eliminated level's rows from its watched rows alone.
+        assert!(
+            finishes > 0 && freezes > 0,
+            "finishes {finishes}, freezes {freezes}"
         );
     }
 
