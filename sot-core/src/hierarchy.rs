@@ -235,6 +235,9 @@ pub struct HierarchicalSolver<B: QpBackend = ActiveSetBackend> {
     watched_finishes: usize,
     #[cfg(test)]
     watched_freezes: usize,
+    /// First Newton steps clipped at the frozen rows (for the tests).
+    #[cfg(test)]
+    clipped_steps: usize,
     // An eliminated level's `A·x` at its current point, and `A·d` along its Newton step.
     av: Vec<f64>,
     ad: Vec<f64>,
@@ -342,6 +345,8 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             watched_finishes: 0,
             #[cfg(test)]
             watched_freezes: 0,
+            #[cfg(test)]
+            clipped_steps: 0,
             av: Vec::new(),
             ad: Vec::new(),
             hint: Vec::new(),
@@ -1816,6 +1821,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         self.eliminated_model(k, n, n_cand);
         let mut f_prev = f64::INFINITY;
         let mut n_watch = 0;
+        let mut first = true;
         for _ in 0..MAX_STEPS {
             let qp = QpProblem {
                 n,
@@ -1828,12 +1834,31 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             // Most models' minimisers meet the few frozen rows (a level of limits and a table,
             // inactive mid-range): then that is the model's QP solution, found with one
             // Cholesky solve instead of a run of the active set.
-            let free = unconstrained_minimiser(&qp, &mut self.lchol, &mut self.step[..n]);
-            if !free {
+            let found = unconstrained_minimiser(&qp, &mut self.lchol, &mut self.step[..n]);
+            // The first step only has to leave the start downhill: when the first model's
+            // minimiser misses a frozen row (a goal beyond a velocity limit), it goes as far
+            // towards it as the frozen rows allow instead of solving the model's QP. (The
+            // steps after it solve theirs: their minimisers are what certifies the answer.)
+            let mut clipped = false;
+            let fraction = match found {
+                Some(false) if first => feasible_fraction(&qp, &self.x[..n], &self.step[..n]),
+                _ => 0.0,
+            };
+            if fraction > 0.0 {
+                for (s, x) in self.step[..n].iter_mut().zip(&self.x[..n]) {
+                    *s = x + fraction * (*s - x);
+                }
+                clipped = true;
+                #[cfg(test)]
+                {
+                    self.clipped_steps += 1;
+                }
+            } else if found != Some(true) {
                 self.backend
                     .solve_hinted(&qp, &mut self.step[..n], &self.hint)
                     .map_err(|source| level_error(&self.entries, &lv, source))?;
             }
+            first = false;
             // step holds the model's minimiser; go there, or part way while F does not drop.
             // Along d = step − x the rows' values are av + t·A·d: one product per step, not
             // one per trial. Within the watched ball (x is in it, and so is the segment if
@@ -1899,6 +1924,10 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 t *= 0.5;
             }
             self.qdot = trial;
+            if !accepted && clipped {
+                // Then the model's QP, from the same point and model.
+                continue;
+            }
             if !accepted {
                 break;
             }
@@ -1925,13 +1954,15 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             }
             // Converged to rounding: rows sitting on their bounds may flip sides by 1e-16
             // from step to step without changing anything.
-            if f_before - f <= 1e-14 * (1.0 + f.abs()) && t == 1.0 {
+            // (A clipped step's end is not the model's minimiser: it proves nothing.)
+            let full = t == 1.0 && !clipped;
+            if f_before - f <= 1e-14 * (1.0 + f.abs()) && full {
                 break;
             }
             // Optimal once a full step keeps every row on the side the model assumed; the
             // model at the new point is built in the same pass, for the next step.
             let same = self.eliminated_model(k, n, n_cand);
-            if (same && t == 1.0) || !moved {
+            if (same && full) || (!moved && !clipped) {
                 break;
             }
         }
@@ -1947,14 +1978,15 @@ impl<B: QpBackend> HierarchicalSolver<B> {
     }
 }
 
-/// `x = −H⁻¹g` by Cholesky (`l` is scratch, `n × n`). True when it meets every row of the QP
-/// exactly, which makes it the QP's solution; false (and `x` unspecified) when a row is missed
-/// or `H` is not positive definite, for the active set to settle.
-fn unconstrained_minimiser(qp: &QpProblem<'_>, l: &mut [f64], x: &mut [f64]) -> bool {
+/// `x = −H⁻¹g` by Cholesky (`l` is scratch, `n × n`). `Some(true)` when it meets every row
+/// of the QP exactly, which makes it the QP's solution; `Some(false)` when a row is missed;
+/// `None` (and `x` unspecified) when `H` is not positive definite or `x` is not finite. In
+/// both last cases the active set settles.
+fn unconstrained_minimiser(qp: &QpProblem<'_>, l: &mut [f64], x: &mut [f64]) -> Option<bool> {
     let n = qp.n;
     let (g, l) = (&qp.g[..n], &mut l[..n * n]);
     if !crate::qp::active_set::cholesky(&qp.h[..n * n], l, n) {
-        return false;
+        return None;
     }
     // L·z = −g, then Lᵀ·x = z.
     for i in 0..n {
@@ -1971,11 +2003,34 @@ fn unconstrained_minimiser(qp: &QpProblem<'_>, l: &mut [f64], x: &mut [f64]) -> 
         }
         x[i] = s / l[i * n + i];
     }
-    x.iter().all(|v| v.is_finite())
-        && (0..qp.m()).all(|r| {
-            let v: f64 = qp.row(r).iter().zip(&*x).map(|(a, b)| a * b).sum();
-            qp.l[r] <= v && v <= qp.u[r]
-        })
+    if !x.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    Some((0..qp.m()).all(|r| {
+        let v: f64 = qp.row(r).iter().zip(&*x).map(|(a, b)| a * b).sum();
+        qp.l[r] <= v && v <= qp.u[r]
+    }))
+}
+
+/// The largest `t` in `[0, 1]` (a hair less, to stay inside) for which `x + t·(y − x)` meets
+/// every row of the QP, `x` meeting them; 0 if `x` does not.
+fn feasible_fraction(qp: &QpProblem<'_>, x: &[f64], y: &[f64]) -> f64 {
+    let mut t = 1.0f64;
+    for r in 0..qp.m() {
+        let row = qp.row(r);
+        let v0: f64 = row.iter().zip(x).map(|(a, b)| a * b).sum();
+        let v1: f64 = row.iter().zip(y).map(|(a, b)| a * b).sum();
+        let (l, u) = (qp.l[r], qp.u[r]);
+        if !(l <= v0 && v0 <= u) {
+            return 0.0;
+        }
+        if v1 > u {
+            t = t.min((u - v0) / (v1 - v0));
+        } else if v1 < l {
+            t = t.min((l - v0) / (v1 - v0));
+        }
+    }
+    if t >= 1.0 { 1.0 } else { t * (1.0 - 1e-12) }
 }
 
 /// From this many rows on, a stack keeps its rows column by column too (`cols`).
@@ -2242,7 +2297,27 @@ mod tests {
         pull: &[([f64; N], f64)],
         below: &[f64; N],
     ) -> HierarchicalSolver {
+        pinned_below(settings, None, planes, pull, below)
+    }
+
+    /// [`pinned`], below a box `|qdot_i| ≤ limit` when one is given (velocity limits above
+    /// the goal, which the goal's first Newton model overshoots).
+    fn pinned_below(
+        settings: SolverSettings,
+        limit: Option<f64>,
+        planes: &[([f64; N], f64)],
+        pull: &[([f64; N], f64)],
+        below: &[f64; N],
+    ) -> HierarchicalSolver {
         let mut s = HierarchicalSolver::with_backend(ActiveSetBackend::default(), settings);
+        let p = u32::from(limit.is_some());
+        if let Some(b) = limit {
+            let mut eye = vec![0.0; N * N];
+            for i in 0..N {
+                eye[i * N + i] = 1.0;
+            }
+            s.add_task(1, linear("limits", eye, vec![-b; N], vec![b; N]));
+        }
         let mut a = Vec::new();
         let (mut lb, mut ub) = (Vec::new(), Vec::new());
         for (i, (row, b)) in planes.iter().enumerate() {
@@ -2259,7 +2334,7 @@ mod tests {
         for i in 0..N {
             eye[i * N + i] = 1.0;
         }
-        s.add_task(1, linear("planes", a, lb, ub));
+        s.add_task(1 + p, linear("planes", a, lb, ub));
         let goal_rows = |goal: &[f64; N], rows: std::ops::Range<usize>| {
             let b = goal[rows.clone()].to_vec();
             linear(
@@ -2272,10 +2347,10 @@ mod tests {
         if !pull.is_empty() {
             let a: Vec<f64> = pull.iter().flat_map(|(row, _)| *row).collect();
             let b: Vec<f64> = pull.iter().map(|(_, b)| *b).collect();
-            s.add_task(1, linear("pull", a, b.clone(), b));
+            s.add_task(1 + p, linear("pull", a, b.clone(), b));
         }
-        s.add_task(2, goal_rows(below, 3..6));
-        s.add_task(3, goal_rows(below, 0..N));
+        s.add_task(2 + p, goal_rows(below, 3..6));
+        s.add_task(3 + p, goal_rows(below, 0..N));
         s
     }
 
@@ -2325,7 +2400,7 @@ mod tests {
             eliminate_slacks_above: usize::MAX,
             ..Default::default()
         };
-        let (mut watched, mut exits, mut finishes, mut freezes) = (0, 0, 0, 0);
+        let (mut watched, mut exits, mut finishes, mut freezes, mut clipped) = (0, 0, 0, 0, 0);
         for seed in 0..40u64 {
             let planes = planes_from(seed, 100 + 2 * seed as usize);
             let goal: [f64; N] =
@@ -2337,8 +2412,10 @@ mod tests {
                 .zip(goal)
                 .map(|((row, _), g)| (row, g))
                 .collect();
-            let mut a = pinned(SolverSettings::default(), &planes, &pull, &below);
-            let mut b = pinned(slack, &planes, &pull, &below);
+            // One stack in four below velocity limits that the pull exceeds.
+            let limit = (seed % 4 == 1).then_some(0.3);
+            let mut a = pinned_below(SolverSettings::default(), limit, &planes, &pull, &below);
+            let mut b = pinned_below(slack, limit, &planes, &pull, &below);
             let qa = a.solve(&robot, &[0.0; N], 0.0).expect("solves").to_vec();
             let qb = b.solve(&robot, &[0.0; N], 0.0).expect("solves").to_vec();
             for (x, y) in qa.iter().zip(&qb) {
@@ -2348,7 +2425,10 @@ mod tests {
             exits += a.watch_exits;
             finishes += a.watched_finishes;
             freezes += a.watched_freezes;
+            clipped += a.clipped_steps;
         }
+        // The first Newton step is clipped at the limits.
+        assert!(clipped > 0, "no first step clipped");
         assert!(
             watched > 0 && exits > 0,
             "watched steps {watched}, exits {exits}"
@@ -2358,6 +2438,35 @@ mod tests {
             finishes > 0 && freezes > 0,
             "finishes {finishes}, freezes {freezes}"
         );
+    }
+
+    /// A clipped first step ends where the frozen rows stop it, which is not the model's
+    /// minimiser: even when no row changes side on it, it is not the answer.
+    #[test]
+    fn a_clipped_first_step_is_not_taken_for_the_answer() {
+        let robot = joints();
+        let slack = SolverSettings {
+            eliminate_slacks_above: usize::MAX,
+            ..Default::default()
+        };
+        // Half-spaces far away: no row is ever violated, only the limits matter.
+        let planes: Vec<_> = planes_from(11, 80)
+            .into_iter()
+            .map(|(row, _)| (row, 50.0))
+            .collect();
+        let pull = vec![
+            ([1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0], 2.0),
+            ([0.0, 1.0, -1.0, 0.0, 0.0, 0.0, 0.0], 1.0),
+        ];
+        let below = [0.0; N];
+        let mut a = pinned_below(SolverSettings::default(), Some(0.3), &planes, &pull, &below);
+        let mut b = pinned_below(slack, Some(0.3), &planes, &pull, &below);
+        let qa = a.solve(&robot, &[0.0; N], 0.0).expect("solves").to_vec();
+        let qb = b.solve(&robot, &[0.0; N], 0.0).expect("solves").to_vec();
+        assert!(a.clipped_steps > 0, "the first step was not clipped");
+        for (x, y) in qa.iter().zip(&qb) {
+            assert!((x - y).abs() < 1e-6, "{qa:?} vs {qb:?}");
+        }
     }
 
     /// The lazy freeze is taken where it should be: below a pinned goal, every cycle.
@@ -2388,6 +2497,7 @@ mod tests {
             goal in prop::array::uniform7(-3.0f64..3.0),
             below in prop::array::uniform7(-2.0f64..2.0),
             ub_scale in prop::sample::select(vec![0.01, 0.1, 1.0]),
+            limit in prop::option::of(0.05f64..1.0),
         ) {
             let planes: Vec<_> = planes_from(seed, m)
                 .into_iter()
@@ -2395,8 +2505,9 @@ mod tests {
                 .collect();
             let robot = joints();
             let slack = SolverSettings { eliminate_slacks_above: usize::MAX, ..Default::default() };
-            let mut a = pinned(SolverSettings::default(), &planes, &axes(pull, &goal), &below);
-            let mut b = pinned(slack, &planes, &axes(pull, &goal), &below);
+            let pull = axes(pull, &goal);
+            let mut a = pinned_below(SolverSettings::default(), limit, &planes, &pull, &below);
+            let mut b = pinned_below(slack, limit, &planes, &pull, &below);
             let qa = a.solve(&robot, &[0.0; N], 0.0).expect("solves").to_vec();
             let qb = b.solve(&robot, &[0.0; N], 0.0).expect("solves").to_vec();
             for (x, y) in qa.iter().zip(&qb) {
