@@ -802,20 +802,18 @@ impl<B: QpBackend> HierarchicalSolver<B> {
 
         if self.cols {
             let rows = self.lb.len();
-            // Four rows at a time: each row is read once, and each column gets four
-            // neighbouring entries per pass.
-            let blocks = rows / 4;
-            for (b, block) in self.a[..4 * blocks * n].chunks_exact(4 * n).enumerate() {
-                for j in 0..n {
-                    let col = &mut self.at[j * rows + 4 * b..][..4];
-                    for (q, c) in col.iter_mut().enumerate() {
-                        *c = block[q * n + j];
+            // Arms have 6 to 8 joints: at a fixed width each row's entries go to their
+            // columns without index checks.
+            match n {
+                6 => transpose_fixed::<6>(&self.a, &mut self.at, rows),
+                7 => transpose_fixed::<7>(&self.a, &mut self.at, rows),
+                8 => transpose_fixed::<8>(&self.a, &mut self.at, rows),
+                _ => {
+                    for (r, row) in self.a.chunks_exact(n).enumerate() {
+                        for (j, v) in row.iter().enumerate() {
+                            self.at[j * rows + r] = *v;
+                        }
                     }
-                }
-            }
-            for r in 4 * blocks..rows {
-                for j in 0..n {
-                    self.at[j * rows + r] = self.a[r * n + j];
                 }
             }
             // The rows' norms from the columns: passes of independent sums, in the order a
@@ -2184,6 +2182,20 @@ fn sum_in_lanes(len: usize, mut term: impl FnMut(usize) -> f64) -> f64 {
         acc[0] += term(i);
     }
     (acc[0] + acc[1]) + (acc[2] + acc[3])
+}
+
+/// `at` (`N` columns of `rows`) = the transpose of the row-major `a` (`rows × N`).
+fn transpose_fixed<const N: usize>(a: &[f64], at: &mut [f64], rows: usize) {
+    let mut chunks = at.chunks_exact_mut(rows);
+    let mut cols: [&mut [f64]; N] = std::array::from_fn(|_| chunks.next().unwrap_or_default());
+    if cols.iter().any(|c| c.len() != rows) {
+        return;
+    }
+    for (r, row) in a.chunks_exact(N).take(rows).enumerate() {
+        for (col, v) in cols.iter_mut().zip(row) {
+            col[r] = *v;
+        }
+    }
 }
 
 /// [`add_square`] on the upper triangle of `H` only (`j ≥ i`), for a caller that mirrors it.
