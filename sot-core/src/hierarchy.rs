@@ -2481,6 +2481,30 @@ mod tests {
         }
     }
 
+    fn check_transpose<const W: usize>(rows: usize) {
+        let a: Vec<f64> = (0..rows * W).map(|i| i as f64).collect();
+        let mut at = vec![f64::NAN; rows * W];
+        transpose_fixed::<W>(&a, &mut at, rows);
+        for r in 0..rows {
+            for j in 0..W {
+                assert_eq!(
+                    at[j * rows + r],
+                    a[r * W + j],
+                    "{W} columns, row {r}, column {j}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn fixed_width_transposes_are_transposes() {
+        for rows in [1, 5, 64, 67] {
+            check_transpose::<6>(rows);
+            check_transpose::<7>(rows);
+            check_transpose::<8>(rows);
+        }
+    }
+
     /// The lazy freeze is taken where it should be: below a pinned goal, every cycle.
     #[test]
     fn pinned_levels_freeze_lazily() {
