@@ -1594,7 +1594,13 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         self.qp_solved[k] = true;
         loop {
             let mut m = self.write_frozen(r0, n, n);
-            for r in r0..r1 {
+            // The level's hard rows, among the rows listed at rebuild as special.
+            let first = self.special.partition_point(|&r| r < r0);
+            for idx in first..self.special.len() {
+                let r = self.special[idx];
+                if r >= r1 {
+                    break;
+                }
                 if !self.hard[r] {
                     continue;
                 }
