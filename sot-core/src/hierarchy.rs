@@ -2318,6 +2318,17 @@ mod tests {
         pinned_below(settings, None, planes, pull, below)
     }
 
+    /// A hard box `|qdot_i| ≤ b` at the half-spaces' own priority of a `pinned_below` stack.
+    fn with_hard_box(mut s: HierarchicalSolver, limit: Option<f64>, b: f64) -> HierarchicalSolver {
+        let mut eye = vec![0.0; N * N];
+        for i in 0..N {
+            eye[i * N + i] = 1.0;
+        }
+        let p = 1 + u32::from(limit.is_some());
+        s.add_hard_task(p, linear("hard box", eye, vec![-b; N], vec![b; N]));
+        s
+    }
+
     /// [`pinned`], below a box `|qdot_i| ≤ limit` when one is given (velocity limits above
     /// the goal, which the goal's first Newton model overshoots).
     fn pinned_below(
@@ -2540,6 +2551,7 @@ mod tests {
             below in prop::array::uniform7(-2.0f64..2.0),
             ub_scale in prop::sample::select(vec![0.01, 0.1, 1.0]),
             limit in prop::option::of(0.05f64..1.0),
+            hard in prop::option::of(0.05f64..1.0),
         ) {
             let planes: Vec<_> = planes_from(seed, m)
                 .into_iter()
@@ -2550,6 +2562,11 @@ mod tests {
             let pull = axes(pull, &goal);
             let mut a = pinned_below(SolverSettings::default(), limit, &planes, &pull, &below);
             let mut b = pinned_below(slack, limit, &planes, &pull, &below);
+            // Hard rows among the half-spaces: constraints of every Newton step's QP.
+            if let Some(h) = hard {
+                a = with_hard_box(a, limit, h);
+                b = with_hard_box(b, limit, h);
+            }
             let qa = a.solve(&robot, &[0.0; N], 0.0).expect("solves").to_vec();
             let qb = b.solve(&robot, &[0.0; N], 0.0).expect("solves").to_vec();
             for (x, y) in qa.iter().zip(&qb) {
