@@ -22,6 +22,16 @@
 //! solves again with any it misses ([`SolverSettings::screen_frozen_above`]). Both give the
 //! same optimum as the plain formulation; their work grows with the rows that are violated
 //! or tight, plus a few passes without branches over all rows.
+//!
+//! Fewer passes still, each exact by a bound on how far qdot moves: after its first Newton
+//! step, a level of many rows looks only at the rows that can reach a bound within a ball
+//! around its point (2-norm radius times the row's norm), for as long as its steps stay in
+//! the ball, which shrinks with them; ending inside it, the level is finished, and frozen
+//! for the levels below, from those rows alone (every other row is inside its bounds by more
+//! than `2·freeze_tol`). Below a screened level, the rows left out of the QP keep their
+//! frozen bounds while qdot stays within the distance at which any of them could change
+//! them, so a level that barely moves (under a goal that many rows oppose) makes no pass
+//! over them at all.
 
 use std::sync::Arc;
 
