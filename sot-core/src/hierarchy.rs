@@ -624,7 +624,15 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             .max()
             .unwrap_or(0);
         self.cols = rows >= COLUMN_ROWS || widest > 0;
-        self.at.resize(if self.cols { rows * n } else { 0 }, 0.0);
+        self.at.clear();
+        self.at.resize(
+            if self.cols {
+                column_stride(rows) * n
+            } else {
+                0
+            },
+            0.0,
+        );
         self.inv_norm
             .resize(if self.cols { rows } else { 0 }, f64::MAX);
         self.lazy_at.resize(n, 0.0);
@@ -821,7 +829,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 _ => {
                     for (r, row) in self.a.chunks_exact(n).enumerate() {
                         for (j, v) in row.iter().enumerate() {
-                            self.at[j * rows + r] = *v;
+                            self.at[j * column_stride(rows) + r] = *v;
                         }
                     }
                 }
@@ -830,7 +838,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             // row's own sum would take.
             let inv = &mut self.inv_norm[..rows];
             inv.fill(0.0);
-            for col in self.at.chunks_exact(rows) {
+            for col in self.at.chunks_exact(column_stride(rows)) {
                 for (s, c) in inv.iter_mut().zip(col) {
                     *s += c * c;
                 }
@@ -1350,7 +1358,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         let (r0, r1) = self.levels[k].rows;
         let mr = r1 - r0;
         let av = &mut self.av[..mr];
-        matvec(&self.at, self.lb.len(), r0..r1, x, av);
+        matvec(&self.at, column_stride(self.lb.len()), r0..r1, x, av);
         let f = 0.5 * self.settings.eps * x.iter().map(|v| v * v).sum::<f64>();
         let (soft, eq) = (&self.soft_w[r0..r1], &self.eq_w[r0..r1]);
         let (lb, ub) = (&self.lb[r0..r1], &self.ub[r0..r1]);
@@ -1903,7 +1911,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                     // Leaving the ball: the rows not watched were not followed.
                     matvec(
                         &self.at,
-                        self.lb.len(),
+                        column_stride(self.lb.len()),
                         r0..r1,
                         &self.x[..n],
                         &mut self.av[..mr],
@@ -1911,7 +1919,13 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                     n_watch = 0;
                 }
                 let ad = &mut self.ad[..mr];
-                matvec(&self.at, self.lb.len(), r0..r1, &self.step[..n], ad);
+                matvec(
+                    &self.at,
+                    column_stride(self.lb.len()),
+                    r0..r1,
+                    &self.step[..n],
+                    ad,
+                );
                 // The full step's cost in one pass over the rows, which also lists the rows
                 // that count on the way: the shorter trials and the next model look only at
                 // those.
@@ -2200,10 +2214,30 @@ fn sum_in_lanes(len: usize, mut term: impl FnMut(usize) -> f64) -> f64 {
     (acc[0] + acc[1]) + (acc[2] + acc[3])
 }
 
-/// `at` (`N` columns of `rows`) = the transpose of the row-major `a` (`rows × N`).
+/// Where column `j + 1` of the column form starts after column `j`, for `rows` rows: `rows`,
+/// unless the columns would then start 8·rows bytes apart within 256 bytes of a multiple of
+/// 4 KiB. Stores that far apart alias in the load/store unit's address check, and a
+/// transposition, which writes every column in turn, stalls on each.
+fn column_stride(rows: usize) -> usize {
+    let off = (rows * 8) % 4096;
+    if !(256..=3840).contains(&off) {
+        rows + 40
+    } else {
+        rows
+    }
+}
+
+/// `at` (`N` columns of `rows`, each `column_stride(rows)` apart) = the transpose of the
+/// row-major `a` (`rows × N`).
 fn transpose_fixed<const N: usize>(a: &[f64], at: &mut [f64], rows: usize) {
-    let mut chunks = at.chunks_exact_mut(rows);
-    let mut cols: [&mut [f64]; N] = std::array::from_fn(|_| chunks.next().unwrap_or_default());
+    let mut chunks = at.chunks_exact_mut(column_stride(rows));
+    let mut cols: [&mut [f64]; N] = std::array::from_fn(|_| match chunks.next() {
+        Some(c) => {
+            let len = rows.min(c.len());
+            &mut c[..len]
+        }
+        None => Default::default(),
+    });
     if cols.iter().any(|c| c.len() != rows) {
         return;
     }
@@ -2510,12 +2544,13 @@ mod tests {
 
     fn check_transpose<const W: usize>(rows: usize) {
         let a: Vec<f64> = (0..rows * W).map(|i| i as f64).collect();
-        let mut at = vec![f64::NAN; rows * W];
+        let stride = column_stride(rows);
+        let mut at = vec![f64::NAN; stride * W];
         transpose_fixed::<W>(&a, &mut at, rows);
         for r in 0..rows {
             for j in 0..W {
                 assert_eq!(
-                    at[j * rows + r],
+                    at[j * stride + r],
                     a[r * W + j],
                     "{W} columns, row {r}, column {j}"
                 );
@@ -2525,7 +2560,7 @@ mod tests {
 
     #[test]
     fn fixed_width_transposes_are_transposes() {
-        for rows in [1, 5, 64, 67] {
+        for rows in [1, 5, 64, 67, 511, 512] {
             check_transpose::<6>(rows);
             check_transpose::<7>(rows);
             check_transpose::<8>(rows);
