@@ -1584,11 +1584,13 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         let mr = r1 - r0;
         let (av, ad) = (&self.av[..mr], &self.ad[..mr]);
         let (lb, ub) = (&self.lb[r0..r1], &self.ub[r0..r1]);
-        let mut f = 0.0;
-        for &i in &self.cand[..n_cand] {
+        let cand = &self.cand[..n_cand];
+        // In four lanes: one sum would wait on each addition in turn.
+        let f = sum_in_lanes(n_cand, |j| {
+            let i = cand[j];
             let d = miss(av[i] + t * ad[i], lb[i], ub[i]);
-            f += d * d;
-        }
+            d * d
+        });
         0.5 * f
     }
 
