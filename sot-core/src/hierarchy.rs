@@ -2457,6 +2457,30 @@ mod tests {
             .collect()
     }
 
+    /// Both solvers, at rest, give the same qdot and the same residual at every level, to
+    /// `tol`.
+    fn same_answer(
+        a: &mut HierarchicalSolver,
+        b: &mut HierarchicalSolver,
+        robot: &Joints,
+        tol: f64,
+    ) -> Result<(), TestCaseError> {
+        let qa = a.solve(robot, &[0.0; N], 0.0).expect("solves").to_vec();
+        let qb = b.solve(robot, &[0.0; N], 0.0).expect("solves").to_vec();
+        for (x, y) in qa.iter().zip(&qb) {
+            prop_assert!((x - y).abs() < tol, "{qa:?} vs {qb:?}");
+        }
+        for (la, lb) in a.levels().zip(b.levels()) {
+            let (x, y) = (la.residual_norm, lb.residual_norm);
+            prop_assert!(
+                (x - y).abs() < tol * (1.0 + y),
+                "level {}: {x} vs {y}",
+                la.priority
+            );
+        }
+        Ok(())
+    }
+
     fn unscreened() -> SolverSettings {
         SolverSettings {
             screen_frozen_above: usize::MAX,
@@ -2614,15 +2638,7 @@ mod tests {
                 a = with_hard_box(a, limit, h);
                 b = with_hard_box(b, limit, h);
             }
-            let qa = a.solve(&robot, &[0.0; N], 0.0).expect("solves").to_vec();
-            let qb = b.solve(&robot, &[0.0; N], 0.0).expect("solves").to_vec();
-            for (x, y) in qa.iter().zip(&qb) {
-                prop_assert!((x - y).abs() < 1e-6, "{qa:?} vs {qb:?}");
-            }
-            for (la, lb) in a.levels().zip(b.levels()) {
-                let (x, y) = (la.residual_norm, lb.residual_norm);
-                prop_assert!((x - y).abs() < 1e-6 * (1.0 + y), "level {}: {x} vs {y}", la.priority);
-            }
+            same_answer(&mut a, &mut b, &robot, 1e-6)?;
         }
     }
 
@@ -2647,15 +2663,7 @@ mod tests {
             let robot = joints();
             let mut a = pinned(SolverSettings::default(), &planes, &axes(pull, &goal), &below);
             let mut b = pinned(unscreened(), &planes, &axes(pull, &goal), &below);
-            let qa = a.solve(&robot, &[0.0; N], 0.0).expect("solves").to_vec();
-            let qb = b.solve(&robot, &[0.0; N], 0.0).expect("solves").to_vec();
-            for (x, y) in qa.iter().zip(&qb) {
-                prop_assert!((x - y).abs() < 1e-8, "{qa:?} vs {qb:?}");
-            }
-            for (la, lb) in a.levels().zip(b.levels()) {
-                let (x, y) = (la.residual_norm, lb.residual_norm);
-                prop_assert!((x - y).abs() < 1e-8 * (1.0 + y), "level {}: {x} vs {y}", la.priority);
-            }
+            same_answer(&mut a, &mut b, &robot, 1e-8)?;
         }
     }
 }
