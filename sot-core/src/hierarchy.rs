@@ -36,6 +36,7 @@
 use std::sync::Arc;
 
 use crate::error::SolveError;
+use crate::qp::active_set::dot;
 use crate::qp::{ActiveSetBackend, QpBackend, QpProblem};
 use crate::robot::{KinematicsCache, RobotModel};
 use crate::task::{RowKind, Task, TaskContext, TaskRows};
@@ -927,26 +928,18 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         let (v, w) = (&self.vals[lo..g1], &self.slack[lo..g1]);
         let (lb, ub) = (&self.lb[lo..g1], &self.ub[lo..g1]);
         let (fl, fu) = (&mut self.fl[lo..g1], &mut self.fu[lo..g1]);
+        // One loop per rule, so that each one's constant widening folds away.
+        let mut pass = |before: f64, after: f64| {
+            for i in 0..g1 - lo {
+                (fl[i], fu[i]) = soft_frozen(lb[i], ub[i], w[i], v[i], before, after);
+            }
+        };
         match rule {
-            FreezeRule::Reference => {
-                for i in 0..g1 - lo {
-                    fl[i] = lower(lb[i] + w[i], v[i]) - tol;
-                    fu[i] = upper(ub[i] + w[i], v[i]) + tol;
-                }
-            }
-            FreezeRule::Bounded => {
-                for i in 0..g1 - lo {
-                    fl[i] = lower(lb[i] + w[i] - tol, v[i]);
-                    fu[i] = upper(ub[i] + w[i] + tol, v[i]);
-                }
-            }
+            FreezeRule::Reference => pass(0.0, tol),
+            FreezeRule::Bounded => pass(tol, 0.0),
         }
-        let first = self.special.partition_point(|&r| r < lo);
-        for idx in first..self.special.len() {
+        for idx in self.special_span(lo..g1) {
             let r = self.special[idx];
-            if r >= g1 {
-                break;
-            }
             let (l, u) = self.special_bounds(r, n, widen_equalities);
             self.fl[r] = l;
             self.fu[r] = u;
@@ -968,8 +961,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         for i in 0..g1 - lo {
             let (l, u, v) = (fl[i], fu[i], v[i]);
             // Inequalities the level above ended on (or next to) are likely active here.
-            let near = 2.0 * tol + 1e-12 * (1.0 + v.abs());
-            let t = (l != u) & ((u - v <= near) | (v - l <= near));
+            let t = is_tight(l, u, v, tol);
             tight[i] = t;
             in_qp[i] = !screen | (l == u) | t | needed[i];
         }
@@ -982,8 +974,8 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             let mut lanes = [f64::INFINITY; 4];
             let reach = |i: usize| {
                 let shift = soft[i] * w[i];
-                let inside = lower(v[i] - (lb[i] + shift), (ub[i] + shift) - v[i]);
-                let r = (inside - 2.0 * tol - 2e-12 * (1.0 + v[i].abs())) * inv_norm[i];
+                let room = lower(v[i] - (lb[i] + shift), (ub[i] + shift) - v[i]);
+                let r = reach_of(room, v[i], tol, inv_norm[i]);
                 if in_qp[i] { f64::INFINITY } else { r }
             };
             let len = g1 - lo;
@@ -1046,35 +1038,42 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         }
     }
 
+    /// Row `r`'s frozen bounds at `vals[r]`, equalities not widened (the lazy freeze and the
+    /// freeze of watched rows, which never retry).
+    #[inline(always)]
+    fn frozen_at(&self, r: usize, n: usize, before: f64, after: f64) -> (f64, f64) {
+        if self.kinds[r] == RowKind::Equality || self.hard[r] {
+            self.special_bounds(r, n, false)
+        } else {
+            let (lb, ub, w, v) = (self.lb[r], self.ub[r], self.slack[r], self.vals[r]);
+            soft_frozen(lb, ub, w, v, before, after)
+        }
+    }
+
+    /// The indices in `special` of the equality and hard rows within `rows`.
+    fn special_span(&self, rows: std::ops::Range<usize>) -> std::ops::Range<usize> {
+        let first = self.special.partition_point(|&r| r < rows.start);
+        let end = self.special.partition_point(|&r| r < rows.end);
+        first..end.max(first)
+    }
+
     /// The lazy freeze's first part: the rows `..old` in the QP are frozen again at `prev`
     /// (the others keep their bounds, and stay out). Rows once in the QP stay in: a
     /// constraint of the level more or less does not change its optimum.
     fn refreeze_qp_rows(&mut self, old: usize, n: usize) {
         let tol = self.settings.freeze_tol;
+        let (before, after) = widening(self.settings.freeze_rule, tol);
         if self.qp_list != old {
             self.list_qp_rows(old);
         }
         for idx in 0..self.qp_count {
             let r = self.qp_rows[idx];
-            let v: f64 = self.a[r * n..(r + 1) * n]
-                .iter()
-                .zip(&self.prev)
-                .map(|(p, q)| p * q)
-                .sum();
+            let v = dot(&self.a[r * n..(r + 1) * n], &self.prev);
             self.vals[r] = v;
-            let (lb, ub, w) = (self.lb[r], self.ub[r], self.slack[r]);
-            let (l, u) = if self.kinds[r] == RowKind::Equality || self.hard[r] {
-                self.special_bounds(r, n, false)
-            } else {
-                match self.settings.freeze_rule {
-                    FreezeRule::Reference => (lower(lb + w, v) - tol, upper(ub + w, v) + tol),
-                    FreezeRule::Bounded => (lower(lb + w - tol, v), upper(ub + w + tol, v)),
-                }
-            };
+            let (l, u) = self.frozen_at(r, n, before, after);
             self.fl[r] = l;
             self.fu[r] = u;
-            let near = 2.0 * tol + 1e-12 * (1.0 + v.abs());
-            self.tight[r] = (l != u) & ((u - v <= near) | (v - l <= near));
+            self.tight[r] = is_tight(l, u, v, tol);
         }
     }
 
@@ -1499,8 +1498,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 continue;
             }
             let a = &self.a[r * n..(r + 1) * n];
-            let at_x: f64 = a.iter().zip(&self.x[..n]).map(|(p, q)| p * q).sum();
-            let along: f64 = a.iter().zip(&self.step[..n]).map(|(p, q)| p * q).sum();
+            let (at_x, along) = (dot(a, &self.x[..n]), dot(a, &self.step[..n]));
             for v in [at_x, at_x + along] {
                 assert!(
                     self.lb[r] < v && v < self.ub[r],
@@ -1520,6 +1518,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
     fn watch_rows(&mut self, k: usize, t: f64, radius: f64) -> usize {
         let (r0, r1) = self.levels[k].rows;
         let mr = r1 - r0;
+        let (reach, tol) = self.watch_reach(radius);
         let (av, ad) = (&mut self.av[..mr], &self.ad[..mr]);
         let (lb, ub) = (&self.lb[r0..r1], &self.ub[r0..r1]);
         let (soft, eq, inv) = (
@@ -1527,25 +1526,26 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             &self.eq_w[r0..r1],
             &self.inv_norm[r0..r1],
         );
-        let xnorm = self.x[..self.n].iter().map(|v| v * v).sum::<f64>().sqrt();
-        // Also `2·freeze_tol` from every bound: a row not watched is then never tight when
-        // frozen below (see `freeze_watched`).
-        let tol = self.settings.freeze_tol;
-        let reach = radius + 1e-9 * (1.0 + xnorm + radius);
         let mut count = 0;
         for i in 0..mr {
             av[i] += t * ad[i];
-            let v = av[i];
-            // Negative when violated; infinite against infinite bounds.
-            let inside = lower(v - lb[i], ub[i] - v) - 2.0 * tol - 1e-9 * (1.0 + v.abs());
             self.watch[count] = i;
-            count += usize::from(
-                soft[i] * (eq[i] + f64::from(u8::from(inside * inv[i] <= reach))) > 0.0,
-            );
+            count += watched_row(av[i], lb[i], ub[i], soft[i], eq[i], inv[i], reach, tol);
         }
         self.watch_at.copy_from_slice(&self.x[..self.n]);
         self.watch_radius = radius;
         count
+    }
+
+    /// The reach of a ball of `radius` around `x` in [`watched_row`]'s test, with a rounding
+    /// margin, and the freeze tolerance: a row not watched is also `2·freeze_tol` from every
+    /// bound, so it is never tight when frozen below (see `freeze_watched`).
+    fn watch_reach(&self, radius: f64) -> (f64, f64) {
+        let xnorm = self.x[..self.n].iter().map(|v| v * v).sum::<f64>().sqrt();
+        (
+            radius + 1e-9 * (1.0 + xnorm + radius),
+            self.settings.freeze_tol,
+        )
     }
 
     /// After a watched step to `x`: when the ball of `radius` around `x` lies within the
@@ -1559,18 +1559,15 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             return n_watch;
         }
         let r0 = self.levels[k].rows.0;
-        let xnorm = self.x[..n].iter().map(|v| v * v).sum::<f64>().sqrt();
-        let tol = self.settings.freeze_tol;
-        let reach = radius + 1e-9 * (1.0 + xnorm + radius);
+        let (reach, tol) = self.watch_reach(radius);
         let mut count = 0;
         for idx in 0..n_watch {
             let i = self.watch[idx];
             let r = r0 + i;
-            let v = self.av[i];
-            let inside = lower(v - self.lb[r], self.ub[r] - v) - 2.0 * tol - 1e-9 * (1.0 + v.abs());
+            let (v, lb, ub) = (self.av[i], self.lb[r], self.ub[r]);
+            let (soft, eq, inv) = (self.soft_w[r], self.eq_w[r], self.inv_norm[r]);
             self.watch[count] = i;
-            let keep = self.eq_w[r] + f64::from(u8::from(inside * self.inv_norm[r] <= reach));
-            count += usize::from(self.soft_w[r] * keep > 0.0);
+            count += watched_row(v, lb, ub, soft, eq, inv, reach, tol);
         }
         self.watch_at.copy_from_slice(&self.x[..n]);
         self.watch_radius = radius;
@@ -1615,12 +1612,8 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         loop {
             let mut m = self.write_frozen(r0, n, n);
             // The level's hard rows, among the rows listed at rebuild as special.
-            let first = self.special.partition_point(|&r| r < r0);
-            for idx in first..self.special.len() {
+            for idx in self.special_span(r0..r1) {
                 let r = self.special[idx];
-                if r >= r1 {
-                    break;
-                }
                 if !self.hard[r] {
                     continue;
                 }
@@ -1659,13 +1652,8 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         for idx in 0..self.watched_end {
             self.finish_row(r0 + self.watch[idx], n);
         }
-        let first = self.special.partition_point(|&r| r < r0);
-        for idx in first..self.special.len() {
-            let r = self.special[idx];
-            if r >= r1 {
-                break;
-            }
-            self.finish_row(r, n);
+        for idx in self.special_span(r0..r1) {
+            self.finish_row(self.special[idx], n);
         }
         #[cfg(test)]
         {
@@ -1683,11 +1671,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
 
     /// Row `r`'s value at qdot and its slack.
     fn finish_row(&mut self, r: usize, n: usize) {
-        let v: f64 = self.a[r * n..(r + 1) * n]
-            .iter()
-            .zip(&self.qdot)
-            .map(|(p, q)| p * q)
-            .sum();
+        let v = dot(&self.a[r * n..(r + 1) * n], &self.qdot);
         self.vals[r] = v;
         self.slack[r] = v - v.clamp(self.lb[r], self.ub[r]);
     }
@@ -1699,11 +1683,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         let (r0, r1) = self.levels[k].rows;
         let tol = self.settings.freeze_tol;
         for r in r0..r1 {
-            let v: f64 = self.a[r * n..(r + 1) * n]
-                .iter()
-                .zip(&self.qdot)
-                .map(|(p, q)| p * q)
-                .sum();
+            let v = dot(&self.a[r * n..(r + 1) * n], &self.qdot);
             let w = v - v.clamp(self.lb[r], self.ub[r]);
             assert_eq!(
                 w, self.slack[r],
@@ -1729,10 +1709,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
     /// before a row left out of the QP could matter (see `freeze_bounds`), for these rows.
     fn freeze_watched(&mut self, s0: usize, r0: usize, n: usize, screen: bool, radius: f64) -> f64 {
         let tol = self.settings.freeze_tol;
-        let (before, after) = match self.settings.freeze_rule {
-            FreezeRule::Reference => (0.0, tol),
-            FreezeRule::Bounded => (tol, 0.0),
-        };
+        let (before, after) = widening(self.settings.freeze_rule, tol);
         for r in s0..r0 {
             self.fl[r] = self.lb[r] - tol;
             self.fu[r] = self.ub[r] + tol;
@@ -1740,12 +1717,12 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             self.in_qp[r] = !screen | self.needed[r];
         }
         let mut radius = radius;
-        let first = self.special.partition_point(|&r| r < s0);
-        let (mut iw, mut is) = (0, first);
+        let specials = self.special_span(s0..r0);
+        let (mut iw, mut is) = (0, specials.start);
         // The watched rows and the equality and hard rows, merged in stack order.
         loop {
             let w = (iw < self.watched_end).then(|| s0 + self.watch[iw]);
-            let sp = self.special.get(is).copied().filter(|&r| r < r0);
+            let sp = (is < specials.end).then(|| self.special[is]);
             let r = match (w, sp) {
                 (Some(a), Some(b)) if a == b => {
                     iw += 1;
@@ -1767,29 +1744,17 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 (None, None) => break,
             };
             let v = self.vals[r];
-            let (l, u) = if self.kinds[r] == RowKind::Equality || self.hard[r] {
-                self.special_bounds(r, n, false)
-            } else {
-                let w = self.slack[r];
-                (
-                    lower(self.lb[r] + w - before, v) - after,
-                    upper(self.ub[r] + w + before, v) + after,
-                )
-            };
+            let (l, u) = self.frozen_at(r, n, before, after);
             self.fl[r] = l;
             self.fu[r] = u;
-            let near = 2.0 * tol + 1e-12 * (1.0 + v.abs());
-            let t = (l != u) & ((u - v <= near) | (v - l <= near));
+            let t = is_tight(l, u, v, tol);
             self.tight[r] = t;
             let inside = !screen | (l == u) | t | self.needed[r];
             self.in_qp[r] = inside;
             if !inside {
                 let shift = self.soft_w[r] * self.slack[r];
                 let room = lower(v - (self.lb[r] + shift), (self.ub[r] + shift) - v);
-                radius = lower(
-                    radius,
-                    (room - 2.0 * tol - 2e-12 * (1.0 + v.abs())) * self.inv_norm[r],
-                );
+                radius = lower(radius, reach_of(room, v, tol, self.inv_norm[r]));
             }
         }
         // For the tests: every row's frozen bounds and tightness are those of the full
@@ -1800,28 +1765,16 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         }
         #[cfg(test)]
         for r in s0..r0 {
-            let v: f64 = self.a[r * n..(r + 1) * n]
-                .iter()
-                .zip(&self.prev)
-                .map(|(p, q)| p * q)
-                .sum();
-            let w = self.slack[r];
+            let v = dot(&self.a[r * n..(r + 1) * n], &self.prev);
             let (l, u) = if self.kinds[r] == RowKind::Equality || self.hard[r] {
-                let mut me = (self.fl[r], self.fu[r]);
-                if self.kinds[r] == RowKind::Equality {
-                    me = (self.lb[r] + w, self.lb[r] + w);
-                }
-                me
+                // Frozen from `vals[r]`, which the watched finish computed as `v` is here.
+                assert_eq!(self.vals[r], v, "row {r}: value");
+                self.special_bounds(r, n, false)
             } else {
-                (
-                    lower(self.lb[r] + w - before, v) - after,
-                    upper(self.ub[r] + w + before, v) + after,
-                )
+                soft_frozen(self.lb[r], self.ub[r], self.slack[r], v, before, after)
             };
             assert_eq!((l, u), (self.fl[r], self.fu[r]), "row {r} at {v}");
-            let near = 2.0 * tol + 1e-12 * (1.0 + v.abs());
-            let t = (l != u) & ((u - v <= near) | (v - l <= near));
-            assert_eq!(t, self.tight[r], "row {r}: tight");
+            assert_eq!(is_tight(l, u, v, tol), self.tight[r], "row {r}: tight");
         }
         radius
     }
@@ -1895,11 +1848,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             let (rows_at_end, n_cand) = if within {
                 for &i in &self.watch[..n_watch] {
                     let r = r0 + i;
-                    self.ad[i] = self.a[r * n..(r + 1) * n]
-                        .iter()
-                        .zip(&self.step[..n])
-                        .map(|(p, q)| p * q)
-                        .sum();
+                    self.ad[i] = dot(&self.a[r * n..(r + 1) * n], &self.step[..n]);
                 }
                 #[cfg(test)]
                 self.check_unwatched(k, n, n_watch);
@@ -1970,18 +1919,16 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             let f_before = f_prev;
             f_prev = f;
             self.x[..n].copy_from_slice(&self.qdot[..n]);
-            if n_watch > 0 {
-                // Newton's steps shrink, and so can the ball: the next steps are expected
-                // within twice this one.
-                // (At most sixteen times smaller at once: a tiny step is not always the last.)
-                let length = t * self.step[..n].iter().map(|v| v * v).sum::<f64>().sqrt();
+            // Newton's steps shrink: the next ones are expected within twice this one, and the
+            // ball shrinks with them (at most sixteen times at once: a tiny step is not always
+            // the last).
+            let length = t * self.step[..n].iter().map(|v| v * v).sum::<f64>().sqrt();
+            n_watch = if n_watch > 0 {
                 let radius = (2.0 * length).max(self.watch_radius / 16.0);
-                n_watch = self.shrink_watch(k, n_watch, radius);
+                self.shrink_watch(k, n_watch, radius)
             } else {
-                // Newton's steps shrink: the next ones are expected within twice this one.
-                let length = t * self.step[..n].iter().map(|v| v * v).sum::<f64>().sqrt();
-                n_watch = self.watch_rows(k, t, 2.0 * length);
-            }
+                self.watch_rows(k, t, 2.0 * length)
+            };
             // Converged to rounding: rows sitting on their bounds may flip sides by 1e-16
             // from step to step without changing anything.
             // (A clipped step's end is not the model's minimiser: it proves nothing.)
@@ -2037,7 +1984,7 @@ fn unconstrained_minimiser(qp: &QpProblem<'_>, l: &mut [f64], x: &mut [f64]) -> 
         return None;
     }
     Some((0..qp.m()).all(|r| {
-        let v: f64 = qp.row(r).iter().zip(&*x).map(|(a, b)| a * b).sum();
+        let v = dot(qp.row(r), x);
         qp.l[r] <= v && v <= qp.u[r]
     }))
 }
@@ -2048,8 +1995,7 @@ fn feasible_fraction(qp: &QpProblem<'_>, x: &[f64], y: &[f64]) -> f64 {
     let mut t = 1.0f64;
     for r in 0..qp.m() {
         let row = qp.row(r);
-        let v0: f64 = row.iter().zip(x).map(|(a, b)| a * b).sum();
-        let v1: f64 = row.iter().zip(y).map(|(a, b)| a * b).sum();
+        let (v0, v1) = (dot(row, x), dot(row, y));
         let (l, u) = (qp.l[r], qp.u[r]);
         if !(l <= v0 && v0 <= u) {
             return 0.0;
@@ -2176,6 +2122,61 @@ fn level_error(entries: &[Entry], lv: &Level, source: crate::qp::QpError) -> Sol
         task: Arc::from(entries[lv.first_entry].task.name()),
         source,
     }
+}
+
+/// `(before, after)` of a soft row's frozen bounds (see [`soft_frozen`]) under `rule`: the
+/// reference rule widens after the min/max, the bounded rule before.
+fn widening(rule: FreezeRule, tol: f64) -> (f64, f64) {
+    match rule {
+        FreezeRule::Reference => (0.0, tol),
+        FreezeRule::Bounded => (tol, 0.0),
+    }
+}
+
+/// A soft row's frozen bounds at value `v`, with slack `w`, widened by `before` and `after`
+/// (see [`widening`]); `x − 0` is `x`, so one formula gives either rule bit for bit.
+#[inline(always)]
+fn soft_frozen(lb: f64, ub: f64, w: f64, v: f64, before: f64, after: f64) -> (f64, f64) {
+    (
+        lower(lb + w - before, v) - after,
+        upper(ub + w + before, v) + after,
+    )
+}
+
+/// Whether a frozen inequality `[l, u]` is tight at `v`: the level above ended on it, or next
+/// to it (within `2·tol` and rounding).
+#[inline(always)]
+fn is_tight(l: f64, u: f64, v: f64, tol: f64) -> bool {
+    let near = 2.0 * tol + 1e-12 * (1.0 + v.abs());
+    (l != u) & ((u - v <= near) | (v - l <= near))
+}
+
+/// How far qdot may move (2-norm) before a row with value `v` and `1/‖a‖₂ = inv`, `room`
+/// inside the interval where its frozen bounds do not depend on `v`, could leave it or come
+/// within `2·tol` (and rounding) of its end, where it would be tight.
+#[inline(always)]
+fn reach_of(room: f64, v: f64, tol: f64, inv: f64) -> f64 {
+    (room - 2.0 * tol - 2e-12 * (1.0 + v.abs())) * inv
+}
+
+/// Whether a row of an eliminated level, value `v`, counts somewhere within `reach` of its
+/// point (`watch_rows`): an equality, or a soft row violated or within `reach·‖a‖₂` of a bound,
+/// with `2·tol` and a rounding margin besides. 1 or 0.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn watched_row(
+    v: f64,
+    lb: f64,
+    ub: f64,
+    soft: f64,
+    eq: f64,
+    inv: f64,
+    reach: f64,
+    tol: f64,
+) -> usize {
+    // Negative when violated; infinite against infinite bounds.
+    let inside = lower(v - lb, ub - v) - 2.0 * tol - 1e-9 * (1.0 + v.abs());
+    usize::from(soft * (eq + f64::from(u8::from(inside * inv <= reach))) > 0.0)
 }
 
 /// How far `v` is outside `[lb, ub]` (lb ≤ ub), signed: positive above, negative below, 0
