@@ -281,11 +281,63 @@ pub fn panda_rows_solver(panda: &Panda, rows: usize) -> HierarchicalSolver {
 }
 
 /// Panda: limits and table, then one level of `planes` random half-spaces `a·qdot ≤ b`
-/// (about a tenth of them binding near the neutral pose) with a TCP goal, then posture.
+/// (about a tenth of them binding near the neutral pose) with a TCP goal, then posture. The
+/// half-spaces are a [`LinearTask`], which keeps its rows from one cycle to the next
+/// ([`sot_core::TaskRows::keep_a`]).
 pub fn panda_planes_solver(
     panda: &Panda,
     planes: usize,
     settings: SolverSettings,
+) -> HierarchicalSolver {
+    planes_solver(panda, planes, settings, false)
+}
+
+/// [`panda_planes_solver`] with half-spaces whose rows are written again every cycle, as those
+/// of a point cloud or a mesh that moves with the robot would be (the same rows, so the same
+/// answers): what keeping them saves.
+pub fn panda_rewritten_planes_solver(
+    panda: &Panda,
+    planes: usize,
+    settings: SolverSettings,
+) -> HierarchicalSolver {
+    planes_solver(panda, planes, settings, true)
+}
+
+/// Upper-bound rows written whole every cycle, never kept.
+struct Rewritten {
+    a: Vec<f64>,
+    ub: Vec<f64>,
+}
+
+impl Task for Rewritten {
+    fn name(&self) -> &str {
+        "planes"
+    }
+    fn dim(&self) -> usize {
+        self.ub.len()
+    }
+    fn row_kind(&self, _: usize) -> sot_core::RowKind {
+        sot_core::RowKind::Upper
+    }
+    fn update(
+        &mut self,
+        _: &mut sot_core::TaskContext<'_>,
+        rows: &mut sot_core::TaskRows<'_>,
+    ) -> Result<(), sot_core::TaskError> {
+        rows.a_rows_mut().copy_from_slice(&self.a);
+        rows.bounds_mut().1.copy_from_slice(&self.ub);
+        Ok(())
+    }
+    fn error_norm(&self) -> f64 {
+        0.0
+    }
+}
+
+fn planes_solver(
+    panda: &Panda,
+    planes: usize,
+    settings: SolverSettings,
+    rewritten: bool,
 ) -> HierarchicalSolver {
     let mut s = nominal_solver(panda, sot_core::qp::ActiveSetBackend::default());
     s.set_settings(settings);
@@ -300,16 +352,18 @@ pub fn panda_planes_solver(
             }
         })
         .collect();
-    s.add_task(
-        2,
+    let task: Box<dyn Task> = if rewritten {
+        Box::new(Rewritten { a, ub })
+    } else {
         Box::new(build(LinearTask::new(
             "planes",
             7,
             a,
             vec![f64::NEG_INFINITY; planes],
             ub,
-        ))),
-    );
+        )))
+    };
+    s.add_task(2, task);
     s
 }
 
@@ -552,6 +606,18 @@ pub fn run_report(
             st.median_us / nominal.median_us,
             nominal.median_us
         ));
+        if planes == 500 {
+            // The same rows written again every cycle (a task that cannot keep them).
+            let mut s = panda_rewritten_planes_solver(&panda, planes, SolverSettings::default());
+            let rw = time_cycles(&mut s, &panda, these, passes.min(2));
+            let nominal = time_cycles(&mut base, &panda, these, passes.min(2));
+            out(&format!(
+                "{}  (rows written every cycle; {:.1}x the nominal cycle, {:.2} µs alongside)",
+                scaling_line(&format!("planes={planes:<6}"), &rw),
+                rw.median_us / nominal.median_us,
+                nominal.median_us
+            ));
+        }
     }
     out("# task update cost (median, including the frame's forward kinematics)");
     crate::link_types();
@@ -594,6 +660,21 @@ mod tests {
         s.solve(&panda, &Panda::NEUTRAL, 0.0).unwrap();
         let sizes: Vec<usize> = s.levels().map(|l| l.slacks.len()).collect();
         assert_eq!(sizes, vec![8, 40, 7]);
+    }
+
+    /// The two half-space lines time the same problem: kept and rewritten rows give the same
+    /// answers, bit for bit.
+    #[test]
+    fn kept_and_rewritten_planes_agree() {
+        let panda = Panda::new();
+        let mut kept = panda_planes_solver(&panda, 500, SolverSettings::default());
+        let mut rewritten = panda_rewritten_planes_solver(&panda, 500, SolverSettings::default());
+        for q in states(&Panda::NEUTRAL, 20, 0.2, 42) {
+            let a = kept.solve(&panda, &q, 0.0).unwrap().to_vec();
+            let b = rewritten.solve(&panda, &q, 0.0).unwrap().to_vec();
+            assert_eq!(a, b);
+            assert!(a.iter().any(|v| *v != 0.0));
+        }
     }
 
     /// The per-type report leaves no registered type out: a sample that fails to build

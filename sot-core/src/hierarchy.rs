@@ -118,6 +118,11 @@ struct Entry {
     /// Every row of the task is an upper bound (a point cloud's or a mesh's half-spaces):
     /// its rows are checked as a block.
     all_upper: bool,
+    /// The solver's block of `A` holds what the task wrote at its last update, checked, with
+    /// its column form and norms: the task may keep it ([`TaskRows::keep_a`]).
+    held: bool,
+    /// The task kept its `A` at this cycle's update.
+    kept: bool,
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -426,6 +431,8 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             row: 0,
             error_norm: f64::NAN,
             all_upper: false,
+            held: false,
+            kept: false,
         });
         self.dirty = true;
         id
@@ -484,9 +491,11 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         self.index(id).map(|i| &*self.entries[i].task)
     }
 
-    /// A task on the stack, to change its parameters in place.
+    /// A task on the stack, to change its parameters in place. Its next update writes its
+    /// rows whole (it cannot [keep](TaskRows::keep_a) them), whatever was changed.
     pub fn task_mut(&mut self, id: TaskId) -> Option<&mut dyn Task> {
         let i = self.index(id)?;
+        self.entries[i].held = false;
         Some(&mut *self.entries[i].task)
     }
 
@@ -500,6 +509,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
     /// ```
     pub fn task_as_mut<T: Task>(&mut self, id: TaskId) -> Option<&mut T> {
         let i = self.index(id)?;
+        self.entries[i].held = false;
         let any: &mut dyn std::any::Any = &mut *self.entries[i].task;
         any.downcast_mut::<T>()
     }
@@ -546,6 +556,8 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         for (i, e) in self.entries.iter_mut().enumerate() {
             e.dim = e.task.dim();
             e.row = rows;
+            // Rows move, and the column form starts again.
+            e.held = false;
             if self.levels.last().is_none_or(|l| l.priority != e.priority) {
                 self.levels.push(Level {
                     priority: e.priority,
@@ -732,11 +744,15 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         for e in &mut self.entries {
             let level = e.priority;
             let (r0, r1) = (e.row, e.row + e.dim);
-            let mut rows = TaskRows::new(
+            // Held again only once checked and transposed (below): an error on the way leaves
+            // the task to write its rows next time.
+            let held = std::mem::replace(&mut e.held, false);
+            let mut rows = TaskRows::holding(
                 &mut self.a[r0 * n..r1 * n],
                 &mut self.lb[r0..r1],
                 &mut self.ub[r0..r1],
                 n,
+                held,
             );
             let mut ctx = TaskContext {
                 q,
@@ -751,11 +767,12 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                     level,
                     source,
                 })?;
+            e.kept = rows.a_kept();
             e.error_norm = e.task.error_norm();
             // The whole block at once, without an early exit; the row is looked for only when
-            // there is one to name.
+            // there is one to name. A kept block was checked when it was written.
             let block = &self.a[r0 * n..r1 * n];
-            let a_finite = block.iter().fold(true, |ok, v| ok & v.is_finite());
+            let a_finite = e.kept || block.iter().fold(true, |ok, v| ok & v.is_finite());
             if e.all_upper && a_finite {
                 // Rows `a·x ≤ ub`: lb is −∞, and ub may be any number or +∞ (a free row);
                 // only NaN and −∞ are wrong, and no bounds can cross.
@@ -820,34 +837,17 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         }
 
         if self.cols {
-            let rows = self.lb.len();
-            // Arms have 6 to 8 joints: at a fixed width each row's entries go to their
-            // columns without index checks.
-            match n {
-                6 => transpose_fixed::<6>(&self.a, &mut self.at, rows),
-                7 => transpose_fixed::<7>(&self.a, &mut self.at, rows),
-                8 => transpose_fixed::<8>(&self.a, &mut self.at, rows),
-                _ => {
-                    for (r, row) in self.a.chunks_exact(n).enumerate() {
-                        for (j, v) in row.iter().enumerate() {
-                            self.at[j * column_stride(rows) + r] = *v;
-                        }
-                    }
+            // Only the blocks written this cycle; a kept block's columns and norms are those
+            // of its rows already.
+            for i in 0..self.entries.len() {
+                let e = &self.entries[i];
+                if !e.kept {
+                    self.columns_of(e.row..e.row + e.dim, n);
                 }
             }
-            // The rows' norms from the columns: passes of independent sums, in the order a
-            // row's own sum would take.
-            let inv = &mut self.inv_norm[..rows];
-            inv.fill(0.0);
-            for col in self.at.chunks_exact(column_stride(rows)) {
-                for (s, c) in inv.iter_mut().zip(col) {
-                    *s += c * c;
-                }
-            }
-            // A zero row gets the largest number, not an infinity: its products stay finite.
-            for s in inv.iter_mut() {
-                *s = (1.0 / s.sqrt()).min(f64::MAX);
-            }
+        }
+        for e in &mut self.entries {
+            e.held = true;
         }
         self.prev.iter_mut().for_each(|v| *v = 0.0);
         self.vals_ok = 0..0;
@@ -873,6 +873,39 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             }
         }
         Ok(())
+    }
+
+    /// The column form and the norms of stack rows `range`.
+    fn columns_of(&mut self, range: std::ops::Range<usize>, n: usize) {
+        let rows = self.lb.len();
+        let stride = column_stride(rows);
+        // Arms have 6 to 8 joints: at a fixed width each row's entries go to their columns
+        // without index checks.
+        match n {
+            6 => transpose_fixed::<6>(&self.a, &mut self.at, rows, range.clone()),
+            7 => transpose_fixed::<7>(&self.a, &mut self.at, rows, range.clone()),
+            8 => transpose_fixed::<8>(&self.a, &mut self.at, rows, range.clone()),
+            _ => {
+                for r in range.clone() {
+                    for (j, v) in self.a[r * n..(r + 1) * n].iter().enumerate() {
+                        self.at[j * stride + r] = *v;
+                    }
+                }
+            }
+        }
+        // The rows' norms from the columns: passes of independent sums, in the order a row's
+        // own sum would take.
+        let inv = &mut self.inv_norm[range.clone()];
+        inv.fill(0.0);
+        for col in self.at.chunks_exact(stride) {
+            for (s, c) in inv.iter_mut().zip(&col[range.clone()]) {
+                *s += c * c;
+            }
+        }
+        // A zero row gets the largest number, not an infinity: its products stay finite.
+        for s in inv.iter_mut() {
+            *s = (1.0 / s.sqrt()).min(f64::MAX);
+        }
     }
 
     /// Freezes the rows of the levels above level `k` at the previous level's answer: their
@@ -2230,21 +2263,27 @@ fn column_stride(rows: usize) -> usize {
     }
 }
 
-/// `at` (`N` columns of `rows`, each `column_stride(rows)` apart) = the transpose of the
-/// row-major `a` (`rows × N`).
-fn transpose_fixed<const N: usize>(a: &[f64], at: &mut [f64], rows: usize) {
+/// Rows `range` of `at` (`N` columns of `rows`, each `column_stride(rows)` apart) = the
+/// transpose of those of the row-major `a` (`rows × N`).
+fn transpose_fixed<const N: usize>(
+    a: &[f64],
+    at: &mut [f64],
+    rows: usize,
+    range: std::ops::Range<usize>,
+) {
     let mut chunks = at.chunks_exact_mut(column_stride(rows));
+    let len = range.len();
     let mut cols: [&mut [f64]; N] = std::array::from_fn(|_| match chunks.next() {
-        Some(c) => {
-            let len = rows.min(c.len());
-            &mut c[..len]
-        }
-        None => Default::default(),
+        Some(c) if range.end <= c.len() => &mut c[range.clone()],
+        _ => Default::default(),
     });
-    if cols.iter().any(|c| c.len() != rows) {
+    if cols.iter().any(|c| c.len() != len) || a.len() < range.end * N {
         return;
     }
-    for (r, row) in a.chunks_exact(N).take(rows).enumerate() {
+    for (r, row) in a[range.start * N..range.end * N]
+        .chunks_exact(N)
+        .enumerate()
+    {
         for (col, v) in cols.iter_mut().zip(row) {
             col[r] = *v;
         }
@@ -2569,18 +2608,20 @@ mod tests {
         }
     }
 
-    fn check_transpose<const W: usize>(rows: usize) {
+    /// Rows `range` transposed, and every other entry of the column form left as it was.
+    fn check_transpose<const W: usize>(rows: usize, range: std::ops::Range<usize>) {
         let a: Vec<f64> = (0..rows * W).map(|i| i as f64).collect();
         let stride = column_stride(rows);
         let mut at = vec![f64::NAN; stride * W];
-        transpose_fixed::<W>(&a, &mut at, rows);
-        for r in 0..rows {
+        transpose_fixed::<W>(&a, &mut at, rows, range.clone());
+        for r in 0..stride {
             for j in 0..W {
-                assert_eq!(
-                    at[j * stride + r],
-                    a[r * W + j],
-                    "{W} columns, row {r}, column {j}"
-                );
+                let v = at[j * stride + r];
+                if range.contains(&r) {
+                    assert_eq!(v, a[r * W + j], "{W} columns, row {r}, column {j}");
+                } else {
+                    assert!(v.is_nan(), "{W} columns, row {r} outside {range:?} written");
+                }
             }
         }
     }
@@ -2588,9 +2629,11 @@ mod tests {
     #[test]
     fn fixed_width_transposes_are_transposes() {
         for rows in [1, 5, 64, 67, 511, 512] {
-            check_transpose::<6>(rows);
-            check_transpose::<7>(rows);
-            check_transpose::<8>(rows);
+            for range in [0..rows, 0..rows / 2, rows / 3..rows, rows / 2..rows / 2] {
+                check_transpose::<6>(rows, range.clone());
+                check_transpose::<7>(rows, range.clone());
+                check_transpose::<8>(rows, range);
+            }
         }
     }
 

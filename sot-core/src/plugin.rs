@@ -39,7 +39,7 @@ use crate::registry::{Registry, RegistryError, RobotTypeDecl, TaskTypeDecl, buil
 use crate::task::{RowKind, Task, TaskContext, TaskKind, TaskRows};
 
 /// Version of [`PluginDeclaration`]'s layout and of the registration protocol.
-pub const ABI_VERSION: u32 = 1;
+pub const ABI_VERSION: u32 = 2;
 /// The compiler that built this sot-core.
 pub const RUSTC_VERSION: &str = concat!(env!("SOT_CORE_RUSTC_VERSION"), "\0");
 /// This sot-core's version.

@@ -45,6 +45,10 @@ pub struct TaskRows<'a> {
     lb: &'a mut [f64],
     ub: &'a mut [f64],
     ncols: usize,
+    /// The block holds what this task wrote at its last update (the solver says so).
+    held: bool,
+    /// The task asked to keep it ([`keep_a`](Self::keep_a)) and has not written to it since.
+    kept: bool,
 }
 
 impl<'a> TaskRows<'a> {
@@ -55,7 +59,60 @@ impl<'a> TaskRows<'a> {
     pub fn new(a: &'a mut [f64], lb: &'a mut [f64], ub: &'a mut [f64], ncols: usize) -> Self {
         assert_eq!(lb.len(), ub.len(), "lb and ub lengths differ");
         assert_eq!(a.len(), lb.len() * ncols, "A has the wrong size");
-        Self { a, lb, ub, ncols }
+        Self {
+            a,
+            lb,
+            ub,
+            ncols,
+            held: false,
+            kept: false,
+        }
+    }
+
+    /// [`new`](Self::new), for a block that holds what the task wrote at its last update
+    /// when `held`: the task may then [`keep_a`](Self::keep_a) it.
+    pub(crate) fn holding(
+        a: &'a mut [f64],
+        lb: &'a mut [f64],
+        ub: &'a mut [f64],
+        ncols: usize,
+        held: bool,
+    ) -> Self {
+        let mut rows = Self::new(a, lb, ub, ncols);
+        rows.held = held;
+        rows
+    }
+
+    /// Keeps `A` as this task wrote it at its last update, if the solver still holds it, and
+    /// says whether it does. When it returns `true`, the task need not write `A` this cycle,
+    /// and the solver reuses what it derived from it (its checks, its column form); when it
+    /// returns `false` (the first update, a stack that changed, an error since, or rows not
+    /// held by a solver), the task must write `A`. Writing `A` after keeping it is allowed
+    /// and cancels the keep. The bounds are written every cycle either way.
+    ///
+    /// For a task whose rows do not change between cycles (joint-space half-spaces, static
+    /// obstacles between camera frames), this saves copying, checking and transposing them
+    /// every cycle. A task whose own rows changed since its last update must write them.
+    ///
+    /// ```
+    /// # use sot_core::TaskRows;
+    /// let (mut a, mut lb, mut ub) = (vec![0.0; 2], vec![0.0; 1], vec![0.0; 1]);
+    /// let mut rows = TaskRows::new(&mut a, &mut lb, &mut ub, 2);
+    /// // Buffers of the caller's own hold nothing of the task's: A must be written.
+    /// if !rows.keep_a() {
+    ///     rows.a_rows_mut().copy_from_slice(&[1.0, -1.0]);
+    /// }
+    /// rows.set_bounds(0, f64::NEG_INFINITY, 0.5);
+    /// assert_eq!(rows.row_mut(0), &[1.0, -1.0]);
+    /// ```
+    pub fn keep_a(&mut self) -> bool {
+        self.kept = self.held;
+        self.kept
+    }
+
+    /// Whether `A` was kept ([`keep_a`](Self::keep_a)) and not written since.
+    pub fn a_kept(&self) -> bool {
+        self.kept
     }
     /// Number of rows.
     pub fn nrows(&self) -> usize {
@@ -67,6 +124,7 @@ impl<'a> TaskRows<'a> {
     }
     /// Coefficients of row `i`.
     pub fn row_mut(&mut self, i: usize) -> &mut [f64] {
+        self.kept = false;
         &mut self.a[i * self.ncols..(i + 1) * self.ncols]
     }
     /// All of `A` at once, row-major (`nrows × ncols`): one copy for a task whose rows are
@@ -80,6 +138,7 @@ impl<'a> TaskRows<'a> {
     /// assert_eq!(rows.row_mut(1), &[0.0, 1.0]);
     /// ```
     pub fn a_rows_mut(&mut self) -> &mut [f64] {
+        self.kept = false;
         self.a
     }
     /// All bounds at once.
@@ -96,21 +155,24 @@ impl<'a> TaskRows<'a> {
         self.lb[i] = b;
         self.ub[i] = b;
     }
-    /// Rows `start .. start + len` as their own `TaskRows`, for tasks made of sub-tasks.
+    /// Rows `start .. start + len` as their own `TaskRows`, for tasks made of sub-tasks. The
+    /// sub-tasks write their `A` (they cannot keep it), and this block is no longer kept.
     ///
     /// # Panics
     /// If the range is outside the block; this is a programming error.
     pub fn sub_rows(&mut self, start: usize, len: usize) -> TaskRows<'_> {
         let c = self.ncols;
-        TaskRows {
-            a: &mut self.a[start * c..(start + len) * c],
-            lb: &mut self.lb[start..start + len],
-            ub: &mut self.ub[start..start + len],
-            ncols: c,
-        }
+        self.kept = false;
+        TaskRows::new(
+            &mut self.a[start * c..(start + len) * c],
+            &mut self.lb[start..start + len],
+            &mut self.ub[start..start + len],
+            c,
+        )
     }
     /// `A` as an nalgebra view, for writing whole blocks such as `rows.a_mut().copy_from(&jac)`.
     pub fn a_mut(&mut self) -> DMatrixViewMut<'_, f64, Dyn, Dyn> {
+        self.kept = false;
         let (r, c) = (self.lb.len(), self.ncols);
         DMatrixViewMut::from_slice_with_strides_mut(self.a, r, c, c, 1)
     }

@@ -114,8 +114,11 @@ impl Task for LinearTask {
                 got: self.ncols,
             });
         }
-        // Whole blocks: a task of many rows is copied in three moves, not three per row.
-        rows.a_rows_mut().copy_from_slice(&self.a);
+        // The rows never change: copied only when the solver does not hold them already, and
+        // then whole (one move, not one per row).
+        if !rows.keep_a() {
+            rows.a_rows_mut().copy_from_slice(&self.a);
+        }
         let (lb, ub) = rows.bounds_mut();
         lb.copy_from_slice(&self.lb);
         ub.copy_from_slice(&self.ub);
