@@ -1390,7 +1390,13 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         let (r0, r1) = self.levels[k].rows;
         let mr = r1 - r0;
         let av = &mut self.av[..mr];
-        matvec(&self.at, column_stride(self.lb.len()), r0..r1, x, av);
+        if x.iter().all(|v| *v == 0.0) {
+            // The usual start (the limits above were answered by qdot = 0): every product is
+            // zero, whatever the rows.
+            av.fill(0.0);
+        } else {
+            matvec(&self.at, column_stride(self.lb.len()), r0..r1, x, av);
+        }
         let f = 0.5 * self.settings.eps * x.iter().map(|v| v * v).sum::<f64>();
         let (soft, eq) = (&self.soft_w[r0..r1], &self.eq_w[r0..r1]);
         let (lb, ub) = (&self.lb[r0..r1], &self.ub[r0..r1]);
