@@ -86,8 +86,9 @@ impl<'a> TaskRows<'a> {
     /// Keeps `A` as this task wrote it at its last update, if the solver still holds it, and
     /// says whether it does. When it returns `true`, the task need not write `A` this cycle,
     /// and the solver reuses what it derived from it (its checks, its column form); when it
-    /// returns `false` (the first update, a stack that changed, an error since, or rows not
-    /// held by a solver), the task must write `A`. Writing `A` after keeping it is allowed
+    /// returns `false` (the first update, a stack that changed, `task_mut` since, a cycle whose
+    /// task updates or row checks failed, or rows not held by a solver), the task must write
+    /// `A`. Writing `A` after keeping it is allowed
     /// and cancels the keep. The bounds are written every cycle either way.
     ///
     /// For a task whose rows do not change between cycles (joint-space half-spaces, static
