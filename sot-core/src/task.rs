@@ -88,8 +88,8 @@ impl<'a> TaskRows<'a> {
     /// and the solver reuses what it derived from it (its checks, its column form); when it
     /// returns `false` (the first update, a stack that changed, `task_mut` since, a cycle whose
     /// task updates or row checks failed, or rows not held by a solver), the task must write
-    /// `A`. Writing `A` after keeping it is allowed
-    /// and cancels the keep. The bounds are written every cycle either way.
+    /// `A`. Writing `A` after keeping it is allowed and cancels the keep. The bounds are
+    /// written every cycle either way.
     ///
     /// For a task whose rows do not change between cycles (joint-space half-spaces, static
     /// obstacles between camera frames), this saves copying, checking and transposing them
