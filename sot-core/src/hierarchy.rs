@@ -2534,6 +2534,15 @@ mod tests {
         }
     }
 
+    /// Every soft inequality as a slack variable of its level's QP: what an eliminated level
+    /// must agree with.
+    fn slack_formulation() -> SolverSettings {
+        SolverSettings {
+            eliminate_slacks_above: usize::MAX,
+            ..Default::default()
+        }
+    }
+
     /// The watched Newton steps are taken, and so are steps that leave the ball (then every
     /// row is looked at again), on stacks of the benchmark's shape: the answers are the slack
     /// formulation's, and at every watched step the rows not watched are checked to be
@@ -2541,10 +2550,6 @@ mod tests {
     #[test]
     fn watched_steps_and_exits_are_both_exercised() {
         let robot = joints();
-        let slack = SolverSettings {
-            eliminate_slacks_above: usize::MAX,
-            ..Default::default()
-        };
         let (mut watched, mut exits, mut finishes, mut freezes, mut clipped) = (0, 0, 0, 0, 0);
         for seed in 0..40u64 {
             let planes = planes_from(seed, 100 + 2 * seed as usize);
@@ -2560,11 +2565,9 @@ mod tests {
             // One stack in four below velocity limits that the pull exceeds.
             let limit = (seed % 4 == 1).then_some(0.3);
             let mut a = pinned_below(SolverSettings::default(), limit, &planes, &pull, &below);
-            let mut b = pinned_below(slack, limit, &planes, &pull, &below);
-            let qa = a.solve(&robot, &[0.0; N], 0.0).expect("solves").to_vec();
-            let qb = b.solve(&robot, &[0.0; N], 0.0).expect("solves").to_vec();
-            for (x, y) in qa.iter().zip(&qb) {
-                assert!((x - y).abs() < 1e-6, "seed {seed}: {qa:?} vs {qb:?}");
+            let mut b = pinned_below(slack_formulation(), limit, &planes, &pull, &below);
+            if let Err(e) = same_answer(&mut a, &mut b, &robot, 1e-6) {
+                panic!("seed {seed}: {e}");
             }
             watched += a.watched_steps;
             exits += a.watch_exits;
@@ -2590,10 +2593,6 @@ mod tests {
     #[test]
     fn a_clipped_first_step_is_not_taken_for_the_answer() {
         let robot = joints();
-        let slack = SolverSettings {
-            eliminate_slacks_above: usize::MAX,
-            ..Default::default()
-        };
         // Half-spaces far away: no row is ever violated, only the limits matter.
         let planes: Vec<_> = planes_from(11, 80)
             .into_iter()
@@ -2605,13 +2604,11 @@ mod tests {
         ];
         let below = [0.0; N];
         let mut a = pinned_below(SolverSettings::default(), Some(0.3), &planes, &pull, &below);
-        let mut b = pinned_below(slack, Some(0.3), &planes, &pull, &below);
-        let qa = a.solve(&robot, &[0.0; N], 0.0).expect("solves").to_vec();
-        let qb = b.solve(&robot, &[0.0; N], 0.0).expect("solves").to_vec();
-        assert!(a.clipped_steps > 0, "the first step was not clipped");
-        for (x, y) in qa.iter().zip(&qb) {
-            assert!((x - y).abs() < 1e-6, "{qa:?} vs {qb:?}");
+        let mut b = pinned_below(slack_formulation(), Some(0.3), &planes, &pull, &below);
+        if let Err(e) = same_answer(&mut a, &mut b, &robot, 1e-6) {
+            panic!("{e}");
         }
+        assert!(a.clipped_steps > 0, "the first step was not clipped");
     }
 
     /// Rows `range` transposed, and every other entry of the column form left as it was.
@@ -2679,10 +2676,9 @@ mod tests {
                 .map(|(row, b)| (row, b * ub_scale))
                 .collect();
             let robot = joints();
-            let slack = SolverSettings { eliminate_slacks_above: usize::MAX, ..Default::default() };
             let pull = axes(pull, &goal);
             let mut a = pinned_below(SolverSettings::default(), limit, &planes, &pull, &below);
-            let mut b = pinned_below(slack, limit, &planes, &pull, &below);
+            let mut b = pinned_below(slack_formulation(), limit, &planes, &pull, &below);
             // Hard rows among the half-spaces: constraints of every Newton step's QP.
             if let Some(h) = hard {
                 a = with_hard_box(a, limit, h);
