@@ -158,9 +158,10 @@ impl<const N: usize> SeqLock<N> {
 #[derive(Debug)]
 pub struct TrackerLink {
     object: String,
-    estimate: SeqLock<8>,
+    // stamp, position (3), orientation (4), whether a covariance follows, covariance (6).
+    estimate: SeqLock<15>,
     // The blackboard entries, named once rather than on every tick.
-    keys: [String; 5],
+    keys: [String; 6],
 }
 
 impl TrackerLink {
@@ -169,7 +170,7 @@ impl TrackerLink {
         Self {
             object: object.to_owned(),
             estimate: SeqLock::default(),
-            keys: ["position", "orientation", "stamp", "age", "seen"]
+            keys: ["position", "orientation", "stamp", "age", "seen", "sigma"]
                 .map(|k| format!("{object}_{k}")),
         }
     }
@@ -179,6 +180,7 @@ impl TrackerLink {
     }
     /// Control side: publishes `e`.
     pub fn publish(&self, e: &ObjectEstimate) {
+        let c = e.position_covariance.unwrap_or([0.0; 6]);
         self.estimate.write(&[
             e.stamp,
             e.position[0],
@@ -188,6 +190,17 @@ impl TrackerLink {
             e.orientation[1],
             e.orientation[2],
             e.orientation[3],
+            if e.position_covariance.is_some() {
+                1.0
+            } else {
+                0.0
+            },
+            c[0],
+            c[1],
+            c[2],
+            c[3],
+            c[4],
+            c[5],
         ]);
     }
     /// BT side: the latest estimate, if any was published.
@@ -196,6 +209,7 @@ impl TrackerLink {
             stamp: x[0],
             position: [x[1], x[2], x[3]],
             orientation: [x[4], x[5], x[6], x[7]],
+            position_covariance: (x[8] != 0.0).then(|| [x[9], x[10], x[11], x[12], x[13], x[14]]),
         })
     }
 }
@@ -262,9 +276,11 @@ impl Hardware {
         self.joints.publish(q);
         if let Some(link) = &self.tracker
             && let Some(tr) = robot.tracker()
-            && let Some(e) = tr.latest(t)
         {
-            link.publish(&e);
+            tr.poll(t);
+            if let Some(e) = tr.latest(t) {
+                link.publish(&e);
+            }
         }
     }
     /// BT side, before each tick: the tracker's estimate onto the root blackboard.
@@ -272,7 +288,7 @@ impl Hardware {
         let Some(link) = &self.tracker else {
             return;
         };
-        let [position, orientation, stamp, age, seen] = &link.keys;
+        let [position, orientation, stamp, age, seen, sigma] = &link.keys;
         let mut bbs = tree.blackboards();
         match link.latest() {
             Some(e) => {
@@ -291,6 +307,15 @@ impl Hardware {
                 let _ = bbs.set(0, stamp, Value::Double(e.stamp));
                 let _ = bbs.set(0, age, Value::Double(t - e.stamp));
                 let _ = bbs.set(0, seen, Value::Str("true".into()));
+                // The σ along the least certain direction, when the tracker gives a
+                // covariance (a filtered tracker does): goals can widen their thresholds.
+                if let Some(c) = &e.position_covariance {
+                    let _ = bbs.set(
+                        0,
+                        sigma,
+                        Value::Double(sot_core::perception::worst_sigma(c)),
+                    );
+                }
             }
             None => {
                 let _ = bbs.set(0, seen, Value::Str("false".into()));

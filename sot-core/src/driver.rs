@@ -136,6 +136,21 @@ pub struct ObjectEstimate {
     pub position: [f64; 3],
     /// Orientation as a unit quaternion `w, x, y, z`.
     pub orientation: [f64; 4],
+    /// The position's covariance (m²) as `[xx, xy, xz, yy, yz, zz]`, when the tracker knows
+    /// it (a filter does; a camera model may).
+    pub position_covariance: Option<[f64; 6]>,
+}
+
+impl ObjectEstimate {
+    /// An estimate at `position` with the identity orientation and no covariance.
+    pub fn at(stamp: f64, position: [f64; 3]) -> Self {
+        Self {
+            stamp,
+            position,
+            orientation: [1.0, 0.0, 0.0, 0.0],
+            position_covariance: None,
+        }
+    }
 }
 
 /// A perception source: the latest estimate of an object's pose, published with latency.
@@ -145,6 +160,12 @@ pub trait ObjectTracker: Send {
     /// The latest estimate published at or before time `t`, or `None` if the object has
     /// never been seen.
     fn latest(&self, t: f64) -> Option<ObjectEstimate>;
+    /// Called once per control cycle, before [`latest`](Self::latest), on the control
+    /// thread: a tracker that processes estimates (a [filter](crate::perception)) does it
+    /// here. It must not block or allocate. The default does nothing.
+    fn poll(&mut self, t: f64) {
+        let _ = t;
+    }
 }
 
 impl<R: RobotInterface + ?Sized> RobotInterface for Box<R> {

@@ -42,6 +42,7 @@
 pub mod driver;
 pub mod error;
 mod hierarchy;
+pub mod perception;
 #[cfg(feature = "plugins")]
 pub mod plugin;
 pub mod qp;

@@ -261,6 +261,196 @@ pub struct Camera {
     pub outlier_sigma_m: f64,
     /// A constant error added to every position estimate (a miscalibrated camera), m.
     pub bias_m: [f64; 3],
+    /// The noise model: `realistic` (a time-of-flight camera's, [`RealisticCamera`]) or
+    /// `ideal` (independent Gaussian noise per frame from the σ fields above).
+    pub model: CameraModel,
+    /// The realistic model's figures.
+    pub realistic: RealisticCamera,
+}
+
+/// Which camera noise model a scene uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum CameraModel {
+    /// Depth-dependent, anisotropic, temporally correlated noise with a per-trial bias,
+    /// bursts, dropouts at occlusion edges and latency jitter ([`RealisticCamera`]).
+    #[default]
+    Realistic,
+    /// Independent, isotropic Gaussian noise per frame with single-frame outliers.
+    Ideal,
+}
+
+impl CameraModel {
+    /// Its name in scene files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Realistic => "realistic",
+            Self::Ideal => "ideal",
+        }
+    }
+}
+
+/// A time-of-flight RGB-D camera (a Kinect V2) with a marker tracker on a cube.
+///
+/// The figures follow the Kinect V2 literature:
+/// - axial (depth) noise grows with distance, roughly as `a + b·d²`: 1–2 mm at 1 m and
+///   2–4 mm at 1.5–2 m (Fankhauser et al., "Kinect v2 for mobile robot navigation:
+///   evaluation and modeling", ICAR 2015; Corti et al., "A metrological characterization of
+///   the Kinect V2 time-of-flight camera", RAS 2016), while lateral noise is smaller
+///   (Fankhauser et al.: about a third to a half of the axial);
+/// - the error is correlated from frame to frame (multipath and the temperature drift of a
+///   ToF sensor, and a marker detector's corner jitter over similar images): an AR(1)
+///   process with a correlation time of a few tenths of a second;
+/// - each setup has its own calibration error: a bias drawn once per trial (extrinsic
+///   calibration of a few mm, larger along the depth axis);
+/// - a marker's orientation gets worse as it is seen at a grazing angle (the error of a
+///   planar pose estimate grows roughly as 1 / cos θ);
+/// - bad detections come in bursts of several frames (a reflection, a half-hidden marker),
+///   and frames drop near occlusion edges.
+///
+/// Every figure is a field of the scene file; `sotbt experiment --noise-mm` scales the σ's.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RealisticCamera {
+    /// Axial σ = `axial_sigma_m[0] + axial_sigma_m[1]·d²` (m, d in m).
+    pub axial_sigma_m: [f64; 2],
+    /// Lateral σ as a share of the axial σ.
+    pub lateral_ratio: f64,
+    /// Correlation time of the AR(1) part of the noise, s.
+    pub correlation_time_s: f64,
+    /// Share of the noise's variance that is correlated (the rest is white), 0–1.
+    pub correlated_share: f64,
+    /// σ of the per-trial bias, m: `[lateral, axial]`, in the camera's frame.
+    pub bias_sigma_m: [f64; 2],
+    /// Orientation σ per axis for a marker seen face on, rad.
+    pub orientation_sigma_rad: f64,
+    /// The orientation σ is divided by `max(cos θ, min_cos)`, θ the viewing angle of the
+    /// marker face seen best.
+    pub min_cos: f64,
+    /// Bursts of bad estimates start at this rate, 1/s.
+    pub burst_rate_hz: f64,
+    /// A burst lasts between these, s.
+    pub burst_duration_s: [f64; 2],
+    /// A burst's offset: σ per axis, m (one offset for the whole burst, plus the usual noise).
+    pub burst_sigma_m: f64,
+    /// A frame whose line of sight passes this close (m) to an occluder's edge is near it.
+    pub edge_margin_m: f64,
+    /// Probability that a frame near an occlusion edge is dropped.
+    pub edge_dropout_probability: f64,
+    /// Latency jitter: each estimate is published `latency_s + U(0, jitter)` after its frame.
+    pub latency_jitter_s: f64,
+    /// The depth at which `--noise-mm` is the axial σ, m.
+    pub reference_depth_m: f64,
+}
+
+impl Default for RealisticCamera {
+    fn default() -> Self {
+        Self {
+            axial_sigma_m: [0.0008, 0.001],
+            lateral_ratio: 0.5,
+            correlation_time_s: 0.4,
+            correlated_share: 0.6,
+            bias_sigma_m: [0.0015, 0.003],
+            orientation_sigma_rad: 0.01,
+            min_cos: 0.25,
+            burst_rate_hz: 0.1,
+            burst_duration_s: [0.1, 0.3],
+            burst_sigma_m: 0.03,
+            edge_margin_m: 0.015,
+            edge_dropout_probability: 0.5,
+            latency_jitter_s: 0.02,
+            reference_depth_m: 1.5,
+        }
+    }
+}
+
+impl RealisticCamera {
+    /// Axial σ at depth `d`, m.
+    pub fn axial_sigma(&self, d: f64) -> f64 {
+        self.axial_sigma_m[0] + self.axial_sigma_m[1] * d * d
+    }
+    /// Scales every noise σ (axial, lateral through it, orientation) so that the axial σ at
+    /// the reference depth is `sigma_m`; bias and bursts are left alone.
+    pub fn scale_to(&mut self, sigma_m: f64) {
+        let now = self.axial_sigma(self.reference_depth_m);
+        let k = if now > 0.0 { sigma_m / now } else { 0.0 };
+        self.axial_sigma_m = self.axial_sigma_m.map(|v| v * k);
+        self.orientation_sigma_rad *= k;
+    }
+    /// No noise of any kind: the true pose (after the latency), for tests.
+    pub fn noiseless() -> Self {
+        Self {
+            axial_sigma_m: [0.0, 0.0],
+            bias_sigma_m: [0.0, 0.0],
+            orientation_sigma_rad: 0.0,
+            burst_rate_hz: 0.0,
+            edge_dropout_probability: 0.0,
+            latency_jitter_s: 0.0,
+            ..Self::default()
+        }
+    }
+}
+
+/// The perception filter between the camera and the controller
+/// ([`sot_core::perception::EstimateFilter`]).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Perception {
+    /// Whether the camera's estimates are filtered before they reach the controller.
+    pub filter: bool,
+    /// Measurement σ for estimates without a covariance, m.
+    pub measurement_sigma_m: f64,
+    /// Multiplies the camera's reported covariance (its error is correlated over frames).
+    pub covariance_inflation: f64,
+    /// Acceleration noise density, m²/s³.
+    pub acceleration_noise: f64,
+    /// Velocity damping, 1/s.
+    pub velocity_damping: f64,
+    /// Innovation gate (squared Mahalanobis distance, 3 degrees of freedom).
+    pub gate: f64,
+    /// Held-out estimates that agree this long (s) are a real move.
+    pub reset_after_s: f64,
+    /// ... when within this of one another, m.
+    pub jump_agreement_m: f64,
+    /// Share of the way the orientation moves per accepted estimate.
+    pub orientation_gain: f64,
+    /// Orientation gate, rad.
+    pub max_rotation_jump_rad: f64,
+}
+
+impl Default for Perception {
+    fn default() -> Self {
+        let f = sot_core::perception::FilterSettings::default();
+        Self {
+            filter: true,
+            measurement_sigma_m: f.measurement_sigma_m,
+            covariance_inflation: f.covariance_inflation,
+            acceleration_noise: f.acceleration_noise,
+            velocity_damping: f.velocity_damping,
+            gate: f.gate,
+            reset_after_s: f.reset_after_s,
+            jump_agreement_m: f.jump_agreement_m,
+            orientation_gain: f.orientation_gain,
+            max_rotation_jump_rad: f.max_rotation_jump_rad,
+        }
+    }
+}
+
+impl Perception {
+    /// The filter's settings.
+    pub fn settings(&self) -> sot_core::perception::FilterSettings {
+        sot_core::perception::FilterSettings {
+            measurement_sigma_m: self.measurement_sigma_m,
+            covariance_inflation: self.covariance_inflation,
+            acceleration_noise: self.acceleration_noise,
+            velocity_damping: self.velocity_damping,
+            gate: self.gate,
+            reset_after_s: self.reset_after_s,
+            jump_agreement_m: self.jump_agreement_m,
+            orientation_gain: self.orientation_gain,
+            max_rotation_jump_rad: self.max_rotation_jump_rad,
+        }
+    }
 }
 
 impl Default for Camera {
@@ -275,6 +465,8 @@ impl Default for Camera {
             outlier_probability: 0.01,
             outlier_sigma_m: 0.03,
             bias_m: [0.0; 3],
+            model: CameraModel::Realistic,
+            realistic: RealisticCamera::default(),
         }
     }
 }
@@ -297,6 +489,8 @@ pub struct Scene {
     pub cube: Cube,
     /// The camera.
     pub camera: Camera,
+    /// The filter between the camera and the controller.
+    pub perception: Perception,
 }
 
 impl Scene {
@@ -495,6 +689,61 @@ impl Scene {
         }
         nonneg("camera.outlier_sigma_m", cam.outlier_sigma_m)?;
         finite("camera.bias_m", &cam.bias_m)?;
+        let rc = &cam.realistic;
+        for (i, v) in rc.axial_sigma_m.iter().enumerate() {
+            nonneg(&format!("camera.realistic.axial_sigma_m[{i}]"), *v)?;
+        }
+        nonneg("camera.realistic.lateral_ratio", rc.lateral_ratio)?;
+        pos("camera.realistic.correlation_time_s", rc.correlation_time_s)?;
+        if !(0.0..=1.0).contains(&rc.correlated_share) {
+            return Err((
+                "camera.realistic.correlated_share".into(),
+                format!("must be in [0, 1], found {}", rc.correlated_share),
+            ));
+        }
+        for (i, v) in rc.bias_sigma_m.iter().enumerate() {
+            nonneg(&format!("camera.realistic.bias_sigma_m[{i}]"), *v)?;
+        }
+        nonneg("camera.realistic.orientation_sigma_rad", rc.orientation_sigma_rad)?;
+        if !(rc.min_cos > 0.0 && rc.min_cos <= 1.0) {
+            return Err((
+                "camera.realistic.min_cos".into(),
+                format!("must be in (0, 1], found {}", rc.min_cos),
+            ));
+        }
+        nonneg("camera.realistic.burst_rate_hz", rc.burst_rate_hz)?;
+        let [d0, d1] = rc.burst_duration_s;
+        if !(d0.is_finite() && d1.is_finite() && d0 >= 0.0 && d1 >= d0) {
+            return Err((
+                "camera.realistic.burst_duration_s".into(),
+                format!("must be [shortest, longest] with 0 ≤ shortest ≤ longest, found [{d0}, {d1}]"),
+            ));
+        }
+        nonneg("camera.realistic.burst_sigma_m", rc.burst_sigma_m)?;
+        nonneg("camera.realistic.edge_margin_m", rc.edge_margin_m)?;
+        if !(0.0..=1.0).contains(&rc.edge_dropout_probability) {
+            return Err((
+                "camera.realistic.edge_dropout_probability".into(),
+                format!("must be in [0, 1], found {}", rc.edge_dropout_probability),
+            ));
+        }
+        nonneg("camera.realistic.latency_jitter_s", rc.latency_jitter_s)?;
+        pos("camera.realistic.reference_depth_m", rc.reference_depth_m)?;
+        let pe = &self.perception;
+        pos("perception.measurement_sigma_m", pe.measurement_sigma_m)?;
+        pos("perception.covariance_inflation", pe.covariance_inflation)?;
+        nonneg("perception.acceleration_noise", pe.acceleration_noise)?;
+        nonneg("perception.velocity_damping", pe.velocity_damping)?;
+        pos("perception.gate", pe.gate)?;
+        nonneg("perception.reset_after_s", pe.reset_after_s)?;
+        pos("perception.jump_agreement_m", pe.jump_agreement_m)?;
+        if !(pe.orientation_gain > 0.0 && pe.orientation_gain <= 1.0) {
+            return Err((
+                "perception.orientation_gain".into(),
+                format!("must be in (0, 1], found {}", pe.orientation_gain),
+            ));
+        }
+        pos("perception.max_rotation_jump_rad", pe.max_rotation_jump_rad)?;
         Ok(())
     }
 

@@ -14,8 +14,9 @@ use rapier3d_f64::prelude::{
     RigidBodyHandle, SpringCoefficients,
 };
 use sot_core::driver::{Gripper, ObjectEstimate, ObjectTracker, RobotInterface};
+use sot_core::perception::FilteredTracker;
 
-use crate::camera::MarkerTracker;
+use crate::camera::{MarkerTracker, Sight, view_axes};
 use crate::scene::{Scene, SceneError};
 
 /// Why the world could not be built or changed.
@@ -149,7 +150,45 @@ pub struct SimWorld {
     gripper: GripperMode,
     finger_still: f64,
     finger_prev: f64,
-    camera: MarkerTracker,
+    camera: FilteredTracker<MarkerTracker>,
+    hand: Option<(Vector3<f64>, f64)>,
+    carry: Option<Carry>,
+}
+
+/// A person's hand carrying the cube from one place to another: up, over, down, in a given
+/// time, with a hand-sized ball around it that blocks the camera.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Carry {
+    /// When it started, s.
+    pub start: f64,
+    /// How long it takes, s.
+    pub duration: f64,
+    /// Where the cube was.
+    pub from: Isometry3<f64>,
+    /// Where it is put.
+    pub to: Isometry3<f64>,
+    /// How high it is lifted on the way, m.
+    pub lift: f64,
+    /// The hand's radius, m (its centre is one radius above the cube's).
+    pub hand_radius: f64,
+}
+
+impl Carry {
+    /// The cube's pose at time `t`.
+    pub fn pose_at(&self, t: f64) -> Isometry3<f64> {
+        let s = ((t - self.start) / self.duration.max(1e-9)).clamp(0.0, 1.0);
+        // Smooth start and stop; the lift is a half sine over the way.
+        let u = s * s * (3.0 - 2.0 * s);
+        let a = self.from.translation.vector;
+        let b = self.to.translation.vector;
+        let p = a + (b - a) * u + Vector3::new(0.0, 0.0, self.lift * (std::f64::consts::PI * s).sin());
+        let r = self.from.rotation.slerp(&self.to.rotation, u);
+        Isometry3::from_parts(Translation3::from(p), r)
+    }
+    /// Whether it is over at `t`.
+    pub fn done(&self, t: f64) -> bool {
+        t >= self.start + self.duration
+    }
 }
 
 struct LinkSpec {
@@ -494,7 +533,11 @@ impl SimWorld {
             .zip(&handles)
             .map(|((n, _), h)| (n.clone(), *h))
             .collect();
-        let camera = MarkerTracker::new(scene.camera.clone(), seed);
+        let mut camera = FilteredTracker::new(
+            MarkerTracker::new(scene.camera.clone(), seed),
+            scene.perception.settings(),
+        );
+        camera.set_enabled(scene.perception.filter);
         let mut sim = Self {
             q_cmd: [0.0; 7],
             q: [0.0; 7],
@@ -519,6 +562,8 @@ impl SimWorld {
             finger_still: 0.0,
             finger_prev: 0.0,
             camera,
+            hand: None,
+            carry: None,
         };
         let q0: [f64; 7] = sim.scene.robot.q0.clone().try_into().unwrap_or_default();
         let w0 = sim.scene.gripper.max_width / 2.0;
@@ -631,6 +676,7 @@ impl SimWorld {
                 .clamp(l.q_min[i], l.q_max[i]);
         }
         self.set_arm_motors(&v);
+        self.carry_step();
         let speed = self.scene.gripper.speed;
         match self.gripper {
             GripperMode::Idle => {}
@@ -654,9 +700,103 @@ impl SimWorld {
         }
         self.finger_prev = w;
         let pose = self.cube_pose();
-        let visible =
-            self.camera.frame_due(self.time) && self.line_of_sight(&pose.translation.vector);
-        self.camera.step(self.time, &pose, visible);
+        let sight = if self.camera.inner().frame_due(self.time) {
+            self.sight(&pose.translation.vector)
+        } else {
+            Sight::default()
+        };
+        self.camera.inner_mut().step_with(self.time, &pose, sight);
+    }
+
+    /// What the camera sees of the point `p`: whether the line of sight is clear, and whether
+    /// it is near an occlusion edge (a line of sight to a point `edge_margin_m` beside `p`,
+    /// across the view, is blocked).
+    pub fn sight(&self, p: &Vector3<f64>) -> Sight {
+        if !self.line_of_sight(p) {
+            return Sight::default();
+        }
+        let m = self.scene.camera.realistic.edge_margin_m;
+        let mut near_edge = false;
+        if m > 0.0 && self.scene.camera.model == crate::scene::CameraModel::Realistic {
+            let eye = Vector3::from(self.scene.camera.position);
+            let [x, y, _] = view_axes(&eye, p);
+            near_edge = [x * m, -x * m, y * m, -y * m]
+                .iter()
+                .any(|d| !self.line_of_sight(&(p + d)));
+        }
+        Sight {
+            visible: true,
+            near_edge,
+        }
+    }
+
+    /// Starts a carry (see [`Carry`]): from now, for `duration` seconds, the cube is moved by
+    /// a hand from where it is to `to`, lifted `lift` on the way, passing through the robot
+    /// (a person takes it out of the fingers) and hidden from the camera by the hand. `to`
+    /// must be free, as for [`set_cube_pose`](Self::set_cube_pose).
+    pub fn start_carry(
+        &mut self,
+        to: &Isometry3<f64>,
+        duration: f64,
+        lift: f64,
+    ) -> Result<Carry, SimError> {
+        if !(duration.is_finite() && duration > 0.0 && lift.is_finite() && lift >= 0.0) {
+            return Err(SimError::Cube(format!(
+                "a carry needs a duration > 0 and a lift ≥ 0, found {duration} s and {lift} m"
+            )));
+        }
+        self.check_cube_free(to)?;
+        let c = Carry {
+            start: self.time,
+            duration,
+            from: self.cube_pose(),
+            to: *to,
+            lift,
+            hand_radius: 0.06,
+        };
+        self.carry = Some(c);
+        if let Some(col) = self.world.colliders.get_mut(self.cube_collider) {
+            col.set_collision_groups(groups(CUBE, ENV | CUBE));
+        }
+        Ok(c)
+    }
+
+    /// The carry under way, if any.
+    pub fn carry(&self) -> Option<Carry> {
+        self.carry
+    }
+
+    /// A ball that blocks the camera (a hand), or none.
+    pub fn set_hand(&mut self, hand: Option<(Vector3<f64>, f64)>) {
+        self.hand = hand;
+    }
+
+    fn carry_step(&mut self) {
+        let Some(c) = self.carry else {
+            return;
+        };
+        let t = self.time + self.scene.physics.dt;
+        let pose = c.pose_at(t);
+        let next = c.pose_at(t + self.scene.physics.dt);
+        let v = (next.translation.vector - pose.translation.vector) / self.scene.physics.dt;
+        if let Some(b) = self.world.bodies.get_mut(self.cube) {
+            b.set_position(to_pose(&pose), true);
+            b.set_linvel(DVec3::new(v.x, v.y, v.z), true);
+            b.set_angvel(DVec3::ZERO, true);
+        }
+        if c.done(t) {
+            self.carry = None;
+            self.hand = None;
+            if let Some(b) = self.world.bodies.get_mut(self.cube) {
+                b.set_linvel(DVec3::ZERO, true);
+            }
+            if let Some(col) = self.world.colliders.get_mut(self.cube_collider) {
+                col.set_collision_groups(groups(CUBE, ROBOT | ENV | CUBE));
+            }
+        } else {
+            let r = c.hand_radius;
+            self.hand = Some((pose.translation.vector + Vector3::new(0.0, 0.0, r), r));
+        }
     }
 
     /// Whether the camera sees the point `p`: no collider but the cube's crosses the segment
@@ -674,6 +814,20 @@ impl SimWorld {
         }
         let ray = Ray::new(o, d / dist);
         let max = dist - self.scene.cube.size * 0.5;
+        if let Some((hc, r)) = self.hand {
+            // Ray against the hand's ball.
+            let oc = Vector3::new(o.x, o.y, o.z) - hc;
+            let u = Vector3::new(d.x, d.y, d.z) / dist;
+            let b = oc.dot(&u);
+            let disc = b * b - (oc.norm_squared() - r * r);
+            if disc >= 0.0 {
+                let t0 = -b - disc.sqrt();
+                let t1 = -b + disc.sqrt();
+                if t1 >= 0.0 && t0 <= max {
+                    return false;
+                }
+            }
+        }
         !self.world.colliders.iter().any(|(h, col)| {
             h != self.cube_collider
                 && col
@@ -823,6 +977,17 @@ impl SimWorld {
     /// Moves the cube (teleport, velocity zero). It must not intersect the table, the ramp or
     /// the robot.
     pub fn set_cube_pose(&mut self, pose: &Isometry3<f64>) -> Result<(), SimError> {
+        self.check_cube_free(pose)?;
+        if let Some(b) = self.world.bodies.get_mut(self.cube) {
+            b.set_position(to_pose(pose), true);
+            b.set_linvel(DVec3::ZERO, true);
+            b.set_angvel(DVec3::ZERO, true);
+        }
+        Ok(())
+    }
+
+    /// Whether the cube could be at `pose`: finite, and inside nothing.
+    pub fn check_cube_free(&self, pose: &Isometry3<f64>) -> Result<(), SimError> {
         let t = pose.translation.vector;
         if !t.iter().all(|v| v.is_finite()) || !pose.rotation.coords.iter().all(|v| v.is_finite()) {
             return Err(SimError::Cube(format!("pose {pose} is not finite")));
@@ -859,11 +1024,6 @@ impl SimWorld {
                 "at ({:.3}, {:.3}, {:.3}) it would be inside {what}",
                 t.x, t.y, t.z
             )));
-        }
-        if let Some(b) = self.world.bodies.get_mut(self.cube) {
-            b.set_position(to_pose(pose), true);
-            b.set_linvel(DVec3::ZERO, true);
-            b.set_angvel(DVec3::ZERO, true);
         }
         Ok(())
     }
@@ -945,10 +1105,18 @@ impl SimWorld {
 
     /// The camera.
     pub fn camera(&self) -> &MarkerTracker {
-        &self.camera
+        self.camera.inner()
     }
     /// The camera, to change its noise.
     pub fn camera_mut(&mut self) -> &mut MarkerTracker {
+        self.camera.inner_mut()
+    }
+    /// The camera behind its filter: what the controller reads ([`RobotInterface::tracker`]).
+    pub fn perception(&self) -> &FilteredTracker<MarkerTracker> {
+        &self.camera
+    }
+    /// The filtered camera, mutable (to turn the filter off, say).
+    pub fn perception_mut(&mut self) -> &mut FilteredTracker<MarkerTracker> {
         &mut self.camera
     }
 

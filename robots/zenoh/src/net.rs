@@ -111,6 +111,7 @@ impl ObjectTracker for NetTracker {
             stamp: t - age,
             position: s.position,
             orientation: s.orientation_wxyz,
+            position_covariance: None,
         })
     }
 }
@@ -667,8 +668,10 @@ pub fn serve(
         let _ = state_pub.put(buf).wait();
         if let Some(p) = &pose_pub {
             let t = cycles as f64 * dt;
-            if let Some(e) = robot.tracker().and_then(|tr| tr.latest(t))
-                && e.stamp != last_pose_stamp
+            if let Some(e) = robot.tracker().and_then(|tr| {
+                tr.poll(t);
+                tr.latest(t)
+            }) && e.stamp != last_pose_stamp
             {
                 last_pose_stamp = e.stamp;
                 let o = e.orientation;
