@@ -79,14 +79,14 @@ pub struct RobotCollider {
     pub finger: bool,
 }
 
-/// A contact between a robot link and the environment (table, ramp, platform).
+/// A contact between a robot link and the environment (table, ramp, platform) or the cube.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EnvContact {
     /// The robot link.
     pub link: String,
     /// Whether the link is a finger.
     pub finger: bool,
-    /// The environment body (`table` or `ramp`).
+    /// The other body (`table`, `ramp` or `cube`).
     pub other: &'static str,
     /// Normal force of the last step, N.
     pub force: f64,
@@ -153,6 +153,8 @@ pub struct SimWorld {
     camera: FilteredTracker<MarkerTracker>,
     hand: Option<(Vector3<f64>, f64)>,
     carry: Option<Carry>,
+    // How long each joint's motor has been at its torque limit without a break, s.
+    saturated_for: [f64; 7],
 }
 
 /// A person's hand carrying the cube from one place to another: up, over, down, in a given
@@ -564,6 +566,7 @@ impl SimWorld {
             camera,
             hand: None,
             carry: None,
+            saturated_for: [0.0; 7],
         };
         let q0: [f64; 7] = sim.scene.robot.q0.clone().try_into().unwrap_or_default();
         let w0 = sim.scene.gripper.max_width / 2.0;
@@ -692,6 +695,21 @@ impl SimWorld {
             self.max_err = self.max_err.max(e.abs());
         }
         self.steps += 1;
+        // The motor's demand, as its spring-damper law gives it: at or above the joint's
+        // torque limit, the motor is saturated (pushing against something, or too slow).
+        let (k, c) = (
+            self.scene.robot.motor_stiffness,
+            self.scene.robot.motor_damping,
+        );
+        let qd = self.qdot();
+        for i in 0..7 {
+            let demand = k * (self.q_cmd[i] - self.q[i]) + c * (v[i] - qd[i]);
+            if demand.abs() >= self.effort[i] {
+                self.saturated_for[i] += dt;
+            } else {
+                self.saturated_for[i] = 0.0;
+            }
+        }
         let w = self.width();
         if (w - self.finger_prev).abs() < 0.002 * dt {
             self.finger_still += dt;
@@ -897,6 +915,29 @@ impl SimWorld {
     pub fn effort_limits(&self) -> [f64; 7] {
         self.effort
     }
+    /// For each joint, how long (s) its motor has been at its torque limit without a break
+    /// (the demand of its spring-damper law at or above the limit); 0 when it is not.
+    pub fn saturated_for(&self) -> [f64; 7] {
+        self.saturated_for
+    }
+    /// The normal force (N) between the cube and the table or the ramp in the last step.
+    pub fn cube_support_force(&self) -> f64 {
+        let dt = self.scene.physics.dt;
+        let mut f = 0.0;
+        for pair in self.world.narrow_phase.contact_pairs() {
+            let other = if pair.collider1 == self.cube_collider {
+                pair.collider2
+            } else if pair.collider2 == self.cube_collider {
+                pair.collider1
+            } else {
+                continue;
+            };
+            if (other == self.table || other == self.ramp) && pair.has_any_active_contact() {
+                f += pair.total_impulse_magnitude() / dt;
+            }
+        }
+        f
+    }
     /// The cube's pose.
     pub fn cube_pose(&self) -> Isometry3<f64> {
         self.world
@@ -1062,6 +1103,8 @@ impl SimWorld {
                 "table"
             } else if other == self.ramp {
                 "ramp"
+            } else if other == self.cube_collider {
+                "cube"
             } else {
                 continue;
             };

@@ -123,6 +123,7 @@ fn pressing_into_the_table_saturates_without_going_through_it() {
 #[test]
 fn camera_noise_has_the_configured_statistics() {
     let mut cfg = Scene::embedded().camera;
+    cfg.model = sot_sim::scene::CameraModel::Ideal;
     cfg.position_sigma_m = 0.004;
     cfg.orientation_sigma_rad = 0.02;
     cfg.outlier_probability = 0.0;
@@ -186,6 +187,7 @@ fn camera_noise_has_the_configured_statistics() {
 #[test]
 fn camera_latency_is_what_is_configured_and_noise_zero_is_the_truth() {
     let mut cfg = Scene::embedded().camera;
+    cfg.model = sot_sim::scene::CameraModel::Ideal;
     cfg.position_sigma_m = 0.0;
     cfg.orientation_sigma_rad = 0.0;
     cfg.outlier_probability = 0.0;
