@@ -200,6 +200,68 @@ fn world(s: &mut Session) -> Result<&mut SimWorld, String> {
         .ok_or_else(|| "the session's robot is not the physics world".to_owned())
 }
 
+/// The scene's geometry as blackboard entries, for trees that build their goals from the
+/// scene instead of literals (`examples/pick-place-push/tree.xml`): vectors as `x;y;z`,
+/// numbers as doubles, in metres and radians, robot base frame.
+///
+/// | entry | what |
+/// |---|---|
+/// | `table_z` | the table top's height |
+/// | `ramp_foot` | the middle of the slope's lower edge, on the table |
+/// | `ramp_direction` | uphill, horizontal unit vector |
+/// | `ramp_angle` | the slope (rad) |
+/// | `ramp_length`, `ramp_slope_length` | the slope's length along the table, and along itself |
+/// | `ramp_width` | across the slope |
+/// | `ramp_top` | the middle of the slope's upper edge (where the platform starts) |
+/// | `platform_height`, `platform_length`, `platform_width` | the platform above the table |
+/// | `ramp_box_center`, `ramp_box_half_extents`, `ramp_box_rpy` | a box around ramp and platform (for `Distance`) |
+pub fn scene_entries(scene: &Scene) -> Vec<(&'static str, bt_core::Value)> {
+    use bt_core::Value;
+    let v = |p: Vector3<f64>| Value::Str(format!("{};{};{}", p.x, p.y, p.z));
+    let r = &scene.ramp;
+    let z0 = scene.table.top_z;
+    let [dx, dy] = r.dir();
+    let dir = Vector3::new(dx, dy, 0.0);
+    let foot = Vector3::new(r.foot[0], r.foot[1], z0);
+    let h = r.height();
+    let top = foot + dir * r.length + Vector3::new(0.0, 0.0, h);
+    let along = r.length + r.platform_length;
+    let box_center = foot + dir * (along / 2.0) + Vector3::new(0.0, 0.0, h / 2.0);
+    vec![
+        ("table_z", Value::Double(z0)),
+        ("ramp_foot", v(foot)),
+        ("ramp_direction", v(dir)),
+        ("ramp_angle", Value::Double(r.angle_deg.to_radians())),
+        ("ramp_length", Value::Double(r.length)),
+        (
+            "ramp_slope_length",
+            Value::Double(r.length / r.angle_deg.to_radians().cos()),
+        ),
+        ("ramp_width", Value::Double(r.width)),
+        ("ramp_top", v(top)),
+        ("platform_height", Value::Double(h)),
+        ("platform_length", Value::Double(r.platform_length)),
+        ("platform_width", Value::Double(r.width)),
+        ("ramp_box_center", v(box_center)),
+        (
+            "ramp_box_half_extents",
+            v(Vector3::new(along / 2.0, r.width / 2.0, h / 2.0)),
+        ),
+        (
+            "ramp_box_rpy",
+            v(Vector3::new(0.0, 0.0, r.direction_deg.to_radians())),
+        ),
+    ]
+}
+
+/// Writes [`scene_entries`] to the root blackboard of `tree`.
+pub fn write_scene(tree: &bt_core::Tree, scene: &Scene) {
+    let mut bbs = tree.blackboards();
+    for (k, val) in scene_entries(scene) {
+        let _ = bbs.set(0, k, val);
+    }
+}
+
 /// Tries random places until one is free; returns where the cube went.
 fn teleport(
     w: &mut SimWorld,
@@ -254,6 +316,7 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
     scene.camera.orientation_sigma_rad = rot;
     scene.camera.outlier_probability = outliers;
     scene.camera.bias_m = spec.bias_m;
+    let scene_copy = scene.clone();
     let sim = SimWorld::new(scene, spec.seed).map_err(|e| e.to_string())?;
     let robot: Arc<dyn RobotModel> = Arc::new(Panda::new());
     let mut s = Session::with_driver(
@@ -263,6 +326,7 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
         Box::new(sim),
         sot_core::registry::Registry::with_linked(),
     )?;
+    write_scene(&s.tree, &scene_copy);
     let logger = match btlog {
         Some(p) => Some(
             bt_core::log::FileLogger2::attach(p, &mut s.tree, &s.factory)

@@ -10,6 +10,13 @@
 //! - `ObjectSeen`: RUNNING until the camera has a fresh estimate (at the start, after a loss);
 //! - `GripperHolding`: were the fingers last told to close, and are they at a width that
 //!   means they hold the object?
+//! - `FramePoint`: a point (and a tool orientation) in a frame built from blackboard entries
+//!   (an origin, a horizontal direction, a tilt): goals and constraints from the scene's
+//!   geometry, which the runner writes to the blackboard, rather than literals.
+//!
+//! The offsets of `ObjectGoal`, `ObjectNearFrame` and the box of `ObjectInRegion` may be given
+//! in a frame turned to a horizontal `direction` (x along it, z up), so that a tree works for
+//! a ramp in any direction.
 //!
 //! Each fails when the estimate is missing or older than `max_age`, so a lost object fails the
 //! branch that needs it and the tree's recovery takes over.
@@ -32,6 +39,8 @@ use crate::nodes::BtClock;
 struct Seen {
     position: Vector3<f64>,
     orientation: UnitQuaternion<f64>,
+    /// The estimate's σ along its least certain direction, when the tracker gives one.
+    sigma: Option<f64>,
 }
 
 fn vec3(ctx: &Ctx<'_>, port: &str) -> Result<Vector3<f64>, TickError> {
@@ -80,10 +89,50 @@ fn seen(ctx: &Ctx<'_>) -> Result<Option<Seen>, TickError> {
     if p.len() != 3 || q.len() != 4 || age > max_age {
         return Ok(None);
     }
+    let sigma = {
+        let (bbs, bb) = ctx.blackboard();
+        bbs.get(bb, &format!("{object}_sigma"))
+            .and_then(|e| e.value.clone())
+            .and_then(|v| f64::from_value(&v).ok())
+            .filter(|v| v.is_finite())
+    };
     Ok(Some(Seen {
         position: Vector3::new(p[0], p[1], p[2]),
         orientation: UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3])),
+        sigma,
     }))
+}
+
+/// The rotation whose x axis is the horizontal `direction` (its vertical part dropped) and
+/// whose z axis is up; the identity for a zero direction.
+fn heading(direction: &Vector3<f64>) -> UnitQuaternion<f64> {
+    let h = Vector3::new(direction.x, direction.y, 0.0);
+    if h.norm() < 1e-12 {
+        return UnitQuaternion::identity();
+    }
+    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), h.y.atan2(h.x))
+}
+
+/// The optional `direction` port's heading (world axes when it is not given).
+fn direction_port(ctx: &Ctx<'_>) -> Result<UnitQuaternion<f64>, TickError> {
+    match ctx.raw_port("direction") {
+        None => Ok(UnitQuaternion::identity()),
+        Some(_) => Ok(heading(&vec3(ctx, "direction")?)),
+    }
+}
+
+fn direction_decl() -> PortDecl {
+    PortDecl::input(
+        "direction",
+        PortType::String,
+        None,
+        "if given: the offsets are in a frame turned to this horizontal direction x;y;z \
+         (x along it, z up), such as {ramp_direction}",
+    )
+}
+
+fn xyz(v: &Vector3<f64>) -> String {
+    format!("{};{};{}", v.x, v.y, v.z)
 }
 
 fn wxyz(q: &UnitQuaternion<f64>) -> String {
@@ -160,13 +209,69 @@ impl Behavior for ObjectGoal {
         // close on two opposite faces.
         let tool = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw)
             * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
-        let p = s.position + offset;
+        let p = s.position + direction_port(ctx)? * offset;
         // Either output may be left unconnected.
         if ctx.raw_port("position").is_some() {
             ctx.output("position", Value::Str(format!("{};{};{}", p.x, p.y, p.z)))?;
         }
         if ctx.raw_port("orientation").is_some() {
             ctx.output("orientation", Value::Str(wxyz(&tool)))?;
+        }
+        if ctx.raw_port("threshold").is_some() {
+            // A goal's threshold widened by the estimate's uncertainty: a Blocking goal that
+            // follows a noisy estimate settles within what the estimate can tell.
+            let base = ctx.get::<f64>("base_threshold")?.unwrap_or(0.004);
+            let k = ctx.get::<f64>("sigma_gain")?.unwrap_or(0.0);
+            let cap = ctx.get::<f64>("max_threshold")?.unwrap_or(f64::INFINITY);
+            let thr = (base + k * s.sigma.unwrap_or(0.0)).min(cap);
+            ctx.output("threshold", Value::Double(thr))?;
+        }
+        Ok(NodeStatus::Success)
+    }
+}
+
+/// `FramePoint`: `origin` + R·(along, across, up), R the frame whose x is the horizontal
+/// `direction` tilted up by `tilt` about its y axis (z its normal). Outputs the point, the
+/// frame's x and z axes, the offset of the plane through the point normal to z (`z·p`, for a
+/// `Plane` task), and R·`orientation`.
+#[derive(Default)]
+struct FramePoint;
+
+impl Behavior for FramePoint {
+    fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<NodeStatus, TickError> {
+        let origin = vec3(ctx, "origin")?;
+        let dir = vec3(ctx, "direction")?;
+        let tilt = ctx.get::<f64>("tilt")?.unwrap_or(0.0);
+        let along = ctx.get::<f64>("along")?.unwrap_or(0.0);
+        let across = ctx.get::<f64>("across")?.unwrap_or(0.0);
+        let up = ctx.get::<f64>("up")?.unwrap_or(0.0);
+        if ![tilt, along, across, up].iter().all(|v| v.is_finite()) {
+            return Err(ctx.error("ports [tilt], [along], [across], [up] must be finite"));
+        }
+        let r = heading(&dir) * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -tilt);
+        let p = origin + r * Vector3::new(along, across, up);
+        let (x, z) = (r * Vector3::x(), r * Vector3::z());
+        if ctx.raw_port("position").is_some() {
+            ctx.output("position", Value::Str(xyz(&p)))?;
+        }
+        if ctx.raw_port("x_axis").is_some() {
+            ctx.output("x_axis", Value::Str(xyz(&x)))?;
+        }
+        if ctx.raw_port("z_axis").is_some() {
+            ctx.output("z_axis", Value::Str(xyz(&z)))?;
+        }
+        if ctx.raw_port("plane_offset").is_some() {
+            ctx.output("plane_offset", Value::Double(z.dot(&p)))?;
+        }
+        if ctx.raw_port("pose_orientation").is_some() {
+            let v: Vec<f64> = ctx
+                .get::<Vec<f64>>("orientation")?
+                .unwrap_or_else(|| vec![1.0, 0.0, 0.0, 0.0]);
+            if v.len() != 4 || v.iter().any(|x| !x.is_finite()) {
+                return Err(ctx.error("port [orientation]: needs four finite numbers w;x;y;z"));
+            }
+            let local = UnitQuaternion::from_quaternion(Quaternion::new(v[0], v[1], v[2], v[3]));
+            ctx.output("pose_orientation", Value::Str(wxyz(&(r * local))))?;
         }
         Ok(NodeStatus::Success)
     }
@@ -181,7 +286,11 @@ impl Behavior for ObjectInRegion {
         let Some(s) = seen(ctx)? else {
             return Ok(NodeStatus::Failure);
         };
-        let p = s.position;
+        let origin = match ctx.raw_port("origin") {
+            Some(_) => vec3(ctx, "origin")?,
+            None => Vector3::zeros(),
+        };
+        let p = direction_port(ctx)?.inverse() * (s.position - origin);
         let inside = (0..3).all(|i| p[i] >= lo[i] && p[i] <= hi[i]);
         Ok(if inside {
             NodeStatus::Success
@@ -252,7 +361,7 @@ impl ObjectNearFrame {
         {
             return Ok(false);
         }
-        let d = (s.position - (pose.translation.vector + offset)).norm();
+        let d = (s.position - (pose.translation.vector + direction_port(ctx)? * offset)).norm();
         Ok(d <= tol)
     }
 }
@@ -318,8 +427,8 @@ fn object_ports() -> Vec<PortDecl> {
     ]
 }
 
-/// Registers `ObjectGoal`, `ObjectInRegion`, `ObjectNearFrame`, `ObjectSeen` and
-/// `GripperHolding`.
+/// Registers `ObjectGoal`, `ObjectInRegion`, `ObjectNearFrame`, `ObjectSeen`, `FramePoint`
+/// and `GripperHolding`.
 pub fn register(
     factory: &mut Factory,
     robot: &Arc<dyn RobotModel>,
@@ -352,11 +461,35 @@ pub fn register(
             Some("0.2"),
             "how long (s) a jump must persist to be taken",
         ),
+        direction_decl(),
         PortDecl::output("position", PortType::String, "the goal position x;y;z"),
         PortDecl::output(
             "orientation",
             PortType::String,
             "the tool pointing down, square to the object: w;x;y;z",
+        ),
+        PortDecl::input(
+            "base_threshold",
+            PortType::Double,
+            Some("0.004"),
+            "the goal's threshold with a certain estimate (m)",
+        ),
+        PortDecl::input(
+            "sigma_gain",
+            PortType::Double,
+            Some("0"),
+            "the threshold grows by this many σ of the estimate (<object>_sigma)",
+        ),
+        PortDecl::input(
+            "max_threshold",
+            PortType::Double,
+            Some("1"),
+            "the threshold's cap (m)",
+        ),
+        PortDecl::output(
+            "threshold",
+            PortType::Double,
+            "base_threshold + sigma_gain·σ, at most max_threshold: for the Blocking goal",
         ),
     ]);
     let c = clock.clone();
@@ -375,6 +508,13 @@ pub fn register(
     ports.extend([
         PortDecl::input("min", PortType::String, None, "lower corner x;y;z (m)"),
         PortDecl::input("max", PortType::String, None, "upper corner x;y;z (m)"),
+        PortDecl::input(
+            "origin",
+            PortType::String,
+            None,
+            "if given: the box is relative to this point x;y;z",
+        ),
+        direction_decl(),
     ]);
     factory.register(NodeManifest::simple::<ObjectInRegion>(
         "ObjectInRegion",
@@ -402,6 +542,7 @@ pub fn register(
             Some("0.2"),
             "FAILURE only once the object has been away this long (s)",
         ),
+        direction_decl(),
     ]);
     let (robot, hw2, c) = (robot.clone(), hw.clone(), clock.clone());
     factory.register(NodeManifest {
@@ -438,6 +579,45 @@ pub fn register(
             }))
         }),
     })?;
+    let num = |name: &'static str, what: &'static str| {
+        PortDecl::input(name, PortType::Double, Some("0"), what)
+    };
+    factory.register(NodeManifest::simple::<FramePoint>(
+        "FramePoint",
+        NodeKind::Action,
+        vec![
+            PortDecl::input("origin", PortType::String, None, "the frame's origin x;y;z (m)"),
+            PortDecl::input(
+                "direction",
+                PortType::String,
+                Some("1;0;0"),
+                "the frame's heading: a horizontal direction x;y;z",
+            ),
+            num("tilt", "the frame's x tilted up by this (rad), about its y axis"),
+            num("along", "offset along the frame's x (m)"),
+            num("across", "offset along the frame's y (m)"),
+            num("up", "offset along the frame's z (m)"),
+            PortDecl::input(
+                "orientation",
+                PortType::String,
+                Some("1;0;0;0"),
+                "an orientation in the frame w;x;y;z",
+            ),
+            PortDecl::output("position", PortType::String, "the point x;y;z"),
+            PortDecl::output("x_axis", PortType::String, "the frame's x axis"),
+            PortDecl::output("z_axis", PortType::String, "the frame's z axis (a plane's normal)"),
+            PortDecl::output(
+                "plane_offset",
+                PortType::Double,
+                "z·point: the offset of the plane through the point normal to z",
+            ),
+            PortDecl::output(
+                "pose_orientation",
+                PortType::String,
+                "the orientation in the world w;x;y;z",
+            ),
+        ],
+    ))?;
     let hw = hw.clone();
     factory.register(NodeManifest {
         id: "GripperHolding".into(),
@@ -471,6 +651,7 @@ mod tests {
         Seen {
             position: Vector3::from(p),
             orientation: UnitQuaternion::identity(),
+            sigma: None,
         }
     }
 
