@@ -22,6 +22,7 @@ use bt_core::NodeStatus;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use sot_core::RobotModel;
 use sot_panda::Panda;
+use sot_sim::scene::CameraModel;
 use sot_sim::{Scene, SimWorld};
 
 use crate::bench::Rng;
@@ -30,18 +31,38 @@ use crate::example::Session;
 /// The experiment's tree, embedded.
 pub const PICK_PLACE_PUSH: &str = include_str!("../../examples/pick-place-push/tree.xml");
 
-/// A contact force above this (N) between a robot link other than the fingers and the table or
-/// the ramp is a collision.
-pub const COLLISION_N: f64 = 10.0;
+/// A contact force above this (N) between a robot link other than the fingers and the table,
+/// the ramp or the cube is a collision (the cube weighs 0.49 N; a finger may touch anything).
+pub const COLLISION_N: f64 = 5.0;
+
+/// A joint whose motor stays at its torque limit this long (s) without a break is pushing
+/// against something it cannot move: a failure.
+pub const TORQUE_LIMIT_S: f64 = 1.0;
+
+/// While the cube is placed, a support force above this (N) on the held cube, in three checks
+/// 10 ms apart, is a strike (the arm presses it into the table or the ramp: 10× its weight).
+pub const PLACE_STRIKE_N: f64 = 5.0;
+
+/// While the cube is placed, the held cube coming down faster than this (m/s) within 5 mm of
+/// the table is a strike (a careful placing arrives at a few cm/s).
+pub const PLACE_STRIKE_M_S: f64 = 0.1;
+
+/// While the cube is placed, falling faster than this (m/s) after it left the fingers is a
+/// drop (a free fall of 13 mm: a robot that releases a cube a few mm above the table places
+/// it; one that lets it fall from higher drops it).
+pub const PLACE_DROP_M_S: f64 = 0.5;
+
+/// The cube is at rest when it moves slower than this (m/s).
+pub const REST_M_S: f64 = 0.01;
 
 /// Which protocol a trial follows.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Protocol {
     /// Fixed start positions, no disturbance.
     Robustness,
-    /// The cube moved on the table while the arm reaches for it.
+    /// The cube moved 3–10 cm while the arm reaches for it or while the fingers close.
     Local,
-    /// The cube moved from the ramp to the table during the push.
+    /// The cube carried anywhere free on the table during the grasp, the transport or the push.
     Global,
 }
 
@@ -56,18 +77,29 @@ impl Protocol {
     }
 }
 
-/// Why a trial failed.
+/// Why a trial failed, judged from the physics world's true state.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Cause {
-    /// The grasp was placed from a wrong estimate (the camera's error at the grasp was large).
+    /// The tree gave up on goals that follow the camera (the estimate never settled, or lost
+    /// the cube), or the grasp was placed from an estimate far from the truth.
     Perception,
     /// The cube left the closed fingers.
     Slip,
-    /// A robot link other than the fingers hit the table or the ramp.
+    /// A robot link other than the fingers touched the table, the ramp or the cube above
+    /// [`COLLISION_N`].
     Collision,
-    /// The cube fell off the table.
+    /// The cube was struck against the table or the ramp, or dropped, while it was placed.
+    PlaceStrike,
+    /// The cube fell off the ramp or the platform, or off the table.
     CubeFell,
-    /// Time ran out (or the tree gave up) with none of the above.
+    /// A joint stayed at its torque limit longer than [`TORQUE_LIMIT_S`].
+    TorqueLimit,
+    /// The tree ended in SUCCESS but the cube is not at rest on the platform, inside its
+    /// footprint (the tree was wrong about the world).
+    FalseSuccess,
+    /// The tree gave up (its last branch ran out of attempts) with none of the above.
+    GaveUp,
+    /// The trial's time limit.
     Timeout,
 }
 
@@ -78,7 +110,11 @@ impl Cause {
             Self::Perception => "perception",
             Self::Slip => "slip",
             Self::Collision => "collision",
+            Self::PlaceStrike => "place_strike",
             Self::CubeFell => "cube_fell",
+            Self::TorqueLimit => "torque_limit",
+            Self::FalseSuccess => "false_success",
+            Self::GaveUp => "gave_up",
             Self::Timeout => "timeout",
         }
     }
@@ -89,14 +125,29 @@ impl Cause {
 pub struct TrialSpec {
     /// The protocol.
     pub protocol: Protocol,
-    /// Index of the fixed start position (0-based).
+    /// Index of the scene's start position (0-based).
     pub position: usize,
-    /// The trial's seed (camera noise, disturbance times and places).
+    /// The trial's seed (camera noise and bias, disturbance times and places).
     pub seed: u64,
-    /// Perception noise σ per axis (m); outliers scale with it.
-    pub noise_m: f64,
+    /// The world (its start positions, its camera).
+    pub scene: Arc<Scene>,
+    /// The scene's name in tables and files (`embedded`, a file, a variant).
+    pub scene_name: String,
+    /// The camera's noise model.
+    pub camera: CameraModel,
+    /// Perception noise: the realistic model's axial σ at its reference depth, or the ideal
+    /// model's σ per axis (m). `None`: the scene's.
+    pub noise_m: Option<f64>,
+    /// The realistic model's per-trial bias σ, lateral and axial alike (m). `None`: the
+    /// scene's.
+    pub bias_sigma_m: Option<f64>,
     /// A fixed error added to every estimate (m): to test what a biased tracker does.
     pub bias_m: [f64; 3],
+    /// Whether the camera's estimates are filtered (the scene's `perception.filter`).
+    pub filter: bool,
+    /// Where the global disturbance may put the cube: `[x_min, x_max, y_min, y_max]` (m).
+    /// `None`: anywhere free on the table within the arm's reach.
+    pub disturbance_region: Option<[f64; 4]>,
     /// BT rate (Hz).
     pub bt_hz: f64,
     /// SoT rate (Hz); the physics step stays 1 ms.
@@ -106,26 +157,99 @@ pub struct TrialSpec {
 }
 
 impl TrialSpec {
-    /// A trial of `protocol` from start `position` with `seed`, with the scene's noise.
+    /// A trial of `protocol` from start `position` with `seed`, on the embedded scene.
     pub fn new(protocol: Protocol, position: usize, seed: u64) -> Self {
+        Self::on(Arc::new(Scene::embedded()), "embedded", protocol, position, seed)
+    }
+    /// A trial on `scene`.
+    pub fn on(
+        scene: Arc<Scene>,
+        scene_name: &str,
+        protocol: Protocol,
+        position: usize,
+        seed: u64,
+    ) -> Self {
         Self {
             protocol,
             position,
             seed,
-            noise_m: Scene::embedded().camera.position_sigma_m,
+            camera: scene.camera.model,
+            filter: scene.perception.filter,
+            scene,
+            scene_name: scene_name.to_owned(),
+            noise_m: None,
+            bias_sigma_m: None,
             bias_m: [0.0; 3],
+            disturbance_region: None,
             bt_hz: 100.0,
             sot_hz: 1000.0,
             time_limit: 90.0,
         }
     }
+    /// The scene this trial runs on: the start position, the camera's model, noise and
+    /// bias, and the filter applied.
+    pub fn world_scene(&self) -> Result<Scene, String> {
+        let mut scene = (*self.scene).clone();
+        let start = *scene
+            .cube
+            .start_positions
+            .get(self.position)
+            .ok_or_else(|| format!("no start position {}", self.position + 1))?;
+        scene.cube.start = start;
+        let cam = &mut scene.camera;
+        cam.model = self.camera;
+        match self.camera {
+            CameraModel::Ideal => {
+                if let Some(n) = self.noise_m {
+                    let base = cam.position_sigma_m;
+                    let ratio = if base > 0.0 { n / base } else { 0.0 };
+                    cam.orientation_sigma_rad *= ratio;
+                    if n == 0.0 {
+                        cam.outlier_probability = 0.0;
+                    }
+                    cam.position_sigma_m = n;
+                }
+            }
+            CameraModel::Realistic => {
+                if let Some(n) = self.noise_m {
+                    if n == 0.0 {
+                        // Noise-free truth: no noise, bursts, dropouts or jitter either.
+                        let bias = cam.realistic.bias_sigma_m;
+                        cam.realistic = sot_sim::scene::RealisticCamera::noiseless();
+                        if self.bias_sigma_m.is_none() {
+                            cam.realistic.bias_sigma_m = [0.0; 2];
+                        } else {
+                            cam.realistic.bias_sigma_m = bias;
+                        }
+                    } else {
+                        cam.realistic.scale_to(n);
+                    }
+                }
+                if let Some(b) = self.bias_sigma_m {
+                    cam.realistic.bias_sigma_m = [b, b];
+                }
+            }
+        }
+        for i in 0..3 {
+            cam.bias_m[i] += self.bias_m[i];
+        }
+        scene.perception.filter = self.filter;
+        scene
+            .check()
+            .map_err(|(f, m)| format!("{}: {f}: {m}", self.scene_name))?;
+        Ok(scene)
+    }
 }
 
-/// A disturbance that was applied.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// A disturbance that was applied: a hand carried the cube.
+#[derive(Debug, Clone, PartialEq)]
 pub struct Disturbance {
-    /// When (s).
+    /// When it started (s).
     pub t: f64,
+    /// How long the carry took (s).
+    pub duration: f64,
+    /// The node that was running then (the phase it disturbed).
+    pub during: String,
     /// Where the cube was.
     pub from: [f64; 3],
     /// Where it was put.
@@ -145,6 +269,18 @@ pub struct Snapshot {
     pub width: f64,
     /// The cube's pose.
     pub cube: Isometry3<f64>,
+    /// The camera's estimate then (what the tree saw), with its σ (m) if it has one.
+    pub estimate: Option<([f64; 3], Option<f64>)>,
+    /// The goal the arm was sent to then, if one was running.
+    pub goal: Option<[f64; 3]>,
+    /// The attempt (1 = first).
+    pub attempt: u32,
+    /// The tasks on the stack then.
+    pub tasks: Vec<String>,
+    /// The last leaf that had failed by then.
+    pub failed: Option<String>,
+    /// Where the cube was before a disturbance (for its arrow).
+    pub moved_from: Option<[f64; 3]>,
 }
 
 /// What a trial did.
@@ -152,12 +288,20 @@ pub struct Snapshot {
 pub struct TrialResult {
     /// What was run.
     pub spec: TrialSpec,
-    /// Whether it succeeded.
+    /// The physics world's verdict: the tree ended in SUCCESS, no failure happened, and the
+    /// cube is at rest on the platform, inside its footprint.
     pub success: bool,
+    /// Whether the tree ended in SUCCESS (its own claim).
+    pub tree_success: bool,
     /// Attempts the BT made (1 = first try).
     pub attempts: u32,
     /// Why it failed.
     pub cause: Option<Cause>,
+    /// The attempt in which the failure happened.
+    pub failed_attempt: Option<u32>,
+    /// The branch (`Pick`, `Place`, `Push`, or the final check) whose failure ended the
+    /// trial, or in which it was running when the trial was stopped.
+    pub branch: Option<String>,
     /// Simulated duration (s).
     pub duration: f64,
     /// BT ticks per simulated second.
@@ -173,6 +317,12 @@ pub struct TrialResult {
     /// The last leaf node (a goal, a condition, a gripper action) that returned FAILURE; in a
     /// trial that succeeded after a retry, what made the earlier attempt fail.
     pub failed_node: Option<String>,
+    /// The cube's true pose at the end: x, y, z (m), yaw (rad).
+    pub cube_end: [f64; 4],
+    /// The largest contact force between a non-finger link and the table, ramp or cube (N).
+    pub max_link_force: f64,
+    /// The longest time a joint stayed at its torque limit (s).
+    pub max_saturation_s: f64,
     /// Key moments.
     pub snapshots: Vec<Snapshot>,
     /// Wall time (s).
@@ -193,6 +343,10 @@ fn bb_vec(s: &Session, key: &str) -> Option<Vec<f64>> {
         .flatten()
 }
 
+fn bb_f64(s: &Session, key: &str) -> Option<f64> {
+    s.tree.blackboards().get_as::<f64>(0, key).ok().flatten()
+}
+
 fn world(s: &mut Session) -> Result<&mut SimWorld, String> {
     s.robot
         .as_any_mut()
@@ -207,6 +361,7 @@ fn world(s: &mut Session) -> Result<&mut SimWorld, String> {
 /// | entry | what |
 /// |---|---|
 /// | `table_z` | the table top's height |
+/// | `cube_size` | the cube's edge |
 /// | `ramp_foot` | the middle of the slope's lower edge, on the table |
 /// | `ramp_direction` | uphill, horizontal unit vector |
 /// | `ramp_angle` | the slope (rad) |
@@ -229,6 +384,7 @@ pub fn scene_entries(scene: &Scene) -> Vec<(&'static str, bt_core::Value)> {
     let box_center = foot + dir * (along / 2.0) + Vector3::new(0.0, 0.0, h / 2.0);
     vec![
         ("table_z", Value::Double(z0)),
+        ("cube_size", Value::Double(scene.cube.size)),
         ("ramp_foot", v(foot)),
         ("ramp_direction", v(dir)),
         ("ramp_angle", Value::Double(r.angle_deg.to_radians())),
@@ -262,15 +418,16 @@ pub fn write_scene(tree: &bt_core::Tree, scene: &Scene) {
     }
 }
 
-/// Tries random places until one is free; returns where the cube went.
-fn teleport(
-    w: &mut SimWorld,
+/// Finds a free place for the cube among `pick`'s proposals (x, y, yaw), on the table and
+/// clear of the ramp, the robot and its base.
+fn free_place(
+    w: &SimWorld,
     rng: &mut Rng,
     mut pick: impl FnMut(&mut Rng) -> [f64; 3],
-) -> Option<[f64; 3]> {
+) -> Option<Isometry3<f64>> {
     let top = w.scene().table.top_z;
     let h = w.scene().cube.size / 2.0;
-    for _ in 0..50 {
+    for _ in 0..200 {
         let [x, y, yaw] = pick(rng);
         if w.scene()
             .check_cube_start("disturbance", [x, y, yaw])
@@ -282,40 +439,54 @@ fn teleport(
             Translation3::new(x, y, top + h + 1e-4),
             UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
         );
-        if w.set_cube_pose(&pose).is_ok() {
-            return Some([x, y, top + h]);
+        if w.check_cube_free(&pose).is_ok() {
+            return Some(pose);
         }
     }
     None
+}
+
+/// The default region of the global disturbance: the table less 3 cm at its edges, from
+/// 0.30 m to 0.72 m of the robot's base (close to the limit of what it reaches with the tool
+/// pointing down).
+fn in_default_region(scene: &Scene, x: f64, y: f64) -> bool {
+    let r = (x * x + y * y).sqrt();
+    let t = &scene.table;
+    (0.30..=0.72).contains(&r)
+        && (x - t.center[0]).abs() <= t.size[0] / 2.0 - 0.03 - scene.cube.size / 2.0
+        && (y - t.center[1]).abs() <= t.size[1] / 2.0 - 0.03 - scene.cube.size / 2.0
+}
+
+/// The branch of the paper's tree a node belongs to, from its path.
+fn branch_of(path: &str) -> Option<&'static str> {
+    ["Pick", "Place", "Push", "Cube On Platform"]
+        .into_iter()
+        .find(|b| path.split('/').any(|seg| seg == *b || seg.starts_with(&format!("{b}:"))))
+}
+
+/// The nodes whose running marks a phase a disturbance may hit, and how long after they start
+/// it comes (s).
+fn disturbance_phase(protocol: Protocol, rng: &mut Rng) -> Option<(&'static str, f64, f64)> {
+    match protocol {
+        Protocol::Robustness => None,
+        Protocol::Local => Some(if rng.unit() < 0.65 {
+            ("Above Cube", 0.2, 0.8)
+        } else {
+            ("Grasp", 0.05, 0.3)
+        }),
+        Protocol::Global => Some(match (rng.unit() * 3.0) as u32 {
+            0 => ("Grasp", 0.05, 0.3),
+            1 => ("Above Ramp Foot", 0.3, 1.5),
+            _ => ("Slope Top", 0.5, 2.0),
+        }),
+    }
 }
 
 /// Runs one trial.
 pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, String> {
     crate::link_types();
     let wall = Instant::now();
-    let mut scene = Scene::embedded();
-    let start = *scene
-        .cube
-        .start_positions
-        .get(spec.position)
-        .ok_or_else(|| format!("no start position {}", spec.position + 1))?;
-    scene.cube.start = start;
-    let base_sigma = scene.camera.position_sigma_m;
-    let ratio = if base_sigma > 0.0 {
-        spec.noise_m / base_sigma
-    } else {
-        0.0
-    };
-    let rot = scene.camera.orientation_sigma_rad * ratio;
-    let outliers = if spec.noise_m > 0.0 {
-        scene.camera.outlier_probability
-    } else {
-        0.0
-    };
-    scene.camera.position_sigma_m = spec.noise_m;
-    scene.camera.orientation_sigma_rad = rot;
-    scene.camera.outlier_probability = outliers;
-    scene.camera.bias_m = spec.bias_m;
+    let scene = spec.world_scene()?;
     let scene_copy = scene.clone();
     let sim = SimWorld::new(scene, spec.seed).map_err(|e| e.to_string())?;
     let robot: Arc<dyn RobotModel> = Arc::new(Panda::new());
@@ -346,24 +517,27 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
         })
         .map(|m| m.id.clone())
         .collect();
-    let leaves: Vec<Option<String>> = s
+    let leaves: Vec<Option<(String, String)>> = s
         .tree
         .nodes()
-        .map(|n| leaf_types.contains(n.type_id).then(|| n.name.to_owned()))
+        .map(|n| {
+            leaf_types
+                .contains(n.type_id)
+                .then(|| (n.name.to_owned(), n.path.to_owned()))
+        })
         .collect();
-    let failed_node: Arc<std::sync::Mutex<Option<String>>> = Arc::default();
+    let failed_uid: Arc<std::sync::Mutex<(u64, u32)>> = Arc::default();
     {
-        let failed_node = failed_node.clone();
+        let failed_uid = failed_uid.clone();
         s.tree.observe(move |ev| {
             if let bt_core::Event::Status {
                 uid,
                 status: NodeStatus::Failure,
                 ..
             } = ev
-                && let Some(Some(name)) = leaves.get(*uid as usize - 1)
-                && let Ok(mut f) = failed_node.lock()
+                && let Ok(mut f) = failed_uid.lock()
             {
-                *f = Some(name.clone());
+                *f = (f.0 + 1, *uid);
             }
         });
     }
@@ -372,22 +546,63 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
     let dt = substeps * 1e-3;
     let bt_every = (spec.sot_hz / spec.bt_hz).round().max(1.0) as u64;
     let mut rng = Rng::new(spec.seed ^ 0xd157_0b5e);
+    let phase = disturbance_phase(spec.protocol, &mut rng);
     let mut status = NodeStatus::Running;
     let mut k = 0u64;
     let mut ticks = 0u64;
     let mut disturb_at: Option<f64> = None;
-    let mut disturbance = None;
+    let mut disturbance: Option<Disturbance> = None;
     let mut cause = None;
+    let mut failed_attempt = None;
     let mut grasp_goal = None;
     let mut grasp_err: f64 = 0.0;
     let mut was_grasping = false;
     let mut held = false;
     let mut slipped = false;
     let mut on_ramp = false;
-    let mut fell_from_ramp = false;
+    let mut max_link_force: f64 = 0.0;
+    let mut pressed = 0u32;
+    let mut max_sat: f64 = 0.0;
     let mut snapshots = Vec::new();
     let mut last_phase = String::new();
-    let snap = |s: &mut Session, label: &str, t: f64, out: &mut Vec<Snapshot>| {
+    let mut seen_failures = 0u64;
+    let mut failed: Option<(String, String, u32)> = None;
+    let mut branch_now: Option<&'static str> = None;
+    let attempt_of = |s: &Session| {
+        s.tree
+            .blackboards()
+            .get_as::<i64>(0, "attempt")
+            .ok()
+            .flatten()
+            .unwrap_or(1)
+            .max(1) as u32
+    };
+    let snap = |s: &mut Session,
+                label: &str,
+                t: f64,
+                failed: &Option<(String, String, u32)>,
+                moved_from: Option<[f64; 3]>,
+                out: &mut Vec<Snapshot>| {
+        let estimate = bb_vec(s, "cube_position")
+            .filter(|e| e.len() == 3)
+            .map(|e| ([e[0], e[1], e[2]], bb_f64(s, "cube_sigma")));
+        let goal = {
+            ["pre_grasp", "grasp", "above_behind", "behind"]
+                .iter()
+                .zip(["Above Cube", "At Cube", "Above Behind Cube", "Behind Cube"])
+                .find(|(_, n)| node_running(s, n))
+                .and_then(|(k, _)| bb_vec(s, k))
+                .filter(|g| g.len() == 3)
+                .map(|g| [g[0], g[1], g[2]])
+        };
+        let tasks: Vec<String> = s
+            .stack
+            .load()
+            .tasks
+            .iter()
+            .map(|t| format!("{} (p{})", t.label, t.priority))
+            .collect();
+        let attempt = attempt_of(s);
         if let Ok(w) = world(s) {
             out.push(Snapshot {
                 label: label.to_owned(),
@@ -395,51 +610,90 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
                 q: w.q(),
                 width: sot_core::driver::Gripper::width(w),
                 cube: w.cube_pose(),
+                estimate,
+                goal,
+                attempt,
+                tasks,
+                failed: failed.as_ref().map(|f| f.0.clone()),
+                moved_from,
             });
         }
     };
-    snap(&mut s, "start", 0.0, &mut snapshots);
-    loop {
+    snap(&mut s, "start", 0.0, &failed, None, &mut snapshots);
+    'run: loop {
         let t = k as f64 * dt;
         if k.is_multiple_of(bt_every) {
             status = s.tick_at(t)?;
             ticks += 1;
-            // Disturbances, at a random moment of the phase they belong to.
-            let phase = match spec.protocol {
-                Protocol::Local => "Above Cube",
-                Protocol::Global => "Slope Top",
-                Protocol::Robustness => "",
-            };
-            if disturbance.is_none() && !phase.is_empty() && node_running(&s, phase) {
-                let delay = match spec.protocol {
-                    Protocol::Local => rng.range(0.2, 0.8),
-                    _ => rng.range(0.5, 2.0),
-                };
-                let at = *disturb_at.get_or_insert(t + delay);
+            if let Ok(f) = failed_uid.lock()
+                && f.0 != seen_failures
+            {
+                seen_failures = f.0;
+                if let Some(Some((name, path))) = leaves.get(f.1 as usize - 1) {
+                    failed = Some((name.clone(), path.clone(), attempt_of(&s)));
+                }
+            }
+            for b in ["Pick", "Place", "Push"] {
+                if node_running(&s, b) {
+                    branch_now = Some(b);
+                }
+            }
+            // The disturbance, at a random moment of the phase it belongs to: a hand takes the
+            // cube and puts it elsewhere, hiding it from the camera on the way.
+            if let Some((node, d0, d1)) = phase
+                && disturbance.is_none()
+                && node_running(&s, node)
+            {
+                let at = *disturb_at.get_or_insert(t + rng.range(d0, d1));
                 if t >= at {
+                    let region = spec.disturbance_region;
                     let w = world(&mut s)?;
-                    let from = w.cube_pose().translation.vector;
-                    let from = [from.x, from.y, from.z];
-                    let to = match spec.protocol {
-                        Protocol::Local => teleport(w, &mut rng, |r| {
-                            let (d, a) = (r.range(0.03, 0.10), r.range(0.0, std::f64::consts::TAU));
-                            [
-                                from[0] + d * a.cos(),
-                                from[1] + d * a.sin(),
-                                r.range(-0.3, 0.3),
-                            ]
+                    let from_pose = w.cube_pose();
+                    let from = from_pose.translation.vector;
+                    let scene = w.scene().clone();
+                    let target = match spec.protocol {
+                        Protocol::Local => free_place(w, &mut rng, |r| {
+                            let (d, a) =
+                                (r.range(0.03, 0.10), r.range(0.0, std::f64::consts::TAU));
+                            [from.x + d * a.cos(), from.y + d * a.sin(), r.range(-0.4, 0.4)]
                         }),
-                        _ => teleport(w, &mut rng, |r| {
-                            [
-                                r.range(0.33, 0.55),
-                                r.range(-0.35, -0.15),
-                                r.range(-0.4, 0.4),
-                            ]
+                        _ => free_place(w, &mut rng, |r| loop {
+                            let t = &scene.table;
+                            let (x, y) = match region {
+                                Some([x0, x1, y0, y1]) => (r.range(x0, x1), r.range(y0, y1)),
+                                None => (
+                                    r.range(
+                                        t.center[0] - t.size[0] / 2.0,
+                                        t.center[0] + t.size[0] / 2.0,
+                                    ),
+                                    r.range(
+                                        t.center[1] - t.size[1] / 2.0,
+                                        t.center[1] + t.size[1] / 2.0,
+                                    ),
+                                ),
+                            };
+                            let far = (x - from.x).hypot(y - from.y) > 0.05;
+                            if far && (region.is_some() || in_default_region(&scene, x, y)) {
+                                break [x, y, r.range(-0.6, 0.6)];
+                            }
                         }),
                     };
-                    if let Some(to) = to {
-                        disturbance = Some(Disturbance { t, from, to });
-                        snap(&mut s, "disturbance", t, &mut snapshots);
+                    let (dur, lift) = match spec.protocol {
+                        Protocol::Local => (rng.range(0.5, 1.0), 0.03),
+                        _ => (rng.range(1.0, 2.0), 0.08),
+                    };
+                    if let Some(to) = target {
+                        w.start_carry(&to, dur, lift).map_err(|e| e.to_string())?;
+                        let to = to.translation.vector;
+                        let from = [from.x, from.y, from.z];
+                        disturbance = Some(Disturbance {
+                            t,
+                            duration: dur,
+                            during: node.to_owned(),
+                            from,
+                            to: [to.x, to.y, to.z - 1e-4],
+                        });
+                        snap(&mut s, "disturbance", t, &failed, Some(from), &mut snapshots);
                     }
                 }
             }
@@ -459,7 +713,7 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
             {
                 let c = world(&mut s)?.cube_pose().translation.vector;
                 grasp_err = grasp_err.max((Vector3::new(e[0], e[1], e[2]) - c).norm());
-                snap(&mut s, "grasp", t, &mut snapshots);
+                snap(&mut s, "grasp", t, &failed, None, &mut snapshots);
             }
             was_grasping = grasping;
             for (node, label) in [
@@ -469,7 +723,7 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
             ] {
                 if node_running(&s, node) && last_phase != label {
                     last_phase = label.to_owned();
-                    snap(&mut s, label, t, &mut snapshots);
+                    snap(&mut s, label, t, &failed, None, &mut snapshots);
                 }
             }
             if status != NodeStatus::Running {
@@ -479,13 +733,26 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
         s.control_cycle(t, dt);
         k += 1;
         if k.is_multiple_of(10) {
+            // Lowering the held cube, then letting it go.
+            let lowering = node_running(&s, "At Ramp Foot");
+            let placing = lowering || node_running(&s, "Release") || node_running(&s, "Up From Cube");
             let w = world(&mut s)?;
-            if w.env_contacts()
-                .iter()
-                .any(|c| !c.finger && c.force > COLLISION_N)
-            {
-                cause = Some(Cause::Collision);
-                break;
+            let carrying = w.carry().is_some();
+            for c in w.env_contacts().iter().filter(|c| !c.finger) {
+                // The hand that carries the cube may push it through the arm: not the arm's
+                // doing.
+                if carrying && c.other == "cube" {
+                    continue;
+                }
+                max_link_force = max_link_force.max(c.force);
+                if c.force > COLLISION_N {
+                    cause = Some(Cause::Collision);
+                }
+            }
+            let sat = w.saturated_for().iter().fold(0.0f64, |a, b| a.max(*b));
+            max_sat = max_sat.max(sat);
+            if sat > TORQUE_LIMIT_S {
+                cause = cause.or(Some(Cause::TorqueLimit));
             }
             let c = w.cube_pose().translation.vector;
             let tb = &w.scene().table;
@@ -493,14 +760,32 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
                 || (c.x - tb.center[0]).abs() > tb.size[0] / 2.0
                 || (c.y - tb.center[1]).abs() > tb.size[1] / 2.0
             {
-                cause = Some(Cause::CubeFell);
-                break;
+                cause = cause.or(Some(Cause::CubeFell));
+            }
+            let in_fingers = w.cube_in_fingers();
+            if placing && !carrying {
+                let vz = w.cube_velocity().z;
+                let gap = c.z - w.scene().cube.size / 2.0 - w.scene().table.top_z;
+                if lowering && in_fingers && w.cube_support_force() > PLACE_STRIKE_N {
+                    pressed += 1;
+                } else {
+                    pressed = 0;
+                }
+                if pressed >= 3
+                    || (lowering && in_fingers && gap < 0.005 && vz < -PLACE_STRIKE_M_S)
+                {
+                    cause = cause.or(Some(Cause::PlaceStrike));
+                }
+                if !in_fingers && vz < -PLACE_DROP_M_S {
+                    cause = cause.or(Some(Cause::PlaceStrike));
+                }
             }
             // Slip: the fingers were closed on the cube, and it is no longer between them.
-            let in_fingers = w.cube_in_fingers();
             let width = sot_core::driver::Gripper::width(w);
             // Closed pads pushing the cube also touch it: only an open-enough grasp holds it.
-            if in_fingers && width >= 0.03 {
+            if carrying {
+                held = false;
+            } else if in_fingers && width >= 0.03 {
                 held = true;
             } else if held && width < 0.03 {
                 slipped = true;
@@ -508,16 +793,24 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
             } else if width > 0.06 {
                 held = false;
             }
+            // Off the ramp or the platform: it was up there, and it is on the table again
+            // without the hand or the fingers having taken it.
             let over = w.scene().ramp.over_ramp(c.x, c.y);
-            if over && c.z > w.scene().table.top_z + 0.03 {
+            if carrying {
+                on_ramp = false;
+            } else if over && c.z > w.scene().table.top_z + 0.03 {
                 on_ramp = true;
             } else if on_ramp && !over && !in_fingers {
-                fell_from_ramp = disturbance.is_none();
-                on_ramp = false;
+                cause = cause.or(Some(Cause::CubeFell));
+            }
+            if cause.is_some() {
+                failed_attempt = Some(attempt_of(&s));
+                break 'run;
             }
         }
         if t > spec.time_limit {
             cause = Some(Cause::Timeout);
+            failed_attempt = Some(attempt_of(&s));
             break;
         }
     }
@@ -525,23 +818,38 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
         let _ = l.flush();
     }
     let t_end = k as f64 * dt;
+    // Let the world settle for 0.5 s with the arm still, so that "at rest" is about the cube,
+    // not about the last push.
     let w = world(&mut s)?;
-    let c = w.cube_pose().translation.vector;
-    let ra = &w.scene().ramp;
-    let on_platform = ra.over_platform(c.x, c.y)
-        && (c.z - (w.scene().table.top_z + ra.height() + w.scene().cube.size / 2.0)).abs() < 0.005;
-    let success = cause.is_none() && status == NodeStatus::Success && on_platform;
+    if cause.is_none() {
+        w.idle(0.5);
+    }
+    let pose = w.cube_pose();
+    let c = pose.translation.vector;
+    let v = w.cube_velocity().norm();
+    let sc = w.scene().clone();
+    let ra = &sc.ramp;
+    let h = sc.cube.size / 2.0;
+    // Inside the footprint: the four bottom corners over the platform.
+    let inside = [(-h, -h), (-h, h), (h, -h), (h, h)].iter().all(|(dx, dy)| {
+        let p = pose * nalgebra::Point3::new(*dx, *dy, -h);
+        ra.over_platform(p.x, p.y)
+    });
+    let level = (pose.rotation * Vector3::z()).z.abs() > 0.99
+        || (pose.rotation * Vector3::x()).z.abs() > 0.99
+        || (pose.rotation * Vector3::y()).z.abs() > 0.99;
+    let on_platform = inside
+        && level
+        && (c.z - (sc.table.top_z + ra.height() + h)).abs() < 0.005
+        && v < REST_M_S;
+    let x_axis = pose.rotation * Vector3::x();
+    let cube_end = [c.x, c.y, c.z, x_axis.y.atan2(x_axis.x)];
+    let tree_success = status == NodeStatus::Success;
+    let success = cause.is_none() && tree_success && on_platform;
     let label = if success { "success" } else { "failure" };
-    snap(&mut s, label, t_end, &mut snapshots);
-    let attempts = s
-        .tree
-        .blackboards()
-        .get_as::<i64>(0, "attempt")
-        .ok()
-        .flatten()
-        .unwrap_or(1)
-        .max(1) as u32;
-    let failed_node = failed_node.lock().ok().and_then(|f| f.clone());
+    snap(&mut s, label, t_end, &failed, None, &mut snapshots);
+    let attempts = attempt_of(&s);
+    let failed_node = failed.as_ref().map(|f| f.0.clone());
     // Goals and conditions that follow the camera: failing there means the estimate never
     // settled enough (or lost the cube) for the tree to go on.
     let camera_driven = failed_node.as_deref().is_some_and(|n| {
@@ -553,21 +861,44 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
     let cause = if success {
         None
     } else {
-        Some(cause.unwrap_or(if grasp_err > 0.008 || camera_driven {
+        Some(cause.unwrap_or(if tree_success {
+            Cause::FalseSuccess
+        } else if grasp_err > 0.008 || camera_driven {
             Cause::Perception
         } else if slipped {
             Cause::Slip
-        } else if fell_from_ramp {
-            Cause::CubeFell
         } else {
-            Cause::Timeout
+            Cause::GaveUp
         }))
+    };
+    let failed_attempt = if success {
+        None
+    } else {
+        failed_attempt.or(Some(failed.as_ref().map_or(attempts, |f| f.2)))
+    };
+    // The branch: where the failure was when the trial was stopped, or the branch of the last
+    // failed leaf when the tree gave up.
+    let branch = if success {
+        None
+    } else {
+        match cause {
+            Some(Cause::GaveUp | Cause::Perception | Cause::Slip) => failed
+                .as_ref()
+                .and_then(|f| branch_of(&f.1))
+                .or(branch_now),
+            Some(Cause::FalseSuccess) => Some("Cube On Platform"),
+            _ => branch_now,
+        }
+        .map(str::to_owned)
     };
     Ok(TrialResult {
         spec: spec.clone(),
         success,
+        tree_success,
         attempts,
         cause,
+        failed_attempt,
+        branch,
         duration: t_end,
         bt_rate: ticks as f64 / t_end.max(1e-9),
         sot_rate: k as f64 / t_end.max(1e-9),
@@ -575,11 +906,13 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
         grasp_goal,
         grasp_estimate_error: grasp_err,
         failed_node,
+        cube_end,
+        max_link_force,
+        max_saturation_s: max_sat,
         snapshots,
         wall_s: wall.elapsed().as_secs_f64(),
     })
 }
-
 /// Runs `specs` on `jobs` threads (each trial is independent and deterministic from its seed),
 /// calling `progress` after each; results come back in the order of `specs`.
 pub fn run_trials(
@@ -635,28 +968,84 @@ pub fn run_trials(
         .collect()
 }
 
-/// The trials of a protocol: robustness is `per_position` trials at each start position; the
-/// disturbance protocols spread `trials` over the positions.
+/// The trials of a protocol, each a copy of `template` (scene, camera, noise, rates) with
+/// its own position and seed: robustness is `trials / positions` trials at each of the
+/// scene's start positions; the disturbance protocols spread `trials` over the positions.
 pub fn protocol_trials(
     protocol: Protocol,
     trials: usize,
     seed: u64,
-    noise_m: f64,
+    template: &TrialSpec,
 ) -> Vec<TrialSpec> {
-    let positions = Scene::embedded().cube.start_positions.len().max(1);
+    let positions = template.scene.cube.start_positions.len().max(1);
     (0..trials)
         .map(|i| {
             let position = match protocol {
                 Protocol::Robustness => i / (trials / positions).max(1) % positions,
                 _ => i % positions,
             };
-            let mut t = TrialSpec::new(
-                protocol,
-                position,
-                seed.wrapping_mul(1000).wrapping_add(i as u64 + 1),
-            );
-            t.noise_m = noise_m;
+            let mut t = template.clone();
+            t.protocol = protocol;
+            t.position = position;
+            t.seed = seed.wrapping_mul(1000).wrapping_add(i as u64 + 1);
             t
+        })
+        .collect()
+}
+
+/// Scene variants for the `scenes` protocol: the embedded scene with its ramp at `angle_deg`,
+/// its foot moved by `foot_shift` (m), turned to `direction_deg`, and a platform
+/// `platform_length` long; start positions that the new ramp covers are moved clear of it.
+pub fn scene_variant(
+    angle_deg: f64,
+    foot_shift: [f64; 2],
+    direction_deg: f64,
+    platform_length: f64,
+) -> Result<Scene, String> {
+    let mut sc = Scene::embedded();
+    sc.ramp.angle_deg = angle_deg;
+    sc.ramp.foot = [sc.ramp.foot[0] + foot_shift[0], sc.ramp.foot[1] + foot_shift[1]];
+    sc.ramp.direction_deg = direction_deg;
+    sc.ramp.platform_length = platform_length;
+    // A start position under the new ramp moves away from it, along the downhill side.
+    let d = sc.ramp.dir();
+    let starts = sc.cube.start_positions.clone();
+    let mut fixed = Vec::new();
+    for s0 in starts {
+        let mut s1 = s0;
+        for _ in 0..40 {
+            if sc.check_cube_start("start", s1).is_ok() {
+                break;
+            }
+            s1 = [s1[0] - 0.02 * d[0], s1[1] - 0.02 * d[1], s1[2]];
+        }
+        fixed.push(s1);
+    }
+    sc.cube.start_positions = fixed;
+    sc.check().map_err(|(f, m)| format!("scene variant: {f}: {m}"))?;
+    Ok(sc)
+}
+
+/// The `scenes` protocol's variants: ramps from 10° to 25°, feet moved and turned, short and
+/// long platforms. (name, scene).
+pub fn scene_variants() -> Result<Vec<(String, Scene)>, String> {
+    let list: [(f64, [f64; 2], f64, f64); 6] = [
+        (10.0, [0.0, 0.0], 90.0, 0.14),
+        (13.0, [0.0, 0.0], 90.0, 0.14),
+        (25.0, [0.0, 0.0], 90.0, 0.14),
+        (17.0, [-0.06, 0.04], 90.0, 0.14),
+        (20.0, [0.0, 0.0], 75.0, 0.12),
+        (15.0, [0.03, -0.02], 105.0, 0.18),
+    ];
+    list.iter()
+        .map(|&(a, f, d, l)| {
+            let name = format!(
+                "ramp {a:.0}° foot {:+.0},{:+.0} mm dir {d:.0}° platform {:.0} mm",
+                f[0] * 1e3,
+                f[1] * 1e3,
+                l * 1e3
+            );
+            scene_variant(a, f, d, l).map(|s| (name, s))
         })
         .collect()
 }
@@ -746,30 +1135,103 @@ pub fn table_two(results: &[TrialResult]) -> String {
 /// One CSV line per trial.
 pub fn csv(results: &[TrialResult]) -> String {
     let mut s = String::from(
-        "protocol,position,seed,noise_mm,outcome,attempts,cause,failed_node,duration_s,bt_hz,sot_hz,disturbed_at_s,grasp_estimate_error_mm,wall_s\n",
+        "protocol,scene,position,seed,camera,noise_mm,filter,outcome,tree_outcome,attempts,cause,failed_attempt,branch,failed_node,duration_s,bt_hz,sot_hz,disturbed_during,disturbed_at_s,disturbed_from,disturbed_to,cube_end_x,cube_end_y,cube_end_z,cube_end_yaw,grasp_estimate_error_mm,max_link_force_n,max_saturation_s,wall_s\n",
     );
+    let xyz = |p: &[f64; 3]| format!("{:.4};{:.4};{:.4}", p[0], p[1], p[2]);
     for r in results {
+        let d = r.disturbance.as_ref();
         let _ = writeln!(
             s,
-            "{},{},{},{:.1},{},{},{},{},{:.3},{:.1},{:.1},{},{:.2},{:.3}",
+            "{},\"{}\",{},{},{},{},{},{},{},{},{},{},{},{},{:.3},{:.1},{:.1},{},{},{},{},{:.4},{:.4},{:.4},{:.3},{:.2},{:.2},{:.3},{:.3}",
             r.spec.protocol.name(),
+            r.spec.scene_name.replace('"', "'"),
             r.spec.position + 1,
             r.spec.seed,
-            r.spec.noise_m * 1e3,
+            r.spec.camera.name(),
+            r.spec.noise_m.map_or("scene".to_owned(), |n| format!("{:.1}", n * 1e3)),
+            r.spec.filter,
             if r.success { "success" } else { "failure" },
+            if r.tree_success { "success" } else { "failure" },
             r.attempts,
             r.cause.map_or("", Cause::name),
+            r.failed_attempt.map_or(String::new(), |a| a.to_string()),
+            r.branch.as_deref().unwrap_or(""),
             r.failed_node.as_deref().unwrap_or(""),
             r.duration,
             r.bt_rate,
             r.sot_rate,
-            r.disturbance
-                .map_or(String::new(), |d| format!("{:.3}", d.t)),
+            d.map_or("", |d| d.during.as_str()),
+            d.map_or(String::new(), |d| format!("{:.3}", d.t)),
+            d.map_or(String::new(), |d| xyz(&d.from)),
+            d.map_or(String::new(), |d| xyz(&d.to)),
+            r.cube_end[0],
+            r.cube_end[1],
+            r.cube_end[2],
+            r.cube_end[3],
             r.grasp_estimate_error * 1e3,
+            r.max_link_force,
+            r.max_saturation_s,
             r.wall_s
         );
     }
     s
+}
+
+/// Success per scene (the `scenes` protocol): one row per scene name, in first-seen order.
+pub fn table_scenes(results: &[TrialResult]) -> String {
+    let mut names: Vec<&str> = Vec::new();
+    for r in results {
+        if !names.contains(&r.spec.scene_name.as_str()) {
+            names.push(&r.spec.scene_name);
+        }
+    }
+    let mut s = String::from(
+        "Scenes (robustness protocol on each)\n\
+         trials  success  attempt 1  scene\n",
+    );
+    for n in names {
+        let rs: Vec<_> = results.iter().filter(|r| r.spec.scene_name == n).collect();
+        let ok = rs.iter().filter(|r| r.success).count();
+        let first = rs.iter().filter(|r| r.success && r.attempts == 1).count();
+        let _ = writeln!(
+            s,
+            "{:>6}  {:>7}  {:>9}  {n}",
+            rs.len(),
+            pct(ok, rs.len()),
+            pct(first, rs.len())
+        );
+    }
+    s
+}
+
+/// One line per failed trial: its cause, the attempt and branch it happened in, the last
+/// failed node, and where the cube truly ended.
+pub fn failure_lines(results: &[TrialResult]) -> Vec<String> {
+    results
+        .iter()
+        .filter(|r| !r.success)
+        .map(|r| {
+            format!(
+                "failure: {} {} position {} seed {}: {} in attempt {} (branch {}; last failed node: {}) after {:.1} s; cube ended at ({:.3}, {:.3}, {:.3}){}",
+                r.spec.protocol.name(),
+                r.spec.scene_name,
+                r.spec.position + 1,
+                r.spec.seed,
+                r.cause.map_or("?", |c| c.name()),
+                r.failed_attempt.unwrap_or(r.attempts),
+                r.branch.as_deref().unwrap_or("none"),
+                r.failed_node.as_deref().unwrap_or("none"),
+                r.duration,
+                r.cube_end[0],
+                r.cube_end[1],
+                r.cube_end[2],
+                r.disturbance.as_ref().map_or(String::new(), |d| format!(
+                    "; disturbed during {} at {:.1} s, from ({:.3}, {:.3}) to ({:.3}, {:.3})",
+                    d.during, d.t, d.from[0], d.from[1], d.to[0], d.to[1]
+                ))
+            )
+        })
+        .collect()
 }
 
 /// Counts of failure causes, `cause:n,...` (empty if none failed).
@@ -792,21 +1254,34 @@ pub fn summary_json(results: &[TrialResult], name: &str, wall_s: f64) -> serde_j
     let by = |p: Protocol| {
         let rs: Vec<_> = results.iter().filter(|r| r.spec.protocol == p).collect();
         let ok = rs.iter().filter(|r| r.success).count();
+        let tree = rs.iter().filter(|r| r.tree_success).count();
         let first = rs.iter().filter(|r| r.success && r.attempts == 1).count();
+        let pct = |n: usize| {
+            if rs.is_empty() {
+                serde_json::Value::Null
+            } else {
+                (100.0 * n as f64 / rs.len() as f64).into()
+            }
+        };
         serde_json::json!({
             "trials": rs.len(),
             "success": ok,
-            "success_pct": if rs.is_empty() { serde_json::Value::Null } else { (100.0 * ok as f64 / rs.len() as f64).into() },
+            "success_pct": pct(ok),
+            "tree_success": tree,
+            "tree_success_pct": pct(tree),
             "first_attempt": first,
         })
     };
+    let camera = results.first().map_or("", |r| r.spec.camera.name());
     serde_json::json!({
         "experiment": name,
+        "camera": camera,
         "trials": results.len(),
         "robustness": by(Protocol::Robustness),
         "local": by(Protocol::Local),
         "global": by(Protocol::Global),
         "failures": failure_counts(results),
+        "failure_lines": failure_lines(results),
         "wall_s": wall_s,
         "simulated_s": results.iter().map(|r| r.duration).sum::<f64>(),
     })
@@ -815,10 +1290,7 @@ pub fn summary_json(results: &[TrialResult], name: &str, wall_s: f64) -> serde_j
 /// A storyboard of a trial: the side, front and top views of the robot, the cube and the ramp
 /// at its key moments (start, disturbance, grasp, place, push, platform, end), one row each.
 pub fn storyboard_svg(r: &TrialResult) -> Result<String, String> {
-    let mut scene = Scene::embedded();
-    if let Some(p) = scene.cube.start_positions.get(r.spec.position) {
-        scene.cube.start = *p;
-    }
+    let scene = r.spec.world_scene()?;
     let mut w = SimWorld::new(scene, 0).map_err(|e| e.to_string())?;
     let mut rows = Vec::new();
     for s in &r.snapshots {
@@ -858,16 +1330,45 @@ pub fn storyboard_svg(r: &TrialResult) -> Result<String, String> {
     Ok(out)
 }
 
-/// The noise sweep as an SVG plot: success rate (%) against the perception noise σ (mm).
-pub fn sweep_svg(points: &[(f64, f64)], trials: usize) -> String {
-    let (w, h, l, r, t, b) = (640.0, 380.0, 70.0, 30.0, 50.0, 60.0);
-    let x_max = points.iter().map(|p| p.0).fold(1.0, f64::max);
+/// One point of the noise sweep.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SweepPoint {
+    /// The noise (mm).
+    pub noise_mm: f64,
+    /// Trials run.
+    pub trials: usize,
+    /// Trials that succeeded (the physics world's verdict).
+    pub success: usize,
+    /// ... at the first attempt.
+    pub first_attempt: usize,
+}
+
+/// The Wilson score interval of `k` successes in `n` trials at 95 %, as percentages.
+pub fn wilson_95(k: usize, n: usize) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 100.0);
+    }
+    let (k, n, z) = (k as f64, n as f64, 1.959_963_985);
+    let p = k / n;
+    let d = 1.0 + z * z / n;
+    let c = (p + z * z / (2.0 * n)) / d;
+    let h = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / d;
+    (100.0 * (c - h).max(0.0), 100.0 * (c + h).min(1.0))
+}
+
+/// The noise sweep as an SVG plot: success rate (%) overall and at the first attempt, with
+/// their 95 % intervals (Wilson), against the perception noise (mm).
+pub fn sweep_svg(points: &[SweepPoint], camera: &str) -> String {
+    let (w, h, l, r, t, b) = (700.0, 420.0, 70.0, 30.0, 60.0, 70.0);
+    let x_max = points.iter().map(|p| p.noise_mm).fold(1.0, f64::max);
     let x = |v: f64| l + (w - l - r) * v / x_max;
     let y = |v: f64| t + (h - t - b) * (1.0 - v / 100.0);
+    let trials = points.first().map_or(0, |p| p.trials);
     let mut s = format!(
         "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"13\">\n\
          <rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n\
-         <text x=\"{l}\" y=\"28\" font-size=\"15\">Success rate against perception noise ({trials} trials per point)</text>\n"
+         <text x=\"{l}\" y=\"24\" font-size=\"15\">Success against perception noise ({camera} camera, {trials} trials per point)</text>\n\
+         <text x=\"{l}\" y=\"44\" fill=\"#555\">physics world's verdict; bars: 95 % intervals (Wilson)</text>\n"
     );
     for pct in [0.0, 25.0, 50.0, 75.0, 100.0] {
         let _ = writeln!(
@@ -879,21 +1380,22 @@ pub fn sweep_svg(points: &[(f64, f64)], trials: usize) -> String {
             y(pct) + 4.0
         );
     }
-    for (sigma, _) in points {
+    for p in points {
         let _ = writeln!(
             s,
-            "<line x1=\"{0:.1}\" y1=\"{1}\" x2=\"{0:.1}\" y2=\"{2}\" stroke=\"#ddd\"/><text x=\"{0:.1}\" y=\"{3}\" text-anchor=\"middle\">{sigma}</text>",
-            x(*sigma),
+            "<line x1=\"{0:.1}\" y1=\"{1}\" x2=\"{0:.1}\" y2=\"{2}\" stroke=\"#eee\"/><text x=\"{0:.1}\" y=\"{3}\" text-anchor=\"middle\">{4}</text>",
+            x(p.noise_mm),
             t,
             h - b,
-            h - b + 18.0
+            h - b + 18.0,
+            p.noise_mm
         );
     }
     let _ = writeln!(
         s,
-        "<text x=\"{:.1}\" y=\"{}\" text-anchor=\"middle\">σ per axis of the camera's position estimate (mm); 1 % outliers</text>",
+        "<text x=\"{:.1}\" y=\"{}\" text-anchor=\"middle\">perception noise (mm): the realistic model's axial σ at 1.5 m, or the ideal model's σ per axis</text>",
         (l + w - r) / 2.0,
-        h - 18.0
+        h - 22.0
     );
     let _ = writeln!(
         s,
@@ -901,25 +1403,49 @@ pub fn sweep_svg(points: &[(f64, f64)], trials: usize) -> String {
         y(94.0),
         w - r,
         w - r - 4.0,
-        y(94.0) - 6.0
+        y(94.0) + 16.0
     );
-    let path: Vec<String> = points
-        .iter()
-        .map(|(sx, sy)| format!("{:.1},{:.1}", x(*sx), y(*sy)))
-        .collect();
-    let _ = writeln!(
-        s,
-        "<polyline points=\"{}\" fill=\"none\" stroke=\"#1f77b4\" stroke-width=\"2\"/>",
-        path.join(" ")
-    );
-    for (sx, sy) in points {
+    for (key, color, dx, label) in [
+        (0usize, "#1f77b4", -2.0, "overall"),
+        (1usize, "#ff7f0e", 2.0, "first attempt"),
+    ] {
+        let val = |p: &SweepPoint| if key == 0 { p.success } else { p.first_attempt };
+        let path: Vec<String> = points
+            .iter()
+            .map(|p| {
+                format!(
+                    "{:.1},{:.1}",
+                    x(p.noise_mm) + dx,
+                    y(100.0 * val(p) as f64 / p.trials.max(1) as f64)
+                )
+            })
+            .collect();
         let _ = writeln!(
             s,
-            "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"4\" fill=\"#1f77b4\"/><text x=\"{:.1}\" y=\"{:.1}\">{sy:.0} %</text>",
-            x(*sx),
-            y(*sy),
-            x(*sx) + 6.0,
-            y(*sy) - 6.0
+            "<polyline points=\"{}\" fill=\"none\" stroke=\"{color}\" stroke-width=\"2\"/>",
+            path.join(" ")
+        );
+        for p in points {
+            let (lo, hi) = wilson_95(val(p), p.trials);
+            let (cx, cy) = (
+                x(p.noise_mm) + dx,
+                y(100.0 * val(p) as f64 / p.trials.max(1) as f64),
+            );
+            let _ = writeln!(
+                s,
+                "<line x1=\"{cx:.1}\" y1=\"{:.1}\" x2=\"{cx:.1}\" y2=\"{:.1}\" stroke=\"{color}\" stroke-width=\"1\"/><circle cx=\"{cx:.1}\" cy=\"{cy:.1}\" r=\"3.5\" fill=\"{color}\"/>",
+                y(lo),
+                y(hi)
+            );
+        }
+        let ly = if key == 0 { h - b + 40.0 } else { h - b + 40.0 };
+        let lx = if key == 0 { l } else { l + 120.0 };
+        let _ = writeln!(
+            s,
+            "<line x1=\"{lx}\" y1=\"{ly}\" x2=\"{}\" y2=\"{ly}\" stroke=\"{color}\" stroke-width=\"2\"/><text x=\"{}\" y=\"{}\">{label}</text>",
+            lx + 20.0,
+            lx + 26.0,
+            ly + 4.0
         );
     }
     let _ = writeln!(

@@ -167,6 +167,30 @@ impl JumpFilter {
         max_jump: f64,
         patience: f64,
     ) -> (Vector3<f64>, UnitQuaternion<f64>) {
+        self.accept_with(s, now, max_jump, patience, 0.0)
+    }
+
+    /// [`accept`](Self::accept), holding the last estimate while a new one is within
+    /// `deadband` of it (and turned less than 0.05 rad): a goal then settles although the
+    /// estimate wanders by its noise, and still follows any move larger than the deadband.
+    fn accept_with(
+        &mut self,
+        s: &Seen,
+        now: f64,
+        max_jump: f64,
+        patience: f64,
+        deadband: f64,
+    ) -> (Vector3<f64>, UnitQuaternion<f64>) {
+        if deadband > 0.0
+            && now - self.last_tick <= 0.5
+            && let Some((p, q)) = self.last
+            && (s.position - p).norm() <= deadband
+            && q.angle_to(&s.orientation) < 0.05
+        {
+            self.last_tick = now;
+            self.jump_since = None;
+            return (p, q);
+        }
         if now - self.last_tick > 0.5 {
             // Not ticked for a while: a new approach starts from what is seen now.
             self.last = None;
@@ -203,13 +227,24 @@ impl Behavior for ObjectGoal {
         let Some(mut s) = seen(ctx)? else {
             return fail(ctx, &no_estimate(ctx));
         };
-        (s.position, s.orientation) = self.filter.accept(&s, self.clock.now(), max_jump, patience);
+        let deadband = ctx.get::<f64>("deadband")?.unwrap_or(0.0);
+        (s.position, s.orientation) =
+            self.filter
+                .accept_with(&s, self.clock.now(), max_jump, patience, deadband.max(0.0));
         let yaw = square_yaw(&s.orientation) + yaw_offset;
         // Tool z straight down, its x along the object's x (folded): the fingers (tool y)
         // close on two opposite faces.
         let tool = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw)
             * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
-        let p = s.position + direction_port(ctx)? * offset;
+        let mut p = s.position + direction_port(ctx)? * offset;
+        // An object resting on a known surface is at a known height: the camera's depth
+        // error (its largest) then does not reach the goal.
+        if let Some(hz) = ctx.get::<f64>("height")? {
+            if !hz.is_finite() {
+                return Err(ctx.error(&format!("port [height]: {hz} is not finite")));
+            }
+            p.z = hz + offset.z;
+        }
         // Either output may be left unconnected.
         if ctx.raw_port("position").is_some() {
             ctx.output("position", Value::Str(format!("{};{};{}", p.x, p.y, p.z)))?;
@@ -462,6 +497,20 @@ pub fn register(
             "how long (s) a jump must persist to be taken",
         ),
         direction_decl(),
+        PortDecl::input(
+            "deadband",
+            PortType::Double,
+            Some("0"),
+            "the goal stays put while the estimate is within this distance (m) of the one it \
+             was built from: it settles despite the camera's noise, and follows larger moves",
+        ),
+        PortDecl::input(
+            "height",
+            PortType::Double,
+            None,
+            "if given: the object's centre is at this height (it rests on a known surface), \
+             not the estimate's",
+        ),
         PortDecl::output("position", PortType::String, "the goal position x;y;z"),
         PortDecl::output(
             "orientation",

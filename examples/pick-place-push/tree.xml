@@ -13,7 +13,8 @@
        How it reads:
        - The camera's estimate arrives on the blackboard as cube_position / cube_orientation /
          cube_age (and cube_sigma, its uncertainty, when the camera is filtered) before every
-         tick. ObjectGoal turns it into a goal relative to the cube (above it, at it, behind it
+         tick. The cube rests on the table (cube_rest_z), so the goals take their height from
+         the scene and only x, y and yaw from the camera, whose depth error is its largest. ObjectGoal turns it into a goal relative to the cube (above it, at it, behind it
          along the ramp's direction), with the tool pointing down and the fingers square to the
          cube's faces, and a threshold that grows with the estimate's σ. Each ObjectGoal sits
          beside its Blocking goal in an SoTReactiveSequence, so a cube that moves while the arm
@@ -61,9 +62,10 @@
   <BehaviorTree ID="ReadTheScene">
     <Sequence name="Read The Scene">
       <Script name="Scene Numbers"
-              code="wrist_floor := table_z + 0.08; push_stop := ramp_slope_length + 0.047; platform_mid := platform_length / 2 - 0.045; platform_region_min := '-0.005;' .. (0.005 - platform_width / 2) .. ';0.007'; platform_region_max := (platform_length - 0.008) .. ';' .. (platform_width / 2 - 0.005) .. ';0.037'"/>
-      <!-- The cube is put down 35 mm before the foot, fingers across the uphill direction. -->
-      <FramePoint name="Place Point" origin="{ramp_foot}" direction="{ramp_direction}" along="-0.035" up="0.022"
+              code="cube_rest_z := table_z + cube_size / 2; wrist_floor := table_z + 0.08; push_stop := ramp_slope_length + 0.047; platform_mid := platform_length / 2 - 0.045; platform_region_min := '-0.005;' .. (0.005 - platform_width / 2) .. ';0.007'; platform_region_max := (platform_length - 0.008) .. ';' .. (platform_width / 2 - 0.005) .. ';0.037'"/>
+      <!-- The cube is put down 35 mm before the foot, fingers across the uphill direction, let
+           go 5 mm above the table (a grasp may hold it up to 2 mm below its centre). -->
+      <FramePoint name="Place Point" origin="{ramp_foot}" direction="{ramp_direction}" along="-0.035" up="0.025"
                   orientation="0;0.70710678;-0.70710678;0" position="{place_at}" pose_orientation="{place_q}"/>
       <FramePoint name="Above Place Point" origin="{ramp_foot}" direction="{ramp_direction}" along="-0.035" up="0.10"
                   position="{above_place}"/>
@@ -95,14 +97,16 @@
       <ObjectSeen name="Find Cube" timeout="5"/>
       <GripperOpen name="Open"/>
       <SoTReactiveSequence name="Approach">
-        <ObjectGoal name="Goal Above Cube" offset="0;0;0.10" position="{pre_grasp}" orientation="{grasp_q}"
+        <ObjectGoal name="Goal Above Cube" offset="0;0;0.10" height="{cube_rest_z}" deadband="0.005"
+                    position="{pre_grasp}" orientation="{grasp_q}"
                     base_threshold="0.004" sigma_gain="2" max_threshold="0.010" threshold="{above_threshold}"/>
         <PoseBlocking name="Above Cube" position="{pre_grasp}" orientation="{grasp_q}" priority="3"
                       gain="3" threshold="{above_threshold}" timeout="8"/>
       </SoTReactiveSequence>
       <SoTReactiveSequence name="Descend">
-        <ObjectGoal name="Goal At Cube" offset="0;0;0.0" position="{grasp}" orientation="{grasp_q}" max_age="10"
-                    base_threshold="0.003" sigma_gain="2" max_threshold="0.008" threshold="{grasp_threshold}"/>
+        <ObjectGoal name="Goal At Cube" offset="0;0;0.0" height="{cube_rest_z}" deadband="0.005"
+                    position="{grasp}" orientation="{grasp_q}" max_age="10"
+                    base_threshold="0.002" sigma_gain="0.5" max_threshold="0.004" threshold="{grasp_threshold}"/>
         <PoseBlocking name="At Cube" position="{grasp}" orientation="{grasp_q}" priority="3"
                       gain="3" threshold="{grasp_threshold}" timeout="6"/>
       </SoTReactiveSequence>
@@ -125,7 +129,7 @@
       <SoTReactiveSequence name="Lower">
         <GripperHolding name="Held" min_width="0.03"/>
         <PoseBlocking name="At Ramp Foot" position="{place_at}" orientation="{place_q}"
-                      priority="3" gain="3" threshold="0.003" timeout="6"/>
+                      priority="3" gain="3" threshold="0.002" timeout="6"/>
       </SoTReactiveSequence>
       <GripperOpen name="Release"/>
       <SoTParallel name="Leave" success_count="1" failure_count="1">
@@ -140,12 +144,12 @@
       <Plane name="Above The Slope" frame="tcp" normal="{slope_normal}" offset="{slope_floor}" priority="1"/>
       <GripperClose name="Close For Push" force="20" min_width="0"/>
       <SoTReactiveSequence name="Go Behind">
-        <ObjectGoal name="Goal Above Behind" offset="-0.045;0;0.08" direction="{ramp_direction}" position="{above_behind}"/>
+        <ObjectGoal name="Goal Above Behind" offset="-0.045;0;0.08" height="{cube_rest_z}" deadband="0.005" direction="{ramp_direction}" position="{above_behind}"/>
         <PoseBlocking name="Above Behind Cube" position="{above_behind}" orientation="{push_q}"
                       priority="3" gain="3" threshold="0.005" timeout="6"/>
       </SoTReactiveSequence>
       <SoTReactiveSequence name="Lower Behind">
-        <ObjectGoal name="Goal Behind" offset="-0.045;0;0.002" direction="{ramp_direction}" position="{behind}" max_age="10"/>
+        <ObjectGoal name="Goal Behind" offset="-0.045;0;0.002" height="{cube_rest_z}" deadband="0.005" direction="{ramp_direction}" position="{behind}" max_age="10"/>
         <PoseBlocking name="Behind Cube" position="{behind}" orientation="{push_q}"
                       priority="3" gain="3" threshold="0.003" timeout="6"/>
       </SoTReactiveSequence>

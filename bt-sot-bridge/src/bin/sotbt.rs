@@ -105,10 +105,22 @@ enum Which {
     Robustness,
     /// Table II: the cube moved while the arm approaches.
     Local,
-    /// Table II: the cube moved during the push.
+    /// Table II: the cube carried anywhere on the table during the grasp, transport or push.
     Global,
     /// All three.
     All,
+    /// The robustness protocol on each of a set of generated scene variants (ramps from 10°
+    /// to 25°, feet moved and turned, other platforms), a table per variant.
+    Scenes,
+}
+
+/// The camera model on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum CameraArg {
+    /// Depth-dependent, anisotropic, correlated noise, per-trial bias, bursts, dropouts.
+    Realistic,
+    /// Independent isotropic Gaussian noise per frame, single-frame outliers.
+    Ideal,
 }
 
 #[derive(Subcommand)]
@@ -235,10 +247,10 @@ enum Command {
     ///
     /// Example: sotbt experiment all --seed 1
     Experiment {
-        /// robustness, local, global or all.
+        /// robustness, local, global, all or scenes.
         #[arg(value_enum)]
         which: Which,
-        /// Trials (default: 50 for robustness, 25 for local and global).
+        /// Trials (default: 50 for robustness, 25 for local and global, 10 per scene variant).
         #[arg(long)]
         trials: Option<usize>,
         /// Seed of the whole experiment (each trial derives its own).
@@ -247,11 +259,31 @@ enum Command {
         /// Threads (default: the number of cores).
         #[arg(long)]
         jobs: Option<usize>,
-        /// Perception noise σ per axis, mm (default: the scene's, 2 mm).
+        /// Scene file (JSON; default: the embedded scene). Its start positions are the
+        /// robustness protocol's.
+        #[arg(long)]
+        scene: Option<std::path::PathBuf>,
+        /// Camera model (default: the scene's, realistic in the embedded scene).
+        #[arg(long, value_enum)]
+        camera: Option<CameraArg>,
+        /// Perception noise, mm: the realistic model's axial σ at 1.5 m (the scene's is
+        /// 3.05 mm; the other σ's scale with it), or the ideal model's σ per axis. 0 is the
+        /// true pose.
         #[arg(long)]
         noise_mm: Option<f64>,
-        /// Run the robustness protocol at noise 0, 2, 5, 10 and 15 mm and print the success
-        /// rate against σ.
+        /// The realistic camera's per-trial bias: σ per axis, mm (the scene's: 1.5 lateral,
+        /// 3 axial).
+        #[arg(long)]
+        bias_mm: Option<f64>,
+        /// Feed the tree the camera's raw estimates (no filter).
+        #[arg(long)]
+        no_filter: bool,
+        /// Where the global disturbance may put the cube: x_min,x_max,y_min,y_max (m;
+        /// default: anywhere free on the table 0.30–0.72 m from the base).
+        #[arg(long, value_delimiter = ',', num_args = 4)]
+        disturbance_region: Option<Vec<f64>>,
+        /// Run the robustness protocol at noise 0, 1, 2, …, 15 mm and print the success rate
+        /// (overall and first attempt, with 95 % intervals) against the noise.
         #[arg(long)]
         sweep: bool,
         /// BT rate, Hz.
@@ -326,17 +358,32 @@ fn main() -> ExitCode {
             trials,
             seed,
             jobs,
+            scene,
+            camera,
             noise_mm,
+            bias_mm,
+            no_filter,
+            disturbance_region,
             sweep,
             bt_hz,
             sot_hz,
             out,
-        } => experiment(
+        } => experiment(&ExperimentArgs {
             which,
-            (trials, seed, jobs, noise_mm, sweep),
-            (bt_hz, sot_hz),
-            &out,
-        )
+            trials,
+            seed,
+            jobs,
+            scene,
+            camera,
+            noise_mm,
+            bias_mm,
+            no_filter,
+            disturbance_region,
+            sweep,
+            bt_hz,
+            sot_hz,
+            out,
+        })
         .map(|()| code::SUCCESS),
         Command::Scene { scene, out } => draw_scene(scene.as_deref(), &out).map(|()| code::SUCCESS),
         Command::Run {
@@ -1187,27 +1234,79 @@ fn unknown_node_hint(e: String, plugins: &[std::path::PathBuf]) -> String {
     }
 }
 
-fn experiment(
+struct ExperimentArgs {
     which: Which,
-    (trials, seed, jobs, noise_mm, sweep): (Option<usize>, u64, Option<usize>, Option<f64>, bool),
-    (bt_hz, sot_hz): (f64, f64),
-    out: &std::path::Path,
-) -> Result<(), String> {
+    trials: Option<usize>,
+    seed: u64,
+    jobs: Option<usize>,
+    scene: Option<std::path::PathBuf>,
+    camera: Option<CameraArg>,
+    noise_mm: Option<f64>,
+    bias_mm: Option<f64>,
+    no_filter: bool,
+    disturbance_region: Option<Vec<f64>>,
+    sweep: bool,
+    bt_hz: f64,
+    sot_hz: f64,
+    out: std::path::PathBuf,
+}
+
+fn experiment(a: &ExperimentArgs) -> Result<(), String> {
     use bt_sot_bridge::experiment::{self as ex, Protocol};
+    use sot_sim::scene::CameraModel;
+    let (bt_hz, sot_hz, seed, out) = (a.bt_hz, a.sot_hz, a.seed, a.out.as_path());
     if !(bt_hz > 0.0 && sot_hz > 0.0 && sot_hz <= 1000.0 && bt_hz <= sot_hz) {
         return Err("--bt-hz and --sot-hz must be positive, with bt ≤ sot ≤ 1000".into());
     }
-    if let Some(n) = noise_mm
-        && !(n.is_finite() && n >= 0.0)
-    {
-        return Err(format!("--noise-mm {n}: must be ≥ 0"));
+    for (flag, v) in [("--noise-mm", a.noise_mm), ("--bias-mm", a.bias_mm)] {
+        if let Some(n) = v
+            && !(n.is_finite() && n >= 0.0)
+        {
+            return Err(format!("{flag} {n}: must be ≥ 0"));
+        }
     }
-    let jobs = jobs
+    let jobs = a
+        .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
         .max(1);
-    let noise = noise_mm.map_or(sot_sim::Scene::embedded().camera.position_sigma_m, |n| {
-        n * 1e-3
-    });
+    let (scene, scene_name) = match &a.scene {
+        Some(p) => (
+            sot_sim::Scene::from_file(p).map_err(|e| e.to_string())?,
+            p.display().to_string(),
+        ),
+        None => (sot_sim::Scene::embedded(), "embedded".to_owned()),
+    };
+    let mut template = ex::TrialSpec::on(
+        std::sync::Arc::new(scene),
+        &scene_name,
+        Protocol::Robustness,
+        0,
+        0,
+    );
+    if let Some(c) = a.camera {
+        template.camera = match c {
+            CameraArg::Realistic => CameraModel::Realistic,
+            CameraArg::Ideal => CameraModel::Ideal,
+        };
+    }
+    template.noise_m = a.noise_mm.map(|n| n * 1e-3);
+    template.bias_sigma_m = a.bias_mm.map(|n| n * 1e-3);
+    if a.no_filter {
+        template.filter = false;
+    }
+    if let Some(r) = &a.disturbance_region {
+        let [x0, x1, y0, y1] = [r[0], r[1], r[2], r[3]];
+        if !(x0 < x1 && y0 < y1 && r.iter().all(|v| v.is_finite())) {
+            return Err(format!(
+                "--disturbance-region {x0},{x1},{y0},{y1}: needs x_min < x_max and y_min < y_max"
+            ));
+        }
+        template.disturbance_region = Some([x0, x1, y0, y1]);
+    }
+    template.bt_hz = bt_hz;
+    template.sot_hz = sot_hz;
+    // Checks the camera's settings before any trial runs.
+    template.world_scene()?;
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let run = |specs: Vec<ex::TrialSpec>, label: &str| -> Result<Vec<ex::TrialResult>, String> {
         let bar = indicatif::ProgressBar::new(specs.len() as u64);
@@ -1219,14 +1318,6 @@ fn experiment(
         }
         bar.set_prefix(label.to_owned());
         let failures = std::sync::atomic::AtomicUsize::new(0);
-        let specs: Vec<_> = specs
-            .into_iter()
-            .map(|mut s| {
-                s.bt_hz = bt_hz;
-                s.sot_hz = sot_hz;
-                s
-            })
-            .collect();
         let r = ex::run_trials(&specs, jobs, Some(out), |r| {
             if !r.success {
                 failures.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
@@ -1241,33 +1332,73 @@ fn experiment(
         r
     };
     let t0 = std::time::Instant::now();
-    if sweep {
-        say!(
-            "noise sweep (robustness protocol, {} trials each)",
-            trials.unwrap_or(50)
-        );
-        say!("sigma_mm  success");
-        let mut csv = String::from("sigma_mm,trials,success,success_pct\n");
+    let camera_line = |t: &ex::TrialSpec| -> Result<String, String> {
+        let sc = t.world_scene()?;
+        let c = &sc.camera;
+        Ok(match t.camera {
+            CameraModel::Realistic => format!(
+                "camera=realistic: axial σ {:.2} mm at 1.5 m ({:.2} mm at 1 m, {:.2} mm at 2 m), lateral ×{}, AR(1) τ {} s ({:.0} % of the variance), per-trial bias σ {:.1}/{:.1} mm (lateral/axial), bursts {}/s of {}–{} s (σ {:.0} mm), edge dropouts {:.0} %, latency {:.0}+{:.0} ms; filter {}",
+                c.realistic.axial_sigma(1.5) * 1e3,
+                c.realistic.axial_sigma(1.0) * 1e3,
+                c.realistic.axial_sigma(2.0) * 1e3,
+                c.realistic.lateral_ratio,
+                c.realistic.correlation_time_s,
+                c.realistic.correlated_share * 100.0,
+                c.realistic.bias_sigma_m[0] * 1e3,
+                c.realistic.bias_sigma_m[1] * 1e3,
+                c.realistic.burst_rate_hz,
+                c.realistic.burst_duration_s[0],
+                c.realistic.burst_duration_s[1],
+                c.realistic.burst_sigma_m * 1e3,
+                c.realistic.edge_dropout_probability * 100.0,
+                c.latency_s * 1e3,
+                c.realistic.latency_jitter_s * 1e3,
+                if t.filter { "on" } else { "off" }
+            ),
+            CameraModel::Ideal => format!(
+                "camera=ideal: σ {:.1} mm and {:.3} rad per axis, {:.0} % outliers of σ {:.0} mm; filter {}",
+                c.position_sigma_m * 1e3,
+                c.orientation_sigma_rad,
+                c.outlier_probability * 100.0,
+                c.outlier_sigma_m * 1e3,
+                if t.filter { "on" } else { "off" }
+            ),
+        })
+    };
+    if a.sweep {
+        let n = a.trials.unwrap_or(50);
+        say!("noise sweep (robustness protocol, {n} trials each, {})", template.camera.name());
+        say!("noise_mm  success  first_attempt");
+        let mut csv = String::from("noise_mm,trials,success,success_pct,first_attempt,first_attempt_pct\n");
         let mut points = Vec::new();
-        for sigma in [0.0, 2.0, 5.0, 10.0, 15.0] {
-            let specs = ex::protocol_trials(
-                Protocol::Robustness,
-                trials.unwrap_or(50),
-                seed,
-                sigma * 1e-3,
-            );
-            let rs = run(specs, &format!("σ = {sigma} mm"))?;
+        for sigma in 0..=15 {
+            let sigma = f64::from(sigma);
+            let mut t = template.clone();
+            t.noise_m = Some(sigma * 1e-3);
+            let specs = ex::protocol_trials(Protocol::Robustness, n, seed, &t);
+            let rs = run(specs, &format!("{sigma} mm"))?;
             let ok = rs.iter().filter(|r| r.success).count();
-            let pct = 100.0 * ok as f64 / rs.len().max(1) as f64;
+            let first = rs.iter().filter(|r| r.success && r.attempts == 1).count();
+            let total = rs.len().max(1);
+            let pct = 100.0 * ok as f64 / total as f64;
             say!(
-                "{sigma:>8}  {pct:>6.0}%  {}",
+                "{sigma:>8}  {pct:>6.0}%  {:>12.0}%  {}",
+                100.0 * first as f64 / total as f64,
                 "#".repeat((pct / 2.0).round() as usize)
             );
-            csv += &format!("{sigma},{},{ok},{pct:.1}\n", rs.len());
-            points.push((sigma, pct));
+            csv += &format!(
+                "{sigma},{total},{ok},{pct:.1},{first},{:.1}\n",
+                100.0 * first as f64 / total as f64
+            );
+            points.push(ex::SweepPoint {
+                noise_mm: sigma,
+                trials: total,
+                success: ok,
+                first_attempt: first,
+            });
         }
         let svg = out.join("sweep.svg");
-        std::fs::write(&svg, ex::sweep_svg(&points, trials.unwrap_or(50)))
+        std::fs::write(&svg, ex::sweep_svg(&points, template.camera.name()))
             .map_err(|e| format!("{}: {e}", svg.display()))?;
         let path = out.join("sweep.csv");
         std::fs::write(&path, csv).map_err(|e| format!("{}: {e}", path.display()))?;
@@ -1280,58 +1411,63 @@ fn experiment(
         return Ok(());
     }
     let mut specs = Vec::new();
+    if a.which == Which::Scenes {
+        for (name, sc) in ex::scene_variants()? {
+            let mut t = template.clone();
+            t.scene = std::sync::Arc::new(sc);
+            t.scene_name = name;
+            specs.extend(ex::protocol_trials(
+                Protocol::Robustness,
+                a.trials.unwrap_or(10),
+                seed,
+                &t,
+            ));
+        }
+    }
     for (p, n) in [
         (Protocol::Robustness, 50),
         (Protocol::Local, 25),
         (Protocol::Global, 25),
     ] {
-        let wanted = match which {
+        let wanted = match a.which {
             Which::All => true,
             Which::Robustness => p == Protocol::Robustness,
             Which::Local => p == Protocol::Local,
             Which::Global => p == Protocol::Global,
+            Which::Scenes => false,
         };
         if wanted {
-            specs.extend(ex::protocol_trials(p, trials.unwrap_or(n), seed, noise));
+            specs.extend(ex::protocol_trials(p, a.trials.unwrap_or(n), seed, &template));
         }
     }
-    let name = match which {
+    let name = match a.which {
         Which::All => "all",
         Which::Robustness => "robustness",
         Which::Local => "local",
         Which::Global => "global",
+        Which::Scenes => "scenes",
     };
     let results = run(specs, name)?;
     let wall = t0.elapsed().as_secs_f64();
-    say!(
-        "perception noise: σ = {:.1} mm per axis, {:.3} rad per axis, 1 % outliers of σ 30 mm; seed {seed}",
-        noise * 1e3,
-        sot_sim::Scene::embedded().camera.orientation_sigma_rad * noise
-            / sot_sim::Scene::embedded().camera.position_sigma_m
-    );
-    if results
-        .iter()
-        .any(|r| r.spec.protocol == Protocol::Robustness)
-    {
-        say_raw!("{}", ex::table_one(&results));
+    say!("{}; seed {seed}", camera_line(&template)?);
+    if a.which == Which::Scenes {
+        say_raw!("{}", ex::table_scenes(&results));
+    } else {
+        if results
+            .iter()
+            .any(|r| r.spec.protocol == Protocol::Robustness)
+        {
+            say_raw!("{}", ex::table_one(&results));
+        }
+        if results
+            .iter()
+            .any(|r| r.spec.protocol != Protocol::Robustness)
+        {
+            say_raw!("{}", ex::table_two(&results));
+        }
     }
-    if results
-        .iter()
-        .any(|r| r.spec.protocol != Protocol::Robustness)
-    {
-        say_raw!("{}", ex::table_two(&results));
-    }
-    for r in results.iter().filter(|r| !r.success) {
-        say!(
-            "failure: {} position {} seed {}: {} (last failed node: {}) after {:.1} s, attempt {}",
-            r.spec.protocol.name(),
-            r.spec.position + 1,
-            r.spec.seed,
-            r.cause.map_or("?", |c| c.name()),
-            r.failed_node.as_deref().unwrap_or("none"),
-            r.duration,
-            r.attempts
-        );
+    for l in ex::failure_lines(&results) {
+        say!("{l}");
     }
     let csv = out.join("trials.csv");
     std::fs::write(&csv, ex::csv(&results)).map_err(|e| format!("{}: {e}", csv.display()))?;
@@ -1339,10 +1475,13 @@ fn experiment(
     let summary = ex::summary_json(&results, name, wall);
     std::fs::write(&json, format!("{summary:#}\n"))
         .map_err(|e| format!("{}: {e}", json.display()))?;
-    if let Some(r) = results.iter().find(|r| r.success) {
-        let svg = out.join("storyboard-success.svg");
-        std::fs::write(&svg, ex::storyboard_svg(r)?)
-            .map_err(|e| format!("{}: {e}", svg.display()))?;
+    // One storyboard per protocol's first success, and one per failure.
+    for p in [Protocol::Robustness, Protocol::Local, Protocol::Global] {
+        if let Some(r) = results.iter().find(|r| r.success && r.spec.protocol == p) {
+            let svg = out.join(format!("storyboard-{}-success.svg", p.name()));
+            std::fs::write(&svg, ex::storyboard_svg(r)?)
+                .map_err(|e| format!("{}: {e}", svg.display()))?;
+        }
     }
     for r in results.iter().filter(|r| !r.success) {
         let svg = out.join(format!(
@@ -1370,7 +1509,14 @@ fn experiment(
                 / rs.len() as f64
         })
     };
-    let mut line = format!("experiment={name} trials={}", results.len());
+    let mut line = format!(
+        "experiment={name} trials={} camera={}",
+        results.len(),
+        template.camera.name()
+    );
+    if let Some(n) = template.noise_m {
+        line += &format!(" noise_mm={:.1}", n * 1e3);
+    }
     if let Some(v) = rate(Protocol::Robustness, false) {
         line += &format!(" overall_pct={v:.0}");
     }
@@ -1397,9 +1543,14 @@ fn experiment(
     if let Some(v) = rate(Protocol::Global, false) {
         line += &format!(" global_pct={v:.0}");
     }
+    let n = results.len().max(1) as f64;
+    let truth = results.iter().filter(|r| r.success).count() as f64;
+    let tree = results.iter().filter(|r| r.tree_success).count() as f64;
     let sim: f64 = results.iter().map(|r| r.duration).sum();
     line += &format!(
-        " failures={} rtf={:.1} wall_s={wall:.1}",
+        " true_success_pct={:.0} tree_success_pct={:.0} failures={} rtf={:.1} wall_s={wall:.1}",
+        100.0 * truth / n,
+        100.0 * tree / n,
         ex::failure_counts(&results),
         sim / wall
     );

@@ -34,6 +34,9 @@ pub enum SimError {
     Cube(String),
 }
 
+/// A joint slower than this (rad/s) is stalled.
+pub const STALLED_RAD_S: f64 = 0.05;
+
 const ROBOT: Group = Group::GROUP_1;
 const ENV: Group = Group::GROUP_2;
 const CUBE: Group = Group::GROUP_3;
@@ -696,7 +699,9 @@ impl SimWorld {
         }
         self.steps += 1;
         // The motor's demand, as its spring-damper law gives it: at or above the joint's
-        // torque limit, the motor is saturated (pushing against something, or too slow).
+        // torque limit, the motor is saturated. Saturated while the joint barely moves, it is
+        // pushing against something it cannot move (a fast move saturates the motors too,
+        // but then the joint moves).
         let (k, c) = (
             self.scene.robot.motor_stiffness,
             self.scene.robot.motor_damping,
@@ -704,7 +709,7 @@ impl SimWorld {
         let qd = self.qdot();
         for i in 0..7 {
             let demand = k * (self.q_cmd[i] - self.q[i]) + c * (v[i] - qd[i]);
-            if demand.abs() >= self.effort[i] {
+            if demand.abs() >= self.effort[i] && qd[i].abs() < STALLED_RAD_S {
                 self.saturated_for[i] += dt;
             } else {
                 self.saturated_for[i] = 0.0;
@@ -915,8 +920,9 @@ impl SimWorld {
     pub fn effort_limits(&self) -> [f64; 7] {
         self.effort
     }
-    /// For each joint, how long (s) its motor has been at its torque limit without a break
-    /// (the demand of its spring-damper law at or above the limit); 0 when it is not.
+    /// For each joint, how long (s) its motor has been at its torque limit (the demand of its
+    /// spring-damper law at or above the limit) while the joint was stalled (slower than
+    /// [`STALLED_RAD_S`]), without a break; 0 when it is not.
     pub fn saturated_for(&self) -> [f64; 7] {
         self.saturated_for
     }
