@@ -159,7 +159,13 @@ pub struct TrialSpec {
 impl TrialSpec {
     /// A trial of `protocol` from start `position` with `seed`, on the embedded scene.
     pub fn new(protocol: Protocol, position: usize, seed: u64) -> Self {
-        Self::on(Arc::new(Scene::embedded()), "embedded", protocol, position, seed)
+        Self::on(
+            Arc::new(Scene::embedded()),
+            "embedded",
+            protocol,
+            position,
+            seed,
+        )
     }
     /// A trial on `scene`.
     pub fn on(
@@ -461,7 +467,10 @@ fn in_default_region(scene: &Scene, x: f64, y: f64) -> bool {
 fn branch_of(path: &str) -> Option<&'static str> {
     ["Pick", "Place", "Push", "Cube On Platform"]
         .into_iter()
-        .find(|b| path.split('/').any(|seg| seg == *b || seg.starts_with(&format!("{b}:"))))
+        .find(|b| {
+            path.split('/')
+                .any(|seg| seg == *b || seg.starts_with(&format!("{b}:")))
+        })
 }
 
 /// The nodes whose running marks a phase a disturbance may hit, and how long after they start
@@ -529,12 +538,14 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
     let failed_uid: Arc<std::sync::Mutex<(u64, u32)>> = Arc::default();
     {
         let failed_uid = failed_uid.clone();
+        let is_leaf: Vec<bool> = leaves.iter().map(Option::is_some).collect();
         s.tree.observe(move |ev| {
             if let bt_core::Event::Status {
                 uid,
                 status: NodeStatus::Failure,
                 ..
             } = ev
+                && is_leaf.get(*uid as usize - 1) == Some(&true)
                 && let Ok(mut f) = failed_uid.lock()
             {
                 *f = (f.0 + 1, *uid);
@@ -653,28 +664,33 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
                     let scene = w.scene().clone();
                     let target = match spec.protocol {
                         Protocol::Local => free_place(w, &mut rng, |r| {
-                            let (d, a) =
-                                (r.range(0.03, 0.10), r.range(0.0, std::f64::consts::TAU));
-                            [from.x + d * a.cos(), from.y + d * a.sin(), r.range(-0.4, 0.4)]
+                            let (d, a) = (r.range(0.03, 0.10), r.range(0.0, std::f64::consts::TAU));
+                            [
+                                from.x + d * a.cos(),
+                                from.y + d * a.sin(),
+                                r.range(-0.4, 0.4),
+                            ]
                         }),
-                        _ => free_place(w, &mut rng, |r| loop {
-                            let t = &scene.table;
-                            let (x, y) = match region {
-                                Some([x0, x1, y0, y1]) => (r.range(x0, x1), r.range(y0, y1)),
-                                None => (
-                                    r.range(
-                                        t.center[0] - t.size[0] / 2.0,
-                                        t.center[0] + t.size[0] / 2.0,
+                        _ => free_place(w, &mut rng, |r| {
+                            loop {
+                                let t = &scene.table;
+                                let (x, y) = match region {
+                                    Some([x0, x1, y0, y1]) => (r.range(x0, x1), r.range(y0, y1)),
+                                    None => (
+                                        r.range(
+                                            t.center[0] - t.size[0] / 2.0,
+                                            t.center[0] + t.size[0] / 2.0,
+                                        ),
+                                        r.range(
+                                            t.center[1] - t.size[1] / 2.0,
+                                            t.center[1] + t.size[1] / 2.0,
+                                        ),
                                     ),
-                                    r.range(
-                                        t.center[1] - t.size[1] / 2.0,
-                                        t.center[1] + t.size[1] / 2.0,
-                                    ),
-                                ),
-                            };
-                            let far = (x - from.x).hypot(y - from.y) > 0.05;
-                            if far && (region.is_some() || in_default_region(&scene, x, y)) {
-                                break [x, y, r.range(-0.6, 0.6)];
+                                };
+                                let far = (x - from.x).hypot(y - from.y) > 0.05;
+                                if far && (region.is_some() || in_default_region(&scene, x, y)) {
+                                    break [x, y, r.range(-0.6, 0.6)];
+                                }
                             }
                         }),
                     };
@@ -693,7 +709,14 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
                             from,
                             to: [to.x, to.y, to.z - 1e-4],
                         });
-                        snap(&mut s, "disturbance", t, &failed, Some(from), &mut snapshots);
+                        snap(
+                            &mut s,
+                            "disturbance",
+                            t,
+                            &failed,
+                            Some(from),
+                            &mut snapshots,
+                        );
                     }
                 }
             }
@@ -735,7 +758,8 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
         if k.is_multiple_of(10) {
             // Lowering the held cube, then letting it go.
             let lowering = node_running(&s, "At Ramp Foot");
-            let placing = lowering || node_running(&s, "Release") || node_running(&s, "Up From Cube");
+            let placing =
+                lowering || node_running(&s, "Release") || node_running(&s, "Up From Cube");
             let w = world(&mut s)?;
             let carrying = w.carry().is_some();
             for c in w.env_contacts().iter().filter(|c| !c.finger) {
@@ -771,8 +795,7 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
                 } else {
                     pressed = 0;
                 }
-                if pressed >= 3
-                    || (lowering && in_fingers && gap < 0.005 && vz < -PLACE_STRIKE_M_S)
+                if pressed >= 3 || (lowering && in_fingers && gap < 0.005 && vz < -PLACE_STRIKE_M_S)
                 {
                     cause = cause.or(Some(Cause::PlaceStrike));
                 }
@@ -795,12 +818,22 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
             }
             // Off the ramp or the platform: it was up there, and it is on the table again
             // without the hand or the fingers having taken it.
-            let over = w.scene().ramp.over_ramp(c.x, c.y);
-            if carrying {
+            let ra = &w.scene().ramp;
+            let over = ra.over_ramp(c.x, c.y);
+            // Resting on the slope or the platform (not held above it): its centre within
+            // 1 cm of where a cube lying there would be.
+            let (along, _) = ra.local(c.x, c.y);
+            let surface = w.scene().table.top_z
+                + along.clamp(0.0, ra.length) * ra.angle_deg.to_radians().tan();
+            let lying = over
+                && !in_fingers
+                && c.z > w.scene().table.top_z + 0.03
+                && (c.z - surface - w.scene().cube.size / 2.0).abs() < 0.015;
+            if carrying || in_fingers {
                 on_ramp = false;
-            } else if over && c.z > w.scene().table.top_z + 0.03 {
+            } else if lying {
                 on_ramp = true;
-            } else if on_ramp && !over && !in_fingers {
+            } else if on_ramp && !over && c.z < w.scene().table.top_z + 0.03 {
                 cause = cause.or(Some(Cause::CubeFell));
             }
             if cause.is_some() {
@@ -838,10 +871,8 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
     let level = (pose.rotation * Vector3::z()).z.abs() > 0.99
         || (pose.rotation * Vector3::x()).z.abs() > 0.99
         || (pose.rotation * Vector3::y()).z.abs() > 0.99;
-    let on_platform = inside
-        && level
-        && (c.z - (sc.table.top_z + ra.height() + h)).abs() < 0.005
-        && v < REST_M_S;
+    let on_platform =
+        inside && level && (c.z - (sc.table.top_z + ra.height() + h)).abs() < 0.005 && v < REST_M_S;
     let x_axis = pose.rotation * Vector3::x();
     let cube_end = [c.x, c.y, c.z, x_axis.y.atan2(x_axis.x)];
     let tree_success = status == NodeStatus::Success;
@@ -882,10 +913,9 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
         None
     } else {
         match cause {
-            Some(Cause::GaveUp | Cause::Perception | Cause::Slip) => failed
-                .as_ref()
-                .and_then(|f| branch_of(&f.1))
-                .or(branch_now),
+            Some(Cause::GaveUp | Cause::Perception | Cause::Slip) => {
+                failed.as_ref().and_then(|f| branch_of(&f.1)).or(branch_now)
+            }
             Some(Cause::FalseSuccess) => Some("Cube On Platform"),
             _ => branch_now,
         }
@@ -1004,7 +1034,10 @@ pub fn scene_variant(
 ) -> Result<Scene, String> {
     let mut sc = Scene::embedded();
     sc.ramp.angle_deg = angle_deg;
-    sc.ramp.foot = [sc.ramp.foot[0] + foot_shift[0], sc.ramp.foot[1] + foot_shift[1]];
+    sc.ramp.foot = [
+        sc.ramp.foot[0] + foot_shift[0],
+        sc.ramp.foot[1] + foot_shift[1],
+    ];
     sc.ramp.direction_deg = direction_deg;
     sc.ramp.platform_length = platform_length;
     // A start position under the new ramp moves away from it, along the downhill side.
@@ -1022,7 +1055,8 @@ pub fn scene_variant(
         fixed.push(s1);
     }
     sc.cube.start_positions = fixed;
-    sc.check().map_err(|(f, m)| format!("scene variant: {f}: {m}"))?;
+    sc.check()
+        .map_err(|(f, m)| format!("scene variant: {f}: {m}"))?;
     Ok(sc)
 }
 
@@ -1148,7 +1182,9 @@ pub fn csv(results: &[TrialResult]) -> String {
             r.spec.position + 1,
             r.spec.seed,
             r.spec.camera.name(),
-            r.spec.noise_m.map_or("scene".to_owned(), |n| format!("{:.1}", n * 1e3)),
+            r.spec
+                .noise_m
+                .map_or("scene".to_owned(), |n| format!("{:.1}", n * 1e3)),
             r.spec.filter,
             if r.success { "success" } else { "failure" },
             if r.tree_success { "success" } else { "failure" },

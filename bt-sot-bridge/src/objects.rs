@@ -239,11 +239,18 @@ impl Behavior for ObjectGoal {
         let mut p = s.position + direction_port(ctx)? * offset;
         // An object resting on a known surface is at a known height: the camera's depth
         // error (its largest) then does not reach the goal.
-        if let Some(hz) = ctx.get::<f64>("height")? {
+        // Only while the estimate agrees that it rests there: a cube left on a ramp is taken
+        // at the height the camera sees.
+        if ctx.raw_port("height").is_some()
+            && let Some(hz) = ctx.get::<f64>("height")?
+        {
             if !hz.is_finite() {
                 return Err(ctx.error(&format!("port [height]: {hz} is not finite")));
             }
-            p.z = hz + offset.z;
+            let tol = ctx.get::<f64>("height_tolerance")?.unwrap_or(0.015);
+            if (s.position.z - hz).abs() <= tol {
+                p.z = hz + offset.z;
+            }
         }
         // Either output may be left unconnected.
         if ctx.raw_port("position").is_some() {
@@ -284,7 +291,15 @@ impl Behavior for FramePoint {
             return Err(ctx.error("ports [tilt], [along], [across], [up] must be finite"));
         }
         let r = heading(&dir) * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -tilt);
-        let p = origin + r * Vector3::new(along, across, up);
+        let mut p = origin + r * Vector3::new(along, across, up);
+        if ctx.raw_port("height").is_some()
+            && let Some(hz) = ctx.get::<f64>("height")?
+        {
+            if !hz.is_finite() {
+                return Err(ctx.error(&format!("port [height]: {hz} is not finite")));
+            }
+            p.z = hz;
+        }
         let (x, z) = (r * Vector3::x(), r * Vector3::z());
         if ctx.raw_port("position").is_some() {
             ctx.output("position", Value::Str(xyz(&p)))?;
@@ -509,7 +524,13 @@ pub fn register(
             PortType::Double,
             None,
             "if given: the object's centre is at this height (it rests on a known surface), \
-             not the estimate's",
+             not the estimate's, while the estimate is within height_tolerance of it",
+        ),
+        PortDecl::input(
+            "height_tolerance",
+            PortType::Double,
+            Some("0.015"),
+            "how far (m) the estimate's height may be from `height` for `height` to be used",
         ),
         PortDecl::output("position", PortType::String, "the goal position x;y;z"),
         PortDecl::output(
@@ -635,17 +656,31 @@ pub fn register(
         "FramePoint",
         NodeKind::Action,
         vec![
-            PortDecl::input("origin", PortType::String, None, "the frame's origin x;y;z (m)"),
+            PortDecl::input(
+                "origin",
+                PortType::String,
+                None,
+                "the frame's origin x;y;z (m)",
+            ),
             PortDecl::input(
                 "direction",
                 PortType::String,
                 Some("1;0;0"),
                 "the frame's heading: a horizontal direction x;y;z",
             ),
-            num("tilt", "the frame's x tilted up by this (rad), about its y axis"),
+            num(
+                "tilt",
+                "the frame's x tilted up by this (rad), about its y axis",
+            ),
             num("along", "offset along the frame's x (m)"),
             num("across", "offset along the frame's y (m)"),
             num("up", "offset along the frame's z (m)"),
+            PortDecl::input(
+                "height",
+                PortType::Double,
+                None,
+                "if given: the point's height (world z, m), whatever the offsets",
+            ),
             PortDecl::input(
                 "orientation",
                 PortType::String,
@@ -654,7 +689,11 @@ pub fn register(
             ),
             PortDecl::output("position", PortType::String, "the point x;y;z"),
             PortDecl::output("x_axis", PortType::String, "the frame's x axis"),
-            PortDecl::output("z_axis", PortType::String, "the frame's z axis (a plane's normal)"),
+            PortDecl::output(
+                "z_axis",
+                PortType::String,
+                "the frame's z axis (a plane's normal)",
+            ),
             PortDecl::output(
                 "plane_offset",
                 PortType::Double,

@@ -62,7 +62,7 @@
   <BehaviorTree ID="ReadTheScene">
     <Sequence name="Read The Scene">
       <Script name="Scene Numbers"
-              code="cube_rest_z := table_z + cube_size / 2; wrist_floor := table_z + 0.08; push_stop := ramp_slope_length + 0.047; platform_mid := platform_length / 2 - 0.045; platform_region_min := '-0.005;' .. (0.005 - platform_width / 2) .. ';0.007'; platform_region_max := (platform_length - 0.008) .. ';' .. (platform_width / 2 - 0.005) .. ';0.037'"/>
+              code="cube_rest_z := table_z + cube_size / 2; wrist_floor := table_z + 0.08; push_stop := ramp_slope_length + 0.047; platform_advance := platform_length / 2 - 0.015; platform_push_z := table_z + platform_height + 0.027; platform_region_min := '-0.005;' .. (0.005 - platform_width / 2) .. ';0.007'; platform_region_max := (platform_length - 0.008) .. ';' .. (platform_width / 2 - 0.005) .. ';0.037'"/>
       <!-- The cube is put down 35 mm before the foot, fingers across the uphill direction, let
            go 5 mm above the table (a grasp may hold it up to 2 mm below its centre). -->
       <FramePoint name="Place Point" origin="{ramp_foot}" direction="{ramp_direction}" along="-0.035" up="0.025"
@@ -72,16 +72,10 @@
       <!-- The slope's frame: its normal, its uphill direction, the plane 1 cm above it. -->
       <FramePoint name="Slope Frame" origin="{ramp_foot}" direction="{ramp_direction}" tilt="{ramp_angle}" up="0.01"
                   x_axis="{slope_dir}" z_axis="{slope_normal}" plane_offset="{slope_floor}"/>
-      <!-- The push: from behind the cube on the table, along a line parallel to the slope, to
-           where the cube has passed the slope's top edge; then along the platform to its middle. -->
-      <FramePoint name="Push Start" origin="{ramp_foot}" direction="{ramp_direction}" along="-0.075" up="0.022"
-                  orientation="0;1;0;0" position="{push_start}" pose_orientation="{push_q}"/>
-      <FramePoint name="Slope Top Goal" origin="{push_start}" direction="{ramp_direction}" tilt="{ramp_angle}"
-                  along="{push_stop}" position="{slope_top_goal}"/>
-      <FramePoint name="Platform Line" origin="{ramp_top}" direction="{ramp_direction}" along="-0.03" up="0.027"
-                  position="{platform_line}"/>
-      <FramePoint name="Platform Goal" origin="{ramp_top}" direction="{ramp_direction}" along="{platform_mid}" up="0.027"
-                  position="{platform_goal}"/>
+      <!-- The push's tool orientation: fingers closed, pointing down, square to the uphill
+           direction. Its line is drawn through the cube where it was put (in "Push"). -->
+      <FramePoint name="Push Orientation" origin="{ramp_foot}" direction="{ramp_direction}"
+                  orientation="0;1;0;0" pose_orientation="{push_q}"/>
       <FramePoint name="Platform Floor" origin="{ramp_top}" direction="{ramp_direction}" up="0.017"
                   plane_offset="{platform_floor}"/>
       <FramePoint name="Back Off Point" origin="{ramp_foot}" direction="{ramp_direction}" along="0.06" up="0.22"
@@ -153,10 +147,18 @@
         <PoseBlocking name="Behind Cube" position="{behind}" orientation="{push_q}"
                       priority="3" gain="3" threshold="0.003" timeout="6"/>
       </SoTReactiveSequence>
+      <!-- From behind the cube where it is, along a line parallel to the slope, to where the
+           cube has passed the slope's top edge; then along the platform to its middle. -->
+      <FramePoint name="Slope Top Goal" origin="{behind}" direction="{ramp_direction}" tilt="{ramp_angle}"
+                  along="{push_stop}" position="{slope_top_goal}"/>
+      <FramePoint name="Platform Line" origin="{slope_top_goal}" direction="{ramp_direction}"
+                  height="{platform_push_z}" position="{platform_line}"/>
+      <FramePoint name="Platform Goal" origin="{slope_top_goal}" direction="{ramp_direction}"
+                  along="{platform_advance}" height="{platform_push_z}" position="{platform_goal}"/>
       <SoTReactiveSequence name="Push Up The Slope">
         <ObjectNearFrame name="Cube In Front" frame="tcp" offset="0.045;0;-0.005" direction="{ramp_direction}"
                          tolerance="0.05" max_age="1.0"/>
-        <Line name="Along The Slope" point="{push_start}" direction="{slope_dir}" priority="2"/>
+        <Line name="Along The Slope" point="{behind}" direction="{slope_dir}" priority="2"/>
         <PositionBlocking name="Slope Top" target="{slope_top_goal}" priority="3" gain="0.8" threshold="0.005" timeout="12"/>
       </SoTReactiveSequence>
       <SoTReactiveSequence name="Push Along The Platform">

@@ -1367,9 +1367,13 @@ fn experiment(a: &ExperimentArgs) -> Result<(), String> {
     };
     if a.sweep {
         let n = a.trials.unwrap_or(50);
-        say!("noise sweep (robustness protocol, {n} trials each, {})", template.camera.name());
+        say!(
+            "noise sweep (robustness protocol, {n} trials each, {})",
+            template.camera.name()
+        );
         say!("noise_mm  success  first_attempt");
-        let mut csv = String::from("noise_mm,trials,success,success_pct,first_attempt,first_attempt_pct\n");
+        let mut csv =
+            String::from("noise_mm,trials,success,success_pct,first_attempt,first_attempt_pct\n");
         let mut points = Vec::new();
         for sigma in 0..=15 {
             let sigma = f64::from(sigma);
@@ -1437,7 +1441,12 @@ fn experiment(a: &ExperimentArgs) -> Result<(), String> {
             Which::Scenes => false,
         };
         if wanted {
-            specs.extend(ex::protocol_trials(p, a.trials.unwrap_or(n), seed, &template));
+            specs.extend(ex::protocol_trials(
+                p,
+                a.trials.unwrap_or(n),
+                seed,
+                &template,
+            ));
         }
     }
     let name = match a.which {

@@ -408,6 +408,8 @@ pub struct Perception {
     pub velocity_damping: f64,
     /// Innovation gate (squared Mahalanobis distance, 3 degrees of freedom).
     pub gate: f64,
+    /// Estimates closer than this to the prediction are never held out, m.
+    pub min_gate_m: f64,
     /// Held-out estimates that agree this long (s) are a real move.
     pub reset_after_s: f64,
     /// ... when within this of one another, m.
@@ -428,6 +430,7 @@ impl Default for Perception {
             acceleration_noise: f.acceleration_noise,
             velocity_damping: f.velocity_damping,
             gate: f.gate,
+            min_gate_m: f.min_gate_m,
             reset_after_s: f.reset_after_s,
             jump_agreement_m: f.jump_agreement_m,
             orientation_gain: f.orientation_gain,
@@ -445,6 +448,7 @@ impl Perception {
             acceleration_noise: self.acceleration_noise,
             velocity_damping: self.velocity_damping,
             gate: self.gate,
+            min_gate_m: self.min_gate_m,
             reset_after_s: self.reset_after_s,
             jump_agreement_m: self.jump_agreement_m,
             orientation_gain: self.orientation_gain,
@@ -735,6 +739,7 @@ impl Scene {
         nonneg("perception.acceleration_noise", pe.acceleration_noise)?;
         nonneg("perception.velocity_damping", pe.velocity_damping)?;
         pos("perception.gate", pe.gate)?;
+        nonneg("perception.min_gate_m", pe.min_gate_m)?;
         nonneg("perception.reset_after_s", pe.reset_after_s)?;
         pos("perception.jump_agreement_m", pe.jump_agreement_m)?;
         if !(pe.orientation_gain > 0.0 && pe.orientation_gain <= 1.0) {
