@@ -23,9 +23,12 @@
          table, the tool within 0.3 rad of straight down (the cube stays level), the wrist clear
          of the ramp. The push adds its own: the TCP above the slope's plane, and above the
          platform while pushing along it.
-       - Pick: move the arm out of the camera's view (after a failure it may be hiding the
-         cube), wait until the camera sees the cube, open, above the cube, down to it, close
-         (FAILURE if the fingers close on nothing), lift.
+       - Each attempt moves the arm out of the camera's view (after a failure it may be hiding
+         the cube) and waits until the camera sees the cube. A cube at the ramp's foot or on the
+         slope (a push that stopped half way) is pushed from there; any other is picked and
+         placed first.
+       - Pick: open, above the cube, down to it, close (FAILURE if the fingers close on
+         nothing), lift.
        - Place: above the point before the ramp's foot, down, open, up.
        - Push: behind the cube, close the fingers, then up the slope along a Line parallel to
          it, then along the platform. Each push goal runs in an SoTReactiveSequence behind the
@@ -48,8 +51,20 @@
         <RetryUntilSuccessful name="Retry From Pick" num_attempts="3">
           <Sequence name="Operation">
             <Script name="Count Attempt" code="attempt += 1"/>
-            <SubTree ID="Pick" _autoremap="true"/>
-            <SubTree ID="Place" _autoremap="true"/>
+            <SoTParallel name="Clear The View" success_count="1" failure_count="1">
+              <PositionBlocking name="Home" target="0.35;0.0;0.40" priority="3" gain="3" threshold="0.02" timeout="6"/>
+            </SoTParallel>
+            <ObjectSeen name="Find Cube" timeout="5"/>
+            <!-- A cube already at the ramp's foot or on the slope (a push that stopped half
+                 way) is pushed from where it is. -->
+            <Fallback name="Cube To The Ramp">
+              <ObjectInRegion name="Cube Near The Ramp" origin="{ramp_foot}" direction="{ramp_direction}"
+                              min="{slope_region_min}" max="{slope_region_max}"/>
+              <Sequence name="Pick And Place">
+                <SubTree ID="Pick" _autoremap="true"/>
+                <SubTree ID="Place" _autoremap="true"/>
+              </Sequence>
+            </Fallback>
             <SubTree ID="Push" _autoremap="true"/>
             <ObjectInRegion name="Cube On Platform" origin="{ramp_top}" direction="{ramp_direction}"
                             min="{platform_region_min}" max="{platform_region_max}" max_age="1.0"/>
@@ -62,7 +77,7 @@
   <BehaviorTree ID="ReadTheScene">
     <Sequence name="Read The Scene">
       <Script name="Scene Numbers"
-              code="cube_rest_z := table_z + cube_size / 2; wrist_floor := table_z + 0.08; push_stop := ramp_slope_length + 0.047; platform_advance := platform_length / 2 - 0.015; platform_push_z := table_z + platform_height + 0.027; platform_region_min := '-0.005;' .. (0.005 - platform_width / 2) .. ';0.007'; platform_region_max := (platform_length - 0.008) .. ';' .. (platform_width / 2 - 0.005) .. ';0.037'"/>
+              code="cube_rest_z := table_z + cube_size / 2; wrist_floor := table_z + 0.08; push_stop := ramp_slope_length + 0.047; platform_advance := platform_length / 2 - 0.015; platform_push_z := table_z + platform_height + 0.027; platform_region_min := '-0.005;' .. (0.005 - platform_width / 2) .. ';0.007'; platform_region_max := (platform_length - 0.008) .. ';' .. (platform_width / 2 - 0.005) .. ';0.037'; slope_region_min := '-0.07;' .. (0.01 - ramp_width / 2) .. ';-0.01'; slope_region_max := (ramp_length - 0.03) .. ';' .. (ramp_width / 2 - 0.01) .. ';' .. (platform_height + 0.04)"/>
       <!-- The cube is put down 35 mm before the foot, fingers across the uphill direction, let
            go 5 mm above the table (a grasp may hold it up to 2 mm below its centre). -->
       <FramePoint name="Place Point" origin="{ramp_foot}" direction="{ramp_direction}" along="-0.035" up="0.025"
@@ -85,10 +100,6 @@
 
   <BehaviorTree ID="Pick">
     <SoTSequence name="Pick">
-      <SoTParallel name="Clear The View" success_count="1" failure_count="1">
-        <PositionBlocking name="Home" target="0.35;0.0;0.40" priority="3" gain="3" threshold="0.02" timeout="6"/>
-      </SoTParallel>
-      <ObjectSeen name="Find Cube" timeout="5"/>
       <GripperOpen name="Open"/>
       <SoTReactiveSequence name="Approach">
         <ObjectGoal name="Goal Above Cube" offset="0;0;0.10" height="{cube_rest_z}" deadband="0.005"
