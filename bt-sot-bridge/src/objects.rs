@@ -285,12 +285,18 @@ impl Behavior for FramePoint {
         let dir = vec3(ctx, "direction")?;
         let tilt = ctx.get::<f64>("tilt")?.unwrap_or(0.0);
         let along = ctx.get::<f64>("along")?.unwrap_or(0.0);
-        let across = ctx.get::<f64>("across")?.unwrap_or(0.0);
+        let mut across = ctx.get::<f64>("across")?.unwrap_or(0.0);
         let up = ctx.get::<f64>("up")?.unwrap_or(0.0);
         if ![tilt, along, across, up].iter().all(|v| v.is_finite()) {
             return Err(ctx.error("ports [tilt], [along], [across], [up] must be finite"));
         }
         let r = heading(&dir) * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -tilt);
+        if ctx.raw_port("across_of").is_some() {
+            // The lateral place of a given point: a line through the frame, moved sideways
+            // to pass where that point is.
+            let q = vec3(ctx, "across_of")?;
+            across = (r.inverse() * (q - origin)).y;
+        }
         let mut p = origin + r * Vector3::new(along, across, up);
         if ctx.raw_port("height").is_some()
             && let Some(hz) = ctx.get::<f64>("height")?
@@ -675,6 +681,12 @@ pub fn register(
             num("along", "offset along the frame's x (m)"),
             num("across", "offset along the frame's y (m)"),
             num("up", "offset along the frame's z (m)"),
+            PortDecl::input(
+                "across_of",
+                PortType::String,
+                None,
+                "if given: `across` is this point's (x;y;z) offset along the frame's y",
+            ),
             PortDecl::input(
                 "height",
                 PortType::Double,

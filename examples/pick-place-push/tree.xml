@@ -154,7 +154,7 @@
                       priority="3" gain="3" threshold="0.005" timeout="6"/>
       </SoTReactiveSequence>
       <SoTReactiveSequence name="Lower Behind">
-        <ObjectGoal name="Goal Behind" offset="-0.045;0;0.002" height="{cube_rest_z}" deadband="0.005" direction="{ramp_direction}" position="{behind}" max_age="10"/>
+        <ObjectGoal name="Goal Behind" offset="-0.045;0;-0.008" height="{cube_rest_z}" deadband="0.005" direction="{ramp_direction}" position="{behind}" max_age="10"/>
         <PoseBlocking name="Behind Cube" position="{behind}" orientation="{push_q}"
                       priority="3" gain="3" threshold="0.003" timeout="6"/>
       </SoTReactiveSequence>
