@@ -491,6 +491,137 @@ fn disturbance_phase(protocol: Protocol, rng: &mut Rng) -> Option<(&'static str,
     }
 }
 
+/// The strict rules of a trial, checked on the physics world's true state (every 10 ms in a
+/// trial). It remembers what it needs between checks: whether the cube was held, whether it
+/// lay on the ramp, how long the held cube has been pressed down.
+#[derive(Debug, Clone, Default)]
+pub struct Referee {
+    held: bool,
+    on_ramp: bool,
+    pressed: u32,
+    /// The cube left closed fingers at some point (a slip).
+    pub slipped: bool,
+    /// The largest contact force between a non-finger link and the table, ramp or cube (N).
+    pub max_link_force: f64,
+    /// The longest time a joint stayed at its torque limit, stalled (s).
+    pub max_saturation_s: f64,
+}
+
+impl Referee {
+    /// Checks the world now; `lowering`: the held cube is being put down; `placing`: from
+    /// then until the arm has left it. Returns the failure, if one happened.
+    pub fn check(&mut self, w: &SimWorld, lowering: bool, placing: bool) -> Option<Cause> {
+        let mut cause = None;
+        let carrying = w.carry().is_some();
+        for c in w.env_contacts().iter().filter(|c| !c.finger) {
+            // The hand that carries the cube may push it through the arm: not the arm's
+            // doing.
+            if carrying && c.other == "cube" {
+                continue;
+            }
+            self.max_link_force = self.max_link_force.max(c.force);
+            if c.force > COLLISION_N {
+                cause = Some(Cause::Collision);
+            }
+        }
+        let sat = w.saturated_for().iter().fold(0.0f64, |a, b| a.max(*b));
+        self.max_saturation_s = self.max_saturation_s.max(sat);
+        if sat > TORQUE_LIMIT_S {
+            cause = cause.or(Some(Cause::TorqueLimit));
+        }
+        let sc = w.scene();
+        let c = w.cube_pose().translation.vector;
+        let tb = &sc.table;
+        if c.z < tb.top_z - 0.05
+            || (c.x - tb.center[0]).abs() > tb.size[0] / 2.0
+            || (c.y - tb.center[1]).abs() > tb.size[1] / 2.0
+        {
+            cause = cause.or(Some(Cause::CubeFell));
+        }
+        let in_fingers = w.cube_in_fingers();
+        if placing && !carrying {
+            let vz = w.cube_velocity().z;
+            let gap = c.z - sc.cube.size / 2.0 - tb.top_z;
+            if lowering && in_fingers && w.cube_support_force() > PLACE_STRIKE_N {
+                self.pressed += 1;
+            } else {
+                self.pressed = 0;
+            }
+            if self.pressed >= 3
+                || (lowering && in_fingers && gap < 0.005 && vz < -PLACE_STRIKE_M_S)
+            {
+                cause = cause.or(Some(Cause::PlaceStrike));
+            }
+            if !in_fingers && vz < -PLACE_DROP_M_S {
+                cause = cause.or(Some(Cause::PlaceStrike));
+            }
+        }
+        // Slip: the fingers were closed on the cube, and it is no longer between them.
+        let width = sot_core::driver::Gripper::width(w);
+        // Closed pads pushing the cube also touch it: only an open-enough grasp holds it.
+        if carrying {
+            self.held = false;
+        } else if in_fingers && width >= 0.03 {
+            self.held = true;
+        } else if self.held && width < 0.03 {
+            self.slipped = true;
+            self.held = false;
+        } else if width > 0.06 {
+            self.held = false;
+        }
+        // Off the ramp or the platform: it lay up there, and it is on the table again without
+        // the hand or the fingers having taken it.
+        let ra = &sc.ramp;
+        let over = ra.over_ramp(c.x, c.y);
+        // Lying on the slope or the platform (not held above it): its centre within 15 mm of
+        // where a cube lying there would be.
+        let (along, _) = ra.local(c.x, c.y);
+        let surface = tb.top_z + along.clamp(0.0, ra.length) * ra.angle_deg.to_radians().tan();
+        let lying = over
+            && !in_fingers
+            && c.z > tb.top_z + 0.03
+            && (c.z - surface - sc.cube.size / 2.0).abs() < 0.015;
+        if carrying || in_fingers {
+            self.on_ramp = false;
+        } else if lying {
+            self.on_ramp = true;
+        } else if self.on_ramp && !over && c.z < tb.top_z + 0.03 {
+            cause = cause.or(Some(Cause::CubeFell));
+        }
+        cause
+    }
+}
+
+/// The physics world's verdict at the end of a trial: the cube at rest (slower than
+/// [`REST_M_S`]), lying flat on the platform at its height, with its four bottom corners
+/// inside the platform's footprint.
+pub fn cube_on_platform(w: &SimWorld) -> bool {
+    let pose = w.cube_pose();
+    let c = pose.translation.vector;
+    let sc = w.scene();
+    let ra = &sc.ramp;
+    let h = sc.cube.size / 2.0;
+    let inside = [(-h, -h), (-h, h), (h, -h), (h, h)].iter().all(|(dx, dy)| {
+        let p = pose * nalgebra::Point3::new(*dx, *dy, -h);
+        ra.over_platform(p.x, p.y)
+    });
+    // Flat: one of its axes vertical.
+    let flat = [Vector3::x(), Vector3::y(), Vector3::z()]
+        .iter()
+        .any(|a| (pose.rotation * a).z.abs() > 0.99);
+    inside
+        && flat
+        && (c.z - (sc.table.top_z + ra.height() + h)).abs() < 0.005
+        && w.cube_velocity().norm() < REST_M_S
+}
+
+/// The node during which `spec`'s disturbance will come (`None` for robustness trials): drawn
+/// from the trial's seed, as [`run_trial`] draws it.
+pub fn planned_disturbance(spec: &TrialSpec) -> Option<&'static str> {
+    let mut rng = Rng::new(spec.seed ^ 0xd157_0b5e);
+    disturbance_phase(spec.protocol, &mut rng).map(|p| p.0)
+}
+
 /// Runs one trial.
 pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, String> {
     crate::link_types();
@@ -568,12 +699,7 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
     let mut grasp_goal = None;
     let mut grasp_err: f64 = 0.0;
     let mut was_grasping = false;
-    let mut held = false;
-    let mut slipped = false;
-    let mut on_ramp = false;
-    let mut max_link_force: f64 = 0.0;
-    let mut pressed = 0u32;
-    let mut max_sat: f64 = 0.0;
+    let mut referee = Referee::default();
     let mut snapshots = Vec::new();
     let mut last_phase = String::new();
     let mut seen_failures = 0u64;
@@ -761,81 +887,7 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
             let placing =
                 lowering || node_running(&s, "Release") || node_running(&s, "Up From Cube");
             let w = world(&mut s)?;
-            let carrying = w.carry().is_some();
-            for c in w.env_contacts().iter().filter(|c| !c.finger) {
-                // The hand that carries the cube may push it through the arm: not the arm's
-                // doing.
-                if carrying && c.other == "cube" {
-                    continue;
-                }
-                max_link_force = max_link_force.max(c.force);
-                if c.force > COLLISION_N {
-                    cause = Some(Cause::Collision);
-                }
-            }
-            let sat = w.saturated_for().iter().fold(0.0f64, |a, b| a.max(*b));
-            max_sat = max_sat.max(sat);
-            if sat > TORQUE_LIMIT_S {
-                cause = cause.or(Some(Cause::TorqueLimit));
-            }
-            let c = w.cube_pose().translation.vector;
-            let tb = &w.scene().table;
-            if c.z < tb.top_z - 0.05
-                || (c.x - tb.center[0]).abs() > tb.size[0] / 2.0
-                || (c.y - tb.center[1]).abs() > tb.size[1] / 2.0
-            {
-                cause = cause.or(Some(Cause::CubeFell));
-            }
-            let in_fingers = w.cube_in_fingers();
-            if placing && !carrying {
-                let vz = w.cube_velocity().z;
-                let gap = c.z - w.scene().cube.size / 2.0 - w.scene().table.top_z;
-                if lowering && in_fingers && w.cube_support_force() > PLACE_STRIKE_N {
-                    pressed += 1;
-                } else {
-                    pressed = 0;
-                }
-                if pressed >= 3 || (lowering && in_fingers && gap < 0.005 && vz < -PLACE_STRIKE_M_S)
-                {
-                    cause = cause.or(Some(Cause::PlaceStrike));
-                }
-                if !in_fingers && vz < -PLACE_DROP_M_S {
-                    cause = cause.or(Some(Cause::PlaceStrike));
-                }
-            }
-            // Slip: the fingers were closed on the cube, and it is no longer between them.
-            let width = sot_core::driver::Gripper::width(w);
-            // Closed pads pushing the cube also touch it: only an open-enough grasp holds it.
-            if carrying {
-                held = false;
-            } else if in_fingers && width >= 0.03 {
-                held = true;
-            } else if held && width < 0.03 {
-                slipped = true;
-                held = false;
-            } else if width > 0.06 {
-                held = false;
-            }
-            // Off the ramp or the platform: it was up there, and it is on the table again
-            // without the hand or the fingers having taken it.
-            let ra = &w.scene().ramp;
-            let over = ra.over_ramp(c.x, c.y);
-            // Resting on the slope or the platform (not held above it): its centre within
-            // 1 cm of where a cube lying there would be.
-            let (along, _) = ra.local(c.x, c.y);
-            let surface = w.scene().table.top_z
-                + along.clamp(0.0, ra.length) * ra.angle_deg.to_radians().tan();
-            let lying = over
-                && !in_fingers
-                && c.z > w.scene().table.top_z + 0.03
-                && (c.z - surface - w.scene().cube.size / 2.0).abs() < 0.015;
-            if carrying || in_fingers {
-                on_ramp = false;
-            } else if lying {
-                on_ramp = true;
-            } else if on_ramp && !over && c.z < w.scene().table.top_z + 0.03 {
-                cause = cause.or(Some(Cause::CubeFell));
-            }
+            cause = referee.check(w, lowering, placing);
             if cause.is_some() {
                 failed_attempt = Some(attempt_of(&s));
                 break 'run;
@@ -857,22 +909,9 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
     if cause.is_none() {
         w.idle(0.5);
     }
+    let on_platform = cube_on_platform(w);
     let pose = w.cube_pose();
     let c = pose.translation.vector;
-    let v = w.cube_velocity().norm();
-    let sc = w.scene().clone();
-    let ra = &sc.ramp;
-    let h = sc.cube.size / 2.0;
-    // Inside the footprint: the four bottom corners over the platform.
-    let inside = [(-h, -h), (-h, h), (h, -h), (h, h)].iter().all(|(dx, dy)| {
-        let p = pose * nalgebra::Point3::new(*dx, *dy, -h);
-        ra.over_platform(p.x, p.y)
-    });
-    let level = (pose.rotation * Vector3::z()).z.abs() > 0.99
-        || (pose.rotation * Vector3::x()).z.abs() > 0.99
-        || (pose.rotation * Vector3::y()).z.abs() > 0.99;
-    let on_platform =
-        inside && level && (c.z - (sc.table.top_z + ra.height() + h)).abs() < 0.005 && v < REST_M_S;
     let x_axis = pose.rotation * Vector3::x();
     let cube_end = [c.x, c.y, c.z, x_axis.y.atan2(x_axis.x)];
     let tree_success = status == NodeStatus::Success;
@@ -896,7 +935,7 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
             Cause::FalseSuccess
         } else if grasp_err > 0.008 || camera_driven {
             Cause::Perception
-        } else if slipped {
+        } else if referee.slipped {
             Cause::Slip
         } else {
             Cause::GaveUp
@@ -937,8 +976,8 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
         grasp_estimate_error: grasp_err,
         failed_node,
         cube_end,
-        max_link_force,
-        max_saturation_s: max_sat,
+        max_link_force: referee.max_link_force,
+        max_saturation_s: referee.max_saturation_s,
         snapshots,
         wall_s: wall.elapsed().as_secs_f64(),
     })

@@ -160,6 +160,7 @@ struct JumpFilter {
 }
 
 impl JumpFilter {
+    #[cfg(test)]
     fn accept(
         &mut self,
         s: &Seen,

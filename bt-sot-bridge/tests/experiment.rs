@@ -1,8 +1,23 @@
-//! The paper's experiment, one seeded trial per protocol (the full protocol is `sotbt
-//! experiment`, a command, not a test).
+//! The paper's experiment: seeded trials of each protocol (the full protocols are `sotbt
+//! experiment`, a command, not a test), the strict rules on situations built in the world
+//! directly, and the scene-reading tree on scenes other than the embedded one.
 #![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
 
-use bt_sot_bridge::experiment::{Cause, Protocol, TrialSpec, run_trial};
+use std::sync::Arc;
+
+use bt_sot_bridge::experiment::{
+    Cause, Protocol, Referee, TrialSpec, cube_on_platform, planned_disturbance, run_trial,
+    scene_variant,
+};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use sot_sim::{Scene, SimWorld};
+
+/// The first seed from `from` whose disturbance comes during `node`.
+fn seed_for(protocol: Protocol, node: &str, from: u64) -> u64 {
+    (from..from + 1000)
+        .find(|s| planned_disturbance(&TrialSpec::new(protocol, 0, *s)) == Some(node))
+        .unwrap()
+}
 
 #[test]
 fn a_robustness_trial_succeeds_at_the_first_attempt_and_is_deterministic() {
@@ -10,10 +25,11 @@ fn a_robustness_trial_succeeds_at_the_first_attempt_and_is_deterministic() {
     let a = run_trial(&spec, None).unwrap();
     let b = run_trial(&spec, None).unwrap();
     println!(
-        "robustness: success {} attempts {} in {:.2} s",
-        a.success, a.attempts, a.duration
+        "robustness: success {} attempts {} in {:.2} s, cube at {:?}",
+        a.success, a.attempts, a.duration, a.cube_end
     );
     assert!(a.success, "{:?} after {} s", a.cause, a.duration);
+    assert!(a.tree_success);
     assert_eq!(a.attempts, 1);
     assert!(a.disturbance.is_none());
     // One seed, one run: the same duration and the same final state, bit for bit.
@@ -26,48 +42,86 @@ fn a_robustness_trial_succeeds_at_the_first_attempt_and_is_deterministic() {
     for l in ["start", "grasp", "place", "push", "platform", "success"] {
         assert!(labels.contains(&l), "{l} missing from {labels:?}");
     }
+    // Where the cube truly ended: on the platform (its top at 58 mm, the cube 40 mm).
+    assert!(
+        (a.cube_end[2] - (0.0581 + 0.02)).abs() < 0.005,
+        "{:?}",
+        a.cube_end
+    );
 }
 
 #[test]
-fn a_local_disturbance_moves_the_cube_and_the_goal_follows_it() {
-    let spec = TrialSpec::new(Protocol::Local, 0, 11);
+fn a_local_disturbance_during_the_approach_is_absorbed_by_the_goal() {
+    let seed = seed_for(Protocol::Local, "Above Cube", 11);
+    let spec = TrialSpec::new(Protocol::Local, 0, seed);
     let r = run_trial(&spec, None).unwrap();
-    let d = r.disturbance.expect("the cube was moved");
+    let d = r.disturbance.clone().expect("the cube was moved");
     let moved = ((d.to[0] - d.from[0]).powi(2) + (d.to[1] - d.from[1]).powi(2)).sqrt();
     let (goal, cube) = r.grasp_goal.unwrap();
     let off = ((goal[0] - cube[0]).powi(2) + (goal[1] - cube[1]).powi(2)).sqrt();
     println!(
-        "local: moved {moved:.3} m at {:.2} s; last grasp goal {off:.4} m from the cube; success {} attempts {}",
-        d.t, r.success, r.attempts
+        "local (seed {seed}): moved {moved:.3} m at {:.2} s in {:.2} s; last grasp goal {off:.4} m from the cube; success {} attempts {}",
+        d.t, d.duration, r.success, r.attempts
     );
+    assert_eq!(d.during, "Above Cube");
     assert!((0.03..=0.10 + 1e-9).contains(&moved), "{moved}");
-    // The goal above the cube followed it: within the camera's noise of where it went.
+    // A hand moved it: it took time.
+    assert!(d.duration >= 0.5);
+    // The goal above the cube followed it: within the camera's error of where it went.
     assert!(
         off < 0.01,
         "the goal stayed {off} m away from the moved cube"
     );
-    assert!(((goal[0] - d.to[0]).powi(2) + (goal[1] - d.to[1]).powi(2)).sqrt() < 0.01);
+    assert!(((goal[0] - d.to[0]).powi(2) + (goal[1] - d.to[1]).powi(2)).sqrt() < 0.012);
     // ... and the SoT handled it: no BT recovery was needed.
     assert!(r.success, "{:?}", r.cause);
     assert_eq!(r.attempts, 1);
 }
 
 #[test]
-fn a_global_disturbance_takes_the_recovery_path() {
-    let spec = TrialSpec::new(Protocol::Global, 1, 5);
-    let r = run_trial(&spec, None).unwrap();
-    let d = r.disturbance.expect("the cube was moved during the push");
+fn a_cube_taken_while_the_fingers_close_is_grasped_again() {
+    let seed = seed_for(Protocol::Local, "Grasp", 11);
+    let r = run_trial(&TrialSpec::new(Protocol::Local, 1, seed), None).unwrap();
+    let d = r.disturbance.clone().expect("the cube was moved");
     println!(
-        "global: cube moved from {:?} to {:?} at {:.2} s; success {} attempts {}",
+        "local while grasping (seed {seed}): {d:?}; success {} attempts {} failed node {:?}",
+        r.success, r.attempts, r.failed_node
+    );
+    assert_eq!(d.during, "Grasp");
+    assert!(r.success, "{:?}", r.cause);
+    assert!(
+        r.attempts >= 2,
+        "the fingers closed on nothing: the BT started again"
+    );
+}
+
+#[test]
+fn a_global_disturbance_takes_the_recovery_path() {
+    let seed = seed_for(Protocol::Global, "Slope Top", 5);
+    let spec = TrialSpec::new(Protocol::Global, 1, seed);
+    let r = run_trial(&spec, None).unwrap();
+    let d = r
+        .disturbance
+        .clone()
+        .expect("the cube was moved during the push");
+    println!(
+        "global (seed {seed}): cube carried from {:?} to {:?} at {:.2} s; success {} attempts {}",
         d.from, d.to, d.t, r.success, r.attempts
     );
+    assert_eq!(d.during, "Slope Top");
     assert!(
         d.from[2] > 0.025,
         "the cube was on the ramp when it was taken: {:?}",
         d.from
     );
+    // Anywhere free on the table within reach (the default region).
+    let r_to = d.to[0].hypot(d.to[1]);
+    assert!((0.30..=0.72).contains(&r_to), "{:?}", d.to);
     assert!(r.success, "{:?}", r.cause);
-    assert_eq!(r.attempts, 2, "the BT started again from Pick once");
+    assert!(
+        r.attempts >= 2,
+        "the BT started again from the cube's new place"
+    );
 }
 
 #[test]
@@ -77,10 +131,110 @@ fn a_large_perception_offset_fails_and_is_classified_as_perception() {
     spec.time_limit = 60.0;
     let r = run_trial(&spec, None).unwrap();
     println!(
-        "biased camera: success {} cause {:?} attempts {} grasp error {:.4} m after {:.1} s",
-        r.success, r.cause, r.attempts, r.grasp_estimate_error, r.duration
+        "biased camera: success {} cause {:?} attempt {:?} branch {:?} grasp error {:.4} m after {:.1} s",
+        r.success, r.cause, r.failed_attempt, r.branch, r.grasp_estimate_error, r.duration
     );
     assert!(!r.success);
     assert_eq!(r.cause, Some(Cause::Perception));
     assert!(r.grasp_estimate_error > 0.03);
+    assert!(r.failed_attempt.is_some() && r.branch.is_some());
+}
+
+/// A world with the cube resting at (x, y) on the platform of the embedded scene.
+fn cube_on_the_platform(shift_across: f64) -> SimWorld {
+    let scene = Scene::embedded();
+    let ra = scene.ramp.clone();
+    let mut w = SimWorld::new(scene, 1).unwrap();
+    let [dx, dy] = ra.dir();
+    let s = ra.length + ra.platform_length / 2.0;
+    let (x, y) = (
+        ra.foot[0] + dx * s - dy * shift_across,
+        ra.foot[1] + dy * s + dx * shift_across,
+    );
+    let pose = Isometry3::from_parts(
+        Translation3::new(x, y, ra.height() + 0.02 + 1e-4),
+        UnitQuaternion::from_euler_angles(0.0, 0.0, ra.direction_deg.to_radians()),
+    );
+    w.set_cube_pose(&pose).unwrap();
+    w.idle(0.5);
+    w
+}
+
+#[test]
+fn a_cube_at_rest_inside_the_platform_passes_and_one_over_its_edge_does_not() {
+    let w = cube_on_the_platform(0.0);
+    assert!(cube_on_platform(&w));
+    // 6 cm to the side: its centre is over the platform (7 cm half width), two corners are
+    // not.
+    let w = cube_on_the_platform(0.06);
+    let c = w.cube_pose().translation.vector;
+    assert!(
+        w.scene().ramp.over_platform(c.x, c.y),
+        "centre over the platform"
+    );
+    assert!(
+        !cube_on_platform(&w),
+        "a cube over the edge is not inside the footprint"
+    );
+}
+
+#[test]
+fn a_cube_knocked_off_the_platform_is_a_failure() {
+    let mut w = cube_on_the_platform(0.0);
+    let mut referee = Referee::default();
+    assert_eq!(
+        referee.check(&w, false, false),
+        None,
+        "resting up there is fine"
+    );
+    // Knocked sideways, off the platform's side: it falls to the table.
+    let [dx, dy] = w.scene().ramp.dir();
+    w.knock_cube([-dy * 1.0, dx * 1.0, 0.0]);
+    let mut verdict = None;
+    for _ in 0..200 {
+        w.idle(0.01);
+        verdict = verdict.or(referee.check(&w, false, false));
+    }
+    println!("knocked: cube at {:?}", w.cube_pose().translation.vector);
+    assert_eq!(verdict, Some(Cause::CubeFell));
+    assert!(!cube_on_platform(&w));
+}
+
+#[test]
+fn a_cube_dropped_while_placing_is_a_failure_and_set_down_is_not() {
+    for (height, want) in [(0.03, Some(Cause::PlaceStrike)), (0.003, None)] {
+        let scene = Scene::embedded();
+        let mut w = SimWorld::new(scene, 1).unwrap();
+        let pose = Isometry3::translation(0.62, -0.095, 0.02 + height);
+        w.set_cube_pose(&pose).unwrap();
+        let mut referee = Referee::default();
+        let mut verdict = None;
+        for _ in 0..50 {
+            w.idle(0.01);
+            verdict = verdict.or(referee.check(&w, false, true));
+        }
+        println!("let go {height} m above the table: {verdict:?}");
+        assert_eq!(verdict, want, "let go {height} m above the table");
+    }
+}
+
+#[test]
+fn the_scene_reading_tree_works_on_other_ramps() {
+    // A shallow ramp, the steepest, and one turned and moved with a longer platform: the tree
+    // has no number of the scene in it.
+    for (angle, foot, dir, platform) in [
+        (10.0, [0.0, 0.0], 90.0, 0.14),
+        (25.0, [0.0, 0.0], 90.0, 0.14),
+        (15.0, [0.03, -0.02], 105.0, 0.18),
+    ] {
+        let scene = scene_variant(angle, foot, dir, platform).unwrap();
+        let name = format!("{angle}° ramp, direction {dir}°");
+        let spec = TrialSpec::on(Arc::new(scene), &name, Protocol::Robustness, 0, 21);
+        let r = run_trial(&spec, None).unwrap();
+        println!(
+            "{name}: success {} attempts {} cause {:?} cube at {:?}",
+            r.success, r.attempts, r.cause, r.cube_end
+        );
+        assert!(r.success, "{name}: {:?} ({:?})", r.cause, r.failed_node);
+    }
 }

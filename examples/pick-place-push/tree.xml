@@ -101,7 +101,10 @@
   <BehaviorTree ID="Pick">
     <SoTSequence name="Pick">
       <GripperOpen name="Open"/>
+      <!-- While the cube is hidden (a hand carries it), "Cube In View" is RUNNING: the goal
+           stays where it was and the Blocking goal cannot complete on a stale estimate. -->
       <SoTReactiveSequence name="Approach">
+        <ObjectSeen name="Cube In View" timeout="4"/>
         <ObjectGoal name="Goal Above Cube" offset="0;0;0.10" height="{cube_rest_z}" deadband="0.005"
                     position="{pre_grasp}" orientation="{grasp_q}"
                     base_threshold="0.004" sigma_gain="2" max_threshold="0.010" threshold="{above_threshold}"/>

@@ -192,7 +192,9 @@ impl EstimateFilter {
     fn start(&mut self, e: &ObjectEstimate) {
         let r = self.measurement_cov(e);
         self.x = V6::zeros();
-        self.x.fixed_rows_mut::<3>(0).copy_from(&Vector3::from(e.position));
+        self.x
+            .fixed_rows_mut::<3>(0)
+            .copy_from(&Vector3::from(e.position));
         self.p = M6::zeros();
         self.p.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
         // A new track starts at rest, with a velocity uncertainty of a hand-moved object.
@@ -297,10 +299,7 @@ impl EstimateFilter {
         ikh.fixed_view_mut::<6, 3>(0, 0).copy_from(&left);
         self.p = ikh * self.p * ikh.transpose() + k * r * k.transpose();
         let g = self.cfg.orientation_gain.clamp(1e-6, 1.0);
-        self.rotation = self
-            .rotation
-            .try_slerp(&q_meas, g, 1e-9)
-            .unwrap_or(q_meas);
+        self.rotation = self.rotation.try_slerp(&q_meas, g, 1e-9).unwrap_or(q_meas);
         self.stats.accepted += 1;
         Update::Accepted
     }
@@ -481,9 +480,16 @@ mod tests {
         assert!(filt < raw / 2.0, "filtered rms {filt} against raw {raw}");
         // Once settled, no filtered estimate is much further off than a typical raw one (raw
         // estimates reach 2.5× their rms: 17 mm).
-        assert!(worst_late < 1.2 * raw, "worst filtered error {worst_late}, raw rms {raw}");
+        assert!(
+            worst_late < 1.2 * raw,
+            "worst filtered error {worst_late}, raw rms {raw}"
+        );
         let c = f.estimate().unwrap().position_covariance.unwrap();
-        assert!(worst_sigma(&c) < 0.004, "covariance shrinks: {}", worst_sigma(&c));
+        assert!(
+            worst_sigma(&c) < 0.004,
+            "covariance shrinks: {}",
+            worst_sigma(&c)
+        );
     }
 
     #[test]

@@ -273,7 +273,10 @@ impl MarkerTracker {
             let n = self.normal(1.0);
             self.ar[i] = phi * self.ar[i] + innov * n;
         }
-        let (sc, sw) = (rc.correlated_share.sqrt(), (1.0 - rc.correlated_share).sqrt());
+        let (sc, sw) = (
+            rc.correlated_share.sqrt(),
+            (1.0 - rc.correlated_share).sqrt(),
+        );
         let mut err = Vector3::zeros();
         let mut cov = Matrix3::zeros();
         for i in 0..3 {
@@ -304,7 +307,9 @@ impl MarkerTracker {
         }
         let p = p_true + self.bias + Vector3::from(self.cfg.bias_m) + err;
         // Orientation: the best-seen face's viewing angle.
-        let view = (eye - p_true).try_normalize(1e-12).unwrap_or_else(Vector3::z);
+        let view = (eye - p_true)
+            .try_normalize(1e-12)
+            .unwrap_or_else(Vector3::z);
         let cos = (0..3)
             .map(|i| {
                 let mut a = Vector3::zeros();

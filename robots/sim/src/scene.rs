@@ -708,7 +708,10 @@ impl Scene {
         for (i, v) in rc.bias_sigma_m.iter().enumerate() {
             nonneg(&format!("camera.realistic.bias_sigma_m[{i}]"), *v)?;
         }
-        nonneg("camera.realistic.orientation_sigma_rad", rc.orientation_sigma_rad)?;
+        nonneg(
+            "camera.realistic.orientation_sigma_rad",
+            rc.orientation_sigma_rad,
+        )?;
         if !(rc.min_cos > 0.0 && rc.min_cos <= 1.0) {
             return Err((
                 "camera.realistic.min_cos".into(),
@@ -720,7 +723,9 @@ impl Scene {
         if !(d0.is_finite() && d1.is_finite() && d0 >= 0.0 && d1 >= d0) {
             return Err((
                 "camera.realistic.burst_duration_s".into(),
-                format!("must be [shortest, longest] with 0 ≤ shortest ≤ longest, found [{d0}, {d1}]"),
+                format!(
+                    "must be [shortest, longest] with 0 ≤ shortest ≤ longest, found [{d0}, {d1}]"
+                ),
             ));
         }
         nonneg("camera.realistic.burst_sigma_m", rc.burst_sigma_m)?;

@@ -186,7 +186,8 @@ impl Carry {
         let u = s * s * (3.0 - 2.0 * s);
         let a = self.from.translation.vector;
         let b = self.to.translation.vector;
-        let p = a + (b - a) * u + Vector3::new(0.0, 0.0, self.lift * (std::f64::consts::PI * s).sin());
+        let p =
+            a + (b - a) * u + Vector3::new(0.0, 0.0, self.lift * (std::f64::consts::PI * s).sin());
         let r = self.from.rotation.slerp(&self.to.rotation, u);
         Isometry3::from_parts(Translation3::from(p), r)
     }
@@ -1031,6 +1032,15 @@ impl SimWorld {
             b.set_angvel(DVec3::ZERO, true);
         }
         Ok(())
+    }
+
+    /// Gives the cube a velocity (m/s), as a knock would.
+    pub fn knock_cube(&mut self, v: [f64; 3]) {
+        if let Some(b) = self.world.bodies.get_mut(self.cube)
+            && v.iter().all(|x| x.is_finite())
+        {
+            b.set_linvel(DVec3::new(v[0], v[1], v[2]), true);
+        }
     }
 
     /// Whether the cube could be at `pose`: finite, and inside nothing.

@@ -71,12 +71,13 @@ fn axial_noise_grows_with_depth_and_lateral_noise_is_smaller() {
             sd_along(&errs, &y),
         );
         let want = r.axial_sigma(d);
-        println!(
-            "depth {d:.2} m: axial σ {ax:.5} (model {want:.5}), lateral {l1:.5} {l2:.5}"
-        );
+        println!("depth {d:.2} m: axial σ {ax:.5} (model {want:.5}), lateral {l1:.5} {l2:.5}");
         // 12,000 correlated frames (τ = 0.4 s, about 30 independent samples per 12 s): the
         // sample σ is within 10 %.
-        assert!((ax / want - 1.0).abs() < 0.10, "axial σ {ax} against {want}");
+        assert!(
+            (ax / want - 1.0).abs() < 0.10,
+            "axial σ {ax} against {want}"
+        );
         for l in [l1, l2] {
             assert!(
                 (l / (want * r.lateral_ratio) - 1.0).abs() < 0.10,
@@ -138,7 +139,10 @@ fn each_trial_has_its_own_bias_with_the_stated_spread() {
     }
     let sd = |v: &[f64]| (v.iter().map(|a| a * a).sum::<f64>() / v.len() as f64).sqrt();
     let (sl, sa) = (sd(&lat), sd(&ax));
-    println!("bias σ lateral {sl:.5} (model {}), axial {sa:.5} (model {})", r.bias_sigma_m[0], r.bias_sigma_m[1]);
+    println!(
+        "bias σ lateral {sl:.5} (model {}), axial {sa:.5} (model {})",
+        r.bias_sigma_m[0], r.bias_sigma_m[1]
+    );
     assert!((sl / r.bias_sigma_m[0] - 1.0).abs() < 0.06);
     assert!((sa / r.bias_sigma_m[1] - 1.0).abs() < 0.06);
     // The same seed, the same bias; the bias is constant through a trial.
@@ -193,11 +197,17 @@ fn bad_estimates_come_in_bursts_of_the_stated_length_and_rate() {
     );
     // Every burst lasts several frames: none is a single outlier.
     assert!(runs.iter().all(|&n| n >= frames_per(0.2).floor() as usize));
-    assert!(runs.iter().all(|&n| n <= frames_per(0.4).ceil() as usize + 1));
+    assert!(
+        runs.iter()
+            .all(|&n| n <= frames_per(0.4).ceil() as usize + 1)
+    );
     assert!((mean_len / frames_per(0.3) - 1.0).abs() < 0.1);
     // Bursts start at the rate outside bursts (0.5/s, for 85 % of the time).
     assert!((rate / (0.5 * 0.85) - 1.0).abs() < 0.2, "rate {rate}");
-    assert_eq!(cam.stats().bursts as usize, runs.len() + usize::from(run > 0));
+    assert_eq!(
+        cam.stats().bursts as usize,
+        runs.len() + usize::from(run > 0)
+    );
 }
 
 #[test]
@@ -239,7 +249,10 @@ fn frames_drop_near_occlusion_edges_and_not_elsewhere() {
     }
     let s = cam.stats();
     let share = s.edge_dropouts as f64 / s.frames as f64;
-    println!("{} of {} frames dropped near the edge", s.edge_dropouts, s.frames);
+    println!(
+        "{} of {} frames dropped near the edge",
+        s.edge_dropouts, s.frames
+    );
     assert!((share - 0.5).abs() < 0.04, "{share}");
 }
 
