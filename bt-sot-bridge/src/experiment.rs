@@ -1382,7 +1382,26 @@ pub fn storyboard_svg(r: &TrialResult) -> Result<String, String> {
                 _ => String::new(),
             }
         );
-        rows.push(sot_sim::draw::scene_svg(&w, &title));
+        let mut lines = vec![format!("attempt {}", s.attempt)];
+        if !s.tasks.is_empty() {
+            lines.push(format!("tasks: {}", s.tasks.join(", ")));
+        }
+        if let Some(f) = &s.failed {
+            lines.push(format!("last failed node: {f}"));
+        }
+        if let Some((_, sigma)) = &s.estimate {
+            lines.push(format!(
+                "estimate (blue, circle 2σ){}; goal (green)",
+                sigma.map_or(String::new(), |v| format!(" σ {:.1} mm", v * 1e3))
+            ));
+        }
+        let overlay = sot_sim::draw::Overlay {
+            estimate: s.estimate,
+            goal: s.goal,
+            moved_from: s.moved_from,
+            lines,
+        };
+        rows.push(sot_sim::draw::scene_svg_with(&w, &title, &overlay));
     }
     // Each view is a whole SVG document; nest them one under the other.
     let height = |svg: &str| -> f64 {
@@ -1513,7 +1532,7 @@ pub fn sweep_svg(points: &[SweepPoint], camera: &str) -> String {
                 y(hi)
             );
         }
-        let ly = if key == 0 { h - b + 40.0 } else { h - b + 40.0 };
+        let ly = h - b + 40.0;
         let lx = if key == 0 { l } else { l + 120.0 };
         let _ = writeln!(
             s,

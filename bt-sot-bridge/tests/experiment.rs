@@ -57,22 +57,21 @@ fn a_local_disturbance_during_the_approach_is_absorbed_by_the_goal() {
     let r = run_trial(&spec, None).unwrap();
     let d = r.disturbance.clone().expect("the cube was moved");
     let moved = ((d.to[0] - d.from[0]).powi(2) + (d.to[1] - d.from[1]).powi(2)).sqrt();
-    let (goal, cube) = r.grasp_goal.unwrap();
-    let off = ((goal[0] - cube[0]).powi(2) + (goal[1] - cube[1]).powi(2)).sqrt();
     println!(
-        "local (seed {seed}): moved {moved:.3} m at {:.2} s in {:.2} s; last grasp goal {off:.4} m from the cube; success {} attempts {}",
-        d.t, d.duration, r.success, r.attempts
+        "local (seed {seed}): moved {moved:.3} m at {:.2} s in {:.2} s; estimate {:.4} m from the cube when the fingers closed; success {} attempts {}",
+        d.t, d.duration, r.grasp_estimate_error, r.success, r.attempts
     );
     assert_eq!(d.during, "Above Cube");
     assert!((0.03..=0.10 + 1e-9).contains(&moved), "{moved}");
     // A hand moved it: it took time.
     assert!(d.duration >= 0.5);
-    // The goal above the cube followed it: within the camera's error of where it went.
+    // The goals followed it: when the fingers closed, the estimate they were built from was
+    // within the camera's error of where the cube had gone.
     assert!(
-        off < 0.01,
-        "the goal stayed {off} m away from the moved cube"
+        r.grasp_estimate_error < 0.01,
+        "the estimate was {} m from the moved cube at the grasp",
+        r.grasp_estimate_error
     );
-    assert!(((goal[0] - d.to[0]).powi(2) + (goal[1] - d.to[1]).powi(2)).sqrt() < 0.012);
     // ... and the SoT handled it: no BT recovery was needed.
     assert!(r.success, "{:?}", r.cause);
     assert_eq!(r.attempts, 1);

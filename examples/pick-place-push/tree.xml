@@ -24,8 +24,8 @@
          of the ramp. The push adds its own: the TCP above the slope's plane, and above the
          platform while pushing along it.
        - Each attempt moves the arm out of the camera's view (after a failure it may be hiding
-         the cube) and waits until the camera sees the cube. A cube at the ramp's foot or on the
-         slope (a push that stopped half way) is pushed from there; any other is picked and
+         the cube) and waits until the camera sees the cube. A cube up the slope (a push that
+         stopped half way) is pushed from there; any other is picked and
          placed first.
        - Pick: open, above the cube, down to it, close (FAILURE if the fingers close on
          nothing), lift.
@@ -55,8 +55,9 @@
               <PositionBlocking name="Home" target="0.35;0.0;0.40" priority="3" gain="3" threshold="0.02" timeout="6"/>
             </SoTParallel>
             <ObjectSeen name="Find Cube" timeout="5"/>
-            <!-- A cube already at the ramp's foot or on the slope (a push that stopped half
-                 way) is pushed from where it is. -->
+            <!-- A cube already up the slope (a push that stopped half way) is pushed from
+                 where it is; one on the table, even at the foot, is picked and placed again
+                 (which squares it to the ramp). -->
             <Fallback name="Cube To The Ramp">
               <ObjectInRegion name="Cube Near The Ramp" origin="{ramp_foot}" direction="{ramp_direction}"
                               min="{slope_region_min}" max="{slope_region_max}"/>
@@ -77,7 +78,7 @@
   <BehaviorTree ID="ReadTheScene">
     <Sequence name="Read The Scene">
       <Script name="Scene Numbers"
-              code="cube_rest_z := table_z + cube_size / 2; wrist_floor := table_z + 0.08; push_stop := ramp_slope_length + 0.047; platform_advance := platform_length / 2 - 0.015; platform_push_z := table_z + platform_height + 0.027; platform_region_min := '-0.005;' .. (0.005 - platform_width / 2) .. ';0.007'; platform_region_max := (platform_length - 0.008) .. ';' .. (platform_width / 2 - 0.005) .. ';0.037'; slope_region_min := '-0.07;' .. (0.01 - ramp_width / 2) .. ';-0.01'; slope_region_max := (ramp_length - 0.03) .. ';' .. (ramp_width / 2 - 0.01) .. ';' .. (platform_height + 0.04)"/>
+              code="cube_rest_z := table_z + cube_size / 2; wrist_floor := table_z + 0.08; push_stop := ramp_slope_length + 0.047; platform_advance := platform_length / 2 - 0.015; platform_push_z := table_z + platform_height + 0.027; platform_region_min := '-0.005;' .. (0.005 - platform_width / 2) .. ';0.007'; platform_region_max := (platform_length - 0.008) .. ';' .. (platform_width / 2 - 0.005) .. ';0.037'; slope_region_min := '0.02;' .. (0.01 - ramp_width / 2) .. ';0.0'; slope_region_max := (ramp_length - 0.03) .. ';' .. (ramp_width / 2 - 0.01) .. ';' .. (platform_height + 0.04)"/>
       <!-- The cube is put down 35 mm before the foot, fingers across the uphill direction, let
            go 5 mm above the table (a grasp may hold it up to 2 mm below its centre). -->
       <FramePoint name="Place Point" origin="{ramp_foot}" direction="{ramp_direction}" along="-0.035" up="0.025"
@@ -101,10 +102,11 @@
   <BehaviorTree ID="Pick">
     <SoTSequence name="Pick">
       <GripperOpen name="Open"/>
-      <!-- While the cube is hidden (a hand carries it), "Cube In View" is RUNNING: the goal
-           stays where it was and the Blocking goal cannot complete on a stale estimate. -->
+      <!-- While the cube is hidden (a hand carries it) or the filter has not yet accepted
+           where it was put (its estimate then ages), "Cube In View" is RUNNING: the goal stays
+           where it was and the Blocking goal cannot complete on a stale estimate. -->
       <SoTReactiveSequence name="Approach">
-        <ObjectSeen name="Cube In View" timeout="4"/>
+        <ObjectSeen name="Cube In View" timeout="4" max_age="0.2"/>
         <ObjectGoal name="Goal Above Cube" offset="0;0;0.10" height="{cube_rest_z}" deadband="0.005"
                     position="{pre_grasp}" orientation="{grasp_q}"
                     base_threshold="0.004" sigma_gain="2" max_threshold="0.010" threshold="{above_threshold}"/>
@@ -180,7 +182,7 @@
         <ObjectNearFrame name="Cube Still In Front" frame="tcp" offset="0.045;0;-0.01" direction="{ramp_direction}"
                          tolerance="0.05" max_age="1.0"/>
         <Line name="Along The Platform" point="{platform_line}" direction="{ramp_direction}" priority="2"/>
-        <PositionBlocking name="Platform Middle" target="{platform_goal}" priority="3" gain="0.8" threshold="0.005" timeout="10"/>
+        <PositionBlocking name="Platform Middle" target="{platform_goal}" priority="3" gain="0.8" threshold="0.01" timeout="10"/>
       </SoTReactiveSequence>
       <SoTParallel name="Back Off" success_count="1" failure_count="1">
         <PositionBlocking name="Away" target="{away}" priority="3" gain="3" threshold="0.01" timeout="6"/>

@@ -139,6 +139,10 @@ pub struct EstimateFilter {
     p: M6,
     rotation: UnitQuaternion<f64>,
     stamp: f64,
+    // The stamp of the newest estimate the filter took (not held out): what it publishes, so
+    // that while it holds estimates out its estimate ages, and a reader that needs a fresh
+    // estimate waits.
+    believed: f64,
     started: bool,
     jump: Option<Jump>,
     stats: FilterStats,
@@ -153,6 +157,7 @@ impl EstimateFilter {
             p: M6::identity(),
             rotation: UnitQuaternion::identity(),
             stamp: f64::NEG_INFINITY,
+            believed: f64::NEG_INFINITY,
             started: false,
             jump: None,
             stats: FilterStats::default(),
@@ -203,6 +208,7 @@ impl EstimateFilter {
             .copy_from(&(Matrix3::identity() * 0.05f64.powi(2)));
         self.rotation = quat(&e.orientation);
         self.stamp = e.stamp;
+        self.believed = e.stamp;
         self.started = true;
         self.jump = None;
     }
@@ -289,6 +295,7 @@ impl EstimateFilter {
             return Update::HeldOut;
         }
         self.jump = None;
+        self.believed = e.stamp;
         // K = P Hᵀ S⁻¹, with H = [I 0].
         let ph: SMatrix<f64, 6, 3> = self.p.fixed_view::<6, 3>(0, 0).into_owned();
         let k = ph * s_inv;
@@ -304,7 +311,9 @@ impl EstimateFilter {
         Update::Accepted
     }
 
-    /// The filtered estimate at the newest estimate's stamp (`None` before the first). Its
+    /// The filtered estimate (`None` before the first). Its stamp is that of the newest
+    /// estimate the filter took: while it holds estimates out (a burst, or a move it has not
+    /// yet accepted), its estimate ages. Its
     /// [`position_covariance`](ObjectEstimate::position_covariance) is the filter's.
     pub fn estimate(&self) -> Option<ObjectEstimate> {
         if !self.started {
@@ -313,7 +322,7 @@ impl EstimateFilter {
         let p = &self.p;
         let q = self.rotation.quaternion();
         Some(ObjectEstimate {
-            stamp: self.stamp,
+            stamp: self.believed,
             position: [self.x[0], self.x[1], self.x[2]],
             orientation: [q.w, q.i, q.j, q.k],
             position_covariance: Some([
@@ -509,6 +518,8 @@ mod tests {
             assert_eq!(u, Update::HeldOut);
             k += 1;
         }
+        // While it held them out, its estimate aged: it is as old as the last one it took.
+        assert!((f.estimate().unwrap().stamp - 59.0 / 30.0).abs() < 1e-12);
         for _ in 0..30 {
             f.update(&noisy(&mut rng, k as f64 / 30.0, truth, 0.002));
             let p = f.estimate().unwrap().position;

@@ -717,10 +717,11 @@ fn run_tree(mut a: RunArgs<'_>) -> Result<u8, String> {
 
     let network = network_spec(a.robot)?;
     if network.is_some() {
-        if a.sim != SimKind::Kinematic || a.scene.is_some() {
+        if a.sim != SimKind::Kinematic {
             return Err(
                 "--robot zenoh drives the robot at the other end (`sotbt serve --sim …` chooses \
-                 the simulation there): drop --sim and --scene"
+                 the simulation there): drop --sim (--scene then only names the scene the tree \
+                 reads)"
                     .into(),
             );
         }
@@ -788,6 +789,20 @@ fn run_tree(mut a: RunArgs<'_>) -> Result<u8, String> {
             "simulated",
         )
     };
+    // The scene's geometry on the blackboard, for trees that read it (pick-place-push): the
+    // physics world's own scene, or the one the robot at the other end of the link runs.
+    let tree_scene = match session
+        .robot
+        .as_any()
+        .and_then(|x| x.downcast_ref::<sot_sim::SimWorld>())
+    {
+        Some(w) => w.scene().clone(),
+        None => match a.scene {
+            Some(p) => sot_sim::Scene::from_file(p).map_err(|e| e.to_string())?,
+            None => sot_sim::Scene::embedded(),
+        },
+    };
+    bt_sot_bridge::experiment::write_scene(&session.tree, &tree_scene);
     std::fs::create_dir_all(a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
     let btlog_path = a.out.join("run.btlog");
     let btlog = bt_core::log::FileLogger2::attach(&btlog_path, &mut session.tree, &session.factory)
@@ -936,6 +951,17 @@ fn run_tree(mut a: RunArgs<'_>) -> Result<u8, String> {
         line_tail += &format!(
             " tracking_rms_rad={:.2e} tracking_max_rad={:.2e}",
             tr.rms_rad, tr.max_rad
+        );
+        // Where the cube truly is (the physics world's state, not the camera's estimate).
+        let c = w.cube_pose();
+        let x = c.rotation * nalgebra::Vector3::x();
+        line_tail += &format!(
+            " cube_end={:.4},{:.4},{:.4} cube_end_yaw={:.3} cube_on_platform={}",
+            c.translation.x,
+            c.translation.y,
+            c.translation.z,
+            x.y.atan2(x.x),
+            bt_sot_bridge::experiment::cube_on_platform(w)
         );
     }
     let status = report.status.unwrap_or(bt_core::NodeStatus::Idle);

@@ -48,13 +48,27 @@ fn box_corners(pose: &Isometry3<f64>, he: Vector3<f64>) -> Vec<Vector3<f64>> {
     v
 }
 
-/// One view: which world axes go right and up.
+/// One view: which world axes go right and up, and its panel's edges (px).
 struct View {
     right: usize,
     up: usize,
     ox: f64,
     oy: f64,
     scale: f64,
+    rect: (f64, f64, f64, f64),
+}
+
+/// What a storyboard row adds to the picture of the world.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Overlay {
+    /// The camera's estimate of the cube and its σ (m), drawn as a cross in a circle of 2σ.
+    pub estimate: Option<([f64; 3], Option<f64>)>,
+    /// The goal the arm is sent to, drawn as a green diamond.
+    pub goal: Option<[f64; 3]>,
+    /// Where the cube was before a disturbance: an arrow from there to where it is.
+    pub moved_from: Option<[f64; 3]>,
+    /// Lines of text (attempt, active tasks, the node that failed), under the title.
+    pub lines: Vec<String>,
 }
 
 impl View {
@@ -77,6 +91,12 @@ impl View {
 
 /// The side and top views of `sim` as an SVG document, with a title line.
 pub fn scene_svg(sim: &SimWorld, title: &str) -> String {
+    scene_svg_with(sim, title, &Overlay::default())
+}
+
+/// [`scene_svg`] with a storyboard's overlay: the camera's estimate and its uncertainty, the
+/// current goal, a disturbance's arrow, and lines of text.
+pub fn scene_svg_with(sim: &SimWorld, title: &str, overlay: &Overlay) -> String {
     let scene = sim.scene();
     // Side view: x from −0.25 to 1.4 m, z from −0.05 to 0.9 m; front view (looking along +x):
     // y from −0.65 to 0.65 m; top view: x as the side view, y as the front view.
@@ -84,16 +104,17 @@ pub fn scene_svg(sim: &SimWorld, title: &str) -> String {
     let (w, h) = (1460.0, 70.0 + 1.3 * scale + 40.0);
     // (axis right, axis up, panel left edge, how far the origin is from it and from the
     // panel's top, in metres)
-    let view = |right, up, left: f64, (dx, dy): (f64, f64)| View {
+    let view = |right, up, left: f64, (dx, dy): (f64, f64), width: f64| View {
         right,
         up,
         ox: left + dx * scale,
         oy: 70.0 + dy * scale,
         scale,
+        rect: (left, left + width * scale, 58.0, 70.0 + 1.3 * scale),
     };
-    let side = view(0, 2, 20.0, (0.25, 0.9));
-    let front = view(1, 2, 500.0, (0.65, 0.9));
-    let top = view(0, 1, 900.0, (0.25, 0.65));
+    let side = view(0, 2, 20.0, (0.25, 0.9), 1.65);
+    let front = view(1, 2, 500.0, (0.65, 0.9), 1.3);
+    let top = view(0, 1, 900.0, (0.25, 0.65), 1.65);
     let mut s = format!(
         "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"13\">\n\
          <rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n\
@@ -175,17 +196,97 @@ pub fn scene_svg(sim: &SimWorld, title: &str) -> String {
     let l = Vector3::from(scene.camera.look_at);
     for v in [&side, &front, &top] {
         let (a, b) = (v.pt(&c), v.pt(&(c + (l - c) * 0.15)));
+        let (x0, x1, y0, y1) = v.rect;
+        let inside = a.0 >= x0 && a.0 <= x1 && a.1 >= y0 + 14.0 && a.1 <= y1;
+        if inside {
+            let _ = writeln!(
+                s,
+                "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"5\" fill=\"#2080d0\"/><line x1=\"{:.1}\" y1=\"{:.1}\" x2=\"{:.1}\" y2=\"{:.1}\" stroke=\"#2080d0\" stroke-width=\"2\"/><text x=\"{:.1}\" y=\"{:.1}\" fill=\"#2080d0\">camera</text>",
+                a.0,
+                a.1,
+                a.0,
+                a.1,
+                b.0,
+                b.1,
+                a.0 - 20.0,
+                a.1 - 9.0
+            );
+        } else {
+            // Off the panel: a marker on its edge, pointing the way to it.
+            let (cx, cy) = (
+                a.0.clamp(x0 + 10.0, x1 - 60.0),
+                a.1.clamp(y0 + 24.0, y1 - 10.0),
+            );
+            let (dx, dy) = (a.0 - cx, a.1 - cy);
+            let n = dx.hypot(dy).max(1e-9);
+            let _ = writeln!(
+                s,
+                "<circle cx=\"{cx:.1}\" cy=\"{cy:.1}\" r=\"4\" fill=\"none\" stroke=\"#2080d0\"/><line x1=\"{cx:.1}\" y1=\"{cy:.1}\" x2=\"{:.1}\" y2=\"{:.1}\" stroke=\"#2080d0\" stroke-width=\"2\"/><text x=\"{:.1}\" y=\"{:.1}\" fill=\"#2080d0\" font-size=\"11\">camera (off view)</text>",
+                cx + 14.0 * dx / n,
+                cy + 14.0 * dy / n,
+                cx + 6.0,
+                cy + 14.0
+            );
+        }
+    }
+    // The overlay.
+    for v in [&side, &front, &top] {
+        if let Some((e, sigma)) = &overlay.estimate {
+            let p = v.pt(&Vector3::from(*e));
+            let r = (2.0 * sigma.unwrap_or(0.0) * v.scale).max(4.0);
+            let _ = writeln!(
+                s,
+                "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"{r:.1}\" fill=\"#2080d0\" fill-opacity=\"0.15\" stroke=\"#2080d0\"/><path d=\"M{:.1},{:.1}h8M{:.1},{:.1}v8\" stroke=\"#2080d0\" stroke-width=\"1.5\"/>",
+                p.0,
+                p.1,
+                p.0 - 4.0,
+                p.1,
+                p.0,
+                p.1 - 4.0
+            );
+        }
+        if let Some(g) = &overlay.goal {
+            let p = v.pt(&Vector3::from(*g));
+            let _ = writeln!(
+                s,
+                "<path d=\"M{:.1},{:.1}l5,5l-5,5l-5,-5z\" fill=\"#30a040\" stroke=\"black\" stroke-width=\"0.5\"/>",
+                p.0,
+                p.1 - 5.0
+            );
+        }
+        if let Some(from) = &overlay.moved_from {
+            let a = v.pt(&Vector3::from(*from));
+            let b = v.pt(&cube_pose.translation.vector);
+            let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+            let n = dx.hypot(dy).max(1e-9);
+            let (ux, uy) = (dx / n, dy / n);
+            let _ = writeln!(
+                s,
+                "<rect x=\"{:.1}\" y=\"{:.1}\" width=\"{:.1}\" height=\"{:.1}\" fill=\"none\" stroke=\"#d04040\" stroke-dasharray=\"3 2\"/><line x1=\"{:.1}\" y1=\"{:.1}\" x2=\"{:.1}\" y2=\"{:.1}\" stroke=\"#d04040\" stroke-width=\"2\"/><path d=\"M{:.1},{:.1}L{:.1},{:.1}L{:.1},{:.1}z\" fill=\"#d04040\"/>",
+                a.0 - hs * v.scale,
+                a.1 - hs * v.scale,
+                2.0 * hs * v.scale,
+                2.0 * hs * v.scale,
+                a.0,
+                a.1,
+                b.0 - 8.0 * ux,
+                b.1 - 8.0 * uy,
+                b.0,
+                b.1,
+                b.0 - 9.0 * ux + 4.0 * uy,
+                b.1 - 9.0 * uy - 4.0 * ux,
+                b.0 - 9.0 * ux - 4.0 * uy,
+                b.1 - 9.0 * uy + 4.0 * ux
+            );
+        }
+    }
+    for (i, line) in overlay.lines.iter().enumerate() {
         let _ = writeln!(
             s,
-            "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"5\" fill=\"#2080d0\"/><line x1=\"{:.1}\" y1=\"{:.1}\" x2=\"{:.1}\" y2=\"{:.1}\" stroke=\"#2080d0\" stroke-width=\"2\"/><text x=\"{:.1}\" y=\"{:.1}\" fill=\"#2080d0\">camera</text>",
-            a.0,
-            a.1,
-            a.0,
-            a.1,
-            b.0,
-            b.1,
-            a.0 - 20.0,
-            a.1 - 9.0
+            "<text x=\"{:.1}\" y=\"{:.1}\" font-size=\"11\" fill=\"#333\">{}</text>",
+            side.rect.0 + 4.0,
+            side.rect.3 - 8.0 - 14.0 * (overlay.lines.len() - 1 - i) as f64,
+            line.replace('&', "&amp;").replace('<', "&lt;")
         );
     }
     s.push_str("</svg>\n");
