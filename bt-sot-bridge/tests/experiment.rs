@@ -66,9 +66,10 @@ fn a_local_disturbance_during_the_approach_is_absorbed_by_the_goal() {
     // A hand moved it: it took time.
     assert!(d.duration >= 0.5);
     // The goals followed it: when the fingers closed, the estimate they were built from was
-    // within the camera's error of where the cube had gone.
+    // within what the open fingers take (80 mm apart on a 40 mm cube) of where it had gone,
+    // not at the old place 3–10 cm away.
     assert!(
-        r.grasp_estimate_error < 0.01,
+        r.grasp_estimate_error < 0.02,
         "the estimate was {} m from the moved cube at the grasp",
         r.grasp_estimate_error
     );

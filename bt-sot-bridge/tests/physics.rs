@@ -130,9 +130,7 @@ const WATCH_TREE: &str = r#"
 fn the_cameras_estimate_reaches_the_blackboard_and_a_goal_can_use_it() {
     bt_sot_bridge::link_types();
     let mut scene = Scene::embedded();
-    scene.camera.position_sigma_m = 0.0;
-    scene.camera.orientation_sigma_rad = 0.0;
-    scene.camera.outlier_probability = 0.0;
+    scene.camera.realistic = sot_sim::scene::RealisticCamera::noiseless();
     let truth = scene.cube.start;
     let mut s = session(WATCH_TREE, scene, 1);
     let cfg = Lockstep {
