@@ -808,7 +808,9 @@ impl SimWorld {
             b.set_linvel(DVec3::new(v.x, v.y, v.z), true);
             b.set_angvel(DVec3::ZERO, true);
         }
-        if c.done(t) {
+        // The hand lets go only where the cube is free: if the arm has come into the place
+        // meanwhile, it holds the cube there until the arm has left.
+        if c.done(t) && self.check_cube_free(&c.to).is_ok() {
             self.carry = None;
             self.hand = None;
             if let Some(b) = self.world.bodies.get_mut(self.cube) {
