@@ -23,9 +23,9 @@
          table, the tool within 0.3 rad of straight down (the cube stays level), the wrist clear
          of the ramp. The push adds its own: the TCP above the slope's plane, and above the
          platform while pushing along it.
-       - Each attempt moves the arm out of the camera's view (after a failure it may be hiding
-         the cube) and waits until the camera sees the cube. A cube up the slope (a push that
-         stopped half way) is pushed from there; any other is picked and
+       - Each attempt opens the fingers, moves the arm out of the camera's view (after a
+         failure it may be hiding the cube) and waits until the camera sees the cube. A cube up
+         the slope (a push that stopped half way) is pushed from there; any other is picked and
          placed first.
        - Pick: open, above the cube, down to it, close (FAILURE if the fingers close on
          nothing), lift.
@@ -51,6 +51,9 @@
         <RetryUntilSuccessful name="Retry From Pick" num_attempts="3">
           <Sequence name="Operation">
             <Script name="Count Attempt" code="attempt += 1"/>
+            <!-- Whatever the fingers still hold after a failure (a cube caught crooked) is let
+                 go first. -->
+            <GripperOpen name="Let Go"/>
             <SoTParallel name="Clear The View" success_count="1" failure_count="1">
               <PositionBlocking name="Home" target="0.35;0.0;0.40" priority="3" gain="3" threshold="0.02" timeout="6"/>
             </SoTParallel>

@@ -1167,9 +1167,8 @@ fn serve(
         .and_then(|a| a.downcast_ref::<sot_sim::SimWorld>())
     {
         let p = w.cube_pose().translation.vector;
-        let sc = w.scene();
-        let on_platform = sc.ramp.over_platform(p.x, p.y)
-            && (p.z - (sc.table.top_z + sc.ramp.height() + sc.cube.size / 2.0)).abs() < 0.005;
+        // The experiment's verdict: at rest, flat, inside the platform's footprint.
+        let on_platform = bt_sot_bridge::experiment::cube_on_platform(w);
         say!(
             "serve cube_x={:.4} cube_y={:.4} cube_z={:.4} cube_on_platform={on_platform}",
             p.x,
