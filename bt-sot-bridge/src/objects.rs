@@ -13,6 +13,8 @@
 //! - `FramePoint`: a point (and a tool orientation) in a frame built from blackboard entries
 //!   (an origin, a horizontal direction, a tilt): goals and constraints from the scene's
 //!   geometry, which the runner writes to the blackboard, rather than literals.
+//! - `FramePose`: where a robot frame is now (the hand, to back away from where a failed
+//!   attempt left it).
 //!
 //! The offsets of `ObjectGoal`, `ObjectNearFrame` and the box of `ObjectInRegion` may be given
 //! in a frame turned to a horizontal `direction` (x along it, z up), so that a tree works for
@@ -423,6 +425,51 @@ impl ObjectNearFrame {
     }
 }
 
+/// `FramePose`: the current pose of a robot frame, from the joints the robot last reported.
+/// RUNNING until a joint state has arrived (the first tick may come before the robot's first
+/// report), FAILURE after `timeout` seconds without one.
+struct FramePose {
+    robot: Arc<dyn RobotModel>,
+    hw: Arc<Hardware>,
+    clock: Arc<BtClock>,
+    q: Vec<f64>,
+    started: f64,
+}
+
+impl Behavior for FramePose {
+    fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<NodeStatus, TickError> {
+        let frame = ctx.get::<String>("frame")?.unwrap_or_else(|| "tcp".into());
+        let Some(id) = self.robot.frame_id(&frame) else {
+            return Err(ctx.error(&format!("port [frame]: the robot has no frame `{frame}`")));
+        };
+        let now = self.clock.now();
+        if ctx.status() != NodeStatus::Running {
+            self.started = now;
+        }
+        if !self.hw.joints.read(&mut self.q) || self.q.len() != self.robot.dof() {
+            let timeout = ctx.get::<f64>("timeout")?.unwrap_or(1.0);
+            if now - self.started > timeout {
+                return fail(
+                    ctx,
+                    &format!("no joint state from the robot for {timeout} s"),
+                );
+            }
+            return Ok(NodeStatus::Running);
+        }
+        let mut pose = Isometry3::identity();
+        if let Err(e) = self.robot.frame_kinematics(&self.q, id, &mut pose, None) {
+            return fail(ctx, &format!("frame `{frame}`: {e}"));
+        }
+        if ctx.raw_port("position").is_some() {
+            ctx.output("position", Value::Str(xyz(&pose.translation.vector)))?;
+        }
+        if ctx.raw_port("orientation").is_some() {
+            ctx.output("orientation", Value::Str(wxyz(&pose.rotation)))?;
+        }
+        Ok(NodeStatus::Success)
+    }
+}
+
 /// `ObjectSeen`: RUNNING until a fresh estimate of the object exists, then SUCCESS; FAILURE
 /// after `timeout` seconds. Waits for the camera at the start, or after the object was lost.
 struct ObjectSeen {
@@ -484,8 +531,8 @@ fn object_ports() -> Vec<PortDecl> {
     ]
 }
 
-/// Registers `ObjectGoal`, `ObjectInRegion`, `ObjectNearFrame`, `ObjectSeen`, `FramePoint`
-/// and `GripperHolding`.
+/// Registers `ObjectGoal`, `ObjectInRegion`, `ObjectNearFrame`, `ObjectSeen`, `FramePoint`,
+/// `FramePose` and `GripperHolding`.
 pub fn register(
     factory: &mut Factory,
     robot: &Arc<dyn RobotModel>,
@@ -621,14 +668,14 @@ pub fn register(
         ),
         direction_decl(),
     ]);
-    let (robot, hw2, c) = (robot.clone(), hw.clone(), clock.clone());
+    let (robot2, hw2, c) = (robot.clone(), hw.clone(), clock.clone());
     factory.register(NodeManifest {
         id: "ObjectNearFrame".into(),
         kind: NodeKind::Condition,
         ports,
         builder: Box::new(move |_| {
             Ok(Box::new(ObjectNearFrame {
-                robot: robot.clone(),
+                robot: robot2.clone(),
                 hw: hw2.clone(),
                 clock: c.clone(),
                 q: Vec::with_capacity(16),
@@ -719,6 +766,31 @@ pub fn register(
             ),
         ],
     ))?;
+    let (robot, hw2, c) = (robot.clone(), hw.clone(), clock.clone());
+    factory.register(NodeManifest {
+        id: "FramePose".into(),
+        kind: NodeKind::Action,
+        ports: vec![
+            PortDecl::input("frame", PortType::String, Some("tcp"), "the robot frame"),
+            PortDecl::input(
+                "timeout",
+                PortType::Double,
+                Some("1"),
+                "FAILURE if the robot reports no joint state within this many seconds",
+            ),
+            PortDecl::output("position", PortType::String, "its position x;y;z (m)"),
+            PortDecl::output("orientation", PortType::String, "its orientation w;x;y;z"),
+        ],
+        builder: Box::new(move |_| {
+            Ok(Box::new(FramePose {
+                robot: robot.clone(),
+                hw: hw2.clone(),
+                clock: c.clone(),
+                q: Vec::with_capacity(16),
+                started: 0.0,
+            }))
+        }),
+    })?;
     let hw = hw.clone();
     factory.register(NodeManifest {
         id: "GripperHolding".into(),

@@ -375,3 +375,60 @@ fn any_attribute_text_is_an_error_or_a_safe_run() {
         refused.get()
     );
 }
+
+#[test]
+fn frame_pose_reports_where_the_hand_is_and_frame_point_offsets_it() {
+    use sot_core::RobotModel;
+    let mut s = session(
+        r#"<Sequence>
+             <FramePose frame="tcp" position="{hand}" orientation="{hand_q}"/>
+             <FramePoint origin="{hand}" up="0.06" position="{above}"/>
+           </Sequence>"#,
+    );
+    // Before the robot's first report the node waits; the session's control cycle reports it.
+    assert_eq!(s.tick_at(0.0).unwrap(), NodeStatus::Running);
+    let mut t = 0.0;
+    let mut st = NodeStatus::Running;
+    for _ in 0..20 {
+        for _ in 0..10 {
+            s.control_cycle(t, 1e-3);
+            t += 1e-3;
+        }
+        st = s.tick_at(t).unwrap();
+        if st != NodeStatus::Running {
+            break;
+        }
+    }
+    assert_eq!(st, NodeStatus::Success);
+    let read = |key: &str| -> Vec<f64> {
+        s.tree
+            .blackboards()
+            .get_as::<Vec<f64>>(0, key)
+            .unwrap()
+            .unwrap()
+    };
+    let (hand, hand_q, above) = (read("hand"), read("hand_q"), read("above"));
+    let panda = Panda::new();
+    let mut q = vec![0.0; 7];
+    s.robot.read_q(&mut q);
+    let mut pose = nalgebra::Isometry3::identity();
+    panda
+        .frame_kinematics(&q, panda.frame_id("tcp").unwrap(), &mut pose, None)
+        .unwrap();
+    let p = pose.translation.vector;
+    for i in 0..3 {
+        assert!((hand[i] - p[i]).abs() < 1e-9, "{hand:?} vs {p:?}");
+    }
+    let r = pose.rotation.quaternion();
+    let dot = hand_q[0] * r.w + hand_q[1] * r.i + hand_q[2] * r.j + hand_q[3] * r.k;
+    assert!(dot.abs() > 1.0 - 1e-9, "{hand_q:?} vs {r:?}");
+    assert!((above[2] - p.z - 0.06).abs() < 1e-9 && (above[0] - p.x).abs() < 1e-9);
+}
+
+#[test]
+fn frame_pose_names_an_unknown_frame() {
+    let mut s = session(r#"<FramePose frame="no_such_link" position="{p}"/>"#);
+    s.clock.set(0.0);
+    let e = s.tree.tick(TickMode::ExactlyOnce).unwrap_err().to_string();
+    assert!(e.contains("no_such_link") && e.contains("frame"), "{e}");
+}

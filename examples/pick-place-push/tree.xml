@@ -23,8 +23,9 @@
          table, the tool within 0.3 rad of straight down (the cube stays level), the wrist clear
          of the ramp. The push adds its own: the TCP above the slope's plane, and above the
          platform while pushing along it.
-       - Each attempt opens the fingers, moves the arm out of the camera's view (after a
-         failure it may be hiding the cube) and waits until the camera sees the cube. A cube up
+       - Each attempt lifts the hand straight up from where it is, opens the fingers, moves
+         the arm out of the camera's view (after a failure it may be hiding the cube) and
+         waits until the camera sees the cube. A cube up
          the slope (a push that stopped half way) is pushed from there; any other is picked and
          placed first.
        - Pick: open, above the cube, down to it, close (FAILURE if the fingers close on
@@ -33,7 +34,8 @@
        - Push: behind the cube, close the fingers, then up the slope along a Line parallel to
          it, then along the platform. Each push goal runs in an SoTReactiveSequence behind the
          condition "Cube In Front" (the cube where the closed fingers push it): a cube that is
-         taken away fails the push.
+         taken away fails the push (after 0.5 s away: the estimate of a pushed cube may lag
+         while the filter holds out a burst).
        - Recovery is the BT's: Operation is retried (RetryUntilSuccessful, 3 attempts) from
          Pick whenever anything below it fails (a lost grasp, the cube moved or fallen off the
          ramp), and ends with the check "Cube On Platform". `attempt` counts the tries.
@@ -51,8 +53,15 @@
         <RetryUntilSuccessful name="Retry From Pick" num_attempts="3">
           <Sequence name="Operation">
             <Script name="Count Attempt" code="attempt += 1"/>
-            <!-- Whatever the fingers still hold after a failure (a cube caught crooked) is let
-                 go first. -->
+            <!-- After a failure the hand may be low beside the cube (behind it on the slope):
+                 it first rises straight up, so that the way home does not sweep the cube off
+                 the ramp; then whatever the fingers still hold (a cube caught crooked) is let
+                 go. -->
+            <FramePose name="Where The Hand Is" frame="tcp" position="{hand_at}"/>
+            <FramePoint name="Above The Hand" origin="{hand_at}" up="0.06" position="{hand_clear}"/>
+            <SoTParallel name="Lift Clear" success_count="1" failure_count="1">
+              <PositionBlocking name="Hand Up" target="{hand_clear}" priority="3" gain="3" threshold="0.01" timeout="3"/>
+            </SoTParallel>
             <GripperOpen name="Let Go"/>
             <SoTParallel name="Clear The View" success_count="1" failure_count="1">
               <PositionBlocking name="Home" target="0.35;0.0;0.40" priority="3" gain="3" threshold="0.02" timeout="6"/>
@@ -176,14 +185,14 @@
                   along="{platform_advance}" height="{platform_push_z}" position="{platform_goal}"/>
       <SoTReactiveSequence name="Push Up The Slope">
         <ObjectNearFrame name="Cube In Front" frame="tcp" offset="0.045;0;-0.005" direction="{ramp_direction}"
-                         tolerance="0.05" max_age="1.0"/>
+                         tolerance="0.05" patience="0.5" max_age="1.0"/>
         <Line name="Along The Slope" point="{behind}" direction="{slope_dir}" priority="2"/>
         <PositionBlocking name="Slope Top" target="{slope_top_goal}" priority="3" gain="0.8" threshold="0.005" timeout="12"/>
       </SoTReactiveSequence>
       <SoTReactiveSequence name="Push Along The Platform">
         <Plane name="Above The Platform" frame="tcp" normal="0;0;1" offset="{platform_floor}" priority="1"/>
         <ObjectNearFrame name="Cube Still In Front" frame="tcp" offset="0.045;0;-0.01" direction="{ramp_direction}"
-                         tolerance="0.05" max_age="1.0"/>
+                         tolerance="0.05" patience="0.5" max_age="1.0"/>
         <Line name="Along The Platform" point="{platform_line}" direction="{ramp_direction}" priority="2"/>
         <PositionBlocking name="Platform Middle" target="{platform_goal}" priority="3" gain="0.8" threshold="0.01" timeout="10"/>
       </SoTReactiveSequence>
