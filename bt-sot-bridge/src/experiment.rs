@@ -724,9 +724,15 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
             .filter(|e| e.len() == 3)
             .map(|e| ([e[0], e[1], e[2]], bb_f64(s, "cube_sigma")));
         let goal = {
-            ["pre_grasp", "grasp", "above_behind", "behind"]
+            ["pre_grasp", "pre_grasp", "grasp", "above_behind", "behind"]
                 .iter()
-                .zip(["Above Cube", "At Cube", "Above Behind Cube", "Behind Cube"])
+                .zip([
+                    "Above Cube",
+                    "Over Cube",
+                    "At Cube",
+                    "Above Behind Cube",
+                    "Behind Cube",
+                ])
                 .find(|(_, n)| node_running(s, n))
                 .and_then(|(k, _)| bb_vec(s, k))
                 .filter(|g| g.len() == 3)
@@ -847,7 +853,7 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
                 }
             }
             // The grasp goal and the estimate's error at the grasp.
-            if node_running(&s, "Above Cube")
+            if (node_running(&s, "Above Cube") || node_running(&s, "Over Cube"))
                 && let Some(g) = bb_vec(&s, "pre_grasp")
                 && g.len() == 3
             {
@@ -925,7 +931,13 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
     let camera_driven = failed_node.as_deref().is_some_and(|n| {
         matches!(
             n,
-            "Find Cube" | "Above Cube" | "At Cube" | "Above Behind Cube" | "Behind Cube"
+            "Find Cube"
+                | "Above Cube"
+                | "Over Cube"
+                | "Cube Seen Again"
+                | "At Cube"
+                | "Above Behind Cube"
+                | "Behind Cube"
         )
     });
     let cause = if success {

@@ -313,6 +313,9 @@ impl Behavior for FramePoint {
         if ctx.raw_port("position").is_some() {
             ctx.output("position", Value::Str(xyz(&p)))?;
         }
+        if ctx.raw_port("z").is_some() {
+            ctx.output("z", Value::Double(p.z))?;
+        }
         if ctx.raw_port("x_axis").is_some() {
             ctx.output("x_axis", Value::Str(xyz(&x)))?;
         }
@@ -465,6 +468,9 @@ impl Behavior for FramePose {
         }
         if ctx.raw_port("orientation").is_some() {
             ctx.output("orientation", Value::Str(wxyz(&pose.rotation)))?;
+        }
+        if ctx.raw_port("z").is_some() {
+            ctx.output("z", Value::Double(pose.translation.vector.z))?;
         }
         Ok(NodeStatus::Success)
     }
@@ -748,6 +754,7 @@ pub fn register(
                 "an orientation in the frame w;x;y;z",
             ),
             PortDecl::output("position", PortType::String, "the point x;y;z"),
+            PortDecl::output("z", PortType::Double, "the point's height: world z (m)"),
             PortDecl::output("x_axis", PortType::String, "the frame's x axis"),
             PortDecl::output(
                 "z_axis",
@@ -780,6 +787,7 @@ pub fn register(
             ),
             PortDecl::output("position", PortType::String, "its position x;y;z (m)"),
             PortDecl::output("orientation", PortType::String, "its orientation w;x;y;z"),
+            PortDecl::output("z", PortType::Double, "its height: world z (m)"),
         ],
         builder: Box::new(move |_| {
             Ok(Box::new(FramePose {

@@ -381,8 +381,8 @@ fn frame_pose_reports_where_the_hand_is_and_frame_point_offsets_it() {
     use sot_core::RobotModel;
     let mut s = session(
         r#"<Sequence>
-             <FramePose frame="tcp" position="{hand}" orientation="{hand_q}"/>
-             <FramePoint origin="{hand}" up="0.06" position="{above}"/>
+             <FramePose frame="tcp" position="{hand}" orientation="{hand_q}" z="{hand_z}"/>
+             <FramePoint origin="{hand}" up="0.06" position="{above}" z="{above_z}"/>
            </Sequence>"#,
     );
     // Before the robot's first report the node waits; the session's control cycle reports it.
@@ -423,6 +423,9 @@ fn frame_pose_reports_where_the_hand_is_and_frame_point_offsets_it() {
     let dot = hand_q[0] * r.w + hand_q[1] * r.i + hand_q[2] * r.j + hand_q[3] * r.k;
     assert!(dot.abs() > 1.0 - 1e-9, "{hand_q:?} vs {r:?}");
     assert!((above[2] - p.z - 0.06).abs() < 1e-9 && (above[0] - p.x).abs() < 1e-9);
+    let z = |key: &str| -> f64 { s.tree.blackboards().get_as::<f64>(0, key).unwrap().unwrap() };
+    assert!((z("hand_z") - p.z).abs() < 1e-9);
+    assert!((z("above_z") - above[2]).abs() < 1e-12);
 }
 
 #[test]

@@ -28,9 +28,11 @@
          waits until the camera sees the cube. A cube up
          the slope (a push that stopped half way) is pushed from there; any other is picked and
          placed first.
-       - Pick: open, above the cube, down to it, close (FAILURE if the fingers close on
-         nothing), lift.
-       - Place: above the point before the ramp's foot, down, open, up.
+       - Pick: open, near the cube (on a fresh estimate), over it (an estimate the hand
+         hides is trusted if it showed the cube lying still), down to it, close (FAILURE if
+         the fingers close on nothing), note where the cube sits in the hand, lift.
+       - Place: above the point before the ramp's foot, down until the cube is 3 mm above the
+         table (from where it sits in the hand), open, up.
        - Push: behind the cube, close the fingers, then up the slope along a Line parallel to
          it, then along the platform. Each push goal runs in an SoTReactiveSequence behind the
          condition "Cube In Front" (the cube where the closed fingers push it): a cube that is
@@ -90,11 +92,7 @@
   <BehaviorTree ID="ReadTheScene">
     <Sequence name="Read The Scene">
       <Script name="Scene Numbers"
-              code="cube_rest_z := table_z + cube_size / 2; wrist_floor := table_z + 0.08; push_stop := ramp_slope_length + 0.047; platform_advance := platform_length / 2 - 0.015; platform_push_z := table_z + platform_height + 0.027; platform_region_min := '-0.005;' .. (0.005 - platform_width / 2) .. ';0.007'; platform_region_max := (platform_length - 0.008) .. ';' .. (platform_width / 2 - 0.005) .. ';0.037'; slope_region_min := '0.02;' .. (0.01 - ramp_width / 2) .. ';0.0'; slope_region_max := (ramp_length - 0.03) .. ';' .. (ramp_width / 2 - 0.01) .. ';' .. (platform_height + 0.04)"/>
-      <!-- The cube is put down 35 mm before the foot, fingers across the uphill direction, let
-           go 5 mm above the table (a grasp may hold it up to 2 mm below its centre). -->
-      <FramePoint name="Place Point" origin="{ramp_foot}" direction="{ramp_direction}" along="-0.035" up="0.025"
-                  orientation="0;0.70710678;-0.70710678;0" position="{place_at}" pose_orientation="{place_q}"/>
+              code="cube_rest_z := table_z + cube_size / 2; rest_origin := '0;0;' .. cube_rest_z; wrist_floor := table_z + 0.08; push_stop := ramp_slope_length + 0.047; platform_advance := platform_length / 2 - 0.015; platform_push_z := table_z + platform_height + 0.027; platform_region_min := '-0.005;' .. (0.005 - platform_width / 2) .. ';0.007'; platform_region_max := (platform_length - 0.008) .. ';' .. (platform_width / 2 - 0.005) .. ';0.037'; slope_region_min := '0.02;' .. (0.01 - ramp_width / 2) .. ';0.0'; slope_region_max := (ramp_length - 0.03) .. ';' .. (ramp_width / 2 - 0.01) .. ';' .. (platform_height + 0.04)"/>
       <FramePoint name="Above Place Point" origin="{ramp_foot}" direction="{ramp_direction}" along="-0.035" up="0.10"
                   position="{above_place}"/>
       <!-- The slope's frame: its normal, its uphill direction, the plane 1 cm above it. -->
@@ -120,10 +118,28 @@
       <SoTReactiveSequence name="Approach">
         <ObjectSeen name="Cube In View" timeout="4" max_age="0.2"/>
         <ObjectGoal name="Goal Above Cube" offset="0;0;0.10" height="{cube_rest_z}" deadband="0.005"
+                    position="{pre_grasp}" orientation="{grasp_q}"/>
+        <PoseBlocking name="Above Cube" position="{pre_grasp}" orientation="{grasp_q}" priority="3"
+                      gain="3" threshold="0.04" timeout="8"/>
+      </SoTReactiveSequence>
+      <!-- Over the cube, the hand itself may hide it from the camera: the last few centimetres
+           trust an estimate up to 3 s old if the hand is over it and it showed the cube lying
+           on the table (a cube that a hand lifts is seen rising before it is hidden: then
+           the approach waits for the camera). -->
+      <SoTReactiveSequence name="Settle">
+        <ReactiveFallback name="Cube Known">
+          <Sequence name="Hidden By The Hand">
+            <ObjectInRegion name="Cube Was Lying" origin="{rest_origin}" min="-10;-10;-0.008" max="10;10;0.008" max_age="3"/>
+            <ObjectNearFrame name="Hand Over Cube" frame="tcp" offset="0;0;-0.10" tolerance="0.04"
+                             patience="0" max_age="3"/>
+          </Sequence>
+          <ObjectSeen name="Cube Seen Again" timeout="4" max_age="0.2"/>
+        </ReactiveFallback>
+        <ObjectGoal name="Goal Over Cube" offset="0;0;0.10" height="{cube_rest_z}" deadband="0.005" max_age="3"
                     position="{pre_grasp}" orientation="{grasp_q}"
                     base_threshold="0.004" sigma_gain="2" max_threshold="0.010" threshold="{above_threshold}"/>
-        <PoseBlocking name="Above Cube" position="{pre_grasp}" orientation="{grasp_q}" priority="3"
-                      gain="3" threshold="{above_threshold}" timeout="8"/>
+        <PoseBlocking name="Over Cube" position="{pre_grasp}" orientation="{grasp_q}" priority="3"
+                      gain="3" threshold="{above_threshold}" timeout="6"/>
       </SoTReactiveSequence>
       <SoTReactiveSequence name="Descend">
         <ObjectGoal name="Goal At Cube" offset="0;0;0.0" height="{cube_rest_z}" deadband="0.005"
@@ -133,6 +149,15 @@
                       gain="3" threshold="{grasp_threshold}" timeout="6"/>
       </SoTReactiveSequence>
       <GripperClose name="Grasp" force="20" min_width="0.03"/>
+      <!-- Where the fingers hold the cube: the TCP's height now, less the height of the cube's
+           centre (the grasp goal's), is where the cube sits in the hand; the place goal takes
+           it into account. The cube is put down 35 mm before the foot, fingers across the
+           uphill direction, and let go 3 mm above the table. -->
+      <FramePose name="Grasp Height" frame="tcp" z="{grasp_tcp_z}"/>
+      <FramePoint name="Cube Centre Height" origin="{grasp}" z="{grasp_cube_z}"/>
+      <Script name="Place Height" code="place_z := cube_rest_z + (grasp_tcp_z - grasp_cube_z) + 0.003"/>
+      <FramePoint name="Place Point" origin="{ramp_foot}" direction="{ramp_direction}" along="-0.035" height="{place_z}"
+                  orientation="0;0.70710678;-0.70710678;0" position="{place_at}" pose_orientation="{place_q}"/>
       <FramePoint name="Lift Point" origin="{grasp}" up="0.13" position="{lift}"/>
       <SoTReactiveSequence name="Lift">
         <GripperHolding name="Cube Grasped" min_width="0.03"/>
