@@ -154,6 +154,8 @@ pub struct TrialSpec {
     pub sot_hz: f64,
     /// Time limit, simulated seconds.
     pub time_limit: f64,
+    /// Record a [`TimelineRow`] every 0.1 s of simulated time (`sotbt experiment --trial`).
+    pub trace: bool,
 }
 
 impl TrialSpec {
@@ -190,6 +192,7 @@ impl TrialSpec {
             bt_hz: 100.0,
             sot_hz: 1000.0,
             time_limit: 90.0,
+            trace: false,
         }
     }
     /// The scene this trial runs on: the start position, the camera's model, noise and
@@ -331,8 +334,68 @@ pub struct TrialResult {
     pub max_saturation_s: f64,
     /// Key moments.
     pub snapshots: Vec<Snapshot>,
+    /// The trial every 0.1 s, when [`TrialSpec::trace`] is set (empty otherwise).
+    pub timeline: Vec<TimelineRow>,
     /// Wall time (s).
     pub wall_s: f64,
+}
+
+/// The state of a traced trial at one moment: what the world did beside what the tree saw.
+#[derive(Debug, Clone)]
+pub struct TimelineRow {
+    /// Simulated time (s).
+    pub t: f64,
+    /// The attempt (1 = first).
+    pub attempt: u32,
+    /// The cube's true position (m).
+    pub cube: [f64; 3],
+    /// The filtered estimate on the blackboard, if there is one (m).
+    pub estimate: Option<[f64; 3]>,
+    /// The estimate's σ (m), if the filter publishes it.
+    pub sigma: Option<f64>,
+    /// The hand's tool point (m).
+    pub tcp: [f64; 3],
+    /// The gripper's opening (m).
+    pub width: f64,
+    /// The arm's joints (rad).
+    pub q: [f64; 7],
+    /// Whether a hand (a disturbance) is carrying the cube.
+    pub carried: bool,
+    /// The leaves (actions and conditions) running then, by name.
+    pub running: Vec<String>,
+    /// The tasks on the stack then, as `label (p<priority>)`.
+    pub tasks: Vec<String>,
+}
+
+/// A trial's timeline as CSV (`t,attempt,cube_x,…,running`).
+pub fn timeline_csv(rows: &[TimelineRow]) -> String {
+    let mut out = String::from(
+        "t,attempt,cube_x,cube_y,cube_z,est_x,est_y,est_z,sigma_mm,tcp_x,tcp_y,tcp_z,width_mm,q1,q2,q3,q4,q5,q6,q7,carried,running,tasks\n",
+    );
+    for r in rows {
+        let est = r.estimate.map_or(",,".to_owned(), |e| {
+            format!("{:.4},{:.4},{:.4}", e[0], e[1], e[2])
+        });
+        let _ = writeln!(
+            out,
+            "{:.2},{},{:.4},{:.4},{:.4},{est},{},{:.4},{:.4},{:.4},{:.1},{},{},\"{}\",\"{}\"",
+            r.t,
+            r.attempt,
+            r.cube[0],
+            r.cube[1],
+            r.cube[2],
+            r.sigma.map_or(String::new(), |s| format!("{:.2}", s * 1e3)),
+            r.tcp[0],
+            r.tcp[1],
+            r.tcp[2],
+            r.width * 1e3,
+            r.q.map(|v| format!("{v:.3}")).join(","),
+            r.carried,
+            r.running.join("; ").replace('"', "'"),
+            r.tasks.join("; ").replace('"', "'"),
+        );
+    }
+    out
 }
 
 fn node_running(s: &Session, name: &str) -> bool {
@@ -763,6 +826,8 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
         }
     };
     snap(&mut s, "start", 0.0, &failed, None, &mut snapshots);
+    let mut timeline = Vec::new();
+    let trace_every = (0.1 / dt).round().max(1.0) as u64;
     'run: loop {
         let t = k as f64 * dt;
         if k.is_multiple_of(bt_every) {
@@ -881,6 +946,49 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
                     snap(&mut s, label, t, &failed, None, &mut snapshots);
                 }
             }
+            if spec.trace && k.is_multiple_of(trace_every) {
+                let running: Vec<String> = s
+                    .tree
+                    .nodes()
+                    .enumerate()
+                    .filter(|(i, n)| {
+                        n.status == NodeStatus::Running
+                            && leaves.get(*i).is_some_and(Option::is_some)
+                    })
+                    .map(|(_, n)| n.name.to_owned())
+                    .collect();
+                let estimate = bb_vec(&s, "cube_position")
+                    .filter(|e| e.len() == 3)
+                    .map(|e| [e[0], e[1], e[2]]);
+                let sigma = bb_f64(&s, "cube_sigma");
+                let attempt = attempt_of(&s);
+                let tasks: Vec<String> = s
+                    .stack
+                    .load()
+                    .tasks
+                    .iter()
+                    .map(|t| format!("{} (p{})", t.label, t.priority))
+                    .collect();
+                let w = world(&mut s)?;
+                let c = w.cube_pose().translation.vector;
+                let tcp = w.tcp_pose().map_or([f64::NAN; 3], |p| {
+                    let v = p.translation.vector;
+                    [v.x, v.y, v.z]
+                });
+                timeline.push(TimelineRow {
+                    t,
+                    attempt,
+                    cube: [c.x, c.y, c.z],
+                    estimate,
+                    sigma,
+                    tcp,
+                    width: sot_core::driver::Gripper::width(w),
+                    q: w.q(),
+                    carried: w.carry().is_some(),
+                    running,
+                    tasks,
+                });
+            }
             if status != NodeStatus::Running {
                 break;
             }
@@ -991,6 +1099,7 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
         max_link_force: referee.max_link_force,
         max_saturation_s: referee.max_saturation_s,
         snapshots,
+        timeline,
         wall_s: wall.elapsed().as_secs_f64(),
     })
 }

@@ -151,6 +151,33 @@ fn square_yaw(q: &UnitQuaternion<f64>) -> f64 {
     yaw - quarter * (yaw / quarter).round()
 }
 
+/// Of the four tool yaws square to an object of folded yaw `yaw` (`yaw` + k·90°), the one
+/// nearest `reference` (rad).
+fn nearest_square_yaw(yaw: f64, reference: f64) -> f64 {
+    let quarter = std::f64::consts::FRAC_PI_2;
+    let d = yaw - reference;
+    reference + (d - quarter * (d / quarter).round())
+}
+
+/// A `w;x;y;z` port as a unit quaternion.
+fn quat_port(ctx: &Ctx<'_>, port: &str) -> Result<UnitQuaternion<f64>, TickError> {
+    let v: Vec<f64> = ctx
+        .get::<Vec<f64>>(port)?
+        .ok_or_else(|| ctx.error(&format!("port [{port}]: missing")))?;
+    let q = Quaternion::new(
+        v.first().copied().unwrap_or(f64::NAN),
+        v.get(1).copied().unwrap_or(f64::NAN),
+        v.get(2).copied().unwrap_or(f64::NAN),
+        v.get(3).copied().unwrap_or(f64::NAN),
+    );
+    if v.len() != 4 || !(q.norm() > 1e-9 && q.norm().is_finite()) {
+        return Err(ctx.error(&format!(
+            "port [{port}]: needs a quaternion w;x;y;z of four finite numbers, not all zero"
+        )));
+    }
+    Ok(UnitQuaternion::from_quaternion(q))
+}
+
 /// Holds back a jump of the estimate until it persists: a marker tracker's occasional outlier
 /// (a frame off by centimetres) must not yank a goal, while a cube that was really moved is
 /// followed once the new place has been seen for `patience` seconds.
@@ -234,7 +261,15 @@ impl Behavior for ObjectGoal {
         (s.position, s.orientation) =
             self.filter
                 .accept_with(&s, self.clock.now(), max_jump, patience, deadband.max(0.0));
-        let yaw = square_yaw(&s.orientation) + yaw_offset;
+        let mut yaw = square_yaw(&s.orientation);
+        // A grasp square to the cube is four grasps; the one nearest the orientation the hand
+        // must reach next (the place) needs the least turn of the wrist on the way, which near
+        // the base or far to the side is more than the wrist has.
+        if ctx.raw_port("near_orientation").is_some() {
+            let x = quat_port(ctx, "near_orientation")? * Vector3::x();
+            yaw = nearest_square_yaw(yaw, x.y.atan2(x.x));
+        }
+        let yaw = yaw + yaw_offset;
         // Tool z straight down, its x along the object's x (folded): the fingers (tool y)
         // close on two opposite faces.
         let tool = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw)
@@ -560,6 +595,13 @@ pub fn register(
             "extra turn of the tool about the vertical (rad)",
         ),
         PortDecl::input(
+            "near_orientation",
+            PortType::String,
+            None,
+            "if given (w;x;y;z): of the four tool orientations square to the object, the one \
+             nearest this (the place's, so that the wrist need not turn while carrying)",
+        ),
+        PortDecl::input(
             "max_jump",
             PortType::Double,
             Some("0.02"),
@@ -837,6 +879,18 @@ mod tests {
     }
 
     proptest! {
+        /// Of the four square grasps, the one nearest a reference: it differs from the
+        /// object's yaw by whole quarter turns (still square) and lies within 45° of the
+        /// reference (no other square yaw is nearer).
+        #[test]
+        fn nearest_square_yaw_is_square_and_nearest(yaw in -10.0f64..10.0, reference in -4.0f64..4.0) {
+            let quarter = std::f64::consts::FRAC_PI_2;
+            let n = nearest_square_yaw(yaw, reference);
+            let k = (n - yaw) / quarter;
+            prop_assert!((k - k.round()).abs() < 1e-9, "{} vs {}", n, yaw);
+            prop_assert!((n - reference).abs() <= quarter / 2.0 + 1e-9, "{} vs {}", n, reference);
+        }
+
         /// A cube looks the same every quarter turn: the folded yaw is in (−45°, 45°] and
         /// differs from the true yaw by a whole number of quarter turns.
         #[test]

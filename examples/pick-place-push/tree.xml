@@ -65,9 +65,13 @@
               <PositionBlocking name="Hand Up" target="{hand_clear}" priority="3" gain="3" threshold="0.01" timeout="3"/>
             </SoTParallel>
             <GripperOpen name="Let Go"/>
-            <SoTParallel name="Clear The View" success_count="1" failure_count="1">
+            <SoTSequence name="Clear The View">
+              <!-- Below the way home, the arm's spare freedom drifts towards a rested posture,
+                   so that no joint stays wound up against its limit after a long way round (a
+                   cube near the base or far to the side) and traps the next goal. -->
+              <Posture name="Rest Posture" q_ref="0;-0.785;0;-2.356;0;1.571;0.785" priority="4" gain="1"/>
               <PositionBlocking name="Home" target="0.35;0.0;0.40" priority="3" gain="3" threshold="0.02" timeout="6"/>
-            </SoTParallel>
+            </SoTSequence>
             <ObjectSeen name="Find Cube" timeout="5"/>
             <!-- A cube already up the slope (a push that stopped half way) is pushed from
                  where it is; one on the table, even at the foot, is picked and placed again
@@ -92,7 +96,7 @@
   <BehaviorTree ID="ReadTheScene">
     <Sequence name="Read The Scene">
       <Script name="Scene Numbers"
-              code="cube_rest_z := table_z + cube_size / 2; rest_origin := '0;0;' .. cube_rest_z; wrist_floor := table_z + 0.08; push_stop := ramp_slope_length + 0.047; platform_advance := platform_length / 2 - 0.015; platform_push_z := table_z + platform_height + 0.027; platform_region_min := '-0.005;' .. (0.005 - platform_width / 2) .. ';0.007'; platform_region_max := (platform_length - 0.008) .. ';' .. (platform_width / 2 - 0.005) .. ';0.037'; slope_region_min := '0.02;' .. (0.01 - ramp_width / 2) .. ';0.0'; slope_region_max := (ramp_length - 0.03) .. ';' .. (ramp_width / 2 - 0.01) .. ';' .. (platform_height + 0.04)"/>
+              code="cube_rest_z := table_z + cube_size / 2; rest_origin := '0;0;' .. cube_rest_z; wrist_floor := table_z + 0.08; carry_floor := table_z + 0.07; push_stop := ramp_slope_length + 0.047; platform_advance := platform_length / 2 - 0.015; platform_push_z := table_z + platform_height + 0.027; platform_region_min := '-0.005;' .. (0.005 - platform_width / 2) .. ';0.007'; platform_region_max := (platform_length - 0.008) .. ';' .. (platform_width / 2 - 0.005) .. ';0.037'; slope_region_min := '0.02;' .. (0.01 - ramp_width / 2) .. ';0.0'; slope_region_max := (ramp_length - 0.03) .. ';' .. (ramp_width / 2 - 0.01) .. ';' .. (platform_height + 0.04)"/>
       <FramePoint name="Above Place Point" origin="{ramp_foot}" direction="{ramp_direction}" along="-0.035" up="0.10"
                   position="{above_place}"/>
       <!-- The slope's frame: its normal, its uphill direction, the plane 1 cm above it. -->
@@ -102,6 +106,11 @@
            direction. Its line is drawn through the cube where it was put (in "Push"). -->
       <FramePoint name="Push Orientation" origin="{ramp_foot}" direction="{ramp_direction}"
                   orientation="0;1;0;0" pose_orientation="{push_q}"/>
+      <!-- The place's tool orientation: fingers across the uphill direction. The grasp is the
+           one of the four square to the cube nearest it, so that the wrist need not turn while
+           carrying (from near the base or far to the side it could not turn enough). -->
+      <FramePoint name="Place Orientation" origin="{ramp_foot}" direction="{ramp_direction}"
+                  orientation="0;0.70710678;-0.70710678;0" pose_orientation="{place_q}"/>
       <FramePoint name="Platform Floor" origin="{ramp_top}" direction="{ramp_direction}" up="0.017"
                   plane_offset="{platform_floor}"/>
       <FramePoint name="Back Off Point" origin="{ramp_foot}" direction="{ramp_direction}" along="0.06" up="0.22"
@@ -117,7 +126,7 @@
            where it was and the Blocking goal cannot complete on a stale estimate. -->
       <SoTReactiveSequence name="Approach">
         <ObjectSeen name="Cube In View" timeout="4" max_age="0.2"/>
-        <ObjectGoal name="Goal Above Cube" offset="0;0;0.10" height="{cube_rest_z}" deadband="0.005"
+        <ObjectGoal name="Goal Above Cube" near_orientation="{place_q}" offset="0;0;0.10" height="{cube_rest_z}" deadband="0.005"
                     position="{pre_grasp}" orientation="{grasp_q}"/>
         <PoseBlocking name="Above Cube" position="{pre_grasp}" orientation="{grasp_q}" priority="3"
                       gain="3" threshold="0.04" timeout="8"/>
@@ -135,14 +144,19 @@
           </Sequence>
           <ObjectSeen name="Cube Seen Again" timeout="4" max_age="0.2"/>
         </ReactiveFallback>
-        <ObjectGoal name="Goal Over Cube" offset="0;0;0.10" height="{cube_rest_z}" deadband="0.005" max_age="3"
+        <ObjectGoal name="Goal Over Cube" near_orientation="{place_q}" offset="0;0;0.10" height="{cube_rest_z}" deadband="0.005" max_age="3"
                     position="{pre_grasp}" orientation="{grasp_q}"
                     base_threshold="0.004" sigma_gain="2" max_threshold="0.010" threshold="{above_threshold}"/>
         <PoseBlocking name="Over Cube" position="{pre_grasp}" orientation="{grasp_q}" priority="3"
                       gain="3" threshold="{above_threshold}" timeout="6"/>
       </SoTReactiveSequence>
+      <!-- The descent goes on only while the cube is where the hand settled over it: a cube
+           moved meanwhile (or an estimate that drifted while the hand hid it) ends the attempt
+           rather than drag the open fingers sideways through it at table height. -->
       <SoTReactiveSequence name="Descend">
-        <ObjectGoal name="Goal At Cube" offset="0;0;0.0" height="{cube_rest_z}" deadband="0.005"
+        <ObjectInRegion name="Cube Still Below" origin="{pre_grasp}" min="-0.015;-0.015;-0.115"
+                        max="0.015;0.015;-0.085" max_age="10"/>
+        <ObjectGoal name="Goal At Cube" near_orientation="{place_q}" offset="0;0;0.0" height="{cube_rest_z}" deadband="0.005"
                     position="{grasp}" orientation="{grasp_q}" max_age="10"
                     base_threshold="0.002" sigma_gain="0.5" max_threshold="0.004" threshold="{grasp_threshold}"/>
         <PoseBlocking name="At Cube" position="{grasp}" orientation="{grasp_q}" priority="3"
@@ -170,6 +184,10 @@
     <SoTSequence name="Place">
       <SoTReactiveSequence name="Carry">
         <GripperHolding name="Still Grasped" min_width="0.03"/>
+        <!-- A goal far away is more than the joints' speed limits allow in one straight line:
+             the solver then gives up part of its direction, and the held cube must not be the
+             part that reaches the table. -->
+        <Plane name="Carry Height" frame="tcp" normal="0;0;1" offset="{carry_floor}" priority="2"/>
         <PoseBlocking name="Above Ramp Foot" position="{above_place}" orientation="{place_q}"
                       priority="3" gain="3" threshold="0.004" timeout="8"/>
       </SoTReactiveSequence>

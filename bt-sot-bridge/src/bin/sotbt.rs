@@ -286,6 +286,15 @@ enum Command {
         /// (overall and first attempt, with 95 % intervals) against the noise.
         #[arg(long)]
         sweep: bool,
+        /// Re-run one trial from its seed (the `seed` column of trials.csv, or a failure
+        /// line) with the protocol given and `--position`, and trace it: prints each change of
+        /// the running leaves with where the cube, its estimate and the hand were, and writes
+        /// the timeline every 0.1 s to `trace-…csv`, its .btlog and its storyboard.
+        #[arg(long, value_name = "TRIAL_SEED")]
+        trial: Option<u64>,
+        /// The start position (1–5) of the `--trial` to re-run.
+        #[arg(long, default_value_t = 1, requires = "trial")]
+        position: usize,
         /// BT rate, Hz.
         #[arg(long, default_value_t = 100.0)]
         bt_hz: f64,
@@ -365,6 +374,8 @@ fn main() -> ExitCode {
             no_filter,
             disturbance_region,
             sweep,
+            trial,
+            position,
             bt_hz,
             sot_hz,
             out,
@@ -380,6 +391,8 @@ fn main() -> ExitCode {
             no_filter,
             disturbance_region,
             sweep,
+            trial,
+            position,
             bt_hz,
             sot_hz,
             out,
@@ -1259,6 +1272,84 @@ fn unknown_node_hint(e: String, plugins: &[std::path::PathBuf]) -> String {
     }
 }
 
+/// `sotbt experiment <protocol> --trial SEED --position N`: one trial, traced.
+fn trace_trial(
+    a: &ExperimentArgs,
+    template: &bt_sot_bridge::experiment::TrialSpec,
+    trial_seed: u64,
+) -> Result<(), String> {
+    use bt_sot_bridge::experiment::{self as ex, Protocol};
+    let protocol = match a.which {
+        Which::Robustness => Protocol::Robustness,
+        Which::Local => Protocol::Local,
+        Which::Global => Protocol::Global,
+        Which::All | Which::Scenes => {
+            return Err(
+                "--trial re-runs one trial: give its protocol (robustness, local or global)".into(),
+            );
+        }
+    };
+    let positions = template.scene.cube.start_positions.len();
+    if !(1..=positions).contains(&a.position) {
+        return Err(format!(
+            "--position {}: the scene has start positions 1–{positions}",
+            a.position
+        ));
+    }
+    let mut spec = template.clone();
+    spec.protocol = protocol;
+    spec.position = a.position - 1;
+    spec.seed = trial_seed;
+    spec.trace = true;
+    let out = a.out.as_path();
+    let stem = format!("{}-p{}-s{trial_seed}", protocol.name(), a.position);
+    let btlog = out.join(format!("{stem}.btlog"));
+    let r = ex::run_trial(&spec, Some(&btlog))?;
+    let fmt3 = |v: &[f64; 3]| format!("({:.3}, {:.3}, {:.3})", v[0], v[1], v[2]);
+    let mut last: Option<(&[String], &[String])> = None;
+    for row in &r.timeline {
+        let now = (row.running.as_slice(), row.tasks.as_slice());
+        if last != Some(now) {
+            say!(
+                "{:6.2} s  attempt {}  cube {}{}  estimate {}  hand {}  width {:.0} mm  running: {}",
+                row.t,
+                row.attempt,
+                fmt3(&row.cube),
+                if row.carried { " (carried)" } else { "" },
+                row.estimate.as_ref().map_or("none".to_owned(), fmt3),
+                fmt3(&row.tcp),
+                row.width * 1e3,
+                if row.running.is_empty() {
+                    "-".to_owned()
+                } else {
+                    row.running.join(", ")
+                }
+            );
+            if last.is_none_or(|l| l.1 != now.1) {
+                say!("          tasks: {}", row.tasks.join(", "));
+            }
+            last = Some(now);
+        }
+    }
+    for l in ex::failure_lines(std::slice::from_ref(&r)) {
+        say!("{l}");
+    }
+    let csv = out.join(format!("trace-{stem}.csv"));
+    std::fs::write(&csv, ex::timeline_csv(&r.timeline))
+        .map_err(|e| format!("{}: {e}", csv.display()))?;
+    let svg = out.join(format!("storyboard-{stem}.svg"));
+    std::fs::write(&svg, ex::storyboard_svg(&r)?).map_err(|e| format!("{}: {e}", svg.display()))?;
+    say!(
+        "trial {}: {}; wrote {}, {} and {}",
+        trial_seed,
+        if r.success { "success" } else { "failure" },
+        csv.display(),
+        btlog.display(),
+        svg.display()
+    );
+    Ok(())
+}
+
 struct ExperimentArgs {
     which: Which,
     trials: Option<usize>,
@@ -1271,6 +1362,8 @@ struct ExperimentArgs {
     no_filter: bool,
     disturbance_region: Option<Vec<f64>>,
     sweep: bool,
+    trial: Option<u64>,
+    position: usize,
     bt_hz: f64,
     sot_hz: f64,
     out: std::path::PathBuf,
@@ -1390,6 +1483,9 @@ fn experiment(a: &ExperimentArgs) -> Result<(), String> {
             ),
         })
     };
+    if let Some(trial_seed) = a.trial {
+        return trace_trial(a, &template, trial_seed);
+    }
     if a.sweep {
         let n = a.trials.unwrap_or(50);
         say!(
@@ -1502,6 +1598,14 @@ fn experiment(a: &ExperimentArgs) -> Result<(), String> {
     }
     for l in ex::failure_lines(&results) {
         say!("{l}");
+    }
+    if let Some(r) = results.iter().find(|r| !r.success) {
+        say!(
+            "to trace a failed trial: sotbt experiment {} --trial {} --position {} (with the same camera flags)",
+            r.spec.protocol.name(),
+            r.spec.seed,
+            r.spec.position + 1
+        );
     }
     let csv = out.join("trials.csv");
     std::fs::write(&csv, ex::csv(&results)).map_err(|e| format!("{}: {e}", csv.display()))?;
