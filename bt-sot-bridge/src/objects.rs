@@ -374,12 +374,22 @@ impl Behavior for FramePoint {
     }
 }
 
-#[derive(Default)]
-struct ObjectInRegion;
+struct ObjectInRegion {
+    clock: Arc<BtClock>,
+    outside_since: Option<f64>,
+    last_tick: f64,
+}
 
 impl Behavior for ObjectInRegion {
     fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<NodeStatus, TickError> {
         let (lo, hi) = (vec3(ctx, "min")?, vec3(ctx, "max")?);
+        let patience = ctx.get::<f64>("patience")?.unwrap_or(0.0);
+        let now = self.clock.now();
+        // A condition not ticked for a while starts afresh: its last outside is another story.
+        if now - self.last_tick > 0.5 {
+            self.outside_since = None;
+        }
+        self.last_tick = now;
         let Some(s) = seen(ctx)? else {
             return Ok(NodeStatus::Failure);
         };
@@ -389,10 +399,17 @@ impl Behavior for ObjectInRegion {
         };
         let p = direction_port(ctx)?.inverse() * (s.position - origin);
         let inside = (0..3).all(|i| p[i] >= lo[i] && p[i] <= hi[i]);
-        Ok(if inside {
-            NodeStatus::Success
-        } else {
+        if inside {
+            self.outside_since = None;
+            return Ok(NodeStatus::Success);
+        }
+        // A guard over a motion must not end it on a burst of bad frames: FAILURE only once
+        // the estimate has stayed outside for `patience`.
+        let since = *self.outside_since.get_or_insert(now);
+        Ok(if now - since >= patience {
             NodeStatus::Failure
+        } else {
+            NodeStatus::Success
         })
     }
 }
@@ -686,13 +703,27 @@ pub fn register(
             None,
             "if given: the box is relative to this point x;y;z",
         ),
+        PortDecl::input(
+            "patience",
+            PortType::Double,
+            Some("0"),
+            "FAILURE only once the estimate has been outside this long (s); SUCCESS until then",
+        ),
         direction_decl(),
     ]);
-    factory.register(NodeManifest::simple::<ObjectInRegion>(
-        "ObjectInRegion",
-        NodeKind::Condition,
+    let c = clock.clone();
+    factory.register(NodeManifest {
+        id: "ObjectInRegion".into(),
+        kind: NodeKind::Condition,
         ports,
-    ))?;
+        builder: Box::new(move |_| {
+            Ok(Box::new(ObjectInRegion {
+                clock: c.clone(),
+                outside_since: None,
+                last_tick: f64::NEG_INFINITY,
+            }))
+        }),
+    })?;
     let mut ports = object_ports();
     ports.extend([
         PortDecl::input("frame", PortType::String, Some("tcp"), "the robot frame"),

@@ -150,12 +150,13 @@
         <PoseBlocking name="Over Cube" position="{pre_grasp}" orientation="{grasp_q}" priority="3"
                       gain="3" threshold="{above_threshold}" timeout="6"/>
       </SoTReactiveSequence>
-      <!-- The descent goes on only while the cube is where the hand settled over it: a cube
-           moved meanwhile (or an estimate that drifted while the hand hid it) ends the attempt
-           rather than drag the open fingers sideways through it at table height. -->
+      <!-- The descent goes on only while the cube is where the hand settled over it, within
+           what the open fingers take (22 mm either way): a cube moved meanwhile (or an
+           estimate that drifted while the hand hid it) ends the attempt rather than drag the
+           fingers sideways through it at table height; a burst of bad frames (0.3 s) does not. -->
       <SoTReactiveSequence name="Descend">
-        <ObjectInRegion name="Cube Still Below" origin="{pre_grasp}" min="-0.015;-0.015;-0.115"
-                        max="0.015;0.015;-0.085" max_age="10"/>
+        <ObjectInRegion name="Cube Still Below" origin="{pre_grasp}" min="-0.022;-0.022;-0.12"
+                        max="0.022;0.022;-0.08" max_age="10" patience="0.3"/>
         <ObjectGoal name="Goal At Cube" near_orientation="{place_q}" offset="0;0;0.0" height="{cube_rest_z}" deadband="0.005"
                     position="{grasp}" orientation="{grasp_q}" max_age="10"
                     base_threshold="0.002" sigma_gain="0.5" max_threshold="0.004" threshold="{grasp_threshold}"/>
