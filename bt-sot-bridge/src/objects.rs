@@ -374,10 +374,44 @@ impl Behavior for FramePoint {
     }
 }
 
+/// A condition that tolerates being false for a while: false only once it has been false
+/// without a break for `patience` seconds. One bad frame, or a burst of them, must not end a
+/// motion that a guard watches.
+#[derive(Debug, Clone, Copy)]
+struct Patience {
+    false_since: Option<f64>,
+    last_tick: f64,
+}
+
+impl Default for Patience {
+    fn default() -> Self {
+        Self {
+            false_since: None,
+            last_tick: f64::NEG_INFINITY,
+        }
+    }
+}
+
+impl Patience {
+    /// The verdict at `now` of a condition that is `ok` now.
+    fn verdict(&mut self, now: f64, ok: bool, patience: f64) -> bool {
+        // A condition not ticked for a while starts afresh: its last false is another story.
+        if now - self.last_tick > 0.5 {
+            self.false_since = None;
+        }
+        self.last_tick = now;
+        if ok {
+            self.false_since = None;
+            return true;
+        }
+        let since = *self.false_since.get_or_insert(now);
+        now - since < patience
+    }
+}
+
 struct ObjectInRegion {
     clock: Arc<BtClock>,
-    outside_since: Option<f64>,
-    last_tick: f64,
+    patience: Patience,
 }
 
 impl Behavior for ObjectInRegion {
@@ -385,11 +419,6 @@ impl Behavior for ObjectInRegion {
         let (lo, hi) = (vec3(ctx, "min")?, vec3(ctx, "max")?);
         let patience = ctx.get::<f64>("patience")?.unwrap_or(0.0);
         let now = self.clock.now();
-        // A condition not ticked for a while starts afresh: its last outside is another story.
-        if now - self.last_tick > 0.5 {
-            self.outside_since = None;
-        }
-        self.last_tick = now;
         let Some(s) = seen(ctx)? else {
             return Ok(NodeStatus::Failure);
         };
@@ -399,17 +428,10 @@ impl Behavior for ObjectInRegion {
         };
         let p = direction_port(ctx)?.inverse() * (s.position - origin);
         let inside = (0..3).all(|i| p[i] >= lo[i] && p[i] <= hi[i]);
-        if inside {
-            self.outside_since = None;
-            return Ok(NodeStatus::Success);
-        }
-        // A guard over a motion must not end it on a burst of bad frames: FAILURE only once
-        // the estimate has stayed outside for `patience`.
-        let since = *self.outside_since.get_or_insert(now);
-        Ok(if now - since >= patience {
-            NodeStatus::Failure
-        } else {
+        Ok(if self.patience.verdict(now, inside, patience) {
             NodeStatus::Success
+        } else {
+            NodeStatus::Failure
         })
     }
 }
@@ -419,8 +441,7 @@ struct ObjectNearFrame {
     hw: Arc<Hardware>,
     clock: Arc<BtClock>,
     q: Vec<f64>,
-    away_since: Option<f64>,
-    last_tick: f64,
+    patience: Patience,
 }
 
 impl Behavior for ObjectNearFrame {
@@ -429,27 +450,15 @@ impl Behavior for ObjectNearFrame {
         // must not end a push.
         let patience = ctx.get::<f64>("patience")?.unwrap_or(0.2);
         let now = self.clock.now();
-        if now - self.last_tick > 0.5 {
-            self.away_since = None;
+        let near = self.near(ctx)?;
+        if self.patience.verdict(now, near, patience) {
+            return Ok(NodeStatus::Success);
         }
-        self.last_tick = now;
-        match self.near(ctx)? {
-            true => {
-                self.away_since = None;
-                Ok(NodeStatus::Success)
-            }
-            false => {
-                let since = *self.away_since.get_or_insert(now);
-                if now - since >= patience {
-                    let frame = ctx.get::<String>("frame")?.unwrap_or_else(|| "tcp".into());
-                    return fail(
-                        ctx,
-                        &format!("the object has been away from frame `{frame}` for {patience} s"),
-                    );
-                }
-                Ok(NodeStatus::Success)
-            }
-        }
+        let frame = ctx.get::<String>("frame")?.unwrap_or_else(|| "tcp".into());
+        fail(
+            ctx,
+            &format!("the object has been away from frame `{frame}` for {patience} s"),
+        )
     }
 }
 
@@ -719,8 +728,7 @@ pub fn register(
         builder: Box::new(move |_| {
             Ok(Box::new(ObjectInRegion {
                 clock: c.clone(),
-                outside_since: None,
-                last_tick: f64::NEG_INFINITY,
+                patience: Patience::default(),
             }))
         }),
     })?;
@@ -758,8 +766,7 @@ pub fn register(
                 hw: hw2.clone(),
                 clock: c.clone(),
                 q: Vec::with_capacity(16),
-                away_since: None,
-                last_tick: f64::NEG_INFINITY,
+                patience: Patience::default(),
             }))
         }),
     })?;
@@ -920,6 +927,23 @@ mod tests {
             let k = (n - yaw) / quarter;
             prop_assert!((k - k.round()).abs() < 1e-9, "{} vs {}", n, yaw);
             prop_assert!((n - reference).abs() <= quarter / 2.0 + 1e-9, "{} vs {}", n, reference);
+        }
+
+        /// A patient condition is false exactly when it has been false without a break for
+        /// at least `patience` (ticks 10 ms apart): a shorter run of bad ticks never shows.
+        #[test]
+        fn patience_fails_only_after_an_unbroken_false_run(
+            oks in prop::collection::vec(prop::bool::weighted(0.6), 1..200),
+            patience in 0.0f64..0.5,
+        ) {
+            let mut p = Patience::default();
+            let mut run_start: Option<f64> = None;
+            for (i, &ok) in oks.iter().enumerate() {
+                let now = i as f64 * 0.01;
+                run_start = if ok { None } else { Some(run_start.unwrap_or(now)) };
+                let expected = run_start.is_none_or(|s| now - s < patience);
+                prop_assert_eq!(p.verdict(now, ok, patience), expected, "tick {}", i);
+            }
         }
 
         /// A cube looks the same every quarter turn: the folded yaw is in (−45°, 45°] and

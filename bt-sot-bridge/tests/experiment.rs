@@ -23,7 +23,13 @@ fn seed_for(protocol: Protocol, node: &str, from: u64) -> u64 {
 fn a_robustness_trial_succeeds_at_the_first_attempt_and_is_deterministic() {
     let spec = TrialSpec::new(Protocol::Robustness, 2, 7);
     let a = run_trial(&spec, None).unwrap();
-    let b = run_trial(&spec, None).unwrap();
+    // The second run is traced: tracing only watches, so it changes nothing below.
+    let traced = TrialSpec {
+        trace: true,
+        ..spec.clone()
+    };
+    let b = run_trial(&traced, None).unwrap();
+    assert!(a.timeline.is_empty());
     println!(
         "robustness: success {} attempts {} in {:.2} s, cube at {:?}",
         a.success, a.attempts, a.duration, a.cube_end
@@ -42,6 +48,30 @@ fn a_robustness_trial_succeeds_at_the_first_attempt_and_is_deterministic() {
     for l in ["start", "grasp", "place", "push", "platform", "success"] {
         assert!(labels.contains(&l), "{l} missing from {labels:?}");
     }
+    // The trace: a row every 0.1 s of the trial, the phases in order, the goal's task on
+    // the stack while its node runs, and the cube's true place at the last row near its end.
+    let tl = &b.timeline;
+    assert!(
+        tl.len() as f64 >= b.duration / 0.1 - 1.0,
+        "{} rows",
+        tl.len()
+    );
+    assert!(tl.windows(2).all(|w| (w[1].t - w[0].t - 0.1).abs() < 1e-9));
+    let first = |leaf: &str| tl.iter().position(|r| r.running.iter().any(|n| n == leaf));
+    let (above, grasp, top) = (
+        first("Above Cube").unwrap(),
+        first("Grasp").unwrap(),
+        first("Slope Top").unwrap(),
+    );
+    assert!(above < grasp && grasp < top, "{above} {grasp} {top}");
+    assert!(
+        tl[above].tasks.iter().any(|t| t == "Above Cube (p3)"),
+        "{:?}",
+        tl[above].tasks
+    );
+    assert!(tl[top].width < 0.01, "the fingers are closed for the push");
+    let end = tl.last().unwrap();
+    assert!((end.cube[0] - eb.cube.translation.x).abs() < 0.01);
     // Where the cube truly ended: on the platform (its top at 58 mm, the cube 40 mm).
     assert!(
         (a.cube_end[2] - (0.0581 + 0.02)).abs() < 0.005,
