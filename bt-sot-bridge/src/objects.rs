@@ -159,6 +159,19 @@ fn nearest_square_yaw(yaw: f64, reference: f64) -> f64 {
     reference + (d - quarter * (d / quarter).round())
 }
 
+/// The goal's height for an object estimated at height `z` that may rest on a surface holding
+/// its centre at `rest`: `rest` while the estimate is below it or at most `tol` above it, the
+/// estimate otherwise (the object is on something higher), plus `offset`.
+fn goal_height(z: f64, rest: f64, tol: f64, offset: f64) -> f64 {
+    // Below the surface is never true (the surface holds the object up), however far the
+    // camera's depth error puts it: a goal there would drive the fingers into it.
+    if z - rest <= tol {
+        rest + offset
+    } else {
+        z + offset
+    }
+}
+
 /// A `w;x;y;z` port as a unit quaternion.
 fn quat_port(ctx: &Ctx<'_>, port: &str) -> Result<UnitQuaternion<f64>, TickError> {
     let v: Vec<f64> = ctx
@@ -286,9 +299,7 @@ impl Behavior for ObjectGoal {
                 return Err(ctx.error(&format!("port [height]: {hz} is not finite")));
             }
             let tol = ctx.get::<f64>("height_tolerance")?.unwrap_or(0.015);
-            if (s.position.z - hz).abs() <= tol {
-                p.z = hz + offset.z;
-            }
+            p.z = goal_height(s.position.z, hz, tol, offset.z);
         }
         // Either output may be left unconnected.
         if ctx.raw_port("position").is_some() {
@@ -652,13 +663,14 @@ pub fn register(
             PortType::Double,
             None,
             "if given: the object's centre is at this height (it rests on a known surface), \
-             not the estimate's, while the estimate is within height_tolerance of it",
+             not the estimate's, while the estimate is below it or within height_tolerance \
+             above it",
         ),
         PortDecl::input(
             "height_tolerance",
             PortType::Double,
             Some("0.015"),
-            "how far (m) the estimate's height may be from `height` for `height` to be used",
+            "how far (m) above `height` the estimate may be for `height` to be used",
         ),
         PortDecl::output("position", PortType::String, "the goal position x;y;z"),
         PortDecl::output(
@@ -927,6 +939,22 @@ mod tests {
             let k = (n - yaw) / quarter;
             prop_assert!((k - k.round()).abs() < 1e-9, "{} vs {}", n, yaw);
             prop_assert!((n - reference).abs() <= quarter / 2.0 + 1e-9, "{} vs {}", n, reference);
+        }
+
+        /// A goal for an object on a known surface is never below the surface (whatever
+        /// the depth error), snaps to it within the tolerance above, and follows an estimate
+        /// higher than that.
+        #[test]
+        fn goal_height_never_goes_below_the_surface(
+            z in -0.2f64..0.3, rest in 0.0f64..0.1, tol in 0.0f64..0.03, offset in 0.0f64..0.2,
+        ) {
+            let g = goal_height(z, rest, tol, offset);
+            prop_assert!(g >= rest + offset - 1e-12);
+            if z <= rest + tol {
+                prop_assert_eq!(g, rest + offset);
+            } else {
+                prop_assert_eq!(g, z + offset);
+            }
         }
 
         /// A patient condition is false exactly when it has been false without a break for
