@@ -96,7 +96,7 @@
   <BehaviorTree ID="ReadTheScene">
     <Sequence name="Read The Scene">
       <Script name="Scene Numbers"
-              code="cube_rest_z := table_z + cube_size / 2; rest_origin := '0;0;' .. cube_rest_z; wrist_floor := table_z + 0.08; carry_floor := table_z + 0.07; push_stop := ramp_slope_length + 0.047; platform_advance := platform_length / 2 - 0.015; platform_push_z := table_z + platform_height + 0.027; platform_region_min := '-0.005;' .. (0.005 - platform_width / 2) .. ';0.007'; platform_region_max := (platform_length - 0.008) .. ';' .. (platform_width / 2 - 0.005) .. ';0.037'; slope_region_min := '0.02;' .. (0.01 - ramp_width / 2) .. ';0.0'; slope_region_max := (ramp_length - 0.03) .. ';' .. (ramp_width / 2 - 0.01) .. ';' .. (platform_height + 0.04)"/>
+              code="cube_rest_z := table_z + cube_size / 2; rest_origin := '0;0;' .. cube_rest_z; wrist_floor := table_z + 0.08; carry_floor := table_z + 0.07; push_stop := ramp_slope_length + 0.047; platform_hand_advance := platform_length / 2 - 0.045; platform_push_z := table_z + platform_height + 0.027; platform_region_min := '-0.005;' .. (0.005 - platform_width / 2) .. ';0.007'; platform_region_max := (platform_length - 0.008) .. ';' .. (platform_width / 2 - 0.005) .. ';0.037'; slope_region_min := '0.02;' .. (0.01 - ramp_width / 2) .. ';0.0'; slope_region_max := (ramp_length - 0.03) .. ';' .. (ramp_width / 2 - 0.01) .. ';' .. (platform_height + 0.04)"/>
       <FramePoint name="Above Place Point" origin="{ramp_foot}" direction="{ramp_direction}" along="-0.035" up="0.10"
                   position="{above_place}"/>
       <!-- The slope's frame: its normal, its uphill direction, the plane 1 cm above it. -->
@@ -225,8 +225,11 @@
                   along="{push_stop}" position="{slope_top_goal}"/>
       <FramePoint name="Platform Line" origin="{slope_top_goal}" direction="{ramp_direction}"
                   height="{platform_push_z}" position="{platform_line}"/>
-      <FramePoint name="Platform Goal" origin="{slope_top_goal}" direction="{ramp_direction}"
-                  along="{platform_advance}" height="{platform_push_z}" position="{platform_goal}"/>
+      <!-- The platform's goal is the scene's, not the estimate's: the hand stops 45 mm (the
+           cube's centre in front of it) short of the platform's middle, wherever the camera
+           put the cube when the push began. -->
+      <FramePoint name="Platform Goal" origin="{ramp_top}" direction="{ramp_direction}"
+                  along="{platform_hand_advance}" height="{platform_push_z}" position="{platform_goal}"/>
       <SoTReactiveSequence name="Push Up The Slope">
         <ObjectNearFrame name="Cube In Front" frame="tcp" offset="0.045;0;-0.005" direction="{ramp_direction}"
                          tolerance="0.05" patience="0.5" max_age="1.0"/>
