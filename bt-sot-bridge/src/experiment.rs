@@ -15,7 +15,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
 
 use bt_core::NodeStatus;
@@ -1111,6 +1111,19 @@ pub fn run_trials(
     btlog_dir: Option<&Path>,
     progress: impl Fn(&TrialResult) + Sync,
 ) -> Result<Vec<TrialResult>, String> {
+    run_trials_until(specs, jobs, btlog_dir, &AtomicBool::new(false), progress)
+}
+
+/// [`run_trials`] that starts no new trial once `stop` is set (a signal): the trials under
+/// way finish (each is bounded by its time limit), and the results are those that ran, in the
+/// order of `specs`.
+pub fn run_trials_until(
+    specs: &[TrialSpec],
+    jobs: usize,
+    btlog_dir: Option<&Path>,
+    stop: &AtomicBool,
+    progress: impl Fn(&TrialResult) + Sync,
+) -> Result<Vec<TrialResult>, String> {
     // A shared index over the trials and scoped threads: the trials are long and few, so a
     // work-stealing pool (rayon) would add a dependency for nothing.
     let next = AtomicUsize::new(0);
@@ -1120,6 +1133,9 @@ pub fn run_trials(
         for _ in 0..jobs.max(1).min(specs.len().max(1)) {
             scope.spawn(|| {
                 loop {
+                    if stop.load(Ordering::Relaxed) {
+                        break;
+                    }
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     let Some(spec) = specs.get(i) else { break };
                     let log = btlog_dir.map(|d| {
@@ -1147,13 +1163,14 @@ pub fn run_trials(
             });
         }
     });
+    let stopped = stop.load(Ordering::Relaxed);
     results
         .into_iter()
-        .map(|m| {
-            m.into_inner()
-                .ok()
-                .flatten()
-                .unwrap_or_else(|| Err("a trial did not run".into()))
+        .filter_map(|m| match m.into_inner().ok().flatten() {
+            Some(r) => Some(r),
+            // Not started because of the stop: not a result, not an error.
+            None if stopped => None,
+            None => Some(Err("a trial did not run".into())),
         })
         .collect()
 }
@@ -1328,11 +1345,22 @@ pub fn table_two(results: &[TrialResult]) -> String {
 
 /// One CSV line per trial.
 pub fn csv(results: &[TrialResult]) -> String {
-    let mut s = String::from(
-        "protocol,scene,position,seed,camera,noise_mm,filter,outcome,tree_outcome,attempts,cause,failed_attempt,branch,failed_node,duration_s,bt_hz,sot_hz,disturbed_during,disturbed_at_s,disturbed_from,disturbed_to,cube_end_x,cube_end_y,cube_end_z,cube_end_yaw,grasp_estimate_error_mm,max_link_force_n,max_saturation_s,wall_s\n",
-    );
-    let xyz = |p: &[f64; 3]| format!("{:.4};{:.4};{:.4}", p[0], p[1], p[2]);
+    let mut s = String::from(CSV_HEADER);
     for r in results {
+        s += &csv_row(r);
+    }
+    s
+}
+
+/// The header line of [`csv`] (with its newline).
+pub const CSV_HEADER: &str = "protocol,scene,position,seed,camera,noise_mm,filter,outcome,tree_outcome,attempts,cause,failed_attempt,branch,failed_node,duration_s,bt_hz,sot_hz,disturbed_during,disturbed_at_s,disturbed_from,disturbed_to,cube_end_x,cube_end_y,cube_end_z,cube_end_yaw,grasp_estimate_error_mm,max_link_force_n,max_saturation_s,wall_s\n";
+
+/// One trial's line of [`csv`] (with its newline): written as soon as the trial ends, so
+/// that an interrupted run keeps every finished trial.
+pub fn csv_row(r: &TrialResult) -> String {
+    let mut s = String::new();
+    let xyz = |p: &[f64; 3]| format!("{:.4};{:.4};{:.4}", p[0], p[1], p[2]);
+    {
         let d = r.disturbance.as_ref();
         let _ = writeln!(
             s,

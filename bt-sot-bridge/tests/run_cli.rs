@@ -353,3 +353,120 @@ fn messages_are_short_and_helpful() {
     assert!(e.contains("--plugin"), "{e}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `sotbt experiment` stopped by SIGTERM between trials: every finished trial is already in
+/// trials.csv (written as each ends), the trial under way finishes, no new one starts, the
+/// summary says what was planned and that a signal stopped it, and the exit code is 143.
+#[test]
+fn an_interrupted_experiment_keeps_every_finished_trial() {
+    let dir = scratch("experiment-signal");
+    let out = dir.join("out");
+    let mut child = sotbt()
+        .args([
+            "experiment",
+            "robustness",
+            "--trials",
+            "5",
+            "--jobs",
+            "1",
+            "--seed",
+            "3",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let csv = out.join("trials.csv");
+    let rows = |p: &Path| {
+        std::fs::read_to_string(p)
+            .map(|s| s.lines().skip(1).count())
+            .unwrap_or(0)
+    };
+    // The first trial's row, whenever it comes (a debug build on a loaded machine is slow).
+    let mut polls = 0;
+    while rows(&csv) == 0 {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "ended before a trial finished"
+        );
+        polls += 1;
+        assert!(polls < 12_000, "no trial finished in 20 minutes");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let st = Command::new("kill")
+        .args(["-TERM".to_owned(), child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let mut stdout = String::new();
+    child
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_string(&mut stdout)
+        .unwrap();
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(143), "{stdout}");
+    let finished = rows(&csv);
+    assert!((1..5).contains(&finished), "{finished} rows: {stdout}");
+    assert!(stdout.contains("stopped by a signal"), "{stdout}");
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("experiment="))
+        .unwrap();
+    assert!(line.contains(&format!("trials={finished} ")), "{line}");
+    assert!(
+        line.contains(&format!("stopped_after={finished} planned=5")),
+        "{line}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["planned_trials"], 5);
+    assert_eq!(summary["stopped_by_signal"], true);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Counts that would exhaust memory or never end are refused before anything runs, naming
+/// the flag (the audit's `--trials 2^64-1` was a capacity-overflow panic).
+#[test]
+fn absurd_counts_are_errors_naming_the_flag() {
+    let dir = scratch("counts");
+    let out = dir.join("out");
+    let out = out.to_str().unwrap();
+    for (args, flag) in [
+        (
+            &[
+                "experiment",
+                "robustness",
+                "--trials",
+                "18446744073709551615",
+                "--out",
+                out,
+            ][..],
+            "--trials",
+        ),
+        (
+            &["experiment", "all", "--trials", "0", "--out", out],
+            "--trials",
+        ),
+        (
+            &["experiment", "all", "--jobs", "100000", "--out", out],
+            "--jobs",
+        ),
+        (&["bench", "--states", "0"], "--states"),
+        (&["bench", "--states", "1000000000000"], "--states"),
+        (&["bench", "--passes", "1000000000"], "--passes"),
+        (&["bench", "--sim", "--runs", "1000000"], "--runs"),
+    ] {
+        let o = sotbt().args(args).output().unwrap();
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {e}");
+        assert!(!e.contains("panicked"), "{args:?}: {e}");
+        assert!(e.contains(flag), "{args:?}: {e}");
+    }
+    // Nothing was run, so nothing was written.
+    assert!(!dir.join("out").join("trials.csv").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}

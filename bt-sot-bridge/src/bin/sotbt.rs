@@ -245,6 +245,10 @@ enum Command {
     /// Prints the paper's Tables I and II beside the measured ones, and writes trials.csv,
     /// summary.json and the .btlog of every failed trial to --out.
     ///
+    /// trials.csv gets each trial's row as the trial ends. SIGINT or SIGTERM starts no new
+    /// trial, lets those under way finish, prints and writes the tables and the summary of the
+    /// finished ones, and exits 130 or 143 (a second signal exits at once).
+    ///
     /// Example: sotbt experiment all --seed 1
     Experiment {
         /// robustness, local, global, all or scenes.
@@ -396,8 +400,7 @@ fn main() -> ExitCode {
             bt_hz,
             sot_hz,
             out,
-        })
-        .map(|()| code::SUCCESS),
+        }),
         Command::Scene { scene, out } => draw_scene(scene.as_deref(), &out).map(|()| code::SUCCESS),
         Command::Run {
             tree,
@@ -453,18 +456,20 @@ fn main() -> ExitCode {
         Command::Bench { zenoh: true, .. } => bench_zenoh(),
         Command::Bench {
             sim: true, runs, ..
-        } => bt_sot_bridge::bench::run_sim_report(runs, |l| say!("{l}")).map(|()| code::SUCCESS),
+        } => bounded("--runs", runs, 1, 1000)
+            .and_then(|()| bt_sot_bridge::bench::run_sim_report(runs, |l| say!("{l}")))
+            .map(|()| code::SUCCESS),
         Command::Bench {
             states,
             passes,
             no_clarabel,
             ..
-        } => {
-            bt_sot_bridge::bench::run_report(states.max(1), passes.max(1), !no_clarabel, |l| {
-                say!("{l}")
-            });
-            Ok(code::SUCCESS)
-        }
+        } => bounded("--states", states, 1, 1_000_000)
+            .and_then(|()| bounded("--passes", passes, 1, 10_000))
+            .map(|()| {
+                bt_sot_bridge::bench::run_report(states, passes, !no_clarabel, |l| say!("{l}"));
+                code::SUCCESS
+            }),
     };
     match result {
         Ok(c) => ExitCode::from(c),
@@ -690,6 +695,25 @@ fn check_rates(a: &RunArgs<'_>) -> Result<(), String> {
         }
     }
     Ok(())
+}
+
+/// A count from the command line within `lo..=hi`: beyond it a run would exhaust memory or
+/// never end, so it is refused before anything starts.
+fn bounded(flag: &str, n: usize, lo: usize, hi: usize) -> Result<(), String> {
+    if (lo..=hi).contains(&n) {
+        Ok(())
+    } else {
+        Err(format!("{flag} {n}: must be between {lo} and {hi}"))
+    }
+}
+
+/// The exit code of a command that a signal may have stopped: 128 + the signal, or success.
+fn stopped_code(stop: &AtomicBool, which: &AtomicUsize) -> u8 {
+    if stop.load(Ordering::Relaxed) {
+        code::SIGNAL_BASE + which.load(Ordering::Relaxed) as u8
+    } else {
+        code::SUCCESS
+    }
 }
 
 /// Sets `stop` on the first SIGINT or SIGTERM (and records which in `which`); a second one
@@ -1369,7 +1393,7 @@ struct ExperimentArgs {
     out: std::path::PathBuf,
 }
 
-fn experiment(a: &ExperimentArgs) -> Result<(), String> {
+fn experiment(a: &ExperimentArgs) -> Result<u8, String> {
     use bt_sot_bridge::experiment::{self as ex, Protocol};
     use sot_sim::scene::CameraModel;
     let (bt_hz, sot_hz, seed, out) = (a.bt_hz, a.sot_hz, a.seed, a.out.as_path());
@@ -1382,6 +1406,12 @@ fn experiment(a: &ExperimentArgs) -> Result<(), String> {
         {
             return Err(format!("{flag} {n}: must be ≥ 0"));
         }
+    }
+    if let Some(n) = a.trials {
+        bounded("--trials", n, 1, 100_000)?;
+    }
+    if let Some(n) = a.jobs {
+        bounded("--jobs", n, 1, 1024)?;
     }
     let jobs = a
         .jobs
@@ -1426,6 +1456,24 @@ fn experiment(a: &ExperimentArgs) -> Result<(), String> {
     // Checks the camera's settings before any trial runs.
     template.world_scene()?;
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    if let Some(trial_seed) = a.trial {
+        return trace_trial(a, &template, trial_seed).map(|()| code::SUCCESS);
+    }
+    // A signal stops the run between trials: those under way finish, and everything that
+    // finished is written (trials.csv row by row as they end; the tables and the summary of
+    // what finished at the end), then the exit code says which signal.
+    let stop = Arc::new(AtomicBool::new(false));
+    let which = Arc::new(AtomicUsize::new(0));
+    install_stop_handlers(&stop, &which)?;
+    let stream_path = out.join("trials.csv");
+    let stream = std::sync::Mutex::new(
+        std::fs::File::create(&stream_path)
+            .and_then(|mut f| {
+                use std::io::Write as _;
+                f.write_all(ex::CSV_HEADER.as_bytes()).map(|()| f)
+            })
+            .map_err(|e| format!("{}: {e}", stream_path.display()))?,
+    );
     let run = |specs: Vec<ex::TrialSpec>, label: &str| -> Result<Vec<ex::TrialResult>, String> {
         let bar = indicatif::ProgressBar::new(specs.len() as u64);
         bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
@@ -1436,7 +1484,13 @@ fn experiment(a: &ExperimentArgs) -> Result<(), String> {
         }
         bar.set_prefix(label.to_owned());
         let failures = std::sync::atomic::AtomicUsize::new(0);
-        let r = ex::run_trials(&specs, jobs, Some(out), |r| {
+        let r = ex::run_trials_until(&specs, jobs, Some(out), &stop, |r| {
+            // Unbuffered: each finished trial is on disk before the next one ends, whatever
+            // stops the process.
+            if let Ok(mut f) = stream.lock() {
+                use std::io::Write as _;
+                let _ = f.write_all(ex::csv_row(r).as_bytes());
+            }
             if !r.success {
                 failures.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             }
@@ -1483,9 +1537,6 @@ fn experiment(a: &ExperimentArgs) -> Result<(), String> {
             ),
         })
     };
-    if let Some(trial_seed) = a.trial {
-        return trace_trial(a, &template, trial_seed);
-    }
     if a.sweep {
         let n = a.trials.unwrap_or(50);
         say!(
@@ -1502,6 +1553,9 @@ fn experiment(a: &ExperimentArgs) -> Result<(), String> {
             t.noise_m = Some(sigma * 1e-3);
             let specs = ex::protocol_trials(Protocol::Robustness, n, seed, &t);
             let rs = run(specs, &format!("{sigma} mm"))?;
+            if rs.is_empty() {
+                break;
+            }
             let ok = rs.iter().filter(|r| r.success).count();
             let first = rs.iter().filter(|r| r.success && r.attempts == 1).count();
             let total = rs.len().max(1);
@@ -1528,12 +1582,13 @@ fn experiment(a: &ExperimentArgs) -> Result<(), String> {
         let path = out.join("sweep.csv");
         std::fs::write(&path, csv).map_err(|e| format!("{}: {e}", path.display()))?;
         say!(
-            "wrote {} and {}; sweep wall time {:.1} s",
+            "wrote {}, {} and {}; sweep wall time {:.1} s",
             path.display(),
             svg.display(),
+            stream_path.display(),
             t0.elapsed().as_secs_f64()
         );
-        return Ok(());
+        return Ok(stopped_code(&stop, &which));
     }
     let mut specs = Vec::new();
     if a.which == Which::Scenes {
@@ -1577,8 +1632,15 @@ fn experiment(a: &ExperimentArgs) -> Result<(), String> {
         Which::Global => "global",
         Which::Scenes => "scenes",
     };
+    let planned = specs.len();
     let results = run(specs, name)?;
     let wall = t0.elapsed().as_secs_f64();
+    if stop.load(Ordering::Relaxed) {
+        say!(
+            "stopped by a signal: {} of {planned} trials finished; the tables below are theirs",
+            results.len()
+        );
+    }
     say!("{}; seed {seed}", camera_line(&template)?);
     if a.which == Which::Scenes {
         say_raw!("{}", ex::table_scenes(&results));
@@ -1610,7 +1672,14 @@ fn experiment(a: &ExperimentArgs) -> Result<(), String> {
     let csv = out.join("trials.csv");
     std::fs::write(&csv, ex::csv(&results)).map_err(|e| format!("{}: {e}", csv.display()))?;
     let json = out.join("summary.json");
-    let summary = ex::summary_json(&results, name, wall);
+    let mut summary = ex::summary_json(&results, name, wall);
+    if let Some(m) = summary.as_object_mut() {
+        m.insert("planned_trials".into(), planned.into());
+        m.insert(
+            "stopped_by_signal".into(),
+            stop.load(Ordering::Relaxed).into(),
+        );
+    }
     std::fs::write(&json, format!("{summary:#}\n"))
         .map_err(|e| format!("{}: {e}", json.display()))?;
     // One storyboard per protocol's first success, and one per failure.
@@ -1692,8 +1761,11 @@ fn experiment(a: &ExperimentArgs) -> Result<(), String> {
         ex::failure_counts(&results),
         sim / wall
     );
+    if stop.load(Ordering::Relaxed) {
+        line += &format!(" stopped_after={} planned={planned}", results.len());
+    }
     say!("{line}");
-    Ok(())
+    Ok(stopped_code(&stop, &which))
 }
 
 fn draw_scene(scene: Option<&std::path::Path>, out: &std::path::Path) -> Result<(), String> {
