@@ -39,7 +39,9 @@ fn allocations() -> u64 {
 #[test]
 fn the_control_side_of_the_link_does_not_allocate() {
     let names: Vec<String> = (1..=7).map(|i| format!("panda_joint{i}")).collect();
-    let inbox = StateInbox::new(&names, 0.02, false, "joint_states");
+    // A stale limit no loop reaches: the count is of allocations, and 10,000 debug-build
+    // cycles on a loaded machine take longer than the link's real 20 ms limit.
+    let inbox = StateInbox::new(&names, 3600.0, false, "joint_states");
     let slot = CommandSlot::new(7);
     let msg = JointState {
         header: Header {
