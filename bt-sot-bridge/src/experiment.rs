@@ -104,6 +104,24 @@ pub enum Cause {
 }
 
 impl Cause {
+    /// Every cause.
+    pub const ALL: [Cause; 9] = [
+        Self::Perception,
+        Self::Slip,
+        Self::Collision,
+        Self::PlaceStrike,
+        Self::CubeFell,
+        Self::TorqueLimit,
+        Self::FalseSuccess,
+        Self::GaveUp,
+        Self::Timeout,
+    ];
+
+    /// The cause named `name` in the files.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|c| c.name() == name)
+    }
+
     /// Its name in the files.
     pub fn name(self) -> &'static str {
         match self {
@@ -1355,25 +1373,148 @@ pub fn csv(results: &[TrialResult]) -> String {
 /// The header line of [`csv`] (with its newline).
 pub const CSV_HEADER: &str = "protocol,scene,position,seed,camera,noise_mm,filter,outcome,tree_outcome,attempts,cause,failed_attempt,branch,failed_node,duration_s,bt_hz,sot_hz,disturbed_during,disturbed_at_s,disturbed_from,disturbed_to,cube_end_x,cube_end_y,cube_end_z,cube_end_yaw,grasp_estimate_error_mm,max_link_force_n,max_saturation_s,wall_s\n";
 
+/// What names a trial in [`csv`]: protocol, scene, position (1-based), seed, camera, noise
+/// and filter, as written there.
+fn row_key(spec: &TrialSpec) -> [String; 7] {
+    [
+        spec.protocol.name().to_owned(),
+        spec.scene_name.replace('"', "'"),
+        (spec.position + 1).to_string(),
+        spec.seed.to_string(),
+        spec.camera.name().to_owned(),
+        spec.noise_m
+            .map_or("scene".to_owned(), |n| format!("{:.1}", n * 1e3)),
+        spec.filter.to_string(),
+    ]
+}
+
+/// The fields of one [`csv`] line: commas split them except inside double quotes (the scene's
+/// name), which are removed.
+fn csv_fields(line: &str) -> Vec<String> {
+    let mut fields = vec![String::new()];
+    let mut quoted = false;
+    for c in line.chars() {
+        match c {
+            '"' => quoted = !quoted,
+            ',' if !quoted => fields.push(String::new()),
+            c => {
+                if let Some(f) = fields.last_mut() {
+                    f.push(c);
+                }
+            }
+        }
+    }
+    fields
+}
+
+/// For `sotbt experiment --resume`: the results already in a `trials.csv` (`text`, from
+/// `source` for errors) for each of `specs`, `None` for those still to run. A row matches a
+/// spec when its protocol, scene, position, seed, camera, noise and filter are the spec's
+/// (the trial is deterministic from them and the rates). Rows that match no spec are left
+/// alone; a row that cannot be read is an error naming its line. The results carry what the
+/// file has: no snapshots, no timeline.
+pub fn resumed_results(
+    text: &str,
+    source: &str,
+    specs: &[TrialSpec],
+) -> Result<Vec<Option<TrialResult>>, String> {
+    let mut lines = text.lines().enumerate();
+    match lines.next() {
+        Some((_, h)) if h.trim_end() == CSV_HEADER.trim_end() => {}
+        _ => {
+            return Err(format!(
+                "{source}: line 1: not the header of an experiment's trials.csv"
+            ));
+        }
+    }
+    let keys: std::collections::HashMap<[String; 7], usize> = specs
+        .iter()
+        .enumerate()
+        .map(|(i, s)| (row_key(s), i))
+        .collect();
+    let mut out: Vec<Option<TrialResult>> = vec![None; specs.len()];
+    for (n, line) in lines {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let bad = |what: &str| format!("{source}: line {}: {what}", n + 1);
+        let f = csv_fields(line);
+        if f.len() != 29 {
+            // A row cut short by a kill is the last one: it is run again.
+            if n + 1 == text.lines().count() {
+                continue;
+            }
+            return Err(bad(&format!("{} fields, not 29", f.len())));
+        }
+        let key: [String; 7] = std::array::from_fn(|i| f[i].clone());
+        let Some(&i) = keys.get(&key) else { continue };
+        let num = |k: usize| -> Result<f64, String> {
+            f[k].parse::<f64>()
+                .map_err(|_| bad(&format!("field {}: `{}` is not a number", k + 1, f[k])))
+        };
+        let point = |k: usize| -> Result<[f64; 3], String> {
+            let v: Vec<f64> = f[k].split(';').filter_map(|x| x.parse().ok()).collect();
+            <[f64; 3]>::try_from(v).map_err(|_| bad(&format!("field {}: not x;y;z", k + 1)))
+        };
+        let opt = |k: usize| (!f[k].is_empty()).then(|| f[k].clone());
+        let cause = match f[10].as_str() {
+            "" => None,
+            c => Some(Cause::from_name(c).ok_or_else(|| bad(&format!("unknown cause `{c}`")))?),
+        };
+        let disturbance = match opt(17) {
+            Some(during) => Some(Disturbance {
+                t: num(18)?,
+                duration: 0.0,
+                during,
+                from: point(19)?,
+                to: point(20)?,
+            }),
+            None => None,
+        };
+        out[i] = Some(TrialResult {
+            spec: specs[i].clone(),
+            success: f[7] == "success",
+            tree_success: f[8] == "success",
+            attempts: num(9)? as u32,
+            cause,
+            failed_attempt: opt(11).and_then(|a| a.parse().ok()),
+            branch: opt(12),
+            duration: num(14)?,
+            bt_rate: num(15)?,
+            sot_rate: num(16)?,
+            disturbance,
+            grasp_goal: None,
+            grasp_estimate_error: num(25)? * 1e-3,
+            failed_node: opt(13),
+            cube_end: [num(21)?, num(22)?, num(23)?, num(24)?],
+            max_link_force: num(26)?,
+            max_saturation_s: num(27)?,
+            snapshots: Vec::new(),
+            timeline: Vec::new(),
+            wall_s: num(28)?,
+        });
+    }
+    Ok(out)
+}
+
 /// One trial's line of [`csv`] (with its newline): written as soon as the trial ends, so
 /// that an interrupted run keeps every finished trial.
 pub fn csv_row(r: &TrialResult) -> String {
     let mut s = String::new();
+    let k = row_key(&r.spec);
     let xyz = |p: &[f64; 3]| format!("{:.4};{:.4};{:.4}", p[0], p[1], p[2]);
     {
         let d = r.disturbance.as_ref();
         let _ = writeln!(
             s,
             "{},\"{}\",{},{},{},{},{},{},{},{},{},{},{},{},{:.3},{:.1},{:.1},{},{},{},{},{:.4},{:.4},{:.4},{:.3},{:.2},{:.2},{:.3},{:.3}",
-            r.spec.protocol.name(),
-            r.spec.scene_name.replace('"', "'"),
-            r.spec.position + 1,
-            r.spec.seed,
-            r.spec.camera.name(),
-            r.spec
-                .noise_m
-                .map_or("scene".to_owned(), |n| format!("{:.1}", n * 1e3)),
-            r.spec.filter,
+            k[0],
+            k[1],
+            k[2],
+            k[3],
+            k[4],
+            k[5],
+            k[6],
             if r.success { "success" } else { "failure" },
             if r.tree_success { "success" } else { "failure" },
             r.attempts,

@@ -268,3 +268,91 @@ fn the_scene_reading_tree_works_on_other_ramps() {
         assert!(r.success, "{name}: {:?} ({:?})", r.cause, r.failed_node);
     }
 }
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+    /// `--resume` reads back what `trials.csv` says: a result written as a row and read again
+    /// for its spec has the same outcome, attempts, cause, branch, node, disturbance and end
+    /// pose (to the file's precision); rows of other trials are not taken for it.
+    #[test]
+    fn a_trials_csv_row_reads_back_as_the_result_it_was(
+        success: bool,
+        attempts in 1u32..4,
+        cause in proptest::option::of(0usize..9),
+        position in 0usize..5,
+        seed: u64,
+        disturbed: bool,
+        end in proptest::array::uniform4(-1.0f64..1.0),
+        duration in 0.0f64..90.0,
+    ) {
+        use bt_sot_bridge::experiment::{Disturbance, csv, resumed_results};
+        let spec = TrialSpec::new(Protocol::Global, position, seed);
+        let r = bt_sot_bridge::experiment::TrialResult {
+            spec: spec.clone(),
+            success,
+            tree_success: !success,
+            attempts,
+            cause: cause.map(|i| Cause::ALL[i]),
+            failed_attempt: (!success).then_some(attempts),
+            branch: (!success).then(|| "Push".to_owned()),
+            duration,
+            bt_rate: 100.0,
+            sot_rate: 1000.0,
+            disturbance: disturbed.then(|| Disturbance {
+                t: 1.5,
+                duration: 1.0,
+                during: "Slope Top".into(),
+                from: [0.6, 0.05, 0.06],
+                to: [0.3, -0.2, 0.02],
+            }),
+            grasp_goal: None,
+            grasp_estimate_error: 0.004,
+            failed_node: (!success).then(|| "Cube In Front".to_owned()),
+            cube_end: end,
+            max_link_force: 2.5,
+            max_saturation_s: 0.01,
+            snapshots: Vec::new(),
+            timeline: Vec::new(),
+            wall_s: 1.25,
+        };
+        let other = TrialSpec::new(Protocol::Global, position, seed.wrapping_add(1));
+        let text = csv(std::slice::from_ref(&r));
+        let back = resumed_results(&text, "trials.csv", &[other, spec]).unwrap();
+        proptest::prop_assert!(back[0].is_none());
+        let b = back[1].as_ref().unwrap();
+        proptest::prop_assert_eq!(b.success, r.success);
+        proptest::prop_assert_eq!(b.tree_success, r.tree_success);
+        proptest::prop_assert_eq!(b.attempts, r.attempts);
+        proptest::prop_assert_eq!(b.cause, r.cause);
+        proptest::prop_assert_eq!(b.failed_attempt, r.failed_attempt);
+        proptest::prop_assert_eq!(&b.branch, &r.branch);
+        proptest::prop_assert_eq!(&b.failed_node, &r.failed_node);
+        proptest::prop_assert_eq!(
+            b.disturbance.as_ref().map(|d| (d.during.clone(), d.from, d.to)),
+            r.disturbance.as_ref().map(|d| (d.during.clone(), d.from, d.to))
+        );
+        for i in 0..4 {
+            proptest::prop_assert!((b.cube_end[i] - r.cube_end[i]).abs() <= 5e-4);
+        }
+        proptest::prop_assert!((b.duration - r.duration).abs() <= 5e-4);
+        // Written again, it is the same row.
+        proptest::prop_assert_eq!(csv(std::slice::from_ref(b)), text);
+    }
+}
+
+/// A file that is not a trials.csv, or a row that cannot be read, is an error naming the file
+/// and the line; a row cut short at the end (a kill while writing) is left to run again.
+#[test]
+fn a_bad_trials_csv_is_an_error_naming_its_line() {
+    use bt_sot_bridge::experiment::{CSV_HEADER, resumed_results};
+    let spec = TrialSpec::new(Protocol::Robustness, 0, 7);
+    let e = resumed_results("not,a,header\n", "out/trials.csv", &[spec.clone()]).unwrap_err();
+    assert!(e.starts_with("out/trials.csv: line 1:"), "{e}");
+    let bad_row =
+        format!("{CSV_HEADER}robustness,\"embedded\",1,7,realistic\nrobustness,\"embedded\",1,8\n");
+    let e = resumed_results(&bad_row, "out/trials.csv", &[spec.clone()]).unwrap_err();
+    assert!(e.starts_with("out/trials.csv: line 2:"), "{e}");
+    let cut = format!("{CSV_HEADER}robustness,\"embedded\",1,7,realis");
+    let back = resumed_results(&cut, "out/trials.csv", &[spec]).unwrap();
+    assert!(back[0].is_none());
+}

@@ -356,7 +356,8 @@ fn messages_are_short_and_helpful() {
 
 /// `sotbt experiment` stopped by SIGTERM between trials: every finished trial is already in
 /// trials.csv (written as each ends), the trial under way finishes, no new one starts, the
-/// summary says what was planned and that a signal stopped it, and the exit code is 143.
+/// summary says what was planned and that a signal stopped it, and the exit code is 143;
+/// `--resume` then runs only the rest.
 #[test]
 fn an_interrupted_experiment_keeps_every_finished_trial() {
     let dir = scratch("experiment-signal");
@@ -425,6 +426,35 @@ fn an_interrupted_experiment_keeps_every_finished_trial() {
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["planned_trials"], 5);
     assert_eq!(summary["stopped_by_signal"], true);
+    // --resume runs only the rest, and the tables cover all five.
+    let o = sotbt()
+        .args([
+            "experiment",
+            "robustness",
+            "--trials",
+            "5",
+            "--jobs",
+            "1",
+            "--seed",
+            "3",
+            "--out",
+            out.to_str().unwrap(),
+            "--resume",
+        ])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(0), "{stdout}");
+    assert!(
+        stdout.contains(&format!("resumed: {finished} of 5 trials")),
+        "{stdout}"
+    );
+    assert_eq!(rows(&csv), 5);
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("experiment="))
+        .unwrap();
+    assert!(line.contains("trials=5 "), "{line}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -296,6 +296,10 @@ enum Command {
         /// the timeline every 0.1 s to `trace-…csv`, its .btlog and its storyboard.
         #[arg(long, value_name = "TRIAL_SEED")]
         trial: Option<u64>,
+        /// Continue an interrupted run: the trials already in --out's trials.csv (the same
+        /// command, seed and flags) are not run again, and the tables cover them all.
+        #[arg(long, conflicts_with = "trial")]
+        resume: bool,
         /// The start position (1–5) of the `--trial` to re-run.
         #[arg(long, default_value_t = 1, requires = "trial")]
         position: usize,
@@ -380,6 +384,7 @@ fn main() -> ExitCode {
             sweep,
             trial,
             position,
+            resume,
             bt_hz,
             sot_hz,
             out,
@@ -397,6 +402,7 @@ fn main() -> ExitCode {
             sweep,
             trial,
             position,
+            resume,
             bt_hz,
             sot_hz,
             out,
@@ -1388,6 +1394,7 @@ struct ExperimentArgs {
     sweep: bool,
     trial: Option<u64>,
     position: usize,
+    resume: bool,
     bt_hz: f64,
     sot_hz: f64,
     out: std::path::PathBuf,
@@ -1466,15 +1473,51 @@ fn experiment(a: &ExperimentArgs) -> Result<u8, String> {
     let which = Arc::new(AtomicUsize::new(0));
     install_stop_handlers(&stop, &which)?;
     let stream_path = out.join("trials.csv");
-    let stream = std::sync::Mutex::new(
-        std::fs::File::create(&stream_path)
-            .and_then(|mut f| {
-                use std::io::Write as _;
-                f.write_all(ex::CSV_HEADER.as_bytes()).map(|()| f)
-            })
-            .map_err(|e| format!("{}: {e}", stream_path.display()))?,
-    );
+    let io_err = |e: std::io::Error| format!("{}: {e}", stream_path.display());
+    // --resume: the rows already written (a row cut short by a kill is dropped and its trial
+    // run again); the file keeps them and gets the new ones after.
+    let previous = if a.resume {
+        let text = std::fs::read_to_string(&stream_path).map_err(|e| {
+            format!(
+                "--resume: {}: {e} (resume needs the --out of the interrupted run)",
+                stream_path.display()
+            )
+        })?;
+        let whole = match text.rfind('\n') {
+            Some(i) => text[..=i].to_owned(),
+            None => String::new(),
+        };
+        Some(whole)
+    } else {
+        None
+    };
+    let stream = std::sync::Mutex::new({
+        use std::io::Write as _;
+        let mut f = std::fs::File::create(&stream_path).map_err(io_err)?;
+        match &previous {
+            Some(text) if !text.is_empty() => f.write_all(text.as_bytes()),
+            _ => f.write_all(ex::CSV_HEADER.as_bytes()),
+        }
+        .map_err(io_err)?;
+        f
+    });
+    let resumed = std::sync::atomic::AtomicUsize::new(0);
     let run = |specs: Vec<ex::TrialSpec>, label: &str| -> Result<Vec<ex::TrialResult>, String> {
+        let done = match &previous {
+            Some(text) if !text.is_empty() => {
+                ex::resumed_results(text, &stream_path.display().to_string(), &specs)?
+            }
+            _ => vec![None; specs.len()],
+        };
+        let n_done = done.iter().filter(|d| d.is_some()).count();
+        resumed.fetch_add(n_done, Ordering::Relaxed);
+        let all_specs = specs;
+        let specs: Vec<ex::TrialSpec> = all_specs
+            .iter()
+            .zip(&done)
+            .filter(|(_, d)| d.is_none())
+            .map(|(s, _)| s.clone())
+            .collect();
         let bar = indicatif::ProgressBar::new(specs.len() as u64);
         bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
         if let Ok(style) = indicatif::ProgressStyle::with_template(
@@ -1501,7 +1544,18 @@ fn experiment(a: &ExperimentArgs) -> Result<u8, String> {
             bar.inc(1);
         });
         bar.finish_and_clear();
-        r
+        // In the order of the protocol: the resumed ones where they were, the new ones (a
+        // prefix of those to run, if a signal came) in their places.
+        let mut fresh = r?.into_iter().peekable();
+        let mut merged = Vec::with_capacity(all_specs.len());
+        for (spec, d) in all_specs.iter().zip(done) {
+            if let Some(r) = d {
+                merged.push(r);
+            } else if let Some(r) = fresh.next_if(|r| &r.spec == spec) {
+                merged.push(r);
+            }
+        }
+        Ok(merged)
     };
     let t0 = std::time::Instant::now();
     let camera_line = |t: &ex::TrialSpec| -> Result<String, String> {
@@ -1635,6 +1689,13 @@ fn experiment(a: &ExperimentArgs) -> Result<u8, String> {
     let planned = specs.len();
     let results = run(specs, name)?;
     let wall = t0.elapsed().as_secs_f64();
+    if a.resume {
+        say!(
+            "resumed: {} of {planned} trials were already in {}",
+            resumed.load(Ordering::Relaxed),
+            stream_path.display()
+        );
+    }
     if stop.load(Ordering::Relaxed) {
         say!(
             "stopped by a signal: {} of {planned} trials finished; the tables below are theirs",
@@ -1670,7 +1731,11 @@ fn experiment(a: &ExperimentArgs) -> Result<u8, String> {
         );
     }
     let csv = out.join("trials.csv");
-    std::fs::write(&csv, ex::csv(&results)).map_err(|e| format!("{}: {e}", csv.display()))?;
+    // In the protocol's order. A resumed file keeps what it had (rows of other commands too)
+    // and the new rows after them, as streamed.
+    if !a.resume {
+        std::fs::write(&csv, ex::csv(&results)).map_err(|e| format!("{}: {e}", csv.display()))?;
+    }
     let json = out.join("summary.json");
     let mut summary = ex::summary_json(&results, name, wall);
     if let Some(m) = summary.as_object_mut() {
@@ -1682,15 +1747,22 @@ fn experiment(a: &ExperimentArgs) -> Result<u8, String> {
     }
     std::fs::write(&json, format!("{summary:#}\n"))
         .map_err(|e| format!("{}: {e}", json.display()))?;
-    // One storyboard per protocol's first success, and one per failure.
+    // One storyboard per protocol's first success, and one per failure (of the trials run
+    // now: a resumed trial's row has no snapshots, and its storyboard was written before).
     for p in [Protocol::Robustness, Protocol::Local, Protocol::Global] {
-        if let Some(r) = results.iter().find(|r| r.success && r.spec.protocol == p) {
+        if let Some(r) = results
+            .iter()
+            .find(|r| r.success && r.spec.protocol == p && !r.snapshots.is_empty())
+        {
             let svg = out.join(format!("storyboard-{}-success.svg", p.name()));
             std::fs::write(&svg, ex::storyboard_svg(r)?)
                 .map_err(|e| format!("{}: {e}", svg.display()))?;
         }
     }
-    for r in results.iter().filter(|r| !r.success) {
+    for r in results
+        .iter()
+        .filter(|r| !r.success && !r.snapshots.is_empty())
+    {
         let svg = out.join(format!(
             "storyboard-{}-p{}-s{}.svg",
             r.spec.protocol.name(),
@@ -1753,7 +1825,12 @@ fn experiment(a: &ExperimentArgs) -> Result<u8, String> {
     let n = results.len().max(1) as f64;
     let truth = results.iter().filter(|r| r.success).count() as f64;
     let tree = results.iter().filter(|r| r.tree_success).count() as f64;
-    let sim: f64 = results.iter().map(|r| r.duration).sum();
+    // The speed of what ran now (resumed trials took their time in another process).
+    let sim: f64 = results
+        .iter()
+        .filter(|r| !r.snapshots.is_empty())
+        .map(|r| r.duration)
+        .sum();
     line += &format!(
         " true_success_pct={:.0} tree_success_pct={:.0} failures={} rtf={:.1} wall_s={wall:.1}",
         100.0 * truth / n,
