@@ -3,6 +3,7 @@
 //! `tests/conformance/README.md` (a copy of `shared/conformance/bt`); its five test leaf nodes (`BBCondition`, `CheckBool`,
 //! `RunningN`, `Counter`, `StatusFromBB`) are registered by [`register_test_nodes`].
 
+use std::fmt::Write as _;
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicI64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -383,6 +384,42 @@ pub fn loading_scaling(sizes: &[usize], reps: usize) -> Result<Vec<(usize, f64)>
         }
         times.sort_by(f64::total_cmp);
         out.push((count, times[times.len() / 2]));
+    }
+    Ok(out)
+}
+
+/// Median load-and-instantiate time (ms) of documents with each of `counts` tree
+/// definitions (each `<AlwaysSuccess/>`, the main tree a SubTree of the last one), over
+/// `reps` runs: `bt-trace bench --scaling`'s `bt-load-defs` lines. Linear means the time per
+/// definition stays flat as the count grows.
+pub fn definitions_scaling(counts: &[usize], reps: usize) -> Result<Vec<(usize, f64)>, String> {
+    let mut out = Vec::new();
+    for &n in counts {
+        let n = n.max(1);
+        let mut text = String::with_capacity(n * 64);
+        text.push_str("<root BTCPP_format=\"4\" main_tree_to_execute=\"Main\">\n");
+        let _ = writeln!(
+            text,
+            "<BehaviorTree ID=\"Main\"><SubTree ID=\"T{}\"/></BehaviorTree>",
+            n - 1
+        );
+        for i in 0..n {
+            let _ = writeln!(
+                text,
+                "<BehaviorTree ID=\"T{i}\"><AlwaysSuccess/></BehaviorTree>"
+            );
+        }
+        text.push_str("</root>\n");
+        let mut times = Vec::new();
+        for _ in 0..reps.max(1) {
+            let mut f = Factory::new();
+            let t0 = Instant::now();
+            f.load_text(&text).map_err(|e| e.message)?;
+            let _t = f.create_tree(None).map_err(|e| e.message)?;
+            times.push(t0.elapsed().as_secs_f64() * 1e3);
+        }
+        times.sort_by(f64::total_cmp);
+        out.push((n, times[times.len() / 2]));
     }
     Ok(out)
 }

@@ -72,6 +72,82 @@ fn errors_name_file_line_and_column() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// An include cycle (BehaviorTree.CPP 4.10 recurses on it until its stack overflows) is an
+/// error at the `<include>` that closes it, naming the chain; a file included along two
+/// paths (a diamond) is loaded once and is not a cycle.
+#[test]
+fn include_cycles_are_errors_naming_the_chain_and_diamonds_load() {
+    let dir = std::env::temp_dir().join(format!("bt-core-include-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let tree = |id: &str, includes: &[&str]| {
+        let inc: String = includes
+            .iter()
+            .map(|f| format!("  <include path=\"{f}\"/>\n"))
+            .collect();
+        format!(
+            "<root BTCPP_format=\"4\">\n{inc}  <BehaviorTree ID=\"{id}\">\n    <AlwaysSuccess/>\n  </BehaviorTree>\n</root>\n"
+        )
+    };
+    std::fs::write(dir.join("a.xml"), tree("A", &["b.xml"])).unwrap();
+    std::fs::write(dir.join("b.xml"), tree("B", &["c.xml"])).unwrap();
+    std::fs::write(dir.join("c.xml"), tree("C", &["a.xml"])).unwrap();
+    let e = Factory::new()
+        .load_file(&dir.join("a.xml"))
+        .unwrap_err()
+        .message;
+    assert!(e.contains("c.xml:2:3"), "{e}");
+    assert!(e.contains("an include cycle"), "{e}");
+    let (a, b, c) = (
+        e.find("a.xml").unwrap(),
+        e.find("b.xml").unwrap(),
+        e.rfind("c.xml").unwrap(),
+    );
+    assert!(a < b && b < c, "the chain in order: {e}");
+    // A file that includes itself.
+    std::fs::write(dir.join("self.xml"), tree("S", &["self.xml"])).unwrap();
+    let e = Factory::new()
+        .load_file(&dir.join("self.xml"))
+        .unwrap_err()
+        .message;
+    assert!(
+        e.contains("self.xml:2:3") && e.contains("an include cycle"),
+        "{e}"
+    );
+    // A diamond: top includes left and right, both include base.
+    std::fs::write(dir.join("base.xml"), tree("Base", &[])).unwrap();
+    std::fs::write(dir.join("left.xml"), tree("Left", &["base.xml"])).unwrap();
+    std::fs::write(dir.join("right.xml"), tree("Right", &["base.xml"])).unwrap();
+    std::fs::write(dir.join("top.xml"), tree("Top", &["left.xml", "right.xml"])).unwrap();
+    let mut f = Factory::new();
+    f.load_file(&dir.join("top.xml")).unwrap();
+    let mut ids: Vec<&str> = f.tree_ids().collect();
+    ids.sort_unstable();
+    assert_eq!(ids, ["Base", "Left", "Right", "Top"]);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A tree defined twice: the second definition is the one used, in the place of the last
+/// loaded (the index that keeps loading linear must not change that).
+#[test]
+fn a_redefined_tree_replaces_the_first_and_goes_last() {
+    let mut f = Factory::new();
+    f.load_text(
+        r#"<root BTCPP_format="4" main_tree_to_execute="M">
+  <BehaviorTree ID="M"><SubTree ID="X"/></BehaviorTree>
+  <BehaviorTree ID="X"><AlwaysFailure/></BehaviorTree>
+  <BehaviorTree ID="Y"><AlwaysSuccess/></BehaviorTree>
+  <BehaviorTree ID="X"><AlwaysSuccess/></BehaviorTree>
+</root>"#,
+    )
+    .unwrap();
+    assert_eq!(f.tree_ids().collect::<Vec<_>>(), ["M", "Y", "X"]);
+    let mut t = f.create_tree(None).unwrap();
+    assert_eq!(
+        t.tick(bt_core::TickMode::ExactlyOnce).unwrap(),
+        bt_core::NodeStatus::Success
+    );
+}
+
 fn case_trees() -> Vec<String> {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/conformance/cases");
     let mut v: Vec<String> = std::fs::read_dir(&dir)

@@ -93,12 +93,21 @@ fn main() -> ExitCode {
             ExitCode::SUCCESS
         }
         Command::Bench { scaling: true, .. } => {
-            match bt_core::trace::loading_scaling(&[1_000, 10_000, 100_000], 5) {
-                Ok(rows) => {
+            let defs = bt_core::trace::definitions_scaling(&[10_000, 20_000, 40_000], 3);
+            match bt_core::trace::loading_scaling(&[1_000, 10_000, 100_000], 5)
+                .and_then(|rows| defs.map(|d| (rows, d)))
+            {
+                Ok((rows, defs)) => {
                     for (n, ms) in rows {
                         println!(
                             "bt-load nodes={n} parse_ms={ms:.3} ns_per_node={:.0}",
                             ms * 1e6 / n as f64
+                        );
+                    }
+                    for (n, ms) in defs {
+                        println!(
+                            "bt-load-defs trees={n} load_ms={ms:.1} us_per_tree={:.2}",
+                            ms * 1e3 / n as f64
                         );
                     }
                     ExitCode::SUCCESS

@@ -89,6 +89,33 @@ fn is_port_name(name: &str) -> bool {
         && name != "ID"
 }
 
+/// The files of one load: those loaded (a file included twice is loaded once), and the
+/// chain of includes being followed (a file in it again is a cycle).
+#[derive(Default)]
+struct Includes {
+    done: HashSet<PathBuf>,
+    chain: Vec<PathBuf>,
+}
+
+impl Includes {
+    /// If loading `path` now closes a cycle: the chain, `a.xml includes b.xml includes a.xml`.
+    fn cycle(&self, path: &Path) -> Option<String> {
+        let canon = canonical(path);
+        let at = self.chain.iter().position(|c| *c == canon)?;
+        let names: Vec<String> = self.chain[at..]
+            .iter()
+            .chain(std::iter::once(&canon))
+            .map(|p| p.display().to_string())
+            .collect();
+        Some(names.join(" includes "))
+    }
+}
+
+/// `path` as the same file is named however it is reached (`a/../b.xml`, a symlink).
+fn canonical(path: &Path) -> PathBuf {
+    path.canonicalize().unwrap_or_else(|_| path.to_owned())
+}
+
 struct TreeDef {
     id: String,
     root: Element,
@@ -109,6 +136,9 @@ pub struct Factory {
     manifests: Vec<NodeManifest>,
     index: HashMap<String, usize>,
     trees: Vec<TreeDef>,
+    /// Where each tree ID is in `trees`: loading and instantiating stay linear in the number
+    /// of definitions (a scan per definition made 40k of them take 24 s).
+    tree_index: HashMap<String, usize>,
     main_tree: Option<String>,
     limits: Limits,
 }
@@ -163,6 +193,7 @@ impl Factory {
             manifests: Vec::new(),
             index: HashMap::new(),
             trees: Vec::new(),
+            tree_index: HashMap::new(),
             main_tree: None,
             limits: Limits::default(),
         };
@@ -212,7 +243,7 @@ impl Factory {
     /// Loads a file and, recursively, the files it `<include>`s. Its `main_tree_to_execute`
     /// becomes the default tree.
     pub fn load_file(&mut self, path: &Path) -> Result<(), LoadError> {
-        let mut seen = HashSet::new();
+        let mut seen = Includes::default();
         self.load_file_inner(path, true, &mut seen)
     }
 
@@ -220,10 +251,11 @@ impl Factory {
         &mut self,
         path: &Path,
         top: bool,
-        seen: &mut HashSet<PathBuf>,
+        seen: &mut Includes,
     ) -> Result<(), LoadError> {
-        let canon = path.canonicalize().unwrap_or_else(|_| path.to_owned());
-        if !seen.insert(canon) {
+        let canon = canonical(path);
+        // Included twice along different paths (a diamond): its trees are already loaded.
+        if !seen.done.insert(canon) {
             return Ok(());
         }
         let bytes = std::fs::read(path)
@@ -243,24 +275,27 @@ impl Factory {
         text: &str,
         path: &Path,
         top: bool,
-        seen: &mut HashSet<PathBuf>,
+        seen: &mut Includes,
     ) -> Result<(), LoadError> {
         let root = parse::parse_document(text, path)?;
         let dir = path.parent().map(Path::to_owned).unwrap_or_default();
-        self.load_root(root, top, Some(&dir), seen)
+        seen.chain.push(canonical(path));
+        let r = self.load_root(root, top, Some(&dir), seen);
+        seen.chain.pop();
+        r
     }
 
     /// Loads XML text as if it were the file `path`: errors name `path`, and includes are
     /// resolved against its folder.
     pub fn load_text_at(&mut self, text: &str, path: &Path) -> Result<(), LoadError> {
-        let mut seen = HashSet::new();
+        let mut seen = Includes::default();
         self.load_text_inner(text, path, true, &mut seen)
     }
 
     /// Loads XML text (includes are resolved against the working directory).
     pub fn load_text(&mut self, text: &str) -> Result<(), LoadError> {
         let root = parse::parse_document(text, Path::new(""))?;
-        let mut seen = HashSet::new();
+        let mut seen = Includes::default();
         self.load_root(root, true, None, &mut seen)
     }
 
@@ -269,7 +304,7 @@ impl Factory {
         root: Element,
         top: bool,
         dir: Option<&Path>,
-        seen: &mut HashSet<PathBuf>,
+        seen: &mut Includes,
     ) -> Result<(), LoadError> {
         if root.name != "root" {
             return Err(LoadError::at(
@@ -288,6 +323,13 @@ impl Factory {
                         return Err(LoadError::at(&child.pos, "<include> needs a `path`"));
                     };
                     let full = dir.map_or_else(|| PathBuf::from(p), |d| d.join(p));
+                    if let Some(chain) = seen.cycle(&full) {
+                        // BehaviorTree.CPP 4.10 follows it until its stack overflows.
+                        return Err(LoadError::at(
+                            &child.pos,
+                            format!("an include cycle: {chain}"),
+                        ));
+                    }
                     self.load_file_inner(&full, false, seen)?;
                 }
                 "BehaviorTree" => {
@@ -317,8 +359,15 @@ impl Factory {
                         .next()
                         .unwrap_or_else(|| unreachable!("checked: exactly one child"));
                     normalize(&mut root);
-                    // A second tree with the same ID replaces the first, as in BehaviorTree.CPP.
-                    self.trees.retain(|t| t.id != id);
+                    // A second tree with the same ID replaces the first, as in BehaviorTree.CPP
+                    // (and goes last, as before: the order is the one `tree_ids` reports).
+                    if let Some(old) = self.tree_index.remove(&id) {
+                        self.trees.remove(old);
+                        for (i, t) in self.trees.iter().enumerate().skip(old) {
+                            self.tree_index.insert(t.id.clone(), i);
+                        }
+                    }
+                    self.tree_index.insert(id.clone(), self.trees.len());
                     self.trees.push(TreeDef { id, root });
                 }
                 "TreeNodesModel" => {
@@ -504,9 +553,9 @@ impl Factory {
             depth: 0,
         };
         let def = self
-            .trees
-            .iter()
-            .find(|t| t.id == id)
+            .tree_index
+            .get(&id)
+            .and_then(|&i| self.trees.get(i))
             .ok_or_else(|| LoadError::plain(format!("no tree with ID [{id}] is loaded")))?;
         let bb = b.bbs.add(&id, None, false);
         b.stack.push(id.clone());
@@ -716,9 +765,9 @@ impl Build<'_> {
         }
         let def = self
             .factory
-            .trees
-            .iter()
-            .find(|t| t.id == id)
+            .tree_index
+            .get(id)
+            .and_then(|&i| self.factory.trees.get(i))
             .ok_or_else(|| LoadError::at(&el.pos, format!("no tree with ID [{id}] is loaded")))?;
         let instance = match el.attr("name") {
             Some(n) => format!("{prefix}{n}"),
