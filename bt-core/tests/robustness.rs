@@ -202,3 +202,32 @@ proptest! {
         let _ = load(&format!("<root BTCPP_format=\"4\"><BehaviorTree ID=\"M\">{text}</BehaviorTree></root>"));
     }
 }
+
+/// A tree "file" that is a device or a FIFO is refused before it is opened (a FIFO would
+/// block the load until something writes to it; /dev/zero never ends).
+#[test]
+fn a_tree_file_that_is_not_a_regular_file_is_refused() {
+    let e = Factory::new()
+        .load_file(std::path::Path::new("/dev/zero"))
+        .unwrap_err()
+        .message;
+    assert!(
+        e.contains("/dev/zero") && e.contains("not a regular file"),
+        "{e}"
+    );
+    let dir = std::env::temp_dir().join(format!("bt-core-fifo-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let fifo = dir.join("tree.xml");
+    assert!(
+        std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap()
+            .success()
+    );
+    let e = Factory::new().load_file(&fifo).unwrap_err().message;
+    assert!(e.contains("tree.xml") && e.contains("a FIFO"), "{e}");
+    let e = Factory::new().load_file(&dir).unwrap_err().message;
+    assert!(e.contains("a directory"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -276,3 +276,45 @@ fn solve_takes_hard_tasks_and_other_robots() {
     let err = String::from_utf8_lossy(&bad.stderr);
     assert!(err.contains("levels[0].tasks[0].hard"), "{err}");
 }
+
+/// Every file the command line names (tree, scene, stack, URDF, link config) is refused if it
+/// is a FIFO or a device: an error naming it, at once, never a hang or a read until memory
+/// runs out.
+#[test]
+fn fifos_and_devices_given_as_files_are_errors_not_hangs() {
+    let dir = std::env::temp_dir().join(format!("sotbt-fifo-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let fifo = dir.join("input");
+    assert!(
+        Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap()
+            .success()
+    );
+    let f = fifo.to_str().unwrap();
+    let urdf = format!("urdf:{f};base;tip");
+    for (args, named) in [
+        (vec!["run", f], f),
+        (vec!["run", "/dev/zero"], "/dev/zero"),
+        (vec!["run", "--sim", "physics", "--scene", f], f),
+        (
+            vec!["solve", "--q", "[0,0,0,-1.5,0,1.5,0]", "--tasks", f],
+            f,
+        ),
+        (vec!["run", "--robot", urdf.as_str()], f),
+        (
+            vec!["experiment", "robustness", "--scene", "/dev/zero"],
+            "/dev/zero",
+        ),
+    ] {
+        let o = sotbt().args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(
+            err.contains(named) && err.contains("not a regular file"),
+            "{args:?}: {err}"
+        );
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -41,6 +41,7 @@
 
 pub mod driver;
 pub mod error;
+pub mod files;
 mod hierarchy;
 pub mod perception;
 #[cfg(feature = "plugins")]

@@ -221,7 +221,7 @@ fn check_file(path: &Path) -> Result<(), PluginError> {
         path: path.to_owned(),
         message,
     };
-    let data = std::fs::read(path).map_err(|e| load(e.to_string()))?;
+    let data = crate::files::read(path, crate::files::LIBRARY_MAX_BYTES).map_err(load)?;
     let file =
         object::File::parse(&*data).map_err(|e| load(format!("not a shared library ({e})")))?;
     // `object` reads the program and section header tables lazily: check here that the file

@@ -111,6 +111,38 @@ impl Includes {
     }
 }
 
+/// The largest tree file read (64 MiB): far beyond any tree written by hand or by Groot2.
+pub const TREE_FILE_MAX_BYTES: u64 = 64 << 20;
+
+/// A tree file's bytes, if it is a regular file of at most [`TREE_FILE_MAX_BYTES`]. Checked
+/// before opening, since opening a FIFO waits for a writer and `/dev/zero` never ends. (The
+/// same rule as sot-core's `files::read`; bt-core depends on nothing of sot-core.)
+fn read_tree_file(path: &Path) -> Result<Vec<u8>, String> {
+    use std::io::Read as _;
+    let meta = std::fs::metadata(path).map_err(|e| e.to_string())?;
+    if !meta.is_file() {
+        return Err(if meta.is_dir() {
+            "not a regular file (a directory)".into()
+        } else {
+            "not a regular file (a FIFO, a socket or a device)".into()
+        });
+    }
+    if meta.len() > TREE_FILE_MAX_BYTES {
+        return Err(format!(
+            "{} bytes, more than the {TREE_FILE_MAX_BYTES} allowed",
+            meta.len()
+        ));
+    }
+    let mut data = Vec::new();
+    std::fs::File::open(path)
+        .and_then(|f| f.take(TREE_FILE_MAX_BYTES + 1).read_to_end(&mut data))
+        .map_err(|e| e.to_string())?;
+    if data.len() as u64 > TREE_FILE_MAX_BYTES {
+        return Err(format!("more than the {TREE_FILE_MAX_BYTES} bytes allowed"));
+    }
+    Ok(data)
+}
+
 /// `path` as the same file is named however it is reached (`a/../b.xml`, a symlink).
 fn canonical(path: &Path) -> PathBuf {
     path.canonicalize().unwrap_or_else(|_| path.to_owned())
@@ -258,7 +290,7 @@ impl Factory {
         if !seen.done.insert(canon) {
             return Ok(());
         }
-        let bytes = std::fs::read(path)
+        let bytes = read_tree_file(path)
             .map_err(|e| LoadError::plain(format!("{}: cannot read: {e}", path.display())))?;
         let text = String::from_utf8(bytes).map_err(|e| {
             LoadError::plain(format!(

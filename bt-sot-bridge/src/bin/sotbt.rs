@@ -510,11 +510,16 @@ fn solve(
     let text = if tasks == "-" {
         let mut s = String::new();
         std::io::stdin()
+            .take(sot_core::files::CONFIG_MAX_BYTES)
             .read_to_string(&mut s)
             .map_err(|e| format!("stdin: {e}"))?;
         s
     } else {
-        std::fs::read_to_string(tasks).map_err(|e| format!("{tasks}: {e}"))?
+        sot_core::files::read_text(
+            std::path::Path::new(tasks),
+            sot_core::files::CONFIG_MAX_BYTES,
+        )
+        .map_err(|e| format!("{tasks}: {e}"))?
     };
     let source = if tasks == "-" { "<stdin>" } else { tasks };
     let spec = StackSpec::parse(&text).map_err(|e| format!("{source}: {e}"))?;
@@ -777,7 +782,8 @@ fn run_tree(mut a: RunArgs<'_>) -> Result<u8, String> {
     check_rates(&a)?;
     let (xml, file) = match a.tree {
         Some(p) => (
-            std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()))?,
+            sot_core::files::read_text(p, sot_core::files::DOCUMENT_MAX_BYTES)
+                .map_err(|e| format!("{}: {e}", p.display()))?,
             p.to_owned(),
         ),
         None => (

@@ -9,7 +9,7 @@ pub const DEFAULT_SCENE: &str = include_str!("../scene.json");
 
 /// A bad scene file.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{source_name}: {field}: {message}")]
+#[error("{source_name}: {}{message}", if field.is_empty() { String::new() } else { format!("{field}: ") })]
 pub struct SceneError {
     /// The file (or `<embedded>`).
     pub source_name: String,
@@ -508,11 +508,13 @@ impl Scene {
     /// Reads a scene file.
     pub fn from_file(path: &std::path::Path) -> Result<Self, SceneError> {
         let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| SceneError {
-            source_name: name.clone(),
-            field: String::new(),
-            message: e.to_string(),
-        })?;
+        let text = sot_core::files::read_text(path, sot_core::files::CONFIG_MAX_BYTES).map_err(
+            |message| SceneError {
+                source_name: name.clone(),
+                field: String::new(),
+                message,
+            },
+        )?;
         Self::parse(&text, &name)
     }
 

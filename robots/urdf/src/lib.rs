@@ -88,10 +88,12 @@ pub fn pose(p: &urdf_rs::Pose) -> Isometry3<f64> {
 impl UrdfRobot {
     /// Reads `path` and takes the chain from `base` to `tip`.
     pub fn from_file(path: &Path, base: &str, tip: &str) -> Result<Self, UrdfError> {
-        let text = std::fs::read_to_string(path).map_err(|e| UrdfError::Parse {
-            path: path.to_owned(),
-            message: e.to_string(),
-        })?;
+        let text = sot_core::files::read_text(path, sot_core::files::DOCUMENT_MAX_BYTES).map_err(
+            |message| UrdfError::Parse {
+                path: path.to_owned(),
+                message,
+            },
+        )?;
         Self::from_str_at(&text, path, base, tip)
     }
 

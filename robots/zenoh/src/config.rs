@@ -192,10 +192,12 @@ pub fn topic_key(namespace: &str, topic: &str) -> String {
 impl LinkConfig {
     /// Reads a JSON file.
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
-            origin: path.display().to_string(),
-            message: e.to_string(),
-        })?;
+        let text = sot_core::files::read_text(path, sot_core::files::CONFIG_MAX_BYTES).map_err(
+            |message| ConfigError {
+                origin: path.display().to_string(),
+                message,
+            },
+        )?;
         Self::from_json(&text, &path.display().to_string())
     }
 
