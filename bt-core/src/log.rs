@@ -213,12 +213,17 @@ pub(crate) fn status_byte(s: NodeStatus) -> u8 {
     }
 }
 
-/// A `.btlog` being written. Records are buffered; [`flush`](Self::flush) (or dropping the last
-/// handle) writes them out.
+/// A `.btlog` being written, as BehaviorTree.CPP's FileLogger2 writes it: the header at once,
+/// then the records, written out at least every [`FLUSH_PERIOD`] by a thread of the logger's
+/// own (never by the thread that ticks), so that a process killed at any moment leaves a valid,
+/// truncated log that Groot2 opens. [`flush`](Self::flush) writes them out now.
 #[derive(Clone)]
 pub struct FileLogger2 {
     inner: Arc<Mutex<BufWriter<File>>>,
 }
+
+/// How often a [`FileLogger2`]'s records reach the file at the latest.
+pub const FLUSH_PERIOD: std::time::Duration = std::time::Duration::from_millis(100);
 
 impl FileLogger2 {
     /// Creates `path`, writes the header (the instantiated tree and the TreeNodesModel of
@@ -246,7 +251,22 @@ impl FileLogger2 {
             .map(|d| d.as_micros() as i64)
             .unwrap_or(0);
         w.write_all(&epoch_us.to_le_bytes())?;
+        // The header and its epoch are on disk before the first tick.
+        w.flush()?;
         let inner = Arc::new(Mutex::new(w));
+        // The flusher holds the file weakly: it ends once the last handle is dropped (which
+        // flushes what is left).
+        let weak = Arc::downgrade(&inner);
+        std::thread::Builder::new()
+            .name("btlog-flush".into())
+            .spawn(move || {
+                loop {
+                    std::thread::sleep(FLUSH_PERIOD);
+                    let Some(w) = weak.upgrade() else { break };
+                    // A full disk must not stop the tree; the error shows up at flush().
+                    let _ = w.lock().unwrap_or_else(PoisonError::into_inner).flush();
+                }
+            })?;
         let sink = inner.clone();
         // Timestamps on the tree's clock: simulated time in a simulation, so that a replay in
         // Groot2 runs at the simulation's speed.

@@ -140,3 +140,41 @@ fn registry_holds_exactly_the_built_ins() {
     // The model lists SubTree too, with its `_autoremap` port, as BehaviorTree.CPP's does.
     assert_eq!(root.children[0].children.len(), 42);
 }
+
+/// The log reaches the file while the tree runs, not only at the end: with the logger and the
+/// tree still alive (a process killed now would leave this file), the file is a valid,
+/// truncated log whose records are whole.
+#[test]
+fn the_btlog_is_on_disk_while_the_tree_runs() {
+    let out = std::env::temp_dir().join(format!("bt-core-live-{}.btlog", std::process::id()));
+    let mut f = Factory::new();
+    f.load_text(
+        r#"<root BTCPP_format="4"><BehaviorTree ID="M">
+  <Repeat num_cycles="-1"><Sequence><AlwaysSuccess/><AlwaysSuccess/></Sequence></Repeat>
+</BehaviorTree></root>"#,
+    )
+    .unwrap();
+    let mut tree = f.create_tree(None).unwrap();
+    let logger = bt_core::log::FileLogger2::attach(&out, &mut tree, &f).unwrap();
+    // The header and its epoch are there before the first tick.
+    let (xml, recs) = decode(&std::fs::read(&out).unwrap());
+    assert!(xml.contains("AlwaysSuccess") && recs.is_empty());
+    for _ in 0..20 {
+        tree.tick(bt_core::TickMode::ExactlyOnce).unwrap();
+    }
+    // The flusher's next round (every 100 ms), however long it takes on a loaded machine.
+    let mut polls = 0;
+    let recs = loop {
+        let (_, recs) = decode(&std::fs::read(&out).unwrap());
+        if !recs.is_empty() {
+            break recs;
+        }
+        polls += 1;
+        assert!(polls < 3000, "no record reached the file in 5 minutes");
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    };
+    assert!(recs.iter().all(|r| r.2 <= 4), "{recs:?}");
+    drop(logger);
+    drop(tree);
+    std::fs::remove_file(&out).unwrap();
+}
