@@ -346,11 +346,16 @@ proptest::proptest! {
 fn a_bad_trials_csv_is_an_error_naming_its_line() {
     use bt_sot_bridge::experiment::{CSV_HEADER, resumed_results};
     let spec = TrialSpec::new(Protocol::Robustness, 0, 7);
-    let e = resumed_results("not,a,header\n", "out/trials.csv", &[spec.clone()]).unwrap_err();
+    let e = resumed_results(
+        "not,a,header\n",
+        "out/trials.csv",
+        std::slice::from_ref(&spec),
+    )
+    .unwrap_err();
     assert!(e.starts_with("out/trials.csv: line 1:"), "{e}");
     let bad_row =
         format!("{CSV_HEADER}robustness,\"embedded\",1,7,realistic\nrobustness,\"embedded\",1,8\n");
-    let e = resumed_results(&bad_row, "out/trials.csv", &[spec.clone()]).unwrap_err();
+    let e = resumed_results(&bad_row, "out/trials.csv", std::slice::from_ref(&spec)).unwrap_err();
     assert!(e.starts_with("out/trials.csv: line 2:"), "{e}");
     let cut = format!("{CSV_HEADER}robustness,\"embedded\",1,7,realis");
     let back = resumed_results(&cut, "out/trials.csv", &[spec]).unwrap();
