@@ -422,6 +422,16 @@ fn node_running(s: &Session, name: &str) -> bool {
         .any(|n| n.name == name && n.status == NodeStatus::Running)
 }
 
+/// The tasks on the stack, as `label (p<priority>)` (storyboards and traces).
+fn stack_labels(s: &Session) -> Vec<String> {
+    s.stack
+        .load()
+        .tasks
+        .iter()
+        .map(|t| format!("{} (p{})", t.label, t.priority))
+        .collect()
+}
+
 fn bb_vec(s: &Session, key: &str) -> Option<Vec<f64>> {
     s.tree
         .blackboards()
@@ -819,13 +829,7 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
                 .filter(|g| g.len() == 3)
                 .map(|g| [g[0], g[1], g[2]])
         };
-        let tasks: Vec<String> = s
-            .stack
-            .load()
-            .tasks
-            .iter()
-            .map(|t| format!("{} (p{})", t.label, t.priority))
-            .collect();
+        let tasks = stack_labels(s);
         let attempt = attempt_of(s);
         if let Ok(w) = world(s) {
             out.push(Snapshot {
@@ -980,13 +984,7 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
                     .map(|e| [e[0], e[1], e[2]]);
                 let sigma = bb_f64(&s, "cube_sigma");
                 let attempt = attempt_of(&s);
-                let tasks: Vec<String> = s
-                    .stack
-                    .load()
-                    .tasks
-                    .iter()
-                    .map(|t| format!("{} (p{})", t.label, t.priority))
-                    .collect();
+                let tasks = stack_labels(&s);
                 let w = world(&mut s)?;
                 let c = w.cube_pose().translation.vector;
                 let tcp = w.tcp_pose().map_or([f64::NAN; 3], |p| {
