@@ -1117,11 +1117,40 @@ fn network_report(robot: &dyn bt_sot_bridge::runner::RobotInterface) -> Option<S
     let z = robot.as_any()?.downcast_ref::<sot_zenoh::ZenohRobot>()?;
     let c = z.counts();
     let mut l = format!(
-        "zenoh link: joint states accepted={} out_of_order={} stale={} rejected={}",
-        c.accepted, c.out_of_order, c.stale, c.rejected
+        "zenoh link: joint states accepted={} out_of_order={} stale={} rejected={} future={} out_of_window={} foreign={} takeovers={}",
+        c.accepted,
+        c.out_of_order,
+        c.stale,
+        c.rejected,
+        c.future,
+        c.out_of_window,
+        c.foreign,
+        c.takeovers
     );
     if let Some(e) = z.last_error() {
         l += &format!("; the last rejected: {e}");
+    }
+    match z.robot_status() {
+        Some(s) => {
+            let r = s.commands;
+            l += &format!(
+                "\nrobot's side (its report {}): watchdog_stops={} commands accepted={} out_of_order={} out_of_window={} stale={} future={} rejected={} foreign={} takeovers={} owner={}",
+                s.report,
+                s.watchdog_stops,
+                r.accepted,
+                r.out_of_order,
+                r.out_of_window,
+                r.stale,
+                r.future,
+                r.rejected,
+                r.foreign,
+                r.takeovers,
+                s.owner.as_deref().unwrap_or("none")
+            );
+        }
+        None => {
+            l += "\nrobot's side: no status report arrived (not a sotbt serve, or its status topic differs)"
+        }
     }
     Some(l)
 }
@@ -1182,6 +1211,9 @@ fn serve(
             Box::new(sot_sim::SimWorld::new(sc, seed).map_err(|e| e.to_string())?)
         }
     };
+    if let Some(w) = cfg.exposure_warning() {
+        warn!("sotbt serve: warning: {w}");
+    }
     let stop = Arc::new(AtomicBool::new(false));
     let which = Arc::new(AtomicUsize::new(0));
     install_stop_handlers(&stop, &which)?;
@@ -1206,6 +1238,7 @@ fn serve(
             "sotbt serve: watchdog: no command for {silent_ms:.0} ms: the robot is stopped (zero velocity)"
         ),
         ServeEvent::Rejected(m) => warn!("sotbt serve: rejected: {m}"),
+        ServeEvent::Notice(m) => warn!("sotbt serve: {m}"),
     })
     .map_err(|e| e.to_string())?;
     let c = report.commands;
@@ -1226,7 +1259,7 @@ fn serve(
         );
     }
     say!(
-        "serve end={} cycles={} time_s={:.3} commands_accepted={} out_of_order={} stale={} rejected={} watchdog_stops={}",
+        "serve end={} cycles={} time_s={:.3} commands_accepted={} out_of_order={} stale={} rejected={} future={} out_of_window={} foreign={} takeovers={} watchdog_stops={}",
         if interrupted {
             "interrupted"
         } else {
@@ -1238,6 +1271,10 @@ fn serve(
         c.out_of_order,
         c.stale,
         c.rejected,
+        c.future,
+        c.out_of_window,
+        c.foreign,
+        c.takeovers,
         report.watchdog_stops
     );
     Ok(if interrupted {

@@ -410,3 +410,22 @@ impl Message for PoseStamped {
         })
     }
 }
+
+/// `std_msgs/msg/String`: the link's status reports, as JSON text.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct StringMsg {
+    /// The text.
+    pub data: String,
+}
+
+impl Message for StringMsg {
+    const TYPE: &'static str = "std_msgs/msg/String";
+    fn write(&self, w: &mut Writer) {
+        w.string(&self.data);
+    }
+    fn read(r: &mut Reader<'_>) -> Result<Self, CdrError> {
+        Ok(Self {
+            data: r.string("data")?,
+        })
+    }
+}

@@ -16,7 +16,7 @@
 //! assert!(e.to_string().starts_with("cfg.json: rate_hz"), "{e}");
 //! ```
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
@@ -69,6 +69,11 @@ pub mod ros_types {
     pub const FLOAT64_MULTI_ARRAY: RosType = RosType {
         dds_name: "std_msgs::msg::dds_::Float64MultiArray_",
         hash: "RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f",
+    };
+    /// `std_msgs/msg/String`.
+    pub const STRING: RosType = RosType {
+        dds_name: "std_msgs::msg::dds_::String_",
+        hash: "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18",
     };
     /// `geometry_msgs/msg/PoseStamped`.
     pub const POSE_STAMPED: RosType = RosType {
@@ -136,6 +141,26 @@ pub struct LinkConfig {
     /// machine's clock (needs clocks synchronised across machines, by chrony or PTP). Off:
     /// only the arrival time counts. Out-of-order states are dropped either way.
     pub check_stamp_age: bool,
+    /// How far ahead of this machine's clock a stamp may be (ms) when stamps are checked;
+    /// unchecked, how far ahead of its stream's own progress. Further is dropped as from
+    /// the future, and reported: it cannot hold the controller.
+    pub clock_tolerance_ms: f64,
+    /// How far past a source's last sequence number the next may be. A number further ahead
+    /// (forged, or corrupt) is dropped, and does not block the source's next ones.
+    pub seq_window: u64,
+    /// A Zenoh configuration file (JSON5; relative to this file), for what the link's own
+    /// fields do not cover: TLS and mutual TLS, user-password authentication, access
+    /// control. `mode`, `listen`, `connect` and `scouting` above are applied over it.
+    pub zenoh_config: Option<PathBuf>,
+    /// Zenoh configuration fields, as in Zenoh's own file (for example
+    /// `{"transport": {"auth": {"usrpwd": {"user": "ctrl", "password": "…"}}}}`): each leaf
+    /// is set over `zenoh_config`, under its path.
+    pub zenoh: serde_json::Map<String, serde_json::Value>,
+    /// sot-bt's own topic on which `sotbt serve` reports the link's state (std_msgs/String,
+    /// JSON): who owns it, its watchdog stops, the commands it dropped and why. The
+    /// controller subscribes, so that every stop and rejection on the robot's side is
+    /// reported on the controller's side as well.
+    pub status_topic: String,
 }
 
 impl Default for LinkConfig {
@@ -163,6 +188,11 @@ impl Default for LinkConfig {
             command_timeout_ms: 50.0,
             connect_timeout_ms: 5000.0,
             check_stamp_age: true,
+            clock_tolerance_ms: crate::link::CLOCK_TOLERANCE_S * 1e3,
+            seq_window: crate::link::SEQ_WINDOW,
+            zenoh_config: None,
+            zenoh: serde_json::Map::new(),
+            status_topic: "/sotbt/link_status".into(),
         }
     }
 }
@@ -198,7 +228,16 @@ impl LinkConfig {
                 message,
             },
         )?;
-        Self::from_json(&text, &path.display().to_string())
+        let mut c = Self::from_json(&text, &path.display().to_string())?;
+        // A Zenoh file named relative to this one is found beside it, wherever the program
+        // runs from.
+        if let Some(z) = &c.zenoh_config
+            && z.is_relative()
+            && let Some(dir) = path.parent()
+        {
+            c.zenoh_config = Some(dir.join(z));
+        }
+        Ok(c)
     }
 
     /// Parses JSON text; `origin` names it in errors.
@@ -221,6 +260,7 @@ impl LinkConfig {
             ("state_timeout_ms", self.state_timeout_ms),
             ("command_timeout_ms", self.command_timeout_ms),
             ("connect_timeout_ms", self.connect_timeout_ms),
+            ("clock_tolerance_ms", self.clock_tolerance_ms),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!("{name}: {v} is not a positive number"));
@@ -232,6 +272,7 @@ impl LinkConfig {
             ("object_topic", &self.object_topic),
             ("gripper_command_topic", &self.gripper_command_topic),
             ("gripper_state_topic", &self.gripper_state_topic),
+            ("status_topic", &self.status_topic),
             ("namespace", &self.namespace),
         ] {
             if let Some(c) = t.chars().find(|c| matches!(c, '*' | '$' | '?' | '#' | ' ')) {
@@ -242,6 +283,28 @@ impl LinkConfig {
             if name != "namespace" && t.trim_matches('/').is_empty() {
                 return Err(format!("{name}: empty"));
             }
+        }
+        // Past these, a Duration or a period cannot hold the value, or the link would wait
+        // for longer than a run lasts: a typo, not a setting.
+        for (name, v, max) in [
+            ("rate_hz", self.rate_hz, 1e6),
+            ("state_timeout_ms", self.state_timeout_ms, 3.6e6),
+            ("command_timeout_ms", self.command_timeout_ms, 3.6e6),
+            ("connect_timeout_ms", self.connect_timeout_ms, 3.6e6),
+            ("clock_tolerance_ms", self.clock_tolerance_ms, 3.6e6),
+        ] {
+            if v > max {
+                return Err(format!("{name}: {v} is more than {max}"));
+            }
+        }
+        if self.rate_hz < 1e-3 {
+            return Err(format!(
+                "rate_hz: {} is below 0.001 Hz (one cycle in more than 16 minutes)",
+                self.rate_hz
+            ));
+        }
+        if self.seq_window == 0 {
+            return Err("seq_window: 0 would drop every message after the first".into());
         }
         if self.gripper_joints.len() != 2 {
             return Err(format!(
@@ -305,6 +368,56 @@ impl LinkConfig {
     /// The key expression of the gripper's finger joints.
     pub fn gripper_state_key(&self) -> String {
         self.key(&self.gripper_state_topic, ros_types::JOINT_STATE)
+    }
+    /// Why anyone on the network could command a robot served with this configuration, if
+    /// they could: a plain-TCP endpoint on a non-loopback address (or none named: Zenoh
+    /// then listens on every interface), with no Zenoh file or authentication set.
+    ///
+    /// ```
+    /// use sot_zenoh::config::LinkConfig;
+    /// let open = LinkConfig::from_json(r#"{ "listen": ["tcp/0.0.0.0:7447"] }"#, "i").unwrap();
+    /// assert!(open.exposure_warning().is_some());
+    /// let local = LinkConfig::from_json(r#"{ "listen": ["tcp/127.0.0.1:7447"] }"#, "i").unwrap();
+    /// assert!(local.exposure_warning().is_none());
+    /// ```
+    pub fn exposure_warning(&self) -> Option<String> {
+        if self.zenoh_config.is_some() || self.zenoh.contains_key("transport") {
+            return None;
+        }
+        let loopback = |e: &str| {
+            let addr = e.split_once('/').map_or(e, |(_, a)| a);
+            addr.starts_with("127.") || addr.starts_with("[::1]") || addr.starts_with("localhost:")
+        };
+        let secure = |e: &str| e.starts_with("tls/") || e.starts_with("quic/");
+        let exposed: Vec<&str> = self
+            .listen
+            .iter()
+            .map(String::as_str)
+            .filter(|e| !loopback(e) && !secure(e))
+            .collect();
+        let what = if self.listen.is_empty() {
+            "Zenoh's default endpoint (every interface)".to_owned()
+        } else if exposed.is_empty() {
+            return None;
+        } else {
+            exposed.join(", ")
+        };
+        Some(format!(
+            "listening on {what} with neither TLS nor authentication: whoever reaches it can command the robot (the first to send owns it). Listen on tcp/127.0.0.1:PORT, or set zenoh_config for TLS and authentication"
+        ))
+    }
+    /// The key expression of the link's status (`sotbt serve`'s reports).
+    pub fn status_key(&self) -> String {
+        self.key(&self.status_topic, ros_types::STRING)
+    }
+    /// How sources, sequence numbers and stamps are judged, with `silence_s` as the time
+    /// after which a silent source loses the link.
+    pub fn admission(&self, silence_s: f64) -> crate::link::Admission {
+        crate::link::Admission {
+            silence_s,
+            seq_window: self.seq_window,
+            clock_tolerance_s: self.clock_tolerance_ms * 1e-3,
+        }
     }
     /// The ROS 2 topic names (with the namespace) of state, command, and `object`'s pose.
     pub fn ros_topic(&self, topic: &str) -> String {

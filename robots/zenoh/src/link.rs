@@ -113,10 +113,63 @@ pub enum Dropped {
         /// Its age, ms.
         age_ms: f64,
     },
+    /// Stamped further ahead than the clock tolerance allows: of this machine's clock (when
+    /// stamps are checked), or of the stream's own progress.
+    #[error("stamped {ahead_ms:.1} ms in the future")]
+    Future {
+        /// How far ahead, ms.
+        ahead_ms: f64,
+    },
+    /// A sequence number too far ahead of the source's last one to be a lost stretch of
+    /// messages: forged or corrupt, so it does not move the source's window.
+    #[error("sequence number {seq} is more than {window} past the last one ({last})")]
+    OutOfWindow {
+        /// The number it carried.
+        seq: i64,
+        /// The source's last one.
+        last: i64,
+        /// The window.
+        window: u64,
+    },
+    /// From another source than the one the link serves, while that one is live.
+    #[error("from {sender}, while {owner} owns the link")]
+    Foreign {
+        /// The sender.
+        sender: Source,
+        /// The source being served.
+        owner: Source,
+    },
+}
+
+/// Who sent a message: the 16-byte id of its [`Attachment`] (a Zenoh session id for
+/// sot-bt and rmw_zenoh publishers), or none (a publisher that attaches nothing, such as
+/// zenoh-bridge-ros2dds): all of those count as one source.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Source {
+    /// The attachment's id.
+    Id([u8; 16]),
+    /// No attachment.
+    Unattributed,
+}
+
+impl std::fmt::Display for Source {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Source::Id(id) => {
+                f.write_str("source ")?;
+                for b in id {
+                    write!(f, "{b:02x}")?;
+                }
+                Ok(())
+            }
+            Source::Unattributed => f.write_str("a source with no attachment"),
+        }
+    }
 }
 
 /// Counts of what arrived.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct Counts {
     /// Used.
     pub accepted: u64,
@@ -126,22 +179,49 @@ pub struct Counts {
     pub stale: u64,
     /// Rejected or malformed.
     pub rejected: u64,
+    /// Dropped as stamped in the future.
+    pub future: u64,
+    /// Dropped for a sequence number beyond the window.
+    pub out_of_window: u64,
+    /// Dropped as sent by another source than the owner.
+    pub foreign: u64,
+    /// Times a new source took the link over from a silent one.
+    pub takeovers: u64,
 }
 
-/// What an inbox saw: counts by outcome, and the last rejection in words.
+/// What an inbox saw: counts by outcome, the last rejection in words, and notices (a new
+/// foreign source, a takeover, a forged-looking number) for whoever reports them.
 #[derive(Default)]
 struct Tally {
     accepted: AtomicU64,
     out_of_order: AtomicU64,
     stale: AtomicU64,
     rejected: AtomicU64,
+    future: AtomicU64,
+    out_of_window: AtomicU64,
+    foreign: AtomicU64,
+    takeovers: AtomicU64,
     last_error: Mutex<Option<String>>,
+    notices: Mutex<std::collections::VecDeque<String>>,
+}
+
+/// Notices kept until someone drains them: a reporter that never does keeps only the
+/// latest, so memory stays bounded.
+const NOTICES_KEPT: usize = 64;
+
+/// Whether the `n`-th drop of a kind (1-based) is worth a notice: the first, then 10, 100,
+/// … so a flood is reported in a few lines that still give its size.
+fn worth_noticing(mut n: u64) -> bool {
+    while n >= 10 && n.is_multiple_of(10) {
+        n /= 10;
+    }
+    n == 1
 }
 
 impl Tally {
     /// Counts `r`; a rejection is also kept in words. Returns whether `r` is one.
-    fn record(&self, r: &Result<(), Dropped>) -> bool {
-        self.count(r);
+    fn record(&self, r: &Result<(), Dropped>, key: &str) -> bool {
+        let n = self.count(r);
         match r {
             Err(e @ (Dropped::Rejected { .. } | Dropped::Malformed { .. })) => {
                 *self
@@ -150,8 +230,28 @@ impl Tally {
                     .unwrap_or_else(PoisonError::into_inner) = Some(e.to_string());
                 true
             }
+            Err(e @ (Dropped::Future { .. } | Dropped::OutOfWindow { .. })) => {
+                if worth_noticing(n) {
+                    self.notice(format!("{key}: dropped ({n} so far): {e}"));
+                }
+                false
+            }
             _ => false,
         }
+    }
+    fn notice(&self, text: String) {
+        let mut q = self.notices.lock().unwrap_or_else(PoisonError::into_inner);
+        if q.len() == NOTICES_KEPT {
+            q.pop_front();
+        }
+        q.push_back(text);
+    }
+    fn drain_notices(&self) -> Vec<String> {
+        self.notices
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .drain(..)
+            .collect()
     }
     fn last_error(&self) -> Option<String> {
         self.last_error
@@ -165,16 +265,169 @@ impl Tally {
             out_of_order: self.out_of_order.load(Ordering::Relaxed),
             stale: self.stale.load(Ordering::Relaxed),
             rejected: self.rejected.load(Ordering::Relaxed),
+            future: self.future.load(Ordering::Relaxed),
+            out_of_window: self.out_of_window.load(Ordering::Relaxed),
+            foreign: self.foreign.load(Ordering::Relaxed),
+            takeovers: self.takeovers.load(Ordering::Relaxed),
         }
     }
-    fn count(&self, r: &Result<(), Dropped>) {
+    /// Counts `r`; returns the new count of its kind.
+    fn count(&self, r: &Result<(), Dropped>) -> u64 {
         let c = match r {
             Ok(()) => &self.accepted,
             Err(Dropped::OutOfOrder) => &self.out_of_order,
             Err(Dropped::Stale { .. }) => &self.stale,
+            Err(Dropped::Future { .. }) => &self.future,
+            Err(Dropped::OutOfWindow { .. }) => &self.out_of_window,
+            Err(Dropped::Foreign { .. }) => &self.foreign,
             Err(_) => &self.rejected,
         };
-        c.fetch_add(1, Ordering::Relaxed);
+        c.fetch_add(1, Ordering::Relaxed) + 1
+    }
+}
+
+/// How a link judges who may send and what counts as in order.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Admission {
+    /// A source silent this long (s) loses the link: the next source to send takes it over,
+    /// and the same source starts a fresh sequence (a restarted peer, or one back after an
+    /// outage).
+    pub silence_s: f64,
+    /// How far past a source's last sequence number the next may be; further is
+    /// [`Dropped::OutOfWindow`] and moves nothing.
+    pub seq_window: u64,
+    /// How far ahead a stamp may be (s): of this machine's clock when stamps are checked,
+    /// of the stream's own progress since its first message otherwise.
+    pub clock_tolerance_s: f64,
+}
+
+/// The stream being served: its source, where its numbers and stamps are, and when it
+/// last sent.
+#[derive(Debug, Clone, Copy)]
+struct Owner {
+    source: Source,
+    last_seq: Option<i64>,
+    last_stamp: Option<f64>,
+    /// A stamp and its arrival, as the reference for how far stamps may run ahead.
+    base: Option<(f64, Instant)>,
+    last_accepted: Instant,
+}
+
+/// Stamps may run ahead of arrivals by this rate at most (100 ppm: a free-running quartz
+/// clock) beyond the tolerance, so that a slow drift between unsynchronised clocks is not
+/// taken for the future.
+const DRIFT_ALLOWANCE: f64 = 1e-4;
+
+/// One source at a time, sequence numbers in a window, stamps in order and not from the
+/// future: the rules that both inboxes apply, in the order that makes a drop leave the
+/// served stream untouched.
+#[derive(Debug, Default)]
+struct Gate {
+    owner: Option<Owner>,
+}
+
+/// One message as the gate sees it.
+struct Incoming {
+    source: Source,
+    seq: Option<i64>,
+    stamp: Option<f64>,
+    received: Instant,
+}
+
+impl Gate {
+    /// Admits `m` or says why not; returns the source it took the link from, if any.
+    fn admit(
+        &mut self,
+        m: &Incoming,
+        rules: &Admission,
+        tally: &Tally,
+        key: &str,
+    ) -> Result<(), Dropped> {
+        let fresh = Owner {
+            source: m.source,
+            last_seq: None,
+            last_stamp: None,
+            base: None,
+            last_accepted: m.received,
+        };
+        let mut o = match self.owner {
+            None => fresh,
+            Some(o) => {
+                let silent = m
+                    .received
+                    .saturating_duration_since(o.last_accepted)
+                    .as_secs_f64()
+                    > rules.silence_s;
+                if o.source != m.source {
+                    if !silent {
+                        let n = tally.foreign.load(Ordering::Relaxed) + 1;
+                        let e = Dropped::Foreign {
+                            sender: m.source,
+                            owner: o.source,
+                        };
+                        if worth_noticing(n) {
+                            tally.notice(format!("{key}: dropped ({n} so far): {e}"));
+                        }
+                        return Err(e);
+                    }
+                    tally.takeovers.fetch_add(1, Ordering::Relaxed);
+                    tally.notice(format!(
+                        "{key}: {} takes the link over from {}, silent for {:.1} ms",
+                        m.source,
+                        o.source,
+                        m.received
+                            .saturating_duration_since(o.last_accepted)
+                            .as_secs_f64()
+                            * 1e3
+                    ));
+                    fresh
+                } else if silent {
+                    fresh
+                } else {
+                    o
+                }
+            }
+        };
+        if let (Some(seq), Some(last)) = (m.seq, o.last_seq) {
+            if seq <= last {
+                return Err(Dropped::OutOfOrder);
+            }
+            if seq.abs_diff(last) > rules.seq_window {
+                return Err(Dropped::OutOfWindow {
+                    seq,
+                    last,
+                    window: rules.seq_window,
+                });
+            }
+        }
+        if let Some(stamp) = m.stamp {
+            if o.last_stamp.is_some_and(|l| stamp <= l) {
+                return Err(Dropped::OutOfOrder);
+            }
+            if let Some((s0, r0)) = o.base {
+                let elapsed = m.received.saturating_duration_since(r0).as_secs_f64();
+                let ahead = (stamp - s0) - elapsed;
+                if ahead > rules.clock_tolerance_s + DRIFT_ALLOWANCE * elapsed {
+                    return Err(Dropped::Future {
+                        ahead_ms: ahead * 1e3,
+                    });
+                }
+                // A stamp behind the reference (a slower clock, or a reference that came
+                // late) becomes the reference: stricter, never looser.
+                if ahead < 0.0 {
+                    o.base = Some((stamp, m.received));
+                }
+            } else {
+                o.base = Some((stamp, m.received));
+            }
+            o.last_stamp = Some(stamp);
+        }
+        if m.seq.is_some() {
+            o.last_seq = m.seq;
+        }
+        o.last_accepted = m.received;
+        self.owner = Some(o);
+        Ok(())
     }
 }
 
@@ -187,11 +440,18 @@ pub struct StateInbox {
     index: HashMap<String, usize>,
     limit_s: f64,
     check_stamp_age: bool,
+    rules: Admission,
     latest: ArcSwapOption<StateSample>,
-    last_stamp: Mutex<Option<f64>>,
+    gate: Mutex<Gate>,
     rejected: AtomicBool,
     tally: Tally,
 }
+
+/// The default [`Admission::seq_window`]: 2^16 messages, a minute at 1 kHz, far more than
+/// any outage shorter than the silence that resets a source.
+pub const SEQ_WINDOW: u64 = 1 << 16;
+/// The default [`Admission::clock_tolerance_s`], 0.25 s.
+pub const CLOCK_TOLERANCE_S: f64 = 0.25;
 
 impl StateInbox {
     /// An inbox for the joints `names` (the model's order), states at most `limit_s` old,
@@ -207,17 +467,43 @@ impl StateInbox {
                 .collect(),
             limit_s,
             check_stamp_age,
+            rules: Admission {
+                silence_s: limit_s,
+                seq_window: SEQ_WINDOW,
+                clock_tolerance_s: CLOCK_TOLERANCE_S,
+            },
             latest: ArcSwapOption::empty(),
-            last_stamp: Mutex::new(None),
+            gate: Mutex::new(Gate::default()),
             rejected: AtomicBool::new(false),
             tally: Tally::default(),
         }
     }
 
-    /// Takes one message that arrived at `received` (`now_unix` by this machine's clock).
+    /// With these rules for sources, sequence numbers and stamps (by default: silence is
+    /// the state limit, [`SEQ_WINDOW`], [`CLOCK_TOLERANCE_S`]).
+    pub fn with_admission(mut self, rules: Admission) -> Self {
+        self.rules = rules;
+        self
+    }
+
+    /// Takes one message with no attachment that arrived at `received` (`now_unix` by this
+    /// machine's clock).
     pub fn accept(&self, payload: &[u8], now_unix: f64, received: Instant) -> Result<(), Dropped> {
-        let r = self.accept_inner(payload, now_unix, received);
-        if self.tally.record(&r) {
+        self.accept_from(payload, None, now_unix, received)
+    }
+
+    /// Takes one message with its attachment, if any ([`Attachment`]: who sent it, and its
+    /// sequence number). One source is served at a time: the first, until it has been
+    /// silent for longer than the state limit.
+    pub fn accept_from(
+        &self,
+        payload: &[u8],
+        attachment: Option<&[u8]>,
+        now_unix: f64,
+        received: Instant,
+    ) -> Result<(), Dropped> {
+        let r = self.accept_inner(payload, attachment, now_unix, received);
+        if self.tally.record(&r, &self.key) {
             self.rejected.store(true, Ordering::Release);
         } else if r.is_ok() {
             self.rejected.store(false, Ordering::Release);
@@ -228,28 +514,31 @@ impl StateInbox {
     fn accept_inner(
         &self,
         payload: &[u8],
+        attachment: Option<&[u8]>,
         now_unix: f64,
         received: Instant,
     ) -> Result<(), Dropped> {
         let m: JointState = decode(payload, &self.key)?;
+        let a = parse_attachment(attachment, &self.key)?;
         let (q, qd) = self.map(&m)?;
         let stamp = m.header.stamp.as_secs_f64();
         if self.check_stamp_age {
-            let age = now_unix - stamp;
-            if age > self.limit_s {
-                return Err(Dropped::Stale { age_ms: age * 1e3 });
-            }
+            check_stamp(now_unix - stamp, self.limit_s, self.rules.clock_tolerance_s)?;
         }
-        {
-            let mut last = self
-                .last_stamp
-                .lock()
-                .unwrap_or_else(PoisonError::into_inner);
-            if last.is_some_and(|l| stamp <= l) {
-                return Err(Dropped::OutOfOrder);
-            }
-            *last = Some(stamp);
-        }
+        self.gate
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .admit(
+                &Incoming {
+                    source: a.map_or(Source::Unattributed, |a| Source::Id(a.source)),
+                    seq: a.map(|a| a.seq),
+                    stamp: Some(stamp),
+                    received,
+                },
+                &self.rules,
+                &self.tally,
+                &self.key,
+            )?;
         self.latest.store(Some(Arc::new(StateSample {
             q,
             qd,
@@ -389,6 +678,82 @@ impl StateInbox {
     pub fn counts(&self) -> Counts {
         self.tally.counts()
     }
+
+    /// What happened since the last call that a person should hear of (a foreign source, a
+    /// takeover, stamps from the future, forged-looking numbers), each with its count.
+    pub fn drain_notices(&self) -> Vec<String> {
+        self.tally.drain_notices()
+    }
+}
+
+/// The attachment, if there is one: one that is there but not rmw_zenoh's layout is a
+/// rejection, not a message from nobody.
+fn parse_attachment(a: Option<&[u8]>, key: &str) -> Result<Option<Attachment>, Dropped> {
+    match a {
+        None => Ok(None),
+        Some(b) => Attachment::from_bytes(b).map(Some).ok_or_else(|| Dropped::Rejected {
+            key: key.to_owned(),
+            reason: format!(
+                "an attachment of {} bytes, not rmw_zenoh's 33 (sequence number, stamp, 16-byte id)",
+                b.len()
+            ),
+        }),
+    }
+}
+
+/// A message `age_s` old by this machine's clock: stale past `limit_s`, from the future
+/// past `tolerance_s`.
+fn check_stamp(age_s: f64, limit_s: f64, tolerance_s: f64) -> Result<(), Dropped> {
+    if age_s > limit_s {
+        return Err(Dropped::Stale {
+            age_ms: age_s * 1e3,
+        });
+    }
+    if -age_s > tolerance_s {
+        return Err(Dropped::Future {
+            ahead_ms: -age_s * 1e3,
+        });
+    }
+    Ok(())
+}
+
+/// What `sotbt serve` reports of the link on its status topic (as JSON in a
+/// `std_msgs/String`), so that the controller hears of every stop and every drop on the
+/// robot's side.
+///
+/// ```
+/// use sot_zenoh::link::LinkStatus;
+/// let s = LinkStatus { report: 3, watchdog_stops: 1, ..Default::default() };
+/// let back = LinkStatus::from_json(&s.to_json()).unwrap();
+/// assert_eq!(back, s);
+/// ```
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct LinkStatus {
+    /// 1, 2, … per report.
+    pub report: u64,
+    /// The command source served ([`Source`], in words), if any has sent.
+    pub owner: Option<String>,
+    /// Whether the robot is moving on a live command (false: stopped at zero velocity).
+    pub commanded: bool,
+    /// Times the watchdog stopped the robot.
+    pub watchdog_stops: u64,
+    /// Commands received, by outcome.
+    pub commands: Counts,
+    /// What happened since the previous report (a foreign source, a takeover, a watchdog
+    /// stop, a rejected command), in words.
+    pub notices: Vec<String>,
+}
+
+impl LinkStatus {
+    /// As JSON.
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(self).unwrap_or_default()
+    }
+    /// From JSON.
+    pub fn from_json(text: &str) -> Result<Self, String> {
+        serde_json::from_str(text).map_err(|e| e.to_string())
+    }
 }
 
 /// The velocity command, from the control thread to the sender thread: a sequence lock over
@@ -492,14 +857,40 @@ pub struct CommandSample {
 
 /// The robot's side of the commands: the subscriber's callback [`accept`](Self::accept)s
 /// them; the robot's loop takes the latest, or zero once it is older than the limit.
+///
+/// One command source at a time, as one ros2_control controller owns a command interface:
+/// the first to send, until it has been silent past the watchdog (then the next source
+/// takes over: a restarted controller). Commands from anyone else are dropped and counted
+/// ([`Dropped::Foreign`]), and each new sender is a notice naming it. Within a source,
+/// sequence numbers must rise by at most [`Admission::seq_window`].
+///
+/// ```
+/// use std::time::{Duration, Instant};
+/// use sot_zenoh::cdr::{Float64MultiArray, Message};
+/// use sot_zenoh::link::{Attachment, CommandInbox, Dropped};
+/// let inbox = CommandInbox::new(1, 0.05, "commands");
+/// let cmd = Float64MultiArray { data: vec![0.1], ..Default::default() }.to_cdr();
+/// let from = |source, seq| Attachment { seq, stamp_ns: 0, source }.to_bytes();
+/// let t0 = Instant::now();
+/// inbox.accept(&cmd, Some(&from([1; 16], 1)), 0.0, t0).unwrap();
+/// // Another source while the owner is live: dropped.
+/// let e = inbox.accept(&cmd, Some(&from([2; 16], 1)), 0.0, t0).unwrap_err();
+/// assert!(matches!(e, Dropped::Foreign { .. }));
+/// // A forged huge sequence number from the owner's id: dropped, and the owner goes on.
+/// let e = inbox.accept(&cmd, Some(&from([1; 16], i64::MAX)), 0.0, t0).unwrap_err();
+/// assert!(matches!(e, Dropped::OutOfWindow { .. }));
+/// inbox.accept(&cmd, Some(&from([1; 16], 2)), 0.0, t0).unwrap();
+/// // Once the owner is silent past the watchdog, a new source takes over.
+/// inbox.accept(&cmd, Some(&from([2; 16], 1)), 0.0, t0 + Duration::from_millis(60)).unwrap();
+/// assert_eq!(inbox.counts().takeovers, 1);
+/// ```
 pub struct CommandInbox {
     key: String,
     n: usize,
     limit_s: f64,
     latest: ArcSwapOption<CommandSample>,
-    // The source and sequence number of the last command used: a later one from the same
-    // source must have a higher number; a new source starts afresh (a restarted controller).
-    last: Mutex<Option<([u8; 16], i64)>>,
+    gate: Mutex<Gate>,
+    rules: Admission,
     tally: Tally,
     check_stamp_age: bool,
 }
@@ -512,17 +903,29 @@ impl CommandInbox {
             n,
             limit_s,
             latest: ArcSwapOption::empty(),
-            last: Mutex::new(None),
+            gate: Mutex::new(Gate::default()),
+            rules: Admission {
+                silence_s: limit_s,
+                seq_window: SEQ_WINDOW,
+                clock_tolerance_s: CLOCK_TOLERANCE_S,
+            },
             tally: Tally::default(),
             check_stamp_age: false,
         }
     }
 
-    /// Also drop commands whose attachment's stamp is older than the limit by this
-    /// machine's clock (the clocks must be synchronised; see
-    /// [`LinkConfig::check_stamp_age`](crate::config::LinkConfig::check_stamp_age)).
+    /// Also drop commands whose attachment's stamp is older than the limit, or ahead of
+    /// this machine's clock by more than the tolerance (the clocks must be synchronised;
+    /// see [`LinkConfig::check_stamp_age`](crate::config::LinkConfig::check_stamp_age)).
     pub fn with_stamp_check(mut self, on: bool) -> Self {
         self.check_stamp_age = on;
+        self
+    }
+
+    /// With these rules (by default: silence is the watchdog's limit, [`SEQ_WINDOW`],
+    /// [`CLOCK_TOLERANCE_S`]).
+    pub fn with_admission(mut self, rules: Admission) -> Self {
+        self.rules = rules;
         self
     }
 
@@ -536,7 +939,7 @@ impl CommandInbox {
         received: Instant,
     ) -> Result<(), Dropped> {
         let r = self.accept_inner(payload, attachment, now_unix, received);
-        self.tally.record(&r);
+        self.tally.record(&r, &self.key);
         r
     }
 
@@ -564,25 +967,50 @@ impl CommandInbox {
                 reason: format!("a command with a velocity of {v}"),
             });
         }
-        if let Some(a) = attachment.and_then(Attachment::from_bytes) {
-            let age = now_unix - a.stamp_ns as f64 * 1e-9;
-            if self.check_stamp_age && age > self.limit_s {
-                return Err(Dropped::Stale { age_ms: age * 1e3 });
-            }
-            let mut last = self.last.lock().unwrap_or_else(PoisonError::into_inner);
-            if let Some((src, seq)) = *last
-                && src == a.source
-                && a.seq <= seq
-            {
-                return Err(Dropped::OutOfOrder);
-            }
-            *last = Some((a.source, a.seq));
+        let a = parse_attachment(attachment, &self.key)?;
+        if let Some(a) = a
+            && self.check_stamp_age
+        {
+            check_stamp(
+                now_unix - a.stamp_ns as f64 * 1e-9,
+                self.limit_s,
+                self.rules.clock_tolerance_s,
+            )?;
         }
+        self.gate
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .admit(
+                &Incoming {
+                    source: a.map_or(Source::Unattributed, |a| Source::Id(a.source)),
+                    seq: a.map(|a| a.seq),
+                    stamp: None,
+                    received,
+                },
+                &self.rules,
+                &self.tally,
+                &self.key,
+            )?;
         self.latest.store(Some(Arc::new(CommandSample {
             qdot: m.data,
             received,
         })));
         Ok(())
+    }
+
+    /// The source being served, if any has sent.
+    pub fn owner(&self) -> Option<Source> {
+        self.gate
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .owner
+            .map(|o| o.source)
+    }
+
+    /// What happened since the last call that a person should hear of (a foreign source, a
+    /// takeover, forged-looking numbers), each with its count.
+    pub fn drain_notices(&self) -> Vec<String> {
+        self.tally.drain_notices()
     }
 
     /// The command to apply at `now` into `qdot`: the latest, or zeros when there is none

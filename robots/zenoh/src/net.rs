@@ -17,11 +17,11 @@ use sot_core::driver::{Gripper, Health, ObjectEstimate, ObjectTracker, RobotInte
 use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
 
-use crate::cdr::{Header, JointState, Message, PoseStamped};
+use crate::cdr::{Header, JointState, Message, PoseStamped, StringMsg};
 use crate::config::{LinkConfig, Mode};
 use crate::link::{
-    Attachment, CommandInbox, CommandSlot, Counts, GripperCommand, GripperSlot, StateInbox,
-    encode_command, stamp, unix_now,
+    Attachment, CommandInbox, CommandSlot, Counts, GripperCommand, GripperSlot, LinkStatus,
+    StateInbox, encode_command, stamp, unix_now,
 };
 
 /// A link that could not be made or broke.
@@ -49,10 +49,60 @@ fn zerr(what: &str) -> impl FnOnce(zenoh::Error) -> LinkError + '_ {
     move |e| LinkError::Zenoh(format!("{what}: {e}"))
 }
 
-/// Zenoh's session configuration for `cfg`: Zenoh's own defaults, with the mode, endpoints
-/// and scouting set.
+/// Each leaf of a JSON object with its `/`-separated path, as Zenoh's `insert_json5` takes
+/// them: setting leaves, not whole sections, keeps Zenoh's defaults for what is not named.
+fn leaves(
+    prefix: &str,
+    m: &serde_json::Map<String, serde_json::Value>,
+    out: &mut Vec<(String, String)>,
+) {
+    for (k, v) in m {
+        let path = if prefix.is_empty() {
+            k.clone()
+        } else {
+            format!("{prefix}/{k}")
+        };
+        match v {
+            serde_json::Value::Object(inner) if !inner.is_empty() => leaves(&path, inner, out),
+            _ => out.push((path, v.to_string())),
+        }
+    }
+}
+
+/// Zenoh's session configuration for `cfg`: Zenoh's own defaults, or the
+/// [`zenoh_config`](LinkConfig::zenoh_config) file, with the [`zenoh`](LinkConfig::zenoh)
+/// fields set over it, then the mode, endpoints and scouting.
+///
+/// ```
+/// use sot_zenoh::config::LinkConfig;
+/// let cfg = LinkConfig::from_json(
+///     r#"{ "zenoh": { "transport": { "link": { "tls": { "enable_mtls": true } } } } }"#,
+///     "inline",
+/// )
+/// .unwrap();
+/// let z = sot_zenoh::zenoh_config(&cfg).unwrap();
+/// assert_eq!(z.get_json("transport/link/tls/enable_mtls").unwrap(), "true");
+/// let bad = LinkConfig::from_json(r#"{ "zenoh": { "transport": { "nope": 1 } } }"#, "l.json")
+///     .unwrap();
+/// let e = sot_zenoh::zenoh_config(&bad).unwrap_err().to_string();
+/// assert!(e.contains("zenoh.transport/nope"), "{e}");
+/// ```
 pub fn zenoh_config(cfg: &LinkConfig) -> Result<zenoh::Config, LinkError> {
-    let mut c = zenoh::Config::default();
+    let mut c = match &cfg.zenoh_config {
+        Some(path) => {
+            let text = sot_core::files::read_text(path, sot_core::files::CONFIG_MAX_BYTES)
+                .map_err(|e| LinkError::Config(format!("zenoh_config {}: {e}", path.display())))?;
+            zenoh::Config::from_json5(&text)
+                .map_err(|e| LinkError::Config(format!("zenoh_config {}: {e}", path.display())))?
+        }
+        None => zenoh::Config::default(),
+    };
+    let mut set = Vec::new();
+    leaves("", &cfg.zenoh, &mut set);
+    for (path, value) in set {
+        c.insert_json5(&path, &value)
+            .map_err(|e| LinkError::Config(format!("zenoh.{path}: {e}")))?;
+    }
     let mode = match cfg.mode {
         Mode::Peer => "\"peer\"",
         Mode::Client => "\"client\"",
@@ -185,8 +235,10 @@ pub struct ZenohRobot {
     tracker: Option<NetTracker>,
     gripper: Option<NetGripper>,
     q: Vec<f64>,
+    robot_status: Arc<ArcSwapOption<LinkStatus>>,
     session: zenoh::Session,
     _sub: zenoh::pubsub::Subscriber<()>,
+    _status_sub: zenoh::pubsub::Subscriber<()>,
 }
 
 impl ZenohRobot {
@@ -198,12 +250,15 @@ impl ZenohRobot {
         let session = open(cfg)?;
         let state_key = cfg.state_key();
         let command_key = cfg.command_key();
-        let inbox = Arc::new(StateInbox::new(
-            &names,
-            cfg.state_timeout_s(),
-            cfg.check_stamp_age,
-            &state_key,
-        ));
+        let inbox = Arc::new(
+            StateInbox::new(
+                &names,
+                cfg.state_timeout_s(),
+                cfg.check_stamp_age,
+                &state_key,
+            )
+            .with_admission(cfg.admission(cfg.state_timeout_s())),
+        );
         let sub = {
             let inbox = inbox.clone();
             // One line per new kind of rejection, so that a wrong joint name is seen at once
@@ -213,7 +268,9 @@ impl ZenohRobot {
                 .declare_subscriber(&state_key)
                 .callback(move |sample| {
                     let bytes = sample.payload().to_bytes();
-                    if let Err(e) = inbox.accept(&bytes, unix_now(), Instant::now())
+                    let att = sample.attachment().map(|a| a.to_bytes());
+                    if let Err(e) =
+                        inbox.accept_from(&bytes, att.as_deref(), unix_now(), Instant::now())
                         && matches!(
                             e,
                             crate::link::Dropped::Rejected { .. }
@@ -258,6 +315,7 @@ impl ZenohRobot {
             let slot = slot.clone();
             let gslot = gslot.clone();
             let stop = stop.clone();
+            let inbox = inbox.clone();
             std::thread::Builder::new()
                 .name("sot-zenoh-send".into())
                 .spawn(move || {
@@ -265,8 +323,29 @@ impl ZenohRobot {
                     let mut buf = Vec::with_capacity(16 + 8 * dof);
                     let mut sent = 0;
                     let mut gripper_sent = 0;
+                    // This thread, not the control thread, tells of every stop the link
+                    // causes: it wakes with every command, and every 100 ms without.
+                    let mut stopped_at: Option<Instant> = None;
                     loop {
                         let stopping = stop.load(Ordering::Acquire);
+                        let now = Instant::now();
+                        match (inbox.health(now), stopped_at) {
+                            (Health::Ok, Some(t)) => {
+                                eprintln!(
+                                    "sot-zenoh: joint states current again after {:.1} ms: the controller resumes",
+                                    now.saturating_duration_since(t).as_secs_f64() * 1e3
+                                );
+                                stopped_at = None;
+                            }
+                            (h, None) if !h.is_ok() && sent > 0 => {
+                                eprintln!("sot-zenoh: the controller holds zero velocity: {h}");
+                                stopped_at = Some(now);
+                            }
+                            _ => {}
+                        }
+                        for n in inbox.drain_notices() {
+                            eprintln!("sot-zenoh: {n}");
+                        }
                         let (gseq, gc) = gslot.latest();
                         if gseq != gripper_sent {
                             let _ = gripper_pub.put(gc.to_cdr()).wait();
@@ -322,6 +401,44 @@ impl ZenohRobot {
             }
             None => None,
         };
+        let robot_status = Arc::new(ArcSwapOption::<LinkStatus>::empty());
+        let status_sub = {
+            let latest = robot_status.clone();
+            let key = cfg.status_key();
+            session
+                .declare_subscriber(&key)
+                .callback(move |sample| {
+                    let Ok(m) = StringMsg::from_cdr(&sample.payload().to_bytes()) else {
+                        return;
+                    };
+                    let Ok(st) = LinkStatus::from_json(&m.data) else {
+                        return;
+                    };
+                    let prev = latest.load();
+                    let before = (*prev).as_deref().map(|p| p.commands).unwrap_or_default();
+                    let dropped = |c: &Counts| {
+                        c.out_of_order + c.out_of_window + c.stale + c.future + c.rejected
+                    };
+                    // Commands the robot dropped that were not a stranger's: ours.
+                    let ours = dropped(&st.commands).saturating_sub(dropped(&before));
+                    if ours > 0 && (*prev).is_some() {
+                        eprintln!(
+                            "sot-zenoh: robot: dropped {ours} commands since its last report ({} out of order, {} out of window, {} stale, {} from the future, {} rejected in all)",
+                            st.commands.out_of_order,
+                            st.commands.out_of_window,
+                            st.commands.stale,
+                            st.commands.future,
+                            st.commands.rejected
+                        );
+                    }
+                    for n in &st.notices {
+                        eprintln!("sot-zenoh: robot: {n}");
+                    }
+                    latest.store(Some(Arc::new(st)));
+                })
+                .wait()
+                .map_err(zerr("subscribing to the link status"))?
+        };
         let gripper_state = Arc::new(StateInbox::new(
             &cfg.gripper_joints,
             1.0,
@@ -349,8 +466,10 @@ impl ZenohRobot {
             tracker,
             gripper: None,
             q: vec![0.0; dof],
+            robot_status,
             session,
             _sub: sub,
+            _status_sub: status_sub,
         };
         let t0 = Instant::now();
         let wait = Duration::from_secs_f64(cfg.connect_timeout_ms * 1e-3);
@@ -410,6 +529,11 @@ impl ZenohRobot {
     pub fn latest(&self) -> Option<Arc<crate::link::StateSample>> {
         self.inbox.latest()
     }
+    /// The robot's last report of the link (`sotbt serve` publishes one every second, and
+    /// at once when something happens), if one arrived.
+    pub fn robot_status(&self) -> Option<Arc<LinkStatus>> {
+        self.robot_status.load_full()
+    }
     /// The Zenoh session.
     pub fn session(&self) -> &zenoh::Session {
         &self.session
@@ -467,7 +591,15 @@ pub enum ServeEvent {
     },
     /// A command was rejected (wrong length, not finite, not CDR).
     Rejected(String),
+    /// Something about who commands the robot: a foreign source's commands dropped, a new
+    /// source taking over from a silent one, forged-looking sequence numbers or stamps.
+    Notice(String),
 }
+
+/// `serve` reports the link's status this often when nothing happens…
+const STATUS_PERIOD: Duration = Duration::from_secs(1);
+/// …and at most this often when things do (a flood of drops is summed, not one report each).
+const STATUS_MIN_GAP: Duration = Duration::from_millis(100);
 
 /// What a [`serve`] run did.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -500,7 +632,8 @@ pub fn serve(
     let command_key = cfg.command_key();
     let inbox = Arc::new(
         CommandInbox::new(n, cfg.command_timeout_s(), &command_key)
-            .with_stamp_check(cfg.check_stamp_age),
+            .with_stamp_check(cfg.check_stamp_age)
+            .with_admission(cfg.admission(cfg.command_timeout_s())),
     );
     let rejected = Arc::new(Mutex::new(Vec::<String>::new()));
     let _sub = {
@@ -524,6 +657,17 @@ pub fn serve(
             })
             .wait()
             .map_err(zerr("subscribing to the commands"))?
+    };
+    let status_pub = session
+        .declare_publisher(cfg.status_key())
+        .wait()
+        .map_err(zerr("declaring the link-status publisher"))?;
+    let source: [u8; 16] = {
+        let mut s = [0u8; 16];
+        let zid = session.zid().to_le_bytes();
+        let k = zid.len().min(16);
+        s[..k].copy_from_slice(&zid[..k]);
+        s
     };
     let state_pub = session
         .declare_publisher(cfg.state_key())
@@ -614,6 +758,8 @@ pub fn serve(
         effort: Vec::new(),
     };
     let mut buf;
+    let mut status = LinkStatus::default();
+    let mut status_sent: Option<Instant> = None;
     while !stop.load(Ordering::Relaxed) && duration.is_none_or(|d| start.elapsed() < d) {
         let now = Instant::now();
         let now_live = inbox.take(now, &mut qdot);
@@ -622,18 +768,41 @@ pub fn serve(
                 on_event(ServeEvent::Commanded);
             } else {
                 watchdog_stops += 1;
-                on_event(ServeEvent::Watchdog {
-                    silent_ms: inbox.age(now).unwrap_or(0.0) * 1e3,
-                });
+                let silent_ms = inbox.age(now).unwrap_or(0.0) * 1e3;
+                status.notices.push(format!(
+                    "the watchdog stopped the robot (stop {watchdog_stops}): no command accepted for {silent_ms:.1} ms"
+                ));
+                on_event(ServeEvent::Watchdog { silent_ms });
             }
             live = now_live;
+            // A stop or a start is reported at once, not at the next periodic report.
+            status_sent = None;
         }
         for e in rejected
             .lock()
             .unwrap_or_else(PoisonError::into_inner)
             .drain(..)
         {
+            status.notices.push(e.clone());
             on_event(ServeEvent::Rejected(e));
+        }
+        for e in inbox.drain_notices() {
+            status.notices.push(e.clone());
+            on_event(ServeEvent::Notice(e));
+        }
+        let since = status_sent.map(|t| now.saturating_duration_since(t));
+        if since.is_none_or(|d| {
+            d >= STATUS_PERIOD || (!status.notices.is_empty() && d >= STATUS_MIN_GAP)
+        }) {
+            status.report += 1;
+            status.owner = inbox.owner().map(|o| o.to_string());
+            status.commanded = live;
+            status.watchdog_stops = watchdog_stops;
+            status.commands = inbox.counts();
+            let text = status.to_json();
+            let _ = status_pub.put(StringMsg { data: text }.to_cdr()).wait();
+            status.notices.clear();
+            status_sent = Some(now);
         }
         if let Some(g) = robot.gripper()
             && let Some(c) = gripper_cmd.load_full()
@@ -665,7 +834,12 @@ pub fn serve(
         msg.position.copy_from_slice(&q);
         msg.velocity.copy_from_slice(&qdot);
         buf = msg.to_cdr();
-        let _ = state_pub.put(buf).wait();
+        let a = Attachment {
+            seq: cycles as i64,
+            stamp_ns: (unix_now() * 1e9) as i64,
+            source,
+        };
+        let _ = state_pub.put(buf).attachment(a.to_bytes().to_vec()).wait();
         if let Some(p) = &pose_pub {
             let t = cycles as f64 * dt;
             if let Some(e) = robot.tracker().and_then(|tr| {

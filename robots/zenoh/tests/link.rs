@@ -9,7 +9,8 @@ use sot_core::driver::Health;
 use sot_zenoh::cdr::{Float64MultiArray, Header, JointState, Message, Time};
 use sot_zenoh::config::{LinkConfig, Mode, topic_key};
 use sot_zenoh::link::{
-    Attachment, CommandInbox, CommandSlot, Dropped, StateInbox, encode_command, stamp,
+    Admission, Attachment, CommandInbox, CommandSlot, Dropped, Source, StateInbox, encode_command,
+    stamp,
 };
 
 fn names(n: usize) -> Vec<String> {
@@ -209,14 +210,19 @@ fn the_robot_stops_when_commands_stop_and_checks_them() {
         inbox.accept(&cmd(&[0.3, 0.3]), Some(&a(1, [1; 16])), 0.0, t0),
         Err(Dropped::OutOfOrder)
     );
-    // A restarted controller (a new source) starts from 1 again.
+    // A restarted controller (a new source, once the old one is silent past the watchdog)
+    // starts from 1 again.
+    let t1 = t0 + Duration::from_millis(60);
     inbox
-        .accept(&cmd(&[0.4, 0.4]), Some(&a(1, [2; 16])), 0.0, t0)
+        .accept(&cmd(&[0.4, 0.4]), Some(&a(1, [2; 16])), 0.0, t1)
         .unwrap();
-    // Without an attachment (a ROS 2 node through a bridge): taken in arrival order.
-    inbox.accept(&cmd(&[0.5, 0.5]), None, 0.0, t0).unwrap();
-    assert!(inbox.take(t0, &mut qd));
-    assert_eq!(qd, [0.5, 0.5]);
+    // Without an attachment (a ROS 2 node through a bridge): one more source, taken in
+    // arrival order once it owns the link.
+    let t2 = t1 + Duration::from_millis(60);
+    inbox.accept(&cmd(&[0.5, 0.5]), None, 0.0, t2).unwrap();
+    inbox.accept(&cmd(&[0.6, 0.6]), None, 0.0, t2).unwrap();
+    assert!(inbox.take(t2, &mut qd));
+    assert_eq!(qd, [0.6, 0.6]);
     let e = inbox
         .accept(&cmd(&[0.1]), None, 0.0, t0)
         .unwrap_err()
@@ -231,6 +237,271 @@ fn the_robot_stops_when_commands_stop_and_checks_them() {
         .to_string();
     assert!(e.contains("inf"), "{e}");
     assert_eq!(inbox.counts().rejected, 2);
+}
+
+fn cmd(v: &[f64]) -> Vec<u8> {
+    Float64MultiArray {
+        data: v.to_vec(),
+        ..Default::default()
+    }
+    .to_cdr()
+}
+
+fn from(source: [u8; 16], seq: i64) -> [u8; 33] {
+    Attachment {
+        seq,
+        stamp_ns: 0,
+        source,
+    }
+    .to_bytes()
+}
+
+#[test]
+fn one_source_commands_the_robot_and_a_stranger_is_dropped_counted_and_named() {
+    let inbox = CommandInbox::new(1, 0.05, "cmd");
+    let t0 = Instant::now();
+    let mut qd = [0.0];
+    inbox
+        .accept(&cmd(&[0.1]), Some(&from([1; 16], 1)), 0.0, t0)
+        .unwrap();
+    assert_eq!(inbox.owner(), Some(Source::Id([1; 16])));
+    // A second source, interleaved with the owner's commands, never gets through.
+    for k in 0..25 {
+        let t = t0 + Duration::from_millis(k);
+        let e = inbox
+            .accept(&cmd(&[9.0]), Some(&from([7; 16], 1000 + k as i64)), 0.0, t)
+            .unwrap_err();
+        assert!(matches!(e, Dropped::Foreign { .. }), "{e:?}");
+        assert_eq!(
+            inbox.accept(&cmd(&[9.0]), None, 0.0, t),
+            Err(Dropped::Foreign {
+                sender: Source::Unattributed,
+                owner: Source::Id([1; 16])
+            })
+        );
+        inbox
+            .accept(&cmd(&[0.2]), Some(&from([1; 16], 2 + k as i64)), 0.0, t)
+            .unwrap();
+        assert!(inbox.take(t, &mut qd));
+        assert_eq!(qd, [0.2], "only the owner's command is applied");
+    }
+    let c = inbox.counts();
+    assert_eq!((c.accepted, c.foreign, c.takeovers), (26, 50, 0));
+    // Each stranger is named once (the first of its drops), then at 10 drops, ….
+    let notices = inbox.drain_notices();
+    let named: Vec<_> = notices
+        .iter()
+        .filter(|n| n.contains("0707070707"))
+        .collect();
+    assert!(!named.is_empty(), "{notices:?}");
+    assert!(
+        notices.iter().any(|n| n.contains("no attachment")),
+        "{notices:?}"
+    );
+    assert!(notices.len() <= 6, "a flood is a few lines: {notices:?}");
+    assert!(inbox.drain_notices().is_empty(), "drained");
+    // The owner falls silent past the watchdog: the next source takes over (a restarted
+    // controller), and the takeover is a notice naming both.
+    let later = t0 + Duration::from_millis(24 + 51);
+    inbox
+        .accept(&cmd(&[0.3]), Some(&from([7; 16], 1)), 0.0, later)
+        .unwrap();
+    assert_eq!(inbox.owner(), Some(Source::Id([7; 16])));
+    assert_eq!(inbox.counts().takeovers, 1);
+    let n = inbox.drain_notices();
+    assert!(n.iter().any(|n| n.contains("takes the link over")), "{n:?}");
+    // The old owner, back, is now the stranger.
+    assert!(matches!(
+        inbox.accept(&cmd(&[0.1]), Some(&from([1; 16], 100)), 0.0, later),
+        Err(Dropped::Foreign { .. })
+    ));
+}
+
+#[test]
+fn a_forged_huge_sequence_number_does_not_block_the_owner() {
+    // The audit's case: the controller's own id with i64::MAX made the robot drop the next
+    // 8,831 real commands.
+    let inbox = CommandInbox::new(1, 0.05, "cmd");
+    let t0 = Instant::now();
+    let owner = [5; 16];
+    inbox
+        .accept(&cmd(&[0.1]), Some(&from(owner, 1)), 0.0, t0)
+        .unwrap();
+    let e = inbox
+        .accept(&cmd(&[9.0]), Some(&from(owner, i64::MAX)), 0.0, t0)
+        .unwrap_err();
+    assert!(
+        e.to_string().contains(&i64::MAX.to_string()) && matches!(e, Dropped::OutOfWindow { .. }),
+        "{e}"
+    );
+    let mut qd = [0.0];
+    for seq in 2..10_000 {
+        let t = t0 + Duration::from_micros(seq as u64 * 10);
+        inbox
+            .accept(&cmd(&[0.2]), Some(&from(owner, seq)), 0.0, t)
+            .unwrap();
+    }
+    assert!(inbox.take(t0 + Duration::from_millis(100), &mut qd));
+    assert_eq!(qd, [0.2]);
+    let c = inbox.counts();
+    assert_eq!((c.accepted, c.out_of_window, c.out_of_order), (9_999, 1, 0));
+    assert!(
+        inbox
+            .drain_notices()
+            .iter()
+            .any(|n| n.contains("more than 65536 past"))
+    );
+    // A negative number is out of order, not a wrap-around.
+    assert_eq!(
+        inbox.accept(
+            &cmd(&[9.0]),
+            Some(&from(owner, i64::MIN)),
+            0.0,
+            t0 + Duration::from_millis(100)
+        ),
+        Err(Dropped::OutOfOrder)
+    );
+    // After an outage longer than the watchdog the same source starts a fresh window: its
+    // numbers may have jumped by more than the window meanwhile.
+    let back = t0 + Duration::from_secs(2);
+    inbox
+        .accept(
+            &cmd(&[0.3]),
+            Some(&from(owner, 10_000 + 100_000)),
+            0.0,
+            back,
+        )
+        .unwrap();
+}
+
+#[test]
+fn a_joint_state_from_the_future_is_dropped_and_does_not_stall_the_controller() {
+    // The audit's case: one state stamped 5 s ahead held the controller at zero for 60 % of
+    // its cycles, as every real state after it was "out of order".
+    let n = names(1);
+    for check in [true, false] {
+        let inbox = StateInbox::new(&n, 0.02, check, "js");
+        let t0 = Instant::now();
+        let at = |ms: u64| t0 + Duration::from_millis(ms);
+        inbox
+            .accept(&state(&["panda_joint1"], &[0.0], 100.0), 100.0, at(0))
+            .unwrap();
+        let e = inbox
+            .accept(&state(&["panda_joint1"], &[9.0], 105.0), 100.001, at(1))
+            .unwrap_err();
+        assert!(
+            matches!(e, Dropped::Future { ahead_ms } if ahead_ms > 4900.0),
+            "{check}: {e:?}"
+        );
+        for k in 2..200u64 {
+            let t = 100.0 + k as f64 * 1e-3;
+            inbox
+                .accept(&state(&["panda_joint1"], &[k as f64], t), t, at(k))
+                .unwrap_or_else(|e| panic!("check={check}, state {k}: {e}"));
+            assert!(inbox.health(at(k)).is_ok());
+        }
+        let c = inbox.counts();
+        assert_eq!(
+            (c.accepted, c.future, c.out_of_order),
+            (199, 1, 0),
+            "{check}"
+        );
+        assert!(
+            inbox
+                .drain_notices()
+                .iter()
+                .any(|n| n.contains("in the future"))
+        );
+    }
+    // Within the tolerance (clocks a little apart), a stamp ahead is taken.
+    let inbox = StateInbox::new(&n, 0.02, true, "js");
+    inbox
+        .accept(
+            &state(&["panda_joint1"], &[0.0], 100.2),
+            100.0,
+            Instant::now(),
+        )
+        .unwrap();
+}
+
+#[test]
+fn joint_states_come_from_one_source_at_a_time() {
+    let n = names(1);
+    let inbox = StateInbox::new(&n, 0.02, false, "js");
+    let t0 = Instant::now();
+    let at = |ms: u64| t0 + Duration::from_millis(ms);
+    let mk = |seq: i64, src: [u8; 16]| from(src, seq);
+    inbox
+        .accept_from(
+            &state(&["panda_joint1"], &[1.0], 1.0),
+            Some(&mk(1, [1; 16])),
+            1.0,
+            at(0),
+        )
+        .unwrap();
+    // A second publisher on the key, with later stamps: ignored while the robot publishes,
+    // and not a rejection (the controller keeps going).
+    let e = inbox
+        .accept_from(
+            &state(&["panda_joint1"], &[5.0], 1.0005),
+            Some(&mk(1, [2; 16])),
+            1.0,
+            at(0),
+        )
+        .unwrap_err();
+    assert!(matches!(e, Dropped::Foreign { .. }), "{e:?}");
+    assert!(inbox.health(at(1)).is_ok());
+    let mut q = [0.0];
+    inbox.read_q(&mut q);
+    assert_eq!(q, [1.0]);
+    // A malformed attachment is a rejection, not a message from nobody.
+    let e = inbox
+        .accept_from(
+            &state(&["panda_joint1"], &[1.0], 1.001),
+            Some(&[1, 2, 3]),
+            1.0,
+            at(1),
+        )
+        .unwrap_err();
+    assert!(e.to_string().contains("attachment of 3 bytes"), "{e}");
+}
+
+#[test]
+fn config_takes_zenoh_settings_and_warns_of_an_open_endpoint() {
+    let c = LinkConfig::from_json(
+        r#"{ "seq_window": 100, "clock_tolerance_ms": 5, "zenoh_config": "z.json5",
+             "zenoh": { "transport": { "auth": { "usrpwd": { "user": "u", "password": "p" } } } } }"#,
+        "l.json",
+    )
+    .unwrap();
+    assert_eq!(
+        c.admission(0.05),
+        Admission {
+            silence_s: 0.05,
+            seq_window: 100,
+            clock_tolerance_s: 0.005
+        }
+    );
+    assert!(c.exposure_warning().is_none(), "authentication is set");
+    let e = LinkConfig::from_json(r#"{ "seq_window": 0 }"#, "l.json").unwrap_err();
+    assert!(e.to_string().contains("seq_window"), "{e}");
+    let e = LinkConfig::from_json(r#"{ "rate_hz": 1e-308 }"#, "l.json").unwrap_err();
+    assert!(e.to_string().contains("rate_hz"), "{e}");
+    let e = LinkConfig::from_json(r#"{ "state_timeout_ms": 1e300 }"#, "l.json").unwrap_err();
+    assert!(e.to_string().contains("state_timeout_ms"), "{e}");
+    let w = LinkConfig::default().exposure_warning().unwrap();
+    assert!(w.contains("every interface"), "{w}");
+    // A relative Zenoh file is found beside the link's file.
+    let dir = std::env::temp_dir().join(format!("sot-zenoh-cfg-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join("link.json");
+    std::fs::write(&p, r#"{ "zenoh_config": "zenoh.json5" }"#).unwrap();
+    let c = LinkConfig::from_file(&p).unwrap();
+    assert_eq!(
+        c.zenoh_config.as_deref(),
+        Some(dir.join("zenoh.json5").as_path())
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -403,6 +674,56 @@ proptest! {
         prop_assert_eq!(seq, cmds.len() as u64);
         prop_assert_eq!(slot.read(&mut out), seq);
         prop_assert_eq!(&out[..], &cmds[cmds.len() - 1][..]);
+    }
+
+    /// Strict ownership: whatever a stranger sends (any id, any sequence number, at any
+    /// moment), every command of the owner's rising stream is applied, and none of the
+    /// stranger's ever is.
+    #[test]
+    fn a_strangers_commands_never_displace_the_owners(
+        strangers in prop::collection::vec((any::<[u8; 16]>(), any::<i64>(), any::<bool>()), 1..60),
+        gaps in prop::collection::vec(1i64..5000, 60),
+    ) {
+        let owner = [0xAB; 16];
+        let inbox = CommandInbox::new(1, 0.05, "cmd");
+        let t0 = Instant::now();
+        let mut seq = 1;
+        inbox.accept(&cmd(&[0.5]), Some(&from(owner, seq)), 0.0, t0).unwrap();
+        let mut qd = [0.0];
+        for (k, (id, s, attach)) in strangers.iter().enumerate() {
+            let t = t0 + Duration::from_millis(k as u64);
+            let id = if *id == owner { [0; 16] } else { *id };
+            let a = from(id, *s);
+            let r = inbox.accept(&cmd(&[-1.0]), attach.then_some(&a[..]), 0.0, t);
+            prop_assert!(matches!(r, Err(Dropped::Foreign { .. })), "{:?}", r);
+            seq += gaps[k];
+            inbox.accept(&cmd(&[0.5]), Some(&from(owner, seq)), 0.0, t).unwrap();
+            prop_assert!(inbox.take(t, &mut qd));
+            prop_assert_eq!(qd, [0.5]);
+        }
+    }
+
+    /// The owner's own id with any forged number: the owner's rising stream still passes
+    /// (a forged number either falls behind it, or is dropped as out of the window).
+    #[test]
+    fn forged_numbers_from_the_owners_id_cost_it_at_most_the_window(forged in any::<i64>()) {
+        let owner = [3; 16];
+        let window = 1000;
+        let inbox = CommandInbox::new(1, 0.05, "cmd").with_admission(Admission {
+            silence_s: 0.05,
+            seq_window: window,
+            clock_tolerance_s: 0.25,
+        });
+        let t0 = Instant::now();
+        inbox.accept(&cmd(&[0.5]), Some(&from(owner, 1)), 0.0, t0).unwrap();
+        let _ = inbox.accept(&cmd(&[-1.0]), Some(&from(owner, forged)), 0.0, t0);
+        let mut lost = 0;
+        for s in 2..(2 + 2 * window as i64) {
+            if inbox.accept(&cmd(&[0.5]), Some(&from(owner, s)), 0.0, t0).is_err() {
+                lost += 1;
+            }
+        }
+        prop_assert!(lost <= window, "{} lost", lost);
     }
 
     /// Attachments round-trip; anything else is none.
