@@ -31,9 +31,24 @@ struct Board {
 }
 
 /// All blackboards of a tree. Index 0 is the root blackboard.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct Blackboards {
     boards: Vec<Board>,
+    max_string_bytes: usize,
+}
+
+/// The default limit on a string that a script builds or an entry holds: 1 MiB. BT.CPP has
+/// none, so `s := s .. s` in a loop of 40 asks for a terabyte and aborts the process; here it
+/// is an error of the node that tried.
+pub const MAX_STRING_BYTES: usize = 1 << 20;
+
+impl Default for Blackboards {
+    fn default() -> Self {
+        Self {
+            boards: Vec::new(),
+            max_string_bytes: MAX_STRING_BYTES,
+        }
+    }
 }
 
 /// Where a key lives once scoping (`@`, remapping, `_autoremap`) is applied.
@@ -233,10 +248,48 @@ impl Blackboards {
         Ok(())
     }
 
+    /// The longest string a script may build or an entry may hold, bytes
+    /// ([`MAX_STRING_BYTES`] unless set).
+    pub fn max_string_bytes(&self) -> usize {
+        self.max_string_bytes
+    }
+
+    /// Sets [`max_string_bytes`](Self::max_string_bytes), for trees that really carry large
+    /// strings.
+    ///
+    /// ```
+    /// use bt_core::{Blackboards, Value};
+    /// let mut bbs = Blackboards::default();
+    /// let root = bbs.add("root", None, false);
+    /// bbs.set_max_string_bytes(8);
+    /// assert!(bbs.set(root, "short", Value::Str("12345678".into())).is_ok());
+    /// let e = bbs.set(root, "long", Value::Str("123456789".into())).unwrap_err();
+    /// assert!(e.contains("9 bytes") && e.contains("limit of 8"), "{e}");
+    /// ```
+    pub fn set_max_string_bytes(&mut self, n: usize) {
+        self.max_string_bytes = n;
+    }
+
+    /// An error unless a string of `len` bytes is within the limit.
+    pub fn check_string_len(&self, len: usize) -> Result<(), String> {
+        if len > self.max_string_bytes {
+            return Err(format!(
+                "a string of {len} bytes is over the limit of {} (Blackboards::set_max_string_bytes)",
+                self.max_string_bytes
+            ));
+        }
+        Ok(())
+    }
+
     /// Writes `value` under BehaviorTree.CPP's typed-entry rules: a new key gets the value's
     /// type; an entry whose type is not fixed takes the value and its type; a fixed entry gets
-    /// the value converted to its type.
+    /// the value converted to its type. A string longer than
+    /// [`max_string_bytes`](Self::max_string_bytes) is an error, and nothing is written.
     pub fn set(&mut self, bb: BbId, key: &str, value: Value) -> Result<(), String> {
+        if let Value::Str(s) = &value {
+            self.check_string_len(s.len())
+                .map_err(|m| format!("cannot write to entry [{key}]: {m}"))?;
+        }
         let (b, k) = self.target(bb, key);
         let natural = natural_type(&value);
         match self.boards[b].entries.get_mut(&k) {

@@ -710,8 +710,19 @@ impl Env<'_> {
         }
         match (op, l, r) {
             (Bin::Add, Value::Str(a), Value::Str(b))
-            | (Bin::Concat, Value::Str(a), Value::Str(b)) => Ok(Value::Str(format!("{a}{b}"))),
-            (Bin::Concat, a, b) => Ok(Value::Str(format!("{}{}", a.to_text(), b.to_text()))),
+            | (Bin::Concat, Value::Str(a), Value::Str(b)) => {
+                self.bbs
+                    .check_string_len(a.len() + b.len())
+                    .map_err(ScriptError)?;
+                Ok(Value::Str(format!("{a}{b}")))
+            }
+            (Bin::Concat, a, b) => {
+                let (a, b) = (a.to_text(), b.to_text());
+                self.bbs
+                    .check_string_len(a.len() + b.len())
+                    .map_err(ScriptError)?;
+                Ok(Value::Str(format!("{a}{b}")))
+            }
             _ => err("Operation not permitted"),
         }
     }
@@ -736,6 +747,7 @@ impl Env<'_> {
                 assign_name(op)
             ));
         };
+        let limit = self.bbs.max_string_bytes();
         let entry = self
             .bbs
             .get_mut(self.bb, key)
@@ -774,7 +786,14 @@ impl Env<'_> {
                         })
                     }
                     (c, Value::Str(s)) if op == Assign::Add => {
-                        Value::Str(format!("{}{s}", c.to_text()))
+                        let c = c.to_text();
+                        if c.len() + s.len() > limit {
+                            return err(format!(
+                                "a string of {} bytes is over the limit of {limit} (Blackboards::set_max_string_bytes)",
+                                c.len() + s.len()
+                            ));
+                        }
+                        Value::Str(format!("{c}{s}"))
                     }
                     _ => return err("Operator not supported for strings"),
                 };

@@ -231,3 +231,56 @@ fn a_tree_file_that_is_not_a_regular_file_is_refused() {
     assert!(e.contains("a directory"), "{e}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Ticks until the tree fails with an error (Repeat yields between its cycles).
+fn run_to_error(tree: &mut bt_core::Tree) -> String {
+    for _ in 0..100 {
+        match tree.tick(bt_core::TickMode::ExactlyOnce) {
+            Ok(bt_core::NodeStatus::Running) => {}
+            Ok(s) => panic!("the tree ended {s:?}, not with an error"),
+            Err(e) => return e.to_string(),
+        }
+    }
+    panic!("still running after 100 ticks")
+}
+
+/// The audit's tree: 170 bytes that double a string 40 times (a terabyte) aborted both
+/// binaries on memory. Now the Script node fails, naming itself and the limit, and the
+/// blackboard keeps its last good value.
+#[test]
+fn a_script_that_doubles_a_string_fails_at_the_limit_naming_the_node() {
+    let xml = r#"<root BTCPP_format="4"><BehaviorTree ID="T"><Sequence>
+        <Script code="s := 'ab'"/>
+        <Repeat num_cycles="40"><Script name="Double" code="s := s .. s"/></Repeat>
+      </Sequence></BehaviorTree></root>"#;
+    let mut f = bt_core::Factory::new();
+    f.load_text(xml).expect("loads");
+    let mut tree = f.create_tree(None).expect("creates");
+    let m = run_to_error(&mut tree);
+    assert!(m.contains("'Double'"), "names the node: {m}");
+    assert!(m.contains("over the limit of 1048576"), "{m}");
+    let bbs = tree.shared_blackboards();
+    let len = match &bbs.lock().get(0, "s").and_then(|e| e.value.clone()) {
+        Some(bt_core::Value::Str(s)) => s.len(),
+        v => panic!("{v:?}"),
+    };
+    assert_eq!(
+        len,
+        1 << 20,
+        "the last value within the limit (1 MiB exactly) stays"
+    );
+    // `+=` is held to the same limit, and the limit is the factory's to set.
+    let xml = r#"<root BTCPP_format="4"><BehaviorTree ID="T"><Sequence>
+        <Script code="s := 'abcd'"/>
+        <Repeat num_cycles="3"><Script name="Grow" code="s += s"/></Repeat>
+      </Sequence></BehaviorTree></root>"#;
+    let mut f = bt_core::Factory::new();
+    f.set_limits(bt_core::Limits {
+        max_string_bytes: 10,
+        ..Default::default()
+    });
+    f.load_text(xml).expect("loads");
+    let mut tree = f.create_tree(None).expect("creates");
+    let m = run_to_error(&mut tree);
+    assert!(m.contains("'Grow'") && m.contains("16 bytes"), "{m}");
+}

@@ -387,3 +387,217 @@ fn the_link_works_with_rmw_zenoh_keys() {
     assert_eq!(code, 143, "{sout}\n{serr}");
     assert!(sout.contains("out_of_order=0"), "{sout}");
 }
+
+/// A number after `key=` on the line.
+fn field(text: &str, line_has: &str, key: &str) -> Option<u64> {
+    text.lines()
+        .filter(|l| l.contains(line_has))
+        .flat_map(|l| l.split_whitespace())
+        .find_map(|t| t.strip_prefix(key))
+        .and_then(|v| {
+            v.trim_end_matches(|c: char| !c.is_ascii_digit())
+                .parse()
+                .ok()
+        })
+}
+
+#[test]
+fn a_stranger_on_the_network_cannot_command_the_served_robot() {
+    let dir = Dir::new("stranger");
+    let port = free_port();
+    let (robot_cfg, ctrl_cfg) = configs(&dir, port, "", "");
+    let robot = serve(&robot_cfg, &dir, "a");
+    let ctrl = run(&ctrl_cfg, None, &dir);
+    // A third process on the link (here a session of the test): it sees the joint states
+    // and the robot's status, and sends commands of its own once the controller owns the
+    // robot.
+    let mut stranger = ZenohRobot::connect(&ctrl_config(port), 7).expect("the stranger connects");
+    let t0 = Instant::now();
+    let owner = loop {
+        if let Some(o) = stranger.robot_status().and_then(|s| s.owner.clone()) {
+            break o;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(30), "no owner reported");
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    let mut q = [0.0; 7];
+    let t1 = Instant::now();
+    while t1.elapsed() < Duration::from_millis(1500) {
+        stranger.read_q(&mut q);
+        stranger.command(&[1.0, -1.0, 1.0, -1.0, 1.0, -1.0, 1.0], 1e-3);
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    stranger.command(&[0.0; 7], 1e-3);
+    let status = stranger.robot_status().expect("a status report");
+    drop(stranger);
+    let (code, out, err) = output(ctrl);
+    let (scode, sout, serr) = stop_serve(robot, &dir, "a");
+    assert_eq!(code, 0, "{out}\n{err}");
+    assert_eq!(scode, 143, "{sout}\n{serr}");
+    assert!(
+        out.lines()
+            .last()
+            .unwrap_or_default()
+            .contains("status=SUCCESS"),
+        "the controller's task is unaffected: {out}"
+    );
+    assert_eq!(
+        status.owner.as_deref(),
+        Some(owner.as_str()),
+        "the owner never changed"
+    );
+    let foreign = field(&sout, "serve end=", "foreign=").expect("foreign= in serve's summary");
+    assert!(
+        foreign > 100,
+        "the stranger's commands were dropped and counted: {sout}"
+    );
+    assert_eq!(field(&sout, "serve end=", "takeovers="), Some(0), "{sout}");
+    // The robot names the stranger in its log…
+    assert!(
+        serr.contains("while source") && serr.contains("owns the link"),
+        "{serr}"
+    );
+    // …and the controller hears of it too.
+    assert!(out.contains("robot's side"), "{out}");
+    assert!(
+        field(&out, "robot's side", "foreign=").is_some_and(|n| n > 0),
+        "{out}"
+    );
+    assert!(err.contains("sot-zenoh: robot: "), "{err}");
+}
+
+/// A CA, and a certificate and key signed by it for `localhost`, for the robot and the
+/// controller: made with openssl for this test alone.
+fn certificates(dir: &Dir) -> PathBuf {
+    let d = dir.0.join("certs");
+    std::fs::create_dir_all(&d).expect("certs dir");
+    let ossl = |args: &[&str]| {
+        let o = Command::new("openssl")
+            .args(args)
+            .current_dir(&d)
+            .output()
+            .expect("openssl runs (.ci/run installs it)");
+        assert!(
+            o.status.success(),
+            "openssl {args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    };
+    std::fs::write(d.join("ext.cnf"), "subjectAltName=DNS:localhost\n").expect("ext");
+    let ec = [
+        "-newkey",
+        "ec",
+        "-pkeyopt",
+        "ec_paramgen_curve:prime256v1",
+        "-nodes",
+    ];
+    let mut ca = vec!["req", "-x509", "-days", "2", "-subj", "/CN=sotbt test CA"];
+    ca.extend(ec);
+    ca.extend(["-keyout", "ca.key", "-out", "ca.pem"]);
+    ossl(&ca);
+    for who in ["robot", "controller"] {
+        let key = format!("{who}.key");
+        let csr = format!("{who}.csr");
+        let pem = format!("{who}.pem");
+        let mut req = vec!["req", "-subj", "/CN=localhost"];
+        req.extend(ec);
+        req.extend(["-keyout", &key, "-out", &csr]);
+        ossl(&req);
+        ossl(&[
+            "x509",
+            "-req",
+            "-in",
+            &csr,
+            "-CA",
+            "ca.pem",
+            "-CAkey",
+            "ca.key",
+            "-CAcreateserial",
+            "-days",
+            "2",
+            "-extfile",
+            "ext.cnf",
+            "-out",
+            &pem,
+        ]);
+    }
+    d
+}
+
+#[test]
+fn the_link_runs_over_mutual_tls_and_refuses_a_peer_without_a_certificate() {
+    let dir = Dir::new("tls");
+    let port = free_port();
+    let certs = certificates(&dir);
+    let c = |f: &str| certs.join(f).display().to_string();
+    let robot_cfg = dir.file(
+        "robot.json",
+        &format!(
+            r#"{{ "listen": ["tls/localhost:{port}"], "scouting": false,
+                 "zenoh": {{ "transport": {{ "link": {{ "tls": {{
+                     "root_ca_certificate": "{}", "listen_private_key": "{}",
+                     "listen_certificate": "{}", "enable_mtls": true }} }} }} }} }}"#,
+            c("ca.pem"),
+            c("robot.key"),
+            c("robot.pem")
+        ),
+    );
+    // The controller's side in a Zenoh file of its own, named relative to the link's file.
+    dir.file(
+        "zenoh-ctrl.json5",
+        &format!(
+            r#"{{ transport: {{ link: {{ tls: {{
+                 root_ca_certificate: "{}", connect_private_key: "{}",
+                 connect_certificate: "{}", enable_mtls: true }} }} }} }}"#,
+            c("ca.pem"),
+            c("controller.key"),
+            c("controller.pem")
+        ),
+    );
+    let ctrl_cfg = dir.file(
+        "ctrl.json",
+        &format!(
+            r#"{{ "connect": ["tls/localhost:{port}"], "scouting": false,
+                 "connect_timeout_ms": 15000, "zenoh_config": "zenoh-ctrl.json5" }}"#
+        ),
+    );
+    let robot = serve(&robot_cfg, &dir, "a");
+    // No certificate: TLS without the client's half of mutual TLS is refused…
+    let no_cert = LinkConfig {
+        connect: vec![format!("tls/localhost:{port}")],
+        scouting: false,
+        connect_timeout_ms: 3000.0,
+        zenoh: serde_json::from_str(&format!(
+            r#"{{ "transport": {{ "link": {{ "tls": {{ "root_ca_certificate": "{}" }} }} }} }}"#,
+            c("ca.pem")
+        ))
+        .expect("json"),
+        ..LinkConfig::default()
+    };
+    let e = ZenohRobot::connect(&no_cert, 7).err().expect("refused");
+    assert!(e.to_string().contains("no joint state"), "{e}");
+    // …and so is plain TCP to the TLS port.
+    let plain = LinkConfig {
+        connect: vec![format!("tcp/127.0.0.1:{port}")],
+        connect_timeout_ms: 3000.0,
+        ..ctrl_config(port)
+    };
+    assert!(ZenohRobot::connect(&plain, 7).is_err());
+    // The controller with its certificate runs the framework example.
+    let ctrl = run(&ctrl_cfg, None, &dir);
+    let (code, out, err) = output(ctrl);
+    let (scode, sout, serr) = stop_serve(robot, &dir, "a");
+    assert_eq!(code, 0, "{out}\n{err}\n{serr}");
+    assert!(
+        out.lines()
+            .last()
+            .unwrap_or_default()
+            .contains("status=SUCCESS"),
+        "{out}"
+    );
+    assert_eq!(scode, 143, "{sout}\n{serr}");
+    assert!(
+        !serr.contains("warning: listening"),
+        "a TLS endpoint is not reported as open: {serr}"
+    );
+}

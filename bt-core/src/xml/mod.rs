@@ -199,6 +199,10 @@ pub struct Limits {
     pub max_depth: usize,
     /// Most nodes one created tree may have (100,000).
     pub max_nodes: usize,
+    /// The longest string a script may build or a blackboard entry hold, bytes
+    /// ([`MAX_STRING_BYTES`](crate::blackboard::MAX_STRING_BYTES), 1 MiB): past it the node
+    /// that tried fails with an error naming it.
+    pub max_string_bytes: usize,
 }
 
 impl Default for Limits {
@@ -208,6 +212,7 @@ impl Default for Limits {
             max_subtree_depth: 64,
             max_depth: parse::MAX_DEPTH,
             max_nodes: 100_000,
+            max_string_bytes: crate::blackboard::MAX_STRING_BYTES,
         }
     }
 }
@@ -580,7 +585,11 @@ impl Factory {
         let mut b = Build {
             factory: self,
             nodes: Vec::new(),
-            bbs: Blackboards::default(),
+            bbs: {
+                let mut bbs = Blackboards::default();
+                bbs.set_max_string_bytes(self.limits.max_string_bytes);
+                bbs
+            },
             stack: Vec::new(),
             depth: 0,
         };

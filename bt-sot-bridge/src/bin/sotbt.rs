@@ -1239,6 +1239,9 @@ fn serve(
         ),
         ServeEvent::Rejected(m) => warn!("sotbt serve: rejected: {m}"),
         ServeEvent::Notice(m) => warn!("sotbt serve: {m}"),
+        ServeEvent::Overrun { gap_ms, at_s } => warn!(
+            "sotbt serve: t={at_s:.3} s: {gap_ms:.1} ms between two joint states: this process was late (a loaded machine?)"
+        ),
     })
     .map_err(|e| e.to_string())?;
     let c = report.commands;
@@ -1259,7 +1262,7 @@ fn serve(
         );
     }
     say!(
-        "serve end={} cycles={} time_s={:.3} commands_accepted={} out_of_order={} stale={} rejected={} future={} out_of_window={} foreign={} takeovers={} watchdog_stops={}",
+        "serve end={} cycles={} time_s={:.3} commands_accepted={} out_of_order={} stale={} rejected={} future={} out_of_window={} foreign={} takeovers={} watchdog_stops={} max_gap_ms={:.1} max_gap_at_s={:.3}",
         if interrupted {
             "interrupted"
         } else {
@@ -1275,7 +1278,9 @@ fn serve(
         c.out_of_window,
         c.foreign,
         c.takeovers,
-        report.watchdog_stops
+        report.watchdog_stops,
+        report.max_gap_ms,
+        report.max_gap_at_s
     );
     Ok(if interrupted {
         code::SIGNAL_BASE + which.load(Ordering::Relaxed) as u8

@@ -326,19 +326,24 @@ impl ZenohRobot {
                     // This thread, not the control thread, tells of every stop the link
                     // causes: it wakes with every command, and every 100 ms without.
                     let mut stopped_at: Option<Instant> = None;
+                    let began = Instant::now();
                     loop {
                         let stopping = stop.load(Ordering::Acquire);
                         let now = Instant::now();
                         match (inbox.health(now), stopped_at) {
                             (Health::Ok, Some(t)) => {
                                 eprintln!(
-                                    "sot-zenoh: joint states current again after {:.1} ms: the controller resumes",
+                                    "sot-zenoh: t={:.3} s: joint states current again after {:.1} ms: the controller resumes",
+                                    now.saturating_duration_since(began).as_secs_f64(),
                                     now.saturating_duration_since(t).as_secs_f64() * 1e3
                                 );
                                 stopped_at = None;
                             }
                             (h, None) if !h.is_ok() && sent > 0 => {
-                                eprintln!("sot-zenoh: the controller holds zero velocity: {h}");
+                                eprintln!(
+                                    "sot-zenoh: t={:.3} s: the controller holds zero velocity: {h}",
+                                    now.saturating_duration_since(began).as_secs_f64()
+                                );
                                 stopped_at = Some(now);
                             }
                             _ => {}
@@ -591,6 +596,15 @@ pub enum ServeEvent {
     },
     /// A command was rejected (wrong length, not finite, not CDR).
     Rejected(String),
+    /// The loop published two joint states this far apart (more than ten periods): the
+    /// robot's own process was late (a starved CPU, a slow step), which a controller with
+    /// a tight state limit sees as a stale state.
+    Overrun {
+        /// The gap, ms.
+        gap_ms: f64,
+        /// When it ended, s after the start.
+        at_s: f64,
+    },
     /// Something about who commands the robot: a foreign source's commands dropped, a new
     /// source taking over from a silent one, forged-looking sequence numbers or stamps.
     Notice(String),
@@ -612,6 +626,12 @@ pub struct ServeReport {
     pub watchdog_stops: u64,
     /// Wall time, s.
     pub time_s: f64,
+    /// The longest time between two joint states published, ms: a loop that overran
+    /// (a slow physics step, a starved process) shows here before the controller calls
+    /// the state stale.
+    pub max_gap_ms: f64,
+    /// When that longest gap ended, s after the start.
+    pub max_gap_at_s: f64,
 }
 
 /// The robot's side: exposes `robot` (joints `names`) over the keys of `cfg` until `stop`
@@ -759,6 +779,9 @@ pub fn serve(
     };
     let mut buf;
     let mut status = LinkStatus::default();
+    let mut last_published: Option<Instant> = None;
+    let (mut max_gap_ms, mut max_gap_at_s) = (0.0f64, 0.0f64);
+    let overrun_ms = 10.0 * period.as_secs_f64() * 1e3;
     let mut status_sent: Option<Instant> = None;
     while !stop.load(Ordering::Relaxed) && duration.is_none_or(|d| start.elapsed() < d) {
         let now = Instant::now();
@@ -840,6 +863,19 @@ pub fn serve(
             source,
         };
         let _ = state_pub.put(buf).attachment(a.to_bytes().to_vec()).wait();
+        let published = Instant::now();
+        if let Some(p) = last_published {
+            let gap = published.saturating_duration_since(p).as_secs_f64() * 1e3;
+            let at_s = published.saturating_duration_since(start).as_secs_f64();
+            if gap > max_gap_ms {
+                max_gap_ms = gap;
+                max_gap_at_s = at_s;
+            }
+            if gap > overrun_ms {
+                on_event(ServeEvent::Overrun { gap_ms: gap, at_s });
+            }
+        }
+        last_published = Some(published);
         if let Some(p) = &pose_pub {
             let t = cycles as f64 * dt;
             if let Some(e) = robot.tracker().and_then(|tr| {
@@ -874,6 +910,8 @@ pub fn serve(
         commands: inbox.counts(),
         watchdog_stops,
         time_s: start.elapsed().as_secs_f64(),
+        max_gap_ms,
+        max_gap_at_s,
     })
 }
 
