@@ -149,6 +149,20 @@ pub(crate) fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * p).round() as usize]
 }
 
+/// The error that ends a run when the robot reports [`Health::Fault`].
+fn fault_error(robot: &dyn RobotInterface) -> TickError {
+    TickError(format!(
+        "the robot reports a fault: {}; zero velocity commanded, the run ends",
+        robot
+            .fault()
+            .unwrap_or_else(|| "it gave no reason".to_owned())
+    ))
+}
+
+/// The longest a runner's thread sleeps at once: a stop request, the time limit or a fault
+/// is seen within this, whatever the rates.
+const SLICE: Duration = Duration::from_millis(50);
+
 /// Runs the tree and the controller in lockstep on simulated time. Deterministic: the same
 /// inputs give the same run.
 pub fn run_lockstep(
@@ -207,6 +221,10 @@ pub fn run_lockstep(
         times.record(t0.elapsed().as_secs_f64() * 1e6);
         robot.command(qdot, cfg.dt);
         cycles += 1;
+        if robot.health() == Health::Fault {
+            failure = Some(fault_error(robot));
+            break;
+        }
         robot.read_q(&mut q);
         if let Some(hw) = &hw {
             hw.sync(robot, &q, cycles as f64 * cfg.dt);
@@ -316,11 +334,16 @@ pub fn run_threaded_with<R: RobotInterface + 'static>(
     mut on_bt: impl FnMut(bool),
 ) -> Result<(RunResult, Controller, R), TickError> {
     let stop = Arc::new(AtomicBool::new(false));
+    // Set by the control thread when the robot reports a fault; the BT thread then ends the
+    // run.
+    let faulted = Arc::new(AtomicBool::new(false));
     let start = Instant::now();
+    let deadline = start.checked_add(cfg.max_time);
     let hw = controller.hardware().cloned();
     let period = cfg.control_period;
     let control = {
         let stop = stop.clone();
+        let faulted = faulted.clone();
         std::thread::spawn(move || {
             let n = controller.dof();
             let mut q = vec![0.0; n];
@@ -337,6 +360,10 @@ pub fn run_threaded_with<R: RobotInterface + 'static>(
                 let t = now_us * 1e-6;
                 let (qdot, _) = controller.cycle(&q, t, robot.health());
                 robot.command(qdot, period.as_secs_f64());
+                if robot.health() == Health::Fault {
+                    faulted.store(true, Ordering::Release);
+                    break;
+                }
                 let t_after = start.elapsed().as_secs_f64();
                 if let Some(hw) = controller.hardware() {
                     hw.sync(&mut robot, &q, t_after);
@@ -345,9 +372,13 @@ pub fn run_threaded_with<R: RobotInterface + 'static>(
                 times.record(t0.elapsed().as_secs_f64() * 1e6);
                 cycles += 1;
                 let due = start + Duration::from_secs_f64(next_due_us * 1e-6);
-                let now = Instant::now();
-                if due > now {
-                    std::thread::sleep(due - now);
+                // In slices: a slow control rate still sees the stop at once.
+                loop {
+                    let now = Instant::now();
+                    if due <= now || stop.load(Ordering::Relaxed) {
+                        break;
+                    }
+                    std::thread::sleep((due - now).min(SLICE));
                 }
             }
             // The last command of the run: zero velocity.
@@ -363,6 +394,9 @@ pub fn run_threaded_with<R: RobotInterface + 'static>(
     while start.elapsed() < cfg.max_time {
         if stop_requested(cfg.stop.as_ref()) {
             end = RunEnd::Interrupted;
+            break;
+        }
+        if faulted.load(Ordering::Acquire) {
             break;
         }
         let t0 = Instant::now();
@@ -390,10 +424,19 @@ pub fn run_threaded_with<R: RobotInterface + 'static>(
             // Sleep in slices so that a stop request is seen within 50 ms, and wake at the
             // tree's timers: a Timeout halts its child at its deadline, not at the next tick,
             // and the stack loses that child's tasks at once.
-            let wake = t0 + p;
+            // Never past the time limit, whatever the period.
+            let wake = match (t0.checked_add(p), deadline) {
+                (Some(w), Some(d)) => w.min(d),
+                (Some(w), None) => w,
+                (None, Some(d)) => d,
+                (None, None) => t0 + Duration::from_secs(3600),
+            };
             loop {
                 let now = Instant::now();
-                if now >= wake || stop_requested(cfg.stop.as_ref()) {
+                if now >= wake
+                    || stop_requested(cfg.stop.as_ref())
+                    || faulted.load(Ordering::Acquire)
+                {
                     break;
                 }
                 // The tree's timers read BT time: keep it current while the tree sleeps.
@@ -438,6 +481,9 @@ pub fn run_threaded_with<R: RobotInterface + 'static>(
     }
     let (controller, robot, times, deadlines, cycles) =
         joined.map_err(|_| TickError("the control thread panicked".into()))?;
+    if faulted.load(Ordering::Acquire) && result.is_ok() {
+        result = Err(fault_error(&robot));
+    }
     result?;
     Ok((
         RunResult {

@@ -204,6 +204,7 @@ impl SharedStack {
             Health::NoState => (1, 0.0, 0.0),
             Health::Stale { age_s, limit_s } => (2, age_s, limit_s),
             Health::Rejected => (3, 0.0, 0.0),
+            Health::Fault => (4, 0.0, 0.0),
         };
         self.health_age.store(age.to_bits(), Ordering::Relaxed);
         self.health_limit.store(limit.to_bits(), Ordering::Relaxed);
@@ -220,6 +221,7 @@ impl SharedStack {
                 age_s: f64::from_bits(self.health_age.load(Ordering::Relaxed)),
                 limit_s: f64::from_bits(self.health_limit.load(Ordering::Relaxed)),
             },
+            4 => Health::Fault,
             _ => Health::Rejected,
         }
     }

@@ -105,3 +105,105 @@ fn a_stale_robot_is_held_at_zero_and_the_run_resumes() {
     // And the stack's view is healthy again at the end.
     assert!(s.stack.robot_health().is_ok());
 }
+
+/// The kinematic robot, at fault from command `at` on (a physics world that diverged).
+struct Faulty {
+    inner: SimulatedRobot,
+    commands: Arc<Mutex<Vec<Vec<f64>>>>,
+    at: usize,
+}
+
+impl RobotInterface for Faulty {
+    fn read_q(&mut self, q: &mut [f64]) {
+        self.inner.read_q(q);
+    }
+    fn command(&mut self, qdot: &[f64], dt: f64) {
+        self.commands.lock().unwrap().push(qdot.to_vec());
+        self.inner.command(qdot, dt);
+    }
+    fn health(&self) -> Health {
+        if self.commands.lock().unwrap().len() >= self.at {
+            Health::Fault
+        } else {
+            Health::Ok
+        }
+    }
+    fn fault(&self) -> Option<String> {
+        Some("joint 3 is NaN".into())
+    }
+}
+
+#[test]
+fn a_robot_at_fault_ends_the_run_with_zero_velocity_and_an_error_naming_it() {
+    for threaded in [false, true] {
+        let mut s = Session::new(
+            TREE,
+            Path::new("t.xml"),
+            Arc::new(Panda::new()),
+            &Panda::NEUTRAL,
+        )
+        .unwrap();
+        let commands = Arc::new(Mutex::new(Vec::new()));
+        let robot = Faulty {
+            inner: SimulatedRobot::new(&Panda::new(), &Panda::NEUTRAL),
+            commands: commands.clone(),
+            at: 200,
+        };
+        let e = if threaded {
+            let cfg = bt_sot_bridge::runner::Threaded {
+                max_time: std::time::Duration::from_secs(600),
+                ..Default::default()
+            };
+            let controller = std::mem::replace(
+                &mut s.controller,
+                bt_sot_bridge::controller::Controller::new(
+                    Arc::new(Panda::new()),
+                    s.stack.clone(),
+                    Default::default(),
+                ),
+            );
+            bt_sot_bridge::runner::run_threaded(
+                &mut s.tree,
+                s.stack.clone(),
+                s.clock.clone(),
+                controller,
+                robot,
+                cfg,
+                |_, _| {},
+            )
+            .err()
+            .expect("the fault ends the run with an error")
+        } else {
+            let mut robot = robot;
+            run_lockstep(
+                &mut s.tree,
+                &s.stack,
+                &s.clock,
+                &mut s.controller,
+                &mut robot,
+                Lockstep {
+                    max_time: 600.0,
+                    ..Lockstep::default()
+                },
+                |_| {},
+            )
+            .err()
+            .expect("the fault ends the run with an error")
+        };
+        assert!(
+            e.0.contains("the robot reports a fault: joint 3 is NaN"),
+            "{threaded}: {e}"
+        );
+        let c = commands.lock().unwrap();
+        assert!(
+            c[c.len() - 2].iter().any(|v| *v != 0.0),
+            "moving until then"
+        );
+        assert!(
+            c.last().unwrap().iter().all(|v| *v == 0.0),
+            "the last command is zero velocity"
+        );
+        // Long before the time limit: the fault, not the clock, ended it.
+        assert!(c.len() < 1000, "{threaded}: {} commands", c.len());
+    }
+}

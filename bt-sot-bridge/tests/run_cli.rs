@@ -489,6 +489,20 @@ fn absurd_counts_are_errors_naming_the_flag() {
         (&["bench", "--states", "1000000000000"], "--states"),
         (&["bench", "--passes", "1000000000"], "--passes"),
         (&["bench", "--sim", "--runs", "1000000"], "--runs"),
+        // The audit's run that ignored its duration.
+        (
+            &[
+                "run",
+                "--bt-hz",
+                "1e-9",
+                "--sot-hz",
+                "1e-9",
+                "--duration",
+                "2",
+            ],
+            "--sot-hz",
+        ),
+        (&["run", "--bt-hz", "1e-9", "--duration", "2"], "--bt-hz"),
     ] {
         let o = sotbt().args(args).output().unwrap();
         let e = String::from_utf8_lossy(&o.stderr);
@@ -498,5 +512,39 @@ fn absurd_counts_are_errors_naming_the_flag() {
     }
     // Nothing was run, so nothing was written.
     assert!(!dir.join("out").join("trials.csv").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// At the slowest rates allowed, threaded, the run still ends at its --duration: the
+/// threads sleep in slices and never past the limit.
+#[test]
+fn the_duration_is_honoured_at_the_slowest_rates() {
+    let dir = scratch("slow-rates");
+    let out = dir.join("out");
+    let o = sotbt()
+        .args([
+            "run",
+            "--threaded",
+            "--bt-hz",
+            "0.01",
+            "--sot-hz",
+            "1",
+            "--duration",
+            "2",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let summary = stdout.lines().last().unwrap_or_default();
+    // The run's own clock: it stopped at its limit, not after the BT's 100 s period.
+    let wall: f64 = summary
+        .split_whitespace()
+        .find_map(|t| t.strip_prefix("wall_time_s="))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("wall_time_s in {summary}"));
+    assert!((2.0..60.0).contains(&wall), "{summary}");
+    assert!(summary.contains("end=time_limit"), "{summary}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

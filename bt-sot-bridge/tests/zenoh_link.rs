@@ -405,7 +405,14 @@ fn field(text: &str, line_has: &str, key: &str) -> Option<u64> {
 fn a_stranger_on_the_network_cannot_command_the_served_robot() {
     let dir = Dir::new("stranger");
     let port = free_port();
-    let (robot_cfg, ctrl_cfg) = configs(&dir, port, "", "");
+    // Generous limits: this test is about who commands, and must pass on a loaded machine
+    // (the stranger's own loop loads it too), where a 20 ms limit sees stale states.
+    let (robot_cfg, ctrl_cfg) = configs(
+        &dir,
+        port,
+        r#", "command_timeout_ms": 500"#,
+        r#", "state_timeout_ms": 250"#,
+    );
     let robot = serve(&robot_cfg, &dir, "a");
     let ctrl = run(&ctrl_cfg, None, &dir);
     // A third process on the link (here a session of the test): it sees the joint states
@@ -533,7 +540,7 @@ fn the_link_runs_over_mutual_tls_and_refuses_a_peer_without_a_certificate() {
     let robot_cfg = dir.file(
         "robot.json",
         &format!(
-            r#"{{ "listen": ["tls/localhost:{port}"], "scouting": false,
+            r#"{{ "listen": ["tls/localhost:{port}"], "scouting": false, "command_timeout_ms": 500,
                  "zenoh": {{ "transport": {{ "link": {{ "tls": {{
                      "root_ca_certificate": "{}", "listen_private_key": "{}",
                      "listen_certificate": "{}", "enable_mtls": true }} }} }} }} }}"#,
@@ -558,7 +565,8 @@ fn the_link_runs_over_mutual_tls_and_refuses_a_peer_without_a_certificate() {
         "ctrl.json",
         &format!(
             r#"{{ "connect": ["tls/localhost:{port}"], "scouting": false,
-                 "connect_timeout_ms": 15000, "zenoh_config": "zenoh-ctrl.json5" }}"#
+                 "connect_timeout_ms": 15000, "state_timeout_ms": 250,
+                 "zenoh_config": "zenoh-ctrl.json5" }}"#
         ),
     );
     let robot = serve(&robot_cfg, &dir, "a");

@@ -52,6 +52,11 @@ pub trait RobotInterface: Send {
     fn health(&self) -> Health {
         Health::Ok
     }
+    /// Why the robot is at [`Health::Fault`], in words (`None` when it is not). Called once,
+    /// when a runner ends the run, not in the control loop.
+    fn fault(&self) -> Option<String> {
+        None
+    }
     /// The driver as [`Any`](std::any::Any), so that whoever owns it behind a
     /// `Box<dyn RobotInterface>` (a runner, a session) can reach its own API after a run.
     fn as_any(&self) -> Option<&dyn std::any::Any> {
@@ -88,6 +93,10 @@ pub enum Health {
     /// The joint states that arrive are rejected (unknown or missing joints, say); the driver
     /// says why in its own log.
     Rejected,
+    /// The robot cannot go on (a simulated world whose state is no longer a number, a
+    /// hardware error); [`RobotInterface::fault`] says why. A runner ends the run: zero
+    /// velocity, the tree halted, an error naming the fault.
+    Fault,
 }
 
 impl Health {
@@ -109,6 +118,7 @@ impl std::fmt::Display for Health {
                 limit_s * 1e3
             ),
             Health::Rejected => f.write_str("the robot's joint states are rejected"),
+            Health::Fault => f.write_str("the robot reports a fault"),
         }
     }
 }

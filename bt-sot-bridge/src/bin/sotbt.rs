@@ -677,6 +677,12 @@ fn check_rates(a: &RunArgs<'_>) -> Result<(), String> {
         if hz > 100_000.0 {
             return Err(format!("{flag} {hz}: at most 100000 Hz"));
         }
+        // Below these a "controller" moves the robot blind for seconds per command, and
+        // a run could not end near its --duration.
+        let min = if flag == "--sot-hz" { 1.0 } else { 0.01 };
+        if hz < min {
+            return Err(format!("{flag} {hz}: at least {min} Hz"));
+        }
         period_of(flag, hz)?;
     }
     if a.duration.is_nan() || a.duration <= 0.0 {

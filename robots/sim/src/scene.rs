@@ -559,8 +559,80 @@ impl Scene {
                 Some(x) => Err((field.into(), format!("must be finite, found {x}"))),
             }
         }
+        // Physical ranges, wide enough for any real robot cell, narrow enough that the
+        // physics world neither overflows nor takes hours per simulated second.
+        fn within(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), (String, String)> {
+            if v.is_finite() && (lo..=hi).contains(&v) {
+                Ok(())
+            } else {
+                Err((
+                    field.into(),
+                    format!("must be between {lo} and {hi}, found {v}"),
+                ))
+            }
+        }
+        fn each_within(field: &str, v: &[f64], lo: f64, hi: f64) -> Result<(), (String, String)> {
+            for (i, x) in v.iter().enumerate() {
+                within(&format!("{field}[{i}]"), *x, lo, hi)?;
+            }
+            Ok(())
+        }
         let p = &self.physics;
         pos("physics.dt", p.dt)?;
+        if p.dt < 1e-5 {
+            return Err((
+                "physics.dt".into(),
+                format!(
+                    "{} s is finer than 1e-5 s: a simulated second would take 100,000 steps or more",
+                    p.dt
+                ),
+            ));
+        }
+        within("physics.gravity", p.gravity, -100.0, 100.0)?;
+        within("physics.contact_hz", p.contact_hz, 1e-3, 1e5)?;
+        within("physics.static_contact_hz", p.static_contact_hz, 1e-3, 1e5)?;
+        within(
+            "physics.contact_damping_ratio",
+            p.contact_damping_ratio,
+            1e-6,
+            100.0,
+        )?;
+        let r = &self.robot;
+        within("robot.motor_stiffness", r.motor_stiffness, 1e-6, 1e9)?;
+        within("robot.motor_damping", r.motor_damping, 1e-6, 1e8)?;
+        within(
+            "robot.max_tracking_lag_rad",
+            r.max_tracking_lag_rad,
+            1e-6,
+            std::f64::consts::PI,
+        )?;
+        within("robot.torque_scale", r.torque_scale, 1e-6, 100.0)?;
+        let g = &self.gripper;
+        within("gripper.max_force", g.max_force, 1e-6, 1e4)?;
+        within("gripper.speed", g.speed, 1e-6, 10.0)?;
+        within("gripper.pad_friction", g.pad_friction, 0.0, 10.0)?;
+        within("gripper.motor_damping", g.motor_damping, 1e-6, 1e10)?;
+        let t = &self.table;
+        within("table.top_z", t.top_z, -2.0, 2.0)?;
+        each_within("table.center", &t.center, -10.0, 10.0)?;
+        each_within("table.size", &t.size, 1e-3, 20.0)?;
+        within("table.friction", t.friction, 0.0, 10.0)?;
+        let ra = &self.ramp;
+        each_within("ramp.foot", &ra.foot, -10.0, 10.0)?;
+        within("ramp.length", ra.length, 1e-3, 10.0)?;
+        within("ramp.width", ra.width, 1e-3, 10.0)?;
+        within("ramp.sink", ra.sink, 0.0, 0.1)?;
+        within("ramp.platform_length", ra.platform_length, 1e-3, 10.0)?;
+        within("ramp.friction", ra.friction, 0.0, 10.0)?;
+        let c = &self.cube;
+        within("cube.size", c.size, 5e-3, 1.0)?;
+        within("cube.mass", c.mass, 1e-3, 100.0)?;
+        within("cube.friction", c.friction, 0.0, 10.0)?;
+        let cam = &self.camera;
+        each_within("camera.position", &cam.position, -50.0, 50.0)?;
+        each_within("camera.look_at", &cam.look_at, -50.0, 50.0)?;
+        within("camera.rate_hz", cam.rate_hz, 1e-3, 1e4)?;
+        within("camera.latency_s", cam.latency_s, 0.0, 10.0)?;
         if p.dt > 0.01 {
             return Err((
                 "physics.dt".into(),

@@ -13,7 +13,7 @@ use rapier3d_f64::prelude::{
     MultibodyDofCoupling, MultibodyJointHandle, PhysicsWorld, Ray, RigidBodyBuilder,
     RigidBodyHandle, SpringCoefficients,
 };
-use sot_core::driver::{Gripper, ObjectEstimate, ObjectTracker, RobotInterface};
+use sot_core::driver::{Gripper, Health, ObjectEstimate, ObjectTracker, RobotInterface};
 use sot_core::perception::FilteredTracker;
 
 use crate::camera::{MarkerTracker, Sight, view_axes};
@@ -150,6 +150,8 @@ pub struct SimWorld {
     sum_sq: f64,
     max_err: f64,
     rejected: u64,
+    /// Why the world cannot go on (its state stopped being a number), once it happened.
+    fault: Option<String>,
     gripper: GripperMode,
     finger_still: f64,
     finger_prev: f64,
@@ -564,6 +566,7 @@ impl SimWorld {
             sum_sq: 0.0,
             max_err: 0.0,
             rejected: 0,
+            fault: None,
             gripper: GripperMode::Idle,
             finger_still: 0.0,
             finger_prev: 0.0,
@@ -670,8 +673,37 @@ impl SimWorld {
         }
     }
 
-    /// One physics step with the arm tracking `qdot`.
+    /// Whether the arm's joints and the cube's pose are numbers; if not, the world is at
+    /// fault from now on, and says where it diverged.
+    fn state_is_finite(&mut self) -> bool {
+        if let Some(i) = self.q.iter().position(|v| !v.is_finite()) {
+            self.fault = Some(format!(
+                "the physics world diverged at t = {:.3} s: joint {} is {}",
+                self.time,
+                i + 1,
+                self.q[i]
+            ));
+            return false;
+        }
+        let cube = self.cube_pose();
+        if !(cube.translation.vector.iter().all(|v| v.is_finite())
+            && cube.rotation.coords.iter().all(|v| v.is_finite()))
+        {
+            self.fault = Some(format!(
+                "the physics world diverged at t = {:.3} s: the cube's pose is not a number",
+                self.time
+            ));
+            return false;
+        }
+        true
+    }
+
+    /// One physics step with the arm tracking `qdot`. A world whose state is no longer a
+    /// number stops stepping, and says so ([`Health::Fault`]).
     fn step(&mut self, qdot: &[f64; 7]) {
+        if self.fault.is_some() || !self.state_is_finite() {
+            return;
+        }
         let dt = self.scene.physics.dt;
         let lag = self.scene.robot.max_tracking_lag_rad;
         let l = &self.limits;
@@ -693,6 +725,10 @@ impl SimWorld {
         self.world.step();
         self.time += dt;
         self.refresh_q();
+        if !self.state_is_finite() {
+            return;
+        }
+        let cube = self.cube_pose();
         for i in 0..7 {
             let e = self.q_cmd[i] - self.q[i];
             self.sum_sq += e * e;
@@ -723,7 +759,7 @@ impl SimWorld {
             self.finger_still = 0.0;
         }
         self.finger_prev = w;
-        let pose = self.cube_pose();
+        let pose = cube;
         let sight = if self.camera.inner().frame_due(self.time) {
             self.sight(&pose.translation.vector)
         } else {
@@ -1188,6 +1224,9 @@ impl SimWorld {
     }
 }
 
+/// The most physics steps one command runs (100 s at the default 1 ms).
+pub const MAX_STEPS_PER_COMMAND: u64 = 100_000;
+
 impl RobotInterface for SimWorld {
     fn read_q(&mut self, q: &mut [f64]) {
         for (o, v) in q.iter_mut().zip(self.q) {
@@ -1202,10 +1241,22 @@ impl RobotInterface for SimWorld {
             // A bad command holds the arm where it is, never a NaN state.
             self.rejected += 1;
         }
-        let n = ((dt / self.scene.physics.dt).round() as u64).max(1);
+        // At most MAX_STEPS_PER_COMMAND steps: a command for a longer time (a controller
+        // at a fraction of a hertz) is cut short rather than hanging the caller.
+        let n = ((dt / self.scene.physics.dt).round() as u64).clamp(1, MAX_STEPS_PER_COMMAND);
         for _ in 0..n {
             self.step(&v);
         }
+    }
+    fn health(&self) -> Health {
+        if self.fault.is_some() {
+            Health::Fault
+        } else {
+            Health::Ok
+        }
+    }
+    fn fault(&self) -> Option<String> {
+        self.fault.clone()
     }
     fn gripper(&mut self) -> Option<&mut dyn Gripper> {
         Some(self)
@@ -1253,5 +1304,30 @@ impl ObjectTracker for MarkerTracker {
     }
     fn latest(&self, t: f64) -> Option<ObjectEstimate> {
         self.published(t)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A state that stopped being a number (what gravity 1e12 or a dt of 5e-324 did before
+    /// the scene check refused them) used to panic in the next step's clamp. Now the world
+    /// is at fault and says why, and it steps no further.
+    #[test]
+    fn a_world_whose_state_is_not_a_number_is_a_fault_not_a_panic() {
+        let mut w = SimWorld::new(Scene::embedded(), 1).expect("the embedded scene");
+        w.command(&[0.1; 7], 0.01);
+        assert_eq!(w.health(), Health::Ok);
+        assert_eq!(w.fault(), None);
+        // What a diverged solver leaves: a joint that is NaN.
+        w.q[2] = f64::NAN;
+        w.command(&[0.1; 7], 0.01);
+        assert_eq!(w.health(), Health::Fault);
+        let why = w.fault().expect("a reason");
+        assert!(why.contains("diverged") && why.contains("joint"), "{why}");
+        let t = w.time();
+        w.command(&[0.1; 7], 0.01);
+        assert_eq!(w.time(), t, "a faulted world steps no further");
     }
 }

@@ -290,6 +290,20 @@ fn bad_scenes_and_bad_cube_poses_are_errors_naming_the_field() {
         (r#"{"cube": {"start": [3.0, 0.0, 0.0]}}"#, "cube.start"),
         (r#"{"gripper": {"force": 100}}"#, "gripper.force"),
         (r#"{"physics": {"dt": 0.5}}"#, "physics.dt"),
+        // The audit's values, which the check used to pass and the world then panicked on
+        // (a clamp on NaN) or hung in (1e300 steps a second).
+        (r#"{"physics": {"gravity": 1e12}}"#, "physics.gravity"),
+        (r#"{"physics": {"dt": 5e-324}}"#, "physics.dt"),
+        (r#"{"physics": {"dt": 1e-300}}"#, "physics.dt"),
+        (r#"{"cube": {"mass": 1e30}}"#, "cube.mass"),
+        (r#"{"cube": {"size": 1e-9}}"#, "cube.size"),
+        (r#"{"table": {"friction": 1e300}}"#, "table.friction"),
+        (r#"{"table": {"size": [1.0, 1e300]}}"#, "table.size[1]"),
+        (
+            r#"{"robot": {"motor_stiffness": 1e300}}"#,
+            "robot.motor_stiffness",
+        ),
+        (r#"{"gripper": {"speed": 1e6}}"#, "gripper.speed"),
         ("{\"physics\": ", ""),
     ];
     for (text, field) in cases {
