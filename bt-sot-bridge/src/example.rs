@@ -4,7 +4,7 @@
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, PoisonError};
 
 use bt_core::{Factory, NodeStatus, Tree};
@@ -37,6 +37,9 @@ pub struct Session {
     pub robot: Box<dyn RobotInterface>,
     /// Why nodes failed ([`crate::diagnostics`]), from the tree's creation on.
     pub failures: Arc<Mutex<crate::diagnostics::FailureLog>>,
+    /// Where the ‖e‖ samples go as the run goes ([`ErrorsCsv`]), if anywhere: the runs
+    /// below write them there, flushed at least every 100 ms, so a killed run leaves them.
+    pub errors_csv: Option<PathBuf>,
     q: Vec<f64>,
 }
 
@@ -110,6 +113,7 @@ impl Session {
             controller,
             robot: driver,
             failures,
+            errors_csv: None,
         })
     }
 }
@@ -304,10 +308,99 @@ struct Recorder {
     stride: u64,
     sample_every: u64,
     pending_phase: bool,
+    stream: Option<ErrorsCsv>,
+}
+
+/// The ‖e‖ samples of a run as CSV, written as they come: one row per task and sample,
+/// `t,task,error` (long form: tasks come and go during a run, so no header could name them
+/// all up front), flushed at least every [`FLUSH_PERIOD`] by the thread that records them,
+/// never the control thread. After a kill the file holds every flushed row, and at most its
+/// last line is cut.
+///
+/// ```
+/// let p = std::env::temp_dir().join(format!("errors-doc-{}.csv", std::process::id()));
+/// let mut w = bt_sot_bridge::example::ErrorsCsv::create(&p).unwrap();
+/// w.row(0.5, "Reach, left", 0.25);
+/// w.finish().unwrap();
+/// let text = std::fs::read_to_string(&p).unwrap();
+/// assert_eq!(text, "t,task,error\n0.500000,\"Reach, left\",0.250000\n");
+/// # std::fs::remove_file(&p).unwrap();
+/// ```
+pub struct ErrorsCsv {
+    path: PathBuf,
+    out: std::io::BufWriter<std::fs::File>,
+    flushed: std::time::Instant,
+    failed: Option<String>,
+}
+
+/// How often [`ErrorsCsv`] reaches the disk, at least.
+pub const FLUSH_PERIOD: std::time::Duration = std::time::Duration::from_millis(100);
+
+impl ErrorsCsv {
+    /// Creates (or truncates) `path` and writes the header.
+    pub fn create(path: &Path) -> Result<Self, String> {
+        use std::io::Write as _;
+        let f = std::fs::File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let mut out = std::io::BufWriter::new(f);
+        out.write_all(b"t,task,error\n")
+            .and_then(|()| out.flush())
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        Ok(Self {
+            path: path.to_owned(),
+            out,
+            flushed: std::time::Instant::now(),
+            failed: None,
+        })
+    }
+
+    /// One sample; the file is flushed when the last flush is [`FLUSH_PERIOD`] old. A write
+    /// error is kept for [`finish`](Self::finish), not raised mid-run.
+    pub fn row(&mut self, t: f64, task: &str, error: f64) {
+        use std::io::Write as _;
+        if self.failed.is_some() {
+            return;
+        }
+        let quoted;
+        let task = if task.contains([',', '"', '\n']) {
+            quoted = format!("\"{}\"", task.replace('"', "\"\""));
+            quoted.as_str()
+        } else {
+            task
+        };
+        let r = if error.is_finite() {
+            writeln!(self.out, "{t:.6},{task},{error:.6}")
+        } else {
+            writeln!(self.out, "{t:.6},{task},")
+        };
+        if let Err(e) = r {
+            self.failed = Some(e.to_string());
+            return;
+        }
+        if self.flushed.elapsed() >= FLUSH_PERIOD {
+            self.flush();
+        }
+    }
+
+    fn flush(&mut self) {
+        use std::io::Write as _;
+        if let Err(e) = self.out.flush() {
+            self.failed = Some(e.to_string());
+        }
+        self.flushed = std::time::Instant::now();
+    }
+
+    /// Flushes what is left; the first write error of the run, if any, naming the file.
+    pub fn finish(mut self) -> Result<(), String> {
+        self.flush();
+        match self.failed {
+            Some(e) => Err(format!("{}: {e}", self.path.display())),
+            None => Ok(()),
+        }
+    }
 }
 
 impl Recorder {
-    fn new(session: &mut Session, sample_every: u64) -> Self {
+    fn new(session: &mut Session, sample_every: u64) -> Result<Self, String> {
         // The latest status of every node, kept by an observer, copied when a phase begins.
         let statuses: Arc<Mutex<Vec<(String, NodeStatus)>>> = Arc::new(Mutex::new(
             session
@@ -327,7 +420,7 @@ impl Recorder {
                 }
             });
         }
-        Self {
+        Ok(Self {
             report: Report::default(),
             robot: session.controller.robot_arc(),
             stack: session.stack.clone(),
@@ -340,7 +433,11 @@ impl Recorder {
             stride: 1,
             sample_every: sample_every.max(1),
             pending_phase: false,
-        }
+            stream: match &session.errors_csv {
+                Some(p) => Some(ErrorsCsv::create(p)?),
+                None => None,
+            },
+        })
     }
 
     /// A BT tick happened (before the next sample).
@@ -437,6 +534,9 @@ impl Recorder {
         if self.cycle.is_multiple_of(self.sample_every * self.stride) {
             for t in v.tasks() {
                 if let Some((label, _)) = self.specs.get(&t.key) {
+                    if let Some(w) = &mut self.stream {
+                        w.row(v.t, label, t.error);
+                    }
                     report.errors.push((v.t, label.clone(), t.error));
                 }
             }
@@ -468,7 +568,10 @@ impl Recorder {
         }
     }
 
-    fn finish(mut self, result: &crate::runner::RunResult) -> Report {
+    fn finish(mut self, result: &crate::runner::RunResult) -> Result<Report, String> {
+        if let Some(w) = self.stream.take() {
+            w.finish()?;
+        }
         self.report.status = Some(result.status);
         self.report.end = Some(result.end);
         self.report.time = result.time;
@@ -478,7 +581,7 @@ impl Recorder {
         self.report.ticks = result.ticks;
         self.report.deadline_misses = result.deadline_misses;
         self.report.max_gap_us = result.max_gap_us;
-        self.report
+        Ok(self.report)
     }
 }
 
@@ -494,7 +597,7 @@ pub fn run_with_progress(
     sample_every: u64,
     mut progress: impl FnMut(f64, u64),
 ) -> Result<Report, String> {
-    let mut rec = Recorder::new(session, sample_every);
+    let mut rec = Recorder::new(session, sample_every)?;
     let per_second = (1.0 / cfg.dt).round().max(1.0) as u64;
     let Session {
         tree,
@@ -514,7 +617,7 @@ pub fn run_with_progress(
         }
     })
     .map_err(|e| e.0)?;
-    Ok(rec.finish(&result))
+    rec.finish(&result)
 }
 
 /// Samples the control thread leaves for the BT thread: a preallocated buffer behind a lock
@@ -560,7 +663,7 @@ pub fn run_threaded_report(
     mut progress: impl FnMut(f64, u64),
 ) -> Result<(Report, Session), String> {
     let mut session = session;
-    let mut rec = Recorder::new(&mut session, sample_every);
+    let mut rec = Recorder::new(&mut session, sample_every)?;
     let queue = Arc::new(SampleQueue {
         buf: Mutex::new(Vec::with_capacity(QUEUE)),
         dropped: std::sync::atomic::AtomicU64::new(0),
@@ -573,6 +676,7 @@ pub fn run_threaded_report(
         controller,
         robot,
         failures,
+        errors_csv,
         q,
     } = session;
     let on_cycle = {
@@ -608,7 +712,7 @@ pub fn run_threaded_report(
     )
     .map_err(|e| e.0)?;
     drain(&mut rec, false);
-    let mut report = rec.finish(&result);
+    let mut report = rec.finish(&result)?;
     report.dropped_samples = queue.dropped.load(std::sync::atomic::Ordering::Relaxed);
     Ok((
         report,
@@ -620,6 +724,7 @@ pub fn run_threaded_report(
             controller,
             robot,
             failures,
+            errors_csv,
             q,
         },
     ))
@@ -682,42 +787,6 @@ pub fn describe_phase(i: usize, p: &Phase) -> String {
         }
     }
     s
-}
-
-/// ‖e‖ over time as CSV: `t` then one column per task label (empty while inactive).
-pub fn errors_csv(report: &Report) -> String {
-    let labels: Vec<&String> = {
-        let mut v: Vec<&String> = report.errors.iter().map(|(_, l, _)| l).collect();
-        v.sort();
-        v.dedup();
-        v
-    };
-    let mut rows: BTreeMap<u64, Vec<Option<f64>>> = BTreeMap::new();
-    for (t, l, e) in &report.errors {
-        let key = (t * 1e6).round() as u64;
-        let row = rows.entry(key).or_insert_with(|| vec![None; labels.len()]);
-        if let Ok(i) = labels.binary_search(&l) {
-            row[i] = Some(*e);
-        }
-    }
-    let mut out = String::from("t");
-    for l in &labels {
-        let _ = write!(out, ",{l}");
-    }
-    out.push('\n');
-    for (t, row) in rows {
-        let _ = write!(out, "{:.6}", t as f64 * 1e-6);
-        for v in row {
-            match v {
-                Some(e) if e.is_finite() => {
-                    let _ = write!(out, ",{e:.6}");
-                }
-                _ => out.push(','),
-            }
-        }
-        out.push('\n');
-    }
-    out
 }
 
 /// Task types whose ‖e‖ is an angle (radians); the others are lengths (metres). A `Pose`

@@ -500,9 +500,20 @@ fn absurd_counts_are_errors_naming_the_flag() {
                 "--duration",
                 "2",
             ],
+            "--bt-hz",
+        ),
+        (
+            &[
+                "run",
+                "--bt-hz",
+                "0.5",
+                "--sot-hz",
+                "0.5",
+                "--duration",
+                "2",
+            ],
             "--sot-hz",
         ),
-        (&["run", "--bt-hz", "1e-9", "--duration", "2"], "--bt-hz"),
     ] {
         let o = sotbt().args(args).output().unwrap();
         let e = String::from_utf8_lossy(&o.stderr);
@@ -546,5 +557,73 @@ fn the_duration_is_honoured_at_the_slowest_rates() {
         .unwrap_or_else(|| panic!("wall_time_s in {summary}"));
     assert!((2.0..60.0).contains(&wall), "{summary}");
     assert!(summary.contains("end=time_limit"), "{summary}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Lines in a file that may not exist yet.
+fn lines_in(p: &Path) -> usize {
+    std::fs::read(p).map_or(0, |b| b.iter().filter(|c| **c == b'\n').count())
+}
+
+/// SIGKILL at two moments of a run (just after its first samples, and well into it): both
+/// files are on disk as the run goes, and what is left reads as a valid, truncated log to a
+/// reader that knows only the formats (scripts/check-run-outputs, Python).
+#[test]
+fn a_killed_run_leaves_a_readable_btlog_and_errors_csv() {
+    let dir = scratch("sigkill");
+    let tree = write_tree(
+        &dir,
+        r#"<Repeat num_cycles="-1"><Sequence>
+             <PositionBlocking name="Out" target="0.5;0.2;0.4" gain="3" threshold="0.005"/>
+             <PositionBlocking name="Back" target="0.4;-0.2;0.5" gain="3" threshold="0.005"/>
+           </Sequence></Repeat>"#,
+    );
+    for (k, rows) in [2usize, 400].into_iter().enumerate() {
+        let out = dir.join(format!("out{k}"));
+        let mut child = sotbt()
+            .arg("run")
+            .arg(&tree)
+            .args(["--threaded", "--duration", "600", "--out"])
+            .arg(&out)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        // Wait (a condition, with a generous cap) until the run has written `rows` lines.
+        let mut waited = 0;
+        while lines_in(&out.join("errors.csv")) < rows {
+            assert!(waited < 12_000, "no {rows} rows in errors.csv after 120 s");
+            assert!(child.try_wait().unwrap().is_none(), "the run ended early");
+            std::thread::sleep(std::time::Duration::from_millis(10));
+            waited += 1;
+        }
+        child.kill().unwrap(); // SIGKILL
+        child.wait().unwrap();
+        let o = Command::new("python3")
+            .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/check-run-outputs"))
+            .arg(&out)
+            .output()
+            .expect("python3 runs (.ci/run installs it)");
+        let said =
+            String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "kill {k}: {said}");
+        let records: usize = said
+            .split_whitespace()
+            .collect::<Vec<_>>()
+            .windows(2)
+            .find_map(|w| (w[1] == "records,").then(|| w[0].parse().ok()).flatten())
+            .unwrap_or_else(|| panic!("{said}"));
+        let csv_rows: usize = said
+            .split_whitespace()
+            .collect::<Vec<_>>()
+            .windows(2)
+            .find_map(|w| (w[1] == "rows,").then(|| w[0].parse().ok()).flatten())
+            .unwrap_or_else(|| panic!("{said}"));
+        // At least what was on disk when the kill came (the files only grow).
+        assert!(csv_rows + 1 >= rows, "kill {k}: {said}");
+        if k == 1 {
+            assert!(records > 0, "kill {k}: transitions were flushed: {said}");
+        }
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -609,3 +609,30 @@ fn the_link_runs_over_mutual_tls_and_refuses_a_peer_without_a_certificate() {
         "a TLS endpoint is not reported as open: {serr}"
     );
 }
+
+#[test]
+fn the_example_link_configurations_load_and_only_the_open_one_warns() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/link");
+    for (name, secured) in [
+        ("robot.json", true),
+        ("controller.json", true),
+        ("robot-tls.json", true),
+        ("controller-tls.json", true),
+    ] {
+        let cfg = LinkConfig::from_file(&dir.join(name)).unwrap_or_else(|e| panic!("{e}"));
+        sot_zenoh::zenoh_config(&cfg).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(cfg.exposure_warning().is_none(), secured, "{name}");
+    }
+    let tls = LinkConfig::from_file(&dir.join("robot-tls.json")).expect("loads");
+    let z = sot_zenoh::zenoh_config(&tls).expect("zenoh takes it");
+    assert_eq!(
+        z.get_json("transport/link/tls/enable_mtls").expect("set"),
+        "true"
+    );
+    // The link's own endpoint is set over the Zenoh file.
+    assert!(
+        z.get_json("listen/endpoints")
+            .expect("set")
+            .contains("tls/robot.local:7447")
+    );
+}

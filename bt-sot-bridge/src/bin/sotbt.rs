@@ -859,6 +859,8 @@ fn run_tree(mut a: RunArgs<'_>) -> Result<u8, String> {
     };
     bt_sot_bridge::experiment::write_scene(&session.tree, &tree_scene);
     std::fs::create_dir_all(a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
+    // Both written as the run goes: a killed run leaves them, truncated but readable.
+    session.errors_csv = Some(a.out.join("errors.csv"));
     let btlog_path = a.out.join("run.btlog");
     let btlog = bt_core::log::FileLogger2::attach(&btlog_path, &mut session.tree, &session.factory)
         .map_err(|e| format!("{}: {e}", btlog_path.display()))?;
@@ -930,8 +932,6 @@ fn run_tree(mut a: RunArgs<'_>) -> Result<u8, String> {
     }
     let csv = a.out.join("errors.csv");
     let svg = a.out.join("errors.svg");
-    std::fs::write(&csv, example::errors_csv(&report))
-        .map_err(|e| format!("{}: {e}", csv.display()))?;
     std::fs::write(&svg, example::errors_svg(&report))
         .map_err(|e| format!("{}: {e}", svg.display()))?;
     say!(
