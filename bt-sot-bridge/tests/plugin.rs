@@ -41,6 +41,10 @@ fn plugins() -> &'static PathBuf {
                 "bad-abi-plugin",
                 "-p",
                 "dh-robot-plugin",
+                "-p",
+                "null-strings-plugin",
+                "-p",
+                "null-register-plugin",
             ])
             .arg("--target-dir")
             .arg(&target)
@@ -453,5 +457,95 @@ fn the_template_builds_outside_the_workspace() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A declaration with NULL strings, or a NULL register function, is an error naming the
+/// field (reading or calling it was a SIGSEGV).
+#[test]
+fn null_fields_in_the_declaration_are_errors_naming_them() {
+    for (name, field) in [
+        ("null-strings-plugin", "rustc_version is NULL"),
+        ("null-register-plugin", "register is NULL"),
+    ] {
+        let mut reg = Registry::with_builtins();
+        let e = reg
+            .load_plugin(&plugins().join(lib_name(name)))
+            .unwrap_err();
+        assert!(
+            matches!(e, PluginError::Declaration { .. }),
+            "{name}: {e:?}"
+        );
+        assert!(e.to_string().contains(field), "{name}: {e}");
+        assert!(e.to_string().contains(&name.replace('-', "_")), "{e}");
+    }
+}
+
+/// One-byte changes in what the system loader follows (the dynamic table, the symbol tables
+/// and their hash, the relocations): the audit crashed the host inside glibc's loader with 66
+/// of 500 (46 SIGSEGV, 20 aborts), after the header check passed. Every change is now a clean
+/// load or an error (a crash is caught in the probe process and named); the host, here
+/// `sotbt models --plugin`, never dies of a signal. PLUGIN_CORRUPTIONS sets how many (300 by
+/// default).
+#[test]
+fn corruptions_of_the_dynamic_tables_and_relocations_never_crash_the_host() {
+    use object::{Object, ObjectSection};
+    let good = std::fs::read(plugins().join(lib_name("custom-task-plugin"))).unwrap();
+    let file = object::File::parse(&*good).unwrap();
+    let mut regions = Vec::new();
+    for name in [
+        ".dynamic",
+        ".dynsym",
+        ".dynstr",
+        ".gnu.hash",
+        ".rela.dyn",
+        ".rela.plt",
+    ] {
+        if let Some((off, len)) = file.section_by_name(name).and_then(|s| s.file_range()) {
+            regions.push((name, off as usize, len as usize));
+        }
+    }
+    assert!(regions.len() >= 5, "{regions:?}");
+    let dir = scratch("corruptions");
+    let n: usize = std::env::var("PLUGIN_CORRUPTIONS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(300);
+    // A fixed generator: the same corruptions on every run.
+    let mut x: u64 = 0x2545_f491_4f6c_dd1d;
+    let mut next = || {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        x
+    };
+    let (mut loaded, mut refused, mut crashed_in_probe) = (0, 0, 0);
+    for i in 0..n {
+        let (name, off, len) = regions[i % regions.len()];
+        let at = off + next() as usize % len;
+        let mut bytes = good.clone();
+        // Any other value of the byte.
+        bytes[at] = bytes[at].wrapping_add(1 + (next() % 255) as u8);
+        let f = dir.join(format!("c-{i}.so"));
+        std::fs::write(&f, &bytes).unwrap();
+        let (code, err) = load_in_child(&f);
+        match code {
+            Some(0) => loaded += 1,
+            Some(2) => {
+                assert!(err.contains("plugin"), "{name} byte {at}: {err}");
+                refused += 1;
+                if err.contains("killed the probe process") {
+                    crashed_in_probe += 1;
+                }
+            }
+            other => panic!("{name} byte {at:#x}: the host ended with {other:?}: {err}"),
+        }
+        std::fs::remove_file(&f).unwrap();
+    }
+    println!(
+        "{n} corruptions: {loaded} loaded, {refused} refused ({crashed_in_probe} of them crashed the probe)"
+    );
+    assert_eq!(loaded + refused, n);
+    assert!(refused > 0);
     std::fs::remove_dir_all(&dir).unwrap();
 }

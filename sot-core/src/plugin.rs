@@ -8,6 +8,12 @@
 //! - never unloads a library (its code stays referenced by the tasks it built);
 //! - keeps panics inside the plugin: registration, builders and task updates run under
 //!   `catch_unwind`, and a panic becomes an error;
+//! - opens the file once and uses that open file throughout (checked from it, loaded through
+//!   `/proc/self/fd/N`), so it cannot be swapped between the check and the load;
+//! - probes it first in a child process (Linux): the loader, the declaration's checks and the
+//!   register function run there, so a corrupt file that crashes the system loader, a NULL in
+//!   the declaration or a register function that crashes kills the child, and the load is an
+//!   error naming the file and the signal ([`PluginError::Crashed`]);
 //! - reads the file before the system loader maps it: on ELF platforms it must be a shared
 //!   object for this machine's architecture, every segment must lie within the file (a
 //!   truncated file would otherwise crash the process with SIGBUS when its pages are touched),
@@ -16,8 +22,9 @@
 //!   there, rather than from the system's library path.
 //!
 //! What no check can prevent: loading a library runs its code (its initialisers, then its
-//! register function). A corrupted or malicious library can still crash the process or do
-//! anything the process may do. Load only files you built or trust.
+//! register function, in the probe and again in this process). A library that behaves in the
+//! probe and not afterwards, or a malicious one, can still crash the process or do anything
+//! the process may do. Load only files you built or trust.
 //!
 //! A plugin can register robot types too ([`PluginRegistrar::add_robot_type`]); `sotbt run
 //! --plugin lib.so --robot TYPE:ARG` then drives a robot from the plugin.
@@ -30,7 +37,7 @@
 //! sot_core::export_plugin!(register);
 //! ```
 
-use std::ffi::{CStr, c_char};
+use std::ffi::c_char;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
 
@@ -57,9 +64,13 @@ pub struct PluginDeclaration {
     pub rustc_version: *const c_char,
     /// NUL-terminated sot-core version the plugin was built against.
     pub sot_core_version: *const c_char,
-    /// Registers the plugin's types; returns 0 on success, 1 if it panicked.
-    pub register: unsafe extern "C" fn(*mut PluginRegistrar) -> i32,
+    /// Registers the plugin's types; returns 0 on success, 1 if it panicked. `None` (NULL)
+    /// is refused.
+    pub register: Option<RegisterFn>,
 }
+
+/// A plugin's register function.
+pub type RegisterFn = unsafe extern "C" fn(*mut PluginRegistrar) -> i32;
 
 // SAFETY: the declaration is immutable static data: two pointers to static strings and a
 // function pointer.
@@ -110,7 +121,7 @@ macro_rules! export_plugin {
                 abi_version: $crate::plugin::ABI_VERSION,
                 rustc_version: $crate::plugin::RUSTC_VERSION.as_ptr().cast(),
                 sot_core_version: $crate::plugin::SOT_CORE_VERSION.as_ptr().cast(),
-                register: __sot_plugin_register,
+                register: Some(__sot_plugin_register),
             };
     };
 }
@@ -154,6 +165,23 @@ pub enum PluginError {
     Panicked {
         /// The file.
         path: PathBuf,
+    },
+    /// The declaration has a NULL or unreadable field.
+    #[error("plugin {path}: its declaration is broken: {message}")]
+    Declaration {
+        /// The file.
+        path: PathBuf,
+        /// Which field, and what is wrong with it.
+        message: String,
+    },
+    /// Loading the file in the probe process crashed it or did not finish: this process
+    /// loaded nothing.
+    #[error("plugin {path}: {message}; nothing was loaded into this process")]
+    Crashed {
+        /// The file.
+        path: PathBuf,
+        /// The signal, or the time it took.
+        message: String,
     },
     /// A type name is taken.
     #[error("plugin {path}: {source}")]
@@ -213,25 +241,25 @@ fn chain(e: &dyn std::error::Error) -> String {
     s
 }
 
-/// Reads the file's headers before the system loader maps it (see the module docs).
+/// Reads the file's headers before the system loader maps it (see the module docs); `data`
+/// is the file's bytes, `path` names it in errors.
 #[cfg(target_os = "linux")]
-fn check_file(path: &Path) -> Result<(), PluginError> {
+fn check_bytes(data: &[u8], path: &Path) -> Result<(), PluginError> {
     use object::{Object, ObjectSegment, ObjectSymbol};
     let load = |message: String| PluginError::Load {
         path: path.to_owned(),
         message,
     };
-    let data = crate::files::read(path, crate::files::LIBRARY_MAX_BYTES).map_err(load)?;
     let file =
-        object::File::parse(&*data).map_err(|e| load(format!("not a shared library ({e})")))?;
+        object::File::parse(data).map_err(|e| load(format!("not a shared library ({e})")))?;
     // `object` reads the program and section header tables lazily: check here that the file
     // covers both, as the system loader assumes.
-    let loads = match object::FileKind::parse(&*data) {
+    let loads = match object::FileKind::parse(data) {
         Ok(object::FileKind::Elf64) => {
-            elf_layout::<object::elf::FileHeader64<object::Endianness>>(&data)
+            elf_layout::<object::elf::FileHeader64<object::Endianness>>(data)
         }
         Ok(object::FileKind::Elf32) => {
-            elf_layout::<object::elf::FileHeader32<object::Endianness>>(&data)
+            elf_layout::<object::elf::FileHeader32<object::Endianness>>(data)
         }
         _ => Err("not an ELF file".to_owned()),
     }
@@ -329,6 +357,7 @@ fn mapped(loads: &[Load], addr: u64, len: u64) -> bool {
 fn elf_layout<H: object::read::elf::FileHeader<Endian = object::Endianness>>(
     data: &[u8],
 ) -> Result<Vec<Load>, String> {
+    use object::Endian as _;
     use object::elf;
     use object::read::elf::{Dyn, ProgramHeader, SectionHeader};
     let header = H::parse(data).map_err(|e| e.to_string())?;
@@ -441,6 +470,112 @@ fn elf_layout<H: object::read::elf::FileHeader<Endian = object::Endianness>>(
         .find_map(|p| p.dynamic(endian, data).transpose())
         .ok_or("no dynamic table")?
         .map_err(|e| format!("dynamic table: {e}"))?;
+    // Tables the loader walks by address and size: the address's entry needs its size's
+    // (glibc reads the size through a NULL pointer otherwise, at load or at exit), and the
+    // whole table must lie in the loaded segments.
+    let value = |tag: u32| {
+        dynamic.iter().find_map(|d| {
+            let t: u64 = d.d_tag(endian).into();
+            (t == u64::from(tag)).then(|| d.d_val(endian).into())
+        })
+    };
+    for (table, size, name) in [
+        (elf::DT_INIT_ARRAY, elf::DT_INIT_ARRAYSZ, "INIT_ARRAY"),
+        (elf::DT_FINI_ARRAY, elf::DT_FINI_ARRAYSZ, "FINI_ARRAY"),
+        (
+            elf::DT_PREINIT_ARRAY,
+            elf::DT_PREINIT_ARRAYSZ,
+            "PREINIT_ARRAY",
+        ),
+        (elf::DT_RELA, elf::DT_RELASZ, "RELA"),
+        (elf::DT_REL, elf::DT_RELSZ, "REL"),
+        (elf::DT_JMPREL, elf::DT_PLTRELSZ, "JMPREL"),
+        (elf::DT_STRTAB, elf::DT_STRSZ, "STRTAB"),
+    ] {
+        let (Some(at), sz) = (value(table), value(size)) else {
+            continue;
+        };
+        let Some(sz): Option<u64> = sz else {
+            return Err(format!("the dynamic table has DT_{name} but not its size"));
+        };
+        if sz > 0 && !mapped(&loads, at, sz) {
+            return Err(format!(
+                "DT_{name} ({sz} bytes at {at:#x}) is outside the loaded segments"
+            ));
+        }
+    }
+    // Every relocation writes where its offset says: it must say a writable loaded
+    // segment (a corrupt offset would otherwise write anywhere in the host, in silence), and
+    // name a symbol the table has.
+    if std::mem::size_of::<H::Word>() == 8 {
+        let symbols = sections
+            .iter()
+            .find(|sh| sh.sh_type(endian) == elf::SHT_DYNSYM)
+            .map_or(0, |sh| {
+                let size: u64 = sh.sh_size(endian).into();
+                size / 24
+            });
+        let file_offset = |addr: u64, len: u64| {
+            loads.iter().find_map(|&(v, _, o, f, _)| {
+                (addr >= v && addr.checked_add(len)? <= v.saturating_add(f)).then(|| o + (addr - v))
+            })
+        };
+        for (table, size) in [
+            (elf::DT_RELA, elf::DT_RELASZ),
+            (elf::DT_JMPREL, elf::DT_PLTRELSZ),
+        ] {
+            let (Some(at), Some(sz)) = (value(table), value(size)) else {
+                continue;
+            };
+            let Some(off) = file_offset(at, sz) else {
+                return Err(format!("relocations at {at:#x} are not in the file"));
+            };
+            let bytes = data
+                .get(off as usize..(off + sz) as usize)
+                .ok_or("relocations past the end of the file")?;
+            for (i, r) in bytes.chunks_exact(24).enumerate() {
+                let word = |k: usize| {
+                    let mut b = [0u8; 8];
+                    b.copy_from_slice(&r[k..k + 8]);
+                    if endian.is_little_endian() {
+                        u64::from_le_bytes(b)
+                    } else {
+                        u64::from_be_bytes(b)
+                    }
+                };
+                let (r_offset, r_info) = (word(0), word(8));
+                let writable = loads.iter().any(|&(v, m, _, _, pf)| {
+                    pf & elf::PF_W != 0
+                        && r_offset >= v
+                        && r_offset
+                            .checked_add(8)
+                            .is_some_and(|e| e <= v.saturating_add(m))
+                });
+                if !writable {
+                    return Err(format!(
+                        "relocation {i} writes at {r_offset:#x}, outside the writable segments"
+                    ));
+                }
+                let sym = r_info >> 32;
+                if sym >= symbols.max(1) {
+                    return Err(format!(
+                        "relocation {i} names symbol {sym}; the table has {symbols}"
+                    ));
+                }
+            }
+        }
+    }
+    for (entry, want, name) in [
+        (elf::DT_RELAENT, 24u64, "RELAENT"),
+        (elf::DT_SYMENT, 24, "SYMENT"),
+    ] {
+        if std::mem::size_of::<H::Word>() == 8
+            && let Some(v) = value(entry)
+            && v != want
+        {
+            return Err(format!("DT_{name} is {v}, expected {want}"));
+        }
+    }
     for d in dynamic {
         let tag: u64 = d.d_tag(endian).into();
         let val: u64 = d.d_val(endian).into();
@@ -473,7 +608,7 @@ fn elf_layout<H: object::read::elf::FileHeader<Endian = object::Endianness>>(
 
 /// Other platforms: the loader's own checks only.
 #[cfg(not(target_os = "linux"))]
-fn check_file(_path: &Path) -> Result<(), PluginError> {
+fn check_bytes(_data: &[u8], _path: &Path) -> Result<(), PluginError> {
     Ok(())
 }
 
@@ -481,76 +616,485 @@ fn host_str(s: &'static str) -> &'static str {
     s.trim_end_matches('\0')
 }
 
+/// The longest a string of the declaration may be (bytes, before its NUL).
+const MAX_DECLARATION_STRING: usize = 256;
+
+/// A NUL-terminated string of at most [`MAX_DECLARATION_STRING`] bytes at `p`.
+///
+/// # Safety
+/// `p` is NULL or points into the loaded library's memory.
+#[allow(unsafe_code)]
+unsafe fn bounded_cstr(p: *const c_char, field: &str) -> Result<String, String> {
+    if p.is_null() {
+        return Err(format!("{field} is NULL"));
+    }
+    let mut bytes = Vec::new();
+    for i in 0..=MAX_DECLARATION_STRING {
+        // SAFETY: the probe read these same bytes without a fault before the host does.
+        let b = unsafe { *p.add(i) } as u8;
+        if b == 0 {
+            return Ok(String::from_utf8_lossy(&bytes).into_owned());
+        }
+        bytes.push(b);
+    }
+    Err(format!(
+        "{field} has no end within {MAX_DECLARATION_STRING} bytes"
+    ))
+}
+
+/// Reads and checks the declaration at `decl`: the ABI version first, then the other fields
+/// (no NULL, strings of bounded length, the versions the host's). Returns the register
+/// function.
+///
+/// # Safety
+/// `decl` is the address of the declaration symbol of a library that stays loaded.
+#[allow(unsafe_code)]
+unsafe fn checked_declaration(
+    decl: *const PluginDeclaration,
+    path: &Path,
+) -> Result<RegisterFn, PluginError> {
+    let p = || path.to_owned();
+    let broken = |message: String| PluginError::Declaration { path: p(), message };
+    if decl.is_null() {
+        return Err(broken("its address is NULL".into()));
+    }
+    // SAFETY: the first field is a u32 in every ABI version.
+    let abi = unsafe { (*decl).abi_version };
+    if abi != ABI_VERSION {
+        return Err(PluginError::Mismatch {
+            path: p(),
+            what: "ABI version",
+            plugin: abi.to_string(),
+            host: ABI_VERSION.to_string(),
+        });
+    }
+    // SAFETY: the ABI version matches, so the layout is ours.
+    let (rustc, core, register) = unsafe {
+        (
+            bounded_cstr((*decl).rustc_version, "rustc_version").map_err(broken)?,
+            bounded_cstr((*decl).sot_core_version, "sot_core_version").map_err(broken)?,
+            (*decl).register,
+        )
+    };
+    for (what, plugin, host) in [
+        ("rustc version", rustc, host_str(RUSTC_VERSION)),
+        ("sot-core version", core, host_str(SOT_CORE_VERSION)),
+    ] {
+        if plugin != host {
+            return Err(PluginError::Mismatch {
+                path: p(),
+                what,
+                plugin,
+                host: host.to_owned(),
+            });
+        }
+    }
+    register.ok_or_else(|| broken("register is NULL".into()))
+}
+
+/// Opens a library with every relocation done at once (`RTLD_NOW`), in the probe as in the
+/// host: a broken relocation then shows while loading, in the probe, not in a later call.
+#[allow(unsafe_code)]
+fn open_library(file: &Path) -> Result<libloading::Library, String> {
+    // SAFETY: loading a library runs its initialisers; see `Registry::load_plugin`.
+    #[cfg(unix)]
+    let lib = unsafe {
+        libloading::os::unix::Library::open(
+            Some(file),
+            libloading::os::unix::RTLD_NOW | libloading::os::unix::RTLD_LOCAL,
+        )
+    }
+    .map(libloading::Library::from);
+    // SAFETY: as above.
+    #[cfg(not(unix))]
+    let lib = unsafe { libloading::Library::new(file) };
+    lib.map_err(|e| chain(&e))
+}
+
+/// The declaration's address in `lib`.
+#[allow(unsafe_code)]
+fn declaration(
+    lib: &libloading::Library,
+    path: &Path,
+) -> Result<*const PluginDeclaration, PluginError> {
+    // SAFETY: the symbol is looked up as a pointer to the declaration; nothing is read
+    // through it here.
+    unsafe {
+        lib.get::<*const PluginDeclaration>(DECLARATION_SYMBOL)
+            .map(|s| *s)
+            .map_err(|e| PluginError::Symbol {
+                path: path.to_owned(),
+                message: chain(&e),
+            })
+    }
+}
+
+/// One plugin load at a time in this process: the probe forks, and a fork taken while
+/// another thread is inside the system loader could leave the child waiting on its lock.
+static LOADING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// The probe: the file is loaded in a child process first (fork; dlopen, dlsym, the
+/// declaration's checks and its register function there), which reports back through a pipe.
+/// A corrupt file that crashes the system loader, or a register function that crashes, kills
+/// the child, not the host.
+#[cfg(target_os = "linux")]
+mod probe {
+    use super::{PluginError, PluginRegistrar, checked_declaration, declaration, open_library};
+    use std::path::Path;
+    use std::time::{Duration, Instant};
+
+    /// A probe that has not answered by then is killed and the load refused (a plugin's
+    /// initialiser that never returns, or a loader lock left held at the fork).
+    pub const TIMEOUT: Duration = Duration::from_secs(30);
+
+    /// What the child found, as it crosses the pipe: a tag, then NUL-separated fields.
+    fn encode(r: &Result<(), PluginError>) -> Vec<u8> {
+        let fields: Vec<&str> = match r {
+            Ok(()) => vec!["ok"],
+            Err(PluginError::Load { message, .. }) => vec!["load", message],
+            Err(PluginError::Symbol { message, .. }) => vec!["symbol", message],
+            Err(PluginError::Mismatch {
+                what, plugin, host, ..
+            }) => vec!["mismatch", what, plugin, host],
+            Err(PluginError::Panicked { .. }) => vec!["panicked"],
+            Err(PluginError::Declaration { message, .. }) => vec!["declaration", message],
+            Err(e) => return format!("load\0{e}").into_bytes(),
+        };
+        fields.join("\0").into_bytes()
+    }
+
+    fn decode(bytes: &[u8], path: &Path) -> Result<(), PluginError> {
+        let text = String::from_utf8_lossy(bytes);
+        let f: Vec<&str> = text.split('\0').collect();
+        let p = || path.to_owned();
+        let field = |i: usize| f.get(i).copied().unwrap_or("").to_owned();
+        Err(match f[0] {
+            "ok" => return Ok(()),
+            "symbol" => PluginError::Symbol {
+                path: p(),
+                message: field(1),
+            },
+            "mismatch" => PluginError::Mismatch {
+                path: p(),
+                what: match f.get(1).copied() {
+                    Some("ABI version") => "ABI version",
+                    Some("rustc version") => "rustc version",
+                    _ => "sot-core version",
+                },
+                plugin: field(2),
+                host: field(3),
+            },
+            "panicked" => PluginError::Panicked { path: p() },
+            "declaration" => PluginError::Declaration {
+                path: p(),
+                message: field(1),
+            },
+            "load" => PluginError::Load {
+                path: p(),
+                message: field(1),
+            },
+            _ => PluginError::Crashed {
+                path: p(),
+                message: "the probe process gave no answer".into(),
+            },
+        })
+    }
+
+    /// What the child does: everything the host will do, into a registrar of its own.
+    #[allow(unsafe_code)]
+    fn in_child(file: &Path, shown: &Path) -> Result<(), PluginError> {
+        let lib = open_library(file).map_err(|message| PluginError::Load {
+            path: shown.to_owned(),
+            message,
+        })?;
+        let decl = declaration(&lib, shown)?;
+        // SAFETY: `decl` is the declaration symbol of `lib`, which stays loaded (this process
+        // ends right after).
+        let register = unsafe { checked_declaration(decl, shown)? };
+        let mut registrar = PluginRegistrar::default();
+        // SAFETY: the declaration was checked; the registrar is live and exclusive.
+        if unsafe { register(&mut registrar) } != 0 {
+            return Err(PluginError::Panicked {
+                path: shown.to_owned(),
+            });
+        }
+        // The host runs the library's finalisers when it exits (the library is never
+        // unloaded): the probe runs them now, so that a corrupt finaliser table crashes the
+        // probe, not the host at its exit.
+        #[cfg(all(target_env = "gnu", target_pointer_width = "64"))]
+        {
+            let raw: libloading::os::unix::Library = lib.into();
+            // SAFETY: `raw` is a live handle; `run_finalisers` reads the loader's own record
+            // of it.
+            unsafe { run_finalisers(raw.into_raw()) };
+        }
+        #[cfg(not(all(target_env = "gnu", target_pointer_width = "64")))]
+        std::mem::forget(lib);
+        Ok(())
+    }
+
+    /// The start of glibc's `struct link_map` (public in `<link.h>`).
+    #[cfg(all(target_env = "gnu", target_pointer_width = "64"))]
+    #[repr(C)]
+    struct LinkMap {
+        l_addr: usize,
+        l_name: *const std::ffi::c_char,
+        l_ld: *const Dyn,
+    }
+
+    /// `Elf64_Dyn`.
+    #[cfg(all(target_env = "gnu", target_pointer_width = "64"))]
+    #[repr(C)]
+    struct Dyn {
+        d_tag: i64,
+        d_val: u64,
+    }
+
+    /// Runs the library's finalisers as glibc does at exit: `DT_FINI_ARRAY` from its end,
+    /// then `DT_FINI`.
+    ///
+    /// # Safety
+    /// `handle` is a live `dlopen` handle, in a process about to end.
+    #[cfg(all(target_env = "gnu", target_pointer_width = "64"))]
+    #[allow(unsafe_code)]
+    unsafe fn run_finalisers(handle: *mut std::ffi::c_void) {
+        const DT_NULL: i64 = 0;
+        const DT_FINI: i64 = 13;
+        const DT_FINI_ARRAY: i64 = 26;
+        const DT_FINI_ARRAYSZ: i64 = 28;
+        let mut lm: *const LinkMap = std::ptr::null();
+        // SAFETY: RTLD_DI_LINKMAP writes one pointer.
+        let ok = unsafe {
+            libc::dlinfo(
+                handle,
+                libc::RTLD_DI_LINKMAP,
+                (&raw mut lm).cast::<std::ffi::c_void>(),
+            )
+        };
+        if ok != 0 || lm.is_null() {
+            return;
+        }
+        // SAFETY: the loader's record of a library it loaded; its dynamic table was checked
+        // against the file's loaded segments before the load.
+        unsafe {
+            let base = (*lm).l_addr;
+            let (mut array, mut size, mut fini) = (0u64, 0u64, 0u64);
+            let mut d = (*lm).l_ld;
+            while !d.is_null() && (*d).d_tag != DT_NULL {
+                match (*d).d_tag {
+                    DT_FINI_ARRAY => array = (*d).d_val,
+                    DT_FINI_ARRAYSZ => size = (*d).d_val,
+                    DT_FINI => fini = (*d).d_val,
+                    _ => {}
+                }
+                d = d.add(1);
+            }
+            if array != 0 {
+                let fns = (base + array as usize) as *const Option<unsafe extern "C" fn()>;
+                for i in (0..(size as usize / std::mem::size_of::<usize>())).rev() {
+                    if let Some(f) = *fns.add(i) {
+                        f();
+                    }
+                }
+            }
+            if fini != 0 {
+                let f: unsafe extern "C" fn() = std::mem::transmute(base + fini as usize);
+                f();
+            }
+        }
+    }
+
+    fn signal_name(sig: i32) -> String {
+        let name = match sig {
+            libc::SIGSEGV => "SIGSEGV",
+            libc::SIGBUS => "SIGBUS",
+            libc::SIGABRT => "SIGABRT",
+            libc::SIGILL => "SIGILL",
+            libc::SIGFPE => "SIGFPE",
+            libc::SIGKILL => "SIGKILL",
+            libc::SIGTRAP => "SIGTRAP",
+            _ => return format!("signal {sig}"),
+        };
+        format!("{name} (signal {sig})")
+    }
+
+    /// Probes `file` (the path the loader opens) in a child process; `shown` names it in
+    /// errors.
+    #[allow(unsafe_code)]
+    pub fn run(file: &Path, shown: &Path) -> Result<(), PluginError> {
+        let fail = |message: String| PluginError::Crashed {
+            path: shown.to_owned(),
+            message,
+        };
+        let mut fds = [0i32; 2];
+        // SAFETY: `fds` has room for the two descriptors.
+        if unsafe { libc::pipe2(fds.as_mut_ptr(), libc::O_CLOEXEC) } != 0 {
+            return Err(fail(format!(
+                "cannot start the probe: pipe: {}",
+                std::io::Error::last_os_error()
+            )));
+        }
+        let (rd, wr) = (fds[0], fds[1]);
+        // SAFETY: the child only loads the library, writes to the pipe and `_exit`s; it never
+        // returns into the host's code.
+        let pid = unsafe { libc::fork() };
+        if pid < 0 {
+            // SAFETY: both are our descriptors.
+            unsafe {
+                libc::close(rd);
+                libc::close(wr);
+            }
+            return Err(fail(format!(
+                "cannot start the probe: fork: {}",
+                std::io::Error::last_os_error()
+            )));
+        }
+        if pid == 0 {
+            // SAFETY: in the child: close our copy of the read end, answer, and leave without
+            // running the host's exit handlers.
+            unsafe {
+                libc::close(rd);
+                let r = std::panic::catch_unwind(|| in_child(file, shown)).unwrap_or_else(|_| {
+                    Err(PluginError::Panicked {
+                        path: shown.to_owned(),
+                    })
+                });
+                let msg = encode(&r);
+                let mut off = 0;
+                while off < msg.len() {
+                    let n = libc::write(wr, msg[off..].as_ptr().cast(), msg.len() - off);
+                    if n <= 0 {
+                        break;
+                    }
+                    off += n as usize;
+                }
+                libc::_exit(0);
+            }
+        }
+        // SAFETY: the parent's copy of the write end: closed, so that the read sees EOF
+        // when the child is gone.
+        unsafe { libc::close(wr) };
+        let start = Instant::now();
+        let mut answer = Vec::new();
+        let mut timed_out = false;
+        loop {
+            let left = TIMEOUT.saturating_sub(start.elapsed());
+            if left.is_zero() {
+                timed_out = true;
+                break;
+            }
+            let mut pfd = libc::pollfd {
+                fd: rd,
+                events: libc::POLLIN,
+                revents: 0,
+            };
+            let ms = left.as_millis().min(1000) as i32;
+            // SAFETY: one valid pollfd.
+            let n = unsafe { libc::poll(&mut pfd, 1, ms) };
+            if n < 0 {
+                if std::io::Error::last_os_error().kind() == std::io::ErrorKind::Interrupted {
+                    continue;
+                }
+                break;
+            }
+            if n == 0 {
+                continue;
+            }
+            let mut buf = [0u8; 4096];
+            // SAFETY: `buf` is writable for its length.
+            let k = unsafe { libc::read(rd, buf.as_mut_ptr().cast(), buf.len()) };
+            if k <= 0 {
+                break;
+            }
+            answer.extend_from_slice(&buf[..k as usize]);
+        }
+        // SAFETY: our descriptor; the child is ours to kill and reap.
+        unsafe {
+            libc::close(rd);
+            if timed_out {
+                libc::kill(pid, libc::SIGKILL);
+            }
+        }
+        let mut status = 0;
+        loop {
+            // SAFETY: `pid` is our child.
+            let r = unsafe { libc::waitpid(pid, &mut status, 0) };
+            if r == pid {
+                break;
+            }
+            if std::io::Error::last_os_error().kind() != std::io::ErrorKind::Interrupted {
+                return Err(fail(format!(
+                    "waiting for the probe: {}",
+                    std::io::Error::last_os_error()
+                )));
+            }
+        }
+        if timed_out {
+            return Err(fail(format!(
+                "loading it in the probe process did not finish within {} s",
+                TIMEOUT.as_secs()
+            )));
+        }
+        if libc::WIFSIGNALED(status) {
+            return Err(fail(format!(
+                "loading it killed the probe process with {}: the file is corrupt, or its \
+                 initialisers, register function or finalisers crash",
+                signal_name(libc::WTERMSIG(status))
+            )));
+        }
+        if answer.is_empty() {
+            return Err(fail(format!(
+                "the probe process exited with status {} without an answer (the plugin's \
+                 code ended the process)",
+                libc::WEXITSTATUS(status)
+            )));
+        }
+        decode(&answer, shown)
+    }
+}
+
 impl Registry {
     /// Loads a plugin and registers its task and robot types. The library is never unloaded.
     ///
-    /// Errors name the file and say why (the OS's reason when the loader refused it).
+    /// The file is opened once, checked from that open file, and probed in a child process
+    /// (Linux: the loader, the declaration and the register function run there first, so that
+    /// a corrupt file or a crashing plugin kills the child, not this process); this process
+    /// then loads the same open file (`/proc/self/fd/N`), never the path again. Errors name
+    /// the file and say why (the OS's reason when the loader refused it, the signal when the
+    /// probe crashed).
     pub fn load_plugin(&mut self, path: &Path) -> Result<PluginInfo, PluginError> {
         let p = || path.to_owned();
         let file = resolve(path)?;
-        check_file(&file)?;
-        // SAFETY: loading a library runs its initialisers. The user asked for this file by
-        // name; it is the documented way to extend the framework (see the module docs for
-        // what no check can prevent).
-        #[allow(unsafe_code)]
-        let lib = unsafe { libloading::Library::new(&file) }.map_err(|e| PluginError::Load {
-            path: p(),
-            message: chain(&e),
-        })?;
-        // SAFETY: the symbol is looked up as a pointer to the declaration; nothing is read
-        // through it until the ABI version, which every version keeps first, is checked.
-        #[allow(unsafe_code)]
-        let decl: *const PluginDeclaration = unsafe {
-            lib.get::<*const PluginDeclaration>(DECLARATION_SYMBOL)
-                .map(|s| *s)
-                .map_err(|e| PluginError::Symbol {
-                    path: p(),
-                    message: chain(&e),
-                })?
+        let (opened, data) = crate::files::open_and_read(&file, crate::files::LIBRARY_MAX_BYTES)
+            .map_err(|message| PluginError::Load { path: p(), message })?;
+        check_bytes(&data, path)?;
+        drop(data);
+        #[cfg(target_os = "linux")]
+        let file = {
+            use std::os::fd::AsRawFd as _;
+            PathBuf::from(format!("/proc/self/fd/{}", opened.as_raw_fd()))
         };
-        // SAFETY: `decl` points at the plugin's static declaration, alive while `lib` is (and
-        // `lib` is never unloaded). The first field is a u32 in every ABI version.
+        let _one_at_a_time = LOADING
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        #[cfg(target_os = "linux")]
+        probe::run(&file, path)?;
+        // SAFETY (of what follows): loading a library runs its initialisers. The user asked
+        // for this file by name; it is the documented way to extend the framework (see the
+        // module docs for what no check can prevent).
+        let lib =
+            open_library(&file).map_err(|message| PluginError::Load { path: p(), message })?;
+        // The mapping keeps the file; the descriptor is no longer needed.
+        drop(opened);
+        let decl = declaration(&lib, path)?;
+        // SAFETY: `decl` is the declaration symbol of `lib`, which is never unloaded.
         #[allow(unsafe_code)]
-        let abi = unsafe { (*decl).abi_version };
-        if abi != ABI_VERSION {
-            return Err(PluginError::Mismatch {
-                path: p(),
-                what: "ABI version",
-                plugin: abi.to_string(),
-                host: ABI_VERSION.to_string(),
-            });
-        }
-        // SAFETY: the ABI version matches, so the layout is ours; the strings are the
-        // plugin's static, NUL-terminated constants.
-        #[allow(unsafe_code)]
-        let (rustc, core) = unsafe {
-            (
-                CStr::from_ptr((*decl).rustc_version)
-                    .to_string_lossy()
-                    .into_owned(),
-                CStr::from_ptr((*decl).sot_core_version)
-                    .to_string_lossy()
-                    .into_owned(),
-            )
-        };
-        for (what, plugin, host) in [
-            ("rustc version", rustc, host_str(RUSTC_VERSION)),
-            ("sot-core version", core, host_str(SOT_CORE_VERSION)),
-        ] {
-            if plugin != host {
-                return Err(PluginError::Mismatch {
-                    path: p(),
-                    what,
-                    plugin,
-                    host: host.to_owned(),
-                });
-            }
-        }
+        let register = unsafe { checked_declaration(decl, path)? };
         let mut registrar = PluginRegistrar::default();
         // SAFETY: the declaration was checked; the register function takes an exclusive
         // pointer to a live registrar and catches its own panics.
         #[allow(unsafe_code)]
-        let rc = unsafe { ((*decl).register)(&mut registrar) };
+        let rc = unsafe { register(&mut registrar) };
         if rc != 0 {
             return Err(PluginError::Panicked { path: p() });
         }
