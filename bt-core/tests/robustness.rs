@@ -148,19 +148,65 @@ fn a_redefined_tree_replaces_the_first_and_goes_last() {
     );
 }
 
+/// The conformance trees and the fuzz corpus (`fuzz/corpus/load_xml`: the audit's trees,
+/// which `cargo fuzz run load_xml fuzz/corpus/load_xml` also starts from).
 fn case_trees() -> Vec<String> {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/conformance/cases");
     let mut v: Vec<String> = std::fs::read_dir(&dir)
         .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
         .filter_map(|e| std::fs::read_to_string(e.ok()?.path().join("tree.xml")).ok())
         .collect();
-    v.sort();
     assert!(v.len() >= 89, "only {} trees in {}", v.len(), dir.display());
+    let corpus = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/load_xml");
+    let n = v.len();
+    v.extend(
+        std::fs::read_dir(&corpus)
+            .unwrap_or_else(|e| panic!("{}: {e}", corpus.display()))
+            .filter_map(|e| std::fs::read_to_string(e.ok()?.path()).ok()),
+    );
+    assert!(
+        v.len() >= n + 7,
+        "the fuzz corpus in {} is missing",
+        corpus.display()
+    );
+    v.sort();
     v
 }
 
+/// Every tree of the corpus, as it is: loads or fails cleanly, and ticks and halts without a
+/// panic.
+#[test]
+fn the_fuzz_corpus_loads_ticks_and_halts_without_a_panic() {
+    for text in case_trees() {
+        let mut f = Factory::new();
+        bt_core::trace::register_test_nodes(&mut f);
+        if f.load_text(&text).is_ok()
+            && let Ok(mut t) = f.create_tree(None)
+        {
+            for _ in 0..50 {
+                if !matches!(
+                    t.tick(bt_core::TickMode::ExactlyOnce),
+                    Ok(bt_core::NodeStatus::Running)
+                ) {
+                    break;
+                }
+            }
+            let _ = t.halt_tree();
+        }
+    }
+}
+
+/// Mutations per run of the property below: 500, or `FUZZ_TREES` (`.ci/run` runs more, in
+/// release).
+fn fuzz_cases() -> u32 {
+    std::env::var("FUZZ_TREES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(500)
+}
+
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(500))]
+    #![proptest_config(ProptestConfig::with_cases(fuzz_cases()))]
 
     /// Mutated conformance trees (bytes replaced, deleted or inserted) load or fail cleanly,
     /// and a tree that loads can be ticked and halted without a panic.

@@ -162,7 +162,7 @@ fn a_robot_at_fault_ends_the_run_with_zero_velocity_and_an_error_naming_it() {
                     Default::default(),
                 ),
             );
-            bt_sot_bridge::runner::run_threaded(
+            match bt_sot_bridge::runner::run_threaded(
                 &mut s.tree,
                 s.stack.clone(),
                 s.clock.clone(),
@@ -170,12 +170,13 @@ fn a_robot_at_fault_ends_the_run_with_zero_velocity_and_an_error_naming_it() {
                 robot,
                 cfg,
                 |_, _| {},
-            )
-            .err()
-            .expect("the fault ends the run with an error")
+            ) {
+                Ok(_) => panic!("the fault ends the run with an error"),
+                Err(e) => e,
+            }
         } else {
             let mut robot = robot;
-            run_lockstep(
+            match run_lockstep(
                 &mut s.tree,
                 &s.stack,
                 &s.clock,
@@ -186,9 +187,10 @@ fn a_robot_at_fault_ends_the_run_with_zero_velocity_and_an_error_naming_it() {
                     ..Lockstep::default()
                 },
                 |_| {},
-            )
-            .err()
-            .expect("the fault ends the run with an error")
+            ) {
+                Ok(_) => panic!("the fault ends the run with an error"),
+                Err(e) => e,
+            }
         };
         assert!(
             e.0.contains("the robot reports a fault: joint 3 is NaN"),
