@@ -1,6 +1,6 @@
 //! Criterion bench of the full control cycle on the four-level Panda stack.
 
-use bt_sot_bridge::bench::{nominal_solver, states};
+use bt_sot_bridge::fixtures::{nominal_solver, states};
 use criterion::{Criterion, criterion_group, criterion_main};
 use sot_core::qp::{ActiveSetBackend, ClarabelBackend};
 use sot_panda::Panda;
@@ -36,7 +36,7 @@ fn task_updates(c: &mut Criterion) {
     let reg = sot_core::registry::Registry::with_linked();
     let qs = states(&Panda::NEUTRAL, 256, 0.2, 9);
     let mut g = c.benchmark_group("task_update");
-    for (name, mut task) in bt_sot_bridge::bench::sample_tasks(&reg, &panda) {
+    for (name, mut task) in bt_sot_bridge::fixtures::sample_tasks(&reg, &panda) {
         let d = task.dim();
         let (mut a, mut lb, mut ub) = (vec![0.0; d * 7], vec![0.0; d], vec![0.0; d]);
         let mut kin = sot_core::KinematicsCache::new(&panda);

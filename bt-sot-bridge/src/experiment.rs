@@ -25,8 +25,8 @@ use sot_panda::Panda;
 use sot_sim::scene::CameraModel;
 use sot_sim::{Scene, SimWorld};
 
-use crate::bench::Rng;
 use crate::example::Session;
+use crate::stats::Rng;
 
 /// The experiment's tree, embedded.
 pub const PICK_PLACE_PUSH: &str = include_str!("../../examples/pick-place-push/tree.xml");

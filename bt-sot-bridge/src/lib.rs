@@ -12,13 +12,16 @@
 //! - [`runner`]: the robot interface, the simulated robot, lockstep and threaded runners;
 //! - [`example`]: the paper's framework example;
 //! - [`experiment`]: the paper's pick-place-push experiment and its protocols;
-//! - [`bench`](mod@bench): the control-cycle benchmark behind `sotbt bench`.
+//! - [`stats`]: fixed-size histograms, deadline counts, a seeded generator.
+//!
+//! The control-cycle benchmark (`sotbt bench`) lives in the `sotbt` binary, not here.
 
-pub mod bench;
 pub mod controller;
 pub mod diagnostics;
 pub mod example;
 pub mod experiment;
+#[doc(hidden)]
+pub mod fixtures;
 pub mod hardware;
 pub mod nodes;
 pub mod objects;

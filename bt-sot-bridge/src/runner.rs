@@ -142,7 +142,9 @@ pub struct CycleView<'a> {
     pub outcome: &'a CycleOutcome,
 }
 
-pub(crate) fn percentile(sorted: &[f64], p: f64) -> f64 {
+/// The `p`-quantile (0 to 1) of `sorted` (ascending) at rank round((n − 1)·p); NaN when it
+/// is empty.
+pub fn percentile(sorted: &[f64], p: f64) -> f64 {
     if sorted.is_empty() {
         return f64::NAN;
     }

@@ -154,7 +154,7 @@ fn every_task_type_updates_without_allocating() {
     let reg = sot_core::registry::Registry::with_linked();
     let mut solver = sot_core::HierarchicalSolver::new();
     let mut names = Vec::new();
-    for (name, task) in bt_sot_bridge::bench::sample_tasks(&reg, &panda) {
+    for (name, task) in bt_sot_bridge::fixtures::sample_tasks(&reg, &panda) {
         // Variants are named `Type(variant)`.
         let ty = reg
             .task_type(name.split('(').next().unwrap_or(&name))
@@ -169,7 +169,7 @@ fn every_task_type_updates_without_allocating() {
             t.name
         );
     }
-    let states = bt_sot_bridge::bench::states(&Panda::NEUTRAL, 1000, 0.2, 5);
+    let states = bt_sot_bridge::fixtures::states(&Panda::NEUTRAL, 1000, 0.2, 5);
     for q in &states[..10] {
         solver.solve(&panda, q, 0.0).unwrap();
     }

@@ -1,4 +1,5 @@
-//! The control-cycle benchmark behind `sotbt bench` and the criterion bench.
+//! The control-cycle benchmark behind `sotbt bench` (the library's criterion bench times the
+//! same cycle).
 //!
 //! A cycle is everything the controller does per tick: forward kinematics, Jacobians, every
 //! task's rows and the whole cascade. Each cycle is timed on its own; figures are the median
@@ -6,66 +7,14 @@
 
 use std::time::Instant;
 
+use bt_sot_bridge::fixtures::{nominal_solver, sample_tasks, states};
+use bt_sot_bridge::runner::percentile;
+use bt_sot_bridge::stats::Rng;
 use sot_core::qp::QpBackend;
-use sot_core::spec::StackSpec;
 use sot_core::tasks::{FramePosition, JointVelocityLimits, LinearTask, Posture};
 use sot_core::{HierarchicalSolver, RobotModel, SolverSettings, Task};
 use sot_panda::Panda;
 use sot_planar::Planar;
-
-use crate::runner::percentile;
-
-/// The four-level Panda stack of the golden `nominal` cases: joint velocity limits and the
-/// table at level 1, a TCP position goal, a TCP orientation goal, a posture.
-pub const NOMINAL_STACK: &str = r#"{"ee": "tcp", "eps": 1e-6, "levels": [
-  {"name": "L1_joint_vel_limits+table", "tasks": [
-    {"type": "joint_velocity_limits", "scale": 1.0},
-    {"type": "plane_z_min", "z_min": 0.0, "gain": 5.0}]},
-  {"name": "L2_ee_position", "tasks": [
-    {"type": "ee_position", "target": [0.55, 0.1, 0.25], "gain": 5.0}]},
-  {"name": "L3_ee_orientation", "tasks": [
-    {"type": "ee_orientation",
-     "target_quat_wxyz": [4.33192498431265e-17, 0.9999999801832387, 0.0001990816974089799, 2.727261341643496e-17],
-     "gain": 5.0}]},
-  {"name": "L4_posture", "tasks": [
-    {"type": "posture", "q_ref": [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785], "gain": 1.0}]}]}"#;
-
-/// A small deterministic generator (SplitMix64), so every run times the same states.
-#[derive(Debug, Clone)]
-pub struct Rng(u64);
-
-impl Rng {
-    /// Seeds the generator.
-    pub fn new(seed: u64) -> Self {
-        Self(seed)
-    }
-    /// Uniform in [0, 1).
-    pub fn unit(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        (z >> 11) as f64 / (1u64 << 53) as f64
-    }
-    /// Uniform in [lo, hi).
-    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.unit()
-    }
-}
-
-/// `count` configurations within ±`spread` rad of `center`.
-pub fn states(center: &[f64], count: usize, spread: f64, seed: u64) -> Vec<Vec<f64>> {
-    let mut rng = Rng::new(seed);
-    (0..count)
-        .map(|_| {
-            center
-                .iter()
-                .map(|c| c + rng.range(-spread, spread))
-                .collect()
-        })
-        .collect()
-}
 
 /// Timing of one benchmark run.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -182,17 +131,6 @@ fn stats(times: &mut [f64], failures: usize) -> CycleStats {
         p99_us: pick(0.99),
         cycles: times.len(),
         failures,
-    }
-}
-
-/// The nominal four-level Panda stack on `backend`.
-///
-/// # Panics
-/// Never for the embedded stack; the embedded JSON is checked by a test.
-pub fn nominal_solver<B: QpBackend>(panda: &Panda, backend: B) -> HierarchicalSolver<B> {
-    match StackSpec::parse(NOMINAL_STACK).and_then(|s| s.solver(panda, backend)) {
-        Ok(s) => s,
-        Err(e) => panic!("embedded nominal stack: {e}"),
     }
 }
 
@@ -389,72 +327,6 @@ fn scaling_line(label: &str, st: &CycleStats) -> String {
     )
 }
 
-/// Sample values for a task type's required parameters, for timing.
-fn sample_params(t: &sot_core::registry::TaskTypeDecl) -> sot_core::registry::Params {
-    use sot_core::registry::{ParamType, ParamValue};
-    let mut p = sot_core::registry::Params::default();
-    for d in &t.params {
-        // half_extents has a default only so that round obstacles need none.
-        if d.default.is_some() && d.name != "half_extents" {
-            continue;
-        }
-        let v = match (d.name, d.ty) {
-            ("orientation" | "target", ParamType::Vector(Some(4))) => {
-                ParamValue::Vector(vec![0.0, 1.0, 0.0, 0.0])
-            }
-            ("half_extents", _) => ParamValue::Vector(vec![0.05, 0.1, 0.1]),
-            ("joints", _) => ParamValue::Vector(vec![1.0, 3.0]),
-            ("targets", _) => ParamValue::Vector(vec![-0.5, -1.8]),
-            ("center", _) => ParamValue::Vector(vec![0.55, 0.1, 0.3]),
-            ("normal" | "direction", _) => ParamValue::Vector(vec![0.0, 0.3, 1.0]),
-            (_, ParamType::Vector(Some(n))) => ParamValue::Vector(vec![0.4; n]),
-            (_, ParamType::Vector(None)) => ParamValue::Vector(Panda::NEUTRAL.to_vec()),
-            (_, ParamType::Number) => ParamValue::Number(0.1),
-            (_, ParamType::Text) => ParamValue::Text("tcp".into()),
-        };
-        p.set(d.name, v);
-    }
-    p
-}
-
-/// A task of type `t` with sample parameters, for timing (`None` if it cannot be built).
-pub fn sample_task(
-    t: &sot_core::registry::TaskTypeDecl,
-    robot: &Panda,
-) -> Option<Box<dyn sot_core::Task>> {
-    let params = sample_params(t).with_defaults(t).ok()?;
-    (t.build)(&params, robot, t.default_gain).ok()
-}
-
-/// Every registered task type with sample parameters, plus the variants whose cost differs
-/// (each `Distance` obstacle shape), named for a report.
-pub fn sample_tasks(
-    registry: &sot_core::registry::Registry,
-    robot: &Panda,
-) -> Vec<(String, Box<dyn sot_core::Task>)> {
-    use sot_core::registry::ParamValue;
-    let mut out = Vec::new();
-    for t in registry.task_types() {
-        if let Some(task) = sample_task(t, robot) {
-            out.push((t.name.to_owned(), task));
-        }
-        if t.name == "Distance" {
-            for shape in ["sphere", "capsule"] {
-                let mut p = sample_params(t);
-                p.set("obstacle", ParamValue::Text(shape.into()));
-                p.set("obstacle_half_height", ParamValue::Number(0.1));
-                let task = p
-                    .with_defaults(t)
-                    .and_then(|p| (t.build)(&p, robot, t.default_gain));
-                if let Ok(task) = task {
-                    out.push((format!("Distance({shape})"), task));
-                }
-            }
-        }
-    }
-    out
-}
-
 /// Median ns of one `update` of each registered task type on the Panda, including the forward
 /// kinematics of its frame (a fresh configuration every time).
 pub fn task_update_costs(registry: &sot_core::registry::Registry) -> Vec<(String, f64)> {
@@ -620,7 +492,7 @@ pub fn run_report(
         }
     }
     out("# task update cost (median, including the frame's forward kinematics)");
-    crate::link_types();
+    bt_sot_bridge::link_types();
     for (name, ns) in task_update_costs(&sot_core::registry::Registry::with_linked()) {
         out(&format!("task={name:<20} update {ns:8.0} ns"));
     }
@@ -681,7 +553,7 @@ mod tests {
     /// would otherwise vanish from the figures.
     #[test]
     fn every_registered_task_type_is_timed() {
-        crate::link_types();
+        bt_sot_bridge::link_types();
         let reg = sot_core::registry::Registry::with_linked();
         let names: Vec<String> = sample_tasks(&reg, &Panda::new())
             .into_iter()
@@ -731,9 +603,9 @@ pub struct SimLoopStats {
 /// Runs the framework example on the physics world in lockstep (BT 100 Hz, SoT 1 kHz,
 /// physics 1 ms), timing every cycle, single-threaded.
 pub fn sim_loop(seed: u64) -> Result<SimLoopStats, String> {
-    use crate::example::{FRAMEWORK_EXAMPLE, Session};
     use bt_core::NodeStatus;
-    crate::link_types();
+    use bt_sot_bridge::example::{FRAMEWORK_EXAMPLE, Session};
+    bt_sot_bridge::link_types();
     let scene = sot_sim::Scene::embedded();
     let world = sot_sim::SimWorld::new(scene, seed).map_err(|e| e.to_string())?;
     let robot: std::sync::Arc<dyn RobotModel> = std::sync::Arc::new(Panda::new());
