@@ -636,3 +636,61 @@ fn the_example_link_configurations_load_and_only_the_open_one_warns() {
             .contains("tls/robot.local:7447")
     );
 }
+
+#[test]
+fn user_password_authentication_admits_only_a_listed_controller() {
+    let dir = Dir::new("usrpwd");
+    let port = free_port();
+    let dict = dir.file("credentials.txt", "controller:s3cret\n");
+    let robot_cfg = dir.file(
+        "robot.json",
+        &format!(
+            r#"{{ "listen": ["tcp/127.0.0.1:{port}"], "scouting": false,
+                 "zenoh": {{ "transport": {{ "auth": {{ "usrpwd": {{
+                     "user": "robot", "password": "r0bot", "dictionary_file": "{}" }} }} }} }} }}"#,
+            dict.display()
+        ),
+    );
+    let robot = serve(&robot_cfg, &dir, "a");
+    let as_user = |user: &str, password: &str| {
+        LinkConfig {
+        connect_timeout_ms: 4000.0,
+        zenoh: serde_json::from_str(&format!(
+            r#"{{ "transport": {{ "auth": {{ "usrpwd": {{ "user": "{user}", "password": "{password}" }} }} }} }}"#
+        ))
+        .expect("json"),
+        ..ctrl_config(port)
+    }
+    };
+    // A wrong password, an unknown user, and no credentials at all: no joint state.
+    for (user, password) in [("controller", "guess"), ("intruder", "s3cret")] {
+        let e = ZenohRobot::connect(&as_user(user, password), 7)
+            .err()
+            .unwrap_or_else(|| panic!("{user}/{password} was admitted"));
+        assert!(e.to_string().contains("no joint state"), "{e}");
+    }
+    let anonymous = LinkConfig {
+        connect_timeout_ms: 4000.0,
+        ..ctrl_config(port)
+    };
+    assert!(
+        ZenohRobot::connect(&anonymous, 7).is_err(),
+        "no credentials"
+    );
+    // The listed controller connects, and its commands move the robot.
+    let mut r = ZenohRobot::connect(&as_user("controller", "s3cret"), 7).expect("admitted");
+    let t0 = Instant::now();
+    loop {
+        r.command(&[0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 1e-3);
+        if r.latest().is_some_and(|s| s.qd[0] == 0.01) {
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(20), "no command arrived");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    r.command(&[0.0; 7], 1e-3);
+    drop(r);
+    let (code, sout, serr) = stop_serve(robot, &dir, "a");
+    assert_eq!(code, 143, "{sout}\n{serr}");
+    assert!(!serr.contains("warning: listening"), "{serr}");
+}

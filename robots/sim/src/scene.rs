@@ -536,13 +536,21 @@ impl Scene {
 
     /// Checks every value's range; the error is (field, message).
     pub fn check(&self) -> Result<(), (String, String)> {
+        // A value as the user would write it: 1e-300, not three hundred zeros.
+        fn num(v: f64) -> String {
+            if v != 0.0 && v.is_finite() && !(1e-4..1e7).contains(&v.abs()) {
+                format!("{v:e}")
+            } else {
+                format!("{v}")
+            }
+        }
         fn pos(field: &str, v: f64) -> Result<(), (String, String)> {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
                 Err((
                     field.into(),
-                    format!("must be a positive number, found {v}"),
+                    format!("must be a positive number, found {}", num(v)),
                 ))
             }
         }
@@ -550,7 +558,7 @@ impl Scene {
             if v.is_finite() && v >= 0.0 {
                 Ok(())
             } else {
-                Err((field.into(), format!("must be ≥ 0, found {v}")))
+                Err((field.into(), format!("must be ≥ 0, found {}", num(v))))
             }
         }
         fn finite(field: &str, v: &[f64]) -> Result<(), (String, String)> {
@@ -567,7 +575,7 @@ impl Scene {
             } else {
                 Err((
                     field.into(),
-                    format!("must be between {lo} and {hi}, found {v}"),
+                    format!("must be between {lo} and {hi}, found {}", num(v)),
                 ))
             }
         }
@@ -584,7 +592,7 @@ impl Scene {
                 "physics.dt".into(),
                 format!(
                     "{} s is finer than 1e-5 s: a simulated second would take 100,000 steps or more",
-                    p.dt
+                    num(p.dt)
                 ),
             ));
         }
