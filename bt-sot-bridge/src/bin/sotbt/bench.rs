@@ -15,6 +15,10 @@ pub(crate) struct BenchArgs {
     /// Skip the (slow) Clarabel run.
     #[arg(long)]
     pub(crate) no_clarabel: bool,
+    /// Also time the half-space levels with their slacks as QP variables (the formulation
+    /// the solver avoids): its QP grows as (7 + planes)², minutes per cycle at 2,000 planes.
+    #[arg(long)]
+    pub(crate) compare_slack: bool,
     /// Instead, time the whole loop on the physics world (the framework example in
     /// lockstep: BT, controller and a 1 ms physics step per cycle, single-threaded), and
     /// print `sim-step median_us=… p99_us=… rtf=… tracking_rms_rad=…`.
@@ -43,7 +47,9 @@ pub(crate) fn command(a: BenchArgs) -> Result<u8, String> {
     }
     bounded("--states", a.states, 1, 1_000_000)?;
     bounded("--passes", a.passes, 1, 10_000)?;
-    crate::figures::run_report(a.states, a.passes, !a.no_clarabel, |l| say!("{l}"));
+    crate::figures::run_report(a.states, a.passes, !a.no_clarabel, a.compare_slack, |l| {
+        say!("{l}")
+    });
     Ok(code::SUCCESS)
 }
 

@@ -365,6 +365,7 @@ pub fn run_report(
     count: usize,
     passes: usize,
     with_clarabel: bool,
+    compare_slack: bool,
     mut out: impl FnMut(&str),
 ) -> (CycleStats, Option<CycleStats>) {
     let panda = Panda::new();
@@ -436,9 +437,11 @@ pub fn run_report(
         let st = time_cycles(&mut s, &panda, small, passes);
         out(&scaling_line(&format!("rows={rows:<3}   "), &st));
     }
-    out(
-        "# scaling: soft half-spaces at one priority (Panda, 4 levels); slacks eliminated vs as QP variables",
-    );
+    out(if compare_slack {
+        "# scaling: soft half-spaces at one priority (Panda, 4 levels); slacks eliminated vs as QP variables"
+    } else {
+        "# scaling: soft half-spaces at one priority (Panda, 4 levels), slacks eliminated (--compare-slack: against slacks as QP variables, minutes)"
+    });
     {
         // First, so that the peak memory it reports is its own.
         let before = peak_rss_mb();
@@ -462,19 +465,27 @@ pub fn run_report(
         let these = &small[..small.len().min(200)];
         let st = time_cycles(&mut s, &panda, these, passes.min(2));
         let nominal = time_cycles(&mut base, &panda, these, passes.min(2));
-        let slack = SolverSettings {
-            eliminate_slacks_above: usize::MAX,
-            ..SolverSettings::default()
+        // The slack formulation's QP grows as (7 + planes)²: minutes per cycle at 2,000
+        // planes, so only on request, and on a few states.
+        let vs_slack = if compare_slack {
+            let slack = SolverSettings {
+                eliminate_slacks_above: usize::MAX,
+                ..SolverSettings::default()
+            };
+            let mut s = panda_planes_solver(&panda, planes, slack);
+            let few = &small[..small.len().min(if planes > 500 { 2 } else { 20 })];
+            let sl = time_cycles(&mut s, &panda, few, 1);
+            format!(
+                "as slack variables {:.1} µs: {:.1}x; ",
+                sl.median_us,
+                sl.median_us / st.median_us
+            )
+        } else {
+            String::new()
         };
-        // The slack formulation's QP grows as (7 + planes)²: a few states only.
-        let mut s = panda_planes_solver(&panda, planes, slack);
-        let few = &small[..small.len().min(if planes > 500 { 2 } else { 20 })];
-        let sl = time_cycles(&mut s, &panda, few, 1);
         out(&format!(
-            "{}  (as slack variables {:.1} µs: {:.1}x; {:.1}x the nominal cycle, {:.2} µs alongside)",
+            "{}  ({vs_slack}{:.1}x the nominal cycle, {:.2} µs alongside)",
             scaling_line(&format!("planes={planes:<6}"), &st),
-            sl.median_us,
-            sl.median_us / st.median_us,
             st.median_us / nominal.median_us,
             nominal.median_us
         ));
