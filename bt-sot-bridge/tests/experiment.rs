@@ -361,3 +361,20 @@ fn a_bad_trials_csv_is_an_error_naming_its_line() {
     let back = resumed_results(&cut, "out/trials.csv", &[spec]).unwrap();
     assert!(back[0].is_none());
 }
+
+proptest::proptest! {
+    /// `--per-position k` asks `protocol_trials` for k × positions trials: every protocol
+    /// then puts exactly k at each start position.
+    #[test]
+    fn k_trials_per_position_cover_every_position_k_times(k in 1usize..12, protocol in 0usize..3) {
+        let protocol = [Protocol::Robustness, Protocol::Local, Protocol::Global][protocol];
+        let template = TrialSpec::new(protocol, 0, 1);
+        let positions = template.scene.cube.start_positions.len();
+        let trials = bt_sot_bridge::experiment::protocol_trials(protocol, k * positions, 9, &template);
+        let mut at = vec![0usize; positions];
+        for t in &trials {
+            at[t.position] += 1;
+        }
+        proptest::prop_assert_eq!(at, vec![k; positions]);
+    }
+}

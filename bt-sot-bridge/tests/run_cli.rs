@@ -485,6 +485,14 @@ fn absurd_counts_are_errors_naming_the_flag() {
             &["experiment", "all", "--jobs", "100000", "--out", out],
             "--jobs",
         ),
+        (
+            &["experiment", "all", "--per-position", "0", "--out", out],
+            "--per-position",
+        ),
+        (
+            &["experiment", "all", "--trials", "5", "--per-position", "1"],
+            "--per-position",
+        ),
         (&["bench", "--states", "0"], "--states"),
         (&["bench", "--states", "1000000000000"], "--states"),
         (&["bench", "--passes", "1000000000"], "--passes"),

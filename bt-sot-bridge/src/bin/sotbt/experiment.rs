@@ -9,9 +9,16 @@ pub(crate) struct ExperimentArgs {
     /// robustness, local, global, all or scenes.
     #[arg(value_enum)]
     pub(crate) which: Which,
-    /// Trials (default: 50 for robustness, 25 for local and global, 10 per scene variant).
-    #[arg(long)]
+    /// Trials of each protocol in all, over all the start positions (default: 50 for
+    /// robustness, 25 for local and global, 10 per scene variant). Robustness deals them out
+    /// in one block per position and local/global go round the positions, so fewer trials
+    /// than positions (5) cover only the first ones. See --per-position.
+    #[arg(long, conflicts_with = "per_position")]
     pub(crate) trials: Option<usize>,
+    /// Trials at each start position instead (each protocol, each scene variant): 10 is the
+    /// paper's Table I (5 positions × 10).
+    #[arg(long)]
+    pub(crate) per_position: Option<usize>,
     /// Seed of the whole experiment (each trial derives its own).
     #[arg(long, default_value_t = 1)]
     pub(crate) seed: u64,
@@ -69,11 +76,26 @@ pub(crate) struct ExperimentArgs {
     pub(crate) out: std::path::PathBuf,
 }
 
+/// Trials of one protocol: `--trials` in all, or `--per-position` times the start positions
+/// of `t`'s scene, or `default`.
+fn trial_count(
+    a: &ExperimentSettings,
+    default: usize,
+    t: &bt_sot_bridge::experiment::TrialSpec,
+) -> usize {
+    match (a.trials, a.per_position) {
+        (Some(n), _) => n,
+        (None, Some(k)) => k * t.scene.cube.start_positions.len().max(1),
+        (None, None) => default,
+    }
+}
+
 /// `sotbt experiment`.
 pub(crate) fn command(a: ExperimentArgs) -> Result<u8, String> {
     experiment(&ExperimentSettings {
         which: a.which,
         trials: a.trials,
+        per_position: a.per_position,
         seed: a.seed,
         jobs: a.jobs,
         scene: a.scene,
@@ -173,6 +195,7 @@ pub(crate) fn trace_trial(
 pub(crate) struct ExperimentSettings {
     pub(crate) which: Which,
     pub(crate) trials: Option<usize>,
+    pub(crate) per_position: Option<usize>,
     pub(crate) seed: u64,
     pub(crate) jobs: Option<usize>,
     pub(crate) scene: Option<std::path::PathBuf>,
@@ -203,6 +226,9 @@ pub(crate) fn experiment(a: &ExperimentSettings) -> Result<u8, String> {
         {
             return Err(format!("{flag} {n}: must be ≥ 0"));
         }
+    }
+    if let Some(n) = a.per_position {
+        bounded("--per-position", n, 1, 20_000)?;
     }
     if let Some(n) = a.trials {
         bounded("--trials", n, 1, 100_000)?;
@@ -382,7 +408,7 @@ pub(crate) fn experiment(a: &ExperimentSettings) -> Result<u8, String> {
         })
     };
     if a.sweep {
-        let n = a.trials.unwrap_or(50);
+        let n = trial_count(a, 50, &template);
         say!(
             "noise sweep (robustness protocol, {n} trials each, {})",
             template.camera.name()
@@ -440,12 +466,8 @@ pub(crate) fn experiment(a: &ExperimentSettings) -> Result<u8, String> {
             let mut t = template.clone();
             t.scene = std::sync::Arc::new(sc);
             t.scene_name = name;
-            specs.extend(ex::protocol_trials(
-                Protocol::Robustness,
-                a.trials.unwrap_or(10),
-                seed,
-                &t,
-            ));
+            let n = trial_count(a, 10, &t);
+            specs.extend(ex::protocol_trials(Protocol::Robustness, n, seed, &t));
         }
     }
     for (p, n) in [
@@ -463,7 +485,7 @@ pub(crate) fn experiment(a: &ExperimentSettings) -> Result<u8, String> {
         if wanted {
             specs.extend(ex::protocol_trials(
                 p,
-                a.trials.unwrap_or(n),
+                trial_count(a, n, &template),
                 seed,
                 &template,
             ));
