@@ -764,11 +764,30 @@ pub fn describe_phase(i: usize, p: &Phase) -> String {
         p.tick
     );
     if !p.statuses.is_empty() {
-        s.push_str("   BT:");
-        for (name, st) in &p.statuses {
-            let _ = write!(s, " [{name}: {st}]");
+        // The nodes at work: a large tree's IDLE nodes would bury them (and an IDLE node is
+        // idle whether it ran before or not).
+        let busy: Vec<_> = p
+            .statuses
+            .iter()
+            .filter(|(_, st)| *st != NodeStatus::Idle)
+            .collect();
+        if busy.is_empty() {
+            s.push_str("   BT: every node IDLE (the tree has ended, or not started)\n");
+        } else {
+            s.push_str("   BT:");
+            for (name, st) in busy {
+                let _ = write!(s, " [{name}: {st}]");
+            }
+            let idle = p.statuses.len()
+                - p.statuses
+                    .iter()
+                    .filter(|(_, st)| *st != NodeStatus::Idle)
+                    .count();
+            if idle > 0 {
+                let _ = write!(s, " (+{idle} IDLE)");
+            }
+            s.push('\n');
         }
-        s.push('\n');
     }
     if p.tasks.is_empty() {
         s.push_str("   active tasks: none\n");
