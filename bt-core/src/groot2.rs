@@ -152,6 +152,8 @@ struct Shared {
     /// Breakpoints reached, for the PUB socket.
     reached: std::sync::mpsc::Sender<u16>,
     last_request: Mutex<Instant>,
+    /// Requests answered so far: a client is there once it is above 0.
+    requests: std::sync::atomic::AtomicU64,
     heartbeat: Mutex<Duration>,
     stop: AtomicBool,
 }
@@ -311,6 +313,7 @@ impl Groot2Publisher {
             hook_count: AtomicUsize::new(0),
             reached,
             last_request: Mutex::new(Instant::now()),
+            requests: std::sync::atomic::AtomicU64::new(0),
             heartbeat: Mutex::new(HEARTBEAT),
             stop: AtomicBool::new(false),
         });
@@ -402,6 +405,27 @@ impl Groot2Publisher {
     pub fn port(&self) -> u16 {
         self.port
     }
+
+    /// Requests answered so far (Groot2 sends several as it connects, then a status request
+    /// every few hundred ms).
+    pub fn requests(&self) -> u64 {
+        self.shared.requests.load(Ordering::Acquire)
+    }
+
+    /// Waits until a client has sent its first request, or `give_up` returns true (checked
+    /// every 50 ms: a stop signal, a deadline). Returns whether a client came. A run that
+    /// would end before Groot2 connects calls this before its first tick.
+    pub fn wait_for_client(&self, mut give_up: impl FnMut() -> bool) -> bool {
+        loop {
+            if self.requests() > 0 {
+                return true;
+            }
+            if give_up() {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
 }
 
 impl Drop for Groot2Publisher {
@@ -477,6 +501,7 @@ fn serve(
                     continue;
                 };
                 *lock(&served.shared.last_request) = Instant::now();
+                served.shared.requests.fetch_add(1, Ordering::AcqRel);
                 let reply = served.reply(&req);
                 if rep.send(reply).await.is_err() {
                     continue;

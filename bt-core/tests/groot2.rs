@@ -398,3 +398,34 @@ fn hooks_are_disabled_when_the_client_goes_quiet() {
     assert_eq!(again[0]["enabled"], true);
     drop(p);
 }
+
+/// `wait_for_client` returns once a client has sent a request, and gives up when asked; a
+/// run can wait for Groot2 before its first tick.
+#[test]
+fn a_run_can_wait_for_groot2_before_its_first_tick() {
+    let (mut tree, f) = tree();
+    let p = publish(&mut tree, &f);
+    assert_eq!(p.requests(), 0);
+    let mut checks = 0;
+    assert!(
+        !p.wait_for_client(|| {
+            checks += 1;
+            checks > 3
+        }),
+        "nobody came"
+    );
+    let port = p.port();
+    let client = std::thread::spawn(move || {
+        let mut c = Client::new(port);
+        c.ask(request::FULLTREE, None);
+        c
+    });
+    // No deadline but a generous cap: the client connects on loopback.
+    let mut waited = 0;
+    assert!(p.wait_for_client(|| {
+        waited += 1;
+        waited > 1200
+    }));
+    assert!(p.requests() >= 1);
+    drop(client.join().unwrap());
+}

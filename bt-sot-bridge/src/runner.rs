@@ -68,6 +68,9 @@ pub struct Lockstep {
     /// Set it (from a signal handler, another thread) to stop the run: the runner commands
     /// zero velocity, halts the tree and returns with [`RunEnd::Interrupted`].
     pub stop: Option<Arc<AtomicBool>>,
+    /// Pace the run to the wall clock (a cycle of `dt` takes `dt` of wall time at least), so
+    /// that a person or Groot2 can watch it; off, it runs as fast as it computes.
+    pub realtime: bool,
 }
 
 impl Default for Lockstep {
@@ -78,6 +81,7 @@ impl Default for Lockstep {
             max_time: 30.0,
             settle_time: 0.0,
             stop: None,
+            realtime: false,
         }
     }
 }
@@ -189,7 +193,15 @@ pub fn run_lockstep(
     let max_cycles = (cfg.max_time / cfg.dt).ceil() as u64;
     let hw = controller.hardware().cloned();
     let mut failure = None;
+    let wall = Instant::now();
     while cycles < max_cycles {
+        if cfg.realtime {
+            // Sleep in slices, so that a stop request is still seen at once.
+            let due = Duration::from_secs_f64(cycles as f64 * cfg.dt);
+            while wall.elapsed() < due && !stop_requested(cfg.stop.as_ref()) {
+                std::thread::sleep((due - wall.elapsed().min(due)).min(SLICE));
+            }
+        }
         if stop_requested(cfg.stop.as_ref()) {
             end = RunEnd::Interrupted;
             break;

@@ -635,3 +635,23 @@ fn a_killed_run_leaves_a_readable_btlog_and_errors_csv() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `--realtime` paces a lockstep run to the wall clock: half a simulated second takes at
+/// least half a second (a busy machine only makes it longer).
+#[test]
+fn realtime_lockstep_runs_take_at_least_their_simulated_time() {
+    let dir = scratch("realtime");
+    let out = dir.join("out");
+    let t0 = std::time::Instant::now();
+    let (c, s, e) = run(&[
+        "--realtime",
+        "--duration",
+        "0.5",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let took = t0.elapsed().as_secs_f64();
+    assert_eq!(c, 3, "{s}{e}");
+    assert!(took >= 0.5, "{took} s");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

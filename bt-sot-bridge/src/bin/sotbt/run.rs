@@ -54,6 +54,14 @@ pub(crate) struct RunArgs {
     /// REP on PORT, PUB on PORT + 1, on every interface. Groot2's default port is 1667.
     #[arg(long, value_name = "PORT", num_args = 0..=1, default_missing_value = "1667")]
     groot2: Option<u16>,
+    /// With --groot2: wait for Groot2 to connect before the first tick (a run can end
+    /// before Groot2 has attached). Ctrl-C gives up.
+    #[arg(long, requires = "groot2")]
+    groot2_wait: bool,
+    /// Lockstep runs paced to the wall clock (one simulated second per second), so that a
+    /// person (or Groot2) can watch; threaded runs are in real time anyway.
+    #[arg(long)]
+    realtime: bool,
 }
 
 /// `sotbt run`.
@@ -72,6 +80,8 @@ pub(crate) fn command(a: RunArgs) -> Result<u8, String> {
         scene: a.scene.as_deref(),
         seed: a.seed,
         groot2: a.groot2,
+        groot2_wait: a.groot2_wait,
+        realtime: a.realtime,
     })
 }
 
@@ -90,6 +100,8 @@ pub(crate) struct RunSettings<'a> {
     pub(crate) scene: Option<&'a std::path::Path>,
     pub(crate) seed: u64,
     groot2: Option<u16>,
+    groot2_wait: bool,
+    realtime: bool,
 }
 
 /// Checks the rates and the duration before anything is loaded.
@@ -260,6 +272,19 @@ pub(crate) fn run_tree(mut a: RunSettings<'_>) -> Result<u8, String> {
     let stop = Arc::new(AtomicBool::new(false));
     let which = Arc::new(AtomicUsize::new(0));
     install_stop_handlers(&stop, &which)?;
+    #[cfg(feature = "groot2")]
+    if a.groot2_wait
+        && let Some(p) = &_groot2
+    {
+        say!(
+            "Groot2: waiting for a client on port {} (Ctrl-C to give up)",
+            p.port()
+        );
+        if !p.wait_for_client(|| stop.load(Ordering::Relaxed)) {
+            return Ok(stopped_code(&stop, &which));
+        }
+        say!("Groot2: connected");
+    }
     say!(
         "tree {} on the {world} {robot_name}, BT {} Hz, SoT {} Hz",
         file.display(),
@@ -290,6 +315,7 @@ pub(crate) fn run_tree(mut a: RunSettings<'_>) -> Result<u8, String> {
             max_time: a.duration,
             settle_time: 0.0,
             stop: Some(stop.clone()),
+            realtime: a.realtime,
         };
         let report = example::run_with_progress(&mut session, cfg, sample_every, |t, ticks| {
             // Progress on stderr every 5 simulated seconds, so stdout stays the report.
