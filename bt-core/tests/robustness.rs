@@ -148,8 +148,8 @@ fn a_redefined_tree_replaces_the_first_and_goes_last() {
     );
 }
 
-/// The conformance trees and the fuzz corpus (`fuzz/corpus/load_xml`: the audit's trees,
-/// which `cargo fuzz run load_xml fuzz/corpus/load_xml` also starts from).
+/// The conformance trees and the fuzz seeds (`fuzz/seeds/load_xml`: the audit's trees, which
+/// `cargo fuzz run load_xml fuzz/corpus/load_xml fuzz/seeds/load_xml` also starts from).
 fn case_trees() -> Vec<String> {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/conformance/cases");
     let mut v: Vec<String> = std::fs::read_dir(&dir)
@@ -157,7 +157,7 @@ fn case_trees() -> Vec<String> {
         .filter_map(|e| std::fs::read_to_string(e.ok()?.path().join("tree.xml")).ok())
         .collect();
     assert!(v.len() >= 89, "only {} trees in {}", v.len(), dir.display());
-    let corpus = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/load_xml");
+    let corpus = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fuzz/seeds/load_xml");
     let n = v.len();
     v.extend(
         std::fs::read_dir(&corpus)

@@ -1,0 +1,1 @@
+<root BTCPP_format="4" main_tree_to_execute="M"><BehaviorTree ID="M"><Sequence><SetBlackboard output_key="a" value="{b}"/><SubTree ID="S" _autoremap="true" x="{@a}" y="{x}"/></Sequence></BehaviorTree><BehaviorTree ID="S"><Script code="x := y .. x"/></BehaviorTree></root>
