@@ -89,7 +89,7 @@ impl View {
     }
 }
 
-/// The side and top views of `sim` as an SVG document, with a title line.
+/// The side, front and top views of `sim` as an SVG document, with a title line.
 pub fn scene_svg(sim: &SimWorld, title: &str) -> String {
     scene_svg_with(sim, title, &Overlay::default())
 }

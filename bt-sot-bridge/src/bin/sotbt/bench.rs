@@ -74,5 +74,5 @@ pub(crate) fn bench_zenoh() -> Result<u8, String> {
 
 #[cfg(not(feature = "zenoh"))]
 pub(crate) fn bench_zenoh() -> Result<u8, String> {
-    Err("bench --zenoh: this sotbt was built without the `zenoh` feature".into())
+    Err("bench --zenoh: this sotbt was built without the `zenoh` feature (cargo run --release -p bt-sot-bridge --features zenoh --bin sotbt -- bench --zenoh)".into())
 }

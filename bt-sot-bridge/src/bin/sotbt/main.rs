@@ -170,8 +170,8 @@ enum Command {
     ///
     /// Example: sotbt experiment all --seed 1
     Experiment(experiment::ExperimentArgs),
-    /// Draw the physics world (side and top views, from the scene and the robot's colliders)
-    /// as SVG.
+    /// Draw the physics world (side, front and top views, from the scene and the robot's
+    /// colliders) as SVG.
     ///
     /// Example: sotbt scene --out scene.svg
     Scene(models::SceneArgs),

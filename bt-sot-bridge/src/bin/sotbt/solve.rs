@@ -6,7 +6,8 @@ use crate::*;
 /// The arguments of `sotbt solve`.
 #[derive(clap::Args)]
 pub(crate) struct SolveArgs {
-    /// Joint configuration: 7 numbers, as a JSON array or `q1;q2;...`.
+    /// Joint configuration: one number per joint of the robot (7 for the Panda), as a JSON
+    /// array or `q1;q2;...`.
     #[arg(long, allow_hyphen_values = true)]
     pub(crate) q: String,
     /// Task-stack JSON file (for example examples/stacks/panda-nominal.json; the format is
