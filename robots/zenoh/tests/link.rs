@@ -736,3 +736,19 @@ proptest! {
         }
     }
 }
+
+/// README's configuration example is a configuration this crate accepts, field for field.
+#[test]
+fn the_readme_link_example_is_a_valid_configuration() {
+    let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../README.md"))
+        .expect("README.md");
+    let at = readme
+        .find("**Configuration** (`--robot zenoh:link.json`")
+        .expect("the configuration section");
+    let start = readme[at..].find("```json").expect("its JSON block") + at + "```json".len();
+    let end = readme[start..].find("```").expect("the block's end") + start;
+    let c =
+        LinkConfig::from_json(&readme[start..end], "README.md").unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(c.joints.len(), 7);
+    assert_eq!(c.listen, vec!["tcp/127.0.0.1:7447".to_string()]);
+}
