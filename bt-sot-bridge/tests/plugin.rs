@@ -119,6 +119,34 @@ fn a_wrong_abi_version_is_refused_naming_both_sides() {
     assert!(e.to_string().contains("bad_abi_plugin"), "{e}");
 }
 
+/// Several plugins loaded one after another in one process each give their own types. The
+/// host loads a plugin through its open file's name (`/proc/self/fd/N`); when that
+/// descriptor was closed after a load, the next file got the same `N`, and the system loader
+/// handed back the library already loaded under that name: the wrong-ABI plugin "loaded" as
+/// the DH robot plugin (CI found it).
+#[test]
+fn plugins_loaded_in_turn_are_each_themselves() {
+    let load = |name: &str| Registry::with_builtins().load_plugin(&plugins().join(lib_name(name)));
+    let dh = load("dh-robot-plugin").unwrap();
+    assert_eq!(dh.robot_types, vec!["dh"]);
+    assert!(
+        matches!(load("bad-abi-plugin"), Err(PluginError::Mismatch { .. })),
+        "the wrong-ABI plugin after the DH plugin"
+    );
+    assert!(
+        matches!(
+            load("null-strings-plugin"),
+            Err(PluginError::Declaration { .. })
+        ),
+        "the NULL-strings plugin after the others"
+    );
+    let custom = load("custom-task-plugin").unwrap();
+    assert_eq!(custom.task_types, vec!["KeepInSphere"]);
+    assert!(custom.robot_types.is_empty(), "{custom:?}");
+    // The same file again is the same library, registered anew.
+    assert_eq!(load("dh-robot-plugin").unwrap().robot_types, vec!["dh"]);
+}
+
 #[test]
 fn missing_files_and_symbols_are_errors() {
     let mut reg = Registry::with_builtins();

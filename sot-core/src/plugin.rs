@@ -733,6 +733,13 @@ fn declaration(
 /// another thread is inside the system loader could leave the child waiting on its lock.
 static LOADING: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
+/// The open files of the libraries this process loaded, kept open for its life (the
+/// libraries are never unloaded either). The system loader knows a library by the name it
+/// was opened with, `/proc/self/fd/N`, and returns the library already loaded under a name
+/// it has seen: were `N` closed and reused by the next plugin's file, loading that plugin
+/// would hand back the first one. Keeping `N` open keeps every name unique.
+static LOADED_FILES: std::sync::Mutex<Vec<std::fs::File>> = std::sync::Mutex::new(Vec::new());
+
 /// The probe: the file is loaded in a child process first (fork; dlopen, dlsym, the
 /// declaration's checks and its register function there), which reports back through a pipe.
 /// A corrupt file that crashes the system loader, or a register function that crashes, kills
@@ -1084,8 +1091,11 @@ impl Registry {
         // module docs for what no check can prevent).
         let lib =
             open_library(&file).map_err(|message| PluginError::Load { path: p(), message })?;
-        // The mapping keeps the file; the descriptor is no longer needed.
-        drop(opened);
+        // Loaded, so known to the system loader by the descriptor's name from now on.
+        LOADED_FILES
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .push(opened);
         let decl = declaration(&lib, path)?;
         // SAFETY: `decl` is the declaration symbol of `lib`, which is never unloaded.
         #[allow(unsafe_code)]
