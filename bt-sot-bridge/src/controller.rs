@@ -238,6 +238,13 @@ impl Controller {
         Some(task.kind() == sot_core::TaskKind::Constraint)
     }
 
+    /// The margin to its bound of the active constraint of node `key`, as of the last solve
+    /// ([`sot_core::Task::margin`]); `None` for a motion task or a node without a task.
+    pub fn margin(&self, key: TaskKey) -> Option<f64> {
+        let a = self.active.iter().find(|a| a.entry.key == key)?;
+        self.solver.task(a.id?)?.margin()
+    }
+
     /// The active tree tasks: (key, label-free type name, priority, ‖e‖).
     pub fn active_tasks(&self) -> impl Iterator<Item = (TaskKey, &'static str, u32, f64)> + '_ {
         self.active.iter().map(|a| {

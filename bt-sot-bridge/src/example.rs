@@ -160,6 +160,24 @@ pub struct TaskRow {
     pub error: f64,
 }
 
+/// A task a Blocking node set, as the run left it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Goal {
+    /// Task type.
+    pub kind: &'static str,
+    /// ‖e‖ in the last control cycle the task was active.
+    pub error: f64,
+    /// The node's `threshold` port as it last read it.
+    pub threshold: f64,
+}
+
+impl Goal {
+    /// Whether the last ‖e‖ was within the node's threshold.
+    pub fn reached(&self) -> bool {
+        self.error <= self.threshold
+    }
+}
+
 /// A stretch of the run with one set of active tasks.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Phase {
@@ -194,6 +212,15 @@ pub struct Report {
     /// Per blocking position label: the TCP distance to its target when the task was removed
     /// (or at the end).
     pub goal_error: BTreeMap<String, f64>,
+    /// Per label of a task a Blocking node set: its last ‖e‖ and the node's own threshold,
+    /// so that "reached" means what the tree meant by it.
+    pub goals: BTreeMap<String, Goal>,
+    /// Constraint margins to their bound ([`sot_core::Task::margin`], m or rad, negative when
+    /// violated): (t, label, margin), sampled as `errors`.
+    pub margins: Vec<(f64, String, f64)>,
+    /// The two parts of a Pose task's error, sampled as `errors`: (t, label, position error
+    /// in m, orientation error in rad). ‖e‖ mixes the units; the plot draws them apart.
+    pub pose_parts: Vec<(f64, String, f64, f64)>,
     /// Median and p99 of the control-cycle computation time (µs).
     pub cycle_us: (f64, f64),
     /// Median and p99 of the BT tick time (µs).
@@ -223,6 +250,22 @@ fn frame_pos(robot: &dyn RobotModel, q: &[f64], frame: &str) -> Option<Vector3<f
     Some(pose.translation.vector)
 }
 
+/// A Pose task's position error (m) and orientation error (rad, the angle of the rotation
+/// from the frame to its goal), from the configuration and the task's parameters.
+fn pose_parts(robot: &dyn RobotModel, q: &[f64], spec: &TaskSpec) -> Option<(f64, f64)> {
+    let ps = &spec.params;
+    let position = Vector3::from(ps.array::<3>("position").ok()?);
+    let [w, x, y, z] = ps.array::<4>("orientation").ok()?;
+    let goal = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+    let id = robot.frame_id(ps.text("frame").unwrap_or("tcp"))?;
+    let mut pose = Isometry3::identity();
+    robot.frame_kinematics(q, id, &mut pose, None).ok()?;
+    Some((
+        (pose.translation.vector - position).norm(),
+        pose.rotation.angle_to(&goal),
+    ))
+}
+
 /// Joints a [`CycleSample`] holds.
 pub const SAMPLE_DOF: usize = 16;
 /// Active tasks a [`CycleSample`] holds (more are left out of the report, not of control).
@@ -241,6 +284,8 @@ pub struct TaskSample {
     pub error: f64,
     /// Whether it is a constraint (an inequality task).
     pub constraint: bool,
+    /// A constraint's margin to its bound ([`sot_core::Task::margin`]); NaN when it has none.
+    pub margin: f64,
 }
 
 /// What one control cycle leaves for the report: fixed size and `Copy`, so that the control
@@ -268,6 +313,7 @@ impl CycleSample {
                 priority: 0,
                 error: f64::NAN,
                 constraint: false,
+                margin: f64::NAN,
             }; SAMPLE_TASKS],
             ntasks: 0,
         };
@@ -279,6 +325,7 @@ impl CycleSample {
                 priority,
                 error,
                 constraint: controller.is_constraint(key) == Some(true),
+                margin: controller.margin(key).unwrap_or(f64::NAN),
             };
             s.ntasks += 1;
         }
@@ -294,6 +341,13 @@ impl CycleSample {
     }
 }
 
+/// What the recorder keeps of a stack entry it has seen.
+struct Known {
+    label: String,
+    spec: TaskSpec,
+    feedback: Arc<crate::stack::Feedback>,
+}
+
 /// Builds a [`Report`] from cycle samples: the same for lockstep and threaded runs.
 struct Recorder {
     report: Report,
@@ -302,7 +356,7 @@ struct Recorder {
     statuses: Arc<Mutex<Vec<(String, NodeStatus)>>>,
     last_keys: Vec<u32>,
     keys: Vec<u32>,
-    specs: BTreeMap<u32, (String, TaskSpec)>,
+    specs: BTreeMap<u32, Known>,
     cycle: u64,
     ticks: u64,
     stride: u64,
@@ -460,7 +514,14 @@ impl Recorder {
         let snap = self.stack.load();
         for e in &snap.tasks {
             if !self.specs.contains_key(&e.key) || self.pending_phase {
-                self.specs.insert(e.key, (e.label.clone(), e.spec.clone()));
+                self.specs.insert(
+                    e.key,
+                    Known {
+                        label: e.label.clone(),
+                        spec: e.spec.clone(),
+                        feedback: e.feedback.clone(),
+                    },
+                );
             }
         }
         let robot = &*self.robot;
@@ -475,14 +536,34 @@ impl Recorder {
             if report.q.len() >= MAX_SAMPLES {
                 thin(&mut report.q);
                 thin(&mut report.tcp);
-                thin_errors(&mut report.errors);
+                thin_by_time(&mut report.errors, |s| s.0);
+                thin_by_time(&mut report.margins, |s| s.0);
+                thin_by_time(&mut report.pose_parts, |s| s.0);
                 self.stride *= 2;
             }
         }
         for t in v.tasks() {
-            let Some((label, spec)) = self.specs.get(&t.key) else {
+            let Some(Known {
+                label,
+                spec,
+                feedback,
+            }) = self.specs.get(&t.key)
+            else {
                 continue;
             };
+            if let Some(threshold) = feedback.threshold() {
+                let goal = Goal {
+                    kind: t.kind,
+                    error: t.error,
+                    threshold,
+                };
+                match report.goals.get_mut(label) {
+                    Some(g) => *g = goal,
+                    None => {
+                        report.goals.insert(label.clone(), goal);
+                    }
+                }
+            }
             let ps = &spec.params;
             let frames = ps.text("frame").unwrap_or("tcp");
             match t.kind {
@@ -533,11 +614,19 @@ impl Recorder {
         }
         if self.cycle.is_multiple_of(self.sample_every * self.stride) {
             for t in v.tasks() {
-                if let Some((label, _)) = self.specs.get(&t.key) {
+                if let Some(Known { label, spec, .. }) = self.specs.get(&t.key) {
                     if let Some(w) = &mut self.stream {
                         w.row(v.t, label, t.error);
                     }
                     report.errors.push((v.t, label.clone(), t.error));
+                    if t.margin.is_finite() {
+                        report.margins.push((v.t, label.clone(), t.margin));
+                    }
+                    if t.kind == "Pose"
+                        && let Some((lin, ang)) = pose_parts(robot, q, spec)
+                    {
+                        report.pose_parts.push((v.t, label.clone(), lin, ang));
+                    }
                 }
             }
         }
@@ -547,8 +636,8 @@ impl Recorder {
                 .tasks()
                 .iter()
                 .filter_map(|t| {
-                    self.specs.get(&t.key).map(|(label, _)| TaskRow {
-                        label: label.clone(),
+                    self.specs.get(&t.key).map(|k| TaskRow {
+                        label: k.label.clone(),
                         kind: t.kind,
                         priority: t.priority,
                         error: t.error,
@@ -742,13 +831,14 @@ fn thin<T>(v: &mut Vec<T>) {
     });
 }
 
-/// Keeps the ‖e‖ samples of every other sampling time.
-fn thin_errors(v: &mut Vec<(f64, String, f64)>) {
+/// Keeps the samples of every other sampling time.
+fn thin_by_time<T>(v: &mut Vec<T>, time: impl Fn(&T) -> f64) {
     let mut times = 0usize;
     let mut last = f64::NAN;
-    v.retain(|(t, _, _)| {
-        if *t != last {
-            last = *t;
+    v.retain(|s| {
+        let t = time(s);
+        if t != last {
+            last = t;
             times += 1;
         }
         times % 2 == 1
@@ -757,6 +847,27 @@ fn thin_errors(v: &mut Vec<(f64, String, f64)>) {
 
 /// A phase's lines as a person reads them.
 pub fn describe_phase(i: usize, p: &Phase) -> String {
+    describe_phase_in(i, p, None, None)
+}
+
+/// The phases of a report as a person reads them: [`describe_phase`] with what changed
+/// since the previous phase (the nodes that went back to IDLE), and the tree's end status
+/// on the last phase, where BehaviorTree.CPP has already reset every node to IDLE.
+pub fn describe_phases(report: &Report) -> Vec<String> {
+    let n = report.phases.len();
+    report
+        .phases
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let prev = i.checked_sub(1).map(|j| &report.phases[j]);
+            let end = if i + 1 == n { report.status } else { None };
+            describe_phase_in(i, p, prev, end)
+        })
+        .collect()
+}
+
+fn describe_phase_in(i: usize, p: &Phase, prev: Option<&Phase>, end: Option<NodeStatus>) -> String {
     let mut s = format!(
         "== phase {} at t = {:.3} s (BT tick {})\n",
         i + 1,
@@ -771,22 +882,40 @@ pub fn describe_phase(i: usize, p: &Phase) -> String {
             .iter()
             .filter(|(_, st)| *st != NodeStatus::Idle)
             .collect();
+        let idle = p.statuses.len() - busy.len();
         if busy.is_empty() {
-            s.push_str("   BT: every node IDLE (the tree has ended, or not started)\n");
+            match end {
+                Some(st) if st.is_completed() => {
+                    let _ = writeln!(
+                        s,
+                        "   BT: the tree ended in {st} (its nodes are IDLE again)"
+                    );
+                }
+                _ => s.push_str("   BT: every node IDLE (the tree has ended, or not started)\n"),
+            }
         } else {
             s.push_str("   BT:");
             for (name, st) in busy {
                 let _ = write!(s, " [{name}: {st}]");
             }
-            let idle = p.statuses.len()
-                - p.statuses
-                    .iter()
-                    .filter(|(_, st)| *st != NodeStatus::Idle)
-                    .count();
             if idle > 0 {
                 let _ = write!(s, " (+{idle} IDLE)");
             }
             s.push('\n');
+        }
+        // What finished since the last phase: busy then, IDLE now. Matched by position, as
+        // the statuses come in the tree's order and names may repeat.
+        if let Some(prev) = prev.filter(|q| q.statuses.len() == p.statuses.len()) {
+            let done: Vec<&str> = prev
+                .statuses
+                .iter()
+                .zip(&p.statuses)
+                .filter(|((_, a), (_, b))| *a != NodeStatus::Idle && *b == NodeStatus::Idle)
+                .map(|((name, _), _)| name.as_str())
+                .collect();
+            if !done.is_empty() {
+                let _ = writeln!(s, "   done since phase {}: {}", i, done.join(", "));
+            }
         }
     }
     if p.tasks.is_empty() {
@@ -808,168 +937,5 @@ pub fn describe_phase(i: usize, p: &Phase) -> String {
     s
 }
 
-/// Task types whose ‖e‖ is an angle (radians); the others are lengths (metres). A `Pose`
-/// error mixes both and is drawn with the lengths, its label saying so.
-fn is_angular(kind: &str) -> bool {
-    matches!(
-        kind,
-        "Orientation" | "AxisCone" | "Gaze" | "Posture" | "JointTargets" | "JointPositionLimits"
-    )
-}
-
-/// ‖e‖ over time as an SVG plot (plotters): lengths (m) and angles (rad) in two panels with
-/// ticks, grid and units; each phase shaded and named; a legend with line samples beside the
-/// panels; constraints at 0 drawn above the axis.
-pub fn errors_svg(report: &Report) -> String {
-    let mut svg = String::new();
-    if let Err(e) = draw_errors(report, &mut svg) {
-        // The drawing only fails on a backend error; the message is the picture then.
-        return format!(
-            "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"600\" height=\"40\"><text x=\"10\" y=\"25\">plot failed: {e}</text></svg>\n"
-        );
-    }
-    svg
-}
-
-fn draw_errors(report: &Report, out: &mut String) -> Result<(), Box<dyn std::error::Error>> {
-    use plotters::prelude::*;
-    let mut kinds: BTreeMap<&str, &str> = BTreeMap::new();
-    for p in &report.phases {
-        for t in &p.tasks {
-            kinds.entry(&t.label).or_insert(t.kind);
-        }
-    }
-    let mut series: BTreeMap<&str, Vec<(f64, f64)>> = BTreeMap::new();
-    for (t, l, e) in &report.errors {
-        if e.is_finite() {
-            series.entry(l).or_default().push((*t, *e));
-        }
-    }
-    let angular = |label: &str| kinds.get(label).is_some_and(|k| is_angular(k));
-    let t_max = report.time.max(1e-3);
-    let top = |rad: bool| {
-        series
-            .iter()
-            .filter(|(l, _)| angular(l) == rad)
-            .flat_map(|(_, v)| v.iter().map(|(_, e)| *e))
-            .fold(0.0f64, f64::max)
-            .max(1e-3)
-            * 1.08
-    };
-    let any_rad = series.keys().any(|l| angular(l));
-    let palette = [
-        RGBColor(31, 119, 180),
-        RGBColor(214, 39, 40),
-        RGBColor(44, 160, 44),
-        RGBColor(148, 103, 189),
-        RGBColor(255, 127, 14),
-        RGBColor(140, 86, 75),
-        RGBColor(227, 119, 194),
-        RGBColor(23, 190, 207),
-    ];
-    let colour = |i: usize| palette[i % palette.len()];
-    let (w, h) = (1100u32, if any_rad { 720u32 } else { 440 });
-    {
-        let root = SVGBackend::with_string(out, (w, h)).into_drawing_area();
-        root.fill(&WHITE)?;
-        let (plots, legend) = root.split_horizontally(w - 240);
-        let title = format!(
-            "Task errors ‖e‖ over {:.2} s, {} phases (status {})",
-            report.time,
-            report.phases.len(),
-            report.status.map_or("IDLE", |s| s.as_str())
-        );
-        let plots = plots.titled(&title, ("sans-serif", 18))?;
-        let panels: Vec<(bool, DrawingArea<SVGBackend<'_>, _>)> = if any_rad {
-            let (a, b) = plots.split_vertically((h - 30) / 2);
-            vec![(false, a), (true, b)]
-        } else {
-            vec![(false, plots)]
-        };
-        for (rad, area) in &panels {
-            let y_max = top(*rad);
-            // Below zero a little, so that a constraint at 0 shows above the axis.
-            let y_min = -0.04 * y_max;
-            let mut chart = ChartBuilder::on(area)
-                .margin(8)
-                .x_label_area_size(36)
-                .y_label_area_size(64)
-                .build_cartesian_2d(0.0..t_max, y_min..y_max)?;
-            chart
-                .configure_mesh()
-                .x_desc("time (s)")
-                .y_desc(if *rad { "‖e‖ (rad)" } else { "‖e‖ (m)" })
-                .light_line_style(RGBColor(235, 235, 235))
-                .draw()?;
-            // The phases: alternate shading, each named at its top left.
-            for (i, p) in report.phases.iter().enumerate() {
-                let end = report.phases.get(i + 1).map_or(t_max, |n| n.t);
-                let shade = if i % 2 == 0 {
-                    RGBColor(246, 246, 252)
-                } else {
-                    RGBColor(252, 249, 240)
-                };
-                chart.draw_series(std::iter::once(Rectangle::new(
-                    [(p.t, y_min), (end, y_max)],
-                    shade.filled(),
-                )))?;
-                if end - p.t < 0.02 * t_max {
-                    continue;
-                }
-                let name = p.tasks.last().map_or("no task", |t| t.label.as_str());
-                chart.draw_series(std::iter::once(Text::new(
-                    format!("{}: {name}", i + 1),
-                    (p.t + 0.005 * t_max, y_max * 0.97),
-                    ("sans-serif", 11).into_font().color(&RGBColor(90, 90, 90)),
-                )))?;
-            }
-            chart.draw_series(std::iter::once(PathElement::new(
-                vec![(0.0, 0.0), (t_max, 0.0)],
-                RGBColor(160, 160, 160),
-            )))?;
-            for (i, (label, pts)) in series.iter().enumerate() {
-                if angular(label) != *rad {
-                    continue;
-                }
-                // A gap longer than a few samples means the task was inactive: lift the pen.
-                let mut run: Vec<(f64, f64)> = Vec::new();
-                let mut last_t = f64::NEG_INFINITY;
-                let style = colour(i).stroke_width(2);
-                for &(t, e) in pts {
-                    if t - last_t > 0.05 && !run.is_empty() {
-                        chart.draw_series(LineSeries::new(run.drain(..), style))?;
-                    }
-                    run.push((t, e));
-                    last_t = t;
-                }
-                if run.len() == 1 {
-                    chart.draw_series(std::iter::once(Circle::new(run[0], 2, style)))?;
-                } else if !run.is_empty() {
-                    chart.draw_series(LineSeries::new(run, style))?;
-                }
-            }
-        }
-        // The legend, beside the panels: it covers no data.
-        legend.draw(&Text::new("tasks", (10, 40), ("sans-serif", 14)))?;
-        for (i, label) in series.keys().enumerate() {
-            let y = 66 + 20 * i as i32;
-            let c = colour(i);
-            legend.draw(&PathElement::new(vec![(10, y), (40, y)], c.stroke_width(2)))?;
-            let kind = kinds.get(label).copied().unwrap_or("?");
-            let unit = if is_angular(kind) {
-                "rad"
-            } else if kind == "Pose" {
-                "m and rad"
-            } else {
-                "m"
-            };
-            legend.draw(&Text::new(
-                format!("{label} ({kind}, {unit})"),
-                (46, y - 6),
-                ("sans-serif", 12),
-            ))?;
-        }
-        root.present()?;
-    }
-    Ok(())
-}
+/// The errors plot of a run; see [`crate::plot`].
+pub use crate::plot::errors_svg;

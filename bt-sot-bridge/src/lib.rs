@@ -25,6 +25,7 @@ pub mod fixtures;
 pub mod hardware;
 pub mod nodes;
 pub mod objects;
+pub mod plot;
 pub mod runner;
 pub mod spec;
 pub mod stack;

@@ -133,6 +133,11 @@ impl Behavior for SotAction {
         if !self.blocking {
             return Ok(NodeStatus::Success);
         }
+        let threshold = ctx.get::<f64>("threshold")?.unwrap_or(0.01);
+        if threshold.is_nan() || threshold < 0.0 {
+            return fail(ctx, &format!("port [threshold]: {threshold} is not ≥ 0"));
+        }
+        feedback.set_threshold(threshold);
         let now = self.bridge.clock.now();
         if ctx.status() == NodeStatus::Idle {
             self.started = now;
@@ -149,10 +154,6 @@ impl Behavior for SotAction {
             );
         }
         let timeout = ctx.get::<f64>("timeout")?.unwrap_or(f64::INFINITY);
-        let threshold = ctx.get::<f64>("threshold")?.unwrap_or(0.01);
-        if threshold.is_nan() || threshold < 0.0 {
-            return fail(ctx, &format!("port [threshold]: {threshold} is not ≥ 0"));
-        }
         if now - self.started > timeout {
             let e = feedback.error_norm().unwrap_or(f64::NAN);
             return fail(

@@ -49,6 +49,10 @@ pub struct Feedback {
     norm_bits: AtomicU64,
     cycles: AtomicU64,
     failed: AtomicBool,
+    // A Blocking node's threshold on ‖e‖, as f64 bits; `has_threshold` says whether one was
+    // given (a plain action's task has none). For the report, never for control.
+    threshold_bits: AtomicU64,
+    has_threshold: AtomicBool,
 }
 
 impl Feedback {
@@ -70,6 +74,26 @@ impl Feedback {
     /// Control cycles that reported on this task.
     pub fn cycles(&self) -> u64 {
         self.cycles.load(Ordering::Acquire)
+    }
+    /// Records the threshold on `‖e‖` a Blocking node waits for (BT side), so that a report
+    /// can say whether the goal was reached by the node's own measure.
+    pub fn set_threshold(&self, threshold: f64) {
+        self.threshold_bits
+            .store(threshold.to_bits(), Ordering::Relaxed);
+        self.has_threshold.store(true, Ordering::Release);
+    }
+    /// The threshold of the Blocking node that set the task, once it has ticked with one.
+    ///
+    /// ```
+    /// let f = bt_sot_bridge::stack::Feedback::default();
+    /// assert_eq!(f.threshold(), None);
+    /// f.set_threshold(0.004);
+    /// assert_eq!(f.threshold(), Some(0.004));
+    /// ```
+    pub fn threshold(&self) -> Option<f64> {
+        self.has_threshold
+            .load(Ordering::Acquire)
+            .then(|| f64::from_bits(self.threshold_bits.load(Ordering::Relaxed)))
     }
 }
 

@@ -1181,6 +1181,9 @@ impl Task for Guarded {
     fn error_norm(&self) -> f64 {
         self.task.error_norm()
     }
+    fn margin(&self) -> Option<f64> {
+        self.task.margin()
+    }
 }
 
 #[cfg(test)]

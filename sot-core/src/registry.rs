@@ -388,6 +388,9 @@ impl Task for Named {
     fn error_norm(&self) -> f64 {
         self.task.error_norm()
     }
+    fn margin(&self) -> Option<f64> {
+        self.task.margin()
+    }
 }
 
 /// One task per frame of a `frame="tcp;link7"` list: the task itself for one frame, a

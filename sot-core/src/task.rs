@@ -230,6 +230,14 @@ pub trait Task: Any + Send {
     /// `‖e‖` as of the last [`update`](Self::update). For constraints it is the size of the
     /// violation (0 when satisfied); tasks with no configuration error report 0.
     fn error_norm(&self) -> f64;
+    /// For a constraint: how far the configuration of the last [`update`](Self::update) is
+    /// inside its bound, in the task's own unit (m for distances, rad for angles); negative
+    /// when violated, the smallest over the rows for a task of several. `None` (the default)
+    /// for tasks with no single bound, such as motion tasks. Reports and plots use it, to
+    /// show how close a run came to a bound that `error_norm` (0 while satisfied) hides.
+    fn margin(&self) -> Option<f64> {
+        None
+    }
 }
 
 /// Writes `scale · dirᵀ·J_v` into `out`: the row of the frame origin's velocity along `dir`

@@ -80,6 +80,10 @@ impl Task for KeepInSphere {
     fn error_norm(&self) -> f64 {
         (-self.margin).max(0.0)
     }
+    // Reports and plots show how far inside the sphere the frame stays.
+    fn margin(&self) -> Option<f64> {
+        (!self.margin.is_nan()).then_some(self.margin)
+    }
 }
 
 impl KeepInSphere {

@@ -83,8 +83,9 @@ impl AxisCone {
         self.cos_now.clamp(-1.0, 1.0).acos()
     }
 
-    /// `cos θ − cos angle` at the last update: ≥ 0 inside the cone.
-    pub fn margin(&self) -> f64 {
+    /// `cos θ − cos angle` at the last update: ≥ 0 inside the cone (the damper's measure;
+    /// [`Task::margin`] is the same in radians).
+    pub fn cos_margin(&self) -> f64 {
         self.cos_now - self.cos_angle
     }
 }
@@ -115,11 +116,14 @@ impl Task for AxisCone {
         for (j, o) in row.iter_mut().enumerate() {
             *o = -(g.x * jac[(3, j)] + g.y * jac[(4, j)] + g.z * jac[(5, j)]);
         }
-        rows.set_bounds(0, f64::NEG_INFINITY, self.gain * self.margin());
+        rows.set_bounds(0, f64::NEG_INFINITY, self.gain * self.cos_margin());
         Ok(())
     }
     fn error_norm(&self) -> f64 {
         (self.angle_now() - self.angle).max(0.0)
+    }
+    fn margin(&self) -> Option<f64> {
+        (!self.cos_now.is_nan()).then(|| self.angle - self.angle_now())
     }
 }
 

@@ -319,6 +319,10 @@ impl Task for Distance {
             (self.d_min - self.distance).max(0.0)
         }
     }
+    fn margin(&self) -> Option<f64> {
+        // Beyond `range` the obstacle is not measured (NaN): no margin to report.
+        (!self.distance.is_nan()).then_some(self.distance - self.d_min)
+    }
 }
 
 /// The `Distance` task type.

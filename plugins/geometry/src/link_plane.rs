@@ -102,6 +102,9 @@ impl Task for LinkPlane {
     fn error_norm(&self) -> f64 {
         (-self.distance).max(0.0)
     }
+    fn margin(&self) -> Option<f64> {
+        (!self.distance.is_nan()).then_some(self.distance)
+    }
 }
 
 pub(crate) fn shape_params() -> Vec<ParamDecl> {

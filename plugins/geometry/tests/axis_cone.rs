@@ -32,7 +32,7 @@ proptest! {
         let mk = || AxisCone::new(&panda, "tcp", axis, direction, angle, 2.0).unwrap();
         let mut t = mk();
         let (a, ub) = update(&mut t, &panda, &q);
-        prop_assert!((ub - 2.0 * t.margin()).abs() < 1e-12);
+        prop_assert!((ub - 2.0 * t.cos_margin()).abs() < 1e-12);
         let h = 1e-6;
         for j in 0..7 {
             let (mut qp, mut qm) = (q.clone(), q.clone());
@@ -41,7 +41,7 @@ proptest! {
             let (mut tp, mut tm) = (mk(), mk());
             update(&mut tp, &panda, &qp);
             update(&mut tm, &panda, &qm);
-            let grad = (tp.margin() - tm.margin()) / (2.0 * h);
+            let grad = (tp.cos_margin() - tm.cos_margin()) / (2.0 * h);
             prop_assert!((a[j] + grad).abs() < 1e-7, "joint {}: row {} vs −∂m/∂q {}", j, a[j], -grad);
         }
     }

@@ -113,6 +113,9 @@ impl Task for FramePlane {
     fn error_norm(&self) -> f64 {
         (-self.distance).max(0.0)
     }
+    fn margin(&self) -> Option<f64> {
+        (!self.distance.is_nan()).then_some(self.distance)
+    }
 }
 
 /// One half-space for several frames (`frame="tcp;link7"`): one row per frame.

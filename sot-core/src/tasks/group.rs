@@ -76,4 +76,8 @@ impl<T: Task> Task for Group<T> {
             .sum::<f64>()
             .sqrt()
     }
+    fn margin(&self) -> Option<f64> {
+        // The member closest to its bound decides: it is the one that limits the motion.
+        self.tasks.iter().filter_map(Task::margin).reduce(f64::min)
+    }
 }

@@ -12,6 +12,8 @@ pub struct JointPositionLimits {
     q_max: Vec<f64>,
     gain: f64,
     violation: f64,
+    // The smallest distance of a joint to its (shrunk) limit at the last update, rad.
+    closest: f64,
 }
 
 impl JointPositionLimits {
@@ -35,6 +37,7 @@ impl JointPositionLimits {
             q_max,
             gain,
             violation: 0.0,
+            closest: f64::NAN,
         })
     }
 }
@@ -58,6 +61,7 @@ impl Task for JointPositionLimits {
         crate::task::check_len("q", ctx.q, self.q_min.len())?;
         crate::task::check_len("q_min", &self.q_min, rows.ncols())?;
         let mut v2 = 0.0;
+        let mut closest = f64::INFINITY;
         for i in 0..self.q_min.len() {
             let q = ctx.q[i];
             let r = rows.row_mut(i);
@@ -70,11 +74,16 @@ impl Task for JointPositionLimits {
             );
             let v = (self.q_min[i] - q).max(q - self.q_max[i]).max(0.0);
             v2 += v * v;
+            closest = closest.min((q - self.q_min[i]).min(self.q_max[i] - q));
         }
         self.violation = v2.sqrt();
+        self.closest = closest;
         Ok(())
     }
     fn error_norm(&self) -> f64 {
         self.violation
+    }
+    fn margin(&self) -> Option<f64> {
+        self.closest.is_finite().then_some(self.closest)
     }
 }

@@ -326,8 +326,8 @@ pub(crate) fn run_tree(mut a: RunSettings<'_>) -> Result<u8, String> {
         (report, session)
     };
     let _ = btlog.flush();
-    for (i, p) in report.phases.iter().enumerate() {
-        say_raw!("{}", example::describe_phase(i, p));
+    for phase in example::describe_phases(&report) {
+        say_raw!("{phase}");
     }
     let csv = a.out.join("errors.csv");
     let svg = a.out.join("errors.svg");
@@ -358,8 +358,28 @@ pub(crate) fn run_tree(mut a: RunSettings<'_>) -> Result<u8, String> {
             say!("{l}");
         }
     }
-    let reached = report.goal_error.values().filter(|e| **e <= 0.005).count();
-    let mut line_tail = format!(" points_reached={reached}/{}", report.goal_error.len());
+    // "Reached" by the tree's own measure: each Blocking node's threshold, not one number
+    // for every goal. Trees without Blocking nodes have no goals to count.
+    let mut line_tail = String::new();
+    if !report.goals.is_empty() {
+        say!("goals (Blocking nodes; reached = the last ‖e‖ within the node's own threshold):");
+        for (label, g) in &report.goals {
+            say!(
+                "  {label} ({}): ‖e‖ = {:.4} {} threshold {:.4}: {}",
+                g.kind,
+                g.error,
+                if g.reached() { "≤" } else { ">" },
+                g.threshold,
+                if g.reached() {
+                    "reached"
+                } else {
+                    "not reached"
+                }
+            );
+        }
+        let reached = report.goals.values().filter(|g| g.reached()).count();
+        line_tail += &format!(" goals_reached={reached}/{}", report.goals.len());
+    }
     for (label, d) in &report.plane_min {
         line_tail += &format!(" min_dist_{}_m={d:.4}", token(label));
     }
