@@ -861,13 +861,22 @@ pub fn describe_phases(report: &Report) -> Vec<String> {
         .enumerate()
         .map(|(i, p)| {
             let prev = i.checked_sub(1).map(|j| &report.phases[j]);
-            let end = if i + 1 == n { report.status } else { None };
+            let end = if i + 1 == n {
+                report.status.map(|st| (st, report.time))
+            } else {
+                None
+            };
             describe_phase_in(i, p, prev, end)
         })
         .collect()
 }
 
-fn describe_phase_in(i: usize, p: &Phase, prev: Option<&Phase>, end: Option<NodeStatus>) -> String {
+fn describe_phase_in(
+    i: usize,
+    p: &Phase,
+    prev: Option<&Phase>,
+    end: Option<(NodeStatus, f64)>,
+) -> String {
     let mut s = format!(
         "== phase {} at t = {:.3} s (BT tick {})\n",
         i + 1,
@@ -885,7 +894,7 @@ fn describe_phase_in(i: usize, p: &Phase, prev: Option<&Phase>, end: Option<Node
         let idle = p.statuses.len() - busy.len();
         if busy.is_empty() {
             match end {
-                Some(st) if st.is_completed() => {
+                Some((st, _)) if st.is_completed() => {
                     let _ = writeln!(
                         s,
                         "   BT: the tree ended in {st} (its nodes are IDLE again)"
@@ -902,6 +911,10 @@ fn describe_phase_in(i: usize, p: &Phase, prev: Option<&Phase>, end: Option<Node
                 let _ = write!(s, " (+{idle} IDLE)");
             }
             s.push('\n');
+            // The last phase began before the end: say when and how the tree ended.
+            if let Some((st, t)) = end.filter(|(st, _)| st.is_completed()) {
+                let _ = writeln!(s, "   then the tree ended in {st} at t = {t:.3} s");
+            }
         }
         // What finished since the last phase: busy then, IDLE now. Matched by position, as
         // the statuses come in the tree's order and names may repeat.

@@ -366,13 +366,13 @@ fn draw(report: &Report, out: &mut String) -> Result<(), Box<dyn std::error::Err
         }
         if !report.phases.is_empty() {
             key.draw(&Text::new(
-                "phases (the last task each set)",
+                "phases (the tasks each added)",
                 (10, y),
                 ("sans-serif", 13).into_font().style(FontStyle::Bold),
             ))?;
             y += row + 2;
             for (i, p) in report.phases.iter().enumerate() {
-                let name = p.tasks.last().map_or("no task", |t| t.label.as_str());
+                let name = phase_name(report, i);
                 let text = if phase_end(report, i, t_max) > p.t {
                     format!("{}  {:.2} s  {name}", i + 1, p.t)
                 } else {
@@ -385,6 +385,51 @@ fn draw(report: &Report, out: &mut String) -> Result<(), Box<dyn std::error::Err
         root.present()?;
     }
     Ok(())
+}
+
+/// What phase `i` is about: the tasks it added to the stack (motion tasks first, as they
+/// say where the robot goes), or what it removed when it added none.
+pub fn phase_name(report: &Report, i: usize) -> String {
+    let Some(p) = report.phases.get(i) else {
+        return String::new();
+    };
+    let before: Vec<&str> = i
+        .checked_sub(1)
+        .and_then(|j| report.phases.get(j))
+        .map(|q| q.tasks.iter().map(|t| t.label.as_str()).collect())
+        .unwrap_or_default();
+    let constraint = |kind: &str| {
+        matches!(
+            kind,
+            "Plane" | "Line" | "Distance" | "AxisCone" | "LinkPlane" | "JointPositionLimits"
+        )
+    };
+    let mut added: Vec<&crate::example::TaskRow> = p
+        .tasks
+        .iter()
+        .filter(|t| !before.contains(&t.label.as_str()))
+        .collect();
+    added.sort_by_key(|t| constraint(t.kind));
+    if !added.is_empty() {
+        return added
+            .iter()
+            .map(|t| t.label.as_str())
+            .collect::<Vec<_>>()
+            .join(", ");
+    }
+    if p.tasks.is_empty() {
+        return "no task".into();
+    }
+    let removed: Vec<&str> = before
+        .iter()
+        .copied()
+        .filter(|l| !p.tasks.iter().any(|t| t.label == *l))
+        .collect();
+    if removed.is_empty() {
+        "the same tasks".into()
+    } else {
+        format!("without {}", removed.join(", "))
+    }
 }
 
 /// When phase `i` ends: the next one's start, or the end of the run.

@@ -94,37 +94,85 @@ fn without_avoid_box_the_hand_goes_through_it() {
     );
 }
 
-/// The plot: two panels with units (metres, radians), the phases named, a legend with every
-/// task and its unit beside the panels (to the right of the plotting area, so it covers no
-/// curve), and tick labels.
+/// The plot: one panel per unit (motion errors in m and in rad, constraint margins in m and
+/// in rad), the phases numbered and named in a key beside the panels (right of the plotting
+/// area, so it covers no curve), and tick labels.
 #[test]
-fn the_plot_has_units_phases_and_a_legend_beside_the_data() {
+fn the_plot_has_a_panel_per_unit_phases_and_a_key_beside_the_data() {
     let r = run_xml(TREE);
     let svg = bt_sot_bridge::example::errors_svg(&r);
     for text in [
         "‖e‖ (m)",
         "‖e‖ (rad)",
+        "margin to the bound (m)",
+        "margin to the bound (rad)",
         "time (s)",
-        "1: Go Behind the Box",
-        "2: Go Aside",
-        "Look at the Box (Gaze, rad)",
-        "Avoid Box (Distance, m)",
-        "Keep Upright (AxisCone, rad)",
+        "Go Behind the Box",
+        "Go Aside",
+        "Look at the Box (Gaze)",
+        "Avoid Box (Distance)",
+        "Keep Upright (AxisCone)",
+        "bound",
     ] {
         assert!(svg.contains(text), "`{text}` missing");
     }
-    // Legend labels start right of the panels (which end at x = 1100 − 240).
-    let legend_x: Vec<f64> = svg
-        .match_indices("(Distance, m)")
+    // Key entries start right of the panels (which end at x = 880).
+    let key_x: Vec<f64> = svg
+        .match_indices("(Distance)")
         .filter_map(|(i, _)| {
             let start = svg[..i].rfind("<text x=\"")? + 9;
             svg[start..].split('"').next()?.parse().ok()
         })
         .collect();
     assert!(
-        !legend_x.is_empty() && legend_x.iter().all(|x| *x > 860.0),
-        "{legend_x:?}"
+        !key_x.is_empty() && key_x.iter().all(|x| *x > 880.0),
+        "{key_x:?}"
     );
-    // Tick labels on both axes.
+    // Tick labels on the axes.
     assert!(svg.matches("<text").count() > 30);
+}
+
+/// Each panel holds one unit: the gaze (an angle) and the cone (an angle) are never on a
+/// metre axis, the box distance never on a radian one, and the constraints are drawn as
+/// margins, not as their violation (0 throughout in a run that keeps them).
+#[test]
+fn every_panel_holds_one_unit_and_constraints_show_their_margin() {
+    use bt_sot_bridge::plot::{PanelKind, panels};
+    let r = run_xml(TREE);
+    let ps = panels(&r);
+    let find = |name: &str| {
+        ps.iter()
+            .find(|(_, lines)| lines.iter().any(|l| l.name.starts_with(name)))
+            .map(|(k, _)| *k)
+    };
+    assert_eq!(find("Look at the Box"), Some(PanelKind::ErrorRadians));
+    assert_eq!(find("Keep Upright"), Some(PanelKind::MarginRadians));
+    assert_eq!(find("Avoid Box"), Some(PanelKind::MarginMetres));
+    assert_eq!(find("Go Aside"), Some(PanelKind::ErrorMetres));
+    let kinds: Vec<PanelKind> = ps.iter().map(|(k, _)| *k).collect();
+    let mut unique = kinds.clone();
+    unique.dedup();
+    assert_eq!(kinds, unique, "a unit's lines are in one panel");
+}
+
+/// The margin the report records for the Distance constraint is the distance the task
+/// measured less d_min: its smallest value matches the closest approach computed here from
+/// the joint positions (the report samples every 10th cycle, so it can only be at or above
+/// the every-cycle minimum, and close to it).
+#[test]
+fn the_recorded_margin_is_the_distance_to_the_bound() {
+    let r = run_xml(TREE);
+    let recorded = r
+        .margins
+        .iter()
+        .filter(|(_, l, _)| l == "Avoid Box")
+        .map(|(_, _, m)| *m)
+        .fold(f64::INFINITY, f64::min);
+    let closest = closest_approach(&r, "flange").min(closest_approach(&r, "link7"));
+    let d_min = 0.02;
+    assert!(recorded.is_finite(), "no margin recorded for Avoid Box");
+    assert!(
+        recorded >= closest - d_min - 1e-9 && recorded <= closest - d_min + 2e-3,
+        "recorded {recorded}, closest approach {closest} less d_min {d_min}"
+    );
 }

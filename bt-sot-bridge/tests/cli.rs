@@ -131,7 +131,7 @@ fn run_drives_a_urdf_robot() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(
-        stdout.contains("status=SUCCESS end=success points_reached=1/1"),
+        stdout.contains("status=SUCCESS end=success goals_reached=1/1"),
         "{stdout}"
     );
     let bad = run(&["--q0", "0;1"]);
@@ -165,7 +165,7 @@ fn run_on_the_physics_world_reports_success_and_tracking() {
     assert!(stdout.contains("on the physics world panda"), "{stdout}");
     let summary = stdout.lines().last().unwrap();
     assert!(
-        summary.contains("status=SUCCESS end=success points_reached=2/2"),
+        summary.contains("status=SUCCESS end=success goals_reached=2/2"),
         "{summary}"
     );
     assert!(summary.contains("tracking_rms_rad="), "{summary}");

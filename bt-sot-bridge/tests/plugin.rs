@@ -442,7 +442,7 @@ fn a_robot_from_a_plugin_runs_a_tree() {
     );
     assert!(s.contains("robot dh"), "{s}");
     assert!(s.contains("on the simulated ur5e"), "{s}");
-    assert!(s.contains("points_reached=1/1"), "{s}");
+    assert!(s.contains("goals_reached=1/1"), "{s}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

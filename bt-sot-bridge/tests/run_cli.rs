@@ -303,7 +303,7 @@ fn threaded_runs_write_the_same_files_and_summary() {
     assert!(s.contains("== phase 1 at t = "), "{s}");
     let summary = s.lines().find(|l| l.starts_with("summary")).unwrap();
     for key in [
-        "points_reached=2/2",
+        "goals_reached=2/2",
         "min_dist_Avoid_Table_m=",
         "min_dist_Avoid_Wall_m=",
         "max_dev_Follow_Line_m=",
@@ -653,5 +653,53 @@ fn realtime_lockstep_runs_take_at_least_their_simulated_time() {
     let took = t0.elapsed().as_secs_f64();
     assert_eq!(c, 3, "{s}{e}");
     assert!(took >= 0.5, "{took} s");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// What a person reads: phase lines list only the nodes at work and what finished since the
+/// last phase, the last phase says how the tree ended, and "reached" is each Blocking node's
+/// own threshold, listed with the error it ended at.
+#[test]
+fn the_report_names_busy_nodes_the_end_and_each_goals_threshold() {
+    let dir = scratch("readable-report");
+    let (c, s, e) = run(&["--out", dir.join("out").to_str().unwrap()]);
+    assert_eq!(c, 0, "{s}{e}");
+    for l in s.lines().filter(|l| l.trim_start().starts_with("BT:")) {
+        assert!(!l.contains(": IDLE]"), "an IDLE node listed: {l}");
+    }
+    assert!(s.contains("done since phase 1: "), "{s}");
+    assert!(
+        s.contains("BT: the tree ended in SUCCESS (its nodes are IDLE again)"),
+        "{s}"
+    );
+    assert!(s.contains("goals (Blocking nodes; reached = "), "{s}");
+    for goal in ["Go to Point1", "Go to Point2"] {
+        let line = s
+            .lines()
+            .find(|l| {
+                l.trim_start()
+                    .starts_with(&format!("{goal} (Position): ‖e‖ = "))
+            })
+            .unwrap_or_else(|| panic!("no line for {goal}: {s}"));
+        // The framework example's goals wait for 2 mm (its tree's threshold ports).
+        assert!(line.ends_with("threshold 0.0020: reached"), "{line}");
+    }
+
+    // A goal the node gives up on (its timeout) is counted as not reached, by its own
+    // threshold: 0.1 mm, far below what 0.3 s allows.
+    let tree = write_tree(
+        &dir,
+        r#"<PositionBlocking name="Far" target="0.5;0.2;0.4" threshold="0.0001" timeout="0.3"/>"#,
+    );
+    let (c, s, e) = run(&[
+        tree.to_str().unwrap(),
+        "--out",
+        dir.join("out2").to_str().unwrap(),
+    ]);
+    assert_eq!(c, 1, "{s}{e}");
+    assert!(s.contains("threshold 0.0001: not reached"), "{s}");
+    let summary = s.lines().find(|l| l.starts_with("summary")).unwrap();
+    assert!(summary.contains("goals_reached=0/1"), "{summary}");
+    assert!(s.contains("then the tree ended in FAILURE at t = "), "{s}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -136,7 +136,7 @@ fn the_framework_example_runs_with_the_robot_in_another_process() {
     assert_eq!(code, 0, "run: {out}\n{err}\nserve: {sout}\n{serr}");
     let summary = out.lines().last().unwrap_or_default();
     assert!(summary.contains("status=SUCCESS end=success"), "{summary}");
-    assert!(summary.contains("points_reached=2/2"), "{summary}");
+    assert!(summary.contains("goals_reached=2/2"), "{summary}");
     assert!(summary.contains("stale_stops=0"), "{summary}");
     assert!(out.contains("zenoh link: joint states accepted="), "{out}");
     assert!(out.contains("on the networked (Zenoh) panda"), "{out}");

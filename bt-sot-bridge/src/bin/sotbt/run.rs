@@ -386,6 +386,18 @@ pub(crate) fn run_tree(mut a: RunSettings<'_>) -> Result<u8, String> {
     for (label, d) in &report.violation_max {
         line_tail += &format!(" max_violation_{}={d:.4}", token(label));
     }
+    // How close the run came to each bound that is not a plane (those are min_dist_*): the
+    // violation is 0 whenever a constraint holds, the margin says by how much it held.
+    let mut closest: std::collections::BTreeMap<&str, f64> = std::collections::BTreeMap::new();
+    for (_, label, m) in &report.margins {
+        if !report.plane_min.contains_key(label) {
+            let c = closest.entry(label).or_insert(*m);
+            *c = c.min(*m);
+        }
+    }
+    for (label, m) in closest {
+        line_tail += &format!(" min_margin_{}={m:.4}", token(label));
+    }
     for (label, d) in &report.line_max {
         line_tail += &format!(" max_dev_{}_m={d:.4}", token(label));
     }
