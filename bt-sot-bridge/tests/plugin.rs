@@ -30,6 +30,12 @@ fn plugins() -> &'static PathBuf {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
         let target = root.join("target/plugin-tests");
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        say(
+            "building the five plugin crates into target/plugin-tests (their own target \
+             folder: the outer cargo test holds the main one); cold, about 3-4 min on 2 cores \
+             (~400 MB), then seconds",
+        );
+        let t0 = std::time::Instant::now();
         let status = Command::new(cargo)
             .current_dir(&root)
             .args([
@@ -50,6 +56,10 @@ fn plugins() -> &'static PathBuf {
             .arg(&target)
             .status()
             .unwrap();
+        say(&format!(
+            "the plugin crates built in {:.0} s",
+            t0.elapsed().as_secs_f64()
+        ));
         assert!(status.success(), "building the plugins failed");
         target.join("debug")
     })
@@ -470,22 +480,77 @@ fn the_template_builds_outside_the_workspace() {
         &format!("path = \"{}\"", root.join("sot-core").display()),
     );
     std::fs::write(copy.join("Cargo.toml"), manifest).unwrap();
-    // The workspace's lock file, so that the copy builds with the same (cached) versions.
-    std::fs::copy(root.join("Cargo.lock"), copy.join("Cargo.lock")).unwrap();
+    // The template's own lock file, as a user copies it: `--locked` fails if it does not
+    // cover the template's dependencies, and every version in it is the workspace's.
+    std::fs::copy(src.join("Cargo.lock"), copy.join("Cargo.lock")).unwrap();
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    say(
+        "building the copied template (examples/custom-task-plugin, its own Cargo.lock) into target/plugin-tests",
+    );
+    let t0 = std::time::Instant::now();
     let out = Command::new(cargo)
         .current_dir(&copy)
-        .args(["build", "-q", "--offline", "--lib"])
+        .args(["build", "-q", "--offline", "--locked", "--lib"])
         .arg("--target-dir")
         .arg(root.join("target/plugin-tests"))
         .output()
         .unwrap();
+    say(&format!(
+        "the copied template built in {:.0} s",
+        t0.elapsed().as_secs_f64()
+    ));
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// (name, version) of every package of a Cargo.lock.
+fn locked_versions(lock: &str) -> std::collections::BTreeSet<(String, String)> {
+    let mut out = std::collections::BTreeSet::new();
+    let mut name = None;
+    for line in lock.lines() {
+        if let Some(n) = line.strip_prefix("name = ") {
+            name = Some(n.trim_matches('"').to_owned());
+        } else if let Some(v) = line.strip_prefix("version = ") {
+            if let Some(n) = name.take() {
+                out.insert((n, v.trim_matches('"').to_owned()));
+            }
+        }
+    }
+    out
+}
+
+/// The template's Cargo.lock pins what the workspace builds with: a copy resolves no other
+/// versions than the sotbt that loads it (without it, a copy once got inventory 0.3.26
+/// against the workspace's 0.3.25).
+#[test]
+fn the_template_lock_file_has_the_workspace_versions() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let read = |p: &str| std::fs::read_to_string(root.join(p)).unwrap();
+    let template = locked_versions(&read("examples/custom-task-plugin/Cargo.lock"));
+    let workspace = locked_versions(&read("Cargo.lock"));
+    assert!(template.len() > 20, "{template:?}");
+    for dep in ["sot-core", "nalgebra", "inventory", "proptest"] {
+        assert!(
+            template.iter().any(|(n, _)| n == dep),
+            "{dep} missing from the template's lock"
+        );
+    }
+    let other: Vec<_> = template.difference(&workspace).collect();
+    assert!(
+        other.is_empty(),
+        "versions the workspace does not use: {other:?}"
+    );
+}
+
+/// A line on the terminal even while the test harness captures output: the plugin builds
+/// take minutes when cold, and silence looks like a hang.
+fn say(line: &str) {
+    use std::io::Write as _;
+    let _ = writeln!(std::io::stderr(), "[plugin tests] {line}");
 }
 
 /// A declaration with NULL strings, or a NULL register function, is an error naming the
