@@ -514,10 +514,10 @@ fn locked_versions(lock: &str) -> std::collections::BTreeSet<(String, String)> {
     for line in lock.lines() {
         if let Some(n) = line.strip_prefix("name = ") {
             name = Some(n.trim_matches('"').to_owned());
-        } else if let Some(v) = line.strip_prefix("version = ") {
-            if let Some(n) = name.take() {
-                out.insert((n, v.trim_matches('"').to_owned()));
-            }
+        } else if let Some(v) = line.strip_prefix("version = ")
+            && let Some(n) = name.take()
+        {
+            out.insert((n, v.trim_matches('"').to_owned()));
         }
     }
     out

@@ -164,10 +164,10 @@ fn check_cargo(words: &[&str], pkgs: &[(String, String, PathBuf)]) -> Result<(),
             return Err(format!("package {p} has no binary {bin}"));
         }
     }
-    if let Some(test) = value(words, "--test") {
-        if !dir.join(format!("tests/{test}.rs")).exists() {
-            return Err(format!("package {p} has no test {test}"));
-        }
+    if let Some(test) = value(words, "--test")
+        && !dir.join(format!("tests/{test}.rs")).exists()
+    {
+        return Err(format!("package {p} has no test {test}"));
     }
     if let Some(features) = value(words, "--features") {
         let table = manifest.split("[features]").nth(1).unwrap_or("");
@@ -249,10 +249,10 @@ fn every_readme_command_names_what_exists_and_the_fast_ones_run() {
             }
             prev = Some(*w);
         }
-        if words.first() == Some(&"cargo") {
-            if let Err(e) = check_cargo(&words, &pkgs) {
-                problems.push(format!("block {block}: `{cmd}`: {e}"));
-            }
+        if words.first() == Some(&"cargo")
+            && let Err(e) = check_cargo(&words, &pkgs)
+        {
+            problems.push(format!("block {block}: `{cmd}`: {e}"));
         }
         // The sotbt part: after `--` of `cargo run … --bin sotbt --`.
         let Some(dd) = words.iter().position(|w| *w == "--") else {
