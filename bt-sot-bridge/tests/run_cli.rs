@@ -50,6 +50,16 @@ fn btlog(path: &Path) -> (String, usize) {
     (xml, rest / 9)
 }
 
+/// The whole records of a `.btlog` being written (0 while its header is incomplete).
+fn btlog_records_so_far(path: &Path) -> usize {
+    let Ok(b) = std::fs::read(path) else { return 0 };
+    if b.len() < 23 {
+        return 0;
+    }
+    let n = u32::from_le_bytes(b[19..23].try_into().unwrap()) as usize;
+    b.len().saturating_sub(23 + n + 8) / 9
+}
+
 #[test]
 fn exit_codes_tell_success_failure_time_limit_and_bad_input() {
     let dir = scratch("codes");
@@ -160,7 +170,14 @@ fn sigint_stops_cleanly_and_finishes_every_file() {
         let mut stdout = child.stdout.take().unwrap();
         let mut first = [0u8; 4];
         stdout.read_exact(&mut first).unwrap();
-        std::thread::sleep(Duration::from_millis(500));
+        // And until the first tick is in the log (a condition, not a time: a loaded machine
+        // may take long to get there), so that the halt has something to undo.
+        let mut polls = 0;
+        while btlog_records_so_far(&out.join("run.btlog")) < 1 {
+            polls += 1;
+            assert!(polls < 12_000, "no tick logged in 120 s");
+            std::thread::sleep(Duration::from_millis(10));
+        }
         let st = Command::new("kill")
             .args([format!("-{sig}"), child.id().to_string()])
             .status()
@@ -258,7 +275,9 @@ fn threaded_runs_without_a_time_limit_end_with_the_tree() {
             dir.join("out").to_str().unwrap(),
         ]);
         assert_eq!(c, 0, "{s}{e}");
-        assert!(t0.elapsed() < Duration::from_secs(20));
+        // A hang guard, not a timing claim: a 0.2 s tree that ran to the time limit would
+        // never end (`inf`), and one that ignored it would end at once with code 3.
+        assert!(t0.elapsed() < Duration::from_secs(600));
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -61,12 +61,12 @@ fn sleep_and_delay_count_simulated_seconds() {
     let (t, status, wall) = run(&mut s, 10.0);
     assert_eq!(status, NodeStatus::Success);
     // Ticks every 10 ms of simulated time (default bt_every): the tree sees the 2 s pass
-    // within one BT period of it.
-    assert!((2.0..=2.03).contains(&t), "ended at t = {t} s");
-    // 2 simulated seconds of a kinematic robot take far less than 2 wall seconds.
+    // within one BT period of it. Timers that read the wall clock would end it elsewhere in
+    // simulated time: later when the simulation runs faster than real time, earlier when a
+    // loaded machine runs it slower; `wall` is printed to show which, never compared.
     assert!(
-        wall < 1.9,
-        "wall {wall} s: the timers still read the wall clock"
+        (2.0..=2.03).contains(&t),
+        "ended at t = {t} s after {wall:.2} wall seconds: the timers read the wall clock?"
     );
 }
 
@@ -122,9 +122,11 @@ fn btlog_timestamps_are_simulated_time() {
 
 #[test]
 fn threaded_timeout_halts_at_its_deadline_not_at_the_next_tick() {
-    // The BT ticks every 400 ms; the Timeout's deadline is 100 ms after the first tick. The
-    // runner wakes at the tree's timer, the Timeout halts its child there, the stack loses
-    // the child's task and the tree, woken, ends: well before the second scheduled tick.
+    // The BT would tick once an hour; the Timeout's deadline is 100 ms after the first tick.
+    // The runner wakes at the tree's timer, the Timeout halts its child there, the stack
+    // loses the child's task and the tree, woken, ends. A runner that waited for the next
+    // scheduled tick would reach the time limit instead: the outcome says which, however
+    // late a loaded machine wakes the thread.
     let xml = r#"<root BTCPP_format="4"><BehaviorTree ID="T">
       <Fallback>
         <Timeout msec="100">
@@ -153,8 +155,8 @@ fn threaded_timeout_halts_at_its_deadline_not_at_the_next_tick() {
         }
     };
     let cfg = bt_sot_bridge::runner::Threaded {
-        bt_period: Some(std::time::Duration::from_millis(400)),
-        max_time: std::time::Duration::from_secs(5),
+        bt_period: Some(std::time::Duration::from_secs(3600)),
+        max_time: std::time::Duration::from_secs(600),
         ..Default::default()
     };
     let (r, _, _) = bt_sot_bridge::runner::run_threaded_with(
@@ -168,12 +170,12 @@ fn threaded_timeout_halts_at_its_deadline_not_at_the_next_tick() {
         |_| {},
     )
     .unwrap();
+    assert_eq!(r.end, RunEnd::Completed, "the run took {} s", r.time);
     assert_eq!(r.status, NodeStatus::Success);
     assert_eq!(r.ticks, 2, "the first tick and the one the timer woke");
     let seen = *last_seen.lock().unwrap();
     assert!(
-        (0.09..0.35).contains(&seen),
-        "the task stayed on the stack until t = {seen} s"
+        seen >= 0.09,
+        "the task left the stack at t = {seen} s, before the deadline"
     );
-    assert!(r.time < 0.35, "the run took {} s", r.time);
 }

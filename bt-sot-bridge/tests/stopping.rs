@@ -150,23 +150,20 @@ fn threaded_stop_zero_velocity_halt_and_counted_deadlines() {
         stop: Some(stop.clone()),
     };
     let mut n = 0u64;
-    // Cycle 100 takes 20 ms: about 19 periods pass without a cycle.
+    // Cycle 100 takes 20 ms: at least 19 periods pass without a cycle, however loaded the
+    // machine. The stop comes at cycle 300, a count, not a time.
+    let stopper = stop.clone();
     let on_cycle = move |_: &bt_sot_bridge::controller::Controller, _: &[f64]| {
         n += 1;
         if n == 100 {
             std::thread::sleep(Duration::from_millis(20));
         }
-    };
-    let stopper = {
-        let stop = stop.clone();
-        std::thread::spawn(move || {
-            std::thread::sleep(Duration::from_millis(400));
-            stop.store(true, Ordering::Relaxed);
-        })
+        if n == 300 {
+            stopper.store(true, Ordering::Relaxed);
+        }
     };
     let (r, _, _) =
         run_threaded(&mut tree, stack, clock, controller, robot, cfg, on_cycle).unwrap();
-    stopper.join().unwrap();
     assert_eq!(r.end, RunEnd::Interrupted);
     assert_eq!(r.status, NodeStatus::Running);
     assert!(

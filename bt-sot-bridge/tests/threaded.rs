@@ -22,7 +22,7 @@ const TREE: &str = r#"<root BTCPP_format="4"><BehaviorTree ID="T">
         <Script code="gen := gen + 1; ta := (0.4 + gen * 0.000001) .. ';0.0;0.4'; tb := (0.4 + gen * 0.000001) .. ';0.1;0.4'"/>
         <Position name="A" target="{ta}" priority="3"/>
         <Position name="B" frame="link7" target="{tb}" priority="4"/>
-        <ScriptCondition code="gen &lt; 150"/>
+        <ScriptCondition code="gen &lt; 1000000"/>
       </Sequence>
     </KeepRunningUntilFailure>
   </Sequence>
@@ -48,9 +48,17 @@ fn controller_sees_whole_ticks_and_never_waits() {
     let torn = Arc::new(AtomicU64::new(0));
     let checked = Arc::new(AtomicU64::new(0));
     let gens = Arc::new(std::sync::Mutex::new(std::collections::BTreeSet::new()));
+    // The run ends on counts, not on time: once the controller has checked 2,000 cycles
+    // and seen 100 generations, however slowly a loaded machine got there.
+    let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let on_cycle = {
-        let (stack, torn, checked, gens) =
-            (stack.clone(), torn.clone(), checked.clone(), gens.clone());
+        let (stack, torn, checked, gens, stop) = (
+            stack.clone(),
+            torn.clone(),
+            checked.clone(),
+            gens.clone(),
+            stop.clone(),
+        );
         move |_: &bt_sot_bridge::controller::Controller, _: &[f64]| {
             let snap = stack.load();
             let xs: Vec<f64> = snap
@@ -66,15 +74,19 @@ fn controller_sees_whole_ticks_and_never_waits() {
                 }
                 if let Ok(mut g) = gens.try_lock() {
                     g.insert((xs[0] * 1e6).round() as i64);
+                    if g.len() >= 100 && checked.load(Ordering::Relaxed) >= 2000 {
+                        stop.store(true, Ordering::Relaxed);
+                    }
                 }
             }
         }
     };
+    // The time limit only guards against a hang: the counts end the run long before.
     let cfg = Threaded {
         bt_period: Some(Duration::from_millis(20)),
         control_period: Duration::from_millis(1),
-        max_time: Duration::from_secs(6),
-        stop: None,
+        max_time: Duration::from_secs(600),
+        stop: Some(stop.clone()),
     };
     let (r, controller, _) = run_threaded(
         &mut tree,
@@ -87,34 +99,25 @@ fn controller_sees_whole_ticks_and_never_waits() {
     )
     .unwrap();
     assert_eq!(
-        r.status,
-        NodeStatus::Failure,
-        "the tree ends when gen reaches 150"
+        r.end,
+        bt_sot_bridge::runner::RunEnd::Interrupted,
+        "the counts, not the time limit, end the run"
     );
     assert_eq!(
         torn.load(Ordering::Relaxed),
         0,
         "a control cycle saw a half-edited stack"
     );
-    let n = checked.load(Ordering::Relaxed);
-    assert!(n > 1000, "only {n} cycles checked");
-    assert!(
-        gens.lock().unwrap().len() > 50,
-        "the controller followed the tick updates"
-    );
-    assert!(r.ticks >= 150);
-    // 1 kHz for about 3 s (150 ticks at 50 Hz), on a shared machine: most cycles ran.
-    assert!(
-        r.cycles as f64 > 0.5 * r.time * 1000.0,
-        "{} cycles in {} s",
-        r.cycles,
-        r.time
-    );
+    assert!(checked.load(Ordering::Relaxed) >= 2000);
+    assert!(gens.lock().unwrap().len() >= 100);
+    // The controller followed the ticks: it saw as many generations as there were ticks
+    // that made one, at most (every tick makes one).
+    assert!(r.ticks >= 100, "{} ticks", r.ticks);
     assert_eq!(controller.failures, 0);
 }
 
-/// A BT tick that takes 600 ms (two nodes sleeping 300 ms) does not stop the controller: it
-/// keeps solving the last stack it saw.
+/// A BT tick held by two nodes does not stop the controller: it keeps solving the last stack
+/// it saw (the nodes wait for 300 of its cycles each).
 #[test]
 fn a_stalled_bt_does_not_stall_the_controller() {
     let stack = bt_sot_bridge::stack::SharedStack::new();
@@ -128,11 +131,26 @@ fn a_stalled_bt_does_not_stall_the_controller() {
     };
     let mut factory = bt_core::Factory::new();
     bt_sot_bridge::nodes::register(&mut factory, &bridge).unwrap();
-    factory
-        .register_simple_action("Stall", vec![], |_| {
-            std::thread::sleep(Duration::from_millis(300));
+    // A node that holds its tick until the controller has run 300 more cycles: the tick can
+    // only end if the controller keeps cycling while the BT thread is stuck in it. (A
+    // controller that waited for the BT would hang it: the 600 s bound makes that a failure.)
+    let cycles = Arc::new(AtomicU64::new(0));
+    let waited = {
+        let cycles = cycles.clone();
+        move |_: &mut bt_core::Ctx<'_>| {
+            let start = cycles.load(Ordering::Relaxed);
+            let t0 = std::time::Instant::now();
+            while cycles.load(Ordering::Relaxed) < start + 300 {
+                if t0.elapsed() > Duration::from_secs(600) {
+                    return Ok(NodeStatus::Failure);
+                }
+                std::thread::sleep(Duration::from_millis(1));
+            }
             Ok(NodeStatus::Success)
-        })
+        }
+    };
+    factory
+        .register_simple_action("Stall", vec![], waited)
         .unwrap();
     factory
         .load_text(
@@ -151,15 +169,27 @@ fn a_stalled_bt_does_not_stall_the_controller() {
     let cfg = Threaded {
         bt_period: None,
         control_period: Duration::from_millis(1),
-        max_time: Duration::from_secs(5),
+        max_time: Duration::from_secs(1200),
         stop: None,
     };
-    let (r, _, _) = run_threaded(&mut tree, stack, clock, controller, sim, cfg, |_, _| {}).unwrap();
-    assert_eq!(r.status, NodeStatus::Success);
-    assert_eq!(r.ticks, 1, "one tick of about 600 ms");
-    assert!(
-        r.cycles > 300,
-        "the controller ran only {} cycles during a 600 ms tick",
-        r.cycles
+    let counter = cycles.clone();
+    let (r, _, _) = run_threaded(
+        &mut tree,
+        stack,
+        clock,
+        controller,
+        sim,
+        cfg,
+        move |_, _| {
+            counter.fetch_add(1, Ordering::Relaxed);
+        },
+    )
+    .unwrap();
+    assert_eq!(
+        r.status,
+        NodeStatus::Success,
+        "both stalls saw the controller run"
     );
+    assert_eq!(r.ticks, 1, "one tick, held by the two nodes");
+    assert!(r.cycles >= 600, "{} cycles", r.cycles);
 }

@@ -39,9 +39,10 @@ fn allocations() -> u64 {
 #[test]
 fn the_control_side_of_the_link_does_not_allocate() {
     let names: Vec<String> = (1..=7).map(|i| format!("panda_joint{i}")).collect();
-    // A stale limit no loop reaches: the count is of allocations, and 10,000 debug-build
-    // cycles on a loaded machine take longer than the link's real 20 ms limit.
-    let inbox = StateInbox::new(&names, 3600.0, false, "joint_states");
+    // One instant for every call: the count is of allocations, and the state must stay
+    // fresh however long 10,000 debug-build cycles take on a loaded machine.
+    let now = Instant::now();
+    let inbox = StateInbox::new(&names, 0.02, false, "joint_states");
     let slot = CommandSlot::new(7);
     let msg = JointState {
         header: Header {
@@ -53,18 +54,18 @@ fn the_control_side_of_the_link_does_not_allocate() {
         ..Default::default()
     }
     .to_cdr();
-    inbox.accept(&msg, 1.0, Instant::now()).unwrap();
+    inbox.accept(&msg, 1.0, now).unwrap();
     let mut q = [0.0; 7];
     let qd = [0.1; 7];
     // Warm-up (thread-local and arc-swap's per-thread debt slots are set up once).
     inbox.read_q(&mut q);
-    let _ = inbox.health(Instant::now());
+    let _ = inbox.health(now);
     slot.write(&qd);
     let before = allocations();
     let mut ok = 0;
     for _ in 0..10_000 {
         ok += usize::from(inbox.read_q(&mut q));
-        ok += usize::from(inbox.health(Instant::now()).is_ok());
+        ok += usize::from(inbox.health(now).is_ok());
         slot.write(&qd);
     }
     let during = allocations() - before;
