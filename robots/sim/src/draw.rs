@@ -71,6 +71,49 @@ pub struct Overlay {
     pub lines: Vec<String>,
 }
 
+/// The part of the segment `a`–`b` inside the rectangle `(x0, x1, y0, y1)` (Liang–Barsky),
+/// or `None` if none of it is. An end inside the rectangle is returned unchanged.
+fn clip_segment(
+    a: (f64, f64),
+    b: (f64, f64),
+    (x0, x1, y0, y1): (f64, f64, f64, f64),
+) -> Option<((f64, f64), (f64, f64))> {
+    let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for (p, q) in [
+        (-dx, a.0 - x0),
+        (dx, x1 - a.0),
+        (-dy, a.1 - y0),
+        (dy, y1 - a.1),
+    ] {
+        if p == 0.0 {
+            if q < 0.0 {
+                return None;
+            }
+        } else {
+            let r = q / p;
+            if p < 0.0 {
+                t0 = t0.max(r);
+            } else {
+                t1 = t1.min(r);
+            }
+        }
+    }
+    if t0 > t1 {
+        return None;
+    }
+    let at = |t: f64| {
+        if t == 0.0 {
+            a
+        } else if t == 1.0 {
+            b
+        } else {
+            (a.0 + t * dx, a.1 + t * dy)
+        }
+    };
+    Some((at(t0), at(t1)))
+}
+
 impl View {
     fn pt(&self, v: &Vector3<f64>) -> (f64, f64) {
         (
@@ -195,39 +238,33 @@ pub fn scene_svg_with(sim: &SimWorld, title: &str, overlay: &Overlay) -> String 
     let c = Vector3::from(scene.camera.position);
     let l = Vector3::from(scene.camera.look_at);
     for v in [&side, &front, &top] {
-        let (a, b) = (v.pt(&c), v.pt(&(c + (l - c) * 0.15)));
+        // The line of sight, from the camera to the point it looks at, cut to the panel: a
+        // camera off the panel is marked where its sight line enters it.
+        let (a, b) = (v.pt(&c), v.pt(&l));
         let (x0, x1, y0, y1) = v.rect;
-        let inside = a.0 >= x0 && a.0 <= x1 && a.1 >= y0 + 14.0 && a.1 <= y1;
-        if inside {
-            let _ = writeln!(
-                s,
-                "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"5\" fill=\"#2080d0\"/><line x1=\"{:.1}\" y1=\"{:.1}\" x2=\"{:.1}\" y2=\"{:.1}\" stroke=\"#2080d0\" stroke-width=\"2\"/><text x=\"{:.1}\" y=\"{:.1}\" fill=\"#2080d0\">camera</text>",
-                a.0,
-                a.1,
-                a.0,
-                a.1,
-                b.0,
-                b.1,
-                a.0 - 20.0,
-                a.1 - 9.0
-            );
+        let rect = (x0, x1, y0 + 14.0, y1);
+        let Some((p, q)) = clip_segment(a, b, rect) else {
+            continue;
+        };
+        let inside = p == a;
+        let _ = writeln!(
+            s,
+            "<line x1=\"{:.1}\" y1=\"{:.1}\" x2=\"{:.1}\" y2=\"{:.1}\" stroke=\"#2080d0\" stroke-width=\"1.5\" stroke-dasharray=\"6 4\"/>",
+            p.0, p.1, q.0, q.1
+        );
+        let (label, fill) = if inside {
+            ("camera", "#2080d0")
         } else {
-            // Off the panel: a marker on its edge, pointing the way to it.
-            let (cx, cy) = (
-                a.0.clamp(x0 + 10.0, x1 - 60.0),
-                a.1.clamp(y0 + 24.0, y1 - 10.0),
-            );
-            let (dx, dy) = (a.0 - cx, a.1 - cy);
-            let n = dx.hypot(dy).max(1e-9);
-            let _ = writeln!(
-                s,
-                "<circle cx=\"{cx:.1}\" cy=\"{cy:.1}\" r=\"4\" fill=\"none\" stroke=\"#2080d0\"/><line x1=\"{cx:.1}\" y1=\"{cy:.1}\" x2=\"{:.1}\" y2=\"{:.1}\" stroke=\"#2080d0\" stroke-width=\"2\"/><text x=\"{:.1}\" y=\"{:.1}\" fill=\"#2080d0\" font-size=\"11\">camera (off view)</text>",
-                cx + 14.0 * dx / n,
-                cy + 14.0 * dy / n,
-                cx + 6.0,
-                cy + 14.0
-            );
-        }
+            ("camera, off view", "none")
+        };
+        // The label beside the marker, kept inside the panel.
+        let lx = (p.0 + 8.0).min(x1 - 7.0 * label.len() as f64).max(x0);
+        let ly = (p.1 + 16.0).min(y1 - 4.0);
+        let _ = writeln!(
+            s,
+            "<circle cx=\"{:.1}\" cy=\"{:.1}\" r=\"5\" fill=\"{fill}\" stroke=\"#2080d0\" stroke-width=\"1.5\"/><text x=\"{lx:.1}\" y=\"{ly:.1}\" fill=\"#2080d0\" font-size=\"11\">{label}</text>",
+            p.0, p.1
+        );
     }
     // The overlay.
     for v in [&side, &front, &top] {
@@ -291,4 +328,46 @@ pub fn scene_svg_with(sim: &SimWorld, title: &str, overlay: &Overlay) -> String 
     }
     s.push_str("</svg>\n");
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::clip_segment;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The clipped segment lies inside the rectangle and on the original segment, ends
+        /// inside stay put, and nothing is returned only when no point of the segment (of
+        /// 200 along it) is inside.
+        #[test]
+        fn clipping_keeps_exactly_the_part_inside(
+            a in (-500.0f64..1500.0, -500.0f64..1500.0),
+            b in (-500.0f64..1500.0, -500.0f64..1500.0),
+        ) {
+            let rect = (100.0, 900.0, 50.0, 450.0);
+            let inside = |p: (f64, f64)| {
+                p.0 >= rect.0 - 1e-9 && p.0 <= rect.1 + 1e-9 && p.1 >= rect.2 - 1e-9 && p.1 <= rect.3 + 1e-9
+            };
+            let on_segment = |p: (f64, f64)| {
+                let cross = (b.0 - a.0) * (p.1 - a.1) - (b.1 - a.1) * (p.0 - a.0);
+                let len = (b.0 - a.0).hypot(b.1 - a.1).max(1e-9);
+                (cross / len).abs() < 1e-6
+            };
+            match clip_segment(a, b, rect) {
+                Some((p, q)) => {
+                    prop_assert!(inside(p) && inside(q), "{:?} {:?}", p, q);
+                    prop_assert!(on_segment(p) && on_segment(q));
+                    if inside(a) { prop_assert_eq!(p, a); }
+                    if inside(b) { prop_assert_eq!(q, b); }
+                }
+                None => {
+                    for i in 0..=200 {
+                        let t = f64::from(i) / 200.0;
+                        let p = (a.0 + t * (b.0 - a.0), a.1 + t * (b.1 - a.1));
+                        prop_assert!(!inside(p), "{:?} is inside", p);
+                    }
+                }
+            }
+        }
+    }
 }
