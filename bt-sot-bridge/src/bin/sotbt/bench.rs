@@ -21,7 +21,9 @@ pub(crate) struct BenchArgs {
     pub(crate) compare_slack: bool,
     /// Instead, time the whole loop on the physics world (the framework example in
     /// lockstep: BT, controller and a 1 ms physics step per cycle, single-threaded), and
-    /// print `sim-step median_us=… p99_us=… rtf=… tracking_rms_rad=…`.
+    /// print `sim-step median_us=… p99_us=… rtf=… tracking_rms_rad=…` for the whole cycle and
+    /// `sim-physics median_us=… p99_us=… share_of_cycle=…` for its physics step alone, on the
+    /// same trajectory.
     #[arg(long)]
     pub(crate) sim: bool,
     /// Runs of the physics loop (with --sim).

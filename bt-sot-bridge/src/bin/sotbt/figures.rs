@@ -601,6 +601,11 @@ pub struct SimLoopStats {
     pub median_us: f64,
     /// 99th percentile, µs.
     pub p99_us: f64,
+    /// Median wall time of the physics world's part of the same cycles (its `command`: the
+    /// rapier step, the arm's servo and torque caps, the camera), µs.
+    pub physics_median_us: f64,
+    /// 99th percentile of that, µs.
+    pub physics_p99_us: f64,
     /// Simulated seconds per wall second over the whole loop.
     pub rtf: f64,
     /// RMS joint tracking error of the physics world, rad.
@@ -611,8 +616,45 @@ pub struct SimLoopStats {
     pub status: bt_core::NodeStatus,
 }
 
+/// The physics world with a stopwatch on its step: the time of every `command` (one 1 ms
+/// physics step per control cycle), so that the bench can tell the step from the rest of the
+/// cycle on the very same trajectory.
+struct TimedWorld {
+    world: sot_sim::SimWorld,
+    step_us: Vec<f64>,
+}
+
+impl sot_core::driver::RobotInterface for TimedWorld {
+    fn read_q(&mut self, q: &mut [f64]) {
+        self.world.read_q(q);
+    }
+    fn command(&mut self, qdot: &[f64], dt: f64) {
+        let t0 = Instant::now();
+        self.world.command(qdot, dt);
+        self.step_us.push(t0.elapsed().as_secs_f64() * 1e6);
+    }
+    fn gripper(&mut self) -> Option<&mut dyn sot_core::driver::Gripper> {
+        self.world.gripper()
+    }
+    fn tracker(&mut self) -> Option<&mut dyn sot_core::driver::ObjectTracker> {
+        self.world.tracker()
+    }
+    fn health(&self) -> sot_core::driver::Health {
+        self.world.health()
+    }
+    fn fault(&self) -> Option<String> {
+        self.world.fault()
+    }
+    fn as_any(&self) -> Option<&dyn std::any::Any> {
+        Some(self)
+    }
+    fn as_any_mut(&mut self) -> Option<&mut dyn std::any::Any> {
+        Some(self)
+    }
+}
+
 /// Runs the framework example on the physics world in lockstep (BT 100 Hz, SoT 1 kHz,
-/// physics 1 ms), timing every cycle, single-threaded.
+/// physics 1 ms), timing every cycle and, within it, the physics step, single-threaded.
 pub fn sim_loop(seed: u64) -> Result<SimLoopStats, String> {
     use bt_core::NodeStatus;
     use bt_sot_bridge::example::{FRAMEWORK_EXAMPLE, Session};
@@ -624,7 +666,10 @@ pub fn sim_loop(seed: u64) -> Result<SimLoopStats, String> {
         FRAMEWORK_EXAMPLE,
         "framework-example/tree.xml".as_ref(),
         robot,
-        Box::new(world),
+        Box::new(TimedWorld {
+            world,
+            step_us: Vec::with_capacity(20_000),
+        }),
         sot_core::registry::Registry::with_linked(),
     )?;
     let mut times = Vec::with_capacity(20_000);
@@ -648,15 +693,20 @@ pub fn sim_loop(seed: u64) -> Result<SimLoopStats, String> {
     let wall = start.elapsed().as_secs_f64();
     let sim_time = k as f64 * dt;
     times.sort_by(f64::total_cmp);
-    // The physics world's own tracking figure (the session owns it as a driver).
-    let tracking = s
+    // The physics world's own figures (the session owns it as a driver).
+    let timed = s
         .robot
         .as_any()
-        .and_then(|a| a.downcast_ref::<sot_sim::SimWorld>())
-        .map_or(f64::NAN, |w| w.tracking().rms_rad);
+        .and_then(|a| a.downcast_ref::<TimedWorld>())
+        .ok_or("the bench's physics world is not the one it made")?;
+    let tracking = timed.world.tracking().rms_rad;
+    let mut step = timed.step_us.clone();
+    step.sort_by(f64::total_cmp);
     Ok(SimLoopStats {
         median_us: percentile(&times, 0.5),
         p99_us: percentile(&times, 0.99),
+        physics_median_us: percentile(&step, 0.5),
+        physics_p99_us: percentile(&step, 0.99),
         rtf: sim_time / wall,
         tracking_rms_rad: tracking,
         sim_time,
@@ -671,12 +721,14 @@ pub fn run_sim_report(runs: usize, mut out: impl FnMut(&str)) -> Result<(), Stri
     for i in 0..runs.max(1) {
         let st = sim_loop(i as u64 + 1)?;
         out(&format!(
-            "run {}: framework example on the physics world, {} after {:.3} s simulated: cycle median {:.1} µs, p99 {:.1} µs, {:.1}x real time, tracking RMS {:.2e} rad",
+            "run {}: framework example on the physics world, {} after {:.3} s simulated: cycle median {:.1} µs, p99 {:.1} µs (physics step alone {:.1} / {:.1} µs), {:.1}x real time, tracking RMS {:.2e} rad",
             i + 1,
             st.status,
             st.sim_time,
             st.median_us,
             st.p99_us,
+            st.physics_median_us,
+            st.physics_p99_us,
             st.rtf,
             st.tracking_rms_rad
         ));
@@ -693,6 +745,12 @@ pub fn run_sim_report(runs: usize, mut out: impl FnMut(&str)) -> Result<(), Stri
         med(|s| s.p99_us),
         med(|s| s.rtf),
         med(|s| s.tracking_rms_rad)
+    ));
+    out(&format!(
+        "sim-physics median_us={:.2} p99_us={:.2} share_of_cycle={:.2}",
+        med(|s| s.physics_median_us),
+        med(|s| s.physics_p99_us),
+        med(|s| s.physics_median_us / s.median_us)
     ));
     Ok(())
 }
