@@ -622,6 +622,11 @@ pub struct SimLoopStats {
 struct TimedWorld {
     world: sot_sim::SimWorld,
     step_us: Vec<f64>,
+    /// Whether the cube was between the fingers after each step (read after the stopwatch).
+    held: Vec<bool>,
+    /// The arm's joints and the cube's pose (x, y, z, yaw) at the first step that held the
+    /// cube (for a peer simulator to hold it too).
+    first_held_q: Option<([f64; 7], [f64; 4])>,
 }
 
 impl sot_core::driver::RobotInterface for TimedWorld {
@@ -632,6 +637,14 @@ impl sot_core::driver::RobotInterface for TimedWorld {
         let t0 = Instant::now();
         self.world.command(qdot, dt);
         self.step_us.push(t0.elapsed().as_secs_f64() * 1e6);
+        let held = self.world.cube_in_fingers();
+        if held && self.first_held_q.is_none() {
+            let c = self.world.cube_pose();
+            let x = c.rotation * nalgebra::Vector3::x();
+            let t = c.translation.vector;
+            self.first_held_q = Some((self.world.q(), [t.x, t.y, t.z, x.y.atan2(x.x)]));
+        }
+        self.held.push(held);
     }
     fn gripper(&mut self) -> Option<&mut dyn sot_core::driver::Gripper> {
         self.world.gripper()
@@ -656,28 +669,60 @@ impl sot_core::driver::RobotInterface for TimedWorld {
 /// Runs the framework example on the physics world in lockstep (BT 100 Hz, SoT 1 kHz,
 /// physics 1 ms), timing every cycle and, within it, the physics step, single-threaded.
 pub fn sim_loop(seed: u64) -> Result<SimLoopStats, String> {
+    sim_loop_tree(
+        bt_sot_bridge::example::FRAMEWORK_EXAMPLE,
+        "framework-example/tree.xml",
+        seed,
+        20_000,
+    )
+    .map(|(stats, _)| stats)
+}
+
+/// What the physics world's steps of one run were: their times (µs) and whether the cube was
+/// held after each.
+struct Steps {
+    us: Vec<f64>,
+    held: Vec<bool>,
+    first_held_q: Option<([f64; 7], [f64; 4])>,
+}
+
+/// [`sim_loop`] for any tree, at most `max_steps` 1 ms cycles.
+fn sim_loop_tree(
+    xml: &str,
+    file: &str,
+    seed: u64,
+    max_steps: u64,
+) -> Result<(SimLoopStats, Steps), String> {
     use bt_core::NodeStatus;
-    use bt_sot_bridge::example::{FRAMEWORK_EXAMPLE, Session};
+    use bt_sot_bridge::example::Session;
     bt_sot_bridge::link_types();
     let scene = sot_sim::Scene::embedded();
     let world = sot_sim::SimWorld::new(scene, seed).map_err(|e| e.to_string())?;
     let robot: std::sync::Arc<dyn RobotModel> = std::sync::Arc::new(Panda::new());
+    let cap = usize::try_from(max_steps)
+        .unwrap_or(usize::MAX)
+        .min(1 << 20);
     let mut s = Session::with_driver(
-        FRAMEWORK_EXAMPLE,
-        "framework-example/tree.xml".as_ref(),
+        xml,
+        file.as_ref(),
         robot,
         Box::new(TimedWorld {
             world,
-            step_us: Vec::with_capacity(20_000),
+            step_us: Vec::with_capacity(cap),
+            held: Vec::with_capacity(cap),
+            first_held_q: None,
         }),
         sot_core::registry::Registry::with_linked(),
     )?;
-    let mut times = Vec::with_capacity(20_000);
+    // The scene's numbers on the blackboard, as `sotbt run` puts them (the paper's tree reads
+    // them; the framework example does not mind).
+    bt_sot_bridge::experiment::write_scene(&s.tree, &sot_sim::Scene::embedded());
+    let mut times = Vec::with_capacity(cap);
     let mut status = NodeStatus::Running;
     let dt = 1e-3;
     let start = Instant::now();
     let mut k = 0u64;
-    while k < 20_000 {
+    while k < max_steps {
         let t = k as f64 * dt;
         let t0 = Instant::now();
         if k.is_multiple_of(10) {
@@ -700,9 +745,14 @@ pub fn sim_loop(seed: u64) -> Result<SimLoopStats, String> {
         .and_then(|a| a.downcast_ref::<TimedWorld>())
         .ok_or("the bench's physics world is not the one it made")?;
     let tracking = timed.world.tracking().rms_rad;
+    let steps = Steps {
+        us: timed.step_us.clone(),
+        held: timed.held.clone(),
+        first_held_q: timed.first_held_q,
+    };
     let mut step = timed.step_us.clone();
     step.sort_by(f64::total_cmp);
-    Ok(SimLoopStats {
+    let stats = SimLoopStats {
         median_us: percentile(&times, 0.5),
         p99_us: percentile(&times, 0.99),
         physics_median_us: percentile(&step, 0.5),
@@ -711,7 +761,8 @@ pub fn sim_loop(seed: u64) -> Result<SimLoopStats, String> {
         tracking_rms_rad: tracking,
         sim_time,
         status,
-    })
+    };
+    Ok((stats, steps))
 }
 
 /// `sotbt bench --sim`: `runs` runs of [`sim_loop`], each line printed, then the line
@@ -751,6 +802,45 @@ pub fn run_sim_report(runs: usize, mut out: impl FnMut(&str)) -> Result<(), Stri
         med(|s| s.physics_median_us),
         med(|s| s.physics_p99_us),
         med(|s| s.physics_median_us / s.median_us)
+    ));
+    // The paper's task once: the steps with the cube between the fingers, timed apart, and
+    // the arm's joints when it first held it (what a peer simulator needs to hold it too).
+    let (st, steps) = sim_loop_tree(
+        bt_sot_bridge::experiment::PICK_PLACE_PUSH,
+        "pick-place-push/tree.xml",
+        1,
+        60_000,
+    )?;
+    let pick = |held: bool| {
+        let mut v: Vec<f64> = steps
+            .us
+            .iter()
+            .zip(&steps.held)
+            .filter(|(_, h)| **h == held)
+            .map(|(t, _)| *t)
+            .collect();
+        v.sort_by(f64::total_cmp);
+        v
+    };
+    let (held, free) = (pick(true), pick(false));
+    let list = |v: &[f64]| {
+        v.iter()
+            .map(|x| format!("{x:.5}"))
+            .collect::<Vec<_>>()
+            .join(",")
+    };
+    let (q, cube) = steps.first_held_q.map_or_else(
+        || ("none".to_owned(), "none".to_owned()),
+        |(q, c)| (list(&q), list(&c)),
+    );
+    out(&format!(
+        "sim-physics-task tree={} held_median_us={:.2} held_p99_us={:.2} held_steps={} free_median_us={:.2} steps={} first_held_q={q} first_held_cube={cube}",
+        st.status,
+        percentile(&held, 0.5),
+        percentile(&held, 0.99),
+        held.len(),
+        percentile(&free, 0.5),
+        steps.us.len()
     ));
     Ok(())
 }
