@@ -516,6 +516,8 @@ fn absurd_counts_are_errors_naming_the_flag() {
         (&["bench", "--states", "1000000000000"], "--states"),
         (&["bench", "--passes", "1000000000"], "--passes"),
         (&["bench", "--sim", "--runs", "1000000"], "--runs"),
+        (&["bench", "--experiment", "--trials", "0"], "--trials"),
+        (&["bench", "--experiment", "--trials", "100000"], "--trials"),
         // The audit's run that ignored its duration.
         (
             &[

@@ -35,12 +35,25 @@ pub(crate) struct BenchArgs {
     /// feature.
     #[arg(long)]
     pub(crate) zenoh: bool,
+    /// Instead, time the paper's experiment: `--trials` robustness trials (spread over the
+    /// start positions) on 1 job and on 2, and print `experiment-rate trials=…
+    /// jobs1_per_min=… jobs2_per_min=… speedup=… same_outcomes=…` (the trials are
+    /// deterministic per seed, so both passes must give the same outcomes).
+    #[arg(long)]
+    pub(crate) experiment: bool,
+    /// Trials of each pass (with --experiment).
+    #[arg(long, default_value_t = 10)]
+    pub(crate) trials: usize,
 }
 
 /// `sotbt bench`: the control cycle, the simulation loop, or the Zenoh link.
 pub(crate) fn command(a: BenchArgs) -> Result<u8, String> {
     if a.zenoh {
         return bench_zenoh();
+    }
+    if a.experiment {
+        bounded("--trials", a.trials, 1, 10_000)?;
+        return bench_experiment(a.trials);
     }
     if a.sim {
         bounded("--runs", a.runs, 1, 1000)?;
@@ -52,6 +65,38 @@ pub(crate) fn command(a: BenchArgs) -> Result<u8, String> {
     crate::figures::run_report(a.states, a.passes, !a.no_clarabel, a.compare_slack, |l| {
         say!("{l}")
     });
+    Ok(code::SUCCESS)
+}
+
+/// `sotbt bench --experiment`: trials per minute on 1 and 2 jobs, the same trials.
+fn bench_experiment(trials: usize) -> Result<u8, String> {
+    use bt_sot_bridge::experiment as ex;
+    let template = ex::TrialSpec::new(ex::Protocol::Robustness, 0, 1);
+    let specs = ex::protocol_trials(ex::Protocol::Robustness, trials, 1, &template);
+    let mut passes = Vec::new();
+    for jobs in [1usize, 2] {
+        let t0 = std::time::Instant::now();
+        let done = std::sync::atomic::AtomicUsize::new(0);
+        let results = ex::run_trials(&specs, jobs, None, |_| {
+            let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+            warn!("[sotbt] bench --experiment: {jobs} job(s), trial {n}/{trials}");
+        })?;
+        let wall = t0.elapsed().as_secs_f64();
+        let outcomes: Vec<(bool, u32, u64)> = results
+            .iter()
+            .map(|r| (r.success, r.attempts, r.duration.to_bits()))
+            .collect();
+        passes.push((60.0 * trials as f64 / wall, outcomes));
+    }
+    let (one, two) = (&passes[0], &passes[1]);
+    say!(
+        "experiment-rate trials={trials} jobs1_per_min={:.1} jobs2_per_min={:.1} speedup={:.2} same_outcomes={} cores={}",
+        one.0,
+        two.0,
+        two.0 / one.0,
+        one.1 == two.1,
+        std::thread::available_parallelism().map_or(0, std::num::NonZero::get)
+    );
     Ok(code::SUCCESS)
 }
 
