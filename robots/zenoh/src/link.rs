@@ -189,6 +189,32 @@ pub struct Counts {
     pub takeovers: u64,
 }
 
+/// The counts as `key=value` words, the form every summary line prints them in.
+///
+/// ```
+/// let c = sot_zenoh::link::Counts { accepted: 3, foreign: 1, ..Default::default() };
+/// assert_eq!(
+///     c.to_string(),
+///     "accepted=3 out_of_order=0 out_of_window=0 stale=0 future=0 rejected=0 foreign=1 takeovers=0"
+/// );
+/// ```
+impl std::fmt::Display for Counts {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "accepted={} out_of_order={} out_of_window={} stale={} future={} rejected={} foreign={} takeovers={}",
+            self.accepted,
+            self.out_of_order,
+            self.out_of_window,
+            self.stale,
+            self.future,
+            self.rejected,
+            self.foreign,
+            self.takeovers
+        )
+    }
+}
+
 /// What an inbox saw: counts by outcome, the last rejection in words, and notices (a new
 /// foreign source, a takeover, a forged-looking number) for whoever reports them.
 #[derive(Default)]

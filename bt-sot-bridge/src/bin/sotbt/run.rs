@@ -555,36 +555,17 @@ pub(crate) fn network_connect(
 #[cfg(feature = "zenoh")]
 pub(crate) fn network_report(robot: &dyn bt_sot_bridge::runner::RobotInterface) -> Option<String> {
     let z = robot.as_any()?.downcast_ref::<sot_zenoh::ZenohRobot>()?;
-    let c = z.counts();
-    let mut l = format!(
-        "zenoh link: joint states accepted={} out_of_order={} stale={} rejected={} future={} out_of_window={} foreign={} takeovers={}",
-        c.accepted,
-        c.out_of_order,
-        c.stale,
-        c.rejected,
-        c.future,
-        c.out_of_window,
-        c.foreign,
-        c.takeovers
-    );
+    let mut l = format!("zenoh link: joint states {}", z.counts());
     if let Some(e) = z.last_error() {
         l += &format!("; the last rejected: {e}");
     }
     match z.robot_status() {
         Some(s) => {
-            let r = s.commands;
             l += &format!(
-                "\nrobot's side (its report {}): watchdog_stops={} commands accepted={} out_of_order={} out_of_window={} stale={} future={} rejected={} foreign={} takeovers={} owner={}",
+                "\nrobot's side (its report {}): watchdog_stops={} commands {} owner={}",
                 s.report,
                 s.watchdog_stops,
-                r.accepted,
-                r.out_of_order,
-                r.out_of_window,
-                r.stale,
-                r.future,
-                r.rejected,
-                r.foreign,
-                r.takeovers,
+                s.commands,
                 s.owner.as_deref().unwrap_or("none")
             );
         }

@@ -144,7 +144,8 @@ pub(crate) fn serve(
         );
     }
     say!(
-        "serve end={} cycles={} time_s={:.3} commands_accepted={} out_of_order={} stale={} rejected={} future={} out_of_window={} foreign={} takeovers={} watchdog_stops={} max_gap_ms={:.1} max_gap_at_s={:.3}",
+        // `commands_{c}`: commands_accepted=… then the other counts.
+        "serve end={} cycles={} time_s={:.3} commands_{c} watchdog_stops={} max_gap_ms={:.1} max_gap_at_s={:.3}",
         if interrupted {
             "interrupted"
         } else {
@@ -152,14 +153,6 @@ pub(crate) fn serve(
         },
         report.cycles,
         report.time_s,
-        c.accepted,
-        c.out_of_order,
-        c.stale,
-        c.rejected,
-        c.future,
-        c.out_of_window,
-        c.foreign,
-        c.takeovers,
         report.watchdog_stops,
         report.max_gap_ms,
         report.max_gap_at_s
