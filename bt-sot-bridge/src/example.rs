@@ -158,6 +158,8 @@ pub struct TaskRow {
     pub priority: u32,
     /// ‖e‖ when the phase began.
     pub error: f64,
+    /// Whether it is a constraint (an inequality task), by the task's own kind.
+    pub constraint: bool,
 }
 
 /// A task a Blocking node set, as the run left it.
@@ -641,6 +643,7 @@ impl Recorder {
                         kind: t.kind,
                         priority: t.priority,
                         error: t.error,
+                        constraint: t.constraint,
                     })
                 })
                 .collect();

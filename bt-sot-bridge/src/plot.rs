@@ -398,18 +398,12 @@ pub fn phase_name(report: &Report, i: usize) -> String {
         .and_then(|j| report.phases.get(j))
         .map(|q| q.tasks.iter().map(|t| t.label.as_str()).collect())
         .unwrap_or_default();
-    let constraint = |kind: &str| {
-        matches!(
-            kind,
-            "Plane" | "Line" | "Distance" | "AxisCone" | "LinkPlane" | "JointPositionLimits"
-        )
-    };
     let mut added: Vec<&crate::example::TaskRow> = p
         .tasks
         .iter()
         .filter(|t| !before.contains(&t.label.as_str()))
         .collect();
-    added.sort_by_key(|t| constraint(t.kind));
+    added.sort_by_key(|t| t.constraint);
     if !added.is_empty() {
         return added
             .iter()
