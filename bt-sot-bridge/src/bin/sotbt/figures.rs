@@ -622,6 +622,9 @@ pub struct SimLoopStats {
 struct TimedWorld {
     world: sot_sim::SimWorld,
     step_us: Vec<f64>,
+    /// Whether to look for the cube between the fingers after each step: it walks the
+    /// contact pairs, so the whole-loop figure of a run that does not need it leaves it out.
+    track_held: bool,
     /// Whether the cube was between the fingers after each step (read after the stopwatch).
     held: Vec<bool>,
     /// The arm's joints and the cube's pose (x, y, z, yaw) at the first step that held the
@@ -637,6 +640,9 @@ impl sot_core::driver::RobotInterface for TimedWorld {
         let t0 = Instant::now();
         self.world.command(qdot, dt);
         self.step_us.push(t0.elapsed().as_secs_f64() * 1e6);
+        if !self.track_held {
+            return;
+        }
         let held = self.world.cube_in_fingers();
         if held && self.first_held_q.is_none() {
             let c = self.world.cube_pose();
@@ -674,6 +680,7 @@ pub fn sim_loop(seed: u64) -> Result<SimLoopStats, String> {
         "framework-example/tree.xml",
         seed,
         20_000,
+        false,
     )
     .map(|(stats, _)| stats)
 }
@@ -686,12 +693,14 @@ struct Steps {
     first_held_q: Option<([f64; 7], [f64; 4])>,
 }
 
-/// [`sim_loop`] for any tree, at most `max_steps` 1 ms cycles.
+/// [`sim_loop`] for any tree, at most `max_steps` 1 ms cycles; `track_held` records which
+/// steps held the cube.
 fn sim_loop_tree(
     xml: &str,
     file: &str,
     seed: u64,
     max_steps: u64,
+    track_held: bool,
 ) -> Result<(SimLoopStats, Steps), String> {
     use bt_core::NodeStatus;
     use bt_sot_bridge::example::Session;
@@ -709,7 +718,8 @@ fn sim_loop_tree(
         Box::new(TimedWorld {
             world,
             step_us: Vec::with_capacity(cap),
-            held: Vec::with_capacity(cap),
+            track_held,
+            held: Vec::with_capacity(if track_held { cap } else { 0 }),
             first_held_q: None,
         }),
         sot_core::registry::Registry::with_linked(),
@@ -810,6 +820,7 @@ pub fn run_sim_report(runs: usize, mut out: impl FnMut(&str)) -> Result<(), Stri
         "pick-place-push/tree.xml",
         1,
         60_000,
+        true,
     )?;
     let pick = |held: bool| {
         let mut v: Vec<f64> = steps
