@@ -390,6 +390,80 @@ fn the_link_works_with_rmw_zenoh_keys() {
     assert!(sout.contains("out_of_order=0"), "{sout}");
 }
 
+/// `sotbt ros-graph` with `cfg`: its output.
+fn ros_graph(cfg: &Path) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_sotbt"))
+        .args(["ros-graph", "--wait-ms", "1500", "--config"])
+        .arg(cfg)
+        .output()
+        .expect("sotbt ros-graph runs");
+    assert!(out.status.success(), "{out:?}");
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+#[test]
+fn with_rmw_zenoh_keys_both_sides_are_in_the_ros_graph_until_they_leave() {
+    let dir = Dir::new("graph");
+    let port = free_port();
+    let (robot_cfg, _) = configs(
+        &dir,
+        port,
+        r#", "key_format": "rmw_zenoh", "namespace": "/panda", "node_name": "arm""#,
+        "",
+    );
+    let graph_cfg = dir.file(
+        "graph.json",
+        &format!(r#"{{ "connect": ["tcp/127.0.0.1:{port}"], "scouting": false }}"#),
+    );
+    let robot = serve(&robot_cfg, &dir, "a");
+    let cfg = LinkConfig {
+        key_format: sot_zenoh::config::KeyFormat::RmwZenoh,
+        namespace: "/panda".into(),
+        ..ctrl_config(port)
+    };
+    let r = ZenohRobot::connect(&cfg, 7).expect("connects with rmw_zenoh keys");
+    // What sits between robot and controller: each side's node, and on each topic the
+    // publisher of one side and the subscription of the other.
+    let both = ros_graph(&graph_cfg);
+    for line in [
+        "node /panda/arm",
+        "node /panda/sotbt_controller",
+        "topic /panda/joint_states [sensor_msgs/msg/JointState] publishers=1 subscribers=1",
+        "topic /panda/velocity_controller/commands [std_msgs/msg/Float64MultiArray] publishers=1 subscribers=1",
+        "topic /panda/sotbt/link_status [std_msgs/msg/String] publishers=1 subscribers=1",
+        // The controller listens to the gripper; the kinematic robot has none.
+        "topic /panda/gripper/joint_states [sensor_msgs/msg/JointState] publishers=0 subscribers=1",
+        "topic /panda/gripper/command [std_msgs/msg/Float64MultiArray] publishers=1 subscribers=0",
+    ] {
+        assert!(both.contains(line), "`{line}` missing from:\n{both}");
+    }
+    drop(r);
+    // The controller's tokens went with it.
+    let t0 = Instant::now();
+    let robot_only = loop {
+        let g = ros_graph(&graph_cfg);
+        if !g.contains("sotbt_controller") {
+            break g;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "the controller's node stayed in the graph:\n{g}"
+        );
+    };
+    assert!(
+        robot_only.contains(
+            "topic /panda/joint_states [sensor_msgs/msg/JointState] publishers=1 subscribers=0"
+        ),
+        "{robot_only}"
+    );
+    let (code, sout, serr) = stop_serve(robot, &dir, "a");
+    assert_eq!(code, 143, "{sout}\n{serr}");
+    assert!(
+        sout.contains("in the ROS 2 graph (rmw_zenoh, domain 0) as the node /panda/arm"),
+        "{sout}"
+    );
+}
+
 /// A number after `key=` on the line.
 fn field(text: &str, line_has: &str, key: &str) -> Option<u64> {
     text.lines()

@@ -99,6 +99,10 @@ pub struct LinkConfig {
     pub key_format: KeyFormat,
     /// The ROS domain (with `rmw_zenoh` keys).
     pub domain_id: u32,
+    /// The ROS 2 node that sot-bt's publishers and subscriptions belong to, as `ros2 node
+    /// list` shows it (with `rmw_zenoh` keys). Unset: `sotbt_controller` on the controller's
+    /// side, `sotbt_robot` on the robot's (`sotbt serve`).
+    pub node_name: Option<String>,
     /// A ROS namespace put before every topic (`/panda` turns `/joint_states` into
     /// `/panda/joint_states`).
     pub namespace: String,
@@ -172,6 +176,7 @@ impl Default for LinkConfig {
             scouting: true,
             key_format: KeyFormat::Ros2dds,
             domain_id: 0,
+            node_name: None,
             namespace: String::new(),
             state_topic: "/joint_states".into(),
             command_topic: "/velocity_controller/commands".into(),
@@ -311,6 +316,13 @@ impl LinkConfig {
                 "gripper_joints: {} names; a two-finger gripper has 2",
                 self.gripper_joints.len()
             ));
+        }
+        if let Some(n) = &self.node_name {
+            crate::graph::check_node_name(n).map_err(|e| format!("node_name: {e}"))?;
+        }
+        // rmw_zenoh's graph names the node's namespace, which must then be a ROS 2 one.
+        if self.key_format == KeyFormat::RmwZenoh {
+            crate::graph::normalize_namespace(&self.namespace)?;
         }
         let mut seen = std::collections::BTreeSet::new();
         for j in &self.joints {

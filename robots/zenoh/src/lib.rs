@@ -10,6 +10,8 @@
 //! - [`config`]: Zenoh mode, endpoints, scouting, topics and their key expressions (as
 //!   zenoh-bridge-ros2dds maps them: `/ns/joint_states` is the key `ns/joint_states`), joint
 //!   names, rates and watchdog limits;
+//! - [`graph`]: rmw_zenoh's liveliness tokens and entity ids, by which ROS 2's tools and
+//!   subscribers see sot-bt's node, publishers and subscriptions;
 //! - [`link`]: what is decided about messages (mapping joints by name, rejecting unknown or
 //!   missing joints, dropping stale and out-of-order states, the robot's command watchdog),
 //!   testable without a network;
@@ -23,12 +25,13 @@
 
 pub mod cdr;
 pub mod config;
+pub mod graph;
 pub mod link;
 #[cfg(feature = "zenoh")]
 mod net;
 
 #[cfg(feature = "zenoh")]
 pub use net::{
-    LinkError, LoopBench, NetTracker, ServeEvent, ServeReport, ZenohRobot, bench_loop, open, serve,
-    zenoh_config,
+    LinkError, LoopBench, NetTracker, ServeEvent, ServeReport, ZenohRobot, bench_loop, open,
+    ros_graph, serve, zenoh_config,
 };

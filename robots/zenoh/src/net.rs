@@ -18,7 +18,8 @@ use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
 
 use crate::cdr::{Header, JointState, Message, PoseStamped, StringMsg};
-use crate::config::{LinkConfig, Mode};
+use crate::config::{LinkConfig, Mode, ros_types};
+use crate::graph::EntityKind;
 use crate::link::{
     Attachment, CommandInbox, CommandSlot, Counts, GripperCommand, GripperSlot, LinkStatus,
     StateInbox, encode_command, stamp, unix_now,
@@ -132,6 +133,135 @@ pub fn open(cfg: &LinkConfig) -> Result<zenoh::Session, LinkError> {
         .map_err(zerr("opening the session"))
 }
 
+/// The entities this process declares in the ROS 2 graph: with rmw_zenoh keys, a liveliness
+/// token for the node and for each publisher and subscription (so that `ros2 topic list` and
+/// rmw_zenoh's subscribers see them; dropping the tokens withdraws them, and the router
+/// withdraws them too when the session dies); with either format, each publisher's GID for
+/// its samples' attachment.
+struct Graph {
+    node: Option<crate::graph::RosNode>,
+    zid: String,
+    next_id: u64,
+    tokens: Vec<zenoh::liveliness::LivelinessToken>,
+}
+
+impl Graph {
+    fn new(
+        session: &zenoh::Session,
+        cfg: &LinkConfig,
+        default_name: &str,
+    ) -> Result<Self, LinkError> {
+        let zid = session.zid().to_string();
+        let mut g = Self {
+            node: None,
+            zid: zid.clone(),
+            next_id: 1,
+            tokens: Vec::new(),
+        };
+        if cfg.key_format == crate::config::KeyFormat::RmwZenoh {
+            let name = cfg.node_name.as_deref().unwrap_or(default_name);
+            let node = crate::graph::RosNode::new(cfg.domain_id, &zid, &cfg.namespace, name)
+                .map_err(LinkError::Config)?;
+            g.declare(session, node.node_token())?;
+            g.node = Some(node);
+        }
+        Ok(g)
+    }
+
+    fn declare(&mut self, session: &zenoh::Session, key: String) -> Result<(), LinkError> {
+        let t = session
+            .liveliness()
+            .declare_token(&key)
+            .wait()
+            .map_err(|e| {
+                LinkError::Zenoh(format!("declaring the liveliness token `{key}`: {e}"))
+            })?;
+        self.tokens.push(t);
+        Ok(())
+    }
+
+    /// Declares the next entity, on ROS 2 topic `topic` (without the namespace), and gives
+    /// its GID.
+    fn entity(
+        &mut self,
+        session: &zenoh::Session,
+        cfg: &LinkConfig,
+        kind: crate::graph::EntityKind,
+        topic: &str,
+        ty: crate::config::RosType,
+    ) -> Result<[u8; 16], LinkError> {
+        let id = self.next_id;
+        self.next_id += 1;
+        match self.node.clone() {
+            Some(node) => {
+                let token = node.endpoint_token(
+                    id,
+                    kind,
+                    &cfg.ros_topic(topic),
+                    ty,
+                    crate::graph::Qos::LATEST,
+                );
+                let g = crate::graph::gid(&token);
+                self.declare(session, token)?;
+                Ok(g)
+            }
+            None => Ok(crate::graph::gid(&format!("{}/{id}", self.zid))),
+        }
+    }
+}
+
+/// A publisher's attachments: its GID, and sequence numbers from 1.
+struct Stamper {
+    gid: [u8; 16],
+    seq: i64,
+}
+
+impl Stamper {
+    fn new(gid: [u8; 16]) -> Self {
+        Self { gid, seq: 0 }
+    }
+    /// The next sample's attachment (numbered one past the last).
+    fn next(&mut self) -> [u8; 33] {
+        self.seq += 1;
+        self.at(self.seq)
+    }
+    /// The attachment of sample `seq` (for a publisher whose numbers come from elsewhere).
+    fn at(&mut self, seq: i64) -> [u8; 33] {
+        self.seq = seq;
+        Attachment {
+            seq,
+            stamp_ns: (unix_now() * 1e9) as i64,
+            source: self.gid,
+        }
+        .to_bytes()
+    }
+}
+
+/// The ROS 2 graph of domain `domain` as rmw_zenoh peers see it: every liveliness token
+/// that answers within `timeout` (nodes, publishers, subscriptions, services), parsed;
+/// tokens that are not rmw_zenoh's are left out.
+pub fn ros_graph(
+    session: &zenoh::Session,
+    domain: u32,
+    timeout: Duration,
+) -> Result<Vec<crate::graph::ParsedToken>, LinkError> {
+    let replies = session
+        .liveliness()
+        .get(format!("{}/{domain}/**", crate::graph::ADMIN_SPACE))
+        .timeout(timeout)
+        .wait()
+        .map_err(zerr("asking for the ROS 2 graph"))?;
+    let mut out = Vec::new();
+    while let Ok(r) = replies.recv() {
+        if let Ok(s) = r.result()
+            && let Some(t) = crate::graph::parse_token(s.key_expr().as_str())
+        {
+            out.push(t);
+        }
+    }
+    Ok(out)
+}
+
 /// An object's pose as it arrived: the message's stamp (seconds since the epoch) and pose.
 #[derive(Debug, Clone, Copy)]
 struct PoseSample {
@@ -237,6 +367,7 @@ pub struct ZenohRobot {
     q: Vec<f64>,
     robot_status: Arc<ArcSwapOption<LinkStatus>>,
     session: zenoh::Session,
+    _graph: Graph,
     _sub: zenoh::pubsub::Subscriber<()>,
     _status_sub: zenoh::pubsub::Subscriber<()>,
 }
@@ -248,6 +379,7 @@ impl ZenohRobot {
         cfg.check().map_err(LinkError::Config)?;
         let names = cfg.joint_names(dof).map_err(LinkError::Config)?;
         let session = open(cfg)?;
+        let mut graph = Graph::new(&session, cfg, "sotbt_controller")?;
         let state_key = cfg.state_key();
         let command_key = cfg.command_key();
         let inbox = Arc::new(
@@ -288,6 +420,13 @@ impl ZenohRobot {
                 .wait()
                 .map_err(zerr("subscribing to the joint states"))?
         };
+        graph.entity(
+            &session,
+            cfg,
+            EntityKind::Subscription,
+            &cfg.state_topic,
+            ros_types::JOINT_STATE,
+        )?;
         let publisher = session
             .declare_publisher(command_key.clone())
             .congestion_control(CongestionControl::Drop)
@@ -295,22 +434,29 @@ impl ZenohRobot {
             .express(true)
             .wait()
             .map_err(zerr("declaring the command publisher"))?;
+        // Distinguishes this controller from a restarted one (the robot then accepts
+        // sequence numbers from 1 again).
+        let source = graph.entity(
+            &session,
+            cfg,
+            EntityKind::Publisher,
+            &cfg.command_topic,
+            ros_types::FLOAT64_MULTI_ARRAY,
+        )?;
         let gripper_pub = session
             .declare_publisher(cfg.gripper_command_key())
             .wait()
             .map_err(zerr("declaring the gripper publisher"))?;
+        let mut gripper_stamp = Stamper::new(graph.entity(
+            &session,
+            cfg,
+            EntityKind::Publisher,
+            &cfg.gripper_command_topic,
+            ros_types::FLOAT64_MULTI_ARRAY,
+        )?);
         let slot = Arc::new(CommandSlot::new(dof));
         let gslot = Arc::new(GripperSlot::default());
         let stop = Arc::new(AtomicBool::new(false));
-        let source: [u8; 16] = {
-            // Distinguishes this controller from a restarted one (the robot then accepts
-            // sequence numbers from 1 again).
-            let mut s = [0u8; 16];
-            let zid = session.zid().to_le_bytes();
-            let n = zid.len().min(16);
-            s[..n].copy_from_slice(&zid[..n]);
-            s
-        };
         let sender = {
             let slot = slot.clone();
             let gslot = gslot.clone();
@@ -353,7 +499,10 @@ impl ZenohRobot {
                         }
                         let (gseq, gc) = gslot.latest();
                         if gseq != gripper_sent {
-                            let _ = gripper_pub.put(gc.to_cdr()).wait();
+                            let _ = gripper_pub
+                                .put(gc.to_cdr())
+                                .attachment(gripper_stamp.next().to_vec())
+                                .wait();
                             gripper_sent = gseq;
                         }
                         let seq = slot.read(&mut qdot);
@@ -398,6 +547,13 @@ impl ZenohRobot {
                     })
                     .wait()
                     .map_err(zerr("subscribing to the object pose"))?;
+                graph.entity(
+                    &session,
+                    cfg,
+                    EntityKind::Subscription,
+                    &cfg.object_topic.replace("{object}", object),
+                    ros_types::POSE_STAMPED,
+                )?;
                 Some(NetTracker {
                     object: object.clone(),
                     latest,
@@ -444,6 +600,13 @@ impl ZenohRobot {
                 .wait()
                 .map_err(zerr("subscribing to the link status"))?
         };
+        graph.entity(
+            &session,
+            cfg,
+            EntityKind::Subscription,
+            &cfg.status_topic,
+            ros_types::STRING,
+        )?;
         let gripper_state = Arc::new(StateInbox::new(
             &cfg.gripper_joints,
             1.0,
@@ -460,6 +623,13 @@ impl ZenohRobot {
                 .wait()
                 .map_err(zerr("subscribing to the gripper state"))?
         };
+        graph.entity(
+            &session,
+            cfg,
+            EntityKind::Subscription,
+            &cfg.gripper_state_topic,
+            ros_types::JOINT_STATE,
+        )?;
         let mut robot = Self {
             state_key,
             command_key,
@@ -473,6 +643,7 @@ impl ZenohRobot {
             q: vec![0.0; dof],
             robot_status,
             session,
+            _graph: graph,
             _sub: sub,
             _status_sub: status_sub,
         };
@@ -649,6 +820,7 @@ pub fn serve(
     cfg.check().map_err(LinkError::Config)?;
     let n = names.len();
     let session = open(cfg)?;
+    let mut graph = Graph::new(&session, cfg, "sotbt_robot")?;
     let command_key = cfg.command_key();
     let inbox = Arc::new(
         CommandInbox::new(n, cfg.command_timeout_s(), &command_key)
@@ -678,17 +850,24 @@ pub fn serve(
             .wait()
             .map_err(zerr("subscribing to the commands"))?
     };
+    graph.entity(
+        &session,
+        cfg,
+        EntityKind::Subscription,
+        &cfg.command_topic,
+        ros_types::FLOAT64_MULTI_ARRAY,
+    )?;
     let status_pub = session
         .declare_publisher(cfg.status_key())
         .wait()
         .map_err(zerr("declaring the link-status publisher"))?;
-    let source: [u8; 16] = {
-        let mut s = [0u8; 16];
-        let zid = session.zid().to_le_bytes();
-        let k = zid.len().min(16);
-        s[..k].copy_from_slice(&zid[..k]);
-        s
-    };
+    let mut status_stamp = Stamper::new(graph.entity(
+        &session,
+        cfg,
+        EntityKind::Publisher,
+        &cfg.status_topic,
+        ros_types::STRING,
+    )?);
     let state_pub = session
         .declare_publisher(cfg.state_key())
         .congestion_control(CongestionControl::Drop)
@@ -696,6 +875,13 @@ pub fn serve(
         .express(true)
         .wait()
         .map_err(zerr("declaring the joint-state publisher"))?;
+    let mut state_stamp = Stamper::new(graph.entity(
+        &session,
+        cfg,
+        EntityKind::Publisher,
+        &cfg.state_topic,
+        ros_types::JOINT_STATE,
+    )?);
     // The gripper, if the robot has one: commands in, finger joints out every cycle.
     let has_gripper = robot.gripper().is_some();
     let gripper_cmd = Arc::new(ArcSwapOption::<(u64, GripperCommand)>::empty());
@@ -728,6 +914,15 @@ pub fn serve(
     } else {
         None
     };
+    if has_gripper {
+        graph.entity(
+            &session,
+            cfg,
+            EntityKind::Subscription,
+            &cfg.gripper_command_topic,
+            ros_types::FLOAT64_MULTI_ARRAY,
+        )?;
+    }
     let gripper_pub = if has_gripper {
         Some(
             session
@@ -736,6 +931,17 @@ pub fn serve(
                 .wait()
                 .map_err(zerr("declaring the gripper-state publisher"))?,
         )
+    } else {
+        None
+    };
+    let mut gripper_stamp = if has_gripper {
+        Some(Stamper::new(graph.entity(
+            &session,
+            cfg,
+            EntityKind::Publisher,
+            &cfg.gripper_state_topic,
+            ros_types::JOINT_STATE,
+        )?))
     } else {
         None
     };
@@ -748,13 +954,22 @@ pub fn serve(
         velocity: vec![0.0; 2],
         effort: Vec::new(),
     };
-    let pose_pub = match robot.tracker() {
-        Some(t) => Some(
-            session
-                .declare_publisher(cfg.object_key(t.object()))
+    let mut pose_pub = match robot.tracker() {
+        Some(t) => {
+            let object = t.object().to_owned();
+            let p = session
+                .declare_publisher(cfg.object_key(&object))
                 .wait()
-                .map_err(zerr("declaring the object-pose publisher"))?,
-        ),
+                .map_err(zerr("declaring the object-pose publisher"))?;
+            let stamp = Stamper::new(graph.entity(
+                &session,
+                cfg,
+                EntityKind::Publisher,
+                &cfg.object_topic.replace("{object}", &object),
+                ros_types::POSE_STAMPED,
+            )?);
+            Some((p, stamp))
+        }
         None => None,
     };
     let period = Duration::from_secs_f64(1.0 / cfg.rate_hz);
@@ -823,7 +1038,10 @@ pub fn serve(
             status.watchdog_stops = watchdog_stops;
             status.commands = inbox.counts();
             let text = status.to_json();
-            let _ = status_pub.put(StringMsg { data: text }.to_cdr()).wait();
+            let _ = status_pub
+                .put(StringMsg { data: text }.to_cdr())
+                .attachment(status_stamp.next().to_vec())
+                .wait();
             status.notices.clear();
             status_sent = Some(now);
         }
@@ -851,18 +1069,15 @@ pub fn serve(
             gmsg.header.stamp = stamp(unix_now());
             gmsg.position.fill(w * 0.5);
             gmsg.velocity.fill(v);
-            let _ = p.put(gmsg.to_cdr()).wait();
+            let a = gripper_stamp.as_mut().map(|s| s.next().to_vec());
+            let _ = p.put(gmsg.to_cdr()).attachment(a).wait();
         }
         msg.header.stamp = stamp(unix_now());
         msg.position.copy_from_slice(&q);
         msg.velocity.copy_from_slice(&qdot);
         buf = msg.to_cdr();
-        let a = Attachment {
-            seq: cycles as i64,
-            stamp_ns: (unix_now() * 1e9) as i64,
-            source,
-        };
-        let _ = state_pub.put(buf).attachment(a.to_bytes().to_vec()).wait();
+        let a = state_stamp.at(cycles as i64);
+        let _ = state_pub.put(buf).attachment(a.to_vec()).wait();
         let published = Instant::now();
         if let Some(p) = last_published {
             let gap = published.saturating_duration_since(p).as_secs_f64() * 1e3;
@@ -876,7 +1091,7 @@ pub fn serve(
             }
         }
         last_published = Some(published);
-        if let Some(p) = &pose_pub {
+        if let Some((p, pose_stamp)) = &mut pose_pub {
             let t = cycles as f64 * dt;
             if let Some(e) = robot.tracker().and_then(|tr| {
                 tr.poll(t);
@@ -893,7 +1108,10 @@ pub fn serve(
                     position: e.position,
                     orientation: [o[1], o[2], o[3], o[0]],
                 };
-                let _ = p.put(m.to_cdr()).wait();
+                let _ = p
+                    .put(m.to_cdr())
+                    .attachment(pose_stamp.next().to_vec())
+                    .wait();
             }
         }
         let due = start + period.mul_f64(cycles as f64);

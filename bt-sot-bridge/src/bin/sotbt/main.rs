@@ -151,6 +151,13 @@ enum Command {
     ///
     /// Example: sotbt serve --sim kinematic   (then, elsewhere: sotbt run --robot zenoh)
     Serve(serve::ServeArgs),
+    /// List the ROS 2 graph as rmw_zenoh peers see it (`ros2 node list` and `ros2 topic
+    /// list -t` with the publishers and subscribers of each topic), from the liveliness
+    /// tokens on the link of --config: what to check first when nothing arrives. Needs the
+    /// `zenoh` feature.
+    ///
+    /// Example: sotbt ros-graph --config examples/link/ros2-controller.json
+    RosGraph(graph::GraphArgs),
     /// Solve one hierarchical QP (for the Panda, or --robot) and print {"qdot",
     /// "residual_norms", "slacks"}. A task may say `"hard": true` (no slack).
     ///
@@ -186,6 +193,7 @@ mod bench;
 mod common;
 mod experiment;
 mod figures;
+mod graph;
 mod models;
 mod run;
 mod serve;
@@ -199,6 +207,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Run(a) => run::command(a),
         Command::Serve(a) => serve::command(a),
+        Command::RosGraph(a) => graph::command(a),
         Command::Solve(a) => solve::command(a),
         Command::Experiment(a) => experiment::command(a),
         Command::Scene(a) => models::scene_command(a),

@@ -114,6 +114,14 @@ pub(crate) fn serve(
         cfg.ros_topic(&cfg.command_topic),
         cfg.command_timeout_ms
     );
+    if cfg.key_format == sot_zenoh::config::KeyFormat::RmwZenoh {
+        say!(
+            "in the ROS 2 graph (rmw_zenoh, domain {}) as the node {}/{}",
+            cfg.domain_id,
+            sot_zenoh::graph::normalize_namespace(&cfg.namespace)?.trim_end_matches('/'),
+            cfg.node_name.as_deref().unwrap_or("sotbt_robot")
+        );
+    }
     let report = sot_zenoh::serve(&mut *robot, &names, &cfg, &stop, duration, |e| match e {
         ServeEvent::Commanded => warn!("sotbt serve: commands arriving"),
         ServeEvent::Watchdog { silent_ms } => warn!(
