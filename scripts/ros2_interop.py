@@ -40,6 +40,7 @@ MSGS = {
     "std_msgs/msg/String": "string data\n",
 }
 
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 JOINTS = [f"panda_joint{i}" for i in range(1, 8)]
 Q0 = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
 STATE = "/joint_states"
@@ -132,16 +133,13 @@ class Ctx:
         self.zr = sdk(a.out, a.port)
         self.children = []
 
-    def config(self, name, **extra):
-        """A link configuration for sot-bt, as a ROS 2 user on rmw_zenoh writes it: a peer
-        connected to the router (which it uses for discovery), listening on loopback only."""
-        c = {
-            "mode": "peer",
-            "connect": [f"tcp/127.0.0.1:{self.port}"],
-            "listen": ["tcp/127.0.0.1:0"],
-            "scouting": False,
-            "key_format": "rmw_zenoh",
-        }
+    def config(self, name, base="ros2-robot.json", **extra):
+        """A link configuration for sot-bt: README's (examples/link/ros2-robot.json or
+        ros2-controller.json, a peer connected to the router, listening on loopback only) on
+        this run's router port."""
+        with open(os.path.join(REPO, "examples", "link", base)) as f:
+            c = json.load(f)
+        c["connect"] = [f"tcp/127.0.0.1:{self.port}"]
         c.update(extra)
         p = os.path.join(self.out, name)
         with open(p, "w") as f:
@@ -152,6 +150,16 @@ class Ctx:
         p = Proc(args, self.out, tag)
         self.children.append(p)
         return p
+
+    def robot(self):
+        """The robot the graph checks share: `sotbt serve`, started again if a failed check
+        took it away."""
+        r = getattr(self, "graph_serve", None)
+        if r is None or r.p.poll() is not None:
+            r = self.serve(f"graph-serve-{len(self.children)}")
+            self.graph_serve = r
+            wait_for(lambda: ours_listed(self.topics()), 30, "sotbt serve's topics")
+        return r
 
     def serve(self, tag, *extra):
         return self.spawn(
@@ -229,6 +237,13 @@ def check_graph(ctx):
         ["Publisher count: 1", "Node name: sotbt_robot", "Node namespace: /", "QoS: ::,1:,:,:,,"],
     )
     ctx.cli_until(["topic", "info", "-v", COMMAND], ["Subscription count: 1", "Node name: sotbt_robot"])
+    # And sot-bt's own view of the graph (README, "When nothing arrives").
+    g = subprocess.run(
+        [ctx.a.sotbt, "ros-graph", "--config", ctx.config("graph-query.json", "ros2-controller.json")],
+        capture_output=True, text=True, timeout=60,
+    ).stdout
+    for want in ["node /sotbt_robot", "topic /joint_states [sensor_msgs/msg/JointState] publishers=1"]:
+        assert want in g, f"`sotbt ros-graph` lacks `{want}`:\n{g}"
     return f"3 topics with their types {since_start:.2f} s after `sotbt serve` started (last poll {t:.2f} s); topic info -v names the node sotbt_robot and QoS ::,1:,:,:,,"
 
 
@@ -272,11 +287,14 @@ def check_joint_states(ctx):
     state = atts["joint_states"]
     assert all(a is not None and len(a) == 33 and a[16] == 16 for a in state), "an attachment is not rmw_zenoh's 33 bytes"
     seqs = [struct.unpack_from("<q", a)[0] for a in state]
-    assert all(b == a + 1 for a, b in zip(seqs, seqs[1:])), "sequence numbers are not consecutive"
+    assert all(b > a for a, b in zip(seqs, seqs[1:])), "sequence numbers do not increase"
+    # The joint states are sent as rmw_zenoh sends keep-last samples (dropped, not queued,
+    # when the link is congested): a loaded machine leaves gaps, never a step back.
+    gaps = sum(1 for a, b in zip(seqs, seqs[1:]) if b != a + 1)
     gids = {a[17:] for a in state}
     status_gids = {a[17:] for a in atts["sotbt"] if a is not None}
     assert len(gids) == 1 and len(status_gids) == 1 and gids != status_gids, "GIDs not one per entity"
-    return f"{len(got)} JointState decoded (names, 7 positions at q0, stamps in order); {len(state)} raw samples with 33-byte attachments, consecutive sequence numbers from {seqs[0]}, one GID per publisher"
+    return f"{len(got)} JointState decoded (names, 7 positions at q0, stamps in order); {len(state)} raw samples with 33-byte attachments, sequence numbers increasing from {seqs[0]} ({gaps} gaps), one GID per publisher"
 
 
 def joint_state_tap(ctx):
@@ -301,10 +319,10 @@ def joint_state_tap(ctx):
 def check_sdk_commands_drive_serve(ctx):
     """A ROS 2 controller (the SDK's Float64MultiArray publisher) drives `sotbt serve`; killed,
     the robot's watchdog stops the robot and says so."""
-    robot = ctx.graph_serve
+    robot = ctx.robot()
     sub, latest = joint_state_tap(ctx)
     try:
-        wait_for(lambda: "q" in latest, 30, "joint states")
+        wait_for(lambda: "q" in latest, 30, "joint states through the SDK")
         q_before = latest["q"][0]
         peer = ctx.peer("peer-controller", "peer-controller", "--velocity", "0.2")
         wait_for(lambda: abs(latest["v"][0] - 0.2) < 1e-12, 30, "the commanded velocity in the joint states")
@@ -326,7 +344,7 @@ def check_sdk_commands_drive_serve(ctx):
 
 def check_tokens_withdrawn(ctx):
     """sot-bt's tokens leave the graph when it stops: on SIGTERM, and when it is killed."""
-    robot = ctx.graph_serve
+    robot = ctx.robot()
     robot.signal(signal.SIGTERM)
     code = robot.wait()
     assert code == 143, f"serve exited {code}"
@@ -345,7 +363,7 @@ def check_sdk_robot_drives_run(ctx):
     robot = ctx.peer("peer-robot", "peer-robot")
     wait_for(lambda: "publishing" in robot.out(), 60, "the SDK robot's start")
     # Python's loop is not a real-time one: a looser stale limit than the 20 ms default.
-    cfg = ctx.config("run-ctrl.json", state_timeout_ms=150, connect_timeout_ms=20000)
+    cfg = ctx.config("run-ctrl.json", "ros2-controller.json", joints=JOINTS, state_timeout_ms=150, connect_timeout_ms=20000)
     run = ctx.spawn(
         [ctx.a.sotbt, "run", "--robot", f"zenoh:{cfg}", "--duration", "60", "--out", os.path.join(ctx.out, "run")],
         "run",
@@ -367,7 +385,7 @@ def check_killed_robot_holds_controller(ctx):
     wait_for(lambda: "publishing" in robot.out(), 60, "the SDK robot's start")
     # Python's loop stalls now and then (more than 150 ms, seen at its start): a limit it
     # keeps, so that the stop this check sees is the kill's.
-    cfg = ctx.config("hold-ctrl.json", state_timeout_ms=400, connect_timeout_ms=20000)
+    cfg = ctx.config("hold-ctrl.json", "ros2-controller.json", joints=JOINTS, state_timeout_ms=400, connect_timeout_ms=20000)
     tree = os.path.join(ctx.out, "slow.xml")
     with open(tree, "w") as f:
         f.write(
@@ -411,6 +429,18 @@ def check_killed_robot_holds_controller(ctx):
     return f"{held[-1].strip()}; then {len(after) - first_zero} zero commands, the last one zero; {why.strip()}; exit 1"
 
 
+def check_bench_via_router(ctx):
+    """`sotbt bench --zenoh`: the round trip direct, between peers that met through the router
+    (rmw_zenoh's deployment), and between clients of the router (every sample through it)."""
+    lines = []
+    for extra in ([], ["--via", f"tcp/127.0.0.1:{ctx.port}"], ["--via", f"tcp/127.0.0.1:{ctx.port}", "--client"]):
+        r = subprocess.run([ctx.a.sotbt, "bench", "--zenoh", *extra], capture_output=True, text=True, timeout=120)
+        line = r.stdout.strip().splitlines()[-1] if r.stdout.strip() else ""
+        assert r.returncode == 0 and "samples=2000" in line, f"bench {' '.join(extra)}: exit {r.returncode}: {line}\n{r.stderr[-1000:]}"
+        lines.append(line)
+    return "\n  " + "\n  ".join(lines)
+
+
 CHECKS = [
     check_graph,
     check_joint_states,
@@ -418,7 +448,80 @@ CHECKS = [
     check_tokens_withdrawn,
     check_sdk_robot_drives_run,
     check_killed_robot_holds_controller,
+    check_bench_via_router,
 ]
+
+
+class DdsCtx(Ctx):
+    """The DDS checks' world: a Zenoh router hosting zenoh-plugin-ros2dds on a fresh port,
+    and a DDS domain of their own."""
+
+    def __init__(self, a, router_port, domain):
+        self.a = a
+        self.out = a.out
+        self.port = router_port
+        self.domain = domain
+        self.children = []
+
+    def config(self, name, base="ros2-robot.json", **extra):
+        # zenoh-bridge-ros2dds's keys (sot-bt's default), through the router.
+        return super().config(name, base, key_format="ros2dds", **extra)
+
+    def dds_peer(self, role, tag, *extra):
+        p = Proc(
+            [sys.executable, os.path.abspath(__file__), role, "--out", self.out, *extra],
+            self.out,
+            tag,
+            env=dds_env(self.domain),
+        )
+        self.children.append(p)
+        return p
+
+
+def check_dds_robot_drives_run(ctx):
+    """`sotbt run --robot zenoh` controls a ROS 2 robot on DDS (Cyclone DDS: JointState on
+    rt/joint_states, Float64MultiArray from rt/velocity_controller/commands, what a franka_ros2
+    robot with a velocity forward-command controller puts on the wire) through
+    zenoh-plugin-ros2dds: the framework example succeeds."""
+    robot = ctx.dds_peer("dds-robot", "dds-robot")
+    wait_for(lambda: "publishing" in robot.out(), 60, "the DDS robot's start")
+    cfg = ctx.config("dds-run.json", "ros2-controller.json", joints=JOINTS, state_timeout_ms=150, connect_timeout_ms=30000)
+    run = ctx.spawn(
+        [ctx.a.sotbt, "run", "--robot", f"zenoh:{cfg}", "--duration", "60", "--out", os.path.join(ctx.out, "dds-run")],
+        "dds-run",
+    )
+    code = run.wait(120)
+    robot.signal(signal.SIGTERM)
+    robot.wait()
+    summary = run.out().strip().splitlines()[-1] if run.out().strip() else ""
+    assert code == 0 and "status=SUCCESS" in summary, f"run exited {code}: {summary}\n{run.err()[-2000:]}"
+    stats = robot.out().strip().splitlines()[-1]
+    link = next((l for l in run.out().splitlines() if l.startswith("zenoh link")), "")
+    return f"exit 0, status=SUCCESS; the DDS robot: {stats}; {link.strip()}"
+
+
+def check_dds_controller_drives_serve(ctx):
+    """A ROS 2 controller on DDS drives `sotbt serve` through the plugin; killed, the robot's
+    watchdog stops the robot, and the DDS side sees zero velocity."""
+    robot = ctx.serve("dds-serve")
+    wait_for(lambda: "serving" in robot.out(), 30, "sotbt serve's start")
+    peer = ctx.dds_peer("dds-controller", "dds-controller", "--velocity", "0.2")
+    wait_for(lambda: "v1=0.200" in peer.out(), 60, "the commanded velocity in the DDS side's joint states")
+    seen = [l for l in peer.out().splitlines() if l.startswith("state")]
+    q_first = float(seen[0].split("q1=")[1].split()[0])
+    wait_for(lambda: float(peer.out().strip().splitlines()[-1].split("q1=")[1].split()[0]) - q_first > 0.05, 30, "joint 1 moving")
+    peer.signal(signal.SIGKILL)
+    peer.wait()
+    wait_for(lambda: "watchdog" in robot.err(), 10, "the watchdog's message in serve's log")
+    robot.signal(signal.SIGTERM)
+    code = robot.wait()
+    assert code == 143, f"serve exited {code}"
+    line = next(l for l in robot.err().splitlines() if "watchdog" in l)
+    end = robot.out().strip().splitlines()[-1]
+    return f"joint 1 moved at 0.2 rad/s as the DDS side saw it; SIGKILL of the DDS controller: {line.strip()}; {end.split(' cycles')[0]} … {end.split('commands_')[1].split(' out_of_order')[0]}"
+
+
+DDS_CHECKS = [check_dds_robot_drives_run, check_dds_controller_drives_serve]
 
 
 def peer_robot(a):
@@ -479,11 +582,151 @@ def peer_controller(a):
         time.sleep(0.005)
 
 
+# ---- The DDS side: what a ROS 2 node on rmw_cyclonedds puts on the wire, written with the
+# Python binding of Cyclone DDS (PyPI `cyclonedds`), reached through zenoh-plugin-ros2dds.
+
+def dds_types():
+    """ROS 2's types as DDS sees them (the names rosidl gives them, final extensibility,
+    plain CDR), for the Cyclone DDS binding."""
+    from dataclasses import dataclass
+
+    import cyclonedds.idl.annotations as annotate
+    from cyclonedds.idl import IdlStruct
+    from cyclonedds.idl.types import float64, int32, sequence, uint32
+
+    @dataclass
+    @annotate.final
+    class Time(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
+        sec: int32
+        nanosec: uint32
+
+    @dataclass
+    @annotate.final
+    class Header(IdlStruct, typename="std_msgs::msg::dds_::Header_"):
+        stamp: Time
+        frame_id: str
+
+    @dataclass
+    @annotate.final
+    class JointState(IdlStruct, typename="sensor_msgs::msg::dds_::JointState_"):
+        header: Header
+        name: sequence[str]
+        position: sequence[float64]
+        velocity: sequence[float64]
+        effort: sequence[float64]
+
+    @dataclass
+    @annotate.final
+    class MultiArrayDimension(IdlStruct, typename="std_msgs::msg::dds_::MultiArrayDimension_"):
+        label: str
+        size: uint32
+        stride: uint32
+
+    @dataclass
+    @annotate.final
+    class MultiArrayLayout(IdlStruct, typename="std_msgs::msg::dds_::MultiArrayLayout_"):
+        dim: sequence[MultiArrayDimension]
+        data_offset: uint32
+
+    @dataclass
+    @annotate.final
+    class Float64MultiArray(IdlStruct, typename="std_msgs::msg::dds_::Float64MultiArray_"):
+        layout: MultiArrayLayout
+        data: sequence[float64]
+
+    return Time, Header, JointState, MultiArrayLayout, Float64MultiArray
+
+
+def dds_env(domain):
+    """Cyclone DDS on loopback only, with unicast discovery (no multicast here), as
+    ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST makes rmw_cyclonedds do."""
+    env = dict(os.environ)
+    env["CYCLONEDDS_URI"] = (
+        "<CycloneDDS><Domain><General><Interfaces><NetworkInterface address=\"127.0.0.1\"/>"
+        "</Interfaces><AllowMulticast>false</AllowMulticast></General><Discovery>"
+        "<ParticipantIndex>auto</ParticipantIndex><MaxAutoParticipantIndex>32</MaxAutoParticipantIndex>"
+        "<Peers><Peer address=\"localhost\"/></Peers></Discovery></Domain></CycloneDDS>"
+    )
+    env["SOTBT_DDS_DOMAIN"] = str(domain)
+    return env
+
+
+def dds_participant():
+    from cyclonedds.domain import DomainParticipant
+
+    return DomainParticipant(int(os.environ.get("SOTBT_DDS_DOMAIN", "0")))
+
+
+def dds_qos():
+    from cyclonedds.core import Policy, Qos
+    from cyclonedds.util import duration
+
+    # rclcpp's default: reliable, volatile, keep last 10.
+    return Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.Volatile, Policy.History.KeepLast(10))
+
+
+def dds_robot(a):
+    """A ROS 2 robot on DDS: JointState out on rt/joint_states at about 500 Hz, velocity
+    commands in on rt/velocity_controller/commands, integrated."""
+    from cyclonedds.pub import DataWriter
+    from cyclonedds.sub import DataReader
+    from cyclonedds.topic import Topic
+
+    Time, Header, JointState, _, Float64MultiArray = dds_types()
+    dp = dds_participant()
+    w = DataWriter(dp, Topic(dp, "rt/joint_states", JointState), qos=dds_qos())
+    r = DataReader(dp, Topic(dp, "rt/velocity_controller/commands", Float64MultiArray), qos=dds_qos())
+    q = list(Q0)
+    qdot = [0.0] * 7
+    got = 0
+    stop = [False]
+    signal.signal(signal.SIGTERM, lambda *_: stop.__setitem__(0, True))
+    print("publishing", flush=True)
+    last = time.monotonic()
+    sent = 0
+    while not stop[0]:
+        for m in r.take(N=100):
+            if len(m.data) == 7:
+                qdot = list(m.data)
+                got += 1
+        now = time.monotonic()
+        dt, last = now - last, now
+        q = [x + v * dt for x, v in zip(q, qdot)]
+        t = time.time()
+        w.write(JointState(Header(Time(int(t), int((t % 1) * 1e9)), ""), JOINTS, q, list(qdot), []))
+        sent += 1
+        time.sleep(0.002)
+    print(f"states_sent={sent} commands_received={got} q1={q[0]:.4f}", flush=True)
+
+
+def dds_controller(a):
+    """A ROS 2 velocity controller on DDS: joint 1 at --velocity, 200 Hz, on
+    rt/velocity_controller/commands; it also reads rt/joint_states and prints the latest."""
+    from cyclonedds.pub import DataWriter
+    from cyclonedds.sub import DataReader
+    from cyclonedds.topic import Topic
+
+    _, _, JointState, Layout, Float64MultiArray = dds_types()
+    dp = dds_participant()
+    w = DataWriter(dp, Topic(dp, "rt/velocity_controller/commands", Float64MultiArray), qos=dds_qos())
+    r = DataReader(dp, Topic(dp, "rt/joint_states", JointState), qos=dds_qos())
+    print("publishing", flush=True)
+    n = 0
+    while True:
+        w.write(Float64MultiArray(Layout([], 0), [a.velocity] + [0.0] * 6))
+        for m in r.take(N=100):
+            n += 1
+            if n % 50 == 0:
+                print(f"state q1={m.position[0]:.5f} v1={m.velocity[0]:.3f}", flush=True)
+        time.sleep(0.005)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("role", nargs="?", default="checks", choices=["checks", "peer-robot", "peer-controller"])
+    ap.add_argument("role", nargs="?", default="checks", choices=["checks", "peer-robot", "peer-controller", "dds-robot", "dds-controller"])
     ap.add_argument("--sotbt")
     ap.add_argument("--zenohd")
+    ap.add_argument("--ros2dds-router", help="with it, the DDS checks too (zenoh-plugin-ros2dds and Cyclone DDS)")
     ap.add_argument("--out", default="out/ros2-interop")
     ap.add_argument("--port", type=int)
     ap.add_argument("--velocity", type=float, default=0.2)
@@ -493,6 +736,10 @@ def main():
         return peer_robot(a)
     if a.role == "peer-controller":
         return peer_controller(a)
+    if a.role == "dds-robot":
+        return dds_robot(a)
+    if a.role == "dds-controller":
+        return dds_controller(a)
     a.out = os.path.abspath(a.out)
     a.port = free_port()
     router = Proc([a.zenohd, "-l", f"tcp/127.0.0.1:{a.port}", "--no-multicast-scouting"], a.out, "zenohd")
@@ -516,6 +763,38 @@ def main():
             c.stop()
         router.stop()
     print(f"ros2-interop rmw_zenoh: {len(CHECKS) - failed} passed, {failed} failed (logs in {a.out})")
+    if a.ros2dds_router:
+        failed += run_dds(a)
+    return failed
+
+
+def run_dds(a):
+    port = free_port()
+    # A domain of the checks' own, so that other DDS traffic on this machine stays apart.
+    domain = 100 + os.getpid() % 100
+    router = Proc([a.ros2dds_router, "--listen", f"tcp/127.0.0.1:{port}", "--domain", str(domain)], a.out, "ros2dds-router")
+    ctx = DdsCtx(a, port, domain)
+    failed = 0
+    try:
+        wait_for(lambda: "listening" in router.out(), 30, "the ros2dds router's start")
+        for check in DDS_CHECKS:
+            name = check.__name__[len("check_"):]
+            try:
+                print(f"PASS {name}: {check(ctx)}", flush=True)
+            except Exception as e:  # noqa: BLE001 - a failed check is reported, the next one runs
+                failed += 1
+                print(f"FAIL {name}: {type(e).__name__}: {e}", flush=True)
+                for c in ctx.children:
+                    c.stop()
+                ctx.children.clear()
+    except AssertionError as e:
+        failed += 1
+        print(f"FAIL dds: {e}\n{router.err()[-1500:]}", flush=True)
+    finally:
+        for c in ctx.children:
+            c.stop()
+        router.stop()
+    print(f"ros2-interop dds: {len(DDS_CHECKS) - failed} passed, {failed} failed (logs in {a.out})")
     return failed
 
 

@@ -694,6 +694,8 @@ fn the_example_link_configurations_load_and_only_the_open_one_warns() {
         ("controller.json", true),
         ("robot-tls.json", true),
         ("controller-tls.json", true),
+        ("ros2-robot.json", true),
+        ("ros2-controller.json", true),
     ] {
         let cfg = LinkConfig::from_file(&dir.join(name)).unwrap_or_else(|e| panic!("{e}"));
         sot_zenoh::zenoh_config(&cfg).unwrap_or_else(|e| panic!("{name}: {e}"));

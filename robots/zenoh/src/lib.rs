@@ -32,6 +32,6 @@ mod net;
 
 #[cfg(feature = "zenoh")]
 pub use net::{
-    LinkError, LoopBench, NetTracker, ServeEvent, ServeReport, ZenohRobot, bench_loop, open,
-    ros_graph, serve, zenoh_config,
+    BenchPath, LinkError, LoopBench, NetTracker, ServeEvent, ServeReport, ZenohRobot, bench_loop,
+    bench_loop_via, open, ros_graph, serve, zenoh_config,
 };

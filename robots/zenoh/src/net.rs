@@ -1180,22 +1180,74 @@ impl RobotInterface for Integrator {
 /// - One-way: each state's arrival minus its stamp (both ends read this machine's clock).
 /// - Rate: a 1 kHz control loop (read, health, command) for `window`.
 pub fn bench_loop(samples: usize, window: Duration) -> Result<LoopBench, LinkError> {
+    bench_loop_via(samples, window, &BenchPath::Direct)
+}
+
+/// How [`bench_loop_via`]'s two sessions meet.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum BenchPath {
+    /// The controller connects to the robot's session (loopback TCP).
+    Direct,
+    /// Both connect to a Zenoh router at this endpoint. As peers (rmw_zenoh's deployment)
+    /// they learn of each other through it and then talk directly; as clients every sample
+    /// crosses the router.
+    Router {
+        /// The router's endpoint, `tcp/127.0.0.1:7447`.
+        endpoint: String,
+        /// Client mode: through the router.
+        client: bool,
+    },
+}
+
+/// [`bench_loop`] with the sessions meeting as `path` says.
+pub fn bench_loop_via(
+    samples: usize,
+    window: Duration,
+    path: &BenchPath,
+) -> Result<LoopBench, LinkError> {
     const DOF: usize = 7;
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map_err(|e| LinkError::Zenoh(format!("finding a free port: {e}")))?
-        .port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
-    let robot_cfg = LinkConfig {
-        listen: vec![endpoint.clone()],
-        scouting: false,
-        command_timeout_ms: 1000.0,
-        ..LinkConfig::default()
-    };
-    let ctrl_cfg = LinkConfig {
-        connect: vec![endpoint],
-        scouting: false,
-        ..LinkConfig::default()
+    let (robot_cfg, ctrl_cfg) = match path {
+        BenchPath::Direct => {
+            let port = std::net::TcpListener::bind("127.0.0.1:0")
+                .and_then(|l| l.local_addr())
+                .map_err(|e| LinkError::Zenoh(format!("finding a free port: {e}")))?
+                .port();
+            let endpoint = format!("tcp/127.0.0.1:{port}");
+            (
+                LinkConfig {
+                    listen: vec![endpoint.clone()],
+                    scouting: false,
+                    command_timeout_ms: 1000.0,
+                    ..LinkConfig::default()
+                },
+                LinkConfig {
+                    connect: vec![endpoint],
+                    scouting: false,
+                    ..LinkConfig::default()
+                },
+            )
+        }
+        BenchPath::Router { endpoint, client } => {
+            let side = LinkConfig {
+                mode: if *client { Mode::Client } else { Mode::Peer },
+                connect: vec![endpoint.clone()],
+                // A peer listens on loopback only, for the direct link it makes to the other.
+                listen: if *client {
+                    Vec::new()
+                } else {
+                    vec!["tcp/127.0.0.1:0".into()]
+                },
+                scouting: false,
+                ..LinkConfig::default()
+            };
+            (
+                LinkConfig {
+                    command_timeout_ms: 1000.0,
+                    ..side.clone()
+                },
+                side,
+            )
+        }
     };
     let names = robot_cfg.joint_names(DOF).map_err(LinkError::Config)?;
     let stop = Arc::new(AtomicBool::new(false));

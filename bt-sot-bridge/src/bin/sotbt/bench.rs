@@ -35,6 +35,14 @@ pub(crate) struct BenchArgs {
     /// feature.
     #[arg(long)]
     pub(crate) zenoh: bool,
+    /// With --zenoh: both sides connect to the Zenoh router at this endpoint instead of to
+    /// each other (as peers, rmw_zenoh's deployment: they meet through the router, then talk
+    /// directly).
+    #[arg(long, requires = "zenoh")]
+    pub(crate) via: Option<String>,
+    /// With --via: both sides are Zenoh clients, so every sample crosses the router.
+    #[arg(long, requires = "via")]
+    pub(crate) client: bool,
     /// Instead, time the paper's experiment: `--trials` robustness trials (spread over the
     /// start positions) on 1 job and on 2, and print `experiment-rate trials=…
     /// jobs1_per_min=… jobs2_per_min=… speedup=… same_outcomes=…` (the trials are
@@ -49,7 +57,7 @@ pub(crate) struct BenchArgs {
 /// `sotbt bench`: the control cycle, the simulation loop, or the Zenoh link.
 pub(crate) fn command(a: BenchArgs) -> Result<u8, String> {
     if a.zenoh {
-        return bench_zenoh();
+        return bench_zenoh(a.via.as_deref(), a.client);
     }
     if a.experiment {
         bounded("--trials", a.trials, 1, 10_000)?;
@@ -102,11 +110,23 @@ fn bench_experiment(trials: usize) -> Result<u8, String> {
 
 /// `sotbt bench --zenoh`.
 #[cfg(feature = "zenoh")]
-pub(crate) fn bench_zenoh() -> Result<u8, String> {
-    let b = sot_zenoh::bench_loop(2000, std::time::Duration::from_secs(3))
+pub(crate) fn bench_zenoh(via: Option<&str>, client: bool) -> Result<u8, String> {
+    let path = match via {
+        None => sot_zenoh::BenchPath::Direct,
+        Some(e) => sot_zenoh::BenchPath::Router {
+            endpoint: e.to_owned(),
+            client,
+        },
+    };
+    let b = sot_zenoh::bench_loop_via(2000, std::time::Duration::from_secs(3), &path)
         .map_err(|e| e.to_string())?;
+    let label = match (via, client) {
+        (None, _) => "direct".to_owned(),
+        (Some(e), false) => format!("router_peers:{e}"),
+        (Some(e), true) => format!("router_clients:{e}"),
+    };
     say!(
-        "zenoh-loop samples={} state_hz={:.1} state_p50_us={:.1} state_p99_us={:.1} rtt_p50_us={:.1} rtt_p99_us={:.1} rate_hz={:.1} stale_stops={}",
+        "zenoh-loop path={label} samples={} state_hz={:.1} state_p50_us={:.1} state_p99_us={:.1} rtt_p50_us={:.1} rtt_p99_us={:.1} rate_hz={:.1} stale_stops={}",
         b.samples,
         b.state_hz,
         b.state_p50_us,
@@ -120,6 +140,6 @@ pub(crate) fn bench_zenoh() -> Result<u8, String> {
 }
 
 #[cfg(not(feature = "zenoh"))]
-pub(crate) fn bench_zenoh() -> Result<u8, String> {
+pub(crate) fn bench_zenoh(_: Option<&str>, _: bool) -> Result<u8, String> {
     Err("bench --zenoh: this sotbt was built without the `zenoh` feature (cargo run --release -p bt-sot-bridge --features zenoh --bin sotbt -- bench --zenoh)".into())
 }
