@@ -273,6 +273,7 @@ def check_joint_states(ctx):
     raw = z.declare_subscriber("0/**", on)
     try:
         wait_for(lambda: len(got) >= 200, 30, "200 joint states through the SDK")
+        wait_for(lambda: len(atts.get("joint_states", [])) >= 200, 30, "200 raw joint states")
         wait_for(lambda: len(atts.get("sotbt", [])) >= 1, 30, "a link-status report")
     finally:
         sub.close()
@@ -382,7 +383,11 @@ def check_killed_robot_holds_controller(ctx):
     says why, and the reach it was doing fails ("the robot is not available"); from the first
     zero after the kill, every command is zero, the last one included."""
     robot = ctx.peer("peer-robot", "peer-robot-2")
-    wait_for(lambda: "publishing" in robot.out(), 60, "the SDK robot's start")
+    return killed_robot_holds(ctx, robot, "0/velocity_controller/commands/**")
+
+
+def killed_robot_holds(ctx, robot, command_key):
+    wait_for(lambda: "publishing" in robot.out(), 60, "the robot's start")
     # Python's loop stalls now and then (more than 150 ms, seen at its start): a limit it
     # keeps, so that the stop this check sees is the kill's.
     cfg = ctx.config("hold-ctrl.json", "ros2-controller.json", joints=JOINTS, state_timeout_ms=400, connect_timeout_ms=20000)
@@ -397,7 +402,7 @@ def check_killed_robot_holds_controller(ctx):
     cmds = []
     # The commands as the network carries them (the last 7 doubles of the CDR).
     sub = z.declare_subscriber(
-        "0/velocity_controller/commands/**",
+        command_key,
         lambda s: cmds.append((time.monotonic(), struct.unpack_from("<7d", bytes(s.payload.to_bytes())[-56:]))),
     )
     run = ctx.spawn([ctx.a.sotbt, "run", tree, "--robot", f"zenoh:{cfg}", "--duration", "60", "--out", os.path.join(ctx.out, "hold")], "hold-run")
@@ -441,6 +446,37 @@ def check_bench_via_router(ctx):
     return "\n  " + "\n  ".join(lines)
 
 
+def zenoh_echo(a):
+    """A Zenoh peer on the router that puts every command's bytes straight back."""
+    import zenoh
+
+    c = zenoh.Config()
+    c.insert_json5("mode", '"peer"')
+    c.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{a.port}"]))
+    c.insert_json5("listen/endpoints", '["tcp/127.0.0.1:0"]')
+    c.insert_json5("scouting/multicast/enabled", "false")
+    z = zenoh.open(c)
+    pub = z.declare_publisher("echo/commands")
+    z.declare_subscriber("probe/commands", lambda s: pub.put(bytes(s.payload.to_bytes())))
+    print("publishing", flush=True)
+    while True:
+        time.sleep(1)
+
+
+def check_router_round_trip(ctx):
+    """The same round trip as `dds_round_trip`, with Python at both ends, over Zenoh alone:
+    two peers that met through zenohd."""
+    echo = ctx.peer("zenoh-echo", "zenoh-echo")
+    wait_for(lambda: "publishing" in echo.out(), 60, "the Zenoh echo's start")
+    z = ctx.raw_session()
+    try:
+        n, p50, p99 = round_trip(z, "probe/commands", "echo/commands", lambda b: struct.unpack_from("<d", b, 20)[0])
+    finally:
+        z.close()
+    echo.stop()
+    return f"zenoh-router-rtt samples={n} rtt_p50_us={p50:.1f} rtt_p99_us={p99:.1f} (Python ends)"
+
+
 CHECKS = [
     check_graph,
     check_joint_states,
@@ -449,6 +485,7 @@ CHECKS = [
     check_sdk_robot_drives_run,
     check_killed_robot_holds_controller,
     check_bench_via_router,
+    check_router_round_trip,
 ]
 
 
@@ -521,7 +558,105 @@ def check_dds_controller_drives_serve(ctx):
     return f"joint 1 moved at 0.2 rad/s as the DDS side saw it; SIGKILL of the DDS controller: {line.strip()}; {end.split(' cycles')[0]} … {end.split('commands_')[1].split(' out_of_order')[0]}"
 
 
-DDS_CHECKS = [check_dds_robot_drives_run, check_dds_controller_drives_serve]
+def check_dds_killed_robot_holds_controller(ctx):
+    """The DDS robot killed under a running controller: as on rmw_zenoh, zero velocity, the
+    reason, and the reach fails."""
+    robot = ctx.dds_peer("dds-robot", "dds-robot-2")
+    return killed_robot_holds(ctx, robot, "velocity_controller/commands")
+
+
+def dds_echo(a):
+    """A DDS node that answers each velocity command at once with a JointState whose
+    velocities are the command's: the far end of the round trip through the bridge."""
+    from cyclonedds.core import ReadCondition, SampleState, ViewState, InstanceState, WaitSet
+    from cyclonedds.pub import DataWriter
+    from cyclonedds.sub import DataReader
+    from cyclonedds.topic import Topic
+    from cyclonedds.util import duration
+
+    Time, Header, JointState, _, Float64MultiArray = dds_types()
+    dp = dds_participant()
+    w = DataWriter(dp, Topic(dp, "rt/joint_states", JointState), qos=dds_qos())
+    r = DataReader(dp, Topic(dp, "rt/velocity_controller/commands", Float64MultiArray), qos=dds_qos())
+    info = dds_announce(dp, "dds_echo", [r], [w])  # noqa: F841 - kept alive
+    ws = WaitSet(dp)
+    ws.attach(ReadCondition(r, SampleState.Any | ViewState.Any | InstanceState.Any))
+    print("publishing", flush=True)
+    while True:
+        ws.wait(duration(seconds=1))
+        for m in r.take(N=100):
+            t = time.time()
+            w.write(JointState(Header(Time(int(t), int((t % 1) * 1e9)), ""), JOINTS, list(Q0), list(m.data), []))
+
+
+def float64_multi_array_cdr(values):
+    """A std_msgs/Float64MultiArray with no layout, as CDR (little-endian, with its header)."""
+    body = struct.pack("<III", 0, 0, len(values))
+    body += b"\0" * (-len(body) % 8)
+    return b"\x00\x01\x00\x00" + body + struct.pack(f"<{len(values)}d", *values)
+
+
+def round_trip(z, pub_key, sub_key, decode, n=500):
+    """Median and p99 (µs) of `n` round trips: a Float64MultiArray with a value unique to
+    the trip put on `pub_key`, until a sample on `sub_key` whose `decode` gives that value."""
+    back = {}
+    cv = threading.Condition()
+
+    def on(sample):
+        v = decode(bytes(sample.payload.to_bytes()))
+        with cv:
+            back[v] = time.monotonic()
+            cv.notify_all()
+
+    sub = z.declare_subscriber(sub_key, on)
+    pub = z.declare_publisher(pub_key)
+    rtts = []
+    try:
+        # A bridge routes once it has seen both sides: wait for the first answer.
+        t0 = time.monotonic()
+        while not back:
+            pub.put(float64_multi_array_cdr([-1.0] + [0.0] * 6))
+            time.sleep(0.05)
+            assert time.monotonic() - t0 < 60, "no answer"
+        for i in range(n):
+            v = 1e-6 * (i + 1)
+            sent = time.monotonic()
+            pub.put(float64_multi_array_cdr([v] + [0.0] * 6))
+            with cv:
+                cv.wait_for(lambda: v in back, timeout=2)
+            assert v in back, f"round trip {i}: no answer within 2 s"
+            rtts.append((back[v] - sent) * 1e6)
+            time.sleep(0.002)
+    finally:
+        pub.undeclare()
+        sub.undeclare()
+    rtts.sort()
+    return len(rtts), rtts[len(rtts) // 2], rtts[int(len(rtts) * 0.99)]
+
+
+def check_dds_round_trip(ctx):
+    """The round trip through the bridge: a command put on Zenoh (sot-bt's keys) to a DDS node
+    that answers at once, until its JointState is back on Zenoh. Python at both ends: compare
+    it with `router_round_trip`, the same harness over Zenoh alone."""
+    _, _, JointState, _, _ = dds_types()
+    echo = ctx.dds_peer("dds-echo", "dds-echo")
+    wait_for(lambda: "publishing" in echo.out(), 60, "the DDS echo's start")
+    z = ctx.raw_session()
+    try:
+        n, p50, p99 = round_trip(
+            z, "velocity_controller/commands", "joint_states",
+            lambda b: JointState.deserialize(b).velocity[0],
+        )
+    finally:
+        z.close()
+    return f"dds-bridge-rtt samples={n} rtt_p50_us={p50:.1f} rtt_p99_us={p99:.1f} (Python ends)"
+
+DDS_CHECKS = [
+    check_dds_robot_drives_run,
+    check_dds_controller_drives_serve,
+    check_dds_killed_robot_holds_controller,
+    check_dds_round_trip,
+]
 
 
 def peer_robot(a):
@@ -638,17 +773,71 @@ def dds_types():
 
 
 def dds_env(domain):
-    """Cyclone DDS on loopback only, with unicast discovery (no multicast here), as
-    ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST makes rmw_cyclonedds do."""
+    """Cyclone DDS with unicast discovery on this host only (no multicast), as
+    ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST makes rmw_cyclonedds (and the plugin) do."""
     env = dict(os.environ)
     env["CYCLONEDDS_URI"] = (
-        "<CycloneDDS><Domain><General><Interfaces><NetworkInterface address=\"127.0.0.1\"/>"
-        "</Interfaces><AllowMulticast>false</AllowMulticast></General><Discovery>"
+        "<CycloneDDS><Domain><General><AllowMulticast>false</AllowMulticast></General><Discovery>"
         "<ParticipantIndex>auto</ParticipantIndex><MaxAutoParticipantIndex>32</MaxAutoParticipantIndex>"
         "<Peers><Peer address=\"localhost\"/></Peers></Discovery></Domain></CycloneDDS>"
     )
     env["SOTBT_DDS_DOMAIN"] = str(domain)
+    # zenoh-plugin-ros2dds reads ros_discovery_info's Gid as the distribution has it (16 bytes
+    # since Iron).
+    env["ROS_DISTRO"] = "jazzy"
     return env
+
+
+def dds_announce(dp, node, readers, writers):
+    """What rmw_cyclonedds publishes for every ROS 2 node: the node's readers and writers
+    (by their DDS GUIDs) on `ros_discovery_info`, rmw_dds_common's ParticipantEntitiesInfo
+    (the Gid of Iron and later: 16 bytes). zenoh-plugin-ros2dds routes the topics of a ROS 2
+    node only; a bare DDS participant stays unrouted. Returns the writer, to keep it alive."""
+    from dataclasses import dataclass
+
+    import cyclonedds.idl.annotations as annotate
+    from cyclonedds.core import Policy, Qos
+    from cyclonedds.idl import IdlStruct
+    from cyclonedds.idl.types import array, sequence, uint8
+    from cyclonedds.pub import DataWriter
+    from cyclonedds.topic import Topic
+    from cyclonedds.util import duration
+
+    @dataclass
+    @annotate.final
+    class Gid(IdlStruct, typename="rmw_dds_common::msg::dds_::Gid_"):
+        data: array[uint8, 16]
+
+    @dataclass
+    @annotate.final
+    class NodeEntitiesInfo(IdlStruct, typename="rmw_dds_common::msg::dds_::NodeEntitiesInfo_"):
+        node_namespace: str
+        node_name: str
+        reader_gid_seq: sequence[Gid]
+        writer_gid_seq: sequence[Gid]
+
+    @dataclass
+    @annotate.final
+    class ParticipantEntitiesInfo(IdlStruct, typename="rmw_dds_common::msg::dds_::ParticipantEntitiesInfo_"):
+        gid: Gid
+        node_entities_info_seq: sequence[NodeEntitiesInfo]
+
+    def gid(entity):
+        return Gid(list(entity.guid.bytes))
+
+    qos = Qos(
+        Policy.Reliability.Reliable(duration(seconds=1)),
+        Policy.Durability.TransientLocal,
+        Policy.History.KeepLast(1),
+    )
+    w = DataWriter(dp, Topic(dp, "ros_discovery_info", ParticipantEntitiesInfo), qos=qos)
+    w.write(
+        ParticipantEntitiesInfo(
+            gid(dp),
+            [NodeEntitiesInfo("/", node, [gid(r) for r in readers], [gid(x) for x in writers])],
+        )
+    )
+    return w
 
 
 def dds_participant():
@@ -676,6 +865,7 @@ def dds_robot(a):
     dp = dds_participant()
     w = DataWriter(dp, Topic(dp, "rt/joint_states", JointState), qos=dds_qos())
     r = DataReader(dp, Topic(dp, "rt/velocity_controller/commands", Float64MultiArray), qos=dds_qos())
+    info = dds_announce(dp, "dds_robot", [r], [w])  # noqa: F841 - kept alive
     q = list(Q0)
     qdot = [0.0] * 7
     got = 0
@@ -710,6 +900,7 @@ def dds_controller(a):
     dp = dds_participant()
     w = DataWriter(dp, Topic(dp, "rt/velocity_controller/commands", Float64MultiArray), qos=dds_qos())
     r = DataReader(dp, Topic(dp, "rt/joint_states", JointState), qos=dds_qos())
+    info = dds_announce(dp, "dds_controller", [r], [w])  # noqa: F841 - kept alive
     print("publishing", flush=True)
     n = 0
     while True:
@@ -723,7 +914,7 @@ def dds_controller(a):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("role", nargs="?", default="checks", choices=["checks", "peer-robot", "peer-controller", "dds-robot", "dds-controller"])
+    ap.add_argument("role", nargs="?", default="checks", choices=["checks", "peer-robot", "peer-controller", "dds-robot", "dds-controller", "dds-echo", "zenoh-echo"])
     ap.add_argument("--sotbt")
     ap.add_argument("--zenohd")
     ap.add_argument("--ros2dds-router", help="with it, the DDS checks too (zenoh-plugin-ros2dds and Cyclone DDS)")
@@ -740,6 +931,10 @@ def main():
         return dds_robot(a)
     if a.role == "dds-controller":
         return dds_controller(a)
+    if a.role == "dds-echo":
+        return dds_echo(a)
+    if a.role == "zenoh-echo":
+        return zenoh_echo(a)
     a.out = os.path.abspath(a.out)
     a.port = free_port()
     router = Proc([a.zenohd, "-l", f"tcp/127.0.0.1:{a.port}", "--no-multicast-scouting"], a.out, "zenohd")
@@ -772,7 +967,12 @@ def run_dds(a):
     port = free_port()
     # A domain of the checks' own, so that other DDS traffic on this machine stays apart.
     domain = 100 + os.getpid() % 100
-    router = Proc([a.ros2dds_router, "--listen", f"tcp/127.0.0.1:{port}", "--domain", str(domain)], a.out, "ros2dds-router")
+    router = Proc(
+        [a.ros2dds_router, "--listen", f"tcp/127.0.0.1:{port}", "--domain", str(domain)],
+        a.out,
+        "ros2dds-router",
+        env=dds_env(domain),
+    )
     ctx = DdsCtx(a, port, domain)
     failed = 0
     try:
