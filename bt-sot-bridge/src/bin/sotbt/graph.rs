@@ -1,5 +1,7 @@
 //! `sotbt ros-graph`: the ROS 2 graph as rmw_zenoh peers see it.
 
+// Only the Zenoh build lists the graph; without it, the command is an error naming the feature.
+#[cfg_attr(not(feature = "zenoh"), allow(unused_imports))]
 use crate::*;
 
 /// The arguments of `sotbt ros-graph`.
