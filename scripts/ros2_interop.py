@@ -362,20 +362,42 @@ def check_sdk_robot_drives_run(ctx):
     """`sotbt run --robot zenoh` controls a ROS 2 robot made of the SDK's JointState publisher
     and Float64MultiArray subscriber: the framework example succeeds."""
     robot = ctx.peer("peer-robot", "peer-robot")
-    wait_for(lambda: "publishing" in robot.out(), 60, "the SDK robot's start")
+    return robot_runs_framework_example(ctx, robot, "run", graph=True)
+
+
+CONTROLLER_ONLY = {
+    "/gripper/command": "std_msgs/msg/Float64MultiArray",
+    "/gripper/joint_states": "sensor_msgs/msg/JointState",
+}
+
+
+def robot_runs_framework_example(ctx, robot, tag, graph=False):
+    wait_for(lambda: "publishing" in robot.out(), 60, "the robot's start")
     # Python's loop is not a real-time one: a looser stale limit than the 20 ms default.
-    cfg = ctx.config("run-ctrl.json", "ros2-controller.json", joints=JOINTS, state_timeout_ms=150, connect_timeout_ms=20000)
+    cfg = ctx.config(f"{tag}.json", "ros2-controller.json", joints=JOINTS, state_timeout_ms=150, connect_timeout_ms=30000)
     run = ctx.spawn(
-        [ctx.a.sotbt, "run", "--robot", f"zenoh:{cfg}", "--duration", "60", "--out", os.path.join(ctx.out, "run")],
-        "run",
+        [ctx.a.sotbt, "run", "--robot", f"zenoh:{cfg}", "--duration", "60", "--out", os.path.join(ctx.out, tag)],
+        tag,
     )
+    seen = ""
+    if graph:
+        # The controller's own endpoints (the gripper's topics are its alone) in the SDK's
+        # topic list, counted from the controller's start.
+        wait_for(
+            lambda: all(v in ctx.topics().get(k, []) for k, v in CONTROLLER_ONLY.items()),
+            30,
+            "sotbt run's topics in the SDK's topic list",
+        )
+        seen = f"; its gripper topics in the SDK's list {time.monotonic() - run.started:.2f} s after it started"
     code = run.wait(120)
     robot.signal(signal.SIGTERM)
     robot.wait()
     summary = run.out().strip().splitlines()[-1] if run.out().strip() else ""
     assert code == 0 and "status=SUCCESS" in summary, f"run exited {code}: {summary}\n{run.err()[-2000:]}"
     stats = robot.out().strip().splitlines()[-1]
-    return f"exit 0, {summary.split()[0]} … status=SUCCESS; the SDK robot: {stats}"
+    link = next((l for l in run.out().splitlines() if l.startswith("zenoh link")), "")
+    goals = next((t for t in summary.split() if t.startswith("goals_reached=")), "")
+    return f"exit 0, status=SUCCESS {goals}; the robot: {stats}; {link.strip()}{seen}"
 
 
 def check_killed_robot_holds_controller(ctx):
@@ -521,20 +543,7 @@ def check_dds_robot_drives_run(ctx):
     robot with a velocity forward-command controller puts on the wire) through
     zenoh-plugin-ros2dds: the framework example succeeds."""
     robot = ctx.dds_peer("dds-robot", "dds-robot")
-    wait_for(lambda: "publishing" in robot.out(), 60, "the DDS robot's start")
-    cfg = ctx.config("dds-run.json", "ros2-controller.json", joints=JOINTS, state_timeout_ms=150, connect_timeout_ms=30000)
-    run = ctx.spawn(
-        [ctx.a.sotbt, "run", "--robot", f"zenoh:{cfg}", "--duration", "60", "--out", os.path.join(ctx.out, "dds-run")],
-        "dds-run",
-    )
-    code = run.wait(120)
-    robot.signal(signal.SIGTERM)
-    robot.wait()
-    summary = run.out().strip().splitlines()[-1] if run.out().strip() else ""
-    assert code == 0 and "status=SUCCESS" in summary, f"run exited {code}: {summary}\n{run.err()[-2000:]}"
-    stats = robot.out().strip().splitlines()[-1]
-    link = next((l for l in run.out().splitlines() if l.startswith("zenoh link")), "")
-    return f"exit 0, status=SUCCESS; the DDS robot: {stats}; {link.strip()}"
+    return robot_runs_framework_example(ctx, robot, "dds-run")
 
 
 def check_dds_controller_drives_serve(ctx):
