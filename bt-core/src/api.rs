@@ -117,8 +117,7 @@ impl FromValue for NodeStatus {
 impl FromValue for Vec<f64> {
     fn from_value(v: &Value) -> Result<Self, String> {
         match v {
-            Value::Str(s) => s
-                .split(';')
+            Value::Str(s) => crate::value::split_list(s)
                 .map(|p| {
                     p.trim()
                         .parse::<f64>()

@@ -546,12 +546,18 @@ impl Script {
         Ok(last)
     }
 
-    /// Runs the script and reads the result as a condition.
+    /// Runs the script and reads the result as a condition, as BehaviorTree.CPP 4.10 casts it
+    /// to bool: `0`/`1` (or `0.0`/`1.0`), or a string that parses as a bool; any other number
+    /// is an error ("Implicit casting to bool is not allowed").
     pub fn eval_bool(&self, bbs: &mut Blackboards, bb: BbId) -> Result<bool, ScriptError> {
         match self.eval(bbs, bb)? {
             None => err("the script returned no value"),
-            Some(Value::Int(i)) => Ok(i != 0),
-            Some(Value::Double(d)) => Ok(d != 0.0),
+            // BehaviorTree.CPP's `Any::cast<bool>`: a number is a bool only if it is 0 or 1.
+            Some(Value::Int(i @ (0 | 1))) => Ok(i == 1),
+            Some(Value::Double(d)) if d == 0.0 || d == 1.0 => Ok(d == 1.0),
+            Some(Value::Int(_) | Value::Double(_)) => {
+                err("Implicit casting to bool is not allowed")
+            }
             Some(Value::Str(s)) => crate::value::parse_bool(&s).map_err(ScriptError),
         }
     }

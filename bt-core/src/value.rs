@@ -304,9 +304,50 @@ fn shown(s: &str) -> String {
     }
 }
 
+/// The parts of a `;`-separated list as BehaviorTree.CPP 4.10's `splitString` gives them:
+/// empty parts between separators are kept, one trailing `;` ends the list without adding an
+/// empty part, and the empty string has no parts (`"a;;b;"` is `a`, ``, `b`).
+///
+/// ```
+/// let parts: Vec<&str> = bt_core::value::split_list("a;;b;").collect();
+/// assert_eq!(parts, ["a", "", "b"]);
+/// assert_eq!(bt_core::value::split_list("").count(), 0);
+/// assert_eq!(bt_core::value::split_list(";").collect::<Vec<_>>(), [""]);
+/// ```
+pub fn split_list(s: &str) -> impl Iterator<Item = &str> {
+    let body = s.strip_suffix(';').unwrap_or(s);
+    // "" has no parts, but ";" has one empty part.
+    let parts = if s.is_empty() {
+        None
+    } else {
+        Some(body.split(';'))
+    };
+    parts.into_iter().flatten()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    proptest::proptest! {
+        /// Splitting inverts joining with `;`, whether or not the list ends with one `;`
+        /// (BT.CPP's splitString): empty parts inside are kept, and a last part must be
+        /// non-empty for the list to say where it ends.
+        #[test]
+        fn split_list_inverts_join(
+            mut parts in proptest::collection::vec("[a-z0-9 ]{0,3}", 1..6),
+            last in "[a-z0-9]{1,3}",
+            trailing in proptest::bool::ANY,
+        ) {
+            parts.push(last);
+            let mut joined = parts.join(";");
+            if trailing {
+                joined.push(';');
+            }
+            let back: Vec<&str> = split_list(&joined).collect();
+            proptest::prop_assert_eq!(back, parts.iter().map(String::as_str).collect::<Vec<_>>());
+        }
+    }
 
     fn j(d: f64) -> String {
         let mut s = String::new();

@@ -156,12 +156,11 @@ pub(super) fn register(v: &mut Vec<NodeManifest>) {
     }
 }
 
-/// Splits `a;b;c` into values of `ty`.
+/// Splits `a;b;c` into values of `ty` ([`split_list`](crate::value::split_list)'s parts).
 pub(crate) fn parse_queue(raw: &str, ty: PortType) -> Result<Vec<Value>, String> {
-    if raw.is_empty() {
-        return Ok(Vec::new());
-    }
-    raw.split(';').map(|p| parse_as(ty, p)).collect()
+    crate::value::split_list(raw)
+        .map(|p| parse_as(ty, p))
+        .collect()
 }
 
 /// `Inverter`: SUCCESS ↔ FAILURE (the child is reset); RUNNING and SKIPPED pass through.
