@@ -581,6 +581,21 @@ fn string_to_double(s: &str) -> Result<f64, ScriptError> {
     }
 }
 
+/// A number as the double BehaviorTree.CPP computes with (`Any::cast<double>`): an integer
+/// beyond 2^53 − 1 in magnitude has no exact double, and is an error rather than a rounded
+/// value.
+fn to_double(v: &Value) -> Result<f64, ScriptError> {
+    const MAX_EXACT: u64 = (1 << f64::MANTISSA_DIGITS) - 1;
+    match v {
+        Value::Int(i) if i.unsigned_abs() > MAX_EXACT => err(format!(
+            "Loss of precision when converting a large integer number to floating point:{i}"
+        )),
+        Value::Int(i) => Ok(*i as f64),
+        Value::Double(d) => Ok(*d),
+        Value::Str(s) => string_to_double(s),
+    }
+}
+
 fn as_bool(v: &Value) -> Result<bool, ScriptError> {
     match v {
         Value::Int(0) => Ok(false),
@@ -622,7 +637,7 @@ impl Env<'_> {
                 let v = self.eval(x)?;
                 let d = match &v {
                     Some(Value::Str(_)) => return err("Invalid operator for std::string"),
-                    Some(v) => v.as_f64().unwrap_or(0.0),
+                    Some(v) => to_double(v)?,
                     None => return err("ExprUnaryArithmetic: undefined"),
                 };
                 Some(Value::Double(match e {
@@ -662,14 +677,7 @@ impl Env<'_> {
                     let ok = match (l, r) {
                         (Value::Str(a), Value::Str(b)) => cmp_values(a, b, *op, a == b),
                         (a, b) => {
-                            let x = match a {
-                                Value::Str(s) => string_to_double(s)?,
-                                v => v.as_f64().unwrap_or(0.0),
-                            };
-                            let y = match b {
-                                Value::Str(s) => string_to_double(s)?,
-                                v => v.as_f64().unwrap_or(0.0),
-                            };
+                            let (x, y) = (to_double(a)?, to_double(b)?);
                             cmp_values(x, y, *op, (x - y).abs() <= EPS)
                         }
                     };
@@ -694,7 +702,7 @@ impl Env<'_> {
 
     fn binary(&self, op: Bin, l: &Value, r: &Value) -> Result<Value, ScriptError> {
         if l.is_number() && r.is_number() {
-            let (x, y) = (l.as_f64().unwrap_or(0.0), r.as_f64().unwrap_or(0.0));
+            let (x, y) = (to_double(l)?, to_double(r)?);
             return Ok(Value::Double(match op {
                 Bin::Add => x + y,
                 Bin::Sub => x - y,

@@ -30,7 +30,11 @@ pub(super) fn register(v: &mut Vec<NodeManifest>) {
             kind,
             ports: vec![port("code", ty, None, "the script to run")],
             builder: Box::new(move |info| {
-                let code = info.raw("code").unwrap_or("");
+                // As BehaviorTree.CPP: a missing `code` is an error when the tree is made (an
+                // empty one is a script that does nothing).
+                let code = info
+                    .raw("code")
+                    .ok_or_else(|| format!("Missing port [code] in {id}"))?;
                 let script = info.parse_script(code)?;
                 Ok(Box::new(ScriptNode { script, condition }))
             }),

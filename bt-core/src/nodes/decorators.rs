@@ -89,7 +89,9 @@ pub(super) fn register(v: &mut Vec<NodeManifest>) {
             ),
         ],
         builder: Box::new(|info| {
-            let code = info.raw("if").unwrap_or("");
+            let code = info
+                .raw("if")
+                .ok_or("Missing parameter [if] in Precondition")?;
             let script = info.parse_script(code)?;
             Ok(Box::new(Precondition {
                 script,

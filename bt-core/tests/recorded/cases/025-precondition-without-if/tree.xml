@@ -1,0 +1,7 @@
+<root BTCPP_format="4">
+  <BehaviorTree ID="Main">
+    <Precondition else="FAILURE">
+      <AlwaysSuccess/>
+    </Precondition>
+  </BehaviorTree>
+</root>
