@@ -319,11 +319,34 @@ impl Blackboards {
         Ok(())
     }
 
-    /// Removes `key` as seen from `bb`.
+    /// Removes `bb`'s own entry `key`, as BehaviorTree.CPP 4.10's `Blackboard::unset` does:
+    /// a key remapped to (or autoremapped from) a parent's entry is not this blackboard's,
+    /// and the parent's entry stays.
     pub fn unset(&mut self, bb: BbId, key: &str) {
-        if let Some((b, k)) = self.find(bb, key) {
-            self.boards[b].entries.remove(&k);
+        self.boards[bb].entries.remove(key);
+    }
+
+    /// Writes `value` into `bb`'s own entry `key`, past any remapping: a SubTree's literal
+    /// port value, which BehaviorTree.CPP 4.10 stores in the subtree's blackboard even with
+    /// `_autoremap`.
+    pub fn set_own(&mut self, bb: BbId, key: &str, value: Value) -> Result<(), String> {
+        if let Value::Str(s) = &value {
+            self.check_string_len(s.len())
+                .map_err(|m| format!("cannot write to entry [{key}]: {m}"))?;
         }
+        let ty = natural_type(&value);
+        let e = self.boards[bb]
+            .entries
+            .entry(key.to_owned())
+            .or_insert(Entry {
+                value: None,
+                ty,
+                sequence: 0,
+            });
+        e.value = Some(value);
+        e.ty = ty;
+        e.sequence += 1;
+        Ok(())
     }
 
     /// The entries of the blackboard named `name` (a subtree's instance name, the root tree's

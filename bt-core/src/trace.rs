@@ -663,15 +663,19 @@ impl Behavior for RunningN {
         if ctx.status() == NodeStatus::Idle {
             self.count = 0;
         }
-        let n = match ctx.require("n")? {
-            Value::Int(i) => i,
-            v => v.as_f64().unwrap_or(0.0) as i64,
+        // As the tracer's node: an input it cannot read (an entry that does not exist, a value
+        // that does not convert) leaves its default, n = 1 and SUCCESS. (BehaviorTree.CPP's
+        // getInput of a missing entry is an error; the tracer's node ignores it.)
+        let n = match ctx.input("n") {
+            Ok(Some(Value::Int(i))) => i,
+            Ok(Some(v)) => v.as_f64().map_or(1, |d| d as i64),
+            Ok(None) | Err(_) => 1,
         };
         if self.count < n {
             self.count += 1;
             return Ok(NodeStatus::Running);
         }
-        status_port(ctx, "result")
+        Ok(status_port(ctx, "result").unwrap_or(NodeStatus::Success))
     }
     fn halt(&mut self, ctx: &mut Ctx<'_>) -> Result<(), TickError> {
         if ctx.status() == NodeStatus::Running {

@@ -172,6 +172,10 @@ pub struct Factory {
     /// of definitions (a scan per definition made 40k of them take 24 s).
     tree_index: HashMap<String, usize>,
     main_tree: Option<String>,
+    /// The one tree of the last main file loaded (not counting the files it includes), when it
+    /// has exactly one and names no `main_tree_to_execute`: the tree BehaviorTree.CPP 4.10
+    /// creates then (its `detectMainTreeId`).
+    main_file_tree: Option<String>,
     limits: Limits,
 }
 
@@ -232,6 +236,7 @@ impl Factory {
             trees: Vec::new(),
             tree_index: HashMap::new(),
             main_tree: None,
+            main_file_tree: None,
             limits: Limits::default(),
         };
         for m in builtins() {
@@ -351,6 +356,18 @@ impl Factory {
         }
         if top && let Some(main) = root.attr("main_tree_to_execute") {
             self.main_tree = Some(main.to_owned());
+        }
+        let own_trees: Vec<String> = root
+            .children
+            .iter()
+            .filter(|c| c.name == "BehaviorTree")
+            .map(|c| c.attr("ID").unwrap_or("BehaviorTree_0").to_owned())
+            .collect();
+        if top {
+            self.main_file_tree = match own_trees.as_slice() {
+                [one] => Some(one.clone()),
+                _ => None,
+            };
         }
         let mut models = 0;
         for child in root.children {
@@ -569,12 +586,15 @@ impl Factory {
         Ok(())
     }
 
-    /// Instantiates a tree: `id`, else `main_tree_to_execute`, else the only tree loaded.
+    /// Instantiates a tree: `id`, else `main_tree_to_execute`, else the only tree loaded, else
+    /// the main file's only tree (the files it includes may add others).
     pub fn create_tree(&self, id: Option<&str>) -> Result<Tree, LoadError> {
         let id = match (id, &self.main_tree) {
             (Some(id), _) => id.to_owned(),
             (None, Some(m)) => m.clone(),
             (None, None) if self.trees.len() == 1 => self.trees[0].id.clone(),
+            // Included files added trees; the main file's own one is the tree to create.
+            (None, None) if let Some(own) = &self.main_file_tree => own.clone(),
             (None, None) => {
                 return Err(LoadError::plain(format!(
                     "{} trees are loaded and none is marked main_tree_to_execute; say which to create",
@@ -592,6 +612,7 @@ impl Factory {
             },
             stack: Vec::new(),
             depth: 0,
+            subtree_paths: std::collections::HashSet::new(),
         };
         let def = self
             .tree_index
@@ -624,6 +645,9 @@ struct Build<'f> {
     stack: Vec<String>,
     /// Nesting of the node being built, through SubTrees.
     depth: usize,
+    /// The paths of the SubTrees made so far: two with one path (the same `name` under one
+    /// parent) are an error, as in BehaviorTree.CPP 4.10 (Groot2 could not tell them apart).
+    subtree_paths: std::collections::HashSet<String>,
 }
 
 /// Rewrites the generic form `<Action ID="X" …/>` (and Condition, Control, Decorator) as
@@ -814,6 +838,14 @@ impl Build<'_> {
             Some(n) => format!("{prefix}{n}"),
             None => format!("{prefix}{id}::{}", self.nodes[idx].uid),
         };
+        if !self.subtree_paths.insert(instance.clone()) {
+            return Err(LoadError::at(
+                &el.pos,
+                format!(
+                    "Duplicate SubTree path detected: '{instance}': two SubTrees with the same `name` under one parent; give them different names, or none (a path is then made from the ID)"
+                ),
+            ));
+        }
         let autoremap = el
             .attr("_autoremap")
             .map(crate::value::parse_bool)
@@ -829,7 +861,7 @@ impl Build<'_> {
                 Some(ext) => self.bbs.add_remap(child_bb, k, ext),
                 None => self
                     .bbs
-                    .set(child_bb, k, literal_value(v))
+                    .set_own(child_bb, k, literal_value(v))
                     .map_err(|e| LoadError::at(&el.pos, e))?,
             }
         }
@@ -844,17 +876,24 @@ impl Build<'_> {
 }
 
 /// A literal SubTree port value: a complete integer or number is stored as one, anything else
-/// as a string (as BehaviorTree.CPP 4.10 does).
+/// as a string, as BehaviorTree.CPP 4.10 does with `std::from_chars`: an integer has no `.`,
+/// `e` or `E`; neither may start with `+` or a space (`+3` stays the string `"+3"`).
 fn literal_value(v: &str) -> Value {
-    if let Ok(i) = v.parse::<i64>() {
+    let str_value = || Value::Str(v.to_owned());
+    if v.starts_with(|c: char| c == '+' || c.is_whitespace()) {
+        return str_value();
+    }
+    if !v.contains(['.', 'e', 'E'])
+        && let Ok(i) = v.parse::<i64>()
+    {
         return Value::Int(i);
     }
-    if v.chars().all(|c| c.is_ascii_digit() || "+-.eE".contains(c))
-        && let Ok(d) = v.parse::<f64>()
-    {
-        return Value::Double(d);
+    // Rust's parse takes what from_chars takes here (digits, a sign, `.`, an exponent, and
+    // `inf`/`nan`), after the `+` and space excluded above.
+    match v.parse::<f64>() {
+        Ok(d) => Value::Double(d),
+        Err(_) => str_value(),
     }
-    Value::Str(v.to_owned())
 }
 
 /// `SubTree`: runs the referenced tree's root; a completed child is reset.
