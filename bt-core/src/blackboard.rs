@@ -248,6 +248,27 @@ impl Blackboards {
         Ok(())
     }
 
+    /// [`create`](Self::create) for a port remapped to `key` while the tree is made, with
+    /// BehaviorTree.CPP 4.10's check: an entry a port created with one type may not be used
+    /// by a port of another (both typed; a `string` entry may, as strings convert to any
+    /// type).
+    pub fn create_for_port(&mut self, bb: BbId, key: &str, ty: PortType) -> Result<(), String> {
+        let typed = |t: PortType| !matches!(t, PortType::Any | PortType::AnyValue);
+        if let Some(e) = self.get(bb, key)
+            && typed(e.ty)
+            && typed(ty)
+            && e.ty != ty
+            && e.ty != PortType::String
+        {
+            return Err(format!(
+                "The creation of the tree failed because the port [{key}] was initially created with type [{}] and, later type [{}] was used somewhere else.",
+                e.ty.name(),
+                ty.name()
+            ));
+        }
+        self.create(bb, key, ty)
+    }
+
     /// The longest string a script may build or an entry may hold, bytes
     /// ([`MAX_STRING_BYTES`] unless set).
     pub fn max_string_bytes(&self) -> usize {

@@ -762,7 +762,7 @@ impl Build<'_> {
             };
             if let Some(key) = blackboard_key(&decl.name, &raw) {
                 self.bbs
-                    .create(bb, key, decl.ty)
+                    .create_for_port(bb, key, decl.ty)
                     .map_err(|e| LoadError::at(&el.pos, e))?;
             } else if decl.dir != PortDir::Output
                 && !matches!(
