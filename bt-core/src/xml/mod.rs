@@ -176,6 +176,9 @@ pub struct Factory {
     /// has exactly one and names no `main_tree_to_execute`: the tree BehaviorTree.CPP 4.10
     /// creates then (its `detectMainTreeId`).
     main_file_tree: Option<String>,
+    /// The ports `<TreeNodesModel>` gives each SubTree ID, with their defaults (`None`: no
+    /// default, so the port must be remapped where the SubTree is used).
+    subtree_models: HashMap<String, Vec<(String, Option<String>)>>,
     limits: Limits,
 }
 
@@ -237,6 +240,7 @@ impl Factory {
             tree_index: HashMap::new(),
             main_tree: None,
             main_file_tree: None,
+            subtree_models: HashMap::new(),
             limits: Limits::default(),
         };
         for m in builtins() {
@@ -341,6 +345,42 @@ impl Factory {
         self.load_root(root, true, None, &mut seen)
     }
 
+    /// The SubTree entries of a `<TreeNodesModel>`: their ports and defaults, which apply
+    /// where the SubTree is used (BehaviorTree.CPP 4.10's `loadSubtreeModel`).
+    fn load_subtree_models(&mut self, models: &Element) -> Result<(), LoadError> {
+        for sub in models.children.iter().filter(|c| c.name == "SubTree") {
+            let Some(id) = sub.attr("ID") else {
+                return Err(LoadError::at(
+                    &sub.pos,
+                    "Missing attribute 'ID' in SubTree element within TreeNodesModel",
+                ));
+            };
+            let ports = self.subtree_models.entry(id.to_owned()).or_default();
+            for p in sub
+                .children
+                .iter()
+                .filter(|p| matches!(p.name.as_str(), "input_port" | "output_port" | "inout_port"))
+            {
+                let Some(name) = p.attr("name") else {
+                    return Err(LoadError::at(
+                        &p.pos,
+                        "Missing attribute [name] in port (SubTree model)",
+                    ));
+                };
+                // An empty default is none, as BehaviorTree.CPP reads it.
+                let default = p
+                    .attr("default")
+                    .filter(|d| !d.is_empty())
+                    .map(str::to_owned);
+                match ports.iter_mut().find(|(n, _)| n == name) {
+                    Some(existing) => existing.1 = default,
+                    None => ports.push((name.to_owned(), default)),
+                }
+            }
+        }
+        Ok(())
+    }
+
     fn load_root(
         &mut self,
         root: Element,
@@ -432,6 +472,7 @@ impl Factory {
                             "only one <TreeNodesModel> is supported",
                         ));
                     }
+                    self.load_subtree_models(&child)?;
                 }
                 other => {
                     return Err(LoadError::at(
@@ -853,10 +894,33 @@ impl Build<'_> {
             .map_err(|e| LoadError::at(&el.pos, format!("_autoremap: {e}")))?
             .unwrap_or(false);
         let child_bb = self.bbs.add(&instance, Some(bb), autoremap);
-        for (k, v) in &el.attrs {
-            if k == "ID" || k == "name" || k.starts_with('_') {
-                continue;
+        let mut remapping: Vec<(&str, &str)> = el
+            .attrs
+            .iter()
+            .filter(|(k, _)| !(k == "ID" || k == "name" || k.starts_with('_')))
+            .map(|(k, v)| (k.as_str(), v.as_str()))
+            .collect();
+        // The SubTree's model: a port the XML does not remap takes its default, and one with
+        // no default must be remapped (unless the SubTree remaps everything by itself).
+        if !autoremap && let Some(model) = self.factory.subtree_models.get(id) {
+            for (port, default) in model {
+                if remapping.iter().any(|(k, _)| k == port) {
+                    continue;
+                }
+                match default {
+                    Some(d) => remapping.push((port, d)),
+                    None => {
+                        return Err(LoadError::at(
+                            &el.pos,
+                            format!(
+                                "In the <TreeNodesModel> the <Subtree ID=\"{id}\"> is defining a mandatory port called [{port}], but you are not remapping it"
+                            ),
+                        ));
+                    }
+                }
             }
+        }
+        for (k, v) in remapping {
             match blackboard_key(k, v) {
                 Some(ext) => self.bbs.add_remap(child_bb, k, ext),
                 None => self
