@@ -51,6 +51,7 @@ struct Options {
     halt_at_end: bool,
     btlog: Option<String>,
     groot2: Option<u16>,
+    max_nodes: Option<usize>,
 }
 
 fn parse_options(args: &[String]) -> Result<Options, String> {
@@ -72,6 +73,13 @@ fn parse_options(args: &[String]) -> Result<Options, String> {
                 o.max_ticks = value()?.parse().map_err(|_| "--max-ticks: not a number")?;
             }
             "--tree" => o.tree = Some(value()?),
+            "--max-nodes" => {
+                o.max_nodes = Some(
+                    value()?
+                        .parse()
+                        .map_err(|_| "--max-nodes: not a whole number")?,
+                );
+            }
             "--mode" => {
                 o.once = match value()?.as_str() {
                     "once" => true,
@@ -159,6 +167,12 @@ fn run_into(xml: &Path, args: &[String], sink: &Out) -> u8 {
     };
     let trace = Arc::new(AtomicBool::new(opts.trace));
     let mut factory = Factory::new();
+    if let Some(n) = opts.max_nodes {
+        factory.set_limits(crate::xml::Limits {
+            max_nodes: n,
+            ..*factory.limits()
+        });
+    }
     register_test_nodes(&mut factory);
     let mut tree = match factory
         .load_file(xml)

@@ -83,10 +83,23 @@ fn doubling(levels: usize) -> String {
 }
 
 #[test]
-fn exponential_subtrees_stop_at_the_node_limit() {
+fn exponential_subtrees_stop_at_the_memory_limit() {
+    // 4 KB of XML that would make 4 million nodes: bounded by what the nodes take (a small
+    // bound here, so that the test does not fill a gigabyte first; the default is 1 GiB).
     let xml = doubling(20);
     assert!(xml.len() < 4096, "{} bytes", xml.len());
-    let e = load(&xml, Limits::default()).err().unwrap();
+    let small = Limits {
+        max_node_bytes: 16 << 20,
+        ..Limits::default()
+    };
+    let e = load(&xml, small).err().unwrap();
+    assert!(e.contains("more than 16 MiB"), "{e}");
+    // A count bound still applies when one is set (`--max-nodes`).
+    let counted = Limits {
+        max_nodes: 100_000,
+        ..Limits::default()
+    };
+    let e = load(&xml, counted).err().unwrap();
     assert!(e.contains("more than 100000 nodes"), "{e}");
     let mut t = load(&doubling(8), Limits::default()).unwrap();
     // N(k) = 3 + 2·N(k + 1) with N(8) = 1: 2^10 − 3.
@@ -174,4 +187,27 @@ fn the_default_script_limit_is_the_documented_one() {
     assert!(Script::parse(&ok).is_ok());
     let deep = format!("({ok})");
     assert!(Script::parse(&deep).is_err());
+}
+
+/// BehaviorTree.CPP loads and ticks a tree of 111,111 nodes (10-ary, 5 levels of
+/// Sequences); with the default limits bt-core does too.
+#[test]
+fn a_tree_the_reference_runs_is_not_refused_by_default() {
+    fn level(depth: usize, out: &mut String) {
+        if depth == 0 {
+            out.push_str("<AlwaysSuccess/>");
+            return;
+        }
+        out.push_str("<Sequence>");
+        for _ in 0..10 {
+            level(depth - 1, out);
+        }
+        out.push_str("</Sequence>");
+    }
+    let mut body = String::from("<BehaviorTree ID=\"T0\">");
+    level(5, &mut body);
+    body.push_str("</BehaviorTree>");
+    let mut t = load(&doc(&body), Limits::default()).unwrap();
+    assert_eq!(t.node_count(), 111_111);
+    assert_eq!(t.tick(TickMode::ExactlyOnce).unwrap(), NodeStatus::Success);
 }

@@ -10,6 +10,8 @@ const RUN_OPTIONS: &str =
     "Options after TREE.xml (the conformance contract, passed through as they are):
   --max-ticks K          tick at most K times (default 100)
   --tree ID              create tree ID instead of the main tree
+  --max-nodes N          refuse a tree of more than N nodes (default: none; the tree's
+                         nodes are bounded by memory, 1 GiB)
   --mode exactly|once    tickExactlyOnce (default) or tickOnce
   --bb KEY=VALUE         set a root blackboard entry after creation (repeatable)
   --set N:KEY=VALUE      set an entry before tick N (repeatable)

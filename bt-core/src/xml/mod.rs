@@ -204,8 +204,15 @@ pub struct Limits {
     /// Deepest nesting of the created tree, counted through its SubTrees (256): ticking and
     /// halting recurse through it.
     pub max_depth: usize,
-    /// Most nodes one created tree may have (100,000).
+    /// Most nodes one created tree may have (no bound of its own: [`max_node_bytes`](Self::max_node_bytes)
+    /// bounds the tree by its memory instead). `bt-trace run --max-nodes N` and `sotbt run
+    /// --max-nodes N` set it.
     pub max_nodes: usize,
+    /// Most memory the created tree's nodes may take, bytes (1 GiB): each node counts its
+    /// record, its name, path and type, and its ports' texts. BehaviorTree.CPP sets no bound;
+    /// this one is there so that a generated tree cannot exhaust memory, not to refuse trees
+    /// the reference runs (111,111 nodes take about 40 MB here).
+    pub max_node_bytes: usize,
     /// The longest string a script may build or a blackboard entry hold, bytes
     /// ([`MAX_STRING_BYTES`](crate::blackboard::MAX_STRING_BYTES), 1 MiB): past it the node
     /// that tried fails with an error naming it.
@@ -218,7 +225,8 @@ impl Default for Limits {
             max_script_depth: crate::script::MAX_SCRIPT_DEPTH,
             max_subtree_depth: 64,
             max_depth: parse::MAX_DEPTH,
-            max_nodes: 100_000,
+            max_nodes: usize::MAX,
+            max_node_bytes: 1 << 30,
             max_string_bytes: crate::blackboard::MAX_STRING_BYTES,
         }
     }
@@ -654,6 +662,7 @@ impl Factory {
             stack: Vec::new(),
             depth: 0,
             subtree_paths: std::collections::HashSet::new(),
+            node_bytes: 0,
         };
         let def = self
             .tree_index
@@ -689,6 +698,8 @@ struct Build<'f> {
     /// The paths of the SubTrees made so far: two with one path (the same `name` under one
     /// parent) are an error, as in BehaviorTree.CPP 4.10 (Groot2 could not tell them apart).
     subtree_paths: std::collections::HashSet<String>,
+    /// What the nodes made so far take, bytes (as [`Limits::max_node_bytes`] counts them).
+    node_bytes: usize,
 }
 
 /// Rewrites the generic form `<Action ID="X" …/>` (and Condition, Control, Decorator) as
@@ -734,8 +745,29 @@ impl Build<'_> {
             return Err(LoadError::at(
                 &el.pos,
                 format!(
-                    "the tree would have more than {} nodes (Factory::set_limits raises the limit)",
+                    "the tree would have more than {} nodes (Factory::set_limits raises the limit; --max-nodes on the command line)",
                     limits.max_nodes
+                ),
+            ));
+        }
+        // The node's record, its strings (name, path and type, about three times the element's
+        // attribute text at most) and its ports' texts.
+        self.node_bytes += std::mem::size_of::<Node>()
+            + el.attrs
+                .iter()
+                .map(|(k, v)| {
+                    3 * (k.len() + v.len()) + std::mem::size_of::<(crate::PortDecl, String)>()
+                })
+                .sum::<usize>()
+            + prefix.len()
+            + 2 * el.name.len();
+        if self.node_bytes > limits.max_node_bytes {
+            return Err(LoadError::at(
+                &el.pos,
+                format!(
+                    "the tree's nodes would take more than {} MiB (after {} nodes; Factory::set_limits raises the limit)",
+                    limits.max_node_bytes >> 20,
+                    self.nodes.len()
                 ),
             ));
         }
