@@ -948,10 +948,20 @@ def main():
     a.port = free_port()
     router = Proc([a.zenohd, "-l", f"tcp/127.0.0.1:{a.port}", "--no-multicast-scouting"], a.out, "zenohd")
     time.sleep(0.5)
-    ctx = Ctx(a)
+    try:
+        failed = run_checks(Ctx(a), CHECKS, "rmw_zenoh", a.out)
+    finally:
+        router.stop()
+    if a.ros2dds_router:
+        failed += run_dds(a)
+    return failed
+
+
+def run_checks(ctx, checks, label, out):
+    """Runs `checks` in turn, one PASS or FAIL line each and a summary; the number failed."""
     failed = 0
     try:
-        for check in CHECKS:
+        for check in checks:
             name = check.__name__[len("check_"):]
             try:
                 print(f"PASS {name}: {check(ctx)}", flush=True)
@@ -965,10 +975,7 @@ def main():
     finally:
         for c in ctx.children:
             c.stop()
-        router.stop()
-    print(f"ros2-interop rmw_zenoh: {len(CHECKS) - failed} passed, {failed} failed (logs in {a.out})")
-    if a.ros2dds_router:
-        failed += run_dds(a)
+    print(f"ros2-interop {label}: {len(checks) - failed} passed, {failed} failed (logs in {out})")
     return failed
 
 
@@ -982,28 +989,17 @@ def run_dds(a):
         "ros2dds-router",
         env=dds_env(domain),
     )
-    ctx = DdsCtx(a, port, domain)
-    failed = 0
     try:
-        wait_for(lambda: "listening" in router.out(), 30, "the ros2dds router's start")
-        for check in DDS_CHECKS:
-            name = check.__name__[len("check_"):]
-            try:
-                print(f"PASS {name}: {check(ctx)}", flush=True)
-            except Exception as e:  # noqa: BLE001 - a failed check is reported, the next one runs
-                failed += 1
-                print(f"FAIL {name}: {type(e).__name__}: {e}", flush=True)
-                for c in ctx.children:
-                    c.stop()
-                ctx.children.clear()
-    except AssertionError as e:
-        failed += 1
-        print(f"FAIL dds: {e}\n{router.err()[-1500:]}", flush=True)
+        try:
+            wait_for(lambda: "listening" in router.out(), 30, "the ros2dds router's start")
+        except AssertionError as e:
+            # No check ran: all of them count as failed, none as passed.
+            print(f"FAIL dds: {e}\n{router.err()[-1500:]}", flush=True)
+            print(f"ros2-interop dds: 0 passed, {len(DDS_CHECKS)} failed (logs in {a.out})")
+            return len(DDS_CHECKS)
+        failed = run_checks(DdsCtx(a, port, domain), DDS_CHECKS, "dds", a.out)
     finally:
-        for c in ctx.children:
-            c.stop()
         router.stop()
-    print(f"ros2-interop dds: {len(DDS_CHECKS) - failed} passed, {failed} failed (logs in {a.out})")
     return failed
 
 
