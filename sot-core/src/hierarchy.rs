@@ -206,6 +206,8 @@ pub struct HierarchicalSolver<B: QpBackend = ActiveSetBackend> {
     l: Vec<f64>,
     u: Vec<f64>,
     x: Vec<f64>,
+    /// The level above's answer with this level's slack variables (see `settle`).
+    x_prev: Vec<f64>,
     qdot: Vec<f64>,
     prev: Vec<f64>,
     // Slack elimination: per row, the side it is violated on (−1 below, 1 above, 2 neither;
@@ -337,6 +339,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             l: Vec::new(),
             u: Vec::new(),
             x: Vec::new(),
+            x_prev: Vec::new(),
             qdot: Vec::new(),
             prev: Vec::new(),
             side: Vec::new(),
@@ -625,6 +628,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         self.l.resize(rows, 0.0);
         self.u.resize(rows, 0.0);
         self.x.resize(max_vars, 0.0);
+        self.x_prev.resize(max_vars, 0.0);
         self.qdot.resize(n, 0.0);
         self.prev.resize(n, 0.0);
         self.step.resize(n, 0.0);
@@ -1346,10 +1350,112 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                     break;
                 }
             }
+            self.settle(k, n, nv, false);
         }
         self.qdot.copy_from_slice(&self.x[..n]);
         self.finish_level(k, n);
         Ok(())
+    }
+
+    /// Checks a level's answer in `x` (`nv` variables, `nv = n` for an eliminated level)
+    /// against the level above's answer `p`, which meets every frozen row: their bounds are
+    /// widened to contain it.
+    ///
+    /// When a level leaves qdot little or no freedom (its frozen equalities fix it, or nearly),
+    /// the backend re-solves those rows, and its rounding, amplified by their conditioning,
+    /// moves qdot for nothing; a frozen hard bound that depends on those equalities is then
+    /// met only to the backend's redundancy tolerance (1e-9), so a joint limit could drift
+    /// past its margin at every level. So, when `p` also meets this level's own hard rows
+    /// (not frozen yet; if not, `x` stands):
+    /// - the level never ends worse than where it started: if `x` costs more than `p` in the
+    ///   level's objective (known here only for a level that is not eliminated), `p` stays;
+    /// - `x` is pulled back toward `p`, along the segment between them, until every hard
+    ///   inequality meets its frozen bounds (its own bounds for this level's rows) to the
+    ///   QP's tolerance `1e-12·(1 + |bound|)`. All rows are linear and `p` meets them, so the
+    ///   point found meets them too, and the objective, convex, is no worse than at `p`.
+    fn settle(&mut self, k: usize, n: usize, nv: usize, eliminated: bool) {
+        if k == 0 {
+            // Level 1 starts from qdot = 0: nothing was frozen, and zero need not meet its
+            // hard rows.
+            return;
+        }
+        let (r0, r1) = self.levels[k].rows;
+        self.x_prev[..n].copy_from_slice(&self.prev);
+        let mut w_col = n;
+        for r in r0..r1 {
+            let hard = self.hard[r];
+            if !hard && (eliminated || !self.kinds[r].is_inequality()) {
+                continue;
+            }
+            let v = dot(&self.a[r * n..(r + 1) * n], &self.prev);
+            let (lb, ub) = (self.lb[r], self.ub[r]);
+            if hard {
+                if v < lb - qp_margin(lb) || v > ub + qp_margin(ub) {
+                    return;
+                }
+            } else {
+                // The row's slack at its optimum for this qdot: the bound violation.
+                self.x_prev[w_col] = v - v.clamp(lb, ub);
+                w_col += 1;
+            }
+        }
+        if !eliminated && self.costs_more(nv) {
+            self.x[..nv].copy_from_slice(&self.x_prev[..nv]);
+            return;
+        }
+        let tol = self.settings.freeze_tol;
+        let mut t = 1.0f64;
+        for idx in self.special_span(0..r1) {
+            let r = self.special[idx];
+            if !self.hard[r] || self.kinds[r] == RowKind::Equality {
+                continue;
+            }
+            let a = &self.a[r * n..(r + 1) * n];
+            let (vp, vx) = (dot(a, &self.prev), dot(a, &self.x[..n]));
+            let (lb, ub) = (self.lb[r], self.ub[r]);
+            // A frozen hard row's bounds, as `special_bounds` gives them at `p`.
+            let (lo, hi) = if r < r0 {
+                let m = tol * a.iter().map(|x| x * x).sum::<f64>().sqrt();
+                (lower(lb - m, vp), upper(ub + m, vp))
+            } else {
+                (lb, ub)
+            };
+            let (lo, hi) = (lo - qp_margin(lo), hi + qp_margin(hi));
+            if vx > hi && vx > vp {
+                t = t.min((hi - vp) / (vx - vp));
+            } else if vx < lo && vx < vp {
+                t = t.min((lo - vp) / (vx - vp));
+            }
+        }
+        if t < 1.0 {
+            let t = t.max(0.0);
+            for (x, p) in self.x[..nv].iter_mut().zip(&self.x_prev[..nv]) {
+                *x = p + t * (*x - p);
+            }
+        }
+    }
+
+    /// Whether the QP's answer `x` costs more than `x_prev` in the level's objective
+    /// `½xᵀHx + gᵀx`.
+    fn costs_more(&self, nv: usize) -> bool {
+        // f(x) − f(p) = dᵀ(H·(p + x)/2 + g) with d = x − p: one product, and no cancellation
+        // between two nearly equal costs.
+        let (h, g) = (&self.h[..nv * nv], &self.g[..nv]);
+        let (x, p) = (&self.x[..nv], &self.x_prev[..nv]);
+        let mut rise = 0.0;
+        for i in 0..nv {
+            let d = x[i] - p[i];
+            if d == 0.0 {
+                continue;
+            }
+            let hm: f64 = h[i * nv..(i + 1) * nv]
+                .iter()
+                .zip(x.iter().zip(p))
+                .map(|(hij, (xj, pj))| hij * 0.5 * (xj + pj))
+                .sum();
+            rise += d * (hm + g[i]);
+        }
+        rise > 0.0
     }
 
     /// Slacks of this level's rows at its own solution (they stay frozen below), its
@@ -1668,6 +1774,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 break;
             }
         }
+        self.settle(k, n, n, true);
         self.qdot.copy_from_slice(&self.x[..n]);
         // Ended inside the watched ball: the rows not watched are inside their bounds there,
         // by a margin, so their slacks are zero and the next freeze knows their bounds.
@@ -2223,6 +2330,13 @@ fn watched_row(
 #[inline(always)]
 fn miss(v: f64, lb: f64, ub: f64) -> f64 {
     upper(v - ub, 0.0) + lower(v - lb, 0.0)
+}
+
+/// What the QP backend may miss a bound by, `1e-12·(1 + |bound|)`: the active-set
+/// backend's violation tolerance.
+#[inline(always)]
+fn qp_margin(bound: f64) -> f64 {
+    1e-12 * (1.0 + bound.abs())
 }
 
 /// The smaller of two numbers that are not NaN (the passes over rows never see one: rows are
