@@ -24,6 +24,8 @@ pub mod blackboard;
 pub mod groot2;
 pub mod log;
 pub mod nodes;
+#[cfg(feature = "plugins")]
+pub mod plugin;
 pub mod script;
 mod status;
 pub mod trace;

@@ -52,6 +52,7 @@ struct Options {
     btlog: Option<String>,
     groot2: Option<u16>,
     max_nodes: Option<usize>,
+    plugins: Vec<String>,
 }
 
 fn parse_options(args: &[String]) -> Result<Options, String> {
@@ -73,6 +74,7 @@ fn parse_options(args: &[String]) -> Result<Options, String> {
                 o.max_ticks = value()?.parse().map_err(|_| "--max-ticks: not a number")?;
             }
             "--tree" => o.tree = Some(value()?),
+            "--plugin" => o.plugins.push(value()?),
             "--max-nodes" => {
                 o.max_nodes = Some(
                     value()?
@@ -174,6 +176,10 @@ fn run_into(xml: &Path, args: &[String], sink: &Out) -> u8 {
         });
     }
     register_test_nodes(&mut factory);
+    if let Err(e) = load_plugins(&mut factory, &opts.plugins) {
+        out(&format!("error stage=create msg={}", one_line(&e)));
+        return 2;
+    }
     let mut tree = match factory
         .load_file(xml)
         .and_then(|()| factory.create_tree(opts.tree.as_deref()))
@@ -443,6 +449,30 @@ pub fn models() -> String {
     let mut f = Factory::new();
     register_test_nodes(&mut f);
     f.tree_nodes_model_document()
+}
+
+/// [`models`] with the node types of node plugins too (`bt-trace models --plugin FILE`).
+pub fn models_with(plugins: &[String]) -> Result<String, String> {
+    let mut f = Factory::new();
+    register_test_nodes(&mut f);
+    load_plugins(&mut f, plugins)?;
+    Ok(f.tree_nodes_model_document())
+}
+
+/// Loads node plugins onto `f` (`--plugin FILE`, in order).
+fn load_plugins(f: &mut Factory, plugins: &[String]) -> Result<(), String> {
+    #[cfg(feature = "plugins")]
+    for p in plugins {
+        f.load_plugin(Path::new(p)).map_err(|e| e.to_string())?;
+    }
+    #[cfg(not(feature = "plugins"))]
+    if let Some(p) = plugins.first() {
+        let _ = f;
+        return Err(format!(
+            "--plugin {p}: bt-core was built without its plugins feature"
+        ));
+    }
+    Ok(())
 }
 
 /// Figures of `bt-trace bench`.

@@ -20,6 +20,16 @@ use crate::stack::SharedStack;
 /// The paper's framework example, embedded so that `sotbt run` works with no file.
 pub const FRAMEWORK_EXAMPLE: &str = include_str!("../../examples/framework-example/tree.xml");
 
+/// What a [`Session`] takes beyond its tree, robot and task types.
+#[derive(Default)]
+pub struct SessionOptions {
+    /// Limits of the tree (`sotbt run --max-nodes`); the factory's defaults when `None`.
+    pub limits: Option<bt_core::Limits>,
+    /// Node types from plugins ([`crate::plugins::load`]): the file and what it registers,
+    /// put on the factory after the framework's own nodes.
+    pub node_plugins: Vec<(std::path::PathBuf, bt_core::plugin::NodeRegistrar)>,
+}
+
 /// A tree, its factory, and everything the run needs.
 pub struct Session {
     /// The node registry (for the `.btlog` header).
@@ -81,8 +91,27 @@ impl Session {
         xml: &str,
         file: &Path,
         robot: Arc<dyn RobotModel>,
+        driver: Box<dyn RobotInterface>,
+        registry: sot_core::registry::Registry,
+    ) -> Result<Self, String> {
+        Self::with_options(
+            xml,
+            file,
+            robot,
+            driver,
+            registry,
+            SessionOptions::default(),
+        )
+    }
+
+    /// [`Session::with_driver`] with `options`: node types from plugins, the tree's limits.
+    pub fn with_options(
+        xml: &str,
+        file: &Path,
+        robot: Arc<dyn RobotModel>,
         mut driver: Box<dyn RobotInterface>,
         registry: sot_core::registry::Registry,
+        options: SessionOptions,
     ) -> Result<Self, String> {
         // Tasks are built at commit on the BT side: the controller never allocates for them.
         let stack = SharedStack::with_robot(robot.clone());
@@ -94,10 +123,19 @@ impl Session {
             registry: Arc::new(registry),
         };
         let mut factory = Factory::new();
+        if let Some(limits) = options.limits {
+            factory.set_limits(limits);
+        }
         register(&mut factory, &bridge).map_err(|e| e.message)?;
         let hw = crate::hardware::Hardware::for_robot(&mut *driver);
         crate::hardware::register(&mut factory, &hw, &clock).map_err(|e| e.message)?;
         crate::objects::register(&mut factory, &robot, &hw, &clock).map_err(|e| e.message)?;
+        // After the framework's own nodes: a plugin cannot take one of their names.
+        for (path, nodes) in options.node_plugins {
+            factory
+                .add_plugin(nodes, &path)
+                .map_err(|e| e.to_string())?;
+        }
         factory.load_text_at(xml, file).map_err(|e| e.message)?;
         let mut tree = factory.create_tree(None).map_err(|e| e.message)?;
         tree.set_clock(clock.clone());

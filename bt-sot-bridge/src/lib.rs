@@ -26,6 +26,7 @@ pub mod hardware;
 pub mod nodes;
 pub mod objects;
 pub mod plot;
+pub mod plugins;
 pub mod runner;
 pub mod spec;
 pub mod stack;

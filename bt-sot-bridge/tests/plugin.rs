@@ -31,7 +31,7 @@ fn plugins() -> &'static PathBuf {
         let target = root.join("target/plugin-tests");
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         say(
-            "building the five plugin crates into target/plugin-tests (their own target \
+            "building the seven plugin crates into target/plugin-tests (their own target \
              folder: the outer cargo test holds the main one); cold, about 3-4 min on 2 cores \
              (~400 MB), then seconds",
         );
@@ -51,6 +51,10 @@ fn plugins() -> &'static PathBuf {
                 "null-strings-plugin",
                 "-p",
                 "null-register-plugin",
+                "-p",
+                "bt-node-plugin",
+                "-p",
+                "both-kinds-plugin",
             ])
             .arg("--target-dir")
             .arg(&target)
@@ -456,55 +460,67 @@ fn a_robot_from_a_plugin_runs_a_tree() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-/// The template builds once copied out of the workspace, after the one documented change
-/// (the path of sot-core).
+/// The templates build once copied out of the workspace, after the one documented change
+/// (the path of sot-core, or of bt-core).
 #[test]
-fn the_template_builds_outside_the_workspace() {
+fn the_templates_build_outside_the_workspace() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("..")
         .canonicalize()
         .unwrap();
-    let dir = scratch("template-copy");
-    let copy = dir.join("my-plugin");
-    std::fs::create_dir_all(copy.join("src")).unwrap();
-    std::fs::create_dir_all(copy.join("tests")).unwrap();
-    let src = root.join("examples/custom-task-plugin");
-    for f in ["src/lib.rs", "tests/keep_in_sphere.rs", "tree.xml"] {
-        std::fs::copy(src.join(f), copy.join(f)).unwrap();
+    for (template, core, files) in [
+        (
+            "custom-task-plugin",
+            "sot-core",
+            &["src/lib.rs", "tests/keep_in_sphere.rs", "tree.xml"][..],
+        ),
+        (
+            "bt-node-plugin",
+            "bt-core",
+            &["src/lib.rs", "tests/nodes.rs", "tree.xml"][..],
+        ),
+    ] {
+        let dir = scratch(&format!("{template}-copy"));
+        let copy = dir.join("my-plugin");
+        std::fs::create_dir_all(copy.join("src")).unwrap();
+        std::fs::create_dir_all(copy.join("tests")).unwrap();
+        let src = root.join("examples").join(template);
+        for f in files {
+            std::fs::copy(src.join(f), copy.join(f)).unwrap();
+        }
+        let manifest = std::fs::read_to_string(src.join("Cargo.toml")).unwrap();
+        let line = format!("path = \"../../{core}\"");
+        assert_eq!(manifest.matches(&line).count(), 1, "the one line to change");
+        let manifest =
+            manifest.replace(&line, &format!("path = \"{}\"", root.join(core).display()));
+        std::fs::write(copy.join("Cargo.toml"), manifest).unwrap();
+        // The template's own lock file, as a user copies it: `--locked` fails if it does not
+        // cover the template's dependencies, and every version in it is the workspace's.
+        std::fs::copy(src.join("Cargo.lock"), copy.join("Cargo.lock")).unwrap();
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        say(&format!(
+            "building the copied template (examples/{template}, its own Cargo.lock) into \
+             target/plugin-tests"
+        ));
+        let t0 = std::time::Instant::now();
+        let out = Command::new(cargo)
+            .current_dir(&copy)
+            .args(["build", "-q", "--offline", "--locked", "--lib"])
+            .arg("--target-dir")
+            .arg(root.join("target/plugin-tests"))
+            .output()
+            .unwrap();
+        say(&format!(
+            "the copied template built in {:.0} s",
+            t0.elapsed().as_secs_f64()
+        ));
+        assert!(
+            out.status.success(),
+            "{template}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
     }
-    let manifest = std::fs::read_to_string(src.join("Cargo.toml")).unwrap();
-    let line = "path = \"../../sot-core\"";
-    assert_eq!(manifest.matches(line).count(), 1, "the one line to change");
-    let manifest = manifest.replace(
-        line,
-        &format!("path = \"{}\"", root.join("sot-core").display()),
-    );
-    std::fs::write(copy.join("Cargo.toml"), manifest).unwrap();
-    // The template's own lock file, as a user copies it: `--locked` fails if it does not
-    // cover the template's dependencies, and every version in it is the workspace's.
-    std::fs::copy(src.join("Cargo.lock"), copy.join("Cargo.lock")).unwrap();
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    say(
-        "building the copied template (examples/custom-task-plugin, its own Cargo.lock) into target/plugin-tests",
-    );
-    let t0 = std::time::Instant::now();
-    let out = Command::new(cargo)
-        .current_dir(&copy)
-        .args(["build", "-q", "--offline", "--locked", "--lib"])
-        .arg("--target-dir")
-        .arg(root.join("target/plugin-tests"))
-        .output()
-        .unwrap();
-    say(&format!(
-        "the copied template built in {:.0} s",
-        t0.elapsed().as_secs_f64()
-    ));
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// (name, version) of every package of a Cargo.lock.
@@ -527,23 +543,40 @@ fn locked_versions(lock: &str) -> std::collections::BTreeSet<(String, String)> {
 /// versions than the sotbt that loads it (without it, a copy once got inventory 0.3.26
 /// against the workspace's 0.3.25).
 #[test]
-fn the_template_lock_file_has_the_workspace_versions() {
+fn the_template_lock_files_have_the_workspace_versions() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let read = |p: &str| std::fs::read_to_string(root.join(p)).unwrap();
-    let template = locked_versions(&read("examples/custom-task-plugin/Cargo.lock"));
     let workspace = locked_versions(&read("Cargo.lock"));
-    assert!(template.len() > 20, "{template:?}");
-    for dep in ["sot-core", "nalgebra", "inventory", "proptest"] {
+    for (template, deps) in [
+        (
+            "custom-task-plugin",
+            &[
+                "sot-core",
+                "plugin-host",
+                "nalgebra",
+                "inventory",
+                "proptest",
+            ][..],
+        ),
+        (
+            "bt-node-plugin",
+            &["bt-core", "plugin-host", "quick-xml", "proptest"][..],
+        ),
+    ] {
+        let lock = locked_versions(&read(&format!("examples/{template}/Cargo.lock")));
+        assert!(lock.len() > 20, "{template}: {lock:?}");
+        for dep in deps {
+            assert!(
+                lock.iter().any(|(n, _)| n == dep),
+                "{dep} missing from the lock of {template}"
+            );
+        }
+        let other: Vec<_> = lock.difference(&workspace).collect();
         assert!(
-            template.iter().any(|(n, _)| n == dep),
-            "{dep} missing from the template's lock"
+            other.is_empty(),
+            "{template}: versions the workspace does not use: {other:?}"
         );
     }
-    let other: Vec<_> = template.difference(&workspace).collect();
-    assert!(
-        other.is_empty(),
-        "versions the workspace does not use: {other:?}"
-    );
 }
 
 /// A line on the terminal even while the test harness captures output: the plugin builds
@@ -641,4 +674,219 @@ fn corruptions_of_the_dynamic_tables_and_relocations_never_crash_the_host() {
     assert_eq!(loaded + refused, n);
     assert!(refused > 0);
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The example node plugin puts one node type of each kind, with its ports, on a bare bt-core
+/// factory, and a tree of all four runs as their docs say.
+#[test]
+fn a_node_plugin_registers_one_node_of_each_kind_on_a_bt_core_factory() {
+    use bt_core::{Factory, NodeKind, TickMode};
+    let path = plugins().join(lib_name("bt-node-plugin"));
+    let mut f = Factory::new();
+    let info = f.load_plugin(&path).unwrap();
+    let got: Vec<(&str, NodeKind)> = info.nodes.iter().map(|(n, k)| (n.as_str(), *k)).collect();
+    assert_eq!(
+        got,
+        [
+            ("CountTo", NodeKind::Action),
+            ("IsMultipleOf", NodeKind::Condition),
+            ("Negate", NodeKind::Decorator),
+            ("RoundRobin", NodeKind::Control),
+        ]
+    );
+    let model = f.tree_nodes_model_document();
+    assert!(
+        model.contains(
+            r#"<input_port name="n" type="int" default="3">ticks until SUCCESS</input_port>"#
+        ),
+        "{model}"
+    );
+    // CountTo runs 2 ticks (c = 2), then Negate(IsMultipleOf 2 of 3) and IsMultipleOf(2 of 2)
+    // succeed on one tick each: RoundRobin ends on the 4th tick.
+    f.load_text(
+        r#"<root BTCPP_format="4"><BehaviorTree ID="M"><RoundRobin>
+            <CountTo n="2" count="{c}"/>
+            <Negate><IsMultipleOf value="{c}" of="3"/></Negate>
+            <IsMultipleOf value="{c}"/>
+        </RoundRobin></BehaviorTree></root>"#,
+    )
+    .unwrap();
+    let mut tree = f.create_tree(None).unwrap();
+    let mut statuses = Vec::new();
+    for _ in 0..4 {
+        statuses.push(tree.tick(TickMode::ExactlyOnce).unwrap());
+    }
+    use bt_core::NodeStatus::{Running, Success};
+    assert_eq!(statuses, [Running, Running, Running, Success]);
+    let c = tree
+        .blackboards()
+        .get(0, "c")
+        .unwrap()
+        .value
+        .clone()
+        .unwrap();
+    assert_eq!(c, bt_core::Value::Int(2));
+}
+
+/// A plugin's names cannot take registered ones: loading it again is an error naming the
+/// type and the file, and registers nothing more; a file with the other core's declaration
+/// only is refused by name.
+#[test]
+fn node_plugin_clashes_and_wrong_kinds_of_plugin_are_errors() {
+    use bt_core::Factory;
+    let path = plugins().join(lib_name("bt-node-plugin"));
+    let mut f = Factory::new();
+    f.load_plugin(&path).unwrap();
+    let before = f.manifests().count();
+    let e = f.load_plugin(&path).unwrap_err().to_string();
+    assert!(
+        e.contains("[CountTo] is already registered") && e.contains("bt_node_plugin"),
+        "{e}"
+    );
+    assert_eq!(f.manifests().count(), before);
+    // A task plugin is no node plugin, and the other way round.
+    let e = f
+        .load_plugin(&plugins().join(lib_name("custom-task-plugin")))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("no symbol BT_PLUGIN_DECLARATION"), "{e}");
+    let e = Registry::with_builtins()
+        .load_plugin(&path)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("no symbol SOT_PLUGIN_DECLARATION"), "{e}");
+}
+
+/// One file with both declarations is loaded once: the node type reads the static its task
+/// type writes (a count of the tasks built), so both see one copy of the library.
+#[test]
+fn one_library_with_both_declarations_is_loaded_once_for_both_cores() {
+    let mut reg = Registry::with_linked();
+    let path = plugins().join(lib_name("both-kinds-plugin"));
+    let plugin = bt_sot_bridge::plugins::load(&path, &mut reg).unwrap();
+    assert_eq!(
+        plugin.types.as_ref().unwrap().task_types,
+        ["PanicTask", "CountedPosture"]
+    );
+    assert_eq!(
+        plugin.describe(),
+        "PanicTask, CountedPosture, node PostureBuilt, node Panics, node BadBuilder"
+    );
+    // The task is built when the tree is created (its parameters are literal) and again
+    // when ticked; a count of 1000 is not reached, which shows the condition can fail.
+    let xml = r#"<root BTCPP_format="4"><BehaviorTree ID="T">
+      <Sequence>
+        <CountedPosture/>
+        <PostureBuilt at_least="1"/>
+        <Inverter><PostureBuilt at_least="1000"/></Inverter>
+      </Sequence></BehaviorTree></root>"#;
+    let mut options = bt_sot_bridge::example::SessionOptions::default();
+    options.node_plugins.extend(plugin.nodes);
+    let mut s = Session::with_options(
+        xml,
+        Path::new("t.xml"),
+        Arc::new(Panda::new()),
+        Box::new(bt_sot_bridge::runner::SimulatedRobot::new(
+            &Panda::new(),
+            &Panda::NEUTRAL,
+        )),
+        reg,
+        options,
+    )
+    .unwrap();
+    assert_eq!(s.tick_at(0.0).unwrap(), NodeStatus::Success);
+}
+
+/// A plugin node that panics in `tick` gives a tick error naming it, and one whose builder
+/// panics a create error: the host goes on.
+#[test]
+fn a_panicking_plugin_node_is_an_error_not_a_crash() {
+    use bt_core::{Factory, TickMode};
+    let mut f = Factory::new();
+    f.load_plugin(&plugins().join(lib_name("both-kinds-plugin")))
+        .unwrap();
+    f.load_text(
+        r#"<root BTCPP_format="4"><BehaviorTree ID="A"><Panics/></BehaviorTree>
+           <BehaviorTree ID="B"><BadBuilder/></BehaviorTree></root>"#,
+    )
+    .unwrap();
+    let mut tree = f.create_tree(Some("A")).unwrap();
+    let e = tree.tick(TickMode::ExactlyOnce).unwrap_err().to_string();
+    assert!(e.contains("plugin node [Panics] panicked in tick"), "{e}");
+    let e = f.create_tree(Some("B")).err().unwrap().message;
+    assert!(
+        e.contains("the builder of plugin node [BadBuilder] panicked"),
+        "{e}"
+    );
+    // The factory still works.
+    assert!(f.create_tree(Some("A")).is_ok());
+    // A task type whose builder panics: an error at tree creation, naming it.
+    let mut reg = Registry::with_linked();
+    bt_sot_bridge::plugins::load(&plugins().join(lib_name("both-kinds-plugin")), &mut reg).unwrap();
+    let xml = r#"<root BTCPP_format="4"><BehaviorTree ID="T"><PanicTask/></BehaviorTree></root>"#;
+    let e = Session::with_registry(
+        xml,
+        Path::new("t.xml"),
+        Arc::new(Panda::new()),
+        &Panda::NEUTRAL,
+        reg,
+    )
+    .err()
+    .unwrap();
+    assert!(e.contains("the builder of `PanicTask` panicked"), "{e}");
+}
+
+/// `bt-trace run --plugin` (bt-core's tracer, as a library call here) and `sotbt run
+/// --plugin` run trees of plugin nodes; `sotbt models --plugin` lists them.
+#[test]
+fn bt_trace_and_sotbt_load_node_plugins_from_the_command_line() {
+    let lib = plugins().join(lib_name("bt-node-plugin"));
+    let dir = scratch("node-plugin");
+    let tree = dir.join("tree.xml");
+    std::fs::write(
+        &tree,
+        r#"<root BTCPP_format="4"><BehaviorTree ID="M"><Sequence>
+            <CountTo n="3" count="{c}"/>
+            <Negate><IsMultipleOf value="{c}" of="2"/></Negate>
+        </Sequence></BehaviorTree></root>"#,
+    )
+    .unwrap();
+    let (out, code) =
+        bt_core::trace::run(&tree, &["--plugin".to_owned(), lib.display().to_string()]);
+    assert_eq!(code, 0, "{out}");
+    assert!(out.contains("result ticks=3 status=SUCCESS"), "{out}");
+    let (out, code) = bt_core::trace::run(&tree, &[]);
+    assert_eq!(code, 2, "{out}");
+    assert!(out.contains("CountTo"), "{out}");
+
+    let out = sotbt()
+        .arg("run")
+        .arg(&tree)
+        .arg("--plugin")
+        .arg(&lib)
+        .arg("--out")
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("summary status=SUCCESS"), "{text}");
+    let said = format!("{text}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        said.contains(": node CountTo, node IsMultipleOf, node Negate, node RoundRobin"),
+        "{said}"
+    );
+    let out = sotbt()
+        .args(["models", "--plugin"])
+        .arg(&lib)
+        .output()
+        .unwrap();
+    let models = String::from_utf8_lossy(&out.stdout);
+    assert!(models.contains(r#"<Control ID="RoundRobin"/>"#), "{models}");
+    assert!(models.contains(r#"<Decorator ID="Negate"/>"#), "{models}");
 }

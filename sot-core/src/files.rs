@@ -1,4 +1,4 @@
-//! Reading the files a user names (scenes, link configs, robot models, plugins): only regular
+//! Reading the files a user names (scenes, link configs, robot models): only regular
 //! files, and no more than a stated size. A FIFO would block the program on `open` until
 //! something writes to it, and `/dev/zero` would be read until memory runs out; both are an
 //! error naming the file instead.
@@ -16,8 +16,6 @@ use std::path::Path;
 pub const CONFIG_MAX_BYTES: u64 = 16 << 20;
 /// Limit for XML documents (robot models, behaviour trees; meshes are other files): 64 MiB.
 pub const DOCUMENT_MAX_BYTES: u64 = 64 << 20;
-/// Limit for plugin libraries: 1 GiB.
-pub const LIBRARY_MAX_BYTES: u64 = 1 << 30;
 
 /// The bytes of `path` if it is a regular file (a symlink to one is fine) of at most
 /// `max_bytes`; otherwise a message saying why not (without the path: the caller's error
@@ -49,37 +47,6 @@ pub fn read(path: &Path, max_bytes: u64) -> Result<Vec<u8>, String> {
         return Err(format!("more than the {max_bytes} bytes allowed"));
     }
     Ok(data)
-}
-
-/// Opens `path` for reading if it is a regular file of at most `max_bytes`, and returns the
-/// open file with its bytes: a caller that goes on to use the file (a plugin handed to the
-/// system loader through `/proc/self/fd`) uses the very file it checked, not whatever the
-/// path names by then.
-pub fn open_and_read(path: &Path, max_bytes: u64) -> Result<(std::fs::File, Vec<u8>), String> {
-    let meta = std::fs::metadata(path).map_err(|e| e.to_string())?;
-    if !meta.is_file() {
-        return Err("not a regular file (a directory, a FIFO, a socket or a device)".into());
-    }
-    let f = std::fs::File::open(path).map_err(|e| e.to_string())?;
-    // The open file itself: the path may have been swapped since the check above.
-    let meta = f.metadata().map_err(|e| e.to_string())?;
-    if !meta.is_file() {
-        return Err("not a regular file".into());
-    }
-    if meta.len() > max_bytes {
-        return Err(format!(
-            "{} bytes, more than the {max_bytes} allowed",
-            meta.len()
-        ));
-    }
-    let mut data = Vec::with_capacity(usize::try_from(meta.len()).unwrap_or(0));
-    (&f).take(max_bytes + 1)
-        .read_to_end(&mut data)
-        .map_err(|e| e.to_string())?;
-    if data.len() as u64 > max_bytes {
-        return Err(format!("more than the {max_bytes} bytes allowed"));
-    }
-    Ok((f, data))
 }
 
 /// [`read`] as UTF-8 text.

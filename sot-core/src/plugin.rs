@@ -1,33 +1,24 @@
-//! Task types from shared libraries loaded at run time.
+//! Task and robot types from shared libraries loaded at run time.
 //!
 //! `inventory` does not cross a cdylib boundary, so a plugin exports one versioned
 //! `#[repr(C)]` declaration ([`PluginDeclaration`], written by [`export_plugin!`](crate::export_plugin)) whose
-//! register function hands its task types over. The host:
-//! - checks the declaration first (ABI version, rustc version, sot-core version) and refuses a
-//!   mismatch with an error naming both sides;
-//! - never unloads a library (its code stays referenced by the tasks it built);
-//! - keeps panics inside the plugin: registration, builders and task updates run under
-//!   `catch_unwind`, and a panic becomes an error;
-//! - opens the file once and uses that open file throughout (checked from it, loaded through
-//!   `/proc/self/fd/N`), so it cannot be swapped between the check and the load;
-//! - probes it first in a child process (Linux): the loader, the declaration's checks and the
-//!   register function run there, so a corrupt file that crashes the system loader, a NULL in
-//!   the declaration or a register function that crashes kills the child, and the load is an
-//!   error naming the file and the signal ([`PluginError::Crashed`]);
-//! - reads the file before the system loader maps it: on ELF platforms it must be a shared
-//!   object for this machine's architecture, every segment must lie within the file (a
-//!   truncated file would otherwise crash the process with SIGBUS when its pages are touched),
-//!   and the declaration symbol must exist with the size of a [`PluginDeclaration`];
-//! - loads a name without a slash (`libfoo.so`) from the current directory when the file is
-//!   there, rather than from the system's library path.
+//! register function hands its types over. The host checks the declaration first (ABI
+//! version, rustc version, sot-core version) and refuses a mismatch with an error naming both
+//! sides. Loading is [`plugin_host`]'s, the loader bt-core's node plugins share: the file is
+//! checked before the system loader maps it, opened once, and probed in a child process first,
+//! so that a corrupt file or a crashing register function kills the child and the load is an
+//! error naming the file ([`PluginError::Crashed`]). Panics stay inside the plugin:
+//! registration, builders and task updates run under `catch_unwind` in the plugin's own code
+//! (a plugin has its own copy of std, whose panics the host could not catch), and a panic
+//! becomes an error. The library is never unloaded (its code stays referenced by the tasks it built).
 //!
 //! What no check can prevent: loading a library runs its code (its initialisers, then its
-//! register function, in the probe and again in this process). A library that behaves in the
-//! probe and not afterwards, or a malicious one, can still crash the process or do anything
-//! the process may do. Load only files you built or trust.
+//! register function, in the probe and again in this process). Load only files you built or
+//! trust.
 //!
 //! A plugin can register robot types too ([`PluginRegistrar::add_robot_type`]); `sotbt run
-//! --plugin lib.so --robot TYPE:ARG` then drives a robot from the plugin.
+//! --plugin lib.so --robot TYPE:ARG` then drives a robot from the plugin. The same library
+//! may also export bt-core node types (`bt_core::export_bt_plugin!`): `sotbt` loads both.
 //!
 //! ```ignore
 //! // In the plugin crate (crate-type = ["cdylib"]):
@@ -41,14 +32,16 @@ use std::ffi::c_char;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
 
+pub use plugin_host::LoadError;
+
 use crate::error::TaskError;
 use crate::registry::{Registry, RegistryError, RobotTypeDecl, TaskTypeDecl, builder};
 use crate::task::{RowKind, Task, TaskContext, TaskKind, TaskRows};
 
 /// Version of [`PluginDeclaration`]'s layout and of the registration protocol.
 pub const ABI_VERSION: u32 = 2;
-/// The compiler that built this sot-core.
-pub const RUSTC_VERSION: &str = concat!(env!("SOT_CORE_RUSTC_VERSION"), "\0");
+/// The compiler that built this sot-core (and the plugin loader), NUL-terminated.
+pub const RUSTC_VERSION: &str = plugin_host::RUSTC_VERSION;
 /// This sot-core's version.
 pub const SOT_CORE_VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "\0");
 /// The symbol a plugin exports.
@@ -85,9 +78,13 @@ pub struct PluginRegistrar {
 }
 
 impl PluginRegistrar {
-    /// Registers a task type.
+    /// Registers a task type. Its builder and its tasks are guarded: a panic in either
+    /// becomes an error.
     pub fn add_task_type(&mut self, t: TaskTypeDecl) {
-        self.task_types.push(t);
+        // This runs in the plugin (its register function calls it), so the guard is the
+        // plugin's code, with the plugin's copy of std: only that copy can catch the plugin's
+        // panics. The host's `catch_unwind` sees them as foreign exceptions and aborts.
+        self.task_types.push(guarded(t));
     }
     /// Registers a robot type: `--robot NAME:ARG` builds it from `ARG`.
     pub fn add_robot_type(&mut self, r: RobotTypeDecl) {
@@ -138,14 +135,12 @@ pub enum PluginError {
         /// What the loader said.
         message: String,
     },
-    /// The file has no plugin declaration.
-    #[error(
-        "plugin {path}: no symbol SOT_PLUGIN_DECLARATION ({message}); is it built with sot_core::export_plugin!?"
-    )]
+    /// The file has no plugin declaration, or a broken one.
+    #[error("plugin {path}: {message}")]
     Symbol {
         /// The file.
         path: PathBuf,
-        /// What the loader said.
+        /// Which symbol, and what is wrong.
         message: String,
     },
     /// Declaration and host disagree.
@@ -154,7 +149,7 @@ pub enum PluginError {
         /// The file.
         path: PathBuf,
         /// `ABI version`, `rustc version` or `sot-core version`.
-        what: &'static str,
+        what: String,
         /// The plugin's.
         plugin: String,
         /// The host's.
@@ -193,6 +188,37 @@ pub enum PluginError {
     },
 }
 
+impl From<LoadError> for PluginError {
+    fn from(e: LoadError) -> Self {
+        match e {
+            LoadError::Load { path, message } => Self::Load { path, message },
+            LoadError::Symbol { path, message } => Self::Symbol { path, message },
+            LoadError::Mismatch {
+                path,
+                what,
+                plugin,
+                host,
+            } => Self::Mismatch {
+                path,
+                what,
+                plugin,
+                host,
+            },
+            LoadError::Panicked { path } => Self::Panicked { path },
+            LoadError::Declaration { path, message } => Self::Declaration { path, message },
+            LoadError::Crashed { path, message } => Self::Crashed { path, message },
+            // A variant added to the loader: its message says what happened.
+            other => {
+                let message = other.to_string();
+                Self::Load {
+                    path: PathBuf::new(),
+                    message,
+                }
+            }
+        }
+    }
+}
+
 /// What a loaded plugin added.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PluginInfo {
@@ -204,442 +230,13 @@ pub struct PluginInfo {
     pub robot_types: Vec<&'static str>,
 }
 
-/// The file to open: a name without a slash is looked for in the current directory (dlopen
-/// would search the system's library path instead, and not find `libfoo.so` beside the user).
-fn resolve(path: &Path) -> Result<PathBuf, PluginError> {
-    let bare = path.components().count() == 1 && !path.to_string_lossy().contains('/');
-    if !bare {
-        return Ok(path.to_owned());
-    }
-    let here = Path::new(".").join(path);
-    if here.is_file() {
-        Ok(here)
-    } else {
-        Err(PluginError::Load {
-            path: path.to_owned(),
-            message: format!(
-                "no such file in the current directory (give its path, for example ./{0} or \
-                 target/release/{0})",
-                path.display()
-            ),
-        })
-    }
-}
-
-/// An error and the causes it carries (libloading keeps the OS's reason in `source()`).
-fn chain(e: &dyn std::error::Error) -> String {
-    let mut s = e.to_string();
-    let mut cur = e.source();
-    while let Some(c) = cur {
-        let m = c.to_string();
-        if !s.contains(&m) {
-            s.push_str(": ");
-            s.push_str(&m);
-        }
-        cur = c.source();
-    }
-    s
-}
-
-/// Reads the file's headers before the system loader maps it (see the module docs); `data`
-/// is the file's bytes, `path` names it in errors.
-#[cfg(target_os = "linux")]
-fn check_bytes(data: &[u8], path: &Path) -> Result<(), PluginError> {
-    use object::{Object, ObjectSegment, ObjectSymbol};
-    let load = |message: String| PluginError::Load {
-        path: path.to_owned(),
-        message,
-    };
-    let file =
-        object::File::parse(data).map_err(|e| load(format!("not a shared library ({e})")))?;
-    // `object` reads the program and section header tables lazily: check here that the file
-    // covers both, as the system loader assumes.
-    let loads = match object::FileKind::parse(data) {
-        Ok(object::FileKind::Elf64) => {
-            elf_layout::<object::elf::FileHeader64<object::Endianness>>(data)
-        }
-        Ok(object::FileKind::Elf32) => {
-            elf_layout::<object::elf::FileHeader32<object::Endianness>>(data)
-        }
-        _ => Err("not an ELF file".to_owned()),
-    }
-    .map_err(|e| load(format!("truncated or corrupt: {e}")))?;
-    if file.format() != object::BinaryFormat::Elf || file.kind() != object::ObjectKind::Dynamic {
-        return Err(load(format!(
-            "not an ELF shared library (a {:?} {:?} file)",
-            file.format(),
-            file.kind()
-        )));
-    }
-    let host = if cfg!(target_arch = "x86_64") {
-        Some(object::Architecture::X86_64)
-    } else if cfg!(target_arch = "aarch64") {
-        Some(object::Architecture::Aarch64)
-    } else {
-        None
-    };
-    if let Some(host) = host
-        && file.architecture() != host
-    {
-        return Err(load(format!(
-            "built for {:?}, this machine is {host:?}",
-            file.architecture()
-        )));
-    }
-    for seg in file.segments() {
-        let (offset, size) = seg.file_range();
-        if offset
-            .checked_add(size)
-            .is_none_or(|end| end > data.len() as u64)
-        {
-            return Err(load(format!(
-                "truncated or corrupt: a segment covers bytes {offset}..{} but the file has {} \
-                 bytes",
-                offset.saturating_add(size),
-                data.len()
-            )));
-        }
-    }
-    let name = std::str::from_utf8(&DECLARATION_SYMBOL[..DECLARATION_SYMBOL.len() - 1])
-        .unwrap_or("SOT_PLUGIN_DECLARATION");
-    let sym = file
-        .dynamic_symbols()
-        .find(|s| s.name() == Ok(name))
-        .ok_or_else(|| PluginError::Symbol {
-            path: path.to_owned(),
-            message: "not in the dynamic symbol table".into(),
-        })?;
-    let want = std::mem::size_of::<PluginDeclaration>() as u64;
-    let align = std::mem::align_of::<PluginDeclaration>() as u64;
-    if !mapped(&loads, sym.address(), want) || sym.address() % align != 0 {
-        return Err(PluginError::Symbol {
-            path: path.to_owned(),
-            message: format!(
-                "its address {:#x} is outside the loaded segments or not {align}-byte aligned",
-                sym.address()
-            ),
-        });
-    }
-    if sym.size() != want {
-        return Err(PluginError::Symbol {
-            path: path.to_owned(),
-            message: format!(
-                "it is {} bytes, a declaration of this ABI is {want}",
-                sym.size()
-            ),
-        });
-    }
-    Ok(())
-}
-
-/// A `PT_LOAD` segment: (virtual address, size in memory, file offset, size in the file,
-/// `p_flags`).
-#[cfg(target_os = "linux")]
-type Load = (u64, u64, u64, u64, u32);
-
-/// Whether `len` bytes from `addr` lie within one loaded segment.
-#[cfg(target_os = "linux")]
-fn mapped(loads: &[Load], addr: u64, len: u64) -> bool {
-    loads.iter().any(|&(v, m, _, _, _)| {
-        addr >= v
-            && addr
-                .checked_add(len)
-                .is_some_and(|end| end <= v.saturating_add(m))
-    })
-}
-
-/// Checks what the system loader trusts before it maps an ELF file and follows its pointers:
-/// the program and section header tables lie in the file; the loaded segments are in order,
-/// do not overlap, lie in the file and keep offset and address congruent; the segments the
-/// loader reads through (dynamic table, TLS, RELRO, notes) and the addresses in the dynamic
-/// table lie within the loaded segments. Returns the loaded segments.
-#[cfg(target_os = "linux")]
-fn elf_layout<H: object::read::elf::FileHeader<Endian = object::Endianness>>(
-    data: &[u8],
-) -> Result<Vec<Load>, String> {
-    use object::Endian as _;
-    use object::elf;
-    use object::read::elf::{Dyn, ProgramHeader, SectionHeader};
-    let header = H::parse(data).map_err(|e| e.to_string())?;
-    let endian = header.endian().map_err(|e| e.to_string())?;
-    let phdrs = header
-        .program_headers(endian, data)
-        .map_err(|e| format!("program headers: {e}"))?;
-    let sections = header
-        .section_headers(endian, data)
-        .map_err(|e| format!("section headers: {e}"))?;
-    let mut loads: Vec<Load> = Vec::new();
-    for ph in phdrs.iter().filter(|p| p.p_type(endian) == elf::PT_LOAD) {
-        let (v, m, o, f): (u64, u64, u64, u64) = (
-            ph.p_vaddr(endian).into(),
-            ph.p_memsz(endian).into(),
-            ph.p_offset(endian).into(),
-            ph.p_filesz(endian).into(),
-        );
-        let align: u64 = ph.p_align(endian).into();
-        if f > m {
-            return Err(format!(
-                "a segment at {v:#x} has {f} bytes in the file but {m} in memory"
-            ));
-        }
-        if align > 1 && (!align.is_power_of_two() || v.wrapping_sub(o) % align != 0) {
-            return Err(format!("a segment at {v:#x} is misaligned"));
-        }
-        if let Some(&(pv, pm, _, _, _)) = loads.last()
-            && v < pv.saturating_add(pm)
-        {
-            return Err(format!(
-                "the segments at {pv:#x} and {v:#x} overlap or are out of order"
-            ));
-        }
-        loads.push((v, m, o, f, ph.p_flags(endian)));
-    }
-    if loads.is_empty() {
-        return Err("no loadable segment".into());
-    }
-    for ph in phdrs.iter() {
-        let t = ph.p_type(endian);
-        let reads = matches!(
-            t,
-            elf::PT_PHDR
-                | elf::PT_DYNAMIC
-                | elf::PT_TLS
-                | elf::PT_GNU_RELRO
-                | elf::PT_NOTE
-                | elf::PT_GNU_EH_FRAME
-        );
-        let (v, o): (u64, u64) = (ph.p_vaddr(endian).into(), ph.p_offset(endian).into());
-        // A TLS segment's .tbss takes no room in the loaded segment: only its file part must
-        // lie in one.
-        let m: u64 = if t == elf::PT_TLS {
-            ph.p_filesz(endian).into()
-        } else {
-            ph.p_memsz(endian).into()
-        };
-        if reads && m > 0 {
-            let inside = loads.iter().any(|&(lv, lm, lo, _, _)| {
-                v >= lv
-                    && v.checked_add(m).is_some_and(|e| e <= lv.saturating_add(lm))
-                    && v - lv == o.wrapping_sub(lo)
-            });
-            if !inside {
-                return Err(format!(
-                    "a segment of type {t:#x} at {v:#x} is outside the loaded segments"
-                ));
-            }
-        }
-    }
-    // The loader follows the segments, and the code's addresses were laid out with the
-    // sections: every allocated section must sit in a loaded segment at its place.
-    for sh in sections {
-        let flags: u64 = sh.sh_flags(endian).into();
-        let size: u64 = sh.sh_size(endian).into();
-        if flags & u64::from(elf::SHF_ALLOC) == 0 || flags & u64::from(elf::SHF_TLS) != 0 {
-            continue;
-        }
-        let (addr, off): (u64, u64) = (sh.sh_addr(endian).into(), sh.sh_offset(endian).into());
-        let nobits = sh.sh_type(endian) == elf::SHT_NOBITS;
-        // Every allocated section is read; writable and executable ones need segments that
-        // are so.
-        let mut needs = elf::PF_R;
-        if flags & u64::from(elf::SHF_WRITE) != 0 {
-            needs |= elf::PF_W;
-        }
-        if flags & u64::from(elf::SHF_EXECINSTR) != 0 {
-            needs |= elf::PF_X;
-        }
-        let placed = size == 0
-            || loads.iter().any(|&(lv, lm, lo, lf, pf)| {
-                // Sections with contents must come from the file, not the zero-filled tail.
-                let room = if nobits { lm } else { lf };
-                addr >= lv
-                    && addr
-                        .checked_add(size)
-                        .is_some_and(|e| e <= lv.saturating_add(room))
-                    && (nobits || addr - lv == off.wrapping_sub(lo))
-                    && pf & needs == needs
-            });
-        if !placed {
-            return Err(format!(
-                "a section at {addr:#x} ({size} bytes) is not where the loaded segments put it"
-            ));
-        }
-    }
-    let dynamic = phdrs
-        .iter()
-        .find_map(|p| p.dynamic(endian, data).transpose())
-        .ok_or("no dynamic table")?
-        .map_err(|e| format!("dynamic table: {e}"))?;
-    // Tables the loader walks by address and size: the address's entry needs its size's
-    // (glibc reads the size through a NULL pointer otherwise, at load or at exit), and the
-    // whole table must lie in the loaded segments.
-    let value = |tag: u32| {
-        dynamic.iter().find_map(|d| {
-            let t: u64 = d.d_tag(endian).into();
-            (t == u64::from(tag)).then(|| d.d_val(endian).into())
-        })
-    };
-    for (table, size, name) in [
-        (elf::DT_INIT_ARRAY, elf::DT_INIT_ARRAYSZ, "INIT_ARRAY"),
-        (elf::DT_FINI_ARRAY, elf::DT_FINI_ARRAYSZ, "FINI_ARRAY"),
-        (
-            elf::DT_PREINIT_ARRAY,
-            elf::DT_PREINIT_ARRAYSZ,
-            "PREINIT_ARRAY",
-        ),
-        (elf::DT_RELA, elf::DT_RELASZ, "RELA"),
-        (elf::DT_REL, elf::DT_RELSZ, "REL"),
-        (elf::DT_JMPREL, elf::DT_PLTRELSZ, "JMPREL"),
-        (elf::DT_STRTAB, elf::DT_STRSZ, "STRTAB"),
-    ] {
-        let (Some(at), sz) = (value(table), value(size)) else {
-            continue;
-        };
-        let Some(sz): Option<u64> = sz else {
-            return Err(format!("the dynamic table has DT_{name} but not its size"));
-        };
-        if sz > 0 && !mapped(&loads, at, sz) {
-            return Err(format!(
-                "DT_{name} ({sz} bytes at {at:#x}) is outside the loaded segments"
-            ));
-        }
-    }
-    // Every relocation writes where its offset says: it must say a writable loaded
-    // segment (a corrupt offset would otherwise write anywhere in the host, in silence), and
-    // name a symbol the table has.
-    if std::mem::size_of::<H::Word>() == 8 {
-        let symbols = sections
-            .iter()
-            .find(|sh| sh.sh_type(endian) == elf::SHT_DYNSYM)
-            .map_or(0, |sh| {
-                let size: u64 = sh.sh_size(endian).into();
-                size / 24
-            });
-        let file_offset = |addr: u64, len: u64| {
-            loads.iter().find_map(|&(v, _, o, f, _)| {
-                (addr >= v && addr.checked_add(len)? <= v.saturating_add(f)).then(|| o + (addr - v))
-            })
-        };
-        for (table, size) in [
-            (elf::DT_RELA, elf::DT_RELASZ),
-            (elf::DT_JMPREL, elf::DT_PLTRELSZ),
-        ] {
-            let (Some(at), Some(sz)) = (value(table), value(size)) else {
-                continue;
-            };
-            let Some(off) = file_offset(at, sz) else {
-                return Err(format!("relocations at {at:#x} are not in the file"));
-            };
-            let bytes = data
-                .get(off as usize..(off + sz) as usize)
-                .ok_or("relocations past the end of the file")?;
-            for (i, r) in bytes.chunks_exact(24).enumerate() {
-                let word = |k: usize| {
-                    let mut b = [0u8; 8];
-                    b.copy_from_slice(&r[k..k + 8]);
-                    if endian.is_little_endian() {
-                        u64::from_le_bytes(b)
-                    } else {
-                        u64::from_be_bytes(b)
-                    }
-                };
-                let (r_offset, r_info) = (word(0), word(8));
-                let writable = loads.iter().any(|&(v, m, _, _, pf)| {
-                    pf & elf::PF_W != 0
-                        && r_offset >= v
-                        && r_offset
-                            .checked_add(8)
-                            .is_some_and(|e| e <= v.saturating_add(m))
-                });
-                if !writable {
-                    return Err(format!(
-                        "relocation {i} writes at {r_offset:#x}, outside the writable segments"
-                    ));
-                }
-                let sym = r_info >> 32;
-                if sym >= symbols.max(1) {
-                    return Err(format!(
-                        "relocation {i} names symbol {sym}; the table has {symbols}"
-                    ));
-                }
-            }
-        }
-    }
-    for (entry, want, name) in [
-        (elf::DT_RELAENT, 24u64, "RELAENT"),
-        (elf::DT_SYMENT, 24, "SYMENT"),
-    ] {
-        if std::mem::size_of::<H::Word>() == 8
-            && let Some(v) = value(entry)
-            && v != want
-        {
-            return Err(format!("DT_{name} is {v}, expected {want}"));
-        }
-    }
-    for d in dynamic {
-        let tag: u64 = d.d_tag(endian).into();
-        let val: u64 = d.d_val(endian).into();
-        let address = [
-            elf::DT_HASH,
-            elf::DT_GNU_HASH,
-            elf::DT_STRTAB,
-            elf::DT_SYMTAB,
-            elf::DT_RELA,
-            elf::DT_REL,
-            elf::DT_JMPREL,
-            elf::DT_INIT,
-            elf::DT_FINI,
-            elf::DT_INIT_ARRAY,
-            elf::DT_FINI_ARRAY,
-            elf::DT_VERSYM,
-            elf::DT_VERNEED,
-            elf::DT_VERDEF,
-        ]
-        .iter()
-        .any(|&t| u64::from(t) == tag);
-        if address && !mapped(&loads, val, 1) {
-            return Err(format!(
-                "the dynamic entry {tag:#x} points at {val:#x}, outside the loaded segments"
-            ));
-        }
-    }
-    Ok(loads)
-}
-
-/// Other platforms: the loader's own checks only.
-#[cfg(not(target_os = "linux"))]
-fn check_bytes(_data: &[u8], _path: &Path) -> Result<(), PluginError> {
-    Ok(())
-}
+/// sot-core's declaration as the loader looks for it: [`DECLARATION_SYMBOL`], with the size
+/// and alignment of a [`PluginDeclaration`].
+pub const DECLARED: plugin_host::Declared =
+    plugin_host::Declared::of::<PluginDeclaration>("SOT_PLUGIN_DECLARATION");
 
 fn host_str(s: &'static str) -> &'static str {
     s.trim_end_matches('\0')
-}
-
-/// The longest a string of the declaration may be (bytes, before its NUL).
-const MAX_DECLARATION_STRING: usize = 256;
-
-/// A NUL-terminated string of at most [`MAX_DECLARATION_STRING`] bytes at `p`.
-///
-/// # Safety
-/// `p` is NULL or points into the loaded library's memory.
-#[allow(unsafe_code)]
-unsafe fn bounded_cstr(p: *const c_char, field: &str) -> Result<String, String> {
-    if p.is_null() {
-        return Err(format!("{field} is NULL"));
-    }
-    let mut bytes = Vec::new();
-    for i in 0..=MAX_DECLARATION_STRING {
-        // SAFETY: the probe read these same bytes without a fault before the host does.
-        let b = unsafe { *p.add(i) } as u8;
-        if b == 0 {
-            return Ok(String::from_utf8_lossy(&bytes).into_owned());
-        }
-        bytes.push(b);
-    }
-    Err(format!(
-        "{field} has no end within {MAX_DECLARATION_STRING} bytes"
-    ))
 }
 
 /// Reads and checks the declaration at `decl`: the ABI version first, then the other fields
@@ -652,412 +249,62 @@ unsafe fn bounded_cstr(p: *const c_char, field: &str) -> Result<String, String> 
 unsafe fn checked_declaration(
     decl: *const PluginDeclaration,
     path: &Path,
-) -> Result<RegisterFn, PluginError> {
-    let p = || path.to_owned();
-    let broken = |message: String| PluginError::Declaration { path: p(), message };
+) -> Result<RegisterFn, LoadError> {
+    let broken = |message: String| LoadError::Declaration {
+        path: path.to_owned(),
+        message,
+    };
     if decl.is_null() {
         return Err(broken("its address is NULL".into()));
     }
     // SAFETY: the first field is a u32 in every ABI version.
     let abi = unsafe { (*decl).abi_version };
-    if abi != ABI_VERSION {
-        return Err(PluginError::Mismatch {
-            path: p(),
-            what: "ABI version",
-            plugin: abi.to_string(),
-            host: ABI_VERSION.to_string(),
-        });
-    }
-    // SAFETY: the ABI version matches, so the layout is ours.
+    plugin_host::check_version(
+        path,
+        "ABI version",
+        &abi.to_string(),
+        &ABI_VERSION.to_string(),
+    )?;
+    // SAFETY: the ABI version matches, so the layout is ours; the strings are read within
+    // bounds, as the probe read them first.
     let (rustc, core, register) = unsafe {
         (
-            bounded_cstr((*decl).rustc_version, "rustc_version").map_err(broken)?,
-            bounded_cstr((*decl).sot_core_version, "sot_core_version").map_err(broken)?,
+            plugin_host::bounded_cstr((*decl).rustc_version, "rustc_version").map_err(broken)?,
+            plugin_host::bounded_cstr((*decl).sot_core_version, "sot_core_version")
+                .map_err(broken)?,
             (*decl).register,
         )
     };
-    for (what, plugin, host) in [
-        ("rustc version", rustc, host_str(RUSTC_VERSION)),
-        ("sot-core version", core, host_str(SOT_CORE_VERSION)),
-    ] {
-        if plugin != host {
-            return Err(PluginError::Mismatch {
-                path: p(),
-                what,
-                plugin,
-                host: host.to_owned(),
-            });
-        }
-    }
+    plugin_host::check_version(path, "rustc version", &rustc, host_str(RUSTC_VERSION))?;
+    plugin_host::check_version(path, "sot-core version", &core, host_str(SOT_CORE_VERSION))?;
     register.ok_or_else(|| broken("register is NULL".into()))
 }
 
-/// Opens a library with every relocation done at once (`RTLD_NOW`), in the probe as in the
-/// host: a broken relocation then shows while loading, in the probe, not in a later call.
-#[allow(unsafe_code)]
-fn open_library(file: &Path) -> Result<libloading::Library, String> {
-    // SAFETY: loading a library runs its initialisers; see `Registry::load_plugin`.
-    #[cfg(unix)]
-    let lib = unsafe {
-        libloading::os::unix::Library::open(
-            Some(file),
-            libloading::os::unix::RTLD_NOW | libloading::os::unix::RTLD_LOCAL,
-        )
-    }
-    .map(libloading::Library::from);
-    // SAFETY: as above.
-    #[cfg(not(unix))]
-    let lib = unsafe { libloading::Library::new(file) };
-    lib.map_err(|e| chain(&e))
-}
-
-/// The declaration's address in `lib`.
-#[allow(unsafe_code)]
-fn declaration(
-    lib: &libloading::Library,
-    path: &Path,
-) -> Result<*const PluginDeclaration, PluginError> {
-    // SAFETY: the symbol is looked up as a pointer to the declaration; nothing is read
-    // through it here.
-    unsafe {
-        lib.get::<*const PluginDeclaration>(DECLARATION_SYMBOL)
-            .map(|s| *s)
-            .map_err(|e| PluginError::Symbol {
-                path: path.to_owned(),
-                message: chain(&e),
-            })
-    }
-}
-
-/// One plugin load at a time in this process: the probe forks, and a fork taken while
-/// another thread is inside the system loader could leave the child waiting on its lock.
-static LOADING: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-/// The open files of the libraries this process loaded, kept open for its life (the
-/// libraries are never unloaded either). The system loader knows a library by the name it
-/// was opened with, `/proc/self/fd/N`, and returns the library already loaded under a name
-/// it has seen: were `N` closed and reused by the next plugin's file, loading that plugin
-/// would hand back the first one. Keeping `N` open keeps every name unique.
-static LOADED_FILES: std::sync::Mutex<Vec<std::fs::File>> = std::sync::Mutex::new(Vec::new());
-
-/// The probe: the file is loaded in a child process first (fork; dlopen, dlsym, the
-/// declaration's checks and its register function there), which reports back through a pipe.
-/// A corrupt file that crashes the system loader, or a register function that crashes, kills
-/// the child, not the host.
-#[cfg(target_os = "linux")]
-mod probe {
-    use super::{PluginError, PluginRegistrar, checked_declaration, declaration, open_library};
-    use std::path::Path;
-    use std::time::{Duration, Instant};
-
-    /// A probe that has not answered by then is killed and the load refused (a plugin's
-    /// initialiser that never returns, or a loader lock left held at the fork).
-    pub const TIMEOUT: Duration = Duration::from_secs(30);
-
-    /// What the child found, as it crosses the pipe: a tag, then NUL-separated fields.
-    fn encode(r: &Result<(), PluginError>) -> Vec<u8> {
-        let fields: Vec<&str> = match r {
-            Ok(()) => vec!["ok"],
-            Err(PluginError::Load { message, .. }) => vec!["load", message],
-            Err(PluginError::Symbol { message, .. }) => vec!["symbol", message],
-            Err(PluginError::Mismatch {
-                what, plugin, host, ..
-            }) => vec!["mismatch", what, plugin, host],
-            Err(PluginError::Panicked { .. }) => vec!["panicked"],
-            Err(PluginError::Declaration { message, .. }) => vec!["declaration", message],
-            Err(e) => return format!("load\0{e}").into_bytes(),
-        };
-        fields.join("\0").into_bytes()
-    }
-
-    fn decode(bytes: &[u8], path: &Path) -> Result<(), PluginError> {
-        let text = String::from_utf8_lossy(bytes);
-        let f: Vec<&str> = text.split('\0').collect();
-        let p = || path.to_owned();
-        let field = |i: usize| f.get(i).copied().unwrap_or("").to_owned();
-        Err(match f[0] {
-            "ok" => return Ok(()),
-            "symbol" => PluginError::Symbol {
-                path: p(),
-                message: field(1),
-            },
-            "mismatch" => PluginError::Mismatch {
-                path: p(),
-                what: match f.get(1).copied() {
-                    Some("ABI version") => "ABI version",
-                    Some("rustc version") => "rustc version",
-                    _ => "sot-core version",
-                },
-                plugin: field(2),
-                host: field(3),
-            },
-            "panicked" => PluginError::Panicked { path: p() },
-            "declaration" => PluginError::Declaration {
-                path: p(),
-                message: field(1),
-            },
-            "load" => PluginError::Load {
-                path: p(),
-                message: field(1),
-            },
-            _ => PluginError::Crashed {
-                path: p(),
-                message: "the probe process gave no answer".into(),
-            },
-        })
-    }
-
-    /// What the child does: everything the host will do, into a registrar of its own.
+/// Reads sot-core's declaration in `lib`, checks it, and runs its register function: what a
+/// plugin registers, not registered anywhere yet. For a host that loads a library for more
+/// than one core (`plugin_host::load` with [`DECLARED`] among others); then
+/// [`Registry::add_plugin`].
+pub fn collect(lib: &libloading::Library, path: &Path) -> Result<PluginRegistrar, LoadError> {
+    let decl = plugin_host::declaration::<PluginDeclaration>(
+        lib,
+        &DECLARED,
+        path,
+        "is it built with sot_core::export_plugin!?",
+    )?;
+    // SAFETY: `decl` is the declaration symbol of `lib`, which is never unloaded.
     #[allow(unsafe_code)]
-    fn in_child(file: &Path, shown: &Path) -> Result<(), PluginError> {
-        let lib = open_library(file).map_err(|message| PluginError::Load {
-            path: shown.to_owned(),
-            message,
-        })?;
-        let decl = declaration(&lib, shown)?;
-        // SAFETY: `decl` is the declaration symbol of `lib`, which stays loaded (this process
-        // ends right after).
-        let register = unsafe { checked_declaration(decl, shown)? };
-        let mut registrar = PluginRegistrar::default();
-        // SAFETY: the declaration was checked; the registrar is live and exclusive.
-        if unsafe { register(&mut registrar) } != 0 {
-            return Err(PluginError::Panicked {
-                path: shown.to_owned(),
-            });
-        }
-        // The host runs the library's finalisers when it exits (the library is never
-        // unloaded): the probe runs them now, so that a corrupt finaliser table crashes the
-        // probe, not the host at its exit.
-        #[cfg(all(target_env = "gnu", target_pointer_width = "64"))]
-        {
-            let raw: libloading::os::unix::Library = lib.into();
-            // SAFETY: `raw` is a live handle; `run_finalisers` reads the loader's own record
-            // of it.
-            unsafe { run_finalisers(raw.into_raw()) };
-        }
-        #[cfg(not(all(target_env = "gnu", target_pointer_width = "64")))]
-        std::mem::forget(lib);
-        Ok(())
-    }
-
-    /// The start of glibc's `struct link_map` (public in `<link.h>`).
-    #[cfg(all(target_env = "gnu", target_pointer_width = "64"))]
-    #[repr(C)]
-    struct LinkMap {
-        l_addr: usize,
-        l_name: *const std::ffi::c_char,
-        l_ld: *const Dyn,
-    }
-
-    /// `Elf64_Dyn`.
-    #[cfg(all(target_env = "gnu", target_pointer_width = "64"))]
-    #[repr(C)]
-    struct Dyn {
-        d_tag: i64,
-        d_val: u64,
-    }
-
-    /// Runs the library's finalisers as glibc does at exit: `DT_FINI_ARRAY` from its end,
-    /// then `DT_FINI`.
-    ///
-    /// # Safety
-    /// `handle` is a live `dlopen` handle, in a process about to end.
-    #[cfg(all(target_env = "gnu", target_pointer_width = "64"))]
+    let register = unsafe { checked_declaration(decl, path)? };
+    let mut registrar = PluginRegistrar::default();
+    // SAFETY: the declaration was checked; the register function takes an exclusive pointer
+    // to a live registrar and catches its own panics.
     #[allow(unsafe_code)]
-    unsafe fn run_finalisers(handle: *mut std::ffi::c_void) {
-        const DT_NULL: i64 = 0;
-        const DT_FINI: i64 = 13;
-        const DT_FINI_ARRAY: i64 = 26;
-        const DT_FINI_ARRAYSZ: i64 = 28;
-        let mut lm: *const LinkMap = std::ptr::null();
-        // SAFETY: RTLD_DI_LINKMAP writes one pointer.
-        let ok = unsafe {
-            libc::dlinfo(
-                handle,
-                libc::RTLD_DI_LINKMAP,
-                (&raw mut lm).cast::<std::ffi::c_void>(),
-            )
-        };
-        if ok != 0 || lm.is_null() {
-            return;
-        }
-        // SAFETY: the loader's record of a library it loaded; its dynamic table was checked
-        // against the file's loaded segments before the load.
-        unsafe {
-            let base = (*lm).l_addr;
-            let (mut array, mut size, mut fini) = (0u64, 0u64, 0u64);
-            let mut d = (*lm).l_ld;
-            while !d.is_null() && (*d).d_tag != DT_NULL {
-                match (*d).d_tag {
-                    DT_FINI_ARRAY => array = (*d).d_val,
-                    DT_FINI_ARRAYSZ => size = (*d).d_val,
-                    DT_FINI => fini = (*d).d_val,
-                    _ => {}
-                }
-                d = d.add(1);
-            }
-            if array != 0 {
-                let fns = (base + array as usize) as *const Option<unsafe extern "C" fn()>;
-                for i in (0..(size as usize / std::mem::size_of::<usize>())).rev() {
-                    if let Some(f) = *fns.add(i) {
-                        f();
-                    }
-                }
-            }
-            if fini != 0 {
-                let f: unsafe extern "C" fn() = std::mem::transmute(base + fini as usize);
-                f();
-            }
-        }
+    let rc = unsafe { register(&mut registrar) };
+    if rc != 0 {
+        return Err(LoadError::Panicked {
+            path: path.to_owned(),
+        });
     }
-
-    fn signal_name(sig: i32) -> String {
-        let name = match sig {
-            libc::SIGSEGV => "SIGSEGV",
-            libc::SIGBUS => "SIGBUS",
-            libc::SIGABRT => "SIGABRT",
-            libc::SIGILL => "SIGILL",
-            libc::SIGFPE => "SIGFPE",
-            libc::SIGKILL => "SIGKILL",
-            libc::SIGTRAP => "SIGTRAP",
-            _ => return format!("signal {sig}"),
-        };
-        format!("{name} (signal {sig})")
-    }
-
-    /// Probes `file` (the path the loader opens) in a child process; `shown` names it in
-    /// errors.
-    #[allow(unsafe_code)]
-    pub fn run(file: &Path, shown: &Path) -> Result<(), PluginError> {
-        let fail = |message: String| PluginError::Crashed {
-            path: shown.to_owned(),
-            message,
-        };
-        let mut fds = [0i32; 2];
-        // SAFETY: `fds` has room for the two descriptors.
-        if unsafe { libc::pipe2(fds.as_mut_ptr(), libc::O_CLOEXEC) } != 0 {
-            return Err(fail(format!(
-                "cannot start the probe: pipe: {}",
-                std::io::Error::last_os_error()
-            )));
-        }
-        let (rd, wr) = (fds[0], fds[1]);
-        // SAFETY: the child only loads the library, writes to the pipe and `_exit`s; it never
-        // returns into the host's code.
-        let pid = unsafe { libc::fork() };
-        if pid < 0 {
-            // SAFETY: both are our descriptors.
-            unsafe {
-                libc::close(rd);
-                libc::close(wr);
-            }
-            return Err(fail(format!(
-                "cannot start the probe: fork: {}",
-                std::io::Error::last_os_error()
-            )));
-        }
-        if pid == 0 {
-            // SAFETY: in the child: close our copy of the read end, answer, and leave without
-            // running the host's exit handlers.
-            unsafe {
-                libc::close(rd);
-                let r = std::panic::catch_unwind(|| in_child(file, shown)).unwrap_or_else(|_| {
-                    Err(PluginError::Panicked {
-                        path: shown.to_owned(),
-                    })
-                });
-                let msg = encode(&r);
-                let mut off = 0;
-                while off < msg.len() {
-                    let n = libc::write(wr, msg[off..].as_ptr().cast(), msg.len() - off);
-                    if n <= 0 {
-                        break;
-                    }
-                    off += n as usize;
-                }
-                libc::_exit(0);
-            }
-        }
-        // SAFETY: the parent's copy of the write end: closed, so that the read sees EOF
-        // when the child is gone.
-        unsafe { libc::close(wr) };
-        let start = Instant::now();
-        let mut answer = Vec::new();
-        let mut timed_out = false;
-        loop {
-            let left = TIMEOUT.saturating_sub(start.elapsed());
-            if left.is_zero() {
-                timed_out = true;
-                break;
-            }
-            let mut pfd = libc::pollfd {
-                fd: rd,
-                events: libc::POLLIN,
-                revents: 0,
-            };
-            let ms = left.as_millis().min(1000) as i32;
-            // SAFETY: one valid pollfd.
-            let n = unsafe { libc::poll(&mut pfd, 1, ms) };
-            if n < 0 {
-                if std::io::Error::last_os_error().kind() == std::io::ErrorKind::Interrupted {
-                    continue;
-                }
-                break;
-            }
-            if n == 0 {
-                continue;
-            }
-            let mut buf = [0u8; 4096];
-            // SAFETY: `buf` is writable for its length.
-            let k = unsafe { libc::read(rd, buf.as_mut_ptr().cast(), buf.len()) };
-            if k <= 0 {
-                break;
-            }
-            answer.extend_from_slice(&buf[..k as usize]);
-        }
-        // SAFETY: our descriptor; the child is ours to kill and reap.
-        unsafe {
-            libc::close(rd);
-            if timed_out {
-                libc::kill(pid, libc::SIGKILL);
-            }
-        }
-        let mut status = 0;
-        loop {
-            // SAFETY: `pid` is our child.
-            let r = unsafe { libc::waitpid(pid, &mut status, 0) };
-            if r == pid {
-                break;
-            }
-            if std::io::Error::last_os_error().kind() != std::io::ErrorKind::Interrupted {
-                return Err(fail(format!(
-                    "waiting for the probe: {}",
-                    std::io::Error::last_os_error()
-                )));
-            }
-        }
-        if timed_out {
-            return Err(fail(format!(
-                "loading it in the probe process did not finish within {} s",
-                TIMEOUT.as_secs()
-            )));
-        }
-        if libc::WIFSIGNALED(status) {
-            return Err(fail(format!(
-                "loading it killed the probe process with {}: the file is corrupt, or its \
-                 initialisers, register function or finalisers crash",
-                signal_name(libc::WTERMSIG(status))
-            )));
-        }
-        if answer.is_empty() {
-            return Err(fail(format!(
-                "the probe process exited with status {} without an answer (the plugin's \
-                 code ended the process)",
-                libc::WEXITSTATUS(status)
-            )));
-        }
-        decode(&answer, shown)
-    }
+    Ok(registrar)
 }
 
 impl Registry {
@@ -1070,48 +317,22 @@ impl Registry {
     /// the file and say why (the OS's reason when the loader refused it, the signal when the
     /// probe crashed).
     pub fn load_plugin(&mut self, path: &Path) -> Result<PluginInfo, PluginError> {
+        let registrar = plugin_host::load(path, &[DECLARED], &|lib, _| collect(lib, path))?;
+        self.add_plugin(registrar, path)
+    }
+
+    /// Registers what a plugin's register function handed over ([`collect`]); `path` names
+    /// the plugin in errors. The task types come guarded ([`PluginRegistrar::add_task_type`]).
+    pub fn add_plugin(
+        &mut self,
+        registrar: PluginRegistrar,
+        path: &Path,
+    ) -> Result<PluginInfo, PluginError> {
         let p = || path.to_owned();
-        let file = resolve(path)?;
-        let (opened, data) = crate::files::open_and_read(&file, crate::files::LIBRARY_MAX_BYTES)
-            .map_err(|message| PluginError::Load { path: p(), message })?;
-        check_bytes(&data, path)?;
-        drop(data);
-        #[cfg(target_os = "linux")]
-        let file = {
-            use std::os::fd::AsRawFd as _;
-            PathBuf::from(format!("/proc/self/fd/{}", opened.as_raw_fd()))
-        };
-        let _one_at_a_time = LOADING
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        #[cfg(target_os = "linux")]
-        probe::run(&file, path)?;
-        // SAFETY (of what follows): loading a library runs its initialisers. The user asked
-        // for this file by name; it is the documented way to extend the framework (see the
-        // module docs for what no check can prevent).
-        let lib =
-            open_library(&file).map_err(|message| PluginError::Load { path: p(), message })?;
-        // Loaded, so known to the system loader by the descriptor's name from now on.
-        LOADED_FILES
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner)
-            .push(opened);
-        let decl = declaration(&lib, path)?;
-        // SAFETY: `decl` is the declaration symbol of `lib`, which is never unloaded.
-        #[allow(unsafe_code)]
-        let register = unsafe { checked_declaration(decl, path)? };
-        let mut registrar = PluginRegistrar::default();
-        // SAFETY: the declaration was checked; the register function takes an exclusive
-        // pointer to a live registrar and catches its own panics.
-        #[allow(unsafe_code)]
-        let rc = unsafe { register(&mut registrar) };
-        if rc != 0 {
-            return Err(PluginError::Panicked { path: p() });
-        }
         let mut names = Vec::new();
         for t in registrar.task_types {
             names.push(t.name);
-            self.register_task_type(guarded(t))
+            self.register_task_type(t)
                 .map_err(|source| PluginError::Registry { path: p(), source })?;
         }
         let mut robots = Vec::new();
@@ -1120,8 +341,6 @@ impl Registry {
             self.register_robot_type(r)
                 .map_err(|source| PluginError::Registry { path: p(), source })?;
         }
-        // The plugin's code is referenced by the tasks and robots it builds: never unload it.
-        std::mem::forget(lib);
         Ok(PluginInfo {
             path: p(),
             task_types: names,
@@ -1188,30 +407,29 @@ impl Task for Guarded {
 
 #[cfg(test)]
 mod tests {
+    #![allow(clippy::unwrap_used)]
     use super::*;
 
-    /// libloading keeps the system's reason in `source()`; the message must carry it.
+    /// The loader's errors keep their kind and their text as sot-core's.
     #[test]
-    fn load_errors_keep_the_os_reason() {
-        #[allow(unsafe_code)]
-        // SAFETY: the file does not exist: nothing is loaded.
-        let e = unsafe { libloading::Library::new("/nonexistent/libnothing.so") }.unwrap_err();
-        let bare = e.to_string();
-        let full = chain(&e);
-        assert!(full.starts_with(&bare), "{full}");
-        assert!(
-            full.contains("No such file") || full.contains("cannot open"),
-            "{full}"
-        );
+    fn loader_errors_become_plugin_errors_unchanged() {
+        let e = LoadError::Mismatch {
+            path: "a.so".into(),
+            what: "ABI version".into(),
+            plugin: "9".into(),
+            host: "2".into(),
+        };
+        let text = e.to_string();
+        let p = PluginError::from(e);
+        assert!(matches!(p, PluginError::Mismatch { ref what, .. } if what == "ABI version"));
+        assert_eq!(p.to_string(), text);
     }
 
     #[test]
-    fn a_bare_name_is_looked_for_here_only() {
-        let e = resolve(Path::new("libnot-here-at-all.so")).unwrap_err();
+    fn a_missing_file_is_named() {
+        let e = Registry::empty()
+            .load_plugin(Path::new("libnot-here-at-all.so"))
+            .unwrap_err();
         assert!(e.to_string().contains("current directory"), "{e}");
-        assert_eq!(
-            resolve(Path::new("dir/lib.so")).unwrap(),
-            PathBuf::from("dir/lib.so")
-        );
     }
 }

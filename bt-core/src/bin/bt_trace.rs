@@ -10,6 +10,8 @@ const RUN_OPTIONS: &str =
     "Options after TREE.xml (the conformance contract, passed through as they are):
   --max-ticks K          tick at most K times (default 100)
   --tree ID              create tree ID instead of the main tree
+  --plugin FILE.so       register the node types of a node plugin first (repeatable;
+                         a name without a slash is looked for in the current directory)
   --max-nodes N          refuse a tree of more than N nodes (default: none; the tree's
                          nodes are bounded by memory, 1 GiB)
   --mode exactly|once    tickExactlyOnce (default) or tickOnce
@@ -67,8 +69,13 @@ enum Command {
         )]
         options: Vec<String>,
     },
-    /// Print the TreeNodesModel XML of every built-in node (for Groot2).
-    Models,
+    /// Print the TreeNodesModel XML of every built-in node (for Groot2), and of the nodes of
+    /// the plugins named.
+    Models {
+        /// A node plugin whose node types to list too (repeatable).
+        #[arg(long = "plugin", value_name = "FILE.so")]
+        plugins: Vec<String>,
+    },
 }
 
 fn main() -> ExitCode {
@@ -90,10 +97,16 @@ fn main() -> ExitCode {
             print!("{text}");
             ExitCode::from(code)
         }
-        Command::Models => {
-            print!("{}", bt_core::trace::models());
-            ExitCode::SUCCESS
-        }
+        Command::Models { plugins } => match bt_core::trace::models_with(&plugins) {
+            Ok(text) => {
+                print!("{text}");
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("bt-trace models: {e}");
+                ExitCode::from(2)
+            }
+        },
         Command::Bench { scaling: true, .. } => {
             let defs = bt_core::trace::definitions_scaling(&[10_000, 20_000, 40_000], 3);
             match bt_core::trace::loading_scaling(&[1_000, 10_000, 100_000], 5)

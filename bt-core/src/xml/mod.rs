@@ -274,6 +274,11 @@ impl Factory {
         Ok(())
     }
 
+    /// Whether a node type named `id` is registered (`SubTree` always is).
+    pub fn is_registered(&self, id: &str) -> bool {
+        self.index.contains_key(id) || id == "SubTree"
+    }
+
     /// The limits trees are loaded and created within.
     pub fn limits(&self) -> &Limits {
         &self.limits

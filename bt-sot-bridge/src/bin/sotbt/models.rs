@@ -16,7 +16,7 @@ pub(crate) struct SceneArgs {
 /// The arguments of `sotbt models`.
 #[derive(clap::Args)]
 pub(crate) struct ModelsArgs {
-    /// Load task types from a plugin shared library (repeatable).
+    /// Load task and robot types, and node types, from a plugin shared library (repeatable).
     #[arg(long = "plugin", value_name = "PATH")]
     pub(crate) plugins: Vec<std::path::PathBuf>,
 }
@@ -60,8 +60,9 @@ pub(crate) fn draw_scene(
 
 pub(crate) fn models(plugins: &[std::path::PathBuf]) -> Result<(), String> {
     let mut registry = sot_core::registry::Registry::with_linked();
+    let mut nodes = Vec::new();
     for p in plugins {
-        registry.load_plugin(p).map_err(|e| e.to_string())?;
+        nodes.extend(bt_sot_bridge::plugins::load(p, &mut registry)?.nodes);
     }
     let stack = bt_sot_bridge::stack::SharedStack::new();
     let bridge = bt_sot_bridge::nodes::Bridge {
@@ -76,6 +77,9 @@ pub(crate) fn models(plugins: &[std::path::PathBuf]) -> Result<(), String> {
     bt_sot_bridge::hardware::register(&mut f, &hw, &bridge.clock).map_err(|e| e.message)?;
     bt_sot_bridge::objects::register(&mut f, &bridge.robot, &hw, &bridge.clock)
         .map_err(|e| e.message)?;
+    for (path, n) in nodes {
+        f.add_plugin(n, &path).map_err(|e| e.to_string())?;
+    }
     say_raw!("{}", f.tree_nodes_model_document());
     Ok(())
 }

@@ -34,11 +34,15 @@ pub(crate) struct RunArgs {
     /// Run the BT and the SoT on two threads in real time instead of lockstep.
     #[arg(long)]
     pub(crate) threaded: bool,
-    /// Load task and robot types from a plugin shared library (repeatable). A name without
-    /// a slash is looked for in the current directory. Loading a library runs its code:
-    /// load only files you trust.
+    /// Load task and robot types, and behaviour-tree node types, from a plugin shared
+    /// library (repeatable). A name without a slash is looked for in the current directory.
+    /// Loading a library runs its code: load only files you trust.
     #[arg(long = "plugin", value_name = "PATH")]
     pub(crate) plugins: Vec<std::path::PathBuf>,
+    /// Refuse a tree of more than N nodes (default: no count; the tree's nodes are bounded by
+    /// the memory they take, 1 GiB).
+    #[arg(long, value_name = "N")]
+    pub(crate) max_nodes: Option<usize>,
     /// The robot driver: `kinematic` (integrates qdot; the default) or `physics` (the
     /// rapier3d-f64 world: the Panda with dynamics and torque limits, the Franka Hand,
     /// the table, ramp and cube, and the camera; Panda only).
@@ -76,6 +80,7 @@ pub(crate) fn command(a: RunArgs) -> Result<u8, String> {
         out: &a.out,
         threaded: a.threaded,
         plugins: &a.plugins,
+        max_nodes: a.max_nodes,
         sim: a.sim,
         scene: a.scene.as_deref(),
         seed: a.seed,
@@ -96,6 +101,7 @@ pub(crate) struct RunSettings<'a> {
     pub(crate) out: &'a std::path::Path,
     pub(crate) threaded: bool,
     pub(crate) plugins: &'a [std::path::PathBuf],
+    pub(crate) max_nodes: Option<usize>,
     pub(crate) sim: SimKind,
     pub(crate) scene: Option<&'a std::path::Path>,
     pub(crate) seed: u64,
@@ -189,11 +195,17 @@ pub(crate) fn run_tree(mut a: RunSettings<'_>) -> Result<u8, String> {
         ));
     }
     let mut registry = sot_core::registry::Registry::with_linked();
+    let mut options = example::SessionOptions {
+        limits: a.max_nodes.map(|n| bt_core::Limits {
+            max_nodes: n,
+            ..bt_core::Limits::default()
+        }),
+        ..example::SessionOptions::default()
+    };
     for p in a.plugins {
-        let info = registry.load_plugin(p).map_err(|e| e.to_string())?;
-        let mut types: Vec<String> = info.task_types.iter().map(|t| (*t).to_owned()).collect();
-        types.extend(info.robot_types.iter().map(|r| format!("robot {r}")));
-        say!("plugin {}: {}", p.display(), types.join(", "));
+        let plugin = bt_sot_bridge::plugins::load(p, &mut registry)?;
+        say!("plugin {}: {}", p.display(), plugin.describe());
+        options.node_plugins.extend(plugin.nodes);
     }
     let model_spec = network_model(network.as_ref()).unwrap_or(a.robot);
     let (robot, q0): (Arc<dyn RobotModel>, Vec<f64>) = robot_and_q0(&registry, model_spec, a.q0)?;
@@ -201,7 +213,7 @@ pub(crate) fn run_tree(mut a: RunSettings<'_>) -> Result<u8, String> {
     let (mut session, world) = if let Some(net) = &network {
         let driver = network_connect(net, robot.dof())?;
         (
-            Session::with_driver(&xml, &file, robot, driver, registry)
+            Session::with_options(&xml, &file, robot, driver, registry, options)
                 .map_err(|e| unknown_node_hint(e, a.plugins))?,
             "networked (Zenoh)",
         )
@@ -215,7 +227,7 @@ pub(crate) fn run_tree(mut a: RunSettings<'_>) -> Result<u8, String> {
             .map_err(|(field, msg)| format!("--q0: {field}: {msg}"))?;
         let world = sot_sim::SimWorld::new(sc, a.seed).map_err(|e| e.to_string())?;
         (
-            Session::with_driver(&xml, &file, robot, Box::new(world), registry)
+            Session::with_options(&xml, &file, robot, Box::new(world), registry, options)
                 .map_err(|e| unknown_node_hint(e, a.plugins))?,
             "physics world",
         )
@@ -223,8 +235,9 @@ pub(crate) fn run_tree(mut a: RunSettings<'_>) -> Result<u8, String> {
         if a.scene.is_some() {
             return Err("--scene needs --sim physics".into());
         }
+        let sim = Box::new(bt_sot_bridge::runner::SimulatedRobot::new(&*robot, &q0));
         (
-            Session::with_registry(&xml, &file, robot, &q0, registry)
+            Session::with_options(&xml, &file, robot, sim, registry, options)
                 .map_err(|e| unknown_node_hint(e, a.plugins))?,
             "simulated",
         )

@@ -1,6 +1,6 @@
-//! Records the compiler version, so that a plugin and its host can check they agree: task
-//! objects cross the plugin boundary as Rust trait objects, which only one compiler version
-//! lays out the same way.
+//! Records the compiler version, so that a plugin and its host can check they agree: what
+//! crosses a plugin boundary are Rust trait objects, which only one compiler version lays out
+//! the same way.
 use std::process::Command;
 
 fn main() {
@@ -12,6 +12,6 @@ fn main() {
         .and_then(|o| String::from_utf8(o.stdout).ok())
         .map(|s| s.trim().to_owned())
         .unwrap_or_else(|| "unknown rustc".into());
-    println!("cargo:rustc-env=SOT_CORE_RUSTC_VERSION={version}");
+    println!("cargo:rustc-env=PLUGIN_HOST_RUSTC_VERSION={version}");
     println!("cargo:rerun-if-env-changed=RUSTC");
 }
