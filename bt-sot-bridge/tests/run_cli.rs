@@ -724,3 +724,28 @@ fn the_report_names_busy_nodes_the_end_and_each_goals_threshold() {
     assert!(s.contains("then the tree ended in FAILURE at t = "), "{s}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `--max-nodes N` refuses a larger tree before anything runs, naming the file, line and
+/// column where the count ran out; at the tree's own size it runs.
+#[test]
+fn max_nodes_bounds_the_tree_from_the_command_line() {
+    let dir = scratch("max-nodes");
+    let tree = write_tree(
+        &dir,
+        "<Sequence><AlwaysSuccess/><AlwaysSuccess/><AlwaysSuccess/></Sequence>",
+    );
+    let t = tree.display().to_string();
+    let out = dir.display().to_string();
+    let (c, _, e) = run(&[&t, "--max-nodes", "3", "--out", &out]);
+    assert_eq!(c, 2, "{e}");
+    assert!(
+        e.contains("tree.xml:3:") && e.contains("more than 3 nodes"),
+        "{e}"
+    );
+    let (c, o, e) = run(&[&t, "--max-nodes", "4", "--out", &out]);
+    assert_eq!(c, 0, "{o}{e}");
+    assert!(o.contains("summary status=SUCCESS"), "{o}");
+    let (c, _, e) = run(&[&t, "--max-nodes", "lots"]);
+    assert_eq!(c, 2, "{e}");
+    assert!(e.contains("--max-nodes"), "{e}");
+}
