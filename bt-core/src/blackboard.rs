@@ -370,6 +370,15 @@ impl Blackboards {
         Ok(())
     }
 
+    /// Whether the blackboard named `name` has a parent (a subtree instance's), `None` if
+    /// there is no such blackboard.
+    pub fn board_has_parent(&self, name: &str) -> Option<bool> {
+        self.boards
+            .iter()
+            .find(|b| b.name == name)
+            .map(|b| b.parent.is_some())
+    }
+
     /// The entries of the blackboard named `name` (a subtree's instance name, the root tree's
     /// ID), sorted by key; `None` if there is no such blackboard.
     pub fn board_entries(&self, name: &str) -> Option<Vec<(String, Option<Value>)>> {

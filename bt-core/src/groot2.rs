@@ -39,6 +39,8 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use zeromq::{Socket, SocketRecv, SocketSend, ZmqMessage};
 
+mod nlohmann;
+
 use crate::log::status_byte;
 use crate::tree::{Event, TickHooks};
 use crate::{Factory, NodeStatus, SharedBlackboards, Tree, Value};
@@ -296,10 +298,24 @@ impl Groot2Publisher {
             address: format!("{host}:{port}"),
             reason: "the publisher needs port + 1".into(),
         })?;
+        // BehaviorTree.CPP's order: tree instance by tree instance, as they were created
+        // (their blackboards were too), each one's nodes in uid order.
+        let mut order: Vec<(usize, u32, NodeStatus)> = tree
+            .core
+            .nodes
+            .iter()
+            .map(|node| (node.bb, node.uid, node.status))
+            .collect();
+        order.sort_unstable_by_key(|&(bb, uid, _)| (bb, uid));
         let mut status = Vec::with_capacity(3 * n);
-        for info in tree.nodes() {
-            status.extend_from_slice(&(info.uid as u16).to_le_bytes());
-            status.push(status_byte(info.status));
+        // Where each uid's status byte is in `status`.
+        let mut slot = vec![0usize; n];
+        for (_, uid, st) in order {
+            if let Some(s) = (uid as usize).checked_sub(1).and_then(|i| slot.get_mut(i)) {
+                *s = status.len() + 2;
+            }
+            status.extend_from_slice(&(uid as u16).to_le_bytes());
+            status.push(status_byte(st));
         }
         let (reached, reached_rx) = std::sync::mpsc::channel();
         let shared = Arc::new(Shared {
@@ -362,7 +378,7 @@ impl Groot2Publisher {
                 uid, prev, status, ..
             } = ev
             {
-                let Some(i) = (*uid as usize).checked_sub(1) else {
+                let Some(&at) = (*uid as usize).checked_sub(1).and_then(|i| slot.get(i)) else {
                     return;
                 };
                 let byte = if *status == NodeStatus::Idle {
@@ -370,7 +386,7 @@ impl Groot2Publisher {
                 } else {
                     status_byte(*status)
                 };
-                if let Some(b) = lock(&obs.status).get_mut(3 * i + 2) {
+                if let Some(b) = lock(&obs.status).get_mut(at) {
                     *b = byte;
                 }
                 if obs.recording.load(Ordering::Acquire) {
@@ -561,26 +577,28 @@ impl Served {
     }
 
     fn json(req: &ZmqMessage) -> Result<serde_json::Value, String> {
-        serde_json::from_str(&Self::part2(req)?).map_err(|e| e.to_string())
+        nlohmann::parse(&Self::part2(req)?)
     }
 
-    fn uid_of(&self, j: &serde_json::Value) -> Result<u16, String> {
-        let uid = j
-            .get("uid")
-            .and_then(serde_json::Value::as_u64)
-            .ok_or("missing [uid]")?;
-        match u16::try_from(uid) {
-            Ok(u) if (1..=self.uids).contains(&usize::from(u)) => Ok(u),
-            _ => Err("Node ID not found".into()),
-        }
+    /// Whether `uid` names a node of the tree.
+    fn known(&self, uid: u16) -> bool {
+        (1..=self.uids).contains(&usize::from(uid))
     }
 
-    fn position_of(j: &serde_json::Value) -> Result<Position, String> {
-        match j.get("position").and_then(serde_json::Value::as_i64) {
-            Some(0) => Ok(Position::Pre),
-            Some(1) => Ok(Position::Post),
-            _ => Err("missing or bad [position]".into()),
-        }
+    /// `uid` and `position` of a request, read (and their errors worded) as BehaviorTree.CPP
+    /// reads them: `json.at("uid").get<uint16_t>()`, then the position; any position but 0
+    /// is a post-tick hook there.
+    fn hook_key(j: &serde_json::Value) -> Result<(Position, u16), String> {
+        let uid = nlohmann::get_u16(nlohmann::at(j, "uid")?)?;
+        let position = Self::position(nlohmann::at(j, "position")?)?;
+        Ok((position, uid))
+    }
+
+    fn position(v: &serde_json::Value) -> Result<Position, String> {
+        Ok(match nlohmann::get_int(v)? {
+            0 => Position::Pre,
+            _ => Position::Post,
+        })
     }
 
     fn body(&self, kind: u8, req: &ZmqMessage) -> Result<Option<Vec<u8>>, String> {
@@ -603,7 +621,11 @@ impl Served {
             }
             request::HOOK_REMOVE => {
                 let j = Self::json(req)?;
-                let key = (Self::position_of(&j)?, self.uid_of(&j)?);
+                let (position, uid) = Self::hook_key(&j)?;
+                if !self.known(uid) {
+                    return Err("Node ID not found".into());
+                }
+                let key = (position, uid);
                 let mut hooks = lock(&shared.hooks);
                 let h = hooks.remove(&key).ok_or("Node ID not found")?;
                 shared.hook_count.store(hooks.len(), Ordering::Release);
@@ -613,16 +635,19 @@ impl Served {
             }
             request::BREAKPOINT_UNLOCK => {
                 let j = Self::json(req)?;
-                let key = (Self::position_of(&j)?, self.uid_of(&j)?);
-                let desired = match j.get("desired_status").and_then(|v| v.as_str()) {
-                    Some("SUCCESS") => NodeStatus::Success,
-                    Some("FAILURE") => NodeStatus::Failure,
+                // In BehaviorTree.CPP's order: uid, desired status, position, removal.
+                let uid = nlohmann::get_u16(nlohmann::at(&j, "uid")?)?;
+                let desired = match nlohmann::get_str(nlohmann::at(&j, "desired_status")?)? {
+                    "SUCCESS" => NodeStatus::Success,
+                    "FAILURE" => NodeStatus::Failure,
                     _ => NodeStatus::Skipped,
                 };
-                let remove = j
-                    .get("remove_when_done")
-                    .and_then(serde_json::Value::as_bool)
-                    .ok_or("missing [remove_when_done]")?;
+                let position = Self::position(nlohmann::at(&j, "position")?)?;
+                let remove = nlohmann::get_bool(nlohmann::at(&j, "remove_when_done")?)?;
+                if !self.known(uid) {
+                    return Err("Node ID not found".into());
+                }
+                let key = (position, uid);
                 let h = lock(&shared.hooks)
                     .get(&key)
                     .cloned()
@@ -698,21 +723,25 @@ impl Served {
         })
     }
 
+    /// One hook of a `HOOK_INSERT`, as BehaviorTree.CPP's: uid and position read first, then
+    /// every field (`enabled`, `uid`, `once`, `mode`, `position`, `desired_status`, errors
+    /// worded as nlohmann's); a hook on a uid the tree does not have is accepted and dropped.
     fn insert_hook(&self, j: &serde_json::Value) -> Result<(), String> {
-        let uid = self.uid_of(j)?;
-        let position = Self::position_of(j)?;
-        let field = |k: &str| j.get(k).ok_or(format!("missing [{k}]"));
-        let enabled = field("enabled")?.as_bool().ok_or("bad [enabled]")?;
-        let once = field("once")?.as_bool().ok_or("bad [once]")?;
-        let mode = match field("mode")?.as_i64() {
-            Some(0) => Mode::Breakpoint,
-            Some(1) => Mode::Replace,
-            _ => return Err("bad [mode]".into()),
+        let (position, uid) = Self::hook_key(j)?;
+        let enabled = nlohmann::get_bool(nlohmann::at(j, "enabled")?)?;
+        nlohmann::get_u16(nlohmann::at(j, "uid")?)?;
+        let once = nlohmann::get_bool(nlohmann::at(j, "once")?)?;
+        let mode = match nlohmann::get_int(nlohmann::at(j, "mode")?)? {
+            0 => Mode::Breakpoint,
+            _ => Mode::Replace,
         };
-        let desired = field("desired_status")?
-            .as_str()
-            .and_then(NodeStatus::parse)
-            .ok_or("bad [desired_status]")?;
+        Self::position(nlohmann::at(j, "position")?)?;
+        let text = nlohmann::get_str(nlohmann::at(j, "desired_status")?)?;
+        let desired = NodeStatus::parse(text)
+            .ok_or_else(|| format!("Cannot convert this to NodeStatus: {text}"))?;
+        if !self.known(uid) {
+            return Ok(());
+        }
         let mut hooks = lock(&self.shared.hooks);
         if let Some(h) = hooks.get(&(position, uid)) {
             let mut st = lock(&h.state);
@@ -753,12 +782,38 @@ impl Served {
 
     /// The named blackboards as MessagePack: `{name: {key: value, …}, …}`, names that are
     /// not blackboards of this tree left out.
+    /// The blackboards named in `names` (`;`-separated), MessagePack, as BehaviorTree.CPP's
+    /// `generateBlackboardsDump`: one map from name to entries, keys sorted (nlohmann's
+    /// objects are), unknown names left out, `nil` when none is known; a subtree's blackboard
+    /// brings its root blackboard along as `ROOT`.
     fn blackboards(&self, names: &str) -> Result<Vec<u8>, String> {
+        const ROOT: &str = "ROOT";
         let bbs = self.bbs.lock();
-        let mut boards = Vec::new();
-        for name in names.split(';').filter(|n| !n.is_empty()) {
-            if let Some(entries) = bbs.board_entries(name) {
-                boards.push((name.to_owned(), entries));
+        let mut boards: std::collections::BTreeMap<String, Vec<(String, Option<Value>)>> =
+            std::collections::BTreeMap::new();
+        let mut root_exported = false;
+        for name in crate::value::split_list(names) {
+            let (Some(entries), Some(has_parent)) =
+                (bbs.board_entries(name), bbs.board_has_parent(name))
+            else {
+                continue;
+            };
+            if name == ROOT && (has_parent || root_exported) {
+                return Err("blackboard dump request uses reserved name [ROOT] together with                             an external root blackboard export"
+                    .into());
+            }
+            boards.insert(name.to_owned(), entries);
+            if has_parent && !root_exported {
+                if boards.contains_key(ROOT) {
+                    return Err("blackboard dump request would overwrite subtree [ROOT] with                                 an external root blackboard export"
+                        .into());
+                }
+                let root = bbs.name(0).to_owned();
+                boards.insert(
+                    ROOT.to_owned(),
+                    bbs.board_entries(&root).unwrap_or_default(),
+                );
+                root_exported = true;
             }
         }
         drop(bbs);
@@ -767,6 +822,11 @@ impl Served {
             r.map(|_| ()).map_err(|e| e.to_string())
         }
         let mut out = Vec::new();
+        if boards.is_empty() {
+            // nlohmann's empty `json()` is null.
+            w(rmp::encode::write_nil(&mut out))?;
+            return Ok(out);
+        }
         w(rmp::encode::write_map_len(&mut out, boards.len() as u32))?;
         for (name, entries) in boards {
             w(rmp::encode::write_str(&mut out, &name))?;

@@ -126,36 +126,41 @@ impl Factory {
 }
 
 impl Tree {
-    /// The instantiated tree as XML, one `<BehaviorTree>` per tree instance, every node with
-    /// its `name`, its ports and `_uid`: the header Groot2 expects in a `.btlog`.
+    /// The instantiated tree as XML, one `<BehaviorTree>` per tree instance in the order they
+    /// were created, every node with its `name` (a SubTree with its `_fullpath` instead), its
+    /// ports and `_uid`: BehaviorTree.CPP's `WriteTreeToXML` with metadata, the header Groot2
+    /// expects in a `.btlog` and in its tree reply.
     pub fn instance_xml(&self) -> String {
         let mut out = String::new();
-        let mut pending = vec![(
-            self.root,
-            String::new(),
-            self.core.nodes[self.root].type_id.clone(),
-        )];
-        let main_id = self.core.bbs.lock().name(0).to_owned();
-        pending[0].2 = main_id;
-        while let Some((root, fullpath, id)) = pending.pop() {
+        let bbs = self.core.bbs.lock();
+        let mut instances = vec![(self.root, String::new(), bbs.name(0).to_owned())];
+        // A SubTree's instance is created when the SubTree node is: in uid order.
+        let mut subtrees: Vec<&crate::tree::Node> = self
+            .core
+            .nodes
+            .iter()
+            .filter(|n| n.kind == NodeKind::SubTree && !n.children.is_empty())
+            .collect();
+        subtrees.sort_by_key(|n| n.uid);
+        for n in subtrees {
+            let child = n.children[0];
+            let instance = bbs.name(self.core.nodes[child].bb).to_owned();
+            instances.push((child, instance, n.type_id.clone()));
+        }
+        drop(bbs);
+        for (root, fullpath, id) in &instances {
             out.push_str("    <BehaviorTree ID=\"");
-            xml_escape(&mut out, &id);
+            xml_escape(&mut out, id);
             out.push_str("\" _fullpath=\"");
-            xml_escape(&mut out, &fullpath);
+            xml_escape(&mut out, fullpath);
             out.push_str("\">\n");
-            self.node_xml(root, 2, &mut out, &mut pending);
+            self.node_xml(*root, 2, &mut out);
             out.push_str("    </BehaviorTree>\n");
         }
         out
     }
 
-    fn node_xml(
-        &self,
-        idx: usize,
-        depth: usize,
-        out: &mut String,
-        pending: &mut Vec<(usize, String, String)>,
-    ) {
+    fn node_xml(&self, idx: usize, depth: usize, out: &mut String) {
         let n = &self.core.nodes[idx];
         let indent = "    ".repeat(depth);
         let tag = if n.kind == NodeKind::SubTree {
@@ -167,36 +172,28 @@ impl Tree {
         if n.kind == NodeKind::SubTree {
             out.push_str(" ID=\"");
             xml_escape(out, &n.type_id);
-            out.push('"');
+            out.push_str("\" _fullpath=\"");
+            if let Some(&child) = n.children.first() {
+                let bbs = self.core.bbs.lock();
+                xml_escape(out, bbs.name(self.core.nodes[child].bb));
+            }
+        } else {
+            out.push_str(" name=\"");
+            xml_escape(out, &n.name);
         }
-        out.push_str(" name=\"");
-        xml_escape(out, &n.name);
         let _ = write!(out, "\" _uid=\"{}\"", n.uid);
         for (decl, raw) in &n.ports {
             let _ = write!(out, " {}=\"", decl.name);
             xml_escape(out, raw);
             out.push('"');
         }
-        if n.kind == NodeKind::SubTree {
-            out.push_str("/>\n");
-            if let Some(&child) = n.children.first() {
-                let instance = self
-                    .core
-                    .bbs
-                    .lock()
-                    .name(self.core.nodes[child].bb)
-                    .to_owned();
-                pending.push((child, instance, n.type_id.clone()));
-            }
-            return;
-        }
-        if n.children.is_empty() {
+        if n.kind == NodeKind::SubTree || n.children.is_empty() {
             out.push_str("/>\n");
             return;
         }
         out.push_str(">\n");
         for &c in &n.children {
-            self.node_xml(c, depth + 1, out, pending);
+            self.node_xml(c, depth + 1, out);
         }
         let _ = writeln!(out, "{indent}</{tag}>");
     }

@@ -152,11 +152,13 @@ fn fulltree_status_and_blackboard() {
     assert_eq!(s.uuid, t.uuid, "one tree, one id");
     let before = statuses(&s);
     assert_eq!(before.len(), tree.node_count());
-    assert!(
-        before
-            .iter()
-            .enumerate()
-            .all(|(i, &(u, st))| u as usize == i + 1 && st == 0)
+    // BehaviorTree.CPP's order: the main tree's nodes (Sequence, Script, the SubTree node,
+    // C), then the subtree's (its Script), each IDLE.
+    let counter = uid_of(&tree, "C");
+    assert_eq!(
+        before,
+        vec![(1, 0), (2, 0), (3, 0), (counter, 0), (4, 0)],
+        "uids in BehaviorTree.CPP's order"
     );
 
     assert_eq!(
@@ -190,7 +192,9 @@ fn fulltree_status_and_blackboard() {
         ]
     );
     assert_eq!(boards["sub1"], vec![("y".into(), "1.5".into())]);
-    assert_eq!(boards.len(), 2);
+    // A subtree's blackboard brings its root along, as BehaviorTree.CPP's dump does.
+    assert_eq!(boards["ROOT"], boards["Main"]);
+    assert_eq!(boards.len(), 3);
 
     // Anything else is an error reply, not a crash or a hang.
     let head = vec![2u8, b'?', 1, 0, 0, 0];
@@ -272,7 +276,7 @@ fn a_breakpoint_pauses_the_node_until_released_with_a_chosen_status() {
     std::thread::sleep(Duration::from_millis(300));
     assert!(!ticking.is_finished(), "the tick went past the breakpoint");
     let st = statuses(&c.ask(request::STATUS, None));
-    assert_eq!(st[counter as usize - 1].1, 0);
+    assert_eq!(st.iter().find(|(u, _)| *u == counter).unwrap().1, 0);
 
     // Released with FAILURE, once: the Counter does not run, the Sequence fails.
     c.ok(
