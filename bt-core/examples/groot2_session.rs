@@ -186,18 +186,22 @@ impl Session {
                 r#"{{"uid":{uid},"mode":{mode},"once":{once},"desired_status":"{desired}","position":0,"enabled":true}}"#
             )
         };
-        // A breakpoint before A: the tree stops there, in whichever cycle it is.
-        let _ = self.request(b'I', Some(&hook(0, "SUCCESS", false, A)), show_parts);
-        self.reached();
-        let _ = self.request(b'S', None, show_status);
-        let _ = self.request(b'B', Some("Main"), show_blackboards);
-        let _ = self.request(b'D', None, show_json);
-        // Released with FAILURE and kept: A fails, the tree starts again and stops again.
         let unlock = |desired: &str, remove: bool, uid: u16| {
             format!(
                 r#"{{"uid":{uid},"position":0,"desired_status":"{desired}","remove_when_done":{remove}}}"#
             )
         };
+        // A breakpoint before A: the tree stops there, in whichever cycle it is. Released
+        // with SUCCESS and kept, it lets that cycle end (every node has run once) and stops
+        // the next one: what the statuses say from then on does not depend on timing.
+        let _ = self.request(b'I', Some(&hook(0, "SUCCESS", false, A)), show_parts);
+        self.reached();
+        let _ = self.request(b'U', Some(&unlock("SUCCESS", false, A)), show_parts);
+        self.reached();
+        let _ = self.request(b'S', None, show_status);
+        let _ = self.request(b'B', Some("Main"), show_blackboards);
+        let _ = self.request(b'D', None, show_json);
+        // Released with FAILURE and kept: A fails, the tree starts again and stops again.
         let _ = self.request(b'U', Some(&unlock("FAILURE", false, A)), show_parts);
         self.reached();
         let _ = self.request(b'S', None, show_status);
