@@ -770,8 +770,16 @@ impl Env<'_> {
         let new_value = match op {
             Assign::Create | Assign::Existing => {
                 match (&entry.value, entry.ty) {
-                    // An empty entry takes the value as it is, whatever its declared type.
-                    (None, _) => value,
+                    // An empty entry takes a number as it is, whatever its declared type; a
+                    // string goes through the converter of the type a port gave the entry,
+                    // as BehaviorTree.CPP's assignment does (`n := 'text'` into an `int`
+                    // entry is its "Can't convert string [text] to integer").
+                    (None, ty) => match &value {
+                        Value::Str(s) => {
+                            crate::value::convert_from_string(ty, s).map_err(ScriptError)?
+                        }
+                        _ => value,
+                    },
                     (Some(cur), _) => {
                         copy_into(&value, cur, entry.ty).map_err(|m| ScriptError(prefix() + &m))?
                     }

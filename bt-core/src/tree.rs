@@ -311,9 +311,10 @@ impl Core {
 
     pub fn node_error(&self, idx: usize, msg: &str) -> TickError {
         let n = &self.nodes[idx];
+        // BehaviorTree.CPP names the node by its full path (`Script::3`, `sub1/goal`).
         TickError(format!(
             "Exception in node '{}' [{}]: {msg}",
-            n.name, n.type_id
+            n.path, n.type_id
         ))
     }
 

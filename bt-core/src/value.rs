@@ -224,6 +224,40 @@ pub fn parse_as(ty: PortType, s: &str) -> Result<Value, String> {
     }
 }
 
+/// A string converted to a port type as BehaviorTree.CPP's `convertFromString<T>` converts it,
+/// with its error texts: integers and doubles by `std::from_chars` (a leading number, trailing
+/// text ignored, no `+` or space first), `int` and `unsigned int` checked against their bounds
+/// after an `int64_t` read, bools only `0`/`1`/`true`/`TRUE`/`True` and the three `false`s.
+/// The script uses it for a string assigned to an entry a typed port created.
+pub fn convert_from_string(ty: PortType, s: &str) -> Result<Value, String> {
+    let integer = || format!("Can't convert string [{s}] to integer");
+    let bound = || format!("Value out of bound when converting [{s}] to integer");
+    match ty {
+        PortType::Any | PortType::AnyValue | PortType::String | PortType::Status => {
+            Ok(Value::Str(s.to_owned()))
+        }
+        PortType::Bool => match s {
+            "1" | "true" | "TRUE" | "True" => Ok(Value::Int(1)),
+            "0" | "false" | "FALSE" | "False" => Ok(Value::Int(0)),
+            _ => Err("convertFromString(): invalid bool conversion".into()),
+        },
+        PortType::Int64 => parse_int_prefix(s).map(Value::Int).map_err(|_| integer()),
+        PortType::Int => {
+            let i = parse_int_prefix(s).map_err(|_| integer())?;
+            i32::try_from(i).map_err(|_| bound())?;
+            Ok(Value::Int(i))
+        }
+        PortType::UInt => {
+            let i = parse_int_prefix(s).map_err(|_| integer())?;
+            u32::try_from(i).map_err(|_| bound())?;
+            Ok(Value::Int(i))
+        }
+        PortType::Double => parse_double_prefix(s)
+            .map(Value::Double)
+            .map_err(|_| format!("Can't convert string [{s}] to double")),
+    }
+}
+
 /// Writes a double as nlohmann::json does: shortest round-trip digits, plain notation when the
 /// decimal point falls within the first 15 digit positions (with `.0` for whole numbers),
 /// otherwise `d.ddde±XX`. NaN and infinities are `null`.

@@ -280,7 +280,14 @@ fn any_attribute_text_is_an_error_or_a_safe_run() {
         any::<bool>(),
         prop::collection::vec((0usize..32, attribute_text()), 0..6),
     );
-    let mut runner = proptest::test_runner::TestRunner::new(ProptestConfig::with_cases(256));
+    // A fixed seed: about 17 % of the random trees load, so with fresh seeds the count of
+    // 25 below would fail about once in 1,500 runs.
+    let mut runner = proptest::test_runner::TestRunner::new_with_rng(
+        ProptestConfig::with_cases(256),
+        proptest::test_runner::TestRng::deterministic_rng(
+            proptest::test_runner::RngAlgorithm::ChaCha,
+        ),
+    );
     runner
         .run(&strategy, |(type_pick, blocking, attrs)| {
             let ty = &types[type_pick % types.len()];

@@ -250,7 +250,15 @@ proptest! {
 fn zero_velocity_shortcut_equals_the_qp() {
     let panda = Panda::new();
     let skipped = std::cell::Cell::new(0usize);
-    let mut runner = proptest::test_runner::TestRunner::new(ProptestConfig::with_cases(200));
+    // A fixed seed, and more cases: about 2.5 % of the random stacks have a level the
+    // shortcut answers, so with fresh seeds 200 cases drew none about once in 150 runs (a
+    // full test run here saw it), and the count below failed.
+    let mut runner = proptest::test_runner::TestRunner::new_with_rng(
+        ProptestConfig::with_cases(600),
+        proptest::test_runner::TestRng::deterministic_rng(
+            proptest::test_runner::RngAlgorithm::ChaCha,
+        ),
+    );
     let strategy = (stack_strategy(7), q_strategy(), 0usize..4);
     runner
         .run(&strategy, |(stack, q, gl)| {
@@ -282,6 +290,7 @@ fn zero_velocity_shortcut_equals_the_qp() {
             Ok(())
         })
         .unwrap();
+    eprintln!("levels answered by the shortcut: {}", skipped.get());
     assert!(
         skipped.get() > 0,
         "no level took the zero-velocity shortcut"

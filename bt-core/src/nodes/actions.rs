@@ -109,7 +109,17 @@ impl Behavior for ScriptNode {
             self.script.eval(&mut bbs, bb).map(|_| S::Success)
         };
         drop(bbs);
-        r.map_err(|e| ctx.error(&format!("Error in script [{src}] {}", e.0)))
+        r.map_err(|e| {
+            // BehaviorTree.CPP throws these two from its `Any` conversions, not as the
+            // script's own errors, so they reach the node without the script's prefix.
+            if e.0.starts_with("Implicit casting to bool")
+                || e.0.starts_with("Loss of precision when converting")
+            {
+                ctx.error(&e.0)
+            } else {
+                ctx.error(&format!("Error in script [{src}] {}", e.0))
+            }
+        })
     }
 }
 

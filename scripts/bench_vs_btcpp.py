@@ -1,0 +1,49 @@
+"""bt-core and BehaviorTree.CPP's tracer, alternated on the same trees (see bench-vs-btcpp)."""
+import os
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+
+harness, bt_trace, rounds = sys.argv[1], sys.argv[2], int(sys.argv[3])
+small = "bt-core/tests/conformance/bench/tree-b10-d3-mixed.xml"
+
+
+def run(cmd):
+    return subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+
+
+def harness_bench(extra):
+    out = run([harness, "bench", *extra])
+    parse = float(re.search(r"parse\+instantiate .*?median_ms=([0-9.]+)", out).group(1))
+    ticks = float(re.search(r"^median ticks_per_s=([0-9.]+)", out, re.M).group(1))
+    return parse, ticks
+
+
+def ours(xml):
+    out = run([bt_trace, "bench", xml, "--bb", "yes=true", "--bb", "no=false"])
+    m = re.search(r"bt-bench nodes=(\d+) parse_ms=([0-9.]+) ticks_per_s=([0-9.]+)", out)
+    return int(m.group(1)), float(m.group(2)), float(m.group(3))
+
+
+with tempfile.TemporaryDirectory() as tmp:
+    big = os.path.join(tmp, "tree-b10-d5-mixed.xml")
+    # The harness writes the tree it generates; a short run, only for the file.
+    run([harness, "bench", "--branching", "10", "--depth", "5", "--dump-xml", big,
+         "--seconds", "0.1", "--repeat", "1", "--parse-reps", "1"])
+    for xml, args in [(small, ["--branching", "10", "--depth", "3"]),
+                      (big, ["--branching", "10", "--depth", "5"])]:
+        rows = []
+        for r in range(rounds):
+            tp, tt = harness_bench(args)
+            n, op, ot = ours(xml)
+            rows.append((tp, tt, op, ot))
+            print(f"bt-vs-btcpp-round nodes={n} round={r + 1} bt_ticks_per_s={ot:.1f} "
+                  f"btcpp_ticks_per_s={tt:.1f} bt_parse_ms={op:.3f} btcpp_parse_ms={tp:.3f}",
+                  flush=True)
+        med = [statistics.median(c) for c in zip(*rows)]
+        tp, tt, op, ot = med
+        print(f"bt-vs-btcpp nodes={n} ticks_ratio={ot / tt:.1f} parse_ratio={tp / op:.1f} "
+              f"bt_ticks_per_s={ot:.1f} btcpp_ticks_per_s={tt:.1f} bt_parse_ms={op:.3f} "
+              f"btcpp_parse_ms={tp:.3f}", flush=True)
