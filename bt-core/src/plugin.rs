@@ -35,7 +35,6 @@
 //! bt_core::export_bt_plugin!(register);
 //! ```
 
-use std::ffi::c_char;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -60,28 +59,12 @@ pub const BT_CORE_VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "\0");
 pub const DECLARED: plugin_host::Declared =
     plugin_host::Declared::of::<BtPluginDeclaration>("BT_PLUGIN_DECLARATION");
 
-/// What a node plugin exports. `abi_version` comes first and keeps its place in every ABI
-/// version, so that the host can read it before trusting anything else.
-#[repr(C)]
-pub struct BtPluginDeclaration {
-    /// [`ABI_VERSION`] of the plugin.
-    pub abi_version: u32,
-    /// NUL-terminated `rustc --version` of the plugin.
-    pub rustc_version: *const c_char,
-    /// NUL-terminated bt-core version the plugin was built against.
-    pub bt_core_version: *const c_char,
-    /// Registers the plugin's node types; returns 0 on success, 1 if it panicked. `None`
-    /// (NULL) is refused.
-    pub register: Option<BtRegisterFn>,
-}
+/// What a node plugin exports (`BT_PLUGIN_DECLARATION`): the loader's declaration with
+/// bt-core's registrar; [`export_bt_plugin!`](crate::export_bt_plugin) writes it.
+pub type BtPluginDeclaration = plugin_host::Declaration<NodeRegistrar>;
 
 /// A node plugin's register function.
 pub type BtRegisterFn = unsafe extern "C" fn(*mut NodeRegistrar) -> i32;
-
-// SAFETY: the declaration is immutable static data: two pointers to static strings and a
-// function pointer.
-#[allow(unsafe_code)]
-unsafe impl Sync for BtPluginDeclaration {}
 
 /// Collects the node types a plugin registers; the host puts them on its [`Factory`].
 #[derive(Default)]
@@ -205,7 +188,7 @@ macro_rules! export_bt_plugin {
             $crate::plugin::BtPluginDeclaration {
                 abi_version: $crate::plugin::ABI_VERSION,
                 rustc_version: $crate::plugin::RUSTC_VERSION.as_ptr().cast(),
-                bt_core_version: $crate::plugin::BT_CORE_VERSION.as_ptr().cast(),
+                core_version: $crate::plugin::BT_CORE_VERSION.as_ptr().cast(),
                 register: Some(__bt_plugin_register),
             };
     };
@@ -237,76 +220,23 @@ pub struct PluginInfo {
     pub nodes: Vec<(String, NodeKind)>,
 }
 
-fn host_str(s: &'static str) -> &'static str {
-    s.trim_end_matches('\0')
-}
-
-/// Reads and checks the declaration at `decl`: the ABI version first, then the other fields
-/// (no NULL, strings of bounded length, the versions the host's). Returns the register
-/// function.
-///
-/// # Safety
-/// `decl` is the address of the declaration symbol of a library that stays loaded.
-#[allow(unsafe_code)]
-unsafe fn checked_declaration(
-    decl: *const BtPluginDeclaration,
-    path: &Path,
-) -> Result<BtRegisterFn, LoadError> {
-    let broken = |message: String| LoadError::Declaration {
-        path: path.to_owned(),
-        message,
-    };
-    if decl.is_null() {
-        return Err(broken("its address is NULL".into()));
-    }
-    // SAFETY: the first field is a u32 in every ABI version.
-    let abi = unsafe { (*decl).abi_version };
-    plugin_host::check_version(
-        path,
-        "bt-core ABI version",
-        &abi.to_string(),
-        &ABI_VERSION.to_string(),
-    )?;
-    // SAFETY: the ABI version matches, so the layout is ours; the strings are read within
-    // bounds, as the probe read them first.
-    let (rustc, core, register) = unsafe {
-        (
-            plugin_host::bounded_cstr((*decl).rustc_version, "rustc_version").map_err(broken)?,
-            plugin_host::bounded_cstr((*decl).bt_core_version, "bt_core_version")
-                .map_err(broken)?,
-            (*decl).register,
-        )
-    };
-    plugin_host::check_version(path, "rustc version", &rustc, host_str(RUSTC_VERSION))?;
-    plugin_host::check_version(path, "bt-core version", &core, host_str(BT_CORE_VERSION))?;
-    register.ok_or_else(|| broken("register is NULL".into()))
-}
+/// What bt-core expects of its declaration.
+const EXPECTED: plugin_host::Expected = plugin_host::Expected {
+    declared: DECLARED,
+    abi_version: ABI_VERSION,
+    abi_what: "bt-core ABI version",
+    core_version: BT_CORE_VERSION,
+    core_what: "bt-core version",
+    core_field: "bt_core_version",
+    hint: "is it built with bt_core::export_bt_plugin!?",
+};
 
 /// Reads bt-core's declaration in `lib`, checks it, and runs its register function: the node
 /// types a plugin registers, on no factory yet. For a host that loads a library for more than
 /// one core (`plugin_host::load` with [`DECLARED`] among others); then
 /// [`Factory::add_plugin`].
 pub fn collect(lib: &libloading::Library, path: &Path) -> Result<NodeRegistrar, LoadError> {
-    let decl = plugin_host::declaration::<BtPluginDeclaration>(
-        lib,
-        &DECLARED,
-        path,
-        "is it built with bt_core::export_bt_plugin!?",
-    )?;
-    // SAFETY: `decl` is the declaration symbol of `lib`, which is never unloaded.
-    #[allow(unsafe_code)]
-    let register = unsafe { checked_declaration(decl, path)? };
-    let mut registrar = NodeRegistrar::default();
-    // SAFETY: the declaration was checked; the register function takes an exclusive pointer
-    // to a live registrar and catches its own panics.
-    #[allow(unsafe_code)]
-    let rc = unsafe { register(&mut registrar) };
-    if rc != 0 {
-        return Err(LoadError::Panicked {
-            path: path.to_owned(),
-        });
-    }
-    Ok(registrar)
+    plugin_host::collect(lib, path, &EXPECTED)
 }
 
 impl Factory {

@@ -596,6 +596,101 @@ pub unsafe fn bounded_cstr(p: *const c_char, field: &str) -> Result<String, Stri
     ))
 }
 
+/// The declaration a plugin exports for one core (`#[repr(C)]`): each core names it (sot-core's
+/// `PluginDeclaration`, bt-core's `BtPluginDeclaration`) with its registrar `R`, and a library
+/// may export one for each. `abi_version` comes first and keeps its place in every ABI version,
+/// so that the host can read it before trusting anything else.
+#[repr(C)]
+pub struct Declaration<R> {
+    /// The core's ABI version the plugin was built for.
+    pub abi_version: u32,
+    /// NUL-terminated `rustc --version` of the plugin.
+    pub rustc_version: *const c_char,
+    /// NUL-terminated version of the core the plugin was built against.
+    pub core_version: *const c_char,
+    /// Registers the plugin's types; returns 0 on success, 1 if it panicked. `None` (NULL)
+    /// is refused.
+    pub register: Option<unsafe extern "C" fn(*mut R) -> i32>,
+}
+
+// SAFETY: a declaration is immutable static data: two pointers to static strings and a
+// function pointer.
+#[allow(unsafe_code)]
+unsafe impl<R> Sync for Declaration<R> {}
+
+/// What a core expects of its declaration, for [`collect`].
+#[derive(Debug, Clone, Copy)]
+pub struct Expected {
+    /// Its symbol, size and alignment.
+    pub declared: Declared,
+    /// The host's ABI version, and its name in a mismatch (`ABI version`).
+    pub abi_version: u32,
+    /// The name of the ABI version in a mismatch.
+    pub abi_what: &'static str,
+    /// The host core's version (a trailing NUL is ignored), and its names: in a mismatch
+    /// (`sot-core version`) and as a field (`sot_core_version is NULL`).
+    pub core_version: &'static str,
+    /// See `core_version`.
+    pub core_what: &'static str,
+    /// See `core_version`.
+    pub core_field: &'static str,
+    /// Ends the error when the symbol is missing: the macro that writes it.
+    pub hint: &'static str,
+}
+
+/// Reads `expected`'s declaration in `lib` and checks it (the ABI version first, then no NULL,
+/// strings of bounded length, the rustc and core versions the host's), then runs its register
+/// function into a fresh registrar: what the plugin registers, on nothing yet.
+pub fn collect<R: Default>(
+    lib: &libloading::Library,
+    path: &Path,
+    expected: &Expected,
+) -> Result<R, LoadError> {
+    let decl = declaration::<Declaration<R>>(lib, &expected.declared, path, expected.hint)?;
+    let broken = |message: String| LoadError::Declaration {
+        path: path.to_owned(),
+        message,
+    };
+    if decl.is_null() {
+        return Err(broken("its address is NULL".into()));
+    }
+    let trim = |s: &'static str| s.trim_end_matches('\0');
+    // SAFETY: `decl` is the declaration symbol of `lib`, which stays loaded; its first field
+    // is a u32 in every ABI version.
+    #[allow(unsafe_code)]
+    let abi = unsafe { (*decl).abi_version };
+    check_version(
+        path,
+        expected.abi_what,
+        &abi.to_string(),
+        &expected.abi_version.to_string(),
+    )?;
+    // SAFETY: the ABI version matches, so the layout is this one; the strings are read within
+    // bounds, as the probe read them first.
+    #[allow(unsafe_code)]
+    let (rustc, core, register) = unsafe {
+        (
+            bounded_cstr((*decl).rustc_version, "rustc_version").map_err(broken)?,
+            bounded_cstr((*decl).core_version, expected.core_field).map_err(broken)?,
+            (*decl).register,
+        )
+    };
+    check_version(path, "rustc version", &rustc, trim(RUSTC_VERSION))?;
+    check_version(path, expected.core_what, &core, trim(expected.core_version))?;
+    let register = register.ok_or_else(|| broken("register is NULL".into()))?;
+    let mut registrar = R::default();
+    // SAFETY: the declaration was checked; the register function takes an exclusive pointer
+    // to a live registrar and catches its own panics (the export macros write it so).
+    #[allow(unsafe_code)]
+    let rc = unsafe { register(&mut registrar) };
+    if rc != 0 {
+        return Err(LoadError::Panicked {
+            path: path.to_owned(),
+        });
+    }
+    Ok(registrar)
+}
+
 /// `Ok` when the plugin's `plugin` equals the host's `host`; a [`LoadError::Mismatch`] naming
 /// `what` and both sides otherwise.
 pub fn check_version(path: &Path, what: &str, plugin: &str, host: &str) -> Result<(), LoadError> {

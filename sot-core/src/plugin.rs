@@ -28,7 +28,6 @@
 //! sot_core::export_plugin!(register);
 //! ```
 
-use std::ffi::c_char;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
 
@@ -47,28 +46,12 @@ pub const SOT_CORE_VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "\0");
 /// The symbol a plugin exports.
 pub const DECLARATION_SYMBOL: &[u8] = b"SOT_PLUGIN_DECLARATION\0";
 
-/// What a plugin exports. `abi_version` comes first and keeps its place in every ABI version,
-/// so that the host can read it before trusting anything else.
-#[repr(C)]
-pub struct PluginDeclaration {
-    /// [`ABI_VERSION`] of the plugin.
-    pub abi_version: u32,
-    /// NUL-terminated `rustc --version` of the plugin.
-    pub rustc_version: *const c_char,
-    /// NUL-terminated sot-core version the plugin was built against.
-    pub sot_core_version: *const c_char,
-    /// Registers the plugin's types; returns 0 on success, 1 if it panicked. `None` (NULL)
-    /// is refused.
-    pub register: Option<RegisterFn>,
-}
+/// What a plugin exports (`SOT_PLUGIN_DECLARATION`): the loader's declaration with sot-core's
+/// registrar; [`export_plugin!`](crate::export_plugin) writes it.
+pub type PluginDeclaration = plugin_host::Declaration<PluginRegistrar>;
 
 /// A plugin's register function.
 pub type RegisterFn = unsafe extern "C" fn(*mut PluginRegistrar) -> i32;
-
-// SAFETY: the declaration is immutable static data: two pointers to static strings and a
-// function pointer.
-#[allow(unsafe_code)]
-unsafe impl Sync for PluginDeclaration {}
 
 /// Collects what a plugin registers.
 #[derive(Default)]
@@ -117,7 +100,7 @@ macro_rules! export_plugin {
             $crate::plugin::PluginDeclaration {
                 abi_version: $crate::plugin::ABI_VERSION,
                 rustc_version: $crate::plugin::RUSTC_VERSION.as_ptr().cast(),
-                sot_core_version: $crate::plugin::SOT_CORE_VERSION.as_ptr().cast(),
+                core_version: $crate::plugin::SOT_CORE_VERSION.as_ptr().cast(),
                 register: Some(__sot_plugin_register),
             };
     };
@@ -235,76 +218,23 @@ pub struct PluginInfo {
 pub const DECLARED: plugin_host::Declared =
     plugin_host::Declared::of::<PluginDeclaration>("SOT_PLUGIN_DECLARATION");
 
-fn host_str(s: &'static str) -> &'static str {
-    s.trim_end_matches('\0')
-}
-
-/// Reads and checks the declaration at `decl`: the ABI version first, then the other fields
-/// (no NULL, strings of bounded length, the versions the host's). Returns the register
-/// function.
-///
-/// # Safety
-/// `decl` is the address of the declaration symbol of a library that stays loaded.
-#[allow(unsafe_code)]
-unsafe fn checked_declaration(
-    decl: *const PluginDeclaration,
-    path: &Path,
-) -> Result<RegisterFn, LoadError> {
-    let broken = |message: String| LoadError::Declaration {
-        path: path.to_owned(),
-        message,
-    };
-    if decl.is_null() {
-        return Err(broken("its address is NULL".into()));
-    }
-    // SAFETY: the first field is a u32 in every ABI version.
-    let abi = unsafe { (*decl).abi_version };
-    plugin_host::check_version(
-        path,
-        "ABI version",
-        &abi.to_string(),
-        &ABI_VERSION.to_string(),
-    )?;
-    // SAFETY: the ABI version matches, so the layout is ours; the strings are read within
-    // bounds, as the probe read them first.
-    let (rustc, core, register) = unsafe {
-        (
-            plugin_host::bounded_cstr((*decl).rustc_version, "rustc_version").map_err(broken)?,
-            plugin_host::bounded_cstr((*decl).sot_core_version, "sot_core_version")
-                .map_err(broken)?,
-            (*decl).register,
-        )
-    };
-    plugin_host::check_version(path, "rustc version", &rustc, host_str(RUSTC_VERSION))?;
-    plugin_host::check_version(path, "sot-core version", &core, host_str(SOT_CORE_VERSION))?;
-    register.ok_or_else(|| broken("register is NULL".into()))
-}
+/// What sot-core expects of its declaration.
+const EXPECTED: plugin_host::Expected = plugin_host::Expected {
+    declared: DECLARED,
+    abi_version: ABI_VERSION,
+    abi_what: "ABI version",
+    core_version: SOT_CORE_VERSION,
+    core_what: "sot-core version",
+    core_field: "sot_core_version",
+    hint: "is it built with sot_core::export_plugin!?",
+};
 
 /// Reads sot-core's declaration in `lib`, checks it, and runs its register function: what a
 /// plugin registers, not registered anywhere yet. For a host that loads a library for more
 /// than one core (`plugin_host::load` with [`DECLARED`] among others); then
 /// [`Registry::add_plugin`].
 pub fn collect(lib: &libloading::Library, path: &Path) -> Result<PluginRegistrar, LoadError> {
-    let decl = plugin_host::declaration::<PluginDeclaration>(
-        lib,
-        &DECLARED,
-        path,
-        "is it built with sot_core::export_plugin!?",
-    )?;
-    // SAFETY: `decl` is the declaration symbol of `lib`, which is never unloaded.
-    #[allow(unsafe_code)]
-    let register = unsafe { checked_declaration(decl, path)? };
-    let mut registrar = PluginRegistrar::default();
-    // SAFETY: the declaration was checked; the register function takes an exclusive pointer
-    // to a live registrar and catches its own panics.
-    #[allow(unsafe_code)]
-    let rc = unsafe { register(&mut registrar) };
-    if rc != 0 {
-        return Err(LoadError::Panicked {
-            path: path.to_owned(),
-        });
-    }
-    Ok(registrar)
+    plugin_host::collect(lib, path, &EXPECTED)
 }
 
 impl Registry {

@@ -16,6 +16,6 @@ pub unsafe extern "C" fn register(_: *mut PluginRegistrar) -> i32 {
 pub static SOT_PLUGIN_DECLARATION: PluginDeclaration = PluginDeclaration {
     abi_version: 999,
     rustc_version: c"rustc 0.0.0".as_ptr(),
-    sot_core_version: c"0.0.0".as_ptr(),
+    core_version: c"0.0.0".as_ptr(),
     register: Some(register),
 };

@@ -9,6 +9,6 @@ use sot_core::plugin::PluginDeclaration;
 pub static SOT_PLUGIN_DECLARATION: PluginDeclaration = PluginDeclaration {
     abi_version: sot_core::plugin::ABI_VERSION,
     rustc_version: sot_core::plugin::RUSTC_VERSION.as_ptr().cast(),
-    sot_core_version: sot_core::plugin::SOT_CORE_VERSION.as_ptr().cast(),
+    core_version: sot_core::plugin::SOT_CORE_VERSION.as_ptr().cast(),
     register: None,
 };

@@ -17,6 +17,6 @@ pub unsafe extern "C" fn register(_: *mut PluginRegistrar) -> i32 {
 pub static SOT_PLUGIN_DECLARATION: PluginDeclaration = PluginDeclaration {
     abi_version: sot_core::plugin::ABI_VERSION,
     rustc_version: std::ptr::null(),
-    sot_core_version: std::ptr::null(),
+    core_version: std::ptr::null(),
     register: Some(register),
 };
