@@ -215,6 +215,9 @@ pub(crate) const POST_ON_FAILURE: usize = 1;
 pub(crate) const POST_POST: usize = 2;
 pub(crate) const POST_ON_HALTED: usize = 3;
 
+/// A node's port: its declaration, shared with the node type's manifest, and its raw text.
+pub(crate) type Port = (Arc<PortDecl>, String);
+
 /// One node of an instantiated tree.
 pub(crate) struct Node {
     pub uid: u32,
@@ -226,7 +229,7 @@ pub(crate) struct Node {
     pub status: NodeStatus,
     pub bb: BbId,
     /// (port declaration, raw attribute text).
-    pub ports: Vec<(PortDecl, String)>,
+    pub ports: Vec<Port>,
     /// For each port, the blackboard key it names (`{key}`, `{=}`), resolved at creation so
     /// that reads do not parse the attribute on every tick.
     pub port_keys: Vec<Option<Box<str>>>,
@@ -586,12 +589,12 @@ impl Ctx<'_> {
         !pending
     }
 
-    fn port(&self, name: &str) -> Option<&(PortDecl, String)> {
+    fn port(&self, name: &str) -> Option<&Port> {
         self.port_full(name).map(|(p, _)| p)
     }
 
     /// A port's declaration and raw text, and the blackboard key it names, if any.
-    pub(crate) fn port_full(&self, name: &str) -> Option<(&(PortDecl, String), Option<&str>)> {
+    pub(crate) fn port_full(&self, name: &str) -> Option<(&Port, Option<&str>)> {
         let n = &self.core.nodes[self.node];
         let i = n.ports.iter().position(|(d, _)| d.name == name)?;
         Some((&n.ports[i], n.port_keys.get(i).and_then(|k| k.as_deref())))

@@ -17,7 +17,8 @@ pub struct BuildInfo<'a> {
     /// The node's name.
     pub name: &'a str,
     /// Raw port texts (attribute or default), by port name.
-    pub ports: &'a [(PortDecl, String)],
+    /// (Declarations are shared with the node type's manifest, not copied per node.)
+    pub ports: &'a [(std::sync::Arc<PortDecl>, String)],
     /// Number of children in the XML.
     pub children: usize,
     /// The factory's script nesting limit ([`crate::xml::Limits::max_script_depth`]).

@@ -4,6 +4,8 @@
 pub mod parse;
 
 use std::collections::{HashMap, HashSet};
+
+use rustc_hash::FxHashMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
@@ -166,11 +168,15 @@ struct TreeDef {
 /// ```
 pub struct Factory {
     manifests: Vec<NodeManifest>,
-    index: HashMap<String, usize>,
+    /// Each manifest's port declarations, shared by every node of its type (a node's ports
+    /// were copies, three allocations a port).
+    port_arcs: Vec<Vec<Arc<crate::PortDecl>>>,
+    // FxHash: looked up for every element of every tree created.
+    index: FxHashMap<String, usize>,
     trees: Vec<TreeDef>,
     /// Where each tree ID is in `trees`: loading and instantiating stay linear in the number
     /// of definitions (a scan per definition made 40k of them take 24 s).
-    tree_index: HashMap<String, usize>,
+    tree_index: FxHashMap<String, usize>,
     main_tree: Option<String>,
     /// The one tree of the last main file loaded (not counting the files it includes), when it
     /// has exactly one and names no `main_tree_to_execute`: the tree BehaviorTree.CPP 4.10
@@ -243,9 +249,10 @@ impl Factory {
     pub fn new() -> Self {
         let mut f = Self {
             manifests: Vec::new(),
-            index: HashMap::new(),
+            port_arcs: Vec::new(),
+            index: FxHashMap::default(),
             trees: Vec::new(),
-            tree_index: HashMap::new(),
+            tree_index: FxHashMap::default(),
             main_tree: None,
             main_file_tree: None,
             subtree_models: HashMap::new(),
@@ -259,6 +266,8 @@ impl Factory {
 
     fn insert(&mut self, m: NodeManifest) {
         self.index.insert(m.id.clone(), self.manifests.len());
+        self.port_arcs
+            .push(m.ports.iter().cloned().map(Arc::new).collect());
         self.manifests.push(m);
     }
 
@@ -666,7 +675,7 @@ impl Factory {
             },
             stack: Vec::new(),
             depth: 0,
-            subtree_paths: std::collections::HashSet::new(),
+            subtree_paths: rustc_hash::FxHashSet::default(),
             node_bytes: 0,
         };
         let def = self
@@ -702,7 +711,7 @@ struct Build<'f> {
     depth: usize,
     /// The paths of the SubTrees made so far: two with one path (the same `name` under one
     /// parent) are an error, as in BehaviorTree.CPP 4.10 (Groot2 could not tell them apart).
-    subtree_paths: std::collections::HashSet<String>,
+    subtree_paths: rustc_hash::FxHashSet<String>,
     /// What the nodes made so far take, bytes (as [`Limits::max_node_bytes`] counts them).
     node_bytes: usize,
 }
@@ -761,7 +770,7 @@ impl Build<'_> {
             + el.attrs
                 .iter()
                 .map(|(k, v)| {
-                    3 * (k.len() + v.len()) + std::mem::size_of::<(crate::PortDecl, String)>()
+                    3 * (k.len() + v.len()) + std::mem::size_of::<(Arc<crate::PortDecl>, String)>()
                 })
                 .sum::<usize>()
             + prefix.len()
@@ -789,32 +798,42 @@ impl Build<'_> {
         let idx = self.nodes.len();
         let uid = u32::try_from(idx + 1)
             .map_err(|_| LoadError::at(&el.pos, "the tree has too many nodes"))?;
-        let type_id = if el.name == "SubTree" {
+        let is_subtree = el.name == "SubTree";
+        let type_id = if is_subtree {
             el.attr("ID").unwrap_or("SubTree").to_owned()
         } else {
             el.name.clone()
         };
         let name = el.attr("name").unwrap_or(&type_id).to_owned();
-        let path = if name == type_id {
-            format!("{prefix}{name}::{uid}")
+        // `prefix` `name` [`::` uid], written without `format!`: this runs for every node.
+        let mut path = String::with_capacity(prefix.len() + name.len() + 12);
+        path.push_str(prefix);
+        path.push_str(&name);
+        if name == type_id {
+            path.push_str("::");
+            push_u32(&mut path, uid);
+        }
+        let manifest = if is_subtree {
+            None
         } else {
-            format!("{prefix}{name}")
+            Some(self.factory.index[&el.name])
         };
-        let kind = if el.name == "SubTree" {
-            NodeKind::SubTree
+        let kind = manifest.map_or(NodeKind::SubTree, |mi| self.factory.manifests[mi].kind);
+        // Pre and post scripts are attributes with a leading `_`; most elements have none.
+        let (pre, post) = if el.attrs.iter().any(|(k, _)| k.starts_with('_')) {
+            (
+                scripts(el, &PRE, limits.max_script_depth)?,
+                scripts(el, &POST, limits.max_script_depth)?,
+            )
         } else {
-            self.factory.manifests[self.factory.index[&el.name]].kind
+            Default::default()
         };
-        let (pre, post) = (
-            scripts(el, &PRE, limits.max_script_depth)?,
-            scripts(el, &POST, limits.max_script_depth)?,
-        );
         let scripted = pre.iter().chain(&post).any(Option::is_some);
         self.nodes.push(Node {
             uid,
             path,
-            name: name.clone(),
-            type_id: type_id.clone(),
+            name,
+            type_id,
             kind,
             children: Vec::new(),
             status: NodeStatus::Idle,
@@ -826,13 +845,15 @@ impl Build<'_> {
             scripted,
             behavior: None,
         });
-        if el.name == "SubTree" {
-            self.subtree(el, idx, bb, prefix, &type_id)?;
+        let Some(mi) = manifest else {
+            let id = self.nodes[idx].type_id.clone();
+            self.subtree(el, idx, bb, prefix, &id)?;
             return Ok(idx);
-        }
-        let m = &self.factory.manifests[self.factory.index[&el.name]];
-        let mut ports = Vec::new();
-        for decl in &m.ports {
+        };
+        let m = &self.factory.manifests[mi];
+        let decls = &self.factory.port_arcs[mi];
+        let mut ports = Vec::with_capacity(decls.len());
+        for decl in decls {
             let raw = match (el.attr(&decl.name), &decl.default) {
                 (Some(v), _) => v.to_owned(),
                 (None, Some(d)) => d.clone(),
@@ -854,7 +875,7 @@ impl Build<'_> {
                     format!("port [{}] of <{}>: {e}", decl.name, el.name),
                 ));
             }
-            ports.push((decl.clone(), raw));
+            ports.push((Arc::clone(decl), raw));
         }
         let port_keys = ports
             .iter()
@@ -865,7 +886,7 @@ impl Build<'_> {
             children.push(self.node(c, bb, prefix)?);
         }
         let info = BuildInfo {
-            name: &name,
+            name: &self.nodes[idx].name,
             ports: &ports,
             children: children.len(),
             script_depth: limits.max_script_depth,
@@ -974,6 +995,22 @@ impl Build<'_> {
         n.behavior = Some(Box::new(SubTreeNode));
         Ok(())
     }
+}
+
+/// Appends `n` in decimal.
+fn push_u32(s: &mut String, mut n: u32) {
+    let mut buf = [0u8; 10];
+    let mut i = buf.len();
+    loop {
+        i -= 1;
+        buf[i] = b'0' + (n % 10) as u8;
+        n /= 10;
+        if n == 0 {
+            break;
+        }
+    }
+    // Digits only: always UTF-8.
+    s.push_str(std::str::from_utf8(&buf[i..]).unwrap_or_default());
 }
 
 /// A literal SubTree port value: a complete integer or number is stored as one, anything else
