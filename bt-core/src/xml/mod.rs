@@ -49,13 +49,27 @@ const GENERIC: [&str; 4] = ["Action", "Condition", "Control", "Decorator"];
 /// Characters BehaviorTree.CPP refuses in model (tree, node type) and port names: they break
 /// XML serialisation or file names. Control characters too; non-ASCII is allowed.
 fn forbidden_char(name: &str) -> Option<char> {
-    name.chars().find(|&c| {
-        c.is_ascii_control()
-            || matches!(
-                c,
-                ' ' | '<' | '>' | '&' | '"' | '\'' | '/' | '\\' | ':' | '*' | '?' | '|' | '.'
-            )
-    })
+    // By bytes, through a table: every forbidden character is ASCII, and no byte of a
+    // multi-byte character is. Every element's name and attribute names pass here.
+    const FORBIDDEN: [bool; 128] = {
+        let mut t = [false; 128];
+        let mut i = 0;
+        while i < 32 {
+            t[i] = true;
+            i += 1;
+        }
+        t[127] = true;
+        let others = b" <>&\"'/\\:*?|.";
+        let mut j = 0;
+        while j < others.len() {
+            t[others[j] as usize] = true;
+            j += 1;
+        }
+        t
+    };
+    name.bytes()
+        .find(|&c| c < 128 && FORBIDDEN[c as usize])
+        .map(char::from)
 }
 
 /// BehaviorTree.CPP's `validateModelName`.

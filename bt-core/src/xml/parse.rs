@@ -1,7 +1,7 @@
 //! Stage 1: XML text → an element tree with file, line and column (quick-xml, which reports
 //! byte offsets only; line and column are computed here).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use quick_xml::events::{BytesStart, Event};
 use quick_xml::reader::Reader;
@@ -39,8 +39,8 @@ impl Element {
 /// A source position.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Pos {
-    /// The file (empty for text given directly).
-    pub file: PathBuf,
+    /// The file (empty for text given directly), shared by every position in it.
+    pub file: std::sync::Arc<Path>,
     /// 1-based line.
     pub line: usize,
     /// 1-based column (in characters).
@@ -61,17 +61,17 @@ impl std::fmt::Display for Pos {
 /// so the scan resumes where it stopped: loading stays linear in the file size.
 struct Lines<'a> {
     text: &'a str,
-    file: &'a Path,
+    file: std::sync::Arc<Path>,
     offset: usize,
     line: usize,
     col: usize,
 }
 
 impl<'a> Lines<'a> {
-    fn new(text: &'a str, file: &'a Path) -> Self {
+    fn new(text: &'a str, file: &Path) -> Self {
         Self {
             text,
-            file,
+            file: std::sync::Arc::from(file),
             offset: 0,
             line: 1,
             col: 1,
@@ -81,7 +81,7 @@ impl<'a> Lines<'a> {
     fn pos(&mut self, offset: usize) -> Pos {
         let offset = offset.min(self.text.len());
         if offset < self.offset {
-            *self = Self::new(self.text, self.file);
+            (self.offset, self.line, self.col) = (0, 1, 1);
         }
         for c in &self.text.as_bytes()[self.offset..offset] {
             if *c == b'\n' {
@@ -94,7 +94,7 @@ impl<'a> Lines<'a> {
         }
         self.offset = offset;
         Pos {
-            file: self.file.to_owned(),
+            file: self.file.clone(),
             line: self.line,
             col: self.col,
         }
@@ -176,7 +176,8 @@ pub fn parse_document(text: &str, file: &Path) -> Result<Element, LoadError> {
                 }
             }
             Event::Eof => break,
-            Event::Text(t) if !t.chars().all(char::is_whitespace) && stack.is_empty() => {
+            // Inside the root, text (the indentation) is ignored: decoded only outside it.
+            Event::Text(t) if stack.is_empty() && !t.chars().all(char::is_whitespace) => {
                 return Err(LoadError::at(
                     &pos_at(text, file, start),
                     "text outside the root element",
