@@ -145,7 +145,7 @@ impl Tree {
         for n in subtrees {
             let child = n.children[0];
             let instance = bbs.name(self.core.nodes[child].bb).to_owned();
-            instances.push((child, instance, n.type_id.clone()));
+            instances.push((child, instance, n.type_id.to_string()));
         }
         drop(bbs);
         for (root, fullpath, id) in &instances {

@@ -222,8 +222,11 @@ pub(crate) type Port = (Arc<PortDecl>, String);
 pub(crate) struct Node {
     pub uid: u32,
     pub path: String,
-    pub name: String,
-    pub type_id: String,
+    /// Shared with the node type's manifest when the element has no `name` (most have none):
+    /// no allocation of its own, which keeps the allocations a tick walks closer together.
+    pub name: Arc<str>,
+    /// Shared with the node type's manifest.
+    pub type_id: Arc<str>,
     pub kind: NodeKind,
     pub children: Vec<usize>,
     pub status: NodeStatus,
@@ -232,7 +235,9 @@ pub(crate) struct Node {
     pub ports: Vec<Port>,
     /// For each port, the blackboard key it names (`{key}`, `{=}`), resolved at creation so
     /// that reads do not parse the attribute on every tick.
-    pub port_keys: Vec<Option<Box<str>>>,
+    /// (Where in the port's raw text: start and length; an allocation per key was one more
+    /// heap object among those a tick walks.)
+    pub port_keys: Vec<Option<KeySpan>>,
     pub pre: [Option<Arc<Script>>; 4],
     pub post: [Option<Arc<Script>>; 4],
     /// Whether any pre or post script is set: most nodes have none, and skip both checks.
@@ -594,10 +599,19 @@ impl Ctx<'_> {
     }
 
     /// A port's declaration and raw text, and the blackboard key it names, if any.
+    // Inlined: with the port's name a constant at the call, the name compare folds.
+    #[inline]
     pub(crate) fn port_full(&self, name: &str) -> Option<(&Port, Option<&str>)> {
         let n = &self.core.nodes[self.node];
         let i = n.ports.iter().position(|(d, _)| d.name == name)?;
-        Some((&n.ports[i], n.port_keys.get(i).and_then(|k| k.as_deref())))
+        let port = &n.ports[i];
+        let key = n
+            .port_keys
+            .get(i)
+            .copied()
+            .flatten()
+            .and_then(|k| k.resolve(&port.0.name, &port.1));
+        Some((port, key))
     }
 
     /// The raw attribute text of a port (or its default).
@@ -669,6 +683,30 @@ impl Ctx<'_> {
 
 /// `{key}` → `key`, `{=}` → the port name; anything else is a literal.
 pub fn blackboard_key<'a>(port: &'a str, raw: &'a str) -> Option<&'a str> {
+    key_span(raw)?.resolve(port, raw)
+}
+
+/// Where a port's blackboard key is, as [`blackboard_key`] finds it: the port's own name
+/// (`{=}`), or a range of the raw text (`{key}`). A node keeps this rather than a copy of the
+/// key: one allocation less per port.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum KeySpan {
+    PortName,
+    Range(u32, u32),
+}
+
+impl KeySpan {
+    /// The key, given the port's name and raw text.
+    pub(crate) fn resolve<'a>(self, port: &'a str, raw: &'a str) -> Option<&'a str> {
+        match self {
+            KeySpan::PortName => Some(port),
+            KeySpan::Range(s, l) => raw.get(s as usize..(s as usize + l as usize)),
+        }
+    }
+}
+
+/// The key span of a port's raw text (see [`blackboard_key`]).
+pub(crate) fn key_span(raw: &str) -> Option<KeySpan> {
     // By bytes rather than `trim_matches`: this runs on every port read.
     let b = raw.as_bytes();
     let (mut s, mut e) = (0, b.len());
@@ -678,12 +716,13 @@ pub fn blackboard_key<'a>(port: &'a str, raw: &'a str) -> Option<&'a str> {
     while e > s && b[e - 1] == b' ' {
         e -= 1;
     }
-    let t = &raw[s..e];
-    if t == "{=}" || t == "=" {
-        return Some(port);
+    let t = &b[s..e];
+    if t == b"{=}" || t == b"=" {
+        return Some(KeySpan::PortName);
     }
-    if t.len() >= 3 && t.starts_with('{') && t.ends_with('}') {
-        return Some(&t[1..t.len() - 1]);
+    if t.len() >= 3 && t[0] == b'{' && t[t.len() - 1] == b'}' {
+        // Raw texts are attribute values, at most 1 MiB: the range fits in u32.
+        return Some(KeySpan::Range((s + 1) as u32, (t.len() - 2) as u32));
     }
     None
 }

@@ -185,6 +185,9 @@ pub struct Factory {
     /// Each manifest's port declarations, shared by every node of its type (a node's ports
     /// were copies, three allocations a port).
     port_arcs: Vec<Vec<Arc<crate::PortDecl>>>,
+    /// Each manifest's ID, shared by every node of its type as its type (and its name, when
+    /// it has none of its own).
+    id_arcs: Vec<Arc<str>>,
     // FxHash: looked up for every element of every tree created.
     index: FxHashMap<String, usize>,
     trees: Vec<TreeDef>,
@@ -264,6 +267,7 @@ impl Factory {
         let mut f = Self {
             manifests: Vec::new(),
             port_arcs: Vec::new(),
+            id_arcs: Vec::new(),
             index: FxHashMap::default(),
             trees: Vec::new(),
             tree_index: FxHashMap::default(),
@@ -282,6 +286,7 @@ impl Factory {
         self.index.insert(m.id.clone(), self.manifests.len());
         self.port_arcs
             .push(m.ports.iter().cloned().map(Arc::new).collect());
+        self.id_arcs.push(Arc::from(m.id.as_str()));
         self.manifests.push(m);
     }
 
@@ -813,12 +818,19 @@ impl Build<'_> {
         let uid = u32::try_from(idx + 1)
             .map_err(|_| LoadError::at(&el.pos, "the tree has too many nodes"))?;
         let is_subtree = el.name == "SubTree";
-        let type_id = if is_subtree {
-            el.attr("ID").unwrap_or("SubTree").to_owned()
+        let manifest = if is_subtree {
+            None
         } else {
-            el.name.clone()
+            Some(self.factory.index[&el.name])
         };
-        let name = el.attr("name").unwrap_or(&type_id).to_owned();
+        let type_id: Arc<str> = match manifest {
+            Some(mi) => Arc::clone(&self.factory.id_arcs[mi]),
+            None => Arc::from(el.attr("ID").unwrap_or("SubTree")),
+        };
+        let name: Arc<str> = match el.attr("name") {
+            Some(n) if n != &*type_id => Arc::from(n),
+            _ => Arc::clone(&type_id),
+        };
         // `prefix` `name` [`::` uid], written without `format!`: this runs for every node.
         let mut path = String::with_capacity(prefix.len() + name.len() + 12);
         path.push_str(prefix);
@@ -827,11 +839,6 @@ impl Build<'_> {
             path.push_str("::");
             push_u32(&mut path, uid);
         }
-        let manifest = if is_subtree {
-            None
-        } else {
-            Some(self.factory.index[&el.name])
-        };
         let kind = manifest.map_or(NodeKind::SubTree, |mi| self.factory.manifests[mi].kind);
         // Pre and post scripts are attributes with a leading `_`; most elements have none.
         let (pre, post) = if el.attrs.iter().any(|(k, _)| k.starts_with('_')) {
@@ -893,7 +900,7 @@ impl Build<'_> {
         }
         let port_keys = ports
             .iter()
-            .map(|(d, raw)| blackboard_key(&d.name, raw).map(Box::from))
+            .map(|(_, raw)| crate::tree::key_span(raw))
             .collect();
         let mut children = Vec::with_capacity(el.children.len());
         for c in &el.children {
