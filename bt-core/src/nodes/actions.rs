@@ -99,7 +99,6 @@ struct ScriptNode {
 
 impl Behavior for ScriptNode {
     fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<S, TickError> {
-        let src = self.script.source().to_owned();
         let (mut bbs, bb) = ctx.blackboard();
         let r = if self.condition {
             self.script
@@ -117,7 +116,11 @@ impl Behavior for ScriptNode {
             {
                 ctx.error(&e.0)
             } else {
-                ctx.error(&format!("Error in script [{src}] {}", e.0))
+                ctx.error(&format!(
+                    "Error in script [{}] {}",
+                    self.script.source(),
+                    e.0
+                ))
             }
         })
     }
