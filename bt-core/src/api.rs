@@ -196,6 +196,53 @@ where
     }
 }
 
+/// The manifest of a node type made from a closure, cloned for each node instance (the
+/// factory's and a plugin registrar's `simple_action`).
+pub(crate) fn closure_manifest<F>(
+    id: &str,
+    kind: NodeKind,
+    ports: Vec<PortDecl>,
+    f: F,
+) -> NodeManifest
+where
+    F: FnMut(&mut Ctx<'_>) -> Result<NodeStatus, TickError> + Clone + Send + Sync + 'static,
+{
+    NodeManifest {
+        id: id.into(),
+        kind,
+        ports,
+        builder: Box::new(move |_| Ok(Box::new(Closure(f.clone())))),
+    }
+}
+
+/// The manifest of a condition made from a closure returning true (SUCCESS) or false
+/// (FAILURE).
+pub(crate) fn condition_manifest<F>(id: &str, ports: Vec<PortDecl>, f: F) -> NodeManifest
+where
+    F: Fn(&Ctx<'_>) -> Result<bool, TickError> + Clone + Send + Sync + 'static,
+{
+    closure_manifest(id, NodeKind::Condition, ports, move |ctx: &mut Ctx<'_>| {
+        Ok(if f(ctx)? {
+            NodeStatus::Success
+        } else {
+            NodeStatus::Failure
+        })
+    })
+}
+
+/// The manifest of a stateful action type, one `T::default()` per node instance.
+pub(crate) fn stateful_manifest<T: StatefulAction + Default + 'static>(
+    id: &str,
+    ports: Vec<PortDecl>,
+) -> NodeManifest {
+    NodeManifest {
+        id: id.into(),
+        kind: NodeKind::Action,
+        ports,
+        builder: Box::new(|_| Ok(Box::new(Stateful(T::default())))),
+    }
+}
+
 impl Factory {
     /// Registers a synchronous action made from a closure (cloned for each node instance).
     pub fn register_simple_action<F>(
@@ -207,7 +254,7 @@ impl Factory {
     where
         F: FnMut(&mut Ctx<'_>) -> Result<NodeStatus, TickError> + Clone + Send + Sync + 'static,
     {
-        self.register_closure(id, NodeKind::Action, ports, f)
+        self.register(closure_manifest(id, NodeKind::Action, ports, f))
     }
 
     /// Registers a condition made from a closure returning true (SUCCESS) or false (FAILURE).
@@ -220,31 +267,7 @@ impl Factory {
     where
         F: Fn(&Ctx<'_>) -> Result<bool, TickError> + Clone + Send + Sync + 'static,
     {
-        self.register_closure(id, NodeKind::Condition, ports, move |ctx: &mut Ctx<'_>| {
-            Ok(if f(ctx)? {
-                NodeStatus::Success
-            } else {
-                NodeStatus::Failure
-            })
-        })
-    }
-
-    fn register_closure<F>(
-        &mut self,
-        id: &str,
-        kind: NodeKind,
-        ports: Vec<PortDecl>,
-        f: F,
-    ) -> Result<(), LoadError>
-    where
-        F: FnMut(&mut Ctx<'_>) -> Result<NodeStatus, TickError> + Clone + Send + Sync + 'static,
-    {
-        self.register(NodeManifest {
-            id: id.into(),
-            kind,
-            ports,
-            builder: Box::new(move |_| Ok(Box::new(Closure(f.clone())))),
-        })
+        self.register(condition_manifest(id, ports, f))
     }
 
     /// Registers a stateful action type, one `T::default()` per node instance.
@@ -253,12 +276,7 @@ impl Factory {
         id: &str,
         ports: Vec<PortDecl>,
     ) -> Result<(), LoadError> {
-        self.register(NodeManifest {
-            id: id.into(),
-            kind: NodeKind::Action,
-            ports,
-            builder: Box::new(|_| Ok(Box::new(Stateful(T::default())))),
-        })
+        self.register(stateful_manifest::<T>(id, ports))
     }
 
     /// Registers any node type (action, condition, decorator or control) implementing

@@ -100,12 +100,7 @@ impl NodeRegistrar {
     where
         F: FnMut(&mut Ctx<'_>) -> Result<NodeStatus, TickError> + Clone + Send + Sync + 'static,
     {
-        self.add(NodeManifest {
-            id: id.into(),
-            kind: NodeKind::Action,
-            ports,
-            builder: Box::new(move |_| Ok(Box::new(FnNode(f.clone())))),
-        });
+        self.add(crate::api::closure_manifest(id, NodeKind::Action, ports, f));
     }
 
     /// Registers a condition from a closure returning true (SUCCESS) or false (FAILURE), as
@@ -114,21 +109,7 @@ impl NodeRegistrar {
     where
         F: Fn(&Ctx<'_>) -> Result<bool, TickError> + Clone + Send + Sync + 'static,
     {
-        self.add(NodeManifest {
-            id: id.into(),
-            kind: NodeKind::Condition,
-            ports,
-            builder: Box::new(move |_| {
-                let f = f.clone();
-                Ok(Box::new(FnNode(move |ctx: &mut Ctx<'_>| {
-                    Ok(if f(ctx)? {
-                        NodeStatus::Success
-                    } else {
-                        NodeStatus::Failure
-                    })
-                })))
-            }),
-        });
+        self.add(crate::api::condition_manifest(id, ports, f));
     }
 
     /// Registers a stateful action type, one `T::default()` per instance, as
@@ -138,28 +119,12 @@ impl NodeRegistrar {
         id: &str,
         ports: Vec<PortDecl>,
     ) {
-        self.add(NodeManifest {
-            id: id.into(),
-            kind: NodeKind::Action,
-            ports,
-            builder: Box::new(|_| Ok(Box::new(crate::api::Stateful(T::default())))),
-        });
+        self.add(crate::api::stateful_manifest::<T>(id, ports));
     }
 
     /// The node types registered so far.
     pub fn manifests(&self) -> &[NodeManifest] {
         &self.nodes
-    }
-}
-
-struct FnNode<F>(F);
-
-impl<F> Behavior for FnNode<F>
-where
-    F: FnMut(&mut Ctx<'_>) -> Result<NodeStatus, TickError> + Send,
-{
-    fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<NodeStatus, TickError> {
-        (self.0)(ctx)
     }
 }
 
