@@ -423,6 +423,26 @@ impl StackSpec {
                     )),
                 })
                 .collect::<Result<Vec<_>, _>>()?;
+            // Bounds are known here: a hard row that no qdot can meet is refused at once,
+            // naming task and level. A soft one is allowed: its violation is minimised.
+            for (i, (task, hard)) in tasks.iter().zip(&hard).enumerate() {
+                if let (TaskSpec::Linear { lb, ub, .. }, true) = (task, hard) {
+                    for (r, (l, u)) in lb.iter().zip(ub).enumerate() {
+                        if let (Some(l), Some(u)) = (l, u)
+                            && l > u
+                        {
+                            return Err(err(
+                                &format!("{path}.tasks[{i}].lb[{r}]"),
+                                format!(
+                                    "lb {l} > ub {u} in a hard task (level {}): no qdot meets \
+                                     it; a soft task meets crossed bounds in the middle",
+                                    k + 1
+                                ),
+                            ));
+                        }
+                    }
+                }
+            }
             levels.push(LevelSpec { name, tasks, hard });
         }
         Ok(Self { ee, eps, levels })

@@ -18,6 +18,11 @@ pub struct JointPositionLimits {
 
 impl JointPositionLimits {
     /// The robot's limits shrunk by `margin` on each side, with damper gain `gain`.
+    ///
+    /// A margin larger than half a joint's range leaves it no room: its bounds then cross at
+    /// every `q`. A soft task meets them in the middle, `qdot = Kp·(centre − q)`, which
+    /// drives the joint to the centre of its range; a hard one makes the solve fail,
+    /// naming the task and level.
     pub fn new(robot: &dyn RobotModel, margin: f64, gain: f64) -> Result<Self, TaskError> {
         check_gain("gain", gain)?;
         if !margin.is_finite() {
@@ -26,12 +31,6 @@ impl JointPositionLimits {
         let l = robot.limits();
         let q_min: Vec<f64> = l.q_min.iter().map(|v| v + margin).collect();
         let q_max: Vec<f64> = l.q_max.iter().map(|v| v - margin).collect();
-        if q_min.iter().zip(&q_max).any(|(a, b)| a > b) {
-            return Err(TaskError::Invalid {
-                param: "margin",
-                reason: format!("{margin} leaves an empty joint range"),
-            });
-        }
         Ok(Self {
             q_min,
             q_max,

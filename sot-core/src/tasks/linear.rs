@@ -4,6 +4,11 @@ use crate::task::{RowKind, Task, TaskContext, TaskRows, check_finite};
 /// Constant rows `lb ≤ A·qdot ≤ ub`. An infinite bound makes a row one-sided; `lb = ub`
 /// makes it an equality.
 ///
+/// Finite bounds may cross (`lb > ub`): no qdot meets such a row, and a soft task minimises
+/// its violation, which puts `A·qdot` in the middle, `(lb + ub)/2`, as the equality there
+/// would. A hard task with crossed bounds makes the solve fail, naming the task and level
+/// ([`SolveError::CrossedBounds`](crate::SolveError::CrossedBounds)).
+///
 /// ```
 /// use sot_core::tasks::LinearTask;
 /// // qdot_0 + qdot_1 = 0.5, and qdot_2 ≤ 0.1, on a 3-joint robot.
@@ -22,7 +27,8 @@ pub struct LinearTask {
 }
 
 impl LinearTask {
-    /// `a` is `lb.len() × ncols`, row-major. Bounds may be ±∞ (not NaN), with `lb ≤ ub`.
+    /// `a` is `lb.len() × ncols`, row-major. Bounds may be infinite on their own side (`lb`
+    /// −∞, `ub` +∞), not NaN; finite bounds may cross (see the type's documentation).
     pub fn new(
         name: impl Into<String>,
         ncols: usize,
@@ -61,10 +67,17 @@ impl LinearTask {
             if u.is_nan() {
                 return Err(TaskError::NonFinite { param: "ub" });
             }
-            if l > u {
+            // A bound infinite on the wrong side has no middle to meet.
+            if l == f64::INFINITY {
                 return Err(TaskError::Invalid {
                     param: "lb",
-                    reason: format!("row {i}: lb {l} > ub {u}"),
+                    reason: format!("row {i}: lb is +∞, which no qdot meets"),
+                });
+            }
+            if u == f64::NEG_INFINITY {
+                return Err(TaskError::Invalid {
+                    param: "ub",
+                    reason: format!("row {i}: ub is −∞, which no qdot meets"),
                 });
             }
             let kind = match (l.is_finite(), u.is_finite()) {
