@@ -89,9 +89,13 @@ proptest! {
     #[test]
     fn crossed_soft_bounds_are_met_in_the_middle(
         stack in stack(),
+        at in any::<prop::sample::Index>(),
         q in prop::collection::vec(-1.0f64..1.0, N),
     ) {
-        prop_assume!(stack.iter().flatten().flatten().any(|r| r.kind == 4));
+        // At least one crossed row, at any level.
+        let mut stack = stack;
+        let level = at.index(stack.len());
+        stack[level][0][0].kind = 4;
         let robot = Planar::new(N, 0.3);
         let mut crossed = solver(&stack, false);
         let mut mid = solver(&stack, true);

@@ -338,8 +338,9 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             return self.solve_level_eliminated(k, n, widen_equalities);
         }
         let (r0, r1) = lv.rows;
-        let nv = n + lv.n_soft_ineq;
         let eps = self.settings.eps;
+        let eq_slacks = self.equality_slacks(k, n);
+        let nv = n + lv.n_soft_ineq + if eq_slacks { lv.n_soft_eq } else { 0 };
 
         let screen = self.freeze_bounds(k, n, widen_equalities);
 
@@ -374,7 +375,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 h[i * nv + i] = 1.0;
             }
             for r in r0..r1 {
-                if self.hard[r] || self.kinds[r] != RowKind::Equality {
+                if eq_slacks || self.hard[r] || self.kinds[r] != RowKind::Equality {
                     continue;
                 }
                 add_square(h, g, nv, &self.a[r * n..(r + 1) * n], self.lb[r]);
@@ -386,8 +387,10 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 let mut m = self.write_frozen(r0, n, nv);
                 let mut w_col = n;
                 for r in r0..r1 {
-                    let soft_ineq = !self.hard[r] && self.kinds[r].is_inequality();
-                    if !self.hard[r] && !soft_ineq {
+                    // A soft row with a slack variable: an inequality, or an equality of a
+                    // badly scaled level.
+                    let with_slack = !self.hard[r] && (eq_slacks || self.kinds[r].is_inequality());
+                    if !self.hard[r] && !with_slack {
                         continue;
                     }
                     let crow = &mut self.c[m * nv..(m + 1) * nv];
@@ -395,7 +398,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                     if nv > n {
                         crow[n..].fill(0.0);
                     }
-                    if soft_ineq {
+                    if with_slack {
                         crow[w_col] = -1.0;
                         w_col += 1;
                     }
@@ -426,11 +429,36 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                     break;
                 }
             }
-            self.settle(k, n, nv, false);
+            self.settle(k, n, nv, false, eq_slacks);
         }
         self.qdot.copy_from_slice(&self.x[..n]);
         self.finish_level(k, n);
         Ok(())
+    }
+
+    /// Whether level `k`'s soft equalities enter its QP as constraints with slack variables
+    /// (`A_E·qdot − w_E = b_E`, cost `½‖w_E‖²`) instead of as squares in `H`: the same
+    /// problem, but `H = εI + A_Eᵀ·A_E` formed from rows much larger than `√ε` is singular to
+    /// rounding (its rounding, about `n·2⁻⁵²·max‖a‖²`, swamps `ε` in the directions the rows
+    /// leave free, and Cholesky fails or loses those directions), while the slack form keeps
+    /// `H = diag(εI, I)` and leaves the rows' scale to the constraints, whose factorisation is
+    /// orthogonal. Chosen when that rounding exceeds `10⁻⁶·ε`, for levels of at most
+    /// [`EQ_SLACK_ROWS`] soft equalities (beyond, the workspace would grow with their square);
+    /// rows of ordinary size (a Jacobian's, a posture's) never reach it.
+    fn equality_slacks(&self, k: usize, n: usize) -> bool {
+        let lv = self.levels[k];
+        if lv.n_soft_eq == 0 || lv.n_soft_eq > EQ_SLACK_ROWS {
+            return false;
+        }
+        let (r0, r1) = lv.rows;
+        let mut big = 0.0f64;
+        for r in r0..r1 {
+            if !self.hard[r] && self.kinds[r] == RowKind::Equality {
+                let a = &self.a[r * n..(r + 1) * n];
+                big = big.max(dot(a, a));
+            }
+        }
+        n as f64 * f64::EPSILON * big > 1e-6 * self.settings.eps
     }
 
     /// Checks a level's answer in `x` (`nv` variables, `nv = n` for an eliminated level)
@@ -449,7 +477,14 @@ impl<B: QpBackend> HierarchicalSolver<B> {
     ///   inequality meets its frozen bounds (its own bounds for this level's rows) to the
     ///   QP's tolerance `1e-12·(1 + |bound|)`. All rows are linear and `p` meets them, so the
     ///   point found meets them too, and the objective, convex, is no worse than at `p`.
-    pub(super) fn settle(&mut self, k: usize, n: usize, nv: usize, eliminated: bool) {
+    pub(super) fn settle(
+        &mut self,
+        k: usize,
+        n: usize,
+        nv: usize,
+        eliminated: bool,
+        eq_slacks: bool,
+    ) {
         if k == 0 {
             // Level 1 starts from qdot = 0: nothing was frozen, and zero need not meet its
             // hard rows.
@@ -460,7 +495,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         let mut w_col = n;
         for r in r0..r1 {
             let hard = self.hard[r];
-            if !hard && (eliminated || !self.kinds[r].is_inequality()) {
+            if !hard && (eliminated || !(eq_slacks || self.kinds[r].is_inequality())) {
                 continue;
             }
             let v = dot(&self.a[r * n..(r + 1) * n], &self.prev);
@@ -564,6 +599,10 @@ impl<B: QpBackend> HierarchicalSolver<B> {
     }
 }
 
+/// The most soft equality rows a level may have for its QP to take them as constraints with
+/// slack variables when they are badly scaled (see `equality_slacks`).
+pub(super) const EQ_SLACK_ROWS: usize = 64;
+
 /// From this many frozen rows in a level's QP on, the rows tight at the level above's answer
 /// are passed to the backend as a hint ([`QpBackend::solve_hinted`]); smaller QPs (and a
 /// screened level's QP is usually small) take the most violated row first, which costs a scan
@@ -590,12 +629,16 @@ pub(super) fn widening(rule: FreezeRule, tol: f64) -> (f64, f64) {
 
 /// A soft row's frozen bounds at value `v`, with slack `w`, widened by `before` and `after`
 /// (see [`widening`]); `x − 0` is `x`, so one formula gives either rule bit for bit.
+///
+/// A row whose bounds meet (`lb = ub`: equal as written, or crossed and met in the middle) is
+/// an equality whatever its declared kind, and is frozen as one, at `lb + w`, the value its
+/// level achieved: so crossed soft bounds leave the levels below what the midpoint equality
+/// leaves them.
 #[inline(always)]
 pub(super) fn soft_frozen(lb: f64, ub: f64, w: f64, v: f64, before: f64, after: f64) -> (f64, f64) {
-    (
-        lower(lb + w - before, v) - after,
-        upper(ub + w + before, v) + after,
-    )
+    let l = lower(lb + w - before, v) - after;
+    let u = upper(ub + w + before, v) + after;
+    if lb == ub { (lb + w, lb + w) } else { (l, u) }
 }
 
 /// Whether a frozen inequality `[l, u]` is tight at `v`: the level above ended on it, or next

@@ -321,7 +321,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 break;
             }
         }
-        self.settle(k, n, n, true);
+        self.settle(k, n, n, true, false);
         self.qdot.copy_from_slice(&self.x[..n]);
         // Ended inside the watched ball: the rows not watched are inside their bounds there,
         // by a margin, so their slacks are zero and the next freeze knows their bounds.

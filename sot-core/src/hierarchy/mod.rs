@@ -52,6 +52,7 @@ mod screening;
 #[cfg(test)]
 mod tests;
 
+use cascade::EQ_SLACK_ROWS;
 use rows::{COLUMN_ROWS, column_stride};
 
 /// The smallest damping ε accepted: below it `H = εI + AᵀA` is singular to rounding.
@@ -144,6 +145,9 @@ struct Level {
     first_entry: usize,
     rows: (usize, usize),
     n_soft_ineq: usize,
+    /// Soft equality rows: squares in the objective, or constraints with their own slack
+    /// variables when their scale would spoil `H` (see `cascade.rs`, `equality_slacks`).
+    n_soft_eq: usize,
     /// Rows of the levels above that are not equalities, and soft equalities among them (a
     /// retry widens those into inequalities).
     ineq_above: usize,
@@ -580,6 +584,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                     first_entry: i,
                     rows: (rows, rows),
                     n_soft_ineq: 0,
+                    n_soft_eq: 0,
                     ineq_above: 0,
                     soft_eq_above: 0,
                     eliminate: false,
@@ -620,9 +625,17 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             lv.n_soft_ineq = (lv.rows.0..lv.rows.1)
                 .filter(|&r| !self.hard[r] && self.kinds[r].is_inequality())
                 .count();
+            lv.n_soft_eq = (lv.rows.0..lv.rows.1)
+                .filter(|&r| !self.hard[r] && self.kinds[r] == RowKind::Equality)
+                .count();
             lv.eliminate = lv.n_soft_ineq > self.settings.eliminate_slacks_above;
             if !lv.eliminate {
-                max_vars = max_vars.max(n + lv.n_soft_ineq);
+                let eq_slacks = if lv.n_soft_eq <= EQ_SLACK_ROWS {
+                    lv.n_soft_eq
+                } else {
+                    0
+                };
+                max_vars = max_vars.max(n + lv.n_soft_ineq + eq_slacks);
             }
         }
         self.side.resize(rows, 0);
