@@ -426,6 +426,12 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         &self.backend
     }
 
+    /// The backend, to change its settings between solves (or, for a backend that records,
+    /// to read what it kept).
+    pub fn backend_mut(&mut self) -> &mut B {
+        &mut self.backend
+    }
+
     /// Adds a soft task at `priority` (1 = highest; equal priorities share a level).
     /// A level that cannot be met is relaxed by its slack.
     pub fn add_task(&mut self, priority: u32, task: Box<dyn Task>) -> TaskId {

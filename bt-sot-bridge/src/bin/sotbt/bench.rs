@@ -52,6 +52,17 @@ pub(crate) struct BenchArgs {
     /// Trials of each pass (with --experiment).
     #[arg(long, default_value_t = 10)]
     pub(crate) trials: usize,
+    /// Instead, time the cascade on these stacks (comma-separated: panda4, chain30, chain60,
+    /// dualarm; `all` for every one) over `--states` states, and print per stack
+    /// `hqp-stack stack=… joints=… levels=… states=… native_us=… native_qp_us=… failures=…`
+    /// (medians per cycle: the whole cycle, and its QP solves alone).
+    #[arg(long, value_delimiter = ',')]
+    pub(crate) stacks: Vec<String>,
+    /// With --stacks: also write every QP the cascade solved, one more pass, as JSON lines
+    /// (`stack`, `state`, `qp`, `n`, `h`, `g`, `c`, `l`, `u` and the answer `x`; ±∞ as null),
+    /// for another solver to be timed on exactly these (scripts/bench-vs-daqp).
+    #[arg(long, requires = "stacks")]
+    pub(crate) dump_qps: Option<std::path::PathBuf>,
 }
 
 /// `sotbt bench`: the control cycle, the simulation loop, or the Zenoh link.
@@ -62,6 +73,22 @@ pub(crate) fn command(a: BenchArgs) -> Result<u8, String> {
     if a.experiment {
         bounded("--trials", a.trials, 1, 10_000)?;
         return bench_experiment(a.trials);
+    }
+    if !a.stacks.is_empty() {
+        bounded("--states", a.states, 1, 1_000_000)?;
+        bounded("--passes", a.passes, 1, 10_000)?;
+        let names: Vec<String> = if a.stacks.iter().any(|s| s == "all") {
+            crate::hqp_bench::STACKS
+                .iter()
+                .map(|s| s.to_string())
+                .collect()
+        } else {
+            a.stacks.clone()
+        };
+        crate::hqp_bench::run(&names, a.states, a.passes, a.dump_qps.as_deref(), |l| {
+            say!("{l}")
+        })?;
+        return Ok(code::SUCCESS);
     }
     if a.sim {
         bounded("--runs", a.runs, 1, 1000)?;

@@ -194,6 +194,7 @@ mod common;
 mod experiment;
 mod figures;
 mod graph;
+mod hqp_bench;
 mod models;
 mod run;
 mod serve;

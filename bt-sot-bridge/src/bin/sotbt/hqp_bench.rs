@@ -1,0 +1,351 @@
+//! `sotbt bench --stacks`: the cascade on stacks of several sizes (the Panda's four levels,
+//! planar chains of 30 and 60 joints, two Pandas), timed per cycle, with every QP the cascade
+//! solved written out on request so that another solver can be timed on exactly those
+//! (`scripts/bench-vs-daqp`).
+
+use std::cell::RefCell;
+use std::io::Write as _;
+use std::time::Instant;
+
+use bt_sot_bridge::fixtures::{nominal_solver, states};
+use nalgebra::{Isometry3, Matrix6xX, Translation3};
+use sot_core::qp::{ActiveSetBackend, QpBackend, QpError, QpInfo, QpProblem};
+use sot_core::tasks::{FramePlane, FramePosition, JointVelocityLimits, Posture};
+use sot_core::{
+    FrameId, HierarchicalSolver, JointLimits, KinematicsError, RobotModel, SolverSettings, Task,
+};
+use sot_panda::Panda;
+use sot_planar::Planar;
+
+/// The stacks `--stacks` knows.
+pub(crate) const STACKS: [&str; 4] = ["panda4", "chain30", "chain60", "dualarm"];
+
+/// Two Pandas side by side, 0.6 m apart along y: 14 joints, the left arm's first. Frames
+/// `left_*` and `right_*` are the arms' own.
+pub struct DualPanda {
+    arm: Panda,
+    limits: JointLimits,
+    names: Vec<String>,
+}
+
+thread_local! {
+    // One arm's Jacobian, reused: frame_kinematics runs in the timed cycle and must not
+    // allocate there.
+    static ARM_JACOBIAN: RefCell<Matrix6xX<f64>> = RefCell::new(Matrix6xX::zeros(7));
+}
+
+impl DualPanda {
+    /// The two arms.
+    pub fn new() -> Self {
+        let arm = Panda::new();
+        let l = arm.limits().clone();
+        let twice = |v: &[f64]| [v, v].concat();
+        let limits = JointLimits {
+            q_min: twice(&l.q_min),
+            q_max: twice(&l.q_max),
+            qd_max: twice(&l.qd_max),
+        };
+        let mut names = Vec::new();
+        for side in ["left", "right"] {
+            for i in 0..arm.frame_count() {
+                names.push(format!("{side}_{}", arm.frame_name(i).unwrap_or("?")));
+            }
+        }
+        Self { arm, limits, names }
+    }
+}
+
+impl RobotModel for DualPanda {
+    fn name(&self) -> &str {
+        "dual-panda"
+    }
+    fn dof(&self) -> usize {
+        14
+    }
+    fn limits(&self) -> &JointLimits {
+        &self.limits
+    }
+    fn frame_count(&self) -> usize {
+        self.names.len()
+    }
+    fn frame_name(&self, id: FrameId) -> Option<&str> {
+        self.names.get(id).map(String::as_str)
+    }
+    fn frame_kinematics(
+        &self,
+        q: &[f64],
+        frame: FrameId,
+        pose: &mut Isometry3<f64>,
+        jacobian: Option<&mut Matrix6xX<f64>>,
+    ) -> Result<(), KinematicsError> {
+        if q.len() != 14 {
+            return Err(KinematicsError::Dimension {
+                expected: 14,
+                got: q.len(),
+            });
+        }
+        let per_arm = self.arm.frame_count();
+        if frame >= 2 * per_arm {
+            return Err(KinematicsError::UnknownFrame(frame));
+        }
+        let right = frame >= per_arm;
+        let (qa, f) = if right {
+            (&q[7..], frame - per_arm)
+        } else {
+            (&q[..7], frame)
+        };
+        let base = Translation3::new(0.0, if right { -0.3 } else { 0.3 }, 0.0);
+        match jacobian {
+            None => self.arm.frame_kinematics(qa, f, pose, None)?,
+            Some(jac) => ARM_JACOBIAN.with(|j| {
+                let mut j = j.borrow_mut();
+                self.arm.frame_kinematics(qa, f, pose, Some(&mut j))?;
+                jac.fill(0.0);
+                let c0 = if right { 7 } else { 0 };
+                jac.columns_mut(c0, 7).copy_from(&*j);
+                Ok::<(), KinematicsError>(())
+            })?,
+        }
+        // A translation of the base moves the frame, not its Jacobian (rows [v; ω] in the
+        // base's orientation, which is the world's).
+        *pose = Isometry3::from_parts(base * pose.translation, pose.rotation);
+        Ok(())
+    }
+}
+
+/// A backend that times the one it wraps and, when asked, keeps a copy of every QP.
+pub struct Recording<B> {
+    inner: B,
+    /// Seconds spent in the inner backend.
+    pub seconds: f64,
+    /// The QPs solved since the last take, with the inner backend's answers.
+    pub kept: Option<Vec<KeptQp>>,
+}
+
+/// One QP, as the cascade gave it to its backend, and the answer.
+pub struct KeptQp {
+    n: usize,
+    h: Vec<f64>,
+    g: Vec<f64>,
+    c: Vec<f64>,
+    l: Vec<f64>,
+    u: Vec<f64>,
+    x: Vec<f64>,
+}
+
+impl<B: QpBackend> QpBackend for Recording<B> {
+    fn name(&self) -> &'static str {
+        self.inner.name()
+    }
+    fn solve(&mut self, qp: &QpProblem<'_>, x: &mut [f64]) -> Result<QpInfo, QpError> {
+        self.solve_hinted(qp, x, &[])
+    }
+    fn solve_hinted(
+        &mut self,
+        qp: &QpProblem<'_>,
+        x: &mut [f64],
+        hint: &[usize],
+    ) -> Result<QpInfo, QpError> {
+        let t0 = Instant::now();
+        let r = self.inner.solve_hinted(qp, x, hint);
+        self.seconds += t0.elapsed().as_secs_f64();
+        if let Some(kept) = &mut self.kept {
+            kept.push(KeptQp {
+                n: qp.n,
+                h: qp.h.to_vec(),
+                g: qp.g.to_vec(),
+                c: qp.c.to_vec(),
+                l: qp.l.to_vec(),
+                u: qp.u.to_vec(),
+                x: x.to_vec(),
+            });
+        }
+        r
+    }
+}
+
+fn build<T>(r: Result<T, sot_core::TaskError>) -> Result<T, String> {
+    r.map_err(|e| format!("benchmark task: {e}"))
+}
+
+/// A planar chain of `n` joints of 0.1 m: hard velocity limits, the tip's position goal,
+/// a posture.
+fn chain_solver<B: QpBackend>(arm: &Planar, backend: B) -> Result<HierarchicalSolver<B>, String> {
+    let n = arm.dof();
+    let mut s = HierarchicalSolver::with_backend(backend, SolverSettings::default());
+    s.add_hard_task(1, Box::new(build(JointVelocityLimits::new(arm, 1.0))?));
+    let reach = 0.5 * n as f64 * 0.1;
+    s.add_task(
+        2,
+        Box::new(build(FramePosition::new(
+            arm,
+            "tip",
+            [reach, reach, 0.0],
+            5.0,
+        ))?),
+    );
+    s.add_task(3, Box::new(build(Posture::new(vec![0.1; n], 1.0))?));
+    Ok(s)
+}
+
+/// Two Pandas: hard velocity limits, both TCPs above a table, both TCPs to a goal, a posture.
+fn dual_solver<B: QpBackend>(
+    robot: &DualPanda,
+    backend: B,
+) -> Result<HierarchicalSolver<B>, String> {
+    let mut s = HierarchicalSolver::with_backend(backend, SolverSettings::default());
+    s.add_hard_task(1, Box::new(build(JointVelocityLimits::new(robot, 1.0))?));
+    for (side, y) in [("left", 0.45), ("right", -0.45)] {
+        let tcp = format!("{side}_tcp");
+        s.add_task(
+            2,
+            Box::new(build(FramePlane::z_min(robot, &tcp, 0.05, 5.0))?) as Box<dyn Task>,
+        );
+        s.add_task(
+            3,
+            Box::new(build(FramePosition::new(robot, &tcp, [0.5, y, 0.3], 5.0))?),
+        );
+    }
+    let neutral = [Panda::NEUTRAL, Panda::NEUTRAL].concat();
+    s.add_task(4, Box::new(build(Posture::new(neutral, 1.0))?));
+    Ok(s)
+}
+
+/// A stack on a recording native backend, its robot, and its states.
+type Bench = (
+    HierarchicalSolver<Recording<ActiveSetBackend>>,
+    Box<dyn RobotModel>,
+    Vec<Vec<f64>>,
+);
+
+/// The stack `name`, over `count` states.
+fn stack(name: &str, count: usize) -> Result<Bench, String> {
+    let backend = Recording {
+        inner: ActiveSetBackend::default(),
+        seconds: 0.0,
+        kept: None,
+    };
+    Ok(match name {
+        "panda4" => {
+            let panda = Panda::new();
+            let s = nominal_solver(&panda, backend);
+            (s, Box::new(panda), states(&Panda::NEUTRAL, count, 0.2, 1))
+        }
+        "chain30" | "chain60" => {
+            let n = if name == "chain30" { 30 } else { 60 };
+            let arm = Planar::new(n, 0.1);
+            let s = chain_solver(&arm, backend)?;
+            (s, Box::new(arm), states(&vec![0.1; n], count, 0.2, 5))
+        }
+        "dualarm" => {
+            let robot = DualPanda::new();
+            let s = dual_solver(&robot, backend)?;
+            let neutral = [Panda::NEUTRAL, Panda::NEUTRAL].concat();
+            (s, Box::new(robot), states(&neutral, count, 0.2, 3))
+        }
+        other => {
+            return Err(format!(
+                "unknown stack `{other}`; expected one of {}",
+                STACKS.join(", ")
+            ));
+        }
+    })
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() {
+        f64::NAN
+    } else {
+        v[(v.len() - 1) / 2]
+    }
+}
+
+fn json_numbers(v: &[f64]) -> String {
+    let mut s = String::with_capacity(v.len() * 12);
+    s.push('[');
+    for (i, x) in v.iter().enumerate() {
+        if i > 0 {
+            s.push(',');
+        }
+        if x.is_finite() {
+            // Shortest round-trip form: the reader gets the same bits.
+            s.push_str(&format!("{x:?}"));
+        } else {
+            s.push_str("null");
+        }
+    }
+    s.push(']');
+    s
+}
+
+/// Times each stack in `names` over `count` states and `passes` passes (median per cycle of
+/// the whole cycle and of its QP solves alone), printing one `hqp-stack` line per stack;
+/// with `dump`, writes every QP of one more pass (JSON lines) to that file.
+pub(crate) fn run(
+    names: &[String],
+    count: usize,
+    passes: usize,
+    dump: Option<&std::path::Path>,
+    mut out: impl FnMut(&str),
+) -> Result<(), String> {
+    let mut file = match dump {
+        Some(p) => Some(std::io::BufWriter::new(
+            std::fs::File::create(p).map_err(|e| format!("{}: {e}", p.display()))?,
+        )),
+        None => None,
+    };
+    for name in names {
+        let (mut s, robot, qs) = stack(name, count)?;
+        let robot = &*robot;
+        for q in &qs {
+            let _ = s.solve(robot, q, 0.0);
+        }
+        let (mut cycle, mut qp) = (Vec::new(), Vec::new());
+        let mut failures = 0;
+        for _ in 0..passes {
+            for q in &qs {
+                let before = s.backend().seconds;
+                let t0 = Instant::now();
+                failures += usize::from(s.solve(robot, q, 0.0).is_err());
+                cycle.push(t0.elapsed().as_secs_f64() * 1e6);
+                qp.push((s.backend().seconds - before) * 1e6);
+            }
+        }
+        let levels = s.levels().len();
+        out(&format!(
+            "hqp-stack stack={name} joints={} levels={levels} states={count} native_us={:.2} \
+             native_qp_us={:.2} failures={failures}/{}",
+            robot.dof(),
+            median(&mut cycle),
+            median(&mut qp),
+            cycle.len()
+        ));
+        if let Some(f) = &mut file {
+            s.backend_mut().kept = Some(Vec::new());
+            for (i, q) in qs.iter().enumerate() {
+                let _ = s.solve(robot, q, 0.0);
+                let kept = s.backend_mut().kept.replace(Vec::new()).unwrap_or_default();
+                for (k, p) in kept.iter().enumerate() {
+                    writeln!(
+                        f,
+                        "{{\"stack\":\"{name}\",\"state\":{i},\"qp\":{k},\"n\":{},\"h\":{},\"g\":{},\"c\":{},\"l\":{},\"u\":{},\"x\":{}}}",
+                        p.n,
+                        json_numbers(&p.h),
+                        json_numbers(&p.g),
+                        json_numbers(&p.c),
+                        json_numbers(&p.l),
+                        json_numbers(&p.u),
+                        json_numbers(&p.x)
+                    )
+                    .map_err(|e| format!("writing the QPs: {e}"))?;
+                }
+            }
+            s.backend_mut().kept = None;
+        }
+    }
+    if let Some(mut f) = file {
+        f.flush().map_err(|e| format!("writing the QPs: {e}"))?;
+    }
+    Ok(())
+}
