@@ -450,6 +450,9 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         if lv.n_soft_eq == 0 || lv.n_soft_eq > EQ_SLACK_ROWS {
             return false;
         }
+        if n >= SLACK_FORM_JOINTS && 4 * lv.n_soft_eq <= n {
+            return true;
+        }
         let (r0, r1) = lv.rows;
         let mut big = 0.0f64;
         for r in r0..r1 {
@@ -598,6 +601,12 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         self.prev.copy_from_slice(&self.qdot);
     }
 }
+
+/// From this many joints on, a level with few soft equalities (at most a quarter of the
+/// joints) takes them as constraints with slack variables whatever their scale: `H` is then
+/// diagonal, factorised in `O(n)` instead of `O(n³)`, and each equality costs the active set
+/// `O(n²)` to enter. Below it, the dense factorisation of a small `H` is cheaper.
+pub(super) const SLACK_FORM_JOINTS: usize = 16;
 
 /// The most soft equality rows a level may have for its QP to take them as constraints with
 /// slack variables when they are badly scaled (see `equality_slacks`).

@@ -164,23 +164,46 @@ impl ActiveSetBackend {
 
 /// In-place Cholesky of a row-major SPD matrix into its lower triangle. False if not SPD.
 pub(crate) fn cholesky(h: &[f64], l: &mut [f64], n: usize) -> bool {
+    if h.len() < n * n || l.len() < n * n {
+        return false;
+    }
     for i in 0..n {
+        // Row i of L so far, and the rows above it: sums over p in ascending order, as
+        // indexed loops would take them, without an index check per term.
+        let (done, rest) = l.split_at_mut(i * n);
+        let row_i = &mut rest[..n];
         for k in 0..=i {
+            let row_k: &[f64] = if k == i { &[] } else { &done[k * n..k * n + k] };
             let mut s = h[i * n + k];
-            for p in 0..k {
-                s -= l[i * n + p] * l[k * n + p];
+            if k == i {
+                for v in &row_i[..k] {
+                    s -= v * v;
+                }
+            } else {
+                for (a, b) in row_i[..k].iter().zip(row_k) {
+                    s -= a * b;
+                }
             }
             if i == k {
                 if s <= 0.0 || !s.is_finite() {
                     return false;
                 }
-                l[i * n + i] = s.sqrt();
+                row_i[i] = s.sqrt();
             } else {
-                l[i * n + k] = s / l[k * n + k];
+                row_i[k] = s / done[k * n + k];
             }
         }
     }
     true
+}
+
+/// Whether the `n × n` matrix `h` is diagonal (every entry off the diagonal exactly zero): a
+/// level whose only squares are a posture's, or whose variables are slacks.
+fn is_diagonal(h: &[f64], n: usize) -> bool {
+    h.chunks_exact(n)
+        .take(n)
+        .enumerate()
+        .all(|(i, row)| row[..i].iter().chain(&row[i + 1..]).all(|v| *v == 0.0))
 }
 
 struct Dims {
@@ -478,18 +501,40 @@ impl ActiveSetBackend {
         }
         x.fill(0.0);
 
-        if !cholesky(qp.h, &mut self.chol, n) {
-            return Err(QpError::Numerical(NOT_PD.into()));
-        }
-        // J = L⁻ᵀ: solve Lᵀ·J = I column by column (J is upper triangular).
         self.j[..n * n].fill(0.0);
-        for col in 0..n {
-            for i in (0..=col).rev() {
-                let mut s = if i == col { 1.0 } else { 0.0 };
-                for k in i + 1..=col {
-                    s -= self.chol[k * n + i] * self.j[col * n + k];
+        if is_diagonal(qp.h, n) {
+            // L = √H and J = L⁻ᵀ, both diagonal: what the general loops give (their every
+            // other term is an exact zero), without their n³ work.
+            for i in 0..n {
+                let d = qp.h[i * n + i];
+                if d <= 0.0 || !d.is_finite() {
+                    return Err(QpError::Numerical(NOT_PD.into()));
                 }
-                self.j[col * n + i] = s / self.chol[i * n + i];
+                self.j[i * n + i] = 1.0 / d.sqrt();
+            }
+        } else {
+            if !cholesky(qp.h, &mut self.chol, n) {
+                return Err(QpError::Numerical(NOT_PD.into()));
+            }
+            // J = L⁻ᵀ: solve Lᵀ·J = I column by column (J is upper triangular). Lᵀ's rows,
+            // L's columns, are copied into the upper triangle first, so that each sum reads
+            // two contiguous slices (in the same order as before: the same values).
+            let chol = &mut self.chol[..n * n];
+            for i in 0..n {
+                for k in i + 1..n {
+                    chol[i * n + k] = chol[k * n + i];
+                }
+            }
+            for col in 0..n {
+                let jc = &mut self.j[col * n..(col + 1) * n];
+                for i in (0..=col).rev() {
+                    let mut s = if i == col { 1.0 } else { 0.0 };
+                    let lt = &chol[i * n + i + 1..i * n + col + 1];
+                    for (a, b) in lt.iter().zip(&jc[i + 1..=col]) {
+                        s -= a * b;
+                    }
+                    jc[i] = s / chol[i * n + i];
+                }
             }
         }
         // x = −J·Jᵀ·g.
