@@ -10,6 +10,9 @@
 //! arm.frame_kinematics(&[0.0; 3], arm.frame_id("tip").unwrap(), &mut pose, None).unwrap();
 //! assert!((pose.translation.x - 1.5).abs() < 1e-12);
 //! ```
+//!
+//! Linked into a program, it registers the robot type `planar`: `--robot planar:N` (links of
+//! 0.1 m) or `planar:N;LENGTH` in `sotbt`, for stacks of any size.
 
 use nalgebra::{Isometry3, Matrix6xX, Translation3, UnitQuaternion, Vector3};
 use sot_core::{FrameId, JointLimits, KinematicsError, RobotModel};
@@ -115,3 +118,35 @@ impl RobotModel for Planar {
         Ok(())
     }
 }
+
+/// `N` or `N;LENGTH` (N joints, 1 to 10,000; links of LENGTH m, 0.1 by default).
+fn build_robot(arg: &str) -> Result<Box<dyn RobotModel>, String> {
+    let (n, length) = match arg.split_once(';') {
+        Some((n, l)) => (n, l),
+        None => (arg, "0.1"),
+    };
+    let n: usize = n
+        .trim()
+        .parse()
+        .map_err(|_| format!("expected N or N;LENGTH with N a number of joints, got `{arg}`"))?;
+    if !(1..=10_000).contains(&n) {
+        return Err(format!("{n} joints: expected 1 to 10000"));
+    }
+    let length: f64 = length
+        .trim()
+        .parse()
+        .map_err(|_| format!("expected a link length in m, got `{length}`"))?;
+    if !(length.is_finite() && length > 0.0) {
+        return Err(format!("link length {length}: expected a positive number"));
+    }
+    Ok(Box::new(Planar::new(n, length)))
+}
+
+fn robot_type() -> sot_core::registry::RobotTypeDecl {
+    sot_core::registry::RobotTypeDecl {
+        name: "planar",
+        build: build_robot,
+    }
+}
+
+inventory::submit! { sot_core::registry::RobotTypeRegistration(robot_type) }
