@@ -150,3 +150,28 @@ fn robot_type() -> sot_core::registry::RobotTypeDecl {
 }
 
 inventory::submit! { sot_core::registry::RobotTypeRegistration(robot_type) }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_robot_type_builds_chains_and_names_bad_arguments() {
+        let arm = build_robot("5;0.2").map_err(|e| e.to_string());
+        assert_eq!(arm.as_ref().map(|a| a.dof()), Ok(5));
+        assert_eq!(build_robot(" 12 ").map(|a| a.dof()).ok(), Some(12));
+        for (arg, says) in [
+            ("x", "number of joints"),
+            ("0", "expected 1 to 10000"),
+            ("10001", "expected 1 to 10000"),
+            ("3;-1", "positive"),
+            ("3;inf", "positive"),
+            ("3;m", "link length"),
+        ] {
+            match build_robot(arg) {
+                Err(e) => assert!(e.contains(says), "`{arg}`: {e}"),
+                Ok(_) => panic!("`{arg}` was accepted"),
+            }
+        }
+    }
+}
