@@ -1,4 +1,4 @@
-"""What a call from Python adds to a solve, measured in one process.
+"""What Python adds, measured in one process: to a solve, and to a behaviour-tree node.
 
 The nominal four-level Panda stack (hard joint velocity limits and the table, a TCP position
 goal, an orientation goal, a posture: golden.json's first case). Each figure is the median of
@@ -6,6 +6,11 @@ many single solves at the same state: from Python with `out=` (no array made), f
 returning a new array, and inside Rust (`Solver.time_native`, the same solver). Prints
 
     python-overhead stack=panda4 native_us=… python_out_us=… python_new_us=… overhead_out_us=… overhead_new_us=…
+
+Then a Sequence of 100 leaves ticked once, as the engine's AlwaysSuccess and as a Python
+function returning "SUCCESS"; the function's own cost (called from Python) is subtracted:
+
+    python-node-overhead nodes=100 builtin_tick_us=… python_tick_us=… own_code_us=… overhead_per_node_us=…
 """
 import json
 import os
@@ -56,5 +61,53 @@ def main():
     )
 
 
+def nodes(repeats):
+    from sot_bt import bt
+
+    n = 100
+
+    def ok(ctx):
+        return "SUCCESS"
+
+    def tree_of(leaf):
+        f = bt.Factory()
+        f.register_action("PyOk", ok)
+        f.load_text('<root BTCPP_format="4"><BehaviorTree ID="M"><Sequence>'
+                    + leaf * n + "</Sequence></BehaviorTree></root>")
+        return f.create_tree()
+
+    builtin, python = tree_of("<AlwaysSuccess/>"), tree_of("<PyOk/>")
+    clock = time.perf_counter
+
+    def per_tick(tree):
+        t = []
+        for _ in range(repeats):
+            t0 = clock()
+            tree.tick_exactly_once()
+            t.append(clock() - t0)
+        return statistics.median(t)
+
+    def own(ctx=None):
+        t = []
+        for _ in range(repeats):
+            t0 = clock()
+            for _ in range(n):
+                ok(ctx)
+            t.append(clock() - t0)
+        return statistics.median(t)
+
+    b, p, o = [], [], []
+    for _ in range(5):
+        b.append(per_tick(builtin))
+        p.append(per_tick(python))
+        o.append(own())
+    b, p, o = (statistics.median(v) * 1e6 for v in (b, p, o))
+    print(
+        f"python-node-overhead nodes={n} builtin_tick_us={b:.2f} python_tick_us={p:.2f} "
+        f"own_code_us={o:.2f} overhead_per_node_us={(p - b - o) / n:.3f}"
+    )
+
+
 if __name__ == "__main__":
     main()
+    nodes(max(200, (int(sys.argv[1]) if len(sys.argv) > 1 else 20000) // 20))

@@ -1,9 +1,11 @@
-//! `sot_bt._native`: sot-core for Python. The Python package (`pysrc/sot_bt`) re-exports it
+//! `sot_bt._native`: sot-core and bt-core (`bt.rs`) for Python. The Python package (`pysrc/sot_bt`) re-exports it
 //! with type stubs; the names and their documentation are there.
 //!
 //! Robots and task types come from the same registry as `sotbt`: the Panda, `planar:N`,
 //! `urdf:PATH;BASE;TIP`, every built-in and linked task type, and plugins loaded by path.
 //! A solve releases the GIL; its `q` is read in place when it is a contiguous float64 array.
+
+mod bt;
 
 use std::sync::{Arc, Mutex, MutexGuard, OnceLock};
 
@@ -22,14 +24,14 @@ use sot_planar as _;
 use sot_urdf as _;
 
 pyo3::create_exception!(
-    _native,
+    sot_bt,
     SotError,
     PyRuntimeError,
     "An error of the solver: a level that cannot be solved, a task whose rows are wrong. \
      `task` and `level` name where, when known."
 );
 pyo3::create_exception!(
-    _native,
+    sot_bt,
     TaskError,
     PyValueError,
     "A task that cannot be made: a parameter missing, of the wrong kind or out of range."
@@ -653,5 +655,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(load_plugin, m)?)?;
     m.add("SotError", m.py().get_type::<SotError>())?;
     m.add("TaskError", m.py().get_type::<TaskError>())?;
+    bt::add(m)?;
     Ok(())
 }

@@ -1,0 +1,622 @@
+//! bt-core for Python: load BehaviorTree.CPP XML, register Python nodes, tick.
+//!
+//! A Python node gets a `NodeContext`: its input ports read when the tick starts (as the
+//! declared types say: bool, int, float, str), and the outputs it sets, written to the
+//! blackboard when it returns. An exception in a node becomes the tick's error, naming the
+//! node; the tree stays as it was and can be halted or ticked again.
+
+use std::sync::Mutex;
+
+use bt_core::{
+    Behavior, Ctx, NodeKind, NodeManifest, NodeStatus, PortDecl, PortDir, PortType, TickError,
+    TickMode, Value,
+};
+use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList, PyType};
+
+pyo3::create_exception!(
+    sot_bt.bt,
+    BtError,
+    PyRuntimeError,
+    "A behaviour-tree error: a file or text that does not load (with file, line and column), \
+     a tree that cannot be made, or a tick that failed (naming the node)."
+);
+
+fn load_error(e: impl std::fmt::Display) -> PyErr {
+    BtError::new_err(e.to_string())
+}
+
+fn port_type(name: &str) -> PyResult<PortType> {
+    Ok(match name {
+        "any" => PortType::Any,
+        "bool" => PortType::Bool,
+        "int" => PortType::Int,
+        "int64" => PortType::Int64,
+        "uint" => PortType::UInt,
+        "double" | "float" => PortType::Double,
+        "string" | "str" => PortType::String,
+        "status" => PortType::Status,
+        other => {
+            return Err(PyValueError::new_err(format!(
+                "port type `{other}`: expected any, bool, int, int64, uint, double, string or status"
+            )));
+        }
+    })
+}
+
+/// A port declaration from Python: `(direction, name, type, default, description)`, with
+/// the last three optional (`input_port(...)` and friends build them).
+fn port_decl(item: &Bound<'_, PyAny>) -> PyResult<PortDecl> {
+    let t: Vec<Option<String>> = item.extract().map_err(|_| {
+        PyTypeError::new_err(
+            "a port is (direction, name[, type[, default[, description]]]), for example \
+             bt.input_port(\"n\", \"int\")",
+        )
+    })?;
+    let get = |i: usize| t.get(i).cloned().flatten();
+    let (Some(dir), Some(name)) = (get(0), get(1)) else {
+        return Err(PyTypeError::new_err("a port needs a direction and a name"));
+    };
+    let ty = port_type(get(2).as_deref().unwrap_or("any"))?;
+    let default = get(3);
+    let description = get(4).unwrap_or_default();
+    Ok(match dir.as_str() {
+        "input" => PortDecl::input(&name, ty, default.as_deref(), &description),
+        "output" => PortDecl::output(&name, ty, &description),
+        "inout" => PortDecl::inout(&name, ty, default.as_deref(), &description),
+        other => {
+            return Err(PyValueError::new_err(format!(
+                "port direction `{other}`: expected input, output or inout"
+            )));
+        }
+    })
+}
+
+fn to_py<'py>(py: Python<'py>, ty: PortType, v: &Value) -> PyResult<Bound<'py, PyAny>> {
+    Ok(match (ty, v) {
+        (PortType::Bool, Value::Int(i)) => (*i != 0).into_pyobject(py)?.to_owned().into_any(),
+        (PortType::Bool, Value::Str(s)) => bt_core::value::parse_bool(s)
+            .map_err(PyValueError::new_err)?
+            .into_pyobject(py)?
+            .to_owned()
+            .into_any(),
+        (_, Value::Int(i)) => i.into_pyobject(py)?.into_any(),
+        (_, Value::Double(d)) => d.into_pyobject(py)?.into_any(),
+        (_, Value::Str(s)) => s.into_pyobject(py)?.into_any(),
+    })
+}
+
+fn from_py(v: &Bound<'_, PyAny>) -> PyResult<Value> {
+    // bool before int: a Python bool is an int too.
+    if let Ok(b) = v.cast::<pyo3::types::PyBool>() {
+        return Ok(Value::Int(i64::from(b.is_true())));
+    }
+    if let Ok(i) = v.extract::<i64>() {
+        return Ok(Value::Int(i));
+    }
+    if let Ok(d) = v.extract::<f64>() {
+        return Ok(Value::Double(d));
+    }
+    if let Ok(s) = v.extract::<String>() {
+        return Ok(Value::Str(s));
+    }
+    if let Ok(xs) = v.extract::<Vec<f64>>() {
+        // BehaviorTree.CPP's text for a vector of numbers.
+        let parts: Vec<String> = xs.iter().map(|x| x.to_string()).collect();
+        return Ok(Value::Str(parts.join(";")));
+    }
+    Err(PyTypeError::new_err(
+        "a blackboard value is a bool, an int, a float, a str or a sequence of numbers",
+    ))
+}
+
+fn status_of(v: &Bound<'_, PyAny>, node: &str) -> Result<NodeStatus, String> {
+    if let Ok(b) = v.cast::<pyo3::types::PyBool>() {
+        return Ok(if b.is_true() {
+            NodeStatus::Success
+        } else {
+            NodeStatus::Failure
+        });
+    }
+    let s: String = v.extract().map_err(|_| {
+        format!("node `{node}` returned neither a status (\"SUCCESS\", \"FAILURE\", \"RUNNING\") nor a bool")
+    })?;
+    match NodeStatus::parse(&s) {
+        Some(st @ (NodeStatus::Success | NodeStatus::Failure | NodeStatus::Running)) => Ok(st),
+        _ => Err(format!(
+            "node `{node}` returned `{s}`; expected SUCCESS, FAILURE or RUNNING"
+        )),
+    }
+}
+
+/// What a Python node sees of its tick.
+#[pyclass(module = "sot_bt.bt")]
+pub struct NodeContext {
+    name: String,
+    inputs: Vec<(String, PortType, Option<Value>)>,
+    outputs: Mutex<Vec<(String, Value)>>,
+}
+
+#[pymethods]
+impl NodeContext {
+    /// The node's name (its `name` attribute, or its type).
+    #[getter]
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// An input port's value as its declared type says (`None` when the entry is unset);
+    /// `default` when it has none.
+    #[pyo3(signature = (port, default = None))]
+    fn get_input<'py>(
+        &self,
+        py: Python<'py>,
+        port: &str,
+        default: Option<Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let (_, ty, v) = self
+            .inputs
+            .iter()
+            .find(|(n, _, _)| n == port)
+            .ok_or_else(|| {
+                PyValueError::new_err(format!("node `{}` has no input port `{port}`", self.name))
+            })?;
+        match v {
+            Some(v) => to_py(py, *ty, v),
+            None => Ok(default.unwrap_or_else(|| py.None().into_bound(py))),
+        }
+    }
+
+    /// Sets an output port (written to the blackboard when the node returns).
+    fn set_output(&self, port: &str, value: Bound<'_, PyAny>) -> PyResult<()> {
+        let v = from_py(&value)?;
+        self.outputs
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .push((port.to_owned(), v));
+        Ok(())
+    }
+}
+
+/// How a Python node type behaves.
+#[derive(Clone, Copy, PartialEq)]
+enum Style {
+    /// A function `f(ctx)`, called on every tick.
+    Function,
+    /// An instance with `tick(ctx)`.
+    Ticking,
+    /// An instance with `on_start(ctx)`, `on_running(ctx)` and optionally `on_halted()`.
+    Stateful,
+}
+
+struct PyNode {
+    obj: Py<PyAny>,
+    style: Style,
+    ports: Vec<PortDecl>,
+    condition: bool,
+}
+
+impl PyNode {
+    fn call(&mut self, ctx: &mut Ctx<'_>, method: &str) -> Result<NodeStatus, TickError> {
+        let mut inputs = Vec::new();
+        for p in &self.ports {
+            if p.dir != PortDir::Output {
+                inputs.push((p.name.clone(), p.ty, ctx.input(&p.name)?));
+            }
+        }
+        let name = ctx.name().to_owned();
+        let (status, outputs) = Python::attach(|py| {
+            let node_ctx = Py::new(
+                py,
+                NodeContext {
+                    name: name.clone(),
+                    inputs,
+                    outputs: Mutex::new(Vec::new()),
+                },
+            )
+            .map_err(|e| e.to_string())?;
+            let obj = self.obj.bind(py);
+            let result = if self.style == Style::Function {
+                obj.call1((node_ctx.clone_ref(py),))
+            } else {
+                obj.call_method1(method, (node_ctx.clone_ref(py),))
+            };
+            let result = result.map_err(|e| {
+                let tb = e
+                    .traceback(py)
+                    .and_then(|t| t.format().ok())
+                    .unwrap_or_default();
+                format!(
+                    "Python raised {e}{}",
+                    if tb.is_empty() {
+                        String::new()
+                    } else {
+                        format!("\n{tb}")
+                    }
+                )
+            })?;
+            let status = if self.condition {
+                let b: bool = result
+                    .is_truthy()
+                    .map_err(|e| format!("condition `{name}`: {e}"))?;
+                if b {
+                    NodeStatus::Success
+                } else {
+                    NodeStatus::Failure
+                }
+            } else {
+                status_of(&result, &name)?
+            };
+            let outputs = std::mem::take(
+                &mut *node_ctx
+                    .borrow(py)
+                    .outputs
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner()),
+            );
+            Ok::<_, String>((status, outputs))
+        })
+        .map_err(|m| ctx.error(&m))?;
+        for (port, v) in outputs {
+            ctx.output(&port, v)?;
+        }
+        Ok(status)
+    }
+}
+
+impl Behavior for PyNode {
+    fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<NodeStatus, TickError> {
+        match self.style {
+            Style::Function | Style::Ticking => self.call(ctx, "tick"),
+            Style::Stateful => match ctx.status() {
+                NodeStatus::Running => self.call(ctx, "on_running"),
+                _ => self.call(ctx, "on_start"),
+            },
+        }
+    }
+
+    fn halt(&mut self, ctx: &mut Ctx<'_>) -> Result<(), TickError> {
+        if self.style == Style::Stateful && ctx.status() == NodeStatus::Running {
+            let r = Python::attach(|py| {
+                let obj = self.obj.bind(py);
+                if obj.hasattr("on_halted").unwrap_or(false) {
+                    obj.call_method0("on_halted")
+                        .map(|_| ())
+                        .map_err(|e| e.to_string())
+                } else {
+                    Ok(())
+                }
+            });
+            r.map_err(|m| ctx.error(&format!("on_halted: Python raised {m}")))?;
+        }
+        Ok(())
+    }
+}
+
+/// Loads trees and makes them; Python node types are registered here.
+#[pyclass(module = "sot_bt.bt")]
+pub struct Factory {
+    inner: Mutex<bt_core::Factory>,
+}
+
+impl Factory {
+    fn lock(&self) -> std::sync::MutexGuard<'_, bt_core::Factory> {
+        self.inner.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    fn register_py(
+        &self,
+        id: &str,
+        obj: Bound<'_, PyAny>,
+        ports: Option<Bound<'_, PyList>>,
+        condition: bool,
+    ) -> PyResult<()> {
+        let ports: Vec<PortDecl> = match ports {
+            Some(l) => l.iter().map(|p| port_decl(&p)).collect::<PyResult<_>>()?,
+            None => match obj.getattr("provided_ports") {
+                // A class may say its ports itself, as BT.CPP's providedPorts().
+                Ok(f) => f
+                    .call0()?
+                    .cast::<PyList>()
+                    .map_err(|_| PyTypeError::new_err("provided_ports() must return a list"))?
+                    .iter()
+                    .map(|p| port_decl(&p))
+                    .collect::<PyResult<_>>()?,
+                Err(_) => Vec::new(),
+            },
+        };
+        let is_class = obj.is_instance_of::<PyType>();
+        let style = if !is_class {
+            if !obj.is_callable() {
+                return Err(PyTypeError::new_err(format!(
+                    "`{id}`: expected a class or a function"
+                )));
+            }
+            Style::Function
+        } else if obj.hasattr("on_start")? && obj.hasattr("on_running")? {
+            Style::Stateful
+        } else if obj.hasattr("tick")? {
+            Style::Ticking
+        } else {
+            return Err(PyTypeError::new_err(format!(
+                "`{id}`: a node class needs tick(ctx), or on_start(ctx) and on_running(ctx)"
+            )));
+        };
+        if condition && style == Style::Stateful {
+            return Err(PyTypeError::new_err(format!(
+                "`{id}`: a condition is a function or a class with tick(ctx), not stateful"
+            )));
+        }
+        let class: Py<PyAny> = obj.unbind();
+        let decls = ports.clone();
+        let manifest = NodeManifest {
+            id: id.to_owned(),
+            kind: if condition {
+                NodeKind::Condition
+            } else {
+                NodeKind::Action
+            },
+            ports,
+            builder: Box::new(move |_| {
+                let obj = Python::attach(|py| {
+                    if is_class {
+                        class
+                            .bind(py)
+                            .call0()
+                            .map(Bound::unbind)
+                            .map_err(|e| e.to_string())
+                    } else {
+                        Ok(class.clone_ref(py))
+                    }
+                })?;
+                Ok(Box::new(PyNode {
+                    obj,
+                    style,
+                    ports: decls.clone(),
+                    condition,
+                }))
+            }),
+        };
+        self.lock().register(manifest).map_err(load_error)
+    }
+}
+
+#[pymethods]
+impl Factory {
+    #[new]
+    fn new() -> Self {
+        Self {
+            inner: Mutex::new(bt_core::Factory::new()),
+        }
+    }
+
+    /// Registers an action: a function `f(ctx) -> status`, a class with `tick(ctx)`, or a
+    /// stateful class with `on_start(ctx)`, `on_running(ctx)` and optionally `on_halted()`
+    /// (one instance per node). `ports` (or the class's `provided_ports()`) declares its
+    /// ports.
+    #[pyo3(signature = (id, node, ports = None))]
+    fn register_action(
+        &self,
+        id: &str,
+        node: Bound<'_, PyAny>,
+        ports: Option<Bound<'_, PyList>>,
+    ) -> PyResult<()> {
+        self.register_py(id, node, ports, false)
+    }
+
+    /// Registers a condition: a function `f(ctx) -> bool` (or a class with `tick`).
+    #[pyo3(signature = (id, node, ports = None))]
+    fn register_condition(
+        &self,
+        id: &str,
+        node: Bound<'_, PyAny>,
+        ports: Option<Bound<'_, PyList>>,
+    ) -> PyResult<()> {
+        self.register_py(id, node, ports, true)
+    }
+
+    /// Loads trees from XML text (BehaviorTree.CPP format 4).
+    fn load_text(&self, xml: &str) -> PyResult<()> {
+        self.lock().load_text(xml).map_err(load_error)
+    }
+
+    /// Loads trees from a file, with its includes.
+    fn load_file(&self, path: std::path::PathBuf) -> PyResult<()> {
+        self.lock().load_file(&path).map_err(load_error)
+    }
+
+    /// Makes a tree: the main one, or `tree_id`.
+    #[pyo3(signature = (tree_id = None))]
+    fn create_tree(&self, tree_id: Option<&str>) -> PyResult<Tree> {
+        let tree = self.lock().create_tree(tree_id).map_err(load_error)?;
+        Ok(Tree {
+            inner: Mutex::new(tree),
+        })
+    }
+
+    /// The `<TreeNodesModel>` of every registered node type, for Groot2.
+    fn models(&self) -> String {
+        self.lock().tree_nodes_model()
+    }
+}
+
+/// A tree made by a [`Factory`].
+#[pyclass(module = "sot_bt.bt")]
+pub struct Tree {
+    inner: Mutex<bt_core::Tree>,
+}
+
+impl Tree {
+    fn lock(&self) -> std::sync::MutexGuard<'_, bt_core::Tree> {
+        self.inner.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
+
+fn tick_error(e: TickError) -> PyErr {
+    BtError::new_err(e.0)
+}
+
+#[pymethods]
+impl Tree {
+    /// One tick of the root; returns "SUCCESS", "FAILURE" or "RUNNING".
+    fn tick_exactly_once(&self) -> PyResult<&'static str> {
+        Ok(self
+            .lock()
+            .tick(TickMode::ExactlyOnce)
+            .map_err(tick_error)?
+            .as_str())
+    }
+
+    /// BehaviorTree.CPP's `tickOnce`: ticks again while the root is RUNNING and a node asked
+    /// to be woken.
+    fn tick_once(&self) -> PyResult<&'static str> {
+        Ok(self
+            .lock()
+            .tick(TickMode::Once)
+            .map_err(tick_error)?
+            .as_str())
+    }
+
+    /// Ticks until the root is no longer RUNNING, sleeping `sleep` s between ticks (at most
+    /// `max_ticks` ticks; `BtError` past them).
+    #[pyo3(signature = (sleep = 0.01, max_ticks = 1_000_000))]
+    fn tick_while_running(
+        &self,
+        py: Python<'_>,
+        sleep: f64,
+        max_ticks: u64,
+    ) -> PyResult<&'static str> {
+        if !(sleep.is_finite() && sleep >= 0.0) {
+            return Err(PyValueError::new_err(
+                "sleep must be a number of seconds ≥ 0",
+            ));
+        }
+        for _ in 0..max_ticks {
+            let s = self.lock().tick(TickMode::Once).map_err(tick_error)?;
+            if s != NodeStatus::Running {
+                return Ok(s.as_str());
+            }
+            if sleep > 0.0 {
+                py.detach(|| std::thread::sleep(std::time::Duration::from_secs_f64(sleep)));
+            }
+            py.check_signals()?;
+        }
+        Err(BtError::new_err(format!(
+            "still RUNNING after {max_ticks} ticks"
+        )))
+    }
+
+    /// Halts every running node.
+    fn halt(&self) -> PyResult<()> {
+        self.lock().halt_tree().map_err(tick_error)
+    }
+
+    /// The root's status.
+    #[getter]
+    fn status(&self) -> &'static str {
+        self.lock().root_status().as_str()
+    }
+
+    /// A main-tree blackboard entry (`None` when absent or unset).
+    fn get<'py>(&self, py: Python<'py>, key: &str) -> PyResult<Bound<'py, PyAny>> {
+        let t = self.lock();
+        let bbs = t.blackboards();
+        match bbs.get(0, key) {
+            Some(e) => match &e.value {
+                Some(v) => to_py(py, e.ty, v),
+                None => Ok(py.None().into_bound(py)),
+            },
+            None => Ok(py.None().into_bound(py)),
+        }
+    }
+
+    /// Sets a main-tree blackboard entry.
+    fn set(&self, key: &str, value: Bound<'_, PyAny>) -> PyResult<()> {
+        let v = from_py(&value)?;
+        let t = self.lock();
+        let mut bbs = t.blackboards();
+        bbs.set(0, key, v).map_err(BtError::new_err)
+    }
+
+    /// `[{"uid", "path", "name", "type", "status"}]` in creation order.
+    fn nodes<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
+        let t = self.lock();
+        let out = PyList::empty(py);
+        for n in t.nodes() {
+            let d = PyDict::new(py);
+            d.set_item("uid", n.uid)?;
+            d.set_item("path", n.path)?;
+            d.set_item("name", n.name)?;
+            d.set_item("type", n.type_id)?;
+            d.set_item("status", n.status.as_str())?;
+            out.append(d)?;
+        }
+        Ok(out)
+    }
+}
+
+/// `("input", name, type, default, description)`.
+#[pyfunction]
+#[pyo3(signature = (name, r#type = "any", default = None, description = ""))]
+fn input_port(
+    name: &str,
+    r#type: &str,
+    default: Option<&str>,
+    description: &str,
+) -> (String, String, String, Option<String>, String) {
+    (
+        "input".into(),
+        name.into(),
+        r#type.into(),
+        default.map(str::to_owned),
+        description.into(),
+    )
+}
+
+/// `("output", name, type, None, description)`.
+#[pyfunction]
+#[pyo3(signature = (name, r#type = "any", description = ""))]
+fn output_port(
+    name: &str,
+    r#type: &str,
+    description: &str,
+) -> (String, String, String, Option<String>, String) {
+    (
+        "output".into(),
+        name.into(),
+        r#type.into(),
+        None,
+        description.into(),
+    )
+}
+
+/// `("inout", name, type, default, description)`.
+#[pyfunction]
+#[pyo3(signature = (name, r#type = "any", default = None, description = ""))]
+fn inout_port(
+    name: &str,
+    r#type: &str,
+    default: Option<&str>,
+    description: &str,
+) -> (String, String, String, Option<String>, String) {
+    (
+        "inout".into(),
+        name.into(),
+        r#type.into(),
+        default.map(str::to_owned),
+        description.into(),
+    )
+}
+
+/// Adds the behaviour-tree classes and functions to the module.
+pub fn add(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Factory>()?;
+    m.add_class::<Tree>()?;
+    m.add_class::<NodeContext>()?;
+    m.add_function(wrap_pyfunction!(input_port, m)?)?;
+    m.add_function(wrap_pyfunction!(output_port, m)?)?;
+    m.add_function(wrap_pyfunction!(inout_port, m)?)?;
+    m.add("BtError", m.py().get_type::<BtError>())?;
+    Ok(())
+}
