@@ -426,12 +426,37 @@ impl Factory {
         self.lock().load_file(&path).map_err(load_error)
     }
 
-    /// Makes a tree: the main one, or `tree_id`.
-    #[pyo3(signature = (tree_id = None))]
-    fn create_tree(&self, tree_id: Option<&str>) -> PyResult<Tree> {
-        let tree = self.lock().create_tree(tree_id).map_err(load_error)?;
+    /// Makes a tree: the main one, or `tree_id`. `btlog` writes every status change to a
+    /// `.btlog` file (BehaviorTree.CPP's FileLogger2, which Groot2 replays); `groot2_port`
+    /// serves the tree to Groot2 live (REP on the port, PUB on the next, on `groot2_host`).
+    #[pyo3(signature = (tree_id = None, btlog = None, groot2_port = None, groot2_host = "127.0.0.1"))]
+    fn create_tree(
+        &self,
+        tree_id: Option<&str>,
+        btlog: Option<std::path::PathBuf>,
+        groot2_port: Option<u16>,
+        groot2_host: &str,
+    ) -> PyResult<Tree> {
+        let factory = self.lock();
+        let mut tree = factory.create_tree(tree_id).map_err(load_error)?;
+        let logger = match &btlog {
+            Some(p) => Some(
+                bt_core::log::FileLogger2::attach(p, &mut tree, &factory)
+                    .map_err(|e| BtError::new_err(format!("{}: {e}", p.display())))?,
+            ),
+            None => None,
+        };
+        let publisher = match groot2_port {
+            Some(port) => Some(
+                bt_core::groot2::Groot2Publisher::attach_on(&mut tree, &factory, groot2_host, port)
+                    .map_err(load_error)?,
+            ),
+            None => None,
+        };
         Ok(Tree {
             inner: Mutex::new(tree),
+            logger,
+            _publisher: publisher,
         })
     }
 
@@ -445,6 +470,9 @@ impl Factory {
 #[pyclass(module = "sot_bt.bt")]
 pub struct Tree {
     inner: Mutex<bt_core::Tree>,
+    logger: Option<bt_core::log::FileLogger2>,
+    // Serves while the tree lives.
+    _publisher: Option<bt_core::groot2::Groot2Publisher>,
 }
 
 impl Tree {
@@ -505,6 +533,15 @@ impl Tree {
         Err(BtError::new_err(format!(
             "still RUNNING after {max_ticks} ticks"
         )))
+    }
+
+    /// Writes the `.btlog`'s buffered records out now (they also go out every 100 ms, and
+    /// when the tree is dropped).
+    fn flush_log(&self) -> PyResult<()> {
+        match &self.logger {
+            Some(l) => l.flush().map_err(|e| BtError::new_err(e.to_string())),
+            None => Err(BtError::new_err("this tree was made without btlog=")),
+        }
     }
 
     /// Halts every running node.

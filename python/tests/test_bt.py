@@ -188,3 +188,49 @@ def test_no_leak_over_many_ticks():
     grown = sum(s.size_diff for s in after.compare_to(before, "filename"))
     assert grown < 64 * 1024, f"{grown} bytes more after 100k ticks"
     assert tree.get("n") == 2 * 101_000
+
+
+def test_a_btlog_records_the_python_nodes_transitions(tmp_path):
+    import struct
+
+    f = bt.Factory()
+    f.register_action("Step", lambda ctx: "SUCCESS")
+    f.load_text(xml('<Sequence><Step name="one"/><Step name="two"/></Sequence>'))
+    path = tmp_path / "run.btlog"
+    tree = f.create_tree(btlog=path)
+    assert tree.tick_exactly_once() == "SUCCESS"
+    tree.flush_log()
+    data = path.read_bytes()
+    assert data.startswith(b"BTCPP4-FileLogger2")
+    (n,) = struct.unpack_from("<I", data, 19)
+    header = data[23:23 + n].decode()
+    assert 'name="one"' in header and 'name="two"' in header and "Step" in header
+    records = data[23 + n + 8:]
+    assert len(records) % 9 == 0 and len(records) // 9 >= 4
+    uids = {struct.unpack_from("<H", records, 9 * i + 6)[0] for i in range(len(records) // 9)}
+    assert uids <= {1, 2, 3}
+
+
+def test_a_groot2_publisher_listens_while_the_tree_lives():
+    import socket
+
+    def free_pair():
+        # The publisher takes the port and the next one.
+        for _ in range(50):
+            with socket.socket() as a, socket.socket() as b:
+                a.bind(("127.0.0.1", 0))
+                port = a.getsockname()[1]
+                try:
+                    b.bind(("127.0.0.1", port + 1))
+                except OSError:
+                    continue
+                return port
+        raise AssertionError("no two free ports in a row")
+
+    port = free_pair()
+    f = bt.Factory()
+    f.load_text(xml("<AlwaysSuccess/>"))
+    tree = f.create_tree(groot2_port=port)
+    with socket.create_connection(("127.0.0.1", port), timeout=5):
+        pass
+    assert tree.tick_exactly_once() == "SUCCESS"
