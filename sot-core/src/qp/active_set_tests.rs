@@ -1,0 +1,91 @@
+//! Unit tests of the active-set backend, apart from the solver so that it reads on its own.
+
+use super::*;
+
+fn solve(
+    n: usize,
+    h: &[f64],
+    g: &[f64],
+    c: &[f64],
+    l: &[f64],
+    u: &[f64],
+) -> Result<Vec<f64>, QpError> {
+    let qp = QpProblem { n, h, g, c, l, u };
+    let mut x = vec![0.0; n];
+    ActiveSetBackend::default().solve(&qp, &mut x)?;
+    Ok(x)
+}
+
+#[test]
+fn box_constrained_projection() {
+    // min ½‖x − (2, −3)‖² s.t. −1 ≤ x ≤ 1.
+    let x = solve(
+        2,
+        &[1.0, 0.0, 0.0, 1.0],
+        &[-2.0, 3.0],
+        &[1.0, 0.0, 0.0, 1.0],
+        &[-1.0, -1.0],
+        &[1.0, 1.0],
+    )
+    .unwrap();
+    assert!(
+        (x[0] - 1.0).abs() < 1e-14 && (x[1] + 1.0).abs() < 1e-14,
+        "{x:?}"
+    );
+}
+
+#[test]
+fn equality_and_inequality() {
+    // min ½‖x‖² s.t. x0 + x1 + x2 = 3, x0 ≤ 0.5: solution (0.5, 1.25, 1.25).
+    let x = solve(
+        3,
+        &[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        &[0.0; 3],
+        &[1.0, 1.0, 1.0, 1.0, 0.0, 0.0],
+        &[3.0, f64::NEG_INFINITY],
+        &[3.0, 0.5],
+    )
+    .unwrap();
+    for (a, b) in x.iter().zip([0.5, 1.25, 1.25]) {
+        assert!((a - b).abs() < 1e-13, "{x:?}");
+    }
+}
+
+#[test]
+fn infeasible_is_reported() {
+    // x ≥ 1 and x ≤ 0.
+    let r = solve(
+        1,
+        &[1.0],
+        &[0.0],
+        &[1.0, 1.0],
+        &[1.0, f64::NEG_INFINITY],
+        &[f64::INFINITY, 0.0],
+    );
+    assert_eq!(r, Err(QpError::Infeasible));
+}
+
+#[test]
+fn inconsistent_equalities_are_infeasible() {
+    let r = solve(
+        2,
+        &[1.0, 0.0, 0.0, 1.0],
+        &[0.0, 0.0],
+        &[1.0, 1.0, 2.0, 2.0],
+        &[1.0, 3.0],
+        &[1.0, 3.0],
+    );
+    assert_eq!(r, Err(QpError::Infeasible));
+}
+
+#[test]
+fn not_positive_definite_is_numerical() {
+    let r = solve(2, &[1.0, 0.0, 0.0, -1.0], &[0.0, 0.0], &[], &[], &[]);
+    assert!(matches!(r, Err(QpError::Numerical(_))));
+}
+
+#[test]
+fn nan_is_invalid_input() {
+    let r = solve(1, &[1.0], &[f64::NAN], &[], &[], &[]);
+    assert!(matches!(r, Err(QpError::InvalidInput(_))));
+}
