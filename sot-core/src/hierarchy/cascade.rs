@@ -159,7 +159,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         }
         for idx in self.special_span(lo..g1) {
             let r = self.special[idx];
-            let (l, u) = self.special_bounds(r, n, widen_equalities);
+            let (l, u) = self.special_bounds(r, widen_equalities);
             self.fl[r] = l;
             self.fu[r] = u;
         }
@@ -237,7 +237,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
 
     /// The frozen bounds of an equality or hard row `r` (one of `special`) at `vals[r]`.
     #[inline(always)]
-    pub(super) fn special_bounds(&self, r: usize, n: usize, widen_equalities: bool) -> (f64, f64) {
+    pub(super) fn special_bounds(&self, r: usize, widen_equalities: bool) -> (f64, f64) {
         let tol = self.settings.freeze_tol;
         let (lb, ub, w, v) = (self.lb[r], self.ub[r], self.slack[r], self.vals[r]);
         if self.kinds[r] == RowKind::Equality && (!widen_equalities || self.hard[r]) {
@@ -248,8 +248,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             // A hard row keeps its bounds at every depth, to `freeze_tol` relative to the
             // row's size: the bounded rule, whose margin does not add up level by level,
             // scaled so that a row of any size gets the same relative margin.
-            let a = &self.a[r * n..(r + 1) * n];
-            let t = tol * a.iter().map(|x| x * x).sum::<f64>().sqrt();
+            let t = tol * self.hard_norm[r];
             (lower(lb - t, v), upper(ub + t, v))
         } else {
             // A widened soft equality: the general rule, already applied.
@@ -260,9 +259,9 @@ impl<B: QpBackend> HierarchicalSolver<B> {
     /// Row `r`'s frozen bounds at `vals[r]`, equalities not widened (the lazy freeze and the
     /// freeze of watched rows, which never retry).
     #[inline(always)]
-    pub(super) fn frozen_at(&self, r: usize, n: usize, before: f64, after: f64) -> (f64, f64) {
+    pub(super) fn frozen_at(&self, r: usize, before: f64, after: f64) -> (f64, f64) {
         if self.kinds[r] == RowKind::Equality || self.hard[r] {
-            self.special_bounds(r, n, false)
+            self.special_bounds(r, false)
         } else {
             let (lb, ub, w, v) = (self.lb[r], self.ub[r], self.slack[r], self.vals[r]);
             soft_frozen(lb, ub, w, v, before, after)
@@ -529,7 +528,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             let (lb, ub) = (self.lb[r], self.ub[r]);
             // A frozen hard row's bounds, as `special_bounds` gives them at `p`.
             let (lo, hi) = if r < r0 {
-                let m = tol * a.iter().map(|x| x * x).sum::<f64>().sqrt();
+                let m = tol * self.hard_norm[r];
                 (lower(lb - m, vp), upper(ub + m, vp))
             } else {
                 (lb, ub)

@@ -400,6 +400,8 @@ impl<B: QpBackend> HierarchicalSolver<B> {
     /// with zero slack, far from tight, so its frozen bounds are its own widened by `tol`;
     /// the watched and hard rows are frozen at their values. Returns how far qdot may move
     /// before a row left out of the QP could matter (see `freeze_bounds`), for these rows.
+    // `n` is for the tests' check at the end (the rows' values at their exact products).
+    #[cfg_attr(not(test), allow(unused_variables))]
     pub(super) fn freeze_watched(
         &mut self,
         s0: usize,
@@ -444,7 +446,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 (None, None) => break,
             };
             let v = self.vals[r];
-            let (l, u) = self.frozen_at(r, n, before, after);
+            let (l, u) = self.frozen_at(r, before, after);
             self.fl[r] = l;
             self.fu[r] = u;
             let t = is_tight(l, u, v, tol);
@@ -469,7 +471,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             let (l, u) = if self.kinds[r] == RowKind::Equality || self.hard[r] {
                 // Frozen from `vals[r]`, which the watched finish computed as `v` is here.
                 assert_eq!(self.vals[r], v, "row {r}: value");
-                self.special_bounds(r, n, false)
+                self.special_bounds(r, false)
             } else {
                 soft_frozen(self.lb[r], self.ub[r], self.slack[r], v, before, after)
             };

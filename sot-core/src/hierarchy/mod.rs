@@ -211,6 +211,8 @@ pub struct HierarchicalSolver<B: QpBackend = ActiveSetBackend> {
     ub: Vec<f64>,
     kinds: Vec<RowKind>,
     hard: Vec<bool>,
+    /// `‖a_r‖₂` of each hard row, as of its last write (`update_rows`).
+    hard_norm: Vec<f64>,
     slack: Vec<f64>,
     // Per level.
     residuals: Vec<f64>,
@@ -346,6 +348,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             ub: Vec::new(),
             kinds: Vec::new(),
             hard: Vec::new(),
+            hard_norm: Vec::new(),
             slack: Vec::new(),
             residuals: Vec::new(),
             qp_solved: Vec::new(),
@@ -606,6 +609,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         self.ub.resize(rows, 0.0);
         self.kinds.resize(rows, RowKind::Equality);
         self.hard.resize(rows, false);
+        self.hard_norm.resize(rows, 0.0);
         self.slack.resize(rows, 0.0);
         for e in &mut self.entries {
             for r in 0..e.dim {

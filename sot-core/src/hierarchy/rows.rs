@@ -68,6 +68,14 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             // there is one to name. A kept block was checked when it was written.
             let block = &self.a[r0 * n..r1 * n];
             let a_finite = e.kept || block.iter().fold(true, |ok, v| ok & v.is_finite());
+            if e.hard && !e.kept {
+                // Each hard row's norm, for its frozen margin (`freeze_tol·‖a‖`), once per
+                // write instead of at every level that freezes or settles it; a kept block's
+                // norms are those of its rows already.
+                for (r, row) in (r0..r1).zip(block.chunks_exact(n)) {
+                    self.hard_norm[r] = row.iter().map(|x| x * x).sum::<f64>().sqrt();
+                }
+            }
             if e.all_upper && a_finite {
                 // Rows `a·x ≤ ub`: lb is −∞, and ub may be any number or +∞ (a free row);
                 // only NaN and −∞ are wrong, and no bounds can cross.

@@ -38,7 +38,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             let r = self.qp_rows[idx];
             let v = dot(&self.a[r * n..(r + 1) * n], &self.prev);
             self.vals[r] = v;
-            let (l, u) = self.frozen_at(r, n, before, after);
+            let (l, u) = self.frozen_at(r, before, after);
             self.fl[r] = l;
             self.fu[r] = u;
             self.tight[r] = is_tight(l, u, v, tol);
