@@ -1,4 +1,4 @@
-//! `sot_bt._native`: sot-core and bt-core (`bt.rs`) for Python. The Python package (`pysrc/sot_bt`) re-exports it
+//! `sot_bt._native`: sot-core, bt-core (`bt.rs`) and the bridge (`session.rs`) for Python. The Python package (`pysrc/sot_bt`) re-exports it
 //! with type stubs; the names and their documentation are there.
 //!
 //! Robots and task types come from the same registry as `sotbt`: the Panda, `planar:N`,
@@ -6,6 +6,7 @@
 //! A solve releases the GIL; its `q` is read in place when it is a contiguous float64 array.
 
 mod bt;
+mod session;
 
 use std::sync::{Arc, Mutex, MutexGuard, OnceLock};
 
@@ -656,5 +657,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("SotError", m.py().get_type::<SotError>())?;
     m.add("TaskError", m.py().get_type::<TaskError>())?;
     bt::add(m)?;
+    m.add_class::<session::Session>()?;
     Ok(())
 }

@@ -32,6 +32,7 @@ crossed 2
 
 from ._native import (  # noqa: F401
     Robot,
+    Session,
     Solver,
     SotError,
     TaskError,
@@ -44,6 +45,7 @@ from ._native import (  # noqa: F401
 
 __all__ = [
     "Robot",
+    "Session",
     "Solver",
     "SotError",
     "Task",
