@@ -658,5 +658,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("TaskError", m.py().get_type::<TaskError>())?;
     bt::add(m)?;
     m.add_class::<session::Session>()?;
+    m.add_function(wrap_pyfunction!(session::experiment, m)?)?;
     Ok(())
 }

@@ -194,3 +194,75 @@ impl Session {
             .and_then(|e| e.value.as_ref().map(bt_core::Value::to_text))
     }
 }
+
+/// The paper's experiment from Python: `trials` trials of `protocol` ("robustness", "local"
+/// or "global") on the physics world with the embedded scene, from `seed`, on `jobs`
+/// threads. Returns one dict per trial with the columns of `sotbt experiment`'s
+/// `trials.csv` (numbers as numbers). The GIL is released while the trials run.
+#[pyfunction]
+#[pyo3(signature = (protocol = "robustness", trials = 10, seed = 1, jobs = 1))]
+pub fn experiment<'py>(
+    py: Python<'py>,
+    protocol: &str,
+    trials: usize,
+    seed: u64,
+    jobs: usize,
+) -> PyResult<Bound<'py, PyList>> {
+    use bt_sot_bridge::experiment as ex;
+    let protocol = match protocol {
+        "robustness" => ex::Protocol::Robustness,
+        "local" => ex::Protocol::Local,
+        "global" => ex::Protocol::Global,
+        other => {
+            return Err(PyValueError::new_err(format!(
+                "protocol `{other}`: expected robustness, local or global"
+            )));
+        }
+    };
+    if !(1..=100_000).contains(&trials) || !(1..=64).contains(&jobs) {
+        return Err(PyValueError::new_err(
+            "trials must be within 1..100000 and jobs within 1..64",
+        ));
+    }
+    let template = ex::TrialSpec::new(protocol, 0, seed);
+    let specs = ex::protocol_trials(protocol, trials, seed, &template);
+    let results = py
+        .detach(|| ex::run_trials(&specs, jobs, None, |_| {}))
+        .map_err(BtError::new_err)?;
+    let header: Vec<&str> = ex::CSV_HEADER.trim_end().split(',').collect();
+    let out = PyList::empty(py);
+    for r in &results {
+        let row = ex::csv_row(r);
+        let d = PyDict::new(py);
+        for (k, v) in header.iter().zip(split_csv(row.trim_end())) {
+            if let Ok(i) = v.parse::<i64>() {
+                d.set_item(k, i)?;
+            } else if let Ok(x) = v.parse::<f64>() {
+                d.set_item(k, x)?;
+            } else {
+                d.set_item(k, v)?;
+            }
+        }
+        out.append(d)?;
+    }
+    Ok(out)
+}
+
+/// The fields of a `trials.csv` line: commas split them except inside double quotes (the
+/// scene's name), which are removed.
+fn split_csv(line: &str) -> Vec<String> {
+    let mut fields = vec![String::new()];
+    let mut quoted = false;
+    for c in line.chars() {
+        match c {
+            '"' => quoted = !quoted,
+            ',' if !quoted => fields.push(String::new()),
+            c => {
+                if let Some(f) = fields.last_mut() {
+                    f.push(c);
+                }
+            }
+        }
+    }
+    fields
+}

@@ -47,3 +47,16 @@ def test_bad_trees_and_arguments_are_errors():
         sot_bt.Session(q0=[0.0, 0.0])
     with pytest.raises(ValueError):
         sot_bt.Session().run(dt=0.0)
+
+
+def test_the_papers_experiment_from_python():
+    rows = sot_bt.experiment("robustness", trials=2, seed=1)
+    assert len(rows) == 2
+    for r in rows:
+        assert r["protocol"] == "robustness" and r["outcome"] in ("success", "failure")
+        assert isinstance(r["duration_s"], float) and r["duration_s"] > 0
+    again = sot_bt.experiment("robustness", trials=2, seed=1, jobs=2)
+    keep = ("position", "seed", "outcome", "cube_end_x", "cube_end_y")
+    assert [{k: r[k] for k in keep} for r in rows] == [{k: r[k] for k in keep} for r in again]
+    with pytest.raises(ValueError, match="protocol"):
+        sot_bt.experiment("sideways")

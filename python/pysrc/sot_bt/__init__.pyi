@@ -118,3 +118,8 @@ class Session:
     @property
     def q(self) -> list[float]: ...
     def get(self, key: str) -> Optional[str]: ...
+
+def experiment(
+    protocol: str = "robustness", trials: int = 10, seed: int = 1, jobs: int = 1
+) -> list[dict[str, Any]]:
+    """The paper's experiment on the physics world: one dict per trial (trials.csv's columns)."""
