@@ -1388,7 +1388,7 @@ fn row_key(spec: &TrialSpec) -> [String; 7] {
 
 /// The fields of one [`csv`] line: commas split them except inside double quotes (the scene's
 /// name), which are removed.
-fn csv_fields(line: &str) -> Vec<String> {
+pub fn csv_fields(line: &str) -> Vec<String> {
     let mut fields = vec![String::new()];
     let mut quoted = false;
     for c in line.chars() {

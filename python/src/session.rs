@@ -234,7 +234,7 @@ pub fn experiment<'py>(
     for r in &results {
         let row = ex::csv_row(r);
         let d = PyDict::new(py);
-        for (k, v) in header.iter().zip(split_csv(row.trim_end())) {
+        for (k, v) in header.iter().zip(ex::csv_fields(row.trim_end())) {
             if let Ok(i) = v.parse::<i64>() {
                 d.set_item(k, i)?;
             } else if let Ok(x) = v.parse::<f64>() {
@@ -246,23 +246,4 @@ pub fn experiment<'py>(
         out.append(d)?;
     }
     Ok(out)
-}
-
-/// The fields of a `trials.csv` line: commas split them except inside double quotes (the
-/// scene's name), which are removed.
-fn split_csv(line: &str) -> Vec<String> {
-    let mut fields = vec![String::new()];
-    let mut quoted = false;
-    for c in line.chars() {
-        match c {
-            '"' => quoted = !quoted,
-            ',' if !quoted => fields.push(String::new()),
-            c => {
-                if let Some(f) = fields.last_mut() {
-                    f.push(c);
-                }
-            }
-        }
-    }
-    fields
 }
