@@ -556,7 +556,7 @@ impl Solver {
             )));
         }
         let robot = &*self.robot;
-        let mut qdot = [0.0f64; 0].to_vec();
+        let mut qdot = Vec::with_capacity(n);
         let result = py.detach(|| {
             let mut s = self.lock();
             match s.solve(robot, q, time) {
