@@ -258,6 +258,12 @@ impl Controller {
         })
     }
 
+    /// The joint velocities of the last cycle's command (zero before the first and after
+    /// a failed solve).
+    pub fn qdot(&self) -> &[f64] {
+        &self.qdot
+    }
+
     /// Number of joints.
     pub fn dof(&self) -> usize {
         self.robot.dof()

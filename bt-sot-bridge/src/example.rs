@@ -50,6 +50,9 @@ pub struct Session {
     /// Where the ‖e‖ samples go as the run goes ([`ErrorsCsv`]), if anywhere: the runs
     /// below write them there, flushed at least every 100 ms, so a killed run leaves them.
     pub errors_csv: Option<PathBuf>,
+    /// Where the run is recorded as MCAP ([`crate::mcap_log`]), if anywhere: written as the
+    /// run goes, so a killed run leaves a readable file.
+    pub mcap: Option<(PathBuf, crate::mcap_log::McapSetup)>,
     q: Vec<f64>,
 }
 
@@ -152,6 +155,7 @@ impl Session {
             robot: driver,
             failures,
             errors_csv: None,
+            mcap: None,
         })
     }
 }
@@ -335,7 +339,14 @@ pub struct CycleSample {
     /// Time after the cycle, s.
     pub t: f64,
     q: [f64; SAMPLE_DOF],
+    qdot: [f64; SAMPLE_DOF],
     dof: usize,
+    /// The gripper's opening, m (NaN without a gripper).
+    pub gripper_width: f64,
+    /// The tracked object's true pose, when the robot is a simulated world that knows it.
+    pub truth: Option<Isometry3<f64>>,
+    /// The tracker's latest estimate, when there is a tracker and it has seen the object.
+    pub estimate: Option<sot_core::driver::ObjectEstimate>,
     tasks: [TaskSample; SAMPLE_TASKS],
     ntasks: usize,
 }
@@ -343,10 +354,19 @@ pub struct CycleSample {
 impl CycleSample {
     /// The state after a cycle.
     pub fn capture(t: f64, q: &[f64], controller: &Controller) -> Self {
+        let hw = controller.hardware();
+        let gripper = hw.map(|h| h.gripper.state());
         let mut s = Self {
             t,
             q: [0.0; SAMPLE_DOF],
+            qdot: [0.0; SAMPLE_DOF],
             dof: q.len().min(SAMPLE_DOF),
+            gripper_width: match gripper {
+                Some(g) if g.present => g.width,
+                _ => f64::NAN,
+            },
+            truth: None,
+            estimate: hw.and_then(|h| h.tracker.as_ref()).and_then(|l| l.latest()),
             tasks: [TaskSample {
                 key: 0,
                 kind: "",
@@ -358,6 +378,9 @@ impl CycleSample {
             ntasks: 0,
         };
         s.q[..s.dof].copy_from_slice(&q[..s.dof]);
+        let qd = controller.qdot();
+        let n = qd.len().min(s.dof);
+        s.qdot[..n].copy_from_slice(&qd[..n]);
         for (key, kind, priority, error) in controller.active_tasks().take(SAMPLE_TASKS) {
             s.tasks[s.ntasks] = TaskSample {
                 key,
@@ -371,9 +394,28 @@ impl CycleSample {
         }
         s
     }
+    /// [`capture`](Self::capture), with the ground truth of a simulated world (the physics
+    /// world's cube). Does not allocate.
+    pub fn capture_with(
+        t: f64,
+        q: &[f64],
+        controller: &Controller,
+        robot: &dyn RobotInterface,
+    ) -> Self {
+        let mut s = Self::capture(t, q, controller);
+        s.truth = robot
+            .as_any()
+            .and_then(|a| a.downcast_ref::<sot_sim::SimWorld>())
+            .map(sot_sim::SimWorld::cube_pose);
+        s
+    }
     /// Joint positions.
     pub fn q(&self) -> &[f64] {
         &self.q[..self.dof]
+    }
+    /// The commanded joint velocities of the cycle.
+    pub fn qdot(&self) -> &[f64] {
+        &self.qdot[..self.dof]
     }
     /// Active tasks.
     pub fn tasks(&self) -> &[TaskSample] {
@@ -403,6 +445,37 @@ struct Recorder {
     sample_every: u64,
     pending_phase: bool,
     stream: Option<ErrorsCsv>,
+    mcap: Option<McapTap>,
+}
+
+/// Status changes (time, uid, previous, new) that the tree's observer left for the recorder.
+type Transitions = Arc<Mutex<Vec<(f64, u32, NodeStatus, NodeStatus)>>>;
+
+/// What the recorder keeps to write the MCAP file: the log, the nodes' paths and names by
+/// uid, and the status changes the tree's observer left since the last sample.
+struct McapTap {
+    log: crate::mcap_log::McapLog,
+    nodes: Vec<(String, String)>,
+    transitions: Transitions,
+    cycle: u64,
+}
+
+impl McapTap {
+    fn drain(&mut self) {
+        let batch = std::mem::take(
+            &mut *self
+                .transitions
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner),
+        );
+        for (t, uid, prev, status) in batch {
+            let (path, name) = self
+                .nodes
+                .get((uid as usize).wrapping_sub(1))
+                .map_or(("", ""), |(p, n)| (p.as_str(), n.as_str()));
+            self.log.transition(t, uid, path, name, prev, status);
+        }
+    }
 }
 
 /// The ‖e‖ samples of a run as CSV, written as they come: one row per task and sample,
@@ -531,7 +604,85 @@ impl Recorder {
                 Some(p) => Some(ErrorsCsv::create(p)?),
                 None => None,
             },
+            mcap: match session.mcap.take() {
+                Some((path, setup)) => Some(Self::tap(session, &path, setup)?),
+                None => None,
+            },
         })
+    }
+
+    fn tap(
+        session: &mut Session,
+        path: &Path,
+        setup: crate::mcap_log::McapSetup,
+    ) -> Result<McapTap, String> {
+        let log = crate::mcap_log::McapLog::create(path, setup)?;
+        let nodes = session
+            .tree
+            .nodes()
+            .map(|n| (n.path.to_owned(), n.name.to_owned()))
+            .collect();
+        let transitions: Transitions = Arc::new(Mutex::new(Vec::new()));
+        let sink = transitions.clone();
+        // The tree's clock, as the .btlog's: simulated time in lockstep.
+        let clock = session.tree.clock();
+        session.tree.observe(move |ev| {
+            if let bt_core::Event::Status {
+                uid, prev, status, ..
+            } = ev
+            {
+                let t = clock.now().as_secs_f64();
+                sink.lock()
+                    .unwrap_or_else(PoisonError::into_inner)
+                    .push((t, *uid, *prev, *status));
+            }
+        });
+        Ok(McapTap {
+            log,
+            nodes,
+            transitions,
+            cycle: 0,
+        })
+    }
+
+    /// The sample into the MCAP file: every `sample_every`-th cycle (never thinned: the
+    /// file is on disk, not in memory).
+    fn record_mcap(&mut self, v: &CycleSample, snap: &crate::stack::Snapshot) {
+        let Some(tap) = &mut self.mcap else { return };
+        tap.drain();
+        tap.cycle += 1;
+        if !tap.cycle.is_multiple_of(self.sample_every) {
+            return;
+        }
+        tap.log.state(&crate::mcap_log::StateSample {
+            t: v.t,
+            q: v.q(),
+            qdot: Some(v.qdot()),
+            gripper_width: v.gripper_width.is_finite().then_some(v.gripper_width),
+            cube: v.truth,
+            estimate: v.estimate,
+        });
+        let records: Vec<crate::mcap_log::TaskRecord<'_>> = v
+            .tasks()
+            .iter()
+            .map(|t| {
+                let entry = snap.tasks.iter().find(|e| e.key == t.key);
+                let known = self.specs.get(&t.key);
+                crate::mcap_log::TaskRecord {
+                    name: entry
+                        .map(|e| e.label.as_str())
+                        .or(known.map(|k| k.label.as_str()))
+                        .unwrap_or(t.kind),
+                    priority: t.priority,
+                    kind: t.kind,
+                    error: t.error,
+                    constraint: t.constraint,
+                    margin: t.margin,
+                    spec: entry.map(|e| &e.spec).or(known.map(|k| &k.spec)),
+                }
+            })
+            .collect();
+        tap.log.tasks(v.t, &records);
     }
 
     /// A BT tick happened (before the next sample).
@@ -564,6 +715,7 @@ impl Recorder {
                 );
             }
         }
+        self.record_mcap(v, &snap);
         let robot = &*self.robot;
         let report = &mut self.report;
         if self.cycle.is_multiple_of(self.stride) {
@@ -702,6 +854,10 @@ impl Recorder {
         if let Some(w) = self.stream.take() {
             w.finish()?;
         }
+        if let Some(mut tap) = self.mcap.take() {
+            tap.drain();
+            tap.log.finish()?;
+        }
         self.report.status = Some(result.status);
         self.report.end = Some(result.end);
         self.report.time = result.time;
@@ -741,7 +897,7 @@ pub fn run_with_progress(
         if v.ticked.is_some() {
             rec.ticked();
         }
-        rec.record(&CycleSample::capture(v.t, v.q, v.controller));
+        rec.record(&CycleSample::capture_with(v.t, v.q, v.controller, v.robot));
         if rec.cycle.is_multiple_of(per_second) {
             progress(v.t, rec.ticks);
         }
@@ -807,11 +963,15 @@ pub fn run_threaded_report(
         robot,
         failures,
         errors_csv,
+        mcap,
         q,
     } = session;
     let on_cycle = {
         let queue = queue.clone();
-        move |c: &Controller, q: &[f64], t: f64| queue.push(CycleSample::capture(t, q, c))
+        #[allow(clippy::borrowed_box)] // the runner's robot type is this box
+        move |c: &Controller, q: &[f64], t: f64, r: &Box<dyn RobotInterface>| {
+            queue.push(CycleSample::capture_with(t, q, c, &**r))
+        }
     };
     let mut spare: Vec<CycleSample> = Vec::with_capacity(QUEUE);
     let mut last_progress = 0.0;
@@ -855,6 +1015,7 @@ pub fn run_threaded_report(
             robot,
             failures,
             errors_csv,
+            mcap,
             q,
         },
     ))

@@ -23,6 +23,7 @@ pub mod experiment;
 #[doc(hidden)]
 pub mod fixtures;
 pub mod hardware;
+pub mod mcap_log;
 pub mod nodes;
 pub mod objects;
 pub mod plot;

@@ -144,6 +144,8 @@ pub struct CycleView<'a> {
     pub ticked: Option<NodeStatus>,
     /// How the solve went.
     pub outcome: &'a CycleOutcome,
+    /// The robot (a recorder reads a simulated world's ground truth from it).
+    pub robot: &'a dyn RobotInterface,
 }
 
 /// The `p`-quantile (0 to 1) of `sorted` (ascending) at rank round((n − 1)·p); NaN when it
@@ -249,6 +251,7 @@ pub fn run_lockstep(
             controller,
             ticked,
             outcome: &outcome,
+            robot: &*robot,
         });
         if done_at.is_some_and(|d| t - d >= cfg.settle_time) {
             end = RunEnd::Completed;
@@ -328,12 +331,13 @@ pub fn run_threaded<R: RobotInterface + 'static>(
         controller,
         robot,
         cfg,
-        move |c, q, _| on_cycle(c, q),
+        move |c, q, _, _| on_cycle(c, q),
         |_| {},
     )
 }
 
-/// [`run_threaded`] with the cycle's time passed to `on_cycle` (control thread), and `on_bt`
+/// [`run_threaded`] with the cycle's time and the robot passed to `on_cycle` (control
+/// thread), and `on_bt`
 /// called on this (the BT) thread after every tick (`true`) and at least every 50 ms while it
 /// waits for the next one (`false`).
 #[allow(clippy::too_many_arguments)]
@@ -344,7 +348,7 @@ pub fn run_threaded_with<R: RobotInterface + 'static>(
     mut controller: Controller,
     mut robot: R,
     cfg: Threaded,
-    mut on_cycle: impl FnMut(&Controller, &[f64], f64) + Send + 'static,
+    mut on_cycle: impl FnMut(&Controller, &[f64], f64, &R) + Send + 'static,
     mut on_bt: impl FnMut(bool),
 ) -> Result<(RunResult, Controller, R), TickError> {
     let stop = Arc::new(AtomicBool::new(false));
@@ -382,7 +386,7 @@ pub fn run_threaded_with<R: RobotInterface + 'static>(
                 if let Some(hw) = controller.hardware() {
                     hw.sync(&mut robot, &q, t_after);
                 }
-                on_cycle(&controller, &q, t_after);
+                on_cycle(&controller, &q, t_after, &robot);
                 times.record(t0.elapsed().as_secs_f64() * 1e6);
                 cycles += 1;
                 let due = start + Duration::from_secs_f64(next_due_us * 1e-6);

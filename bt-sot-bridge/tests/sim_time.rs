@@ -146,7 +146,7 @@ fn threaded_timeout_halts_at_its_deadline_not_at_the_next_tick() {
     let last_seen = Arc::new(std::sync::Mutex::new(0.0f64));
     let on_cycle = {
         let (stack, last_seen) = (stack.clone(), last_seen.clone());
-        move |_: &bt_sot_bridge::controller::Controller, _: &[f64], t: f64| {
+        move |_: &bt_sot_bridge::controller::Controller, _: &[f64], t: f64, _: &_| {
             if !stack.load().tasks.is_empty()
                 && let Ok(mut l) = last_seen.lock()
             {

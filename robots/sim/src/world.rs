@@ -73,6 +73,9 @@ fn x_to(axis: &Vector3<f64>) -> UnitQuaternion<f64> {
     })
 }
 
+/// Triangles: vertices and, per triangle, three indices into them.
+pub type TriangleMesh = (Vec<[f64; 3]>, Vec<[u32; 3]>);
+
 /// One robot collider, for contact reports and the occlusion test.
 #[derive(Debug, Clone)]
 pub struct RobotCollider {
@@ -1058,6 +1061,19 @@ impl SimWorld {
                     .collect()
             })
             .unwrap_or_default()
+    }
+
+    /// The ramp wedge as triangles in the world frame (vertices and indices), for viewers.
+    pub fn ramp_mesh(&self) -> Option<TriangleMesh> {
+        let c = self.world.colliders.get(self.ramp)?;
+        let poly = c.shape().as_convex_polyhedron()?;
+        let pose = to_iso(c.position());
+        let (v, idx) = poly.to_trimesh();
+        let v = v
+            .iter()
+            .map(|p| (pose * nalgebra::Point3::new(p.x, p.y, p.z)).coords.into())
+            .collect();
+        Some((v, idx))
     }
 
     /// Moves the cube (teleport, velocity zero). It must not intersect the table, the ramp or

@@ -78,6 +78,19 @@ impl Writer {
         self.align(4);
         self.buf.extend_from_slice(&v.to_le_bytes());
     }
+    /// A u8 (an octet: no alignment).
+    pub fn u8(&mut self, v: u8) {
+        self.buf.push(v);
+    }
+    /// A bool, as one octet.
+    pub fn bool(&mut self, v: bool) {
+        self.u8(u8::from(v));
+    }
+    /// An f32.
+    pub fn f32(&mut self, v: f32) {
+        self.align(4);
+        self.buf.extend_from_slice(&v.to_le_bytes());
+    }
     /// An f64.
     pub fn f64(&mut self, v: f64) {
         self.align(8);
@@ -164,6 +177,17 @@ impl<'a> Reader<'a> {
         self.align(4);
         let b = self.take(4, what)?;
         Ok(i32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    }
+    /// A u8.
+    pub fn u8(&mut self, what: &'static str) -> Result<u8, CdrError> {
+        let b = self.take(1, what)?;
+        Ok(b[0])
+    }
+    /// An f32.
+    pub fn f32(&mut self, what: &'static str) -> Result<f32, CdrError> {
+        self.align(4);
+        let b = self.take(4, what)?;
+        Ok(f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
     }
     /// An f64.
     pub fn f64(&mut self, what: &'static str) -> Result<f64, CdrError> {
@@ -427,5 +451,336 @@ impl Message for StringMsg {
         Ok(Self {
             data: r.string("data")?,
         })
+    }
+}
+
+/// Reads `N` doubles in a row (a fixed-size array: no count before it).
+fn read_array<const N: usize>(
+    r: &mut Reader<'_>,
+    what: &'static str,
+) -> Result<[f64; N], CdrError> {
+    let mut a = [0.0; N];
+    for v in &mut a {
+        *v = r.f64(what)?;
+    }
+    Ok(a)
+}
+
+/// `geometry_msgs/msg/TransformStamped`: where `child_frame_id` is in `header.frame_id`.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TransformStamped {
+    /// Stamp and parent frame.
+    pub header: Header,
+    /// The frame placed.
+    pub child_frame_id: String,
+    /// Translation x, y, z.
+    pub translation: [f64; 3],
+    /// Rotation quaternion x, y, z, w (ROS order).
+    pub rotation: [f64; 4],
+}
+
+impl TransformStamped {
+    fn write(&self, w: &mut Writer) {
+        self.header.write(w);
+        w.string(&self.child_frame_id);
+        for v in self.translation.iter().chain(&self.rotation) {
+            w.f64(*v);
+        }
+    }
+    fn read(r: &mut Reader<'_>) -> Result<Self, CdrError> {
+        Ok(Self {
+            header: Header::read(r)?,
+            child_frame_id: r.string("child_frame_id")?,
+            translation: read_array(r, "transform.translation")?,
+            rotation: read_array(r, "transform.rotation")?,
+        })
+    }
+}
+
+/// `tf2_msgs/msg/TFMessage`: the frames of `/tf`.
+///
+/// ```
+/// use sot_zenoh::cdr::{Message, TfMessage, TransformStamped};
+/// let m = TfMessage { transforms: vec![TransformStamped {
+///     child_frame_id: "panda_link1".into(),
+///     rotation: [0.0, 0.0, 0.0, 1.0],
+///     ..Default::default()
+/// }] };
+/// assert_eq!(TfMessage::from_cdr(&m.to_cdr()).unwrap(), m);
+/// ```
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TfMessage {
+    /// One per frame.
+    pub transforms: Vec<TransformStamped>,
+}
+
+impl Message for TfMessage {
+    const TYPE: &'static str = "tf2_msgs/msg/TFMessage";
+    fn write(&self, w: &mut Writer) {
+        w.seq_len(self.transforms.len());
+        for t in &self.transforms {
+            t.write(w);
+        }
+    }
+    fn read(r: &mut Reader<'_>) -> Result<Self, CdrError> {
+        // A transform is at least 4 + 4 + 4 + 4 + 56 bytes.
+        let n = r.seq_len(72, "transforms")?;
+        let mut transforms = Vec::with_capacity(n);
+        for _ in 0..n {
+            transforms.push(TransformStamped::read(r)?);
+        }
+        Ok(Self { transforms })
+    }
+}
+
+/// `geometry_msgs/msg/PoseWithCovarianceStamped`: an estimate and its 6×6 covariance (row
+/// major, x y z and rotations about x y z).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PoseWithCovarianceStamped {
+    /// Stamp and frame.
+    pub header: Header,
+    /// Position x, y, z.
+    pub position: [f64; 3],
+    /// Orientation quaternion x, y, z, w (ROS order).
+    pub orientation: [f64; 4],
+    /// Covariance, row major.
+    pub covariance: [f64; 36],
+}
+
+impl Default for PoseWithCovarianceStamped {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            position: [0.0; 3],
+            orientation: [0.0, 0.0, 0.0, 1.0],
+            covariance: [0.0; 36],
+        }
+    }
+}
+
+impl Message for PoseWithCovarianceStamped {
+    const TYPE: &'static str = "geometry_msgs/msg/PoseWithCovarianceStamped";
+    fn write(&self, w: &mut Writer) {
+        self.header.write(w);
+        for v in self
+            .position
+            .iter()
+            .chain(&self.orientation)
+            .chain(&self.covariance)
+        {
+            w.f64(*v);
+        }
+    }
+    fn read(r: &mut Reader<'_>) -> Result<Self, CdrError> {
+        Ok(Self {
+            header: Header::read(r)?,
+            position: read_array(r, "pose.pose.position")?,
+            orientation: read_array(r, "pose.pose.orientation")?,
+            covariance: read_array(r, "pose.covariance")?,
+        })
+    }
+}
+
+/// `visualization_msgs/msg/Marker` (ROS 2 Humble and later: with the texture and mesh-file
+/// fields, written empty): one shape of a scene, for Foxglove's 3D panel and RViz.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Marker {
+    /// Stamp and frame.
+    pub header: Header,
+    /// Namespace; `ns` and `id` name the marker.
+    pub ns: String,
+    /// Identifier within `ns`.
+    pub id: i32,
+    /// Shape: [`Marker::ARROW`], [`Marker::CUBE`], [`Marker::SPHERE`],
+    /// [`Marker::TRIANGLE_LIST`], …
+    pub kind: i32,
+    /// [`Marker::ADD`] or [`Marker::DELETE`].
+    pub action: i32,
+    /// Position x, y, z.
+    pub position: [f64; 3],
+    /// Orientation quaternion x, y, z, w.
+    pub orientation: [f64; 4],
+    /// Size along x, y, z (an arrow: length, shaft and head diameters).
+    pub scale: [f64; 3],
+    /// Colour r, g, b, a in 0–1.
+    pub color: [f32; 4],
+    /// How long it stays, zero for ever.
+    pub lifetime: Time,
+    /// Whether it moves with its frame.
+    pub frame_locked: bool,
+    /// Points (a triangle list: three per triangle).
+    pub points: Vec<[f64; 3]>,
+    /// Text (text markers).
+    pub text: String,
+}
+
+impl Marker {
+    /// An arrow.
+    pub const ARROW: i32 = 0;
+    /// A box.
+    pub const CUBE: i32 = 1;
+    /// A sphere (an ellipsoid by `scale`).
+    pub const SPHERE: i32 = 2;
+    /// Triangles from `points`.
+    pub const TRIANGLE_LIST: i32 = 11;
+    /// Add or replace.
+    pub const ADD: i32 = 0;
+    /// Remove the marker `ns`/`id`.
+    pub const DELETE: i32 = 2;
+}
+
+impl Default for Marker {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            ns: String::new(),
+            id: 0,
+            kind: Self::CUBE,
+            action: Self::ADD,
+            position: [0.0; 3],
+            orientation: [0.0, 0.0, 0.0, 1.0],
+            scale: [1.0; 3],
+            color: [1.0; 4],
+            lifetime: Time::default(),
+            frame_locked: false,
+            points: Vec::new(),
+            text: String::new(),
+        }
+    }
+}
+
+impl Marker {
+    fn write(&self, w: &mut Writer) {
+        self.header.write(w);
+        w.string(&self.ns);
+        w.i32(self.id);
+        w.i32(self.kind);
+        w.i32(self.action);
+        for v in self
+            .position
+            .iter()
+            .chain(&self.orientation)
+            .chain(&self.scale)
+        {
+            w.f64(*v);
+        }
+        for c in self.color {
+            w.f32(c);
+        }
+        w.i32(self.lifetime.sec);
+        w.u32(self.lifetime.nanosec);
+        w.bool(self.frame_locked);
+        w.seq_len(self.points.len());
+        for p in &self.points {
+            for v in p {
+                w.f64(*v);
+            }
+        }
+        // colors: none (the marker's own colour).
+        w.seq_len(0);
+        // texture_resource, texture (header, format, data), uv_coordinates: none.
+        w.string("");
+        Header::default().write(w);
+        w.string("");
+        w.seq_len(0);
+        w.seq_len(0);
+        w.string(&self.text);
+        // mesh_resource, mesh_file (filename, data), mesh_use_embedded_materials.
+        w.string("");
+        w.string("");
+        w.seq_len(0);
+        w.bool(false);
+    }
+    fn read(r: &mut Reader<'_>) -> Result<Self, CdrError> {
+        let header = Header::read(r)?;
+        let ns = r.string("ns")?;
+        let id = r.i32("id")?;
+        let kind = r.i32("type")?;
+        let action = r.i32("action")?;
+        let position = read_array(r, "pose.position")?;
+        let orientation = read_array(r, "pose.orientation")?;
+        let scale = read_array(r, "scale")?;
+        let mut color = [0.0f32; 4];
+        for c in &mut color {
+            *c = r.f32("color")?;
+        }
+        let lifetime = Time {
+            sec: r.i32("lifetime.sec")?,
+            nanosec: r.u32("lifetime.nanosec")?,
+        };
+        let frame_locked = r.u8("frame_locked")? != 0;
+        let n = r.seq_len(24, "points")?;
+        let mut points = Vec::with_capacity(n);
+        for _ in 0..n {
+            points.push(read_array(r, "points")?);
+        }
+        for _ in 0..r.seq_len(16, "colors")? {
+            for _ in 0..4 {
+                r.f32("colors")?;
+            }
+        }
+        r.string("texture_resource")?;
+        Header::read(r)?;
+        r.string("texture.format")?;
+        for _ in 0..r.seq_len(1, "texture.data")? {
+            r.u8("texture.data")?;
+        }
+        for _ in 0..r.seq_len(8, "uv_coordinates")? {
+            r.f32("uv_coordinates")?;
+            r.f32("uv_coordinates")?;
+        }
+        let text = r.string("text")?;
+        r.string("mesh_resource")?;
+        r.string("mesh_file.filename")?;
+        for _ in 0..r.seq_len(1, "mesh_file.data")? {
+            r.u8("mesh_file.data")?;
+        }
+        r.u8("mesh_use_embedded_materials")?;
+        Ok(Self {
+            header,
+            ns,
+            id,
+            kind,
+            action,
+            position,
+            orientation,
+            scale,
+            color,
+            lifetime,
+            frame_locked,
+            points,
+            text,
+        })
+    }
+}
+
+/// `visualization_msgs/msg/MarkerArray`.
+///
+/// ```
+/// use sot_zenoh::cdr::{Marker, MarkerArray, Message};
+/// let m = MarkerArray { markers: vec![Marker { ns: "scene".into(), id: 1, ..Default::default() }] };
+/// assert_eq!(MarkerArray::from_cdr(&m.to_cdr()).unwrap(), m);
+/// ```
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct MarkerArray {
+    /// The markers.
+    pub markers: Vec<Marker>,
+}
+
+impl Message for MarkerArray {
+    const TYPE: &'static str = "visualization_msgs/msg/MarkerArray";
+    fn write(&self, w: &mut Writer) {
+        w.seq_len(self.markers.len());
+        for m in &self.markers {
+            m.write(w);
+        }
+    }
+    fn read(r: &mut Reader<'_>) -> Result<Self, CdrError> {
+        let n = r.seq_len(100, "markers")?;
+        let mut markers = Vec::with_capacity(n);
+        for _ in 0..n {
+            markers.push(Marker::read(r)?);
+        }
+        Ok(Self { markers })
     }
 }

@@ -7,8 +7,8 @@ use std::path::PathBuf;
 use proptest::prelude::*;
 use serde_json::Value;
 use sot_zenoh::cdr::{
-    CdrError, Float64MultiArray, Header, JointState, Message, MultiArrayDimension, PoseStamped,
-    Time,
+    CdrError, Float64MultiArray, Header, JointState, Marker, MarkerArray, Message,
+    MultiArrayDimension, PoseStamped, PoseWithCovarianceStamped, TfMessage, Time, TransformStamped,
 };
 
 fn data() -> PathBuf {
@@ -187,6 +187,71 @@ proptest! {
         prop_assert_eq!(PoseStamped::from_cdr(&m.to_cdr()).unwrap(), m);
     }
 
+    /// decode(encode(m)) = m for `/tf`'s message, and no prefix of it decodes.
+    #[test]
+    fn tf_round_trips(
+        frames in prop::collection::vec((name(), name(), prop::array::uniform7(-1e3f64..1e3)), 0..6),
+    ) {
+        let m = TfMessage {
+            transforms: frames.into_iter().map(|(parent, child, v)| TransformStamped {
+                header: Header { stamp: Time { sec: 1, nanosec: 5 }, frame_id: parent },
+                child_frame_id: child,
+                translation: [v[0], v[1], v[2]],
+                rotation: [v[3], v[4], v[5], v[6]],
+            }).collect(),
+        };
+        let bytes = m.to_cdr();
+        prop_assert_eq!(TfMessage::from_cdr(&bytes).unwrap(), m);
+        for n in 0..bytes.len().saturating_sub(3) {
+            prop_assert!(TfMessage::from_cdr(&bytes[..n]).is_err());
+        }
+    }
+
+    #[test]
+    fn pose_with_covariance_round_trips(
+        v in prop::array::uniform7(-1e3f64..1e3),
+        c in prop::collection::vec(-1e3f64..1e3, 36),
+    ) {
+        let mut covariance = [0.0; 36];
+        covariance.copy_from_slice(&c);
+        let m = PoseWithCovarianceStamped {
+            header: Header { stamp: Time { sec: 3, nanosec: 0 }, frame_id: "world".into() },
+            position: [v[0], v[1], v[2]],
+            orientation: [v[3], v[4], v[5], v[6]],
+            covariance,
+        };
+        let bytes = m.to_cdr();
+        // 4 header + 8 stamp + 4 + "world\0" (6), padded to 24, then 43 doubles.
+        prop_assert_eq!(bytes.len(), 4 + 24 + 43 * 8);
+        prop_assert_eq!(PoseWithCovarianceStamped::from_cdr(&bytes).unwrap(), m);
+    }
+
+    /// decode(encode(m)) = m for the scene's markers, and no prefix of it decodes.
+    #[test]
+    fn markers_round_trip(
+        ms in prop::collection::vec((name(), any::<i32>(), 0i32..12, prop::array::uniform7(-1e3f64..1e3),
+            prop::collection::vec(prop::array::uniform3(-1e3f64..1e3), 0..7), any::<bool>(), name()), 0..4),
+    ) {
+        let m = MarkerArray {
+            markers: ms.into_iter().map(|(ns, id, kind, v, points, locked, text)| Marker {
+                header: Header { stamp: Time { sec: 2, nanosec: 7 }, frame_id: "world".into() },
+                ns, id, kind, action: Marker::ADD,
+                position: [v[0], v[1], v[2]],
+                orientation: [v[3], v[4], v[5], v[6]],
+                scale: [0.1, 0.2, 0.3],
+                color: [0.5, 0.25, 1.0, 0.75],
+                lifetime: Time::default(),
+                frame_locked: locked,
+                points, text,
+            }).collect(),
+        };
+        let bytes = m.to_cdr();
+        prop_assert_eq!(MarkerArray::from_cdr(&bytes).unwrap(), m);
+        for n in 0..bytes.len().saturating_sub(3) {
+            prop_assert!(MarkerArray::from_cdr(&bytes[..n]).is_err());
+        }
+    }
+
     /// Random bytes after a valid header never panic the decoders.
     #[test]
     fn random_bytes_do_not_panic(tail in prop::collection::vec(any::<u8>(), 0..200)) {
@@ -195,5 +260,8 @@ proptest! {
         let _ = JointState::from_cdr(&b);
         let _ = Float64MultiArray::from_cdr(&b);
         let _ = PoseStamped::from_cdr(&b);
+        let _ = TfMessage::from_cdr(&b);
+        let _ = PoseWithCovarianceStamped::from_cdr(&b);
+        let _ = MarkerArray::from_cdr(&b);
     }
 }

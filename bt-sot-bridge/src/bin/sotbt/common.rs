@@ -179,3 +179,37 @@ pub(crate) fn unknown_node_hint(e: String, plugins: &[std::path::PathBuf]) -> St
         e
     }
 }
+
+/// The URDF of `--robot SPEC` and the link its chain ends at, for recordings: the Panda's
+/// own, or the file of `urdf:FILE;BASE;TIP`. Other robot types have none.
+pub(crate) fn robot_urdf(spec: &str) -> Result<Option<(String, Option<String>)>, String> {
+    if spec == "panda" {
+        return Ok(Some((
+            sot_panda::URDF.to_owned(),
+            Some("panda_tcp".to_owned()),
+        )));
+    }
+    let Some(arg) = spec.strip_prefix("urdf:") else {
+        return Ok(None);
+    };
+    let mut parts = arg.split(';');
+    let file = parts.next().unwrap_or("");
+    let tip = parts.nth(1).map(str::to_owned);
+    let text = sot_core::files::read_text(
+        std::path::Path::new(file),
+        sot_core::files::DOCUMENT_MAX_BYTES,
+    )
+    .map_err(|e| format!("--robot {spec}: {file}: {e}"))?;
+    Ok(Some((text, tip)))
+}
+
+/// How a run's robot is driven, for a recording's metadata.
+pub(crate) fn world_name<T>(network: &Option<T>, sim: SimKind) -> String {
+    if network.is_some() {
+        "zenoh".into()
+    } else if sim == SimKind::Physics {
+        "physics".into()
+    } else {
+        "kinematic".into()
+    }
+}

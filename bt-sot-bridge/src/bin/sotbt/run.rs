@@ -66,6 +66,11 @@ pub(crate) struct RunArgs {
     /// person (or Groot2) can watch; threaded runs are in real time anyway.
     #[arg(long)]
     realtime: bool,
+    /// Record the run as MCAP (ROS 2 messages as CDR, JSON for tasks, BT transitions and the
+    /// scene), for Foxglove, Rerun, `ros2 bag` and `sotbt replay`. Written as the run goes:
+    /// a killed run leaves a readable file.
+    #[arg(long, value_name = "FILE")]
+    pub(crate) mcap: Option<std::path::PathBuf>,
 }
 
 /// `sotbt run`.
@@ -87,6 +92,7 @@ pub(crate) fn command(a: RunArgs) -> Result<u8, String> {
         groot2: a.groot2,
         groot2_wait: a.groot2_wait,
         realtime: a.realtime,
+        mcap: a.mcap.as_deref(),
     })
 }
 
@@ -108,6 +114,7 @@ pub(crate) struct RunSettings<'a> {
     groot2: Option<u16>,
     groot2_wait: bool,
     realtime: bool,
+    pub(crate) mcap: Option<&'a std::path::Path>,
 }
 
 /// Checks the rates and the duration before anything is loaded.
@@ -257,6 +264,30 @@ pub(crate) fn run_tree(mut a: RunSettings<'_>) -> Result<u8, String> {
     };
     bt_sot_bridge::experiment::write_scene(&session.tree, &tree_scene);
     std::fs::create_dir_all(a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
+    if let Some(path) = a.mcap {
+        let world = session
+            .robot
+            .as_any()
+            .and_then(|x| x.downcast_ref::<sot_sim::SimWorld>());
+        let mut setup = bt_sot_bridge::mcap_log::McapSetup::new(
+            session.controller.robot_arc(),
+            robot_urdf(model_spec)?,
+            world,
+        )
+        .map_err(|e| format!("--mcap: {e}"))?;
+        setup
+            .metadata
+            .insert("tree".into(), file.display().to_string());
+        setup.metadata.insert(
+            "driver".into(),
+            world.map_or(world_name(&network, a.sim), |_| "physics".into()),
+        );
+        setup.metadata.insert("seed".into(), a.seed.to_string());
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        }
+        session.mcap = Some((path.to_owned(), setup));
+    }
     // Both written as the run goes: a killed run leaves them, truncated but readable.
     session.errors_csv = Some(a.out.join("errors.csv"));
     let btlog_path = a.out.join("run.btlog");
@@ -352,6 +383,13 @@ pub(crate) fn run_tree(mut a: RunSettings<'_>) -> Result<u8, String> {
         csv.display(),
         svg.display()
     );
+    if let Some(p) = a.mcap {
+        say!(
+            "wrote {} (sotbt replay {} --html replay.html)",
+            p.display(),
+            p.display()
+        );
+    }
     if let Some(e) = &session.controller.last_error {
         say!(
             "solve failures: {} control cycles commanded zero velocity; the last: {e}",
