@@ -616,7 +616,8 @@ impl Recorder {
         path: &Path,
         setup: crate::mcap_log::McapSetup,
     ) -> Result<McapTap, String> {
-        let log = crate::mcap_log::McapLog::create(path, setup)?;
+        let mut log = crate::mcap_log::McapLog::create(path, setup)?;
+        log.tree(0.0, &session.tree.instance_xml());
         let nodes = session
             .tree
             .nodes()

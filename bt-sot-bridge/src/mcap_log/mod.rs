@@ -16,6 +16,7 @@
 //! | `/cube/pose` | `geometry_msgs/msg/PoseStamped` | the cube's true pose (physics world) |
 //! | `/cube/estimate` | `geometry_msgs/msg/PoseWithCovarianceStamped` | the camera's, per frame |
 //! | `/sot/tasks` | JSON `sot_bt.Tasks` | per active task: name, priority, type, ‖e‖, goal |
+//! | `/bt/tree` | JSON | the instantiated tree's XML (as a `.btlog`'s header), once |
 //! | `/bt/transitions` | JSON `sot_bt.BtTransition` | node uid, path, status, time |
 //! | `/scene` | `visualization_msgs/msg/MarkerArray` | table, ramp, cube and estimate, goals (axes), constraint planes |
 //!
@@ -24,6 +25,7 @@
 //! time: a killed run leaves every closed chunk readable (a streaming reader reads up to the
 //! cut; `mcap recover` rewrites it whole).
 
+pub mod replay;
 mod schemas;
 mod urdf_tf;
 
@@ -122,6 +124,7 @@ struct Channels {
     estimate: u16,
     tasks: u16,
     bt: u16,
+    tree: u16,
     scene: u16,
 }
 
@@ -311,6 +314,7 @@ impl McapLog {
         };
         let tasks = js(&mut w, "/sot/tasks", schemas::tasks());
         let bt = js(&mut w, "/bt/transitions", schemas::transition());
+        let tree = js(&mut w, "/bt/tree", schemas::tree());
         let scene = ros(
             &mut w,
             "/scene",
@@ -326,6 +330,7 @@ impl McapLog {
             estimate: estimate.map_err(|e| err(&e))?,
             tasks: tasks.map_err(|e| err(&e))?,
             bt: bt.map_err(|e| err(&e))?,
+            tree: tree.map_err(|e| err(&e))?,
             scene: scene.map_err(|e| err(&e))?,
         };
         w.write_metadata(&mcap::records::Metadata {
@@ -700,6 +705,12 @@ impl McapLog {
         self.drawn = drawn;
         let bytes = MarkerArray { markers }.to_cdr();
         self.put(self.ch.scene, t, &bytes);
+    }
+
+    /// The tree as instantiated (`/bt/tree`, once, at `t`): the XML a `.btlog` starts with,
+    /// every node with its `_uid`.
+    pub fn tree(&mut self, t: f64, instance_xml: &str) {
+        self.put_json(self.ch.tree, t, &json!({"xml": instance_xml}));
     }
 
     /// A node's status changed (`/bt/transitions`).

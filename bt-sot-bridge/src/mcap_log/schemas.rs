@@ -194,3 +194,16 @@ pub fn marker_array() -> String {
         ],
     )
 }
+
+/// `/bt/tree`: the instantiated tree.
+pub fn tree() -> String {
+    serde_json::json!({
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "sot_bt.BtTree",
+        "type": "object",
+        "required": ["xml"],
+        "properties": {"xml": {"type": "string",
+            "description": "BehaviorTree.CPP's WriteTreeToXML with metadata: every node with its _uid"}}
+    })
+    .to_string()
+}

@@ -187,6 +187,13 @@ enum Command {
     Models(models::ModelsArgs),
     /// Time the full control cycle (FK, Jacobians, task rows, cascade) and print median and p99.
     Bench(bench::BenchArgs),
+    /// Turn a recording (`sotbt run --mcap FILE`) into one self-contained HTML page: the arm,
+    /// the scene, the cube's truth and estimate and the goals in 3D, a timeline with
+    /// play/pause, the active tasks and BT nodes at the cursor, and the ‖e‖ plot. It opens
+    /// from a file:// URL, with no server and no network.
+    ///
+    /// Example: sotbt replay out/run.mcap --html out/replay.html
+    Replay(replay::ReplayArgs),
 }
 
 mod bench;
@@ -196,6 +203,7 @@ mod figures;
 mod graph;
 mod hqp_bench;
 mod models;
+mod replay;
 mod run;
 mod serve;
 mod solve;
@@ -214,6 +222,7 @@ fn main() -> ExitCode {
         Command::Scene(a) => models::scene_command(a),
         Command::Models(a) => models::models_command(a),
         Command::Bench(a) => bench::command(a),
+        Command::Replay(a) => replay::command(a),
     };
     match result {
         Ok(c) => ExitCode::from(c),

@@ -1,0 +1,38 @@
+//! `sotbt replay`: a recording (`--mcap`) as one self-contained HTML page.
+
+use crate::*;
+
+/// The arguments of `sotbt replay`.
+#[derive(clap::Args)]
+pub(crate) struct ReplayArgs {
+    /// The recording (`sotbt run --mcap FILE`, or a killed run's partial file).
+    file: std::path::PathBuf,
+    /// Where to write the page.
+    #[arg(long, value_name = "OUT.html")]
+    html: std::path::PathBuf,
+}
+
+/// `sotbt replay`.
+pub(crate) fn command(a: ReplayArgs) -> Result<u8, String> {
+    use bt_sot_bridge::mcap_log::replay;
+    let bytes = std::fs::read(&a.file).map_err(|e| format!("{}: {e}", a.file.display()))?;
+    let data = replay::read(&bytes).map_err(|e| format!("{}: {e}", a.file.display()))?;
+    let title = a.file.file_name().map_or_else(
+        || a.file.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
+    let page = replay::html(&data, &title);
+    std::fs::write(&a.html, page).map_err(|e| format!("{}: {e}", a.html.display()))?;
+    if let Some(cut) = &data.truncated {
+        warn!(
+            "sotbt: {}: the file ends early ({cut}); the page shows what came before",
+            a.file.display()
+        );
+    }
+    say!(
+        "wrote {} ({} samples, open it in a browser: no server needed)",
+        a.html.display(),
+        data.samples
+    );
+    Ok(code::SUCCESS)
+}
