@@ -176,6 +176,11 @@ impl Session {
         Ok(status)
     }
 
+    /// The joint positions the last [`control_cycle`](Self::control_cycle) read.
+    pub fn measured_q(&self) -> &[f64] {
+        &self.q
+    }
+
     /// One control cycle from `t` to `t + dt`: read the joints, solve, command, sync the
     /// devices (for loops that step the world themselves, such as benches and experiments).
     pub fn control_cycle(&mut self, t: f64, dt: f64) {
@@ -451,16 +456,57 @@ struct Recorder {
 /// Status changes (time, uid, previous, new) that the tree's observer left for the recorder.
 type Transitions = Arc<Mutex<Vec<(f64, u32, NodeStatus, NodeStatus)>>>;
 
-/// What the recorder keeps to write the MCAP file: the log, the nodes' paths and names by
-/// uid, and the status changes the tree's observer left since the last sample.
-struct McapTap {
+/// Records a session as MCAP ([`crate::mcap_log`]) from its cycle samples: for loops that
+/// step a session themselves (the experiment's trials); the runners here do it when
+/// [`Session::mcap`] is set.
+pub struct McapTap {
     log: crate::mcap_log::McapLog,
     nodes: Vec<(String, String)>,
     transitions: Transitions,
     cycle: u64,
+    sample_every: u64,
 }
 
 impl McapTap {
+    /// Creates the file and starts watching the session's tree. Every `sample_every`-th
+    /// [`record`](Self::record) is written.
+    pub fn attach(
+        session: &mut Session,
+        path: &Path,
+        setup: crate::mcap_log::McapSetup,
+        sample_every: u64,
+    ) -> Result<Self, String> {
+        let mut log = crate::mcap_log::McapLog::create(path, setup)?;
+        log.tree(0.0, &session.tree.instance_xml());
+        let nodes = session
+            .tree
+            .nodes()
+            .map(|n| (n.path.to_owned(), n.name.to_owned()))
+            .collect();
+        let transitions: Transitions = Arc::new(Mutex::new(Vec::new()));
+        let sink = transitions.clone();
+        // The tree's clock, as the .btlog's: simulated time in lockstep.
+        let clock = session.tree.clock();
+        session.tree.observe(move |ev| {
+            if let bt_core::Event::Status {
+                uid, prev, status, ..
+            } = ev
+            {
+                let t = clock.now().as_secs_f64();
+                sink.lock()
+                    .unwrap_or_else(PoisonError::into_inner)
+                    .push((t, *uid, *prev, *status));
+            }
+        });
+        Ok(Self {
+            log,
+            nodes,
+            transitions,
+            cycle: 0,
+            sample_every: sample_every.max(1),
+        })
+    }
+
     fn drain(&mut self) {
         let batch = std::mem::take(
             &mut *self
@@ -475,6 +521,47 @@ impl McapTap {
                 .map_or(("", ""), |(p, n)| (p.as_str(), n.as_str()));
             self.log.transition(t, uid, path, name, prev, status);
         }
+    }
+
+    /// One cycle: the tree's status changes since the last, then, every `sample_every`-th
+    /// cycle, the state and the active tasks (names and goals from `snap`, the stack).
+    pub fn record(&mut self, v: &CycleSample, snap: &crate::stack::Snapshot) {
+        self.drain();
+        self.cycle += 1;
+        if !self.cycle.is_multiple_of(self.sample_every) {
+            return;
+        }
+        self.log.state(&crate::mcap_log::StateSample {
+            t: v.t,
+            q: v.q(),
+            qdot: Some(v.qdot()),
+            gripper_width: v.gripper_width.is_finite().then_some(v.gripper_width),
+            cube: v.truth,
+            estimate: v.estimate,
+        });
+        let records: Vec<crate::mcap_log::TaskRecord<'_>> = v
+            .tasks()
+            .iter()
+            .map(|t| {
+                let entry = snap.tasks.iter().find(|e| e.key == t.key);
+                crate::mcap_log::TaskRecord {
+                    name: entry.map_or(t.kind, |e| e.label.as_str()),
+                    priority: t.priority,
+                    kind: t.kind,
+                    error: t.error,
+                    constraint: t.constraint,
+                    margin: t.margin,
+                    spec: entry.map(|e| &e.spec),
+                }
+            })
+            .collect();
+        self.log.tasks(v.t, &records);
+    }
+
+    /// Writes what is left and closes the file.
+    pub fn finish(mut self) -> Result<PathBuf, String> {
+        self.drain();
+        self.log.finish()
     }
 }
 
@@ -605,85 +692,10 @@ impl Recorder {
                 None => None,
             },
             mcap: match session.mcap.take() {
-                Some((path, setup)) => Some(Self::tap(session, &path, setup)?),
+                Some((path, setup)) => Some(McapTap::attach(session, &path, setup, sample_every)?),
                 None => None,
             },
         })
-    }
-
-    fn tap(
-        session: &mut Session,
-        path: &Path,
-        setup: crate::mcap_log::McapSetup,
-    ) -> Result<McapTap, String> {
-        let mut log = crate::mcap_log::McapLog::create(path, setup)?;
-        log.tree(0.0, &session.tree.instance_xml());
-        let nodes = session
-            .tree
-            .nodes()
-            .map(|n| (n.path.to_owned(), n.name.to_owned()))
-            .collect();
-        let transitions: Transitions = Arc::new(Mutex::new(Vec::new()));
-        let sink = transitions.clone();
-        // The tree's clock, as the .btlog's: simulated time in lockstep.
-        let clock = session.tree.clock();
-        session.tree.observe(move |ev| {
-            if let bt_core::Event::Status {
-                uid, prev, status, ..
-            } = ev
-            {
-                let t = clock.now().as_secs_f64();
-                sink.lock()
-                    .unwrap_or_else(PoisonError::into_inner)
-                    .push((t, *uid, *prev, *status));
-            }
-        });
-        Ok(McapTap {
-            log,
-            nodes,
-            transitions,
-            cycle: 0,
-        })
-    }
-
-    /// The sample into the MCAP file: every `sample_every`-th cycle (never thinned: the
-    /// file is on disk, not in memory).
-    fn record_mcap(&mut self, v: &CycleSample, snap: &crate::stack::Snapshot) {
-        let Some(tap) = &mut self.mcap else { return };
-        tap.drain();
-        tap.cycle += 1;
-        if !tap.cycle.is_multiple_of(self.sample_every) {
-            return;
-        }
-        tap.log.state(&crate::mcap_log::StateSample {
-            t: v.t,
-            q: v.q(),
-            qdot: Some(v.qdot()),
-            gripper_width: v.gripper_width.is_finite().then_some(v.gripper_width),
-            cube: v.truth,
-            estimate: v.estimate,
-        });
-        let records: Vec<crate::mcap_log::TaskRecord<'_>> = v
-            .tasks()
-            .iter()
-            .map(|t| {
-                let entry = snap.tasks.iter().find(|e| e.key == t.key);
-                let known = self.specs.get(&t.key);
-                crate::mcap_log::TaskRecord {
-                    name: entry
-                        .map(|e| e.label.as_str())
-                        .or(known.map(|k| k.label.as_str()))
-                        .unwrap_or(t.kind),
-                    priority: t.priority,
-                    kind: t.kind,
-                    error: t.error,
-                    constraint: t.constraint,
-                    margin: t.margin,
-                    spec: entry.map(|e| &e.spec).or(known.map(|k| &k.spec)),
-                }
-            })
-            .collect();
-        tap.log.tasks(v.t, &records);
     }
 
     /// A BT tick happened (before the next sample).
@@ -716,7 +728,9 @@ impl Recorder {
                 );
             }
         }
-        self.record_mcap(v, &snap);
+        if let Some(tap) = &mut self.mcap {
+            tap.record(v, &snap);
+        }
         let robot = &*self.robot;
         let report = &mut self.report;
         if self.cycle.is_multiple_of(self.stride) {
@@ -855,9 +869,8 @@ impl Recorder {
         if let Some(w) = self.stream.take() {
             w.finish()?;
         }
-        if let Some(mut tap) = self.mcap.take() {
-            tap.drain();
-            tap.log.finish()?;
+        if let Some(tap) = self.mcap.take() {
+            tap.finish()?;
         }
         self.report.status = Some(result.status);
         self.report.end = Some(result.end);

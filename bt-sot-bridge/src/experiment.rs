@@ -12,8 +12,9 @@
 //! table or the ramp (over [`COLLISION_N`]), on the cube leaving the table, or at the time
 //! limit. Each failure gets a cause: perception, slip, collision, cube fell, timeout.
 
+use std::collections::HashMap;
 use std::fmt::Write as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
@@ -25,7 +26,7 @@ use sot_panda::Panda;
 use sot_sim::scene::CameraModel;
 use sot_sim::{Scene, SimWorld};
 
-use crate::example::Session;
+use crate::example::{CycleSample, Session};
 use crate::stats::Rng;
 
 /// The experiment's tree, embedded.
@@ -715,6 +716,15 @@ pub fn planned_disturbance(spec: &TrialSpec) -> Option<&'static str> {
 
 /// Runs one trial.
 pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, String> {
+    run_trial_recorded(spec, btlog, None)
+}
+
+/// [`run_trial`], recorded as MCAP to `mcap` ([`crate::mcap_log`]) when given, at 100 Hz.
+pub fn run_trial_recorded(
+    spec: &TrialSpec,
+    btlog: Option<&Path>,
+    mcap: Option<&Path>,
+) -> Result<TrialResult, String> {
     crate::link_types();
     let wall = Instant::now();
     let scene = spec.world_scene()?;
@@ -734,6 +744,28 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
             bt_core::log::FileLogger2::attach(p, &mut s.tree, &s.factory)
                 .map_err(|e| format!("{}: {e}", p.display()))?,
         ),
+        None => None,
+    };
+    let mut tap = match mcap {
+        Some(p) => {
+            let robot = s.controller.robot_arc();
+            let mut setup = crate::mcap_log::McapSetup::new(
+                robot,
+                Some((sot_panda::URDF.to_owned(), Some("panda_tcp".to_owned()))),
+                Some(world(&mut s)?),
+            )?;
+            for (k, v) in [
+                ("protocol", spec.protocol.name().to_owned()),
+                ("position", (spec.position + 1).to_string()),
+                ("seed", spec.seed.to_string()),
+                ("scene", spec.scene_name.clone()),
+                ("tree", "examples/pick-place-push/tree.xml".to_owned()),
+            ] {
+                setup.metadata.insert(k.to_owned(), v);
+            }
+            let every = (0.01 * spec.sot_hz).round().max(1.0) as u64;
+            Some(crate::example::McapTap::attach(&mut s, p, setup, every)?)
+        }
         None => None,
     };
     // The last leaf (action or condition) that failed, from the tree's status events.
@@ -1010,6 +1042,10 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
             }
         }
         s.control_cycle(t, dt);
+        if let Some(tap) = &mut tap {
+            let v = CycleSample::capture_with(t, s.measured_q(), &s.controller, &*s.robot);
+            tap.record(&v, &s.stack.load());
+        }
         k += 1;
         if k.is_multiple_of(10) {
             // Lowering the held cube, then letting it go.
@@ -1031,6 +1067,9 @@ pub fn run_trial(spec: &TrialSpec, btlog: Option<&Path>) -> Result<TrialResult, 
     }
     if let Some(l) = &logger {
         let _ = l.flush();
+    }
+    if let Some(tap) = tap.take() {
+        tap.finish()?;
     }
     let t_end = k as f64 * dt;
     // Let the world settle for 0.5 s with the arm still, so that "at rest" is about the cube,
@@ -1140,6 +1179,33 @@ pub fn run_trials_until(
     stop: &AtomicBool,
     progress: impl Fn(&TrialResult) + Sync,
 ) -> Result<Vec<TrialResult>, String> {
+    run_trials_recorded(specs, jobs, btlog_dir, None, stop, progress)
+}
+
+/// The file names of a trial's recordings, without the extension.
+pub fn trial_stem(spec: &TrialSpec) -> String {
+    format!(
+        "{}-p{}-s{}",
+        spec.protocol.name(),
+        spec.position + 1,
+        spec.seed
+    )
+}
+
+/// [`run_trials_until`], also recording trials as MCAP into `mcap_dir`: every failed trial
+/// and, per protocol, the first successful one in the order of `specs` (the same file
+/// whatever the number of jobs), as `PROTOCOL-pPOSITION-sSEED.mcap`.
+pub fn run_trials_recorded(
+    specs: &[TrialSpec],
+    jobs: usize,
+    btlog_dir: Option<&Path>,
+    mcap_dir: Option<&Path>,
+    stop: &AtomicBool,
+    progress: impl Fn(&TrialResult) + Sync,
+) -> Result<Vec<TrialResult>, String> {
+    // The successful recording kept so far, per protocol: its index in `specs` and file.
+    let first_success: std::sync::Mutex<HashMap<&'static str, (usize, PathBuf)>> =
+        std::sync::Mutex::new(HashMap::new());
     // A shared index over the trials and scoped threads: the trials are long and few, so a
     // work-stealing pool (rayon) would add a dependency for nothing.
     let next = AtomicUsize::new(0);
@@ -1154,17 +1220,29 @@ pub fn run_trials_until(
                     }
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     let Some(spec) = specs.get(i) else { break };
-                    let log = btlog_dir.map(|d| {
-                        d.join(format!(
-                            "{}-p{}-s{}.btlog",
-                            spec.protocol.name(),
-                            spec.position + 1,
-                            spec.seed
-                        ))
-                    });
-                    let r = run_trial(spec, log.as_deref());
+                    let log = btlog_dir.map(|d| d.join(format!("{}.btlog", trial_stem(spec))));
+                    let rec = mcap_dir.map(|d| d.join(format!("{}.mcap", trial_stem(spec))));
+                    let r = run_trial_recorded(spec, log.as_deref(), rec.as_deref());
                     if let Ok(r) = &r {
                         progress(r);
+                        if r.success
+                            && let Some(path) = &rec
+                        {
+                            let mut kept = first_success
+                                .lock()
+                                .unwrap_or_else(std::sync::PoisonError::into_inner);
+                            let name = spec.protocol.name();
+                            match kept.get(name) {
+                                Some((j, _)) if *j < i => {
+                                    let _ = std::fs::remove_file(path);
+                                }
+                                _ => {
+                                    if let Some((_, old)) = kept.insert(name, (i, path.clone())) {
+                                        let _ = std::fs::remove_file(old);
+                                    }
+                                }
+                            }
+                        }
                         // Keep the replay of failures only.
                         if r.success
                             && let Some(l) = &log

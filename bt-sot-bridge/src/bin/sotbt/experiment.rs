@@ -74,6 +74,11 @@ pub(crate) struct ExperimentArgs {
     /// Output folder.
     #[arg(long, default_value = "out/experiment")]
     pub(crate) out: std::path::PathBuf,
+    /// Record trials as MCAP into DIR (`sotbt replay`, Foxglove, `ros2 bag`): every failed
+    /// trial, and the first successful one of each protocol, as PROTOCOL-pN-sSEED.mcap.
+    /// With --trial, that one trial.
+    #[arg(long, value_name = "DIR")]
+    pub(crate) mcap: Option<std::path::PathBuf>,
 }
 
 /// Trials of one protocol: `--trials` in all, or `--per-position` times the start positions
@@ -111,6 +116,7 @@ pub(crate) fn command(a: ExperimentArgs) -> Result<u8, String> {
         bt_hz: a.bt_hz,
         sot_hz: a.sot_hz,
         out: a.out,
+        mcap: a.mcap,
     })
 }
 
@@ -146,7 +152,17 @@ pub(crate) fn trace_trial(
     let out = a.out.as_path();
     let stem = format!("{}-p{}-s{trial_seed}", protocol.name(), a.position);
     let btlog = out.join(format!("{stem}.btlog"));
-    let r = ex::run_trial(&spec, Some(&btlog))?;
+    let rec = match &a.mcap {
+        Some(d) => {
+            std::fs::create_dir_all(d).map_err(|e| format!("{}: {e}", d.display()))?;
+            Some(d.join(format!("{stem}.mcap")))
+        }
+        None => None,
+    };
+    let r = ex::run_trial_recorded(&spec, Some(&btlog), rec.as_deref())?;
+    if let Some(p) = &rec {
+        say!("wrote {}", p.display());
+    }
     let fmt3 = |v: &[f64; 3]| format!("({:.3}, {:.3}, {:.3})", v[0], v[1], v[2]);
     let mut last: Option<(&[String], &[String])> = None;
     for row in &r.timeline {
@@ -211,6 +227,7 @@ pub(crate) struct ExperimentSettings {
     pub(crate) bt_hz: f64,
     pub(crate) sot_hz: f64,
     pub(crate) out: std::path::PathBuf,
+    pub(crate) mcap: Option<std::path::PathBuf>,
 }
 
 pub(crate) fn experiment(a: &ExperimentSettings) -> Result<u8, String> {
@@ -279,6 +296,9 @@ pub(crate) fn experiment(a: &ExperimentSettings) -> Result<u8, String> {
     // Checks the camera's settings before any trial runs.
     template.world_scene()?;
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    if let Some(d) = &a.mcap {
+        std::fs::create_dir_all(d).map_err(|e| format!("{}: {e}", d.display()))?;
+    }
     if let Some(trial_seed) = a.trial {
         return trace_trial(a, &template, trial_seed).map(|()| code::SUCCESS);
     }
@@ -343,7 +363,7 @@ pub(crate) fn experiment(a: &ExperimentSettings) -> Result<u8, String> {
         }
         bar.set_prefix(label.to_owned());
         let failures = std::sync::atomic::AtomicUsize::new(0);
-        let r = ex::run_trials_until(&specs, jobs, Some(out), &stop, |r| {
+        let r = ex::run_trials_recorded(&specs, jobs, Some(out), a.mcap.as_deref(), &stop, |r| {
             // Unbuffered: each finished trial is on disk before the next one ends, whatever
             // stops the process.
             if let Ok(mut f) = stream.lock() {
