@@ -22,7 +22,7 @@
 //!
 //! Times are the run's clock (simulated time in lockstep) as log time and header stamps. The
 //! file is written as the run goes, in chunks closed at least every [`FLUSH_PERIOD`] of wall
-//! time: a killed run leaves every closed chunk readable (a streaming reader reads up to the
+//! time and every [`CHUNK_RUN_TIME_S`] of run time: a killed run leaves every closed chunk readable (a streaming reader reads up to the
 //! cut; `mcap recover` rewrites it whole).
 
 pub mod replay;
@@ -45,6 +45,10 @@ use sot_zenoh::cdr::{
 
 /// How often a chunk is closed and written out at the latest (wall time).
 pub const FLUSH_PERIOD: std::time::Duration = std::time::Duration::from_millis(250);
+
+/// How much run time a chunk spans at most: a fast lockstep run, killed, loses at most this
+/// much of the end.
+pub const CHUNK_RUN_TIME_S: f64 = 1.0;
 
 /// The frame every pose is in.
 pub const WORLD: &str = "world";
@@ -135,6 +139,7 @@ pub struct McapLog {
     ch: Channels,
     seq: u32,
     flushed: std::time::Instant,
+    chunk_start: f64,
     failed: Option<String>,
     model: std::sync::Arc<dyn sot_core::RobotModel>,
     tf: Option<UrdfTf>,
@@ -351,6 +356,7 @@ impl McapLog {
             ch,
             seq: 0,
             flushed: std::time::Instant::now(),
+            chunk_start: 0.0,
             failed: None,
             model,
             tf,
@@ -405,9 +411,10 @@ impl McapLog {
         self.flushed = std::time::Instant::now();
     }
 
-    fn maybe_flush(&mut self) {
-        if self.flushed.elapsed() >= FLUSH_PERIOD {
+    fn maybe_flush(&mut self, t: f64) {
+        if self.flushed.elapsed() >= FLUSH_PERIOD || t - self.chunk_start >= CHUNK_RUN_TIME_S {
             self.flush();
+            self.chunk_start = t;
         }
     }
 
@@ -517,7 +524,7 @@ impl McapLog {
         if s.estimate.is_some() {
             self.estimate_now = s.estimate;
         }
-        self.maybe_flush();
+        self.maybe_flush(s.t);
     }
 
     /// The active tasks after a cycle (`/sot/tasks`), and, at 20 Hz, the scene with their
@@ -550,7 +557,7 @@ impl McapLog {
             self.last_scene = t;
             self.scene_update(t, tasks);
         }
-        self.maybe_flush();
+        self.maybe_flush(t);
     }
 
     fn marker(&self, t: f64, ns: &str, id: i32, kind: i32, pose: &Isometry3<f64>) -> Marker {
@@ -726,7 +733,7 @@ impl McapLog {
         let v = json!({"t": t, "uid": uid, "path": path, "name": name,
             "prev": prev.to_string(), "status": status.to_string()});
         self.put_json(self.ch.bt, t, &v);
-        self.maybe_flush();
+        self.maybe_flush(t);
     }
 
     /// Closes the file (summary, indexes, footer); the first error of the run, if any,
