@@ -26,9 +26,11 @@
 //! cut; `mcap recover` rewrites it whole).
 
 pub mod replay;
+mod robot;
 mod schemas;
 mod urdf_tf;
 
+pub use robot::{Outcome, RecordingRobot};
 pub use urdf_tf::{UrdfTf, UrdfTfError};
 
 use std::collections::BTreeMap;

@@ -27,6 +27,10 @@ pub(crate) struct ServeArgs {
     /// Stop after this many seconds (default: until SIGINT or SIGTERM).
     #[arg(long)]
     pub(crate) duration: Option<f64>,
+    /// Record the robot's side as MCAP (joint states and commands, /tf, the cube's truth and
+    /// the camera's estimate, the scene) at 100 Hz, written as the serve goes.
+    #[arg(long, value_name = "FILE")]
+    pub(crate) mcap: Option<std::path::PathBuf>,
 }
 
 /// `sotbt serve`.
@@ -38,6 +42,7 @@ pub(crate) fn command(a: ServeArgs) -> Result<u8, String> {
         a.scene.as_deref(),
         a.seed,
         a.duration,
+        a.mcap.as_deref(),
     )
 }
 
@@ -50,6 +55,7 @@ pub(crate) fn serve(
     scene: Option<&std::path::Path>,
     seed: u64,
     duration: Option<f64>,
+    mcap: Option<&std::path::Path>,
 ) -> Result<u8, String> {
     use sot_zenoh::{ServeEvent, config::LinkConfig};
     let cfg = match config {
@@ -92,6 +98,24 @@ pub(crate) fn serve(
                 .map_err(|(field, msg)| format!("--q0: {field}: {msg}"))?;
             Box::new(sot_sim::SimWorld::new(sc, seed).map_err(|e| e.to_string())?)
         }
+    };
+    let recording = match mcap {
+        Some(path) => {
+            let world = robot
+                .as_any()
+                .and_then(|x| x.downcast_ref::<sot_sim::SimWorld>());
+            let mut setup =
+                bt_sot_bridge::mcap_log::McapSetup::new(model.clone(), robot_urdf("panda")?, world)
+                    .map_err(|e| format!("--mcap: {e}"))?;
+            setup.metadata.insert("side".into(), "sotbt serve".into());
+            setup.metadata.insert("seed".into(), seed.to_string());
+            let every = (cfg.rate_hz / 100.0).round().max(1.0) as u64;
+            let r = bt_sot_bridge::mcap_log::RecordingRobot::new(robot, path, setup, every)?;
+            let outcome = r.outcome();
+            robot = Box::new(r);
+            Some(outcome)
+        }
+        None => None,
     };
     if let Some(w) = cfg.exposure_warning() {
         warn!("sotbt serve: warning: {w}");
@@ -151,6 +175,19 @@ pub(crate) fn serve(
             p.z
         );
     }
+    // Dropping the recorder closes the file (as it does on every early return).
+    drop(robot);
+    if let Some(outcome) = recording {
+        let done = outcome
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .take();
+        match done {
+            Some(Ok(p)) => say!("wrote {}", p.display()),
+            Some(Err(e)) => warn!("sotbt serve: --mcap: {e}"),
+            None => warn!("sotbt serve: --mcap: the recording was not closed"),
+        }
+    }
     say!(
         // `commands_{c}`: commands_accepted=… then the other counts.
         "serve end={} cycles={} time_s={:.3} commands_{c} watchdog_stops={} max_gap_ms={:.1} max_gap_at_s={:.3}",
@@ -180,6 +217,7 @@ pub(crate) fn serve(
     _: Option<&std::path::Path>,
     _: u64,
     _: Option<f64>,
+    _: Option<&std::path::Path>,
 ) -> Result<u8, String> {
     Err("serve: this sotbt was built without the `zenoh` feature \
          (cargo build --release -p bt-sot-bridge --features zenoh)"
