@@ -318,3 +318,90 @@ fn fifos_and_devices_given_as_files_are_errors_not_hangs() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `--mcap` on a robot of the user's (a URDF: `/tf` holds its links) and on the kinematic
+/// Panda; `sotbt replay` makes the page, and a file that is not a recording is an error
+/// naming it.
+#[test]
+fn run_records_mcap_and_replay_makes_the_page() {
+    let dir = std::env::temp_dir().join(format!("sotbt-mcap-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let urdf = concat!(env!("CARGO_MANIFEST_DIR"), "/../robots/panda/panda.urdf");
+    let tree = dir.join("reach.xml");
+    std::fs::write(
+        &tree,
+        r#"<root BTCPP_format="4"><BehaviorTree ID="Reach">
+             <PositionBlocking name="Reach" frame="panda_tcp" target="0.45;0.1;0.3" threshold="0.002" timeout="5"/>
+           </BehaviorTree></root>"#,
+    )
+    .unwrap();
+    for (name, args) in [
+        (
+            "urdf",
+            vec![
+                tree.to_string_lossy().into_owned(),
+                "--robot".into(),
+                format!("urdf:{urdf};panda_link0;panda_tcp"),
+                "--q0".into(),
+                "0;-0.785;0;-2.356;0;1.571;0.785".into(),
+            ],
+        ),
+        ("panda", vec![]),
+    ] {
+        let mcap = dir.join(name).join("nested").join("run.mcap");
+        let out = sotbt()
+            .arg("run")
+            .args(&args)
+            .arg("--out")
+            .arg(dir.join(name))
+            .arg("--mcap")
+            .arg(&mcap)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{name}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let bytes = std::fs::read(&mcap).unwrap();
+        let tf: Vec<_> = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(|m| m.unwrap())
+            .filter(|m| m.channel.topic == "/tf")
+            .collect();
+        assert!(tf.len() > 50, "{name}: {} /tf messages", tf.len());
+        let html = dir.join(name).join("replay.html");
+        let out = sotbt()
+            .arg("replay")
+            .arg(&mcap)
+            .arg("--html")
+            .arg(&html)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let page = std::fs::read_to_string(&html).unwrap();
+        assert!(
+            page.contains("panda_link7") && page.contains("capsule"),
+            "{name}"
+        );
+    }
+    let out = sotbt()
+        .args(["replay", urdf, "--html"])
+        .arg(dir.join("x.html"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("panda.urdf: not an MCAP file"), "{err}");
+    let out = sotbt()
+        .args(["replay", "no-such.mcap", "--html", "x.html"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no-such.mcap: "));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -293,3 +293,54 @@ proptest! {
         prop_assert_eq!(tf.joint_names().len(), 7);
     }
 }
+
+/// `sotbt experiment --mcap DIR` keeps every failed trial's recording and the first
+/// successful one of each protocol (by trial order, whatever the jobs), and no other.
+#[test]
+fn an_experiment_keeps_failures_and_each_protocols_first_success() {
+    use bt_sot_bridge::experiment::{
+        Protocol, TrialSpec, protocol_trials, run_trials_recorded, trial_stem,
+    };
+    let dir = scratch("experiment");
+    let mut specs = protocol_trials(
+        Protocol::Robustness,
+        3,
+        7,
+        &TrialSpec::new(Protocol::Robustness, 0, 0),
+    );
+    // The second trial cannot finish in 2 s: a failure (time limit), whatever the seed.
+    specs[1].time_limit = 2.0;
+    let results = run_trials_recorded(
+        &specs,
+        2,
+        None,
+        Some(&dir),
+        &std::sync::atomic::AtomicBool::new(false),
+        |_| {},
+    )
+    .unwrap();
+    assert!(results[0].success && !results[1].success && results[2].success);
+    let mut kept: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    kept.sort();
+    let mut want = vec![
+        format!("{}.mcap", trial_stem(&specs[0])),
+        format!("{}.mcap", trial_stem(&specs[1])),
+    ];
+    want.sort();
+    assert_eq!(kept, want);
+    // The failed trial's file is whole and ends where the trial did.
+    let d = replay::read(&std::fs::read(dir.join(&want[1].clone())).unwrap()).unwrap();
+    assert!(d.truncated.is_none());
+    let last = d.data["t"]
+        .as_array()
+        .unwrap()
+        .last()
+        .unwrap()
+        .as_f64()
+        .unwrap();
+    assert!((1.9..2.2).contains(&last), "{last}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

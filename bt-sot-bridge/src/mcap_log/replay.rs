@@ -64,6 +64,9 @@ fn shapes_of(urdf: &str) -> Result<BTreeMap<String, Vec<Value>>, String> {
 
 /// Reads a recording written by [`super::McapLog`] (or any MCAP with the same topics).
 pub fn read(bytes: &[u8]) -> Result<ReplayData, String> {
+    if !bytes.starts_with(mcap::MAGIC) {
+        return Err("not an MCAP file (it does not start with MCAP's magic bytes)".into());
+    }
     let stream = mcap::MessageStream::new(bytes).map_err(|e| format!("not an MCAP file: {e}"))?;
     let mut frames: Vec<String> = Vec::new();
     let mut times: Vec<f64> = Vec::new();
