@@ -110,7 +110,7 @@ fn not_ours(word: &str, after: Option<&str>) -> bool {
         || base.starts_with("my-")
         || word.starts_with('~')
         || word.starts_with("target/")
-        || after == Some("--out")
+        || matches!(after, Some("--out" | "--mcap" | "--html"))
 }
 
 /// The workspace's packages: name → (manifest text, its folder).
@@ -233,8 +233,15 @@ fn every_readme_command_names_what_exists_and_the_fast_ones_run() {
     let mut problems = Vec::new();
     let mut ran = Vec::new();
     let mut skipped = Vec::new();
+    // What earlier commands write (`--mcap FILE`): later ones may read it.
+    let mut made: Vec<String> = Vec::new();
     for (block, cmd) in &cmds {
         let words: Vec<&str> = cmd.split_whitespace().collect();
+        for pair in words.windows(2) {
+            if pair[0] == "--mcap" {
+                made.push(pair[1].to_owned());
+            }
+        }
         let mut prev = None;
         for w in &words {
             // `--robot TYPE:FILE[;…]` names a file after its type.
@@ -242,7 +249,11 @@ fn every_readme_command_names_what_exists_and_the_fast_ones_run() {
                 .split_once(':')
                 .filter(|_| !w.contains("://"))
                 .map_or(*w, |(_, arg)| arg.split(';').next().unwrap_or(arg));
-            if names_a_file(w) && !not_ours(w, prev) && !root.join(w).exists() {
+            if names_a_file(w)
+                && !not_ours(w, prev)
+                && !made.iter().any(|m| m == w)
+                && !root.join(w).exists()
+            {
                 problems.push(format!(
                     "block {block}: `{cmd}` names {w}, which does not exist"
                 ));
@@ -284,10 +295,12 @@ fn every_readme_command_names_what_exists_and_the_fast_ones_run() {
             skipped.push(format!("{cmd}  ({why})"));
             continue;
         }
-        if args
-            .iter()
-            .any(|a| not_ours(a, None) && names_a_file(a) && !a.starts_with("target/"))
-        {
+        if args.iter().any(|a| {
+            not_ours(a, None)
+                && names_a_file(a)
+                && !a.starts_with("target/")
+                && !made.iter().any(|m| m == a)
+        }) {
             skipped.push(format!("{cmd}  (names the reader's own files)"));
             continue;
         }
