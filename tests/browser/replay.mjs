@@ -6,14 +6,17 @@
 //  - the BT nodes shown at a time are those running, by the .btlog, at that time.
 //
 //   node tests/browser/replay.mjs PAGE.html RUN.btlog FRAMES.json OUT_DIR
-// PW_DIR: where playwright-core is installed; CHROMIUM: the browser (Debian's chromium).
+// BROWSERS: `chromium,firefox` by default. PW_DIR: where playwright-core (Chromium) and
+// puppeteer-core (Firefox, over WebDriver BiDi: playwright drives only its own patched
+// Firefox) are installed; CHROMIUM and FIREFOX: the browsers (Debian's chromium and
+// firefox-esr). Firefox gets WebGL only with a display: run under xvfb-run.
 import { createRequire } from "node:module";
 import { readFileSync, writeFileSync } from "node:fs";
 import { pathToFileURL } from "node:url";
 
 const [page_path, btlog_path, frames_path, out_dir] = process.argv.slice(2);
 const require = createRequire((process.env.PW_DIR || ".") + "/");
-const { chromium } = require("playwright-core");
+const browsers = (process.env.BROWSERS || "chromium,firefox").split(",").filter(Boolean);
 let failed = 0;
 function check(ok, what) {
   console.log(`${ok ? "ok  " : "FAIL"} ${what}`);
@@ -85,24 +88,59 @@ function fraction(px, w, h, cx, cy, half, pred) {
   return n ? k / n : 0;
 }
 
-const chromiumPath = process.env.CHROMIUM || "/usr/bin/chromium";
-const browser = await chromium.launch({
-  executablePath: chromiumPath,
-  args: ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync",
-         "--use-angle=swiftshader", "--enable-unsafe-swiftshader"],
-});
-try {
-  const page = await browser.newPage({ viewport: { width: 1300, height: 820 } });
+// One browser behind the few calls the checks make.
+async function open(kind) {
+  if (kind === "chromium") {
+    const { chromium } = require("playwright-core");
+    const browser = await chromium.launch({
+      executablePath: process.env.CHROMIUM || "/usr/bin/chromium",
+      args: ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+             "--disable-background-networking", "--disable-component-update", "--disable-sync",
+             "--use-angle=swiftshader", "--enable-unsafe-swiftshader"],
+    });
+    const page = await browser.newPage({ viewport: { width: 1300, height: 820 } });
+    return { browser, page, text: (sel) => page.textContent(sel) };
+  }
+  if (kind === "firefox") {
+    const puppeteer = require("puppeteer-core");
+    const browser = await puppeteer.launch({
+      browser: "firefox",
+      executablePath: process.env.FIREFOX || "/usr/bin/firefox-esr",
+      // Headless Firefox gives no WebGL context here; under xvfb-run it has Mesa's.
+      headless: !process.env.DISPLAY,
+      extraPrefsFirefox: { "webgl.force-enabled": true, "network.proxy.type": 0 },
+    });
+    const page = await browser.newPage();
+    await page.setViewport({ width: 1300, height: 820 });
+    return { browser, page, text: (sel) => page.$eval(sel, (e) => e.textContent) };
+  }
+  throw new Error(`unknown browser ${kind}`);
+}
+
+async function checkIn(kind) {
+  console.log(`--- ${kind}`);
+  const { browser, page, text } = await open(kind);
+  try {
+    await checks(kind, page, text);
+  } finally {
+    await browser.close();
+  }
+}
+
+async function checks(kind, page, text) {
   const errors = [];
   const requests = [];
   page.on("console", (m) => { if (m.type() === "error") errors.push(m.text()); });
   page.on("pageerror", (e) => errors.push(e.message));
-  page.on("request", (r) => { if (!r.url().startsWith("file:")) requests.push(r.url()); });
+  page.on("request", (r) => { if (!r.url().startsWith("file:") && !r.url().startsWith("data:")) requests.push(r.url()); });
   await page.goto(pathToFileURL(page_path).href);
   await page.waitForFunction(() => window.replay && window.replay.count() > 0);
   check(errors.length === 0, `loads with no console or page error (${errors.join(" | ") || "none"})`);
-  check(requests.length === 0, `asks the network for nothing (${requests.length} requests)`);
+  // The browser's own resource timing as well: not every driver reports every request.
+  const loaded = await page.evaluate(() => performance.getEntriesByType("resource")
+    .map((e) => e.name).filter((u) => !u.startsWith("file:") && !u.startsWith("data:")));
+  check(requests.length === 0 && loaded.length === 0,
+    `asks the network for nothing (${requests.length} requests seen, ${loaded.length} resources loaded${loaded.length ? ": " + loaded.join(" ") : ""})`);
 
   const frames = JSON.parse(readFileSync(frames_path, "utf8")); // {t: [...], hand: [...], tcp: [...]}
   const log = readBtlog(btlog_path);
@@ -124,7 +162,7 @@ try {
       g.drawImage(c, 0, 0);
       return Array.from(g.getImageData(0, 0, c.width, c.height).data);
     });
-    await page.screenshot({ path: `${out_dir}/replay-${Math.round(frac * 100)}.png` });
+    await page.screenshot({ path: `${out_dir}/replay-${kind}-${Math.round(frac * 100)}.png` });
     shots.push(px);
     // The recorded hand and TCP at t (nearest sample).
     let k = 0;
@@ -142,8 +180,8 @@ try {
     const want = runningLeavesAt(log, tree, t);
     if (want.length) nonEmpty++;
     check(shown === want.join(","), `t=${t.toFixed(2)} s: BT running ${shown || "(none)"} on the page, ${want.join(",") || "(none)"} in the .btlog (${want.map((u) => tree.name.get(u)).join(", ")})`);
-    const text = await page.textContent("#bt-active");
-    check(want.every((u) => text.includes(tree.name.get(u))), `t=${t.toFixed(2)} s: the page names them: ${text}`);
+    const shownText = await text("#bt-active");
+    check(want.every((u) => shownText.includes(tree.name.get(u))), `t=${t.toFixed(2)} s: the page names them: ${shownText}`);
   }
   check(nonEmpty > 0, "a node was running at one of the three times at least");
   // At the first sample at or after the moment a node starts running, over the whole run
@@ -170,13 +208,13 @@ try {
   // Play runs the cursor forward.
   await page.evaluate(() => window.replay.seek(0));
   await page.click("#play");
-  await page.waitForTimeout(700);
+  await new Promise((r) => setTimeout(r, 700));
   const moved = await page.evaluate(() => window.replay.index());
   check(moved > 0, `play moves the cursor (to sample ${moved})`);
   check(errors.length === 0, `no console error by the end (${errors.join(" | ") || "none"})`);
-} finally {
-  await browser.close();
 }
+
+for (const kind of browsers) await checkIn(kind);
 writeFileSync(`${out_dir}/browser-test.txt`, failed ? `${failed} failed\n` : "passed\n");
 if (failed) { console.log(`${failed} check(s) failed`); process.exit(1); }
 console.log("replay page: all checks passed");
