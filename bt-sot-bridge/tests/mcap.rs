@@ -332,7 +332,7 @@ fn an_experiment_keeps_failures_and_each_protocols_first_success() {
     want.sort();
     assert_eq!(kept, want);
     // The failed trial's file is whole and ends where the trial did.
-    let d = replay::read(&std::fs::read(dir.join(&want[1].clone())).unwrap()).unwrap();
+    let d = replay::read(&std::fs::read(dir.join(&want[1])).unwrap()).unwrap();
     assert!(d.truncated.is_none());
     let last = d.data["t"]
         .as_array()

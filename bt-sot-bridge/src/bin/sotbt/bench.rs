@@ -63,12 +63,24 @@ pub(crate) struct BenchArgs {
     /// for another solver to be timed on exactly these (scripts/bench-vs-daqp).
     #[arg(long, requires = "stacks")]
     pub(crate) dump_qps: Option<std::path::PathBuf>,
+    /// Instead, time recording as MCAP: the paper's pick-place-push run on the physics world
+    /// in lockstep, recorded, and print `mcap-write cycles=… cycle_median_us=…
+    /// capture_median_us=… record_median_us=… record_p99_us=… record_mean_us=…
+    /// mcap_bytes_per_sim_s=… html_bytes_per_sim_s=…`: the whole control cycle (BT tick
+    /// share, SoT, physics step) beside what the control thread spends handing a sample
+    /// over (capture) and what the recorder spends per cycle writing (record: every 10th
+    /// cycle writes), on the same run.
+    #[arg(long)]
+    pub(crate) mcap: bool,
 }
 
 /// `sotbt bench`: the control cycle, the simulation loop, or the Zenoh link.
 pub(crate) fn command(a: BenchArgs) -> Result<u8, String> {
     if a.zenoh {
         return bench_zenoh(a.via.as_deref(), a.client);
+    }
+    if a.mcap {
+        return bench_mcap();
     }
     if a.experiment {
         bounded("--trials", a.trials, 1, 10_000)?;
@@ -132,6 +144,80 @@ fn bench_experiment(trials: usize) -> Result<u8, String> {
         one.1 == two.1,
         std::thread::available_parallelism().map_or(0, std::num::NonZero::get)
     );
+    Ok(code::SUCCESS)
+}
+
+/// `sotbt bench --mcap`.
+fn bench_mcap() -> Result<u8, String> {
+    use bt_sot_bridge::example::{CycleSample, McapTap, Session};
+    use bt_sot_bridge::stats::Histogram;
+    use std::time::Instant;
+    let dir = std::env::temp_dir().join(format!("sotbt-bench-mcap-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let path = dir.join("run.mcap");
+    let scene = sot_sim::Scene::embedded();
+    let world = sot_sim::SimWorld::new(scene.clone(), 1).map_err(|e| e.to_string())?;
+    let mut s = Session::with_driver(
+        bt_sot_bridge::experiment::PICK_PLACE_PUSH,
+        std::path::Path::new("examples/pick-place-push/tree.xml"),
+        Arc::new(sot_panda::Panda::new()),
+        Box::new(world),
+        sot_core::registry::Registry::with_linked(),
+    )?;
+    bt_sot_bridge::experiment::write_scene(&s.tree, &scene);
+    let w = s
+        .robot
+        .as_any()
+        .and_then(|x| x.downcast_ref::<sot_sim::SimWorld>())
+        .ok_or("no physics world")?;
+    let setup = bt_sot_bridge::mcap_log::McapSetup::new(
+        s.controller.robot_arc(),
+        robot_urdf("panda")?,
+        Some(w),
+    )?;
+    let mut tap = McapTap::attach(&mut s, &path, setup, 10)?;
+    let (mut cycle, mut capture, mut record) =
+        (Histogram::new(), Histogram::new(), Histogram::new());
+    let (mut record_sum, mut k) = (0.0, 0u64);
+    let dt = 1e-3;
+    loop {
+        let t = k as f64 * dt;
+        let t0 = Instant::now();
+        if k.is_multiple_of(10) && s.tick_at(t)? != bt_core::NodeStatus::Running {
+            break;
+        }
+        s.control_cycle(t, dt);
+        let t1 = Instant::now();
+        let v = CycleSample::capture_with(t + dt, s.measured_q(), &s.controller, &*s.robot);
+        let t2 = Instant::now();
+        tap.record(&v, &s.stack.load());
+        let t3 = Instant::now();
+        cycle.record((t1 - t0).as_secs_f64() * 1e6);
+        capture.record((t2 - t1).as_secs_f64() * 1e6);
+        let r = (t3 - t2).as_secs_f64() * 1e6;
+        record.record(r);
+        record_sum += r;
+        k += 1;
+        if t > 60.0 {
+            return Err("bench --mcap: the run did not end in 60 s".into());
+        }
+    }
+    let file = tap.finish()?;
+    let bytes = std::fs::read(&file).map_err(|e| format!("{}: {e}", file.display()))?;
+    let data = bt_sot_bridge::mcap_log::replay::read(&bytes)?;
+    let html = bt_sot_bridge::mcap_log::replay::html(&data, "bench");
+    let sim_s = k as f64 * dt;
+    say!(
+        "mcap-write cycles={k} sim_s={sim_s:.2} cycle_median_us={:.2} capture_median_us={:.3} record_median_us={:.3} record_p99_us={:.2} record_mean_us={:.3} mcap_bytes_per_sim_s={:.0} html_bytes_per_sim_s={:.0}",
+        cycle.quantile(0.5),
+        capture.quantile(0.5),
+        record.quantile(0.5),
+        record.quantile(0.99),
+        record_sum / k.max(1) as f64,
+        bytes.len() as f64 / sim_s,
+        html.len() as f64 / sim_s
+    );
+    let _ = std::fs::remove_dir_all(&dir);
     Ok(code::SUCCESS)
 }
 
