@@ -42,7 +42,9 @@ def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
     mcap = out / "run.mcap"
     p = subprocess.run(
-        [SOTBT, "run", "--sim", "physics", "--out", str(out), "--mcap", str(mcap)],
+        # The paper's task: the file the "done when" names.
+        [SOTBT, "run", "--sim", "physics", "examples/pick-place-push/tree.xml", "--out", str(out),
+         "--mcap", str(mcap)],
         capture_output=True, text=True, timeout=600,
     )
     assert p.returncode == 0, p.stdout + p.stderr
