@@ -1,15 +1,16 @@
 //! bt-core for Python: load BehaviorTree.CPP XML, register Python nodes, tick.
 //!
-//! A Python node gets a `NodeContext`: its input ports read when the tick starts (as the
-//! declared types say: bool, int, float, str), and the outputs it sets, written to the
-//! blackboard when it returns. An exception in a node becomes the tick's error, naming the
-//! node; the tree stays as it was and can be halted or ticked again.
+//! A Python node gets a `NodeContext` for the length of its call: its ports (as the declared
+//! types say: bool, int, float, str, and numpy arrays for `vector` ports), the blackboard by
+//! name, and for a decorator its child. An exception in a node becomes the tick's error,
+//! naming the node; the tree stays as it was and can be halted or ticked again.
 
+use std::cell::Cell;
 use std::sync::Mutex;
 
 use bt_core::{
-    Behavior, Ctx, NodeKind, NodeManifest, NodeStatus, PortDecl, PortDir, PortType, TickError,
-    TickMode, Value,
+    Behavior, Ctx, NodeKind, NodeManifest, NodeStatus, PortDecl, PortType, TickError, TickMode,
+    Value,
 };
 use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
@@ -37,9 +38,12 @@ fn port_type(name: &str) -> PyResult<PortType> {
         "double" | "float" => PortType::Double,
         "string" | "str" => PortType::String,
         "status" => PortType::Status,
+        // BehaviorTree.CPP's std::vector<double>: "1;2;3" on the blackboard.
+        "vector" | "ndarray" => PortType::String,
         other => {
             return Err(PyValueError::new_err(format!(
-                "port type `{other}`: expected any, bool, int, int64, uint, double, string or status"
+                "port type `{other}`: expected any, bool, int, int64, uint, double, string, \
+                 status or vector (a numpy array of float64)"
             )));
         }
     })
@@ -47,7 +51,7 @@ fn port_type(name: &str) -> PyResult<PortType> {
 
 /// A port declaration from Python: `(direction, name, type, default, description)`, with
 /// the last three optional (`input_port(...)` and friends build them).
-fn port_decl(item: &Bound<'_, PyAny>) -> PyResult<PortDecl> {
+fn port_decl(item: &Bound<'_, PyAny>) -> PyResult<(PortDecl, bool)> {
     let t: Vec<Option<String>> = item.extract().map_err(|_| {
         PyTypeError::new_err(
             "a port is (direction, name[, type[, default[, description]]]), for example \
@@ -58,10 +62,12 @@ fn port_decl(item: &Bound<'_, PyAny>) -> PyResult<PortDecl> {
     let (Some(dir), Some(name)) = (get(0), get(1)) else {
         return Err(PyTypeError::new_err("a port needs a direction and a name"));
     };
-    let ty = port_type(get(2).as_deref().unwrap_or("any"))?;
+    let ty_name = get(2).unwrap_or_else(|| "any".into());
+    let ty = port_type(&ty_name)?;
+    let vector = matches!(ty_name.as_str(), "vector" | "ndarray");
     let default = get(3);
     let description = get(4).unwrap_or_default();
-    Ok(match dir.as_str() {
+    let decl = match dir.as_str() {
         "input" => PortDecl::input(&name, ty, default.as_deref(), &description),
         "output" => PortDecl::output(&name, ty, &description),
         "inout" => PortDecl::inout(&name, ty, default.as_deref(), &description),
@@ -70,7 +76,27 @@ fn port_decl(item: &Bound<'_, PyAny>) -> PyResult<PortDecl> {
                 "port direction `{other}`: expected input, output or inout"
             )));
         }
-    })
+    };
+    Ok((decl, vector))
+}
+
+/// A vector entry (`"1;2;3"`, BehaviorTree.CPP's text for a vector of numbers) as a numpy
+/// array of float64.
+fn to_array<'py>(py: Python<'py>, v: &Value) -> PyResult<Bound<'py, PyAny>> {
+    let xs: Vec<f64> = match v {
+        Value::Int(i) => vec![*i as f64],
+        Value::Double(d) => vec![*d],
+        Value::Str(s) if s.trim().is_empty() => Vec::new(),
+        Value::Str(s) => s
+            .split(';')
+            .map(|p| {
+                p.trim().parse::<f64>().map_err(|_| {
+                    PyValueError::new_err(format!("`{s}` is not a vector of numbers (a;b;c)"))
+                })
+            })
+            .collect::<PyResult<_>>()?,
+    };
+    Ok(numpy::PyArray1::from_vec(py, xs).into_any())
 }
 
 fn to_py<'py>(py: Python<'py>, ty: PortType, v: &Value) -> PyResult<Bound<'py, PyAny>> {
@@ -130,12 +156,47 @@ fn status_of(v: &Bound<'_, PyAny>, node: &str) -> Result<NodeStatus, String> {
     }
 }
 
-/// What a Python node sees of its tick.
-#[pyclass(module = "sot_bt.bt")]
+/// What a Python node sees of its tick: valid only while the node's method runs.
+#[pyclass(module = "sot_bt.bt", unsendable)]
 pub struct NodeContext {
     name: String,
-    inputs: Vec<(String, PortType, Option<Value>)>,
-    outputs: Mutex<Vec<(String, Value)>>,
+    // The declared ports: name, type, whether a vector (numpy) port.
+    ports: Vec<(String, PortType, bool)>,
+    // The tick's `Ctx` while the node's method runs; null before and after. The Python code
+    // may keep the object: every method checks.
+    live: Cell<*mut ()>,
+}
+
+impl NodeContext {
+    // Why unsafe: the Python method must reach the tick's `Ctx` (to read ports and entries by
+    // name, and to tick a decorator's child) while Rust is inside `Behavior::tick` with that
+    // `Ctx` borrowed; a safe handle would need the borrow to outlive the call, which PyO3
+    // objects can. The pointer is live only during the call and checked on every use.
+    #[allow(unsafe_code)]
+    fn with_ctx<R>(&self, f: impl FnOnce(&mut Ctx<'_>) -> Result<R, TickError>) -> PyResult<R> {
+        let p = self.live.get();
+        if p.is_null() {
+            return Err(BtError::new_err(format!(
+                "the context of node `{}` was used outside its node's call",
+                self.name
+            )));
+        }
+        // SAFETY: `p` comes from the `&mut Ctx` that `PyNode::call` holds and does not touch
+        // while the Python method runs (the only time `p` is non-null); the class is
+        // unsendable, so only the thread running that call reaches it.
+        let ctx = unsafe { &mut *p.cast::<Ctx<'static>>() };
+        f(ctx).map_err(tick_error)
+    }
+
+    fn port(&self, port: &str) -> PyResult<(PortType, bool)> {
+        self.ports
+            .iter()
+            .find(|(n, _, _)| n == port)
+            .map(|(_, t, v)| (*t, *v))
+            .ok_or_else(|| {
+                PyValueError::new_err(format!("node `{}` has no port `{port}`", self.name))
+            })
+    }
 }
 
 #[pymethods]
@@ -146,8 +207,14 @@ impl NodeContext {
         &self.name
     }
 
-    /// An input port's value as its declared type says (`None` when the entry is unset);
-    /// `default` when it has none.
+    /// The node's status before this call: "IDLE" on a first tick, "RUNNING" after.
+    #[getter]
+    fn status(&self) -> PyResult<&'static str> {
+        self.with_ctx(|c| Ok(c.status().as_str()))
+    }
+
+    /// An input port's value as its declared type says (a numpy array for a `vector` port;
+    /// `default` when the entry is unset).
     #[pyo3(signature = (port, default = None))]
     fn get_input<'py>(
         &self,
@@ -155,27 +222,65 @@ impl NodeContext {
         port: &str,
         default: Option<Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyAny>> {
-        let (_, ty, v) = self
-            .inputs
-            .iter()
-            .find(|(n, _, _)| n == port)
-            .ok_or_else(|| {
-                PyValueError::new_err(format!("node `{}` has no input port `{port}`", self.name))
-            })?;
-        match v {
-            Some(v) => to_py(py, *ty, v),
+        let (ty, vector) = self.port(port)?;
+        match self.with_ctx(|c| c.input(port))? {
+            Some(v) if vector => to_array(py, &v),
+            Some(v) => to_py(py, ty, &v),
             None => Ok(default.unwrap_or_else(|| py.None().into_bound(py))),
         }
     }
 
-    /// Sets an output port (written to the blackboard when the node returns).
+    /// Sets an output port now (a numpy array or a sequence of numbers becomes `"a;b;c"`).
     fn set_output(&self, port: &str, value: Bound<'_, PyAny>) -> PyResult<()> {
+        self.port(port)?;
         let v = from_py(&value)?;
-        self.outputs
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .push((port.to_owned(), v));
-        Ok(())
+        self.with_ctx(|c| c.output(port, v))
+    }
+
+    /// A blackboard entry by name, in the node's blackboard (`None` when absent or unset).
+    fn get_entry<'py>(&self, py: Python<'py>, key: &str) -> PyResult<Bound<'py, PyAny>> {
+        let found = self.with_ctx(|c| {
+            let (bbs, bb) = c.blackboard();
+            Ok(bbs
+                .get(bb, key)
+                .and_then(|e| e.value.clone().map(|v| (e.ty, v))))
+        })?;
+        match found {
+            Some((ty, v)) => to_py(py, ty, &v),
+            None => Ok(py.None().into_bound(py)),
+        }
+    }
+
+    /// Sets a blackboard entry by name, in the node's blackboard.
+    fn set_entry(&self, key: &str, value: Bound<'_, PyAny>) -> PyResult<()> {
+        let v = from_py(&value)?;
+        self.with_ctx(|c| c.bb_set(key, v))
+    }
+
+    /// A decorator's child: ticks it once and returns its status.
+    fn tick_child(&self) -> PyResult<&'static str> {
+        self.with_ctx(|c| {
+            if c.child_count() == 0 {
+                return Err(c.error("tick_child: this node has no child"));
+            }
+            Ok(c.tick_child(0)?.as_str())
+        })
+    }
+
+    /// A decorator's child: halts it if it runs and resets it to IDLE.
+    fn reset_child(&self) -> PyResult<()> {
+        self.with_ctx(|c| c.reset_children())
+    }
+
+    /// A decorator's child's status.
+    #[getter]
+    fn child_status(&self) -> PyResult<&'static str> {
+        self.with_ctx(|c| {
+            if c.child_count() == 0 {
+                return Err(c.error("child_status: this node has no child"));
+            }
+            Ok(c.child_status(0).as_str())
+        })
     }
 }
 
@@ -190,29 +295,36 @@ enum Style {
     Stateful,
 }
 
+/// What the node is to the tree.
+#[derive(Clone, Copy, PartialEq)]
+enum Role {
+    Action,
+    Condition,
+    Decorator,
+}
+
 struct PyNode {
     obj: Py<PyAny>,
     style: Style,
-    ports: Vec<PortDecl>,
-    condition: bool,
+    ports: Vec<(String, PortType, bool)>,
+    role: Role,
 }
 
 impl PyNode {
     fn call(&mut self, ctx: &mut Ctx<'_>, method: &str) -> Result<NodeStatus, TickError> {
-        let mut inputs = Vec::new();
-        for p in &self.ports {
-            if p.dir != PortDir::Output {
-                inputs.push((p.name.clone(), p.ty, ctx.input(&p.name)?));
-            }
-        }
         let name = ctx.name().to_owned();
-        let (status, outputs) = Python::attach(|py| {
+        if self.role == Role::Decorator {
+            // As the built-in decorators: RUNNING before the child's events.
+            ctx.set_status(NodeStatus::Running);
+        }
+        let live: *mut Ctx<'_> = ctx;
+        let r = Python::attach(|py| {
             let node_ctx = Py::new(
                 py,
                 NodeContext {
                     name: name.clone(),
-                    inputs,
-                    outputs: Mutex::new(Vec::new()),
+                    ports: self.ports.clone(),
+                    live: Cell::new(live.cast()),
                 },
             )
             .map_err(|e| e.to_string())?;
@@ -222,6 +334,8 @@ impl PyNode {
             } else {
                 obj.call_method1(method, (node_ctx.clone_ref(py),))
             };
+            // The context is dead from here on, whatever Python kept of it.
+            node_ctx.borrow(py).live.set(std::ptr::null_mut());
             let result = result.map_err(|e| {
                 let tb = e
                     .traceback(py)
@@ -236,30 +350,23 @@ impl PyNode {
                     }
                 )
             })?;
-            let status = if self.condition {
+            if self.role == Role::Condition {
                 let b: bool = result
                     .is_truthy()
                     .map_err(|e| format!("condition `{name}`: {e}"))?;
-                if b {
+                Ok(if b {
                     NodeStatus::Success
                 } else {
                     NodeStatus::Failure
-                }
+                })
             } else {
-                status_of(&result, &name)?
-            };
-            let outputs = std::mem::take(
-                &mut *node_ctx
-                    .borrow(py)
-                    .outputs
-                    .lock()
-                    .unwrap_or_else(|p| p.into_inner()),
-            );
-            Ok::<_, String>((status, outputs))
-        })
-        .map_err(|m| ctx.error(&m))?;
-        for (port, v) in outputs {
-            ctx.output(&port, v)?;
+                status_of(&result, &name)
+            }
+        });
+        let status = r.map_err(|m| ctx.error(&m))?;
+        if self.role == Role::Decorator && status.is_completed() {
+            // As the built-in decorators: a decorator that is done leaves its child IDLE.
+            ctx.reset_children()?;
         }
         Ok(status)
     }
@@ -277,7 +384,11 @@ impl Behavior for PyNode {
     }
 
     fn halt(&mut self, ctx: &mut Ctx<'_>) -> Result<(), TickError> {
-        if self.style == Style::Stateful && ctx.status() == NodeStatus::Running {
+        if self.role == Role::Decorator {
+            ctx.reset_children()?;
+        }
+        let has_on_halted = self.style != Style::Function || self.role == Role::Decorator;
+        if has_on_halted && ctx.status() == NodeStatus::Running {
             let r = Python::attach(|py| {
                 let obj = self.obj.bind(py);
                 if obj.hasattr("on_halted").unwrap_or(false) {
@@ -310,9 +421,10 @@ impl Factory {
         id: &str,
         obj: Bound<'_, PyAny>,
         ports: Option<Bound<'_, PyList>>,
-        condition: bool,
+        role: Role,
     ) -> PyResult<()> {
-        let ports: Vec<PortDecl> = match ports {
+        let condition = role == Role::Condition;
+        let ports: Vec<(PortDecl, bool)> = match ports {
             Some(l) => l.iter().map(|p| port_decl(&p)).collect::<PyResult<_>>()?,
             None => match obj.getattr("provided_ports") {
                 // A class may say its ports itself, as BT.CPP's providedPorts().
@@ -348,16 +460,24 @@ impl Factory {
                 "`{id}`: a condition is a function or a class with tick(ctx), not stateful"
             )));
         }
+        if role == Role::Decorator && style == Style::Stateful {
+            return Err(PyTypeError::new_err(format!(
+                "`{id}`: a decorator is a function or a class with tick(ctx) that calls ctx.tick_child()"
+            )));
+        }
         let class: Py<PyAny> = obj.unbind();
-        let decls = ports.clone();
+        let decls: Vec<(String, PortType, bool)> = ports
+            .iter()
+            .map(|(d, v)| (d.name.clone(), d.ty, *v))
+            .collect();
         let manifest = NodeManifest {
             id: id.to_owned(),
-            kind: if condition {
-                NodeKind::Condition
-            } else {
-                NodeKind::Action
+            kind: match role {
+                Role::Condition => NodeKind::Condition,
+                Role::Action => NodeKind::Action,
+                Role::Decorator => NodeKind::Decorator,
             },
-            ports,
+            ports: ports.into_iter().map(|(d, _)| d).collect(),
             builder: Box::new(move |_| {
                 let obj = Python::attach(|py| {
                     if is_class {
@@ -374,7 +494,7 @@ impl Factory {
                     obj,
                     style,
                     ports: decls.clone(),
-                    condition,
+                    role,
                 }))
             }),
         };
@@ -402,7 +522,7 @@ impl Factory {
         node: Bound<'_, PyAny>,
         ports: Option<Bound<'_, PyList>>,
     ) -> PyResult<()> {
-        self.register_py(id, node, ports, false)
+        self.register_py(id, node, ports, Role::Action)
     }
 
     /// Registers a condition: a function `f(ctx) -> bool` (or a class with `tick`).
@@ -413,7 +533,22 @@ impl Factory {
         node: Bound<'_, PyAny>,
         ports: Option<Bound<'_, PyList>>,
     ) -> PyResult<()> {
-        self.register_py(id, node, ports, true)
+        self.register_py(id, node, ports, Role::Condition)
+    }
+
+    /// Registers a decorator: a function `f(ctx)` or a class with `tick(ctx)` (one
+    /// instance per node) that calls `ctx.tick_child()` and returns a status. As
+    /// BehaviorTree.CPP's decorators: the node is RUNNING while its code runs, a decorator
+    /// that returns SUCCESS or FAILURE leaves its child reset to IDLE, and a halt halts the
+    /// child (then calls the class's `on_halted()`, if it has one).
+    #[pyo3(signature = (id, node, ports = None))]
+    fn register_decorator(
+        &self,
+        id: &str,
+        node: Bound<'_, PyAny>,
+        ports: Option<Bound<'_, PyList>>,
+    ) -> PyResult<()> {
+        self.register_py(id, node, ports, Role::Decorator)
     }
 
     /// Loads trees from XML text (BehaviorTree.CPP format 4).
@@ -457,6 +592,7 @@ impl Factory {
             inner: Mutex::new(tree),
             logger,
             _publisher: publisher,
+            events: None,
         })
     }
 
@@ -473,7 +609,12 @@ pub struct Tree {
     logger: Option<bt_core::log::FileLogger2>,
     // Serves while the tree lives.
     _publisher: Option<bt_core::groot2::Groot2Publisher>,
+    // Status changes since the last `transitions()`, once `watch()` was called.
+    events: Option<std::sync::Arc<Mutex<Vec<Transition>>>>,
 }
+
+/// (uid, path, previous status, new status).
+type Transition = (u32, String, &'static str, &'static str);
 
 impl Tree {
     fn lock(&self) -> std::sync::MutexGuard<'_, bt_core::Tree> {
@@ -565,6 +706,54 @@ impl Tree {
                 None => Ok(py.None().into_bound(py)),
             },
             None => Ok(py.None().into_bound(py)),
+        }
+    }
+
+    /// A main-tree entry holding a vector (`"1;2;3"`, as BehaviorTree.CPP writes a
+    /// `std::vector<double>`) as a numpy array of float64 (`None` when absent or unset).
+    fn get_array<'py>(&self, py: Python<'py>, key: &str) -> PyResult<Bound<'py, PyAny>> {
+        let t = self.lock();
+        let bbs = t.blackboards();
+        match bbs.get(0, key).and_then(|e| e.value.as_ref()) {
+            Some(v) => to_array(py, v),
+            None => Ok(py.None().into_bound(py)),
+        }
+    }
+
+    /// Starts recording every node's status changes, for [`transitions`](Self::transitions).
+    fn watch(&mut self) {
+        if self.events.is_some() {
+            return;
+        }
+        let events: std::sync::Arc<Mutex<Vec<Transition>>> = std::sync::Arc::default();
+        let sink = events.clone();
+        self.lock().observe(move |ev| {
+            if let bt_core::Event::Status {
+                uid,
+                path,
+                prev,
+                status,
+            } = ev
+            {
+                sink.lock().unwrap_or_else(|p| p.into_inner()).push((
+                    *uid,
+                    (*path).to_owned(),
+                    prev.as_str(),
+                    status.as_str(),
+                ));
+            }
+        });
+        self.events = Some(events);
+    }
+
+    /// The status changes since the last call, as `(uid, path, prev, status)`, in order
+    /// (after [`watch`](Self::watch)).
+    fn transitions(&self) -> PyResult<Vec<Transition>> {
+        match &self.events {
+            Some(e) => Ok(std::mem::take(
+                &mut *e.lock().unwrap_or_else(|p| p.into_inner()),
+            )),
+            None => Err(BtError::new_err("call watch() first")),
         }
     }
 

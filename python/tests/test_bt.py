@@ -2,6 +2,7 @@
 the blackboard, and the law that a Python leaf is as good as the engine's own."""
 
 import gc
+import os
 import tracemalloc
 
 import pytest
@@ -234,3 +235,168 @@ def test_a_groot2_publisher_listens_while_the_tree_lives():
     with socket.create_connection(("127.0.0.1", port), timeout=5):
         pass
     assert tree.tick_exactly_once() == "SUCCESS"
+
+
+def test_a_python_decorator_ticks_its_child_and_is_reset_as_the_builtins_are():
+    class Retry2:
+        """Ticks a failing child once more, in the same tick."""
+
+        def tick(self, ctx):
+            s = ctx.tick_child()
+            if s == "FAILURE":
+                ctx.reset_child()
+                s = ctx.tick_child()
+            return s
+
+    seen = []
+
+    def flaky(ctx):
+        seen.append(len(seen))
+        return "FAILURE" if len(seen) % 2 == 1 else "SUCCESS"
+
+    f = bt.Factory()
+    f.register_decorator("Retry2", Retry2)
+    f.register_action("Flaky", flaky)
+    f.load_text(xml('<Retry2 name="again"><Flaky name="f"/></Retry2>'))
+    tree = f.create_tree()
+    tree.watch()
+    assert tree.tick_exactly_once() == "SUCCESS"
+    assert seen == [0, 1]
+    # RUNNING before the child's events; the child left IDLE when the decorator is done.
+    events = [(p, s) for _, p, _, s in tree.transitions()]
+    assert events[0] == ("again", "RUNNING")
+    assert ("f", "IDLE") in events and events[-2:] == [("again", "SUCCESS"), ("again", "IDLE")]
+    assert [n["status"] for n in tree.nodes()] == ["IDLE", "IDLE"]
+
+
+def test_a_halted_python_decorator_halts_its_child_and_hears_it():
+    halted = []
+
+    class Gate:
+        def tick(self, ctx):
+            return ctx.tick_child()
+
+        def on_halted(self):
+            halted.append("gate")
+
+    class Long:
+        def on_start(self, ctx):
+            return "RUNNING"
+
+        def on_running(self, ctx):
+            return "RUNNING"
+
+        def on_halted(self):
+            halted.append("long")
+
+    f = bt.Factory()
+    f.register_decorator("Gate", Gate)
+    f.register_action("Long", Long)
+    f.load_text(xml('<ReactiveSequence><CheckBool value="{go}"/><Gate><Long/></Gate></ReactiveSequence>')
+                .replace("<CheckBool", "<ScriptCondition code=\"go\"").replace(' value="{go}"', ""))
+    tree = f.create_tree()
+    tree.set("go", True)
+    assert tree.tick_exactly_once() == "RUNNING"
+    tree.set("go", False)
+    assert tree.tick_exactly_once() == "FAILURE"
+    assert halted == ["long", "gate"]
+    assert all(n["status"] == "IDLE" for n in tree.nodes())
+
+
+@settings(max_examples=100, deadline=None)
+@given(trees(3))
+def test_a_python_inverter_is_the_builtin_inverter(t):
+    """Law: wrapping every leaf in a Python inverter gives the statuses of the built-in one."""
+
+    def inverted(node, python):
+        if node in ("S", "F"):
+            tag = "PyInverter" if python else "Inverter"
+            leaf = "AlwaysSuccess" if node == "S" else "AlwaysFailure"
+            return f"<{tag}><{leaf}/></{tag}>"
+        kind, rest = node
+        if kind in DECORATORS:
+            return f"<{kind}>{inverted(rest, python)}</{kind}>"
+        return f"<{kind}>" + "".join(inverted(c, python) for c in rest) + f"</{kind}>"
+
+    def py_inverter(ctx):
+        s = ctx.tick_child()
+        return {"SUCCESS": "FAILURE", "FAILURE": "SUCCESS"}.get(s, s)
+
+    results = []
+    for python in (False, True):
+        f = bt.Factory()
+        f.register_decorator("PyInverter", py_inverter)
+        f.load_text(xml(inverted(t, python)))
+        tree = f.create_tree()
+        tree.watch()
+        r = [tree.tick_exactly_once(), [n["status"] for n in tree.nodes()], tree.tick_exactly_once()]
+        r.append([(s0, s1) for _, _, s0, s1 in tree.transitions()])
+        results.append(r)
+    assert results[0] == results[1]
+
+
+def test_vector_ports_are_numpy_arrays_both_ways():
+    np = pytest.importorskip("numpy")
+
+    def scale(ctx):
+        v = ctx.get_input("v")
+        assert isinstance(v, np.ndarray) and v.dtype == np.float64
+        ctx.set_output("out", v * ctx.get_input("k"))
+        return "SUCCESS"
+
+    f = bt.Factory()
+    f.register_action("Scale", scale, ports=[bt.input_port("v", "vector"), bt.input_port("k", "double", "2"),
+                                             bt.output_port("out", "vector")])
+    f.load_text(xml('<Sequence><Scale v="1;2.5;-3" out="{a}"/><Scale v="{a}" k="0.5" out="{b}"/></Sequence>'))
+    tree = f.create_tree()
+    assert tree.tick_exactly_once() == "SUCCESS"
+    assert tree.get("a") == "2;5;-6"  # BehaviorTree.CPP's text for a std::vector<double>
+    np.testing.assert_array_equal(tree.get_array("a"), [2.0, 5.0, -6.0])
+    np.testing.assert_array_equal(tree.get_array("b"), [1.0, 2.5, -3.0])
+    tree.set("a", np.array([0.25, 4.0]))
+    np.testing.assert_array_equal(tree.get_array("a"), [0.25, 4.0])
+    with pytest.raises(ValueError, match="vector port|port type"):
+        f.register_action("Bad", scale, ports=[bt.input_port("v", "matrix")])
+
+
+def test_entries_by_name_and_a_context_kept_past_its_call():
+    kept = []
+
+    def bump(ctx):
+        kept.append(ctx)
+        ctx.set_entry("hits", (ctx.get_entry("hits") or 0) + 1)
+        return "SUCCESS"
+
+    f = bt.Factory()
+    f.register_action("Bump", bump)
+    f.load_text(xml("<Sequence><Bump/><Bump/></Sequence>"))
+    tree = f.create_tree()
+    tree.tick_exactly_once()
+    assert tree.get("hits") == 2
+    with pytest.raises(bt.BtError, match="outside its node's call"):
+        kept[0].get_entry("hits")
+    assert kept[0].name == "Bump"
+
+
+def test_no_leak_over_100k_ticks_by_rss():
+    """The process's resident memory does not grow with ticks of Python nodes and decorators."""
+
+    def rss_kib():
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") // 1024
+
+    f = bt.Factory()
+    f.register_action("Step", lambda ctx: (ctx.set_entry("n", (ctx.get_entry("n") or 0) + 1), "SUCCESS")[1])
+    f.register_decorator("Pass", lambda ctx: ctx.tick_child())
+    f.load_text(xml("<Sequence><Pass><Step/></Pass><Step/></Sequence>"))
+    tree = f.create_tree()
+    for _ in range(5000):
+        tree.tick_exactly_once()
+    gc.collect()
+    before = rss_kib()
+    for _ in range(100_000):
+        tree.tick_exactly_once()
+    gc.collect()
+    grown = rss_kib() - before
+    assert grown < 4096, f"RSS grew {grown} KiB over 100k ticks"
+    assert tree.get("n") == 2 * 105_000
