@@ -134,7 +134,28 @@ struct Channels {
     scene: u16,
 }
 
-/// The recording of a run.
+/// The recording of a run: one [`state`](Self::state) and [`tasks`](Self::tasks) per
+/// sample, [`transition`](Self::transition) per status change, then
+/// [`finish`](Self::finish).
+///
+/// ```
+/// use std::sync::Arc;
+/// use bt_sot_bridge::mcap_log::{McapLog, McapSetup, StateSample, replay};
+/// let path = std::env::temp_dir().join(format!("doc-{}.mcap", std::process::id()));
+/// let panda = Arc::new(sot_panda::Panda::new());
+/// let urdf = Some((sot_panda::URDF.to_owned(), Some("panda_tcp".to_owned())));
+/// let mut log = McapLog::create(&path, McapSetup::new(panda, urdf, None).unwrap()).unwrap();
+/// let q = sot_panda::Panda::NEUTRAL;
+/// for k in 0..5 {
+///     let t = 0.01 * k as f64;
+///     log.state(&StateSample { t, q: &q, qdot: None, gripper_width: None, cube: None, estimate: None });
+///     log.tasks(t, &[]);
+/// }
+/// log.finish().unwrap();
+/// let data = replay::read(&std::fs::read(&path).unwrap()).unwrap();
+/// assert_eq!(data.samples, 5);
+/// # std::fs::remove_file(&path).unwrap();
+/// ```
 pub struct McapLog {
     w: mcap::Writer<BufWriter<std::fs::File>>,
     path: PathBuf,
