@@ -230,6 +230,20 @@ fn a_recording_holds_what_the_run_did() {
     assert_eq!(d.samples, samples);
     assert!(d.truncated.is_none());
     assert!(d.data["tree"].as_str().unwrap().contains("_uid=\"1\""));
+    // A long run's page keeps about --max-samples of them, the first and the last included,
+    // and every transition.
+    let thin = replay::read_at_most(&r.mcap, 50).unwrap();
+    assert!(
+        thin.samples <= 51 && thin.stride == samples.div_ceil(50),
+        "{} {}",
+        thin.samples,
+        thin.stride
+    );
+    let t = |x: &replay::ReplayData, i: usize| x.data["t"][i].as_f64().unwrap();
+    assert_eq!(t(&thin, 0), t(&d, 0));
+    assert_eq!(t(&thin, thin.samples - 1), t(&d, samples - 1));
+    assert_eq!(thin.data["transitions"], d.data["transitions"]);
+    assert_eq!(thin.data["tf"].as_array().unwrap().len(), thin.samples);
     let page = replay::html(&d, "run.mcap");
     assert!(page.contains("const D = {"));
     assert!(!page.contains("__DATA__"));

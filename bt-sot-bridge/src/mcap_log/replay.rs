@@ -21,6 +21,8 @@ pub struct ReplayData {
     pub samples: usize,
     /// Whether the file ended early (a killed run): everything before the cut is in `data`.
     pub truncated: Option<String>,
+    /// Every how many recorded samples one is in `data` (1: all of them).
+    pub stride: usize,
 }
 
 fn r4(x: f64) -> Value {
@@ -64,6 +66,12 @@ fn shapes_of(urdf: &str) -> Result<BTreeMap<String, Vec<Value>>, String> {
 
 /// Reads a recording written by [`super::McapLog`] (or any MCAP with the same topics).
 pub fn read(bytes: &[u8]) -> Result<ReplayData, String> {
+    read_at_most(bytes, usize::MAX)
+}
+
+/// [`read`], keeping at most about `max_samples` samples (every k-th, the last one too) so
+/// that a long run's page stays small; the BT transitions and camera frames are all kept.
+pub fn read_at_most(bytes: &[u8], max_samples: usize) -> Result<ReplayData, String> {
     if !bytes.starts_with(mcap::MAGIC) {
         return Err("not an MCAP file (it does not start with MCAP's magic bytes)".into());
     }
@@ -187,8 +195,13 @@ pub fn read(bytes: &[u8]) -> Result<ReplayData, String> {
             series[k - 1].1.clone()
         }
     };
-    let cube_rows: Vec<Value> = (0..times.len()).map(|i| at(&cube, i)).collect();
-    let task_rows: Vec<Value> = (0..times.len()).map(|i| at(&tasks, i)).collect();
+    let n = times.len();
+    let stride = n.div_ceil(max_samples.max(1)).max(1);
+    let kept: Vec<usize> = (0..n).filter(|i| i % stride == 0 || *i == n - 1).collect();
+    let cube_rows: Vec<Value> = kept.iter().map(|&i| at(&cube, i)).collect();
+    let task_rows: Vec<Value> = kept.iter().map(|&i| at(&tasks, i)).collect();
+    let tf: Vec<Vec<Value>> = kept.iter().map(|&i| std::mem::take(&mut tf[i])).collect();
+    let times: Vec<f64> = kept.iter().map(|&i| times[i]).collect();
     let shapes = match &urdf {
         Some(u) => shapes_of(u)?,
         None => BTreeMap::new(),
@@ -212,11 +225,13 @@ pub fn read(bytes: &[u8]) -> Result<ReplayData, String> {
         "table": table,
         "ramp": ramp,
         "truncated": truncated,
+        "stride": stride,
     });
     Ok(ReplayData {
         data,
         samples,
         truncated,
+        stride,
     })
 }
 
