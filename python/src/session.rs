@@ -74,8 +74,10 @@ impl Session {
     /// root completes or `max_time` simulated seconds pass. Returns the report as a dict:
     /// `status`, `end` ("completed", "time limit", "interrupted"), `time`, `ticks`,
     /// `solve_failures`, `phases` (each `t`, `tick`, `tasks` and `statuses`), `goals`, and
-    /// `errors` (`(t, label, ‖e‖)` every `sample_every` cycles). The GIL is released.
-    #[pyo3(signature = (max_time = 60.0, dt = 1e-3, bt_every = 10, sample_every = 10))]
+    /// `errors` (`(t, label, ‖e‖)` every `sample_every` cycles). `mcap`: record the run to
+    /// this MCAP file as `sotbt run --mcap` does (`sotbt replay`, Foxglove, rosbags). The GIL
+    /// is released.
+    #[pyo3(signature = (max_time = 60.0, dt = 1e-3, bt_every = 10, sample_every = 10, mcap = None))]
     fn run<'py>(
         &self,
         py: Python<'py>,
@@ -83,6 +85,7 @@ impl Session {
         dt: f64,
         bt_every: usize,
         sample_every: u64,
+        mcap: Option<std::path::PathBuf>,
     ) -> PyResult<Bound<'py, PyDict>> {
         if !(dt.is_finite() && dt > 0.0 && dt <= 1.0) {
             return Err(PyValueError::new_err("dt must be within (0, 1] s"));
@@ -108,6 +111,18 @@ impl Session {
         let report = py
             .detach(|| {
                 let mut s = self.inner.lock().unwrap_or_else(|p| p.into_inner());
+                if let Some(path) = mcap {
+                    let world = s
+                        .robot
+                        .as_any()
+                        .and_then(|x| x.downcast_ref::<sot_sim::SimWorld>());
+                    let setup = bt_sot_bridge::mcap_log::McapSetup::new(
+                        s.controller.robot_arc(),
+                        Some((sot_panda::URDF.to_owned(), Some("panda_tcp".to_owned()))),
+                        world,
+                    )?;
+                    s.mcap = Some((path, setup));
+                }
                 example::run(&mut s, cfg, sample_every)
             })
             .map_err(BtError::new_err)?;

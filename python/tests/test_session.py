@@ -60,3 +60,15 @@ def test_the_papers_experiment_from_python():
     assert [{k: r[k] for k in keep} for r in rows] == [{k: r[k] for k in keep} for r in again]
     with pytest.raises(ValueError, match="protocol"):
         sot_bt.experiment("sideways")
+
+
+def test_a_run_recorded_as_mcap_from_python(tmp_path):
+    s = sot_bt.Session(physics=True)
+    path = tmp_path / "run.mcap"
+    r = s.run(max_time=10.0, mcap=path)
+    assert r["status"] == "SUCCESS"
+    data = path.read_bytes()
+    assert data.startswith(b"\x89MCAP0\r\n") and data.endswith(b"\x89MCAP0\r\n")
+    # Every control-sample topic, as `sotbt run --mcap` writes it.
+    for topic in (b"/tf", b"/joint_states", b"/cube/pose", b"/sot/tasks", b"/bt/transitions", b"/scene"):
+        assert topic in data, topic
