@@ -51,15 +51,6 @@ pub enum UrdfTfError {
     Tree(String),
 }
 
-fn iso(p: &urdf_rs::Pose) -> Isometry3<f64> {
-    let [x, y, z] = p.xyz.0;
-    let [r, pi, ya] = p.rpy.0;
-    Isometry3::from_parts(
-        Translation3::new(x, y, z),
-        UnitQuaternion::from_euler_angles(r, pi, ya),
-    )
-}
-
 impl UrdfTf {
     /// Parses `urdf`. The movable joints on the path from the root to `tip` take the robot's
     /// `dof` joint positions in order (with no `tip`, the first `dof` movable joints in the
@@ -113,7 +104,7 @@ impl UrdfTf {
                     name: j.child.link.clone(),
                     joint: j.name.clone(),
                     parent: Some(i),
-                    origin: iso(&j.origin),
+                    origin: sot_urdf::pose(&j.origin),
                     axis: Unit::try_new(Vector3::new(ax, ay, az), 1e-12)
                         .unwrap_or(Vector3::z_axis()),
                     prismatic: j.joint_type == urdf_rs::JointType::Prismatic,
