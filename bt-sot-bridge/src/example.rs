@@ -408,10 +408,7 @@ impl CycleSample {
         robot: &dyn RobotInterface,
     ) -> Self {
         let mut s = Self::capture(t, q, controller);
-        s.truth = robot
-            .as_any()
-            .and_then(|a| a.downcast_ref::<sot_sim::SimWorld>())
-            .map(sot_sim::SimWorld::cube_pose);
+        s.truth = crate::mcap_log::sim_world(robot).map(sot_sim::SimWorld::cube_pose);
         s
     }
     /// Joint positions.
@@ -920,37 +917,8 @@ pub fn run_with_progress(
     rec.finish(&result)
 }
 
-/// Samples the control thread leaves for the BT thread: a preallocated buffer behind a lock
-/// that the control thread only ever `try_lock`s (it drops the sample, counted, rather than
-/// wait), and that the BT thread holds only to swap buffers.
-struct SampleQueue {
-    buf: Mutex<Vec<CycleSample>>,
-    dropped: std::sync::atomic::AtomicU64,
-}
-
 /// Capacity of each sample buffer: the BT thread drains at least every 50 ms.
 const QUEUE: usize = 4096;
-
-impl SampleQueue {
-    fn push(&self, s: CycleSample) {
-        let pushed = match self.buf.try_lock() {
-            Ok(mut b) if b.len() < b.capacity() => {
-                b.push(s);
-                true
-            }
-            _ => false,
-        };
-        if !pushed {
-            self.dropped
-                .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        }
-    }
-    fn drain_into(&self, spare: &mut Vec<CycleSample>) {
-        spare.clear();
-        let mut b = self.buf.lock().unwrap_or_else(PoisonError::into_inner);
-        std::mem::swap(&mut *b, spare);
-    }
-}
 
 /// Runs a session on two threads in real time ([`crate::runner::run_threaded`]) and builds
 /// the same report as a lockstep run: phases, ‖e‖ over time, constraint margins. The control
@@ -964,10 +932,7 @@ pub fn run_threaded_report(
 ) -> Result<(Report, Session), String> {
     let mut session = session;
     let mut rec = Recorder::new(&mut session, sample_every)?;
-    let queue = Arc::new(SampleQueue {
-        buf: Mutex::new(Vec::with_capacity(QUEUE)),
-        dropped: std::sync::atomic::AtomicU64::new(0),
-    });
+    let queue = Arc::new(crate::runner::SampleQueue::<CycleSample>::new(QUEUE));
     let Session {
         factory,
         mut tree,
@@ -1017,7 +982,7 @@ pub fn run_threaded_report(
     .map_err(|e| e.0)?;
     drain(&mut rec, false);
     let mut report = rec.finish(&result)?;
-    report.dropped_samples = queue.dropped.load(std::sync::atomic::Ordering::Relaxed);
+    report.dropped_samples = queue.dropped();
     Ok((
         report,
         Session {

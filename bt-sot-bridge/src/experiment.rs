@@ -751,7 +751,7 @@ pub fn run_trial_recorded(
             let robot = s.controller.robot_arc();
             let mut setup = crate::mcap_log::McapSetup::new(
                 robot,
-                Some((sot_panda::URDF.to_owned(), Some("panda_tcp".to_owned()))),
+                crate::mcap_log::panda_urdf(),
                 Some(world(&mut s)?),
             )?;
             for (k, v) in [

@@ -1,8 +1,8 @@
 //! Runners: the robot interface, the simulated kinematic robot, a deterministic lockstep runner
 //! on simulated time, and a threaded runner (BT and SoT at their own rates).
 
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, PoisonError};
 use std::time::{Duration, Instant};
 
 use bt_core::{NodeStatus, TickError, TickMode, Tree};
@@ -146,6 +146,49 @@ pub struct CycleView<'a> {
     pub outcome: &'a CycleOutcome,
     /// The robot (a recorder reads a simulated world's ground truth from it).
     pub robot: &'a dyn RobotInterface,
+}
+
+/// Samples a real-time thread leaves for another: a preallocated buffer behind a lock that
+/// the real-time side only ever `try_lock`s (it drops the sample, counted, rather than wait,
+/// and never grows the buffer), and that the reader holds only to swap buffers.
+pub(crate) struct SampleQueue<T> {
+    buf: Mutex<Vec<T>>,
+    dropped: AtomicU64,
+}
+
+impl<T> SampleQueue<T> {
+    /// A queue of `capacity` samples between two drains.
+    pub(crate) fn new(capacity: usize) -> Self {
+        Self {
+            buf: Mutex::new(Vec::with_capacity(capacity)),
+            dropped: AtomicU64::new(0),
+        }
+    }
+    /// Real-time side: keeps `s` if the buffer is free and not full; never blocks or
+    /// allocates.
+    pub(crate) fn push(&self, s: T) {
+        let pushed = match self.buf.try_lock() {
+            Ok(mut b) if b.len() < b.capacity() => {
+                b.push(s);
+                true
+            }
+            _ => false,
+        };
+        if !pushed {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+    /// Reader side: swaps the queued samples into `spare` (cleared first, and of the same
+    /// capacity, so that the real-time side gets an empty buffer of that size back).
+    pub(crate) fn drain_into(&self, spare: &mut Vec<T>) {
+        spare.clear();
+        let mut b = self.buf.lock().unwrap_or_else(PoisonError::into_inner);
+        std::mem::swap(&mut *b, spare);
+    }
+    /// Samples dropped so far.
+    pub(crate) fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
 }
 
 /// The `p`-quantile (0 to 1) of `sorted` (ascending) at rank round((n − 1)·p); NaN when it

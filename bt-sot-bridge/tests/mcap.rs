@@ -48,7 +48,7 @@ fn record(name: &str) -> Recorded {
         .unwrap();
     let setup = McapSetup::new(
         s.controller.robot_arc(),
-        Some((sot_panda::URDF.to_owned(), Some("panda_tcp".to_owned()))),
+        bt_sot_bridge::mcap_log::panda_urdf(),
         Some(w),
     )
     .unwrap();

@@ -19,7 +19,7 @@ static GLOBAL: Counting = Counting;
 fn setup(world: &SimWorld) -> McapSetup {
     McapSetup::new(
         Arc::new(Panda::new()),
-        Some((sot_panda::URDF.to_owned(), Some("panda_tcp".to_owned()))),
+        bt_sot_bridge::mcap_log::panda_urdf(),
         Some(world),
     )
     .unwrap()

@@ -112,14 +112,10 @@ impl Session {
             .detach(|| {
                 let mut s = self.inner.lock().unwrap_or_else(|p| p.into_inner());
                 if let Some(path) = mcap {
-                    let world = s
-                        .robot
-                        .as_any()
-                        .and_then(|x| x.downcast_ref::<sot_sim::SimWorld>());
                     let setup = bt_sot_bridge::mcap_log::McapSetup::new(
                         s.controller.robot_arc(),
-                        Some((sot_panda::URDF.to_owned(), Some("panda_tcp".to_owned()))),
-                        world,
+                        bt_sot_bridge::mcap_log::panda_urdf(),
+                        bt_sot_bridge::mcap_log::sim_world(&*s.robot),
                     )?;
                     s.mcap = Some((path, setup));
                 }

@@ -55,6 +55,19 @@ pub const CHUNK_RUN_TIME_S: f64 = 1.0;
 /// The frame every pose is in.
 pub const WORLD: &str = "world";
 
+/// The physics world behind a driver, if it is one: where a recording finds the cube's true
+/// pose and the scene.
+pub fn sim_world(robot: &dyn sot_core::driver::RobotInterface) -> Option<&sot_sim::SimWorld> {
+    robot
+        .as_any()
+        .and_then(|a| a.downcast_ref::<sot_sim::SimWorld>())
+}
+
+/// The Panda's URDF and the link its model's chain ends at, as [`McapSetup::new`] takes them.
+pub fn panda_urdf() -> Option<(String, Option<String>)> {
+    Some((sot_panda::URDF.to_owned(), Some("panda_tcp".to_owned())))
+}
+
 /// The fixed scene, for the viewer: what the physics world holds besides the robot.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct SceneShapes {
@@ -143,8 +156,8 @@ struct Channels {
 /// use bt_sot_bridge::mcap_log::{McapLog, McapSetup, StateSample, replay};
 /// let path = std::env::temp_dir().join(format!("doc-{}.mcap", std::process::id()));
 /// let panda = Arc::new(sot_panda::Panda::new());
-/// let urdf = Some((sot_panda::URDF.to_owned(), Some("panda_tcp".to_owned())));
-/// let mut log = McapLog::create(&path, McapSetup::new(panda, urdf, None).unwrap()).unwrap();
+/// let setup = McapSetup::new(panda, bt_sot_bridge::mcap_log::panda_urdf(), None).unwrap();
+/// let mut log = McapLog::create(&path, setup).unwrap();
 /// let q = sot_panda::Panda::NEUTRAL;
 /// for k in 0..5 {
 ///     let t = 0.01 * k as f64;

@@ -5,19 +5,21 @@
 //! `try_lock`s (a sample is dropped and counted rather than waited for); a thread of the
 //! recorder's own encodes and writes, so the loop neither allocates nor does I/O.
 
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 
 use nalgebra::Isometry3;
 use sot_core::driver::{Gripper, Health, ObjectEstimate, ObjectTracker, RobotInterface};
 
 use super::{McapLog, McapSetup, StateSample};
+use crate::runner::SampleQueue;
 
 const DOF: usize = 16;
 
+const QUEUE: usize = 4096;
+
 /// How the recording ended, once it has: the file, or the first error writing it.
 pub type Outcome = Arc<Mutex<Option<Result<std::path::PathBuf, String>>>>;
-const QUEUE: usize = 4096;
 
 #[derive(Debug, Clone, Copy)]
 struct Sample {
@@ -31,8 +33,7 @@ struct Sample {
 }
 
 struct Shared {
-    buf: Mutex<Vec<Sample>>,
-    dropped: AtomicU64,
+    queue: SampleQueue<Sample>,
     done: AtomicBool,
 }
 
@@ -60,8 +61,7 @@ impl RecordingRobot {
     ) -> Result<Self, String> {
         let mut log = McapLog::create(path, setup)?;
         let shared = Arc::new(Shared {
-            buf: Mutex::new(Vec::with_capacity(QUEUE)),
-            dropped: AtomicU64::new(0),
+            queue: SampleQueue::new(QUEUE),
             done: AtomicBool::new(false),
         });
         let writer = {
@@ -72,11 +72,7 @@ impl RecordingRobot {
                     let mut spare: Vec<Sample> = Vec::with_capacity(QUEUE);
                     loop {
                         let last = shared.done.load(Ordering::Acquire);
-                        spare.clear();
-                        {
-                            let mut b = shared.buf.lock().unwrap_or_else(PoisonError::into_inner);
-                            std::mem::swap(&mut *b, &mut spare);
-                        }
+                        shared.queue.drain_into(&mut spare);
                         for s in &spare {
                             log.state(&StateSample {
                                 t: s.t,
@@ -117,7 +113,7 @@ impl RecordingRobot {
 
     /// Samples dropped because the writer was behind.
     pub fn dropped(&self) -> u64 {
-        self.shared.dropped.load(Ordering::Relaxed)
+        self.shared.queue.dropped()
     }
 
     /// Stops recording, closes the file and gives the driver back.
@@ -185,21 +181,8 @@ impl RobotInterface for RecordingRobot {
         }
         let t = self.t;
         s.estimate = self.inner.tracker().and_then(|tr| tr.latest(t));
-        s.truth = self
-            .inner
-            .as_any()
-            .and_then(|a| a.downcast_ref::<sot_sim::SimWorld>())
-            .map(sot_sim::SimWorld::cube_pose);
-        let pushed = match self.shared.buf.try_lock() {
-            Ok(mut b) if b.len() < b.capacity() => {
-                b.push(s);
-                true
-            }
-            _ => false,
-        };
-        if !pushed {
-            self.shared.dropped.fetch_add(1, Ordering::Relaxed);
-        }
+        s.truth = super::sim_world(&*self.inner).map(sot_sim::SimWorld::cube_pose);
+        self.shared.queue.push(s);
     }
     fn gripper(&mut self) -> Option<&mut dyn Gripper> {
         self.inner.gripper()

@@ -165,15 +165,10 @@ fn bench_mcap() -> Result<u8, String> {
         sot_core::registry::Registry::with_linked(),
     )?;
     bt_sot_bridge::experiment::write_scene(&s.tree, &scene);
-    let w = s
-        .robot
-        .as_any()
-        .and_then(|x| x.downcast_ref::<sot_sim::SimWorld>())
-        .ok_or("no physics world")?;
     let setup = bt_sot_bridge::mcap_log::McapSetup::new(
         s.controller.robot_arc(),
-        robot_urdf("panda")?,
-        Some(w),
+        bt_sot_bridge::mcap_log::panda_urdf(),
+        Some(bt_sot_bridge::mcap_log::sim_world(&*s.robot).ok_or("no physics world")?),
     )?;
     let mut tap = McapTap::attach(&mut s, &path, setup, 10)?;
     let (mut cycle, mut capture, mut record) =

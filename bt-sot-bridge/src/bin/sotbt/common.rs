@@ -184,10 +184,7 @@ pub(crate) fn unknown_node_hint(e: String, plugins: &[std::path::PathBuf]) -> St
 /// own, or the file of `urdf:FILE;BASE;TIP`. Other robot types have none.
 pub(crate) fn robot_urdf(spec: &str) -> Result<Option<(String, Option<String>)>, String> {
     if spec == "panda" {
-        return Ok(Some((
-            sot_panda::URDF.to_owned(),
-            Some("panda_tcp".to_owned()),
-        )));
+        return Ok(bt_sot_bridge::mcap_log::panda_urdf());
     }
     let Some(arg) = spec.strip_prefix("urdf:") else {
         return Ok(None);

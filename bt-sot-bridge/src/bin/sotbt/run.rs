@@ -265,10 +265,7 @@ pub(crate) fn run_tree(mut a: RunSettings<'_>) -> Result<u8, String> {
     bt_sot_bridge::experiment::write_scene(&session.tree, &tree_scene);
     std::fs::create_dir_all(a.out).map_err(|e| format!("{}: {e}", a.out.display()))?;
     if let Some(path) = a.mcap {
-        let world = session
-            .robot
-            .as_any()
-            .and_then(|x| x.downcast_ref::<sot_sim::SimWorld>());
+        let world = bt_sot_bridge::mcap_log::sim_world(&*session.robot);
         let mut setup = bt_sot_bridge::mcap_log::McapSetup::new(
             session.controller.robot_arc(),
             robot_urdf(model_spec)?,

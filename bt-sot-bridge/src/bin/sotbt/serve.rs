@@ -101,9 +101,7 @@ pub(crate) fn serve(
     };
     let recording = match mcap {
         Some(path) => {
-            let world = robot
-                .as_any()
-                .and_then(|x| x.downcast_ref::<sot_sim::SimWorld>());
+            let world = bt_sot_bridge::mcap_log::sim_world(&*robot);
             let mut setup =
                 bt_sot_bridge::mcap_log::McapSetup::new(model.clone(), robot_urdf("panda")?, world)
                     .map_err(|e| format!("--mcap: {e}"))?;
