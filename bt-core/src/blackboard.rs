@@ -24,7 +24,8 @@ struct Board {
     name: String,
     // FxHash: keys are short and hashed on every port read; SipHash's DoS resistance buys
     // nothing for keys that come from the tree's own XML.
-    entries: FxHashMap<String, Entry>,
+    /// Key → index in [`Blackboards::slots`].
+    entries: FxHashMap<String, u32>,
     parent: Option<BbId>,
     remap: FxHashMap<String, String>,
     autoremap: bool,
@@ -34,7 +35,25 @@ struct Board {
 #[derive(Debug, Clone)]
 pub struct Blackboards {
     boards: Vec<Board>,
+    /// Every board's entries. A slot keeps its index for as long as its entry lives, so a
+    /// port can remember where its entry is ([`EntryCache`]).
+    slots: Vec<Entry>,
+    /// Slots of removed entries, for the next new one.
+    free: Vec<u32>,
+    /// Changes whenever an entry is created or removed, or a remapping or board is added:
+    /// whenever a key could resolve to another slot than before.
+    epoch: u64,
     max_string_bytes: usize,
+}
+
+/// Where a port's entry was found, and when ([`Blackboards::get_cached`]): a tick that reads
+/// a port whose entry has not moved skips the hashing and the search through the boards.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct EntryCache {
+    /// [`Blackboards::epoch`] of the lookup; 0, which no lookup has, when there was none.
+    epoch: u64,
+    /// The slot, or `u32::MAX` for an entry that did not exist.
+    slot: u32,
 }
 
 /// The default limit on a string that a script builds or an entry holds: 1 MiB. BT.CPP has
@@ -46,6 +65,9 @@ impl Default for Blackboards {
     fn default() -> Self {
         Self {
             boards: Vec::new(),
+            slots: Vec::new(),
+            free: Vec::new(),
+            epoch: 1,
             max_string_bytes: MAX_STRING_BYTES,
         }
     }
@@ -65,6 +87,7 @@ enum Located<'m> {
 impl Blackboards {
     /// Adds a blackboard. `parent` is the blackboard of the enclosing tree instance.
     pub fn add(&mut self, name: &str, parent: Option<BbId>, autoremap: bool) -> BbId {
+        self.epoch += 1;
         self.boards.push(Board {
             name: name.to_owned(),
             parent,
@@ -92,6 +115,7 @@ impl Blackboards {
 
     /// Maps `internal` in `bb` to `external` in its parent.
     pub fn add_remap(&mut self, bb: BbId, internal: &str, external: &str) {
+        self.epoch += 1;
         self.boards[bb]
             .remap
             .insert(internal.to_owned(), external.to_owned());
@@ -169,22 +193,52 @@ impl Blackboards {
     }
 
     /// The entry `key` seen from `bb`.
+    #[inline]
     pub fn get(&self, bb: BbId, key: &str) -> Option<&Entry> {
+        self.slot(bb, key).map(|i| &self.slots[i as usize])
+    }
+
+    /// The entry `key` seen from `bb`, by way of `cache`: where the same key (from the same
+    /// `bb`; the caller keeps one cache per key) was found before, if no entry was created or
+    /// removed since.
+    #[inline]
+    pub(crate) fn get_cached(
+        &self,
+        bb: BbId,
+        key: &str,
+        cache: &std::cell::Cell<EntryCache>,
+    ) -> Option<&Entry> {
+        let c = cache.get();
+        let slot = if c.epoch == self.epoch {
+            c.slot
+        } else {
+            let slot = self.slot(bb, key).unwrap_or(u32::MAX);
+            cache.set(EntryCache {
+                epoch: self.epoch,
+                slot,
+            });
+            slot
+        };
+        self.slots.get(slot as usize)
+    }
+
+    /// The slot of the entry `key` seen from `bb`.
+    fn slot(&self, bb: BbId, key: &str) -> Option<u32> {
         // One map search per blackboard on the way, in a loop rather than by recursion so that
         // it inlines: this runs on every port read.
         if let Some(k) = key.strip_prefix('@') {
-            return self.boards[self.root_of(bb)].entries.get(k);
+            return self.boards[self.root_of(bb)].entries.get(k).copied();
         }
         let (mut bb, mut key) = (bb, key);
         loop {
             let b = &self.boards[bb];
-            if let Some(e) = b.entries.get(key) {
+            if let Some(&e) = b.entries.get(key) {
                 return Some(e);
             }
             let parent = b.parent?;
             if let Some(ext) = b.remap.get(key) {
                 if let Some(k) = ext.strip_prefix('@') {
-                    return self.boards[self.root_of(parent)].entries.get(k);
+                    return self.boards[self.root_of(parent)].entries.get(k).copied();
                 }
                 key = ext;
             } else if !b.autoremap || key.starts_with('_') {
@@ -192,6 +246,24 @@ impl Blackboards {
             }
             bb = parent;
         }
+    }
+
+    /// Adds entry `e` under `key` to board `b` (which has no such key).
+    fn insert(&mut self, b: BbId, key: String, e: Entry) -> &mut Entry {
+        self.epoch += 1;
+        let slot = match self.free.pop() {
+            Some(i) => {
+                self.slots[i as usize] = e;
+                i
+            }
+            None => {
+                // Entries come from the tree's XML and scripts, bounded by the tree's size.
+                self.slots.push(e);
+                (self.slots.len() - 1) as u32
+            }
+        };
+        self.boards[b].entries.insert(key, slot);
+        &mut self.slots[slot as usize]
     }
 
     /// The value of `key` seen from `bb`, converted to `T` (`None` if the entry is missing or
@@ -219,10 +291,13 @@ impl Blackboards {
         match self.locate(bb, key)? {
             // The common case (a script assigning a variable) looks the caller's key up as it
             // is; only a key a remapping renamed is copied, to end the borrow of `self`.
-            Located::Caller { bb, skip } => self.boards[bb].entries.get_mut(&key[skip..]),
+            Located::Caller { bb, skip } => {
+                let i = *self.boards[bb].entries.get(&key[skip..])?;
+                self.slots.get_mut(i as usize)
+            }
             Located::Renamed { bb, key } => {
-                let key = key.to_owned();
-                self.boards[bb].entries.get_mut(&key)
+                let i = *self.boards[bb].entries.get(key)?;
+                self.slots.get_mut(i as usize)
             }
         }
     }
@@ -237,11 +312,18 @@ impl Blackboards {
             ty
         };
         let (b, k) = self.target(bb, key);
-        let e = self.boards[b].entries.entry(k).or_insert(Entry {
-            value: None,
-            ty,
-            sequence: 0,
-        });
+        let e = match self.boards[b].entries.get(&k) {
+            Some(&i) => &mut self.slots[i as usize],
+            None => self.insert(
+                b,
+                k,
+                Entry {
+                    value: None,
+                    ty,
+                    sequence: 0,
+                },
+            ),
+        };
         if e.ty == PortType::Any && e.value.is_none() {
             e.ty = ty;
         }
@@ -313,9 +395,10 @@ impl Blackboards {
         }
         let (b, k) = self.target(bb, key);
         let natural = natural_type(&value);
-        match self.boards[b].entries.get_mut(&k) {
+        match self.boards[b].entries.get(&k).copied() {
             None => {
-                self.boards[b].entries.insert(
+                self.insert(
+                    b,
                     k,
                     Entry {
                         value: Some(value),
@@ -324,7 +407,8 @@ impl Blackboards {
                     },
                 );
             }
-            Some(e) => {
+            Some(i) => {
+                let e = &mut self.slots[i as usize];
                 if e.ty == PortType::Any {
                     e.ty = natural;
                     e.value = Some(value);
@@ -344,7 +428,16 @@ impl Blackboards {
     /// a key remapped to (or autoremapped from) a parent's entry is not this blackboard's,
     /// and the parent's entry stays.
     pub fn unset(&mut self, bb: BbId, key: &str) {
-        self.boards[bb].entries.remove(key);
+        if let Some(i) = self.boards[bb].entries.remove(key) {
+            self.epoch += 1;
+            // The slot's value goes now, not when the slot is reused.
+            self.slots[i as usize] = Entry {
+                value: None,
+                ty: PortType::Any,
+                sequence: 0,
+            };
+            self.free.push(i);
+        }
     }
 
     /// Writes `value` into `bb`'s own entry `key`, past any remapping: a SubTree's literal
@@ -356,14 +449,18 @@ impl Blackboards {
                 .map_err(|m| format!("cannot write to entry [{key}]: {m}"))?;
         }
         let ty = natural_type(&value);
-        let e = self.boards[bb]
-            .entries
-            .entry(key.to_owned())
-            .or_insert(Entry {
-                value: None,
-                ty,
-                sequence: 0,
-            });
+        let e = match self.boards[bb].entries.get(key) {
+            Some(&i) => &mut self.slots[i as usize],
+            None => self.insert(
+                bb,
+                key.to_owned(),
+                Entry {
+                    value: None,
+                    ty,
+                    sequence: 0,
+                },
+            ),
+        };
         e.value = Some(value);
         e.ty = ty;
         e.sequence += 1;
@@ -386,7 +483,7 @@ impl Blackboards {
         let mut out: Vec<(String, Option<Value>)> = b
             .entries
             .iter()
-            .map(|(k, e)| (k.clone(), e.value.clone()))
+            .map(|(k, &i)| (k.clone(), self.slots[i as usize].value.clone()))
             .collect();
         out.sort_by(|x, y| x.0.cmp(&y.0));
         Some(out)
@@ -408,7 +505,11 @@ impl Blackboards {
                 continue;
             }
             out.push('{');
-            let mut sorted: Vec<(&String, &Entry)> = b.entries.iter().collect();
+            let mut sorted: Vec<(&String, &Entry)> = b
+                .entries
+                .iter()
+                .map(|(k, &i)| (k, &self.slots[i as usize]))
+                .collect();
             sorted.sort_by(|x, y| x.0.cmp(y.0));
             for (j, (k, e)) in sorted.into_iter().enumerate() {
                 if j > 0 {

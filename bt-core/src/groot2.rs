@@ -304,7 +304,8 @@ impl Groot2Publisher {
             .core
             .nodes
             .iter()
-            .map(|node| (node.bb, node.uid, node.status))
+            .zip(&tree.core.hot)
+            .map(|(node, h)| (node.bb, node.uid, h.status))
             .collect();
         order.sort_unstable_by_key(|&(bb, uid, _)| (bb, uid));
         let mut status = Vec::with_capacity(3 * n);

@@ -647,16 +647,7 @@ fn key_input(ctx: &Ctx<'_>) -> Result<String, TickError> {
 
 /// The entry named by the `key` port, read without copying the name when it is a literal.
 fn keyed_value(ctx: &Ctx<'_>) -> Result<Option<Value>, TickError> {
-    match ctx.port_full("key") {
-        Some(((_, raw), None)) => {
-            let (bbs, bb) = ctx.blackboard();
-            Ok(bbs.get(bb, raw).and_then(|e| e.value.clone()))
-        }
-        _ => {
-            let key = key_input(ctx)?;
-            Ok(entry_value(ctx, &key))
-        }
-    }
+    ctx.named_entry("key")
 }
 
 fn status_port(ctx: &Ctx<'_>, name: &str) -> Result<NodeStatus, TickError> {

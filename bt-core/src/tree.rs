@@ -3,7 +3,9 @@
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use crate::blackboard::{BbId, BlackboardGuard, SharedBlackboards};
+use std::cell::Cell;
+
+use crate::blackboard::{BbId, BlackboardGuard, EntryCache, SharedBlackboards};
 use crate::script::Script;
 use crate::status::NodeStatus;
 use crate::value::{PortType, Value, parse_as};
@@ -218,7 +220,26 @@ pub(crate) const POST_ON_HALTED: usize = 3;
 /// A node's port: its declaration, shared with the node type's manifest, and its raw text.
 pub(crate) type Port = (Arc<PortDecl>, String);
 
-/// One node of an instantiated tree.
+/// What a tick reads of a node, apart from the rest ([`Node`]): 32 bytes, two nodes to a
+/// cache line, so that a tick over a large tree walks a compact array rather than records of
+/// a few hundred bytes.
+pub(crate) struct Hot {
+    pub behavior: Option<Box<dyn Behavior>>,
+    /// The node's children: `Core::kids[first..first + count]`.
+    pub first: u32,
+    pub count: u32,
+    pub status: NodeStatus,
+    /// [`SCRIPTED`], [`RESETS_CHILD`].
+    pub flags: u8,
+}
+
+/// The node has a pre or post script: most have none, and skip both checks.
+pub(crate) const SCRIPTED: u8 = 1;
+/// A decorator or SubTree: its completed child is reset once it has stored its own status.
+pub(crate) const RESETS_CHILD: u8 = 2;
+
+/// One node of an instantiated tree: what a tick does not read, or reads only for ports and
+/// scripts.
 pub(crate) struct Node {
     pub uid: u32,
     pub path: String,
@@ -229,7 +250,6 @@ pub(crate) struct Node {
     pub type_id: Arc<str>,
     pub kind: NodeKind,
     pub children: Vec<usize>,
-    pub status: NodeStatus,
     pub bb: BbId,
     /// (port declaration, raw attribute text).
     pub ports: Vec<Port>,
@@ -238,11 +258,11 @@ pub(crate) struct Node {
     /// (Where in the port's raw text: start and length; an allocation per key was one more
     /// heap object among those a tick walks.)
     pub port_keys: Vec<Option<KeySpan>>,
+    /// For each port, where the entry it reads was last found: the one its key names, or for
+    /// [`Ctx::named_entry`] the one its literal text names.
+    pub port_cache: Box<[Cell<EntryCache>]>,
     pub pre: [Option<Arc<Script>>; 4],
     pub post: [Option<Arc<Script>>; 4],
-    /// Whether any pre or post script is set: most nodes have none, and skip both checks.
-    pub scripted: bool,
-    pub behavior: Option<Box<dyn Behavior>>,
 }
 
 type Observer = Box<dyn FnMut(&Event<'_>) + Send>;
@@ -250,6 +270,10 @@ type Observer = Box<dyn FnMut(&Event<'_>) + Send>;
 /// Everything the engine mutates while ticking.
 pub(crate) struct Core {
     pub nodes: Vec<Node>,
+    /// Beside `nodes`, index for index.
+    pub hot: Vec<Hot>,
+    /// Every node's children, node after node ([`Hot::first`]).
+    pub kids: Vec<u32>,
     pub bbs: SharedBlackboards,
     pub wake_up: bool,
     pub observers: Vec<Observer>,
@@ -257,6 +281,9 @@ pub(crate) struct Core {
     pub timers: Vec<(usize, Duration)>,
     pub clock: Arc<dyn Clock>,
     pub hooks: Option<Arc<dyn TickHooks>>,
+    /// Whether there are observers or hooks: without, a node with no scripts takes
+    /// [`Core::execute_tick`]'s short path.
+    pub instrumented: bool,
     /// `clock`'s time when the tree was created (or given this clock).
     pub start: Duration,
 }
@@ -270,11 +297,12 @@ impl Core {
 
     #[inline]
     pub fn set_status(&mut self, idx: usize, status: NodeStatus) {
-        let prev = self.nodes[idx].status;
+        let h = &mut self.hot[idx];
+        let prev = h.status;
         if prev == status {
             return;
         }
-        self.nodes[idx].status = status;
+        h.status = status;
         if !self.observers.is_empty() {
             self.status_event(idx, prev, status);
         }
@@ -317,6 +345,7 @@ impl Core {
             .map_err(|e| self.node_error(idx, &e.0))
     }
 
+    #[cold]
     pub fn node_error(&self, idx: usize, msg: &str) -> TickError {
         let n = &self.nodes[idx];
         // BehaviorTree.CPP names the node by its full path (`Script::3`, `sub1/goal`).
@@ -332,7 +361,7 @@ impl Core {
             let Some(script) = self.nodes[idx].pre[which].clone() else {
                 continue;
             };
-            let status = self.nodes[idx].status;
+            let status = self.hot[idx].status;
             let bb = self.nodes[idx].bb;
             let eval = |core: &mut Core| {
                 script
@@ -394,7 +423,7 @@ impl Core {
     #[inline(never)]
     fn pre_hook(&self, idx: usize) -> Option<NodeStatus> {
         let h = self.hooks.as_ref()?;
-        if self.nodes[idx].status.is_completed() {
+        if self.hot[idx].status.is_completed() {
             return None;
         }
         h.pre_tick(self.nodes[idx].uid).filter(|s| s.is_completed())
@@ -413,9 +442,62 @@ impl Core {
     }
 
     /// `executeTick`: pre-conditions, the node's logic, post-conditions, and the stored status.
+    // Inlined into the controls' loops: one call per child (the child's own logic) instead of
+    // two.
+    #[inline(always)]
     pub fn execute_tick(&mut self, idx: usize) -> Result<NodeStatus, TickError> {
-        let scripted = self.nodes[idx].scripted;
-        let pre = if scripted { self.check_pre(idx)? } else { None };
+        // One read of the node's hot record for the whole tick: the children's range travels
+        // in the `Ctx`, so the node's logic does not read it again per child.
+        let h = &mut self.hot[idx];
+        let (flags, first, count) = (h.flags, h.first, h.count);
+        if flags & SCRIPTED != 0 || self.instrumented {
+            return self.execute_tick_full(idx);
+        }
+        // Most nodes: no scripts, no observers, no hooks.
+        let Some(mut b) = h.behavior.take() else {
+            return Err(self.node_error(idx, "re-entrant tick"));
+        };
+        let r = b.tick(&mut Ctx {
+            core: self,
+            node: idx,
+            first: first as usize,
+            count: count as usize,
+        });
+        let h = &mut self.hot[idx];
+        h.behavior = Some(b);
+        let s = r?;
+        match s {
+            NodeStatus::Idle => return Err(self.node_error(idx, "a node must not return IDLE")),
+            NodeStatus::Skipped => {}
+            s => h.status = s,
+        }
+        if flags & RESETS_CHILD != 0 {
+            self.reset_completed_child(first, count);
+        }
+        Ok(s)
+    }
+
+    /// As BehaviorTree.CPP's DecoratorNode::executeTick: a completed child is reset once the
+    /// decorator has stored its own status.
+    fn reset_completed_child(&mut self, first: u32, count: u32) {
+        if count > 0
+            && let Some(&child) = self.kids.get(first as usize)
+            && self.hot[child as usize].status.is_completed()
+        {
+            self.set_status(child as usize, NodeStatus::Idle);
+        }
+    }
+
+    /// [`Core::execute_tick`] with scripts, observers or hooks.
+    #[inline(never)]
+    fn execute_tick_full(&mut self, idx: usize) -> Result<NodeStatus, TickError> {
+        let h = &self.hot[idx];
+        let (flags, first, count) = (h.flags, h.first, h.count);
+        let pre = if flags & SCRIPTED != 0 {
+            self.check_pre(idx)?
+        } else {
+            None
+        };
         let pre = match pre {
             None if self.hooks.is_some() => self.pre_hook(idx),
             p => p,
@@ -423,15 +505,16 @@ impl Core {
         let mut new_status = match pre {
             Some(s) => s,
             None => {
-                let mut b = self.nodes[idx]
-                    .behavior
-                    .take()
-                    .ok_or_else(|| self.node_error(idx, "re-entrant tick"))?;
+                let Some(mut b) = self.hot[idx].behavior.take() else {
+                    return Err(self.node_error(idx, "re-entrant tick"));
+                };
                 let r = b.tick(&mut Ctx {
                     core: self,
                     node: idx,
+                    first: first as usize,
+                    count: count as usize,
                 });
-                self.nodes[idx].behavior = Some(b);
+                self.hot[idx].behavior = Some(b);
                 let s = r?;
                 if s == NodeStatus::Idle {
                     return Err(self.node_error(idx, "a node must not return IDLE"));
@@ -442,7 +525,7 @@ impl Core {
                 s
             }
         };
-        if scripted && new_status.is_completed() {
+        if flags & SCRIPTED != 0 && new_status.is_completed() {
             self.check_post(idx, new_status)?;
         }
         if self.hooks.is_some() {
@@ -451,28 +534,30 @@ impl Core {
         if new_status != NodeStatus::Skipped {
             self.set_status(idx, new_status);
         }
-        // As BehaviorTree.CPP's DecoratorNode::executeTick: a completed child is reset once
-        // the decorator has stored its own status.
-        if matches!(
-            self.nodes[idx].kind,
-            NodeKind::Decorator | NodeKind::SubTree
-        ) && let Some(&child) = self.nodes[idx].children.first()
-            && self.nodes[child].status.is_completed()
-        {
-            self.set_status(child, NodeStatus::Idle);
+        if flags & RESETS_CHILD != 0 {
+            self.reset_completed_child(first, count);
         }
         Ok(new_status)
+    }
+
+    /// The `Ctx` of node `idx`, outside a tick (halts, timers).
+    fn ctx(&mut self, idx: usize) -> Ctx<'_> {
+        let h = &self.hot[idx];
+        let (first, count) = (h.first as usize, h.count as usize);
+        Ctx {
+            core: self,
+            node: idx,
+            first,
+            count,
+        }
     }
 
     /// `haltNode`: the node's halt logic, its status reset, then `_onHalted`.
     #[inline(never)]
     pub fn halt_node(&mut self, idx: usize) -> Result<(), TickError> {
-        if let Some(mut b) = self.nodes[idx].behavior.take() {
-            let r = b.halt(&mut Ctx {
-                core: self,
-                node: idx,
-            });
-            self.nodes[idx].behavior = Some(b);
+        if let Some(mut b) = self.hot[idx].behavior.take() {
+            let r = b.halt(&mut self.ctx(idx));
+            self.hot[idx].behavior = Some(b);
             r?;
         }
         self.timers.retain(|(n, _)| *n != idx);
@@ -486,7 +571,7 @@ impl Core {
     /// A parent halting a child: halt it if it runs, then reset it.
     #[inline]
     pub fn halt_child(&mut self, child: usize) -> Result<(), TickError> {
-        if self.nodes[child].status == NodeStatus::Running {
+        if self.hot[child].status == NodeStatus::Running {
             self.halt_node(child)?;
         }
         self.set_status(child, NodeStatus::Idle);
@@ -498,12 +583,15 @@ impl Core {
 pub struct Ctx<'a> {
     pub(crate) core: &'a mut Core,
     pub(crate) node: usize,
+    /// The node's children: `core.kids[first..first + count]`.
+    pub(crate) first: usize,
+    pub(crate) count: usize,
 }
 
 impl Ctx<'_> {
     /// This node's stored status.
     pub fn status(&self) -> NodeStatus {
-        self.core.nodes[self.node].status
+        self.core.hot[self.node].status
     }
     /// Changes this node's stored status (for example to RUNNING before ticking children).
     pub fn set_status(&mut self, s: NodeStatus) {
@@ -513,44 +601,74 @@ impl Ctx<'_> {
     pub fn uid(&self) -> u32 {
         self.core.nodes[self.node].uid
     }
+    /// The node index of child `i`.
+    ///
+    /// # Panics
+    /// If the node has no child `i`, as indexing a slice does.
+    #[inline]
+    fn child(&self, i: usize) -> usize {
+        assert!(
+            i < self.count,
+            "child {i} of a node with {} children",
+            self.count
+        );
+        self.core.kids[self.first + i] as usize
+    }
     /// The uid of child `i`.
     pub fn child_uid(&self, i: usize) -> u32 {
-        let c = self.core.nodes[self.node].children[i];
-        self.core.nodes[c].uid
+        self.core.nodes[self.child(i)].uid
     }
     /// The kind of child `i`.
     pub fn child_kind(&self, i: usize) -> NodeKind {
-        let c = self.core.nodes[self.node].children[i];
-        self.core.nodes[c].kind
+        self.core.nodes[self.child(i)].kind
     }
     /// This node's name.
     pub fn name(&self) -> &str {
         &self.core.nodes[self.node].name
     }
     /// Number of children.
+    #[inline]
     pub fn child_count(&self) -> usize {
-        self.core.nodes[self.node].children.len()
+        self.count
     }
     /// Status of child `i`.
+    #[inline]
     pub fn child_status(&self, i: usize) -> NodeStatus {
-        let c = self.core.nodes[self.node].children[i];
-        self.core.nodes[c].status
+        self.core.hot[self.child(i)].status
     }
     /// Executes child `i` once.
+    #[inline]
     pub fn tick_child(&mut self, i: usize) -> Result<NodeStatus, TickError> {
-        let c = self.core.nodes[self.node].children[i];
+        let c = self.child(i);
         self.core.execute_tick(c)
     }
     /// Halts child `i` if it runs, then resets it to IDLE.
     #[inline]
     pub fn halt_child(&mut self, i: usize) -> Result<(), TickError> {
-        let c = self.core.nodes[self.node].children[i];
+        let c = self.child(i);
         self.core.halt_child(c)
     }
     /// Halts and resets every child, in order.
     pub fn reset_children(&mut self) -> Result<(), TickError> {
-        for i in 0..self.child_count() {
-            self.halt_child(i)?;
+        let (first, end) = (self.first, self.first + self.count);
+        let core = &mut *self.core;
+        // Children that are not running are only reset: without observers, a store each,
+        // without the halt's checks. The first running child (or any child, with observers)
+        // goes the long way, and so do those after it, in order.
+        let mut i = first;
+        if !core.instrumented {
+            for &c in &core.kids[first..end] {
+                let h = &mut core.hot[c as usize];
+                if h.status == NodeStatus::Running {
+                    break;
+                }
+                h.status = NodeStatus::Idle;
+                i += 1;
+            }
+        }
+        for i in i..end {
+            let c = self.core.kids[i] as usize;
+            self.core.halt_child(c)?;
         }
         Ok(())
     }
@@ -598,12 +716,26 @@ impl Ctx<'_> {
         self.port_full(name).map(|(p, _)| p)
     }
 
-    /// A port's declaration and raw text, and the blackboard key it names, if any.
+    /// The index of this node's port `name`.
     // Inlined: with the port's name a constant at the call, the name compare folds.
+    #[inline(always)]
+    fn port_index(&self, name: &str) -> Option<usize> {
+        let n = &self.core.nodes[self.node];
+        n.ports
+            .iter()
+            .position(|(d, _)| d.name.len() == name.len() && d.name == name)
+    }
+
+    /// A port's declaration and raw text, and the blackboard key it names, if any.
     #[inline]
     pub(crate) fn port_full(&self, name: &str) -> Option<(&Port, Option<&str>)> {
+        let i = self.port_index(name)?;
+        Some(self.port_at(i))
+    }
+
+    #[inline]
+    fn port_at(&self, i: usize) -> (&Port, Option<&str>) {
         let n = &self.core.nodes[self.node];
-        let i = n.ports.iter().position(|(d, _)| d.name == name)?;
         let port = &n.ports[i];
         let key = n
             .port_keys
@@ -611,7 +743,7 @@ impl Ctx<'_> {
             .copied()
             .flatten()
             .and_then(|k| k.resolve(&port.0.name, &port.1));
-        Some((port, key))
+        (port, key)
     }
 
     /// The raw attribute text of a port (or its default).
@@ -624,33 +756,90 @@ impl Ctx<'_> {
         self.port_full(name)?.1.map(str::to_owned)
     }
 
+    /// The value of entry `key` as port `i` reads it, through the port's [`EntryCache`].
+    #[inline]
+    fn cached_value(&self, i: usize, key: &str) -> Option<Value> {
+        let n = &self.core.nodes[self.node];
+        let cache = n.port_cache.get(i)?;
+        self.core
+            .bbs
+            .lock()
+            .get_cached(n.bb, key, cache)
+            .and_then(|e| e.value.clone())
+    }
+
     /// Reads an input port: a literal is parsed as the port's type, a `{key}` is read from the
     /// blackboard (and converted). `Ok(None)`: the entry does not exist or holds no value.
     pub fn input(&self, name: &str) -> Result<Option<Value>, TickError> {
-        let Some(((decl, raw), key)) = self.port_full(name) else {
+        let Some(i) = self.port_index(name) else {
             return Err(self.error(&format!("port [{name}] is not declared")));
         };
+        let ((decl, raw), key) = self.port_at(i);
         match key {
-            Some(key) => {
-                let bb = self.core.nodes[self.node].bb;
-                let found = self
-                    .core
-                    .bbs
-                    .lock()
-                    .get(bb, key)
-                    .and_then(|e| e.value.clone());
-                match found {
-                    None => Ok(None),
-                    Some(v) => v
-                        .convert_to(decl.ty)
-                        .map(Some)
-                        .map_err(|m| self.error(&format!("port [{name}]: {m}"))),
-                }
-            }
+            Some(key) => match self.cached_value(i, key) {
+                None => Ok(None),
+                Some(v) => v
+                    .convert_to(decl.ty)
+                    .map(Some)
+                    .map_err(|m| self.error(&format!("port [{name}]: {m}"))),
+            },
             None => parse_as(decl.ty, raw)
                 .map(Some)
                 .map_err(|m| self.error(&format!("port [{name}]: {m}"))),
         }
+    }
+
+    /// The value of the blackboard entry whose *name* port `name` gives, as BehaviorTree.CPP's
+    /// `getInput<std::string>(port)` followed by `getEntry(name)`: for a literal port
+    /// (`key="door_open"`) the entry `door_open`, for `key="{k}"` the entry named by the text
+    /// in `k`. `Ok(None)`: the entry does not exist or holds no value; with `{k}`, a `k` that
+    /// does not exist or holds no value is an error, as `getInput`'s. The lookup of a literal
+    /// name is remembered until an entry is created or removed.
+    ///
+    /// ```
+    /// use bt_core::{Behavior, Ctx, Factory, NodeKind, NodeManifest, NodeStatus, PortDecl};
+    /// use bt_core::{PortType, TickError, TickMode, Value};
+    /// #[derive(Default)]
+    /// struct IsSet;
+    /// impl Behavior for IsSet {
+    ///     fn tick(&mut self, ctx: &mut Ctx<'_>) -> Result<NodeStatus, TickError> {
+    ///         Ok(match ctx.named_entry("entry")? {
+    ///             Some(Value::Int(1)) => NodeStatus::Success,
+    ///             _ => NodeStatus::Failure,
+    ///         })
+    ///     }
+    /// }
+    /// let mut f = Factory::new();
+    /// f.register(NodeManifest::simple::<IsSet>(
+    ///     "IsSet",
+    ///     NodeKind::Condition,
+    ///     vec![PortDecl::input("entry", PortType::String, None, "the entry's name")],
+    /// ));
+    /// f.load_text(r#"<root BTCPP_format="4"><BehaviorTree ID="M">
+    ///   <IsSet entry="armed"/></BehaviorTree></root>"#)?;
+    /// let mut tree = f.create_tree(None)?;
+    /// assert_eq!(tree.tick(TickMode::ExactlyOnce)?, NodeStatus::Failure);
+    /// tree.blackboards().set(0, "armed", Value::Int(1))?;
+    /// assert_eq!(tree.tick(TickMode::ExactlyOnce)?, NodeStatus::Success);
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
+    #[inline]
+    pub fn named_entry(&self, name: &str) -> Result<Option<Value>, TickError> {
+        let Some(i) = self.port_index(name) else {
+            return Err(self.error(&format!("port [{name}] is not declared")));
+        };
+        match self.port_at(i) {
+            ((_, raw), None) => Ok(self.cached_value(i, raw)),
+            (_, Some(_)) => self.entry_named_in(name),
+        }
+    }
+
+    /// [`Ctx::named_entry`] for a port written `{k}`: the entry named by the text in `k`.
+    #[inline(never)]
+    fn entry_named_in(&self, name: &str) -> Result<Option<Value>, TickError> {
+        let entry = self.require(name)?.to_text();
+        let (bbs, bb) = self.blackboard();
+        Ok(bbs.get(bb, &entry).and_then(|e| e.value.clone()))
     }
 
     /// Reads an input that must be present.
@@ -761,6 +950,7 @@ impl Tree {
     /// Subscribes to status changes and other events.
     pub fn observe(&mut self, f: impl FnMut(&Event<'_>) + Send + 'static) {
         self.core.observers.push(Box::new(f));
+        self.core.instrumented = true;
     }
 
     /// Ticks the root once (or, in [`TickMode::Once`], again while it runs and was woken).
@@ -796,6 +986,7 @@ impl Tree {
     /// Installs (or, with `None`, removes) the callbacks around every node's tick.
     pub fn set_hooks(&mut self, hooks: Option<Arc<dyn TickHooks>>) {
         self.core.hooks = hooks;
+        self.core.instrumented = self.core.hooks.is_some() || !self.core.observers.is_empty();
     }
 
     /// The clock the tree's timers read.
@@ -824,12 +1015,9 @@ impl Tree {
         while let Some(i) = self.core.timers.iter().position(|(_, t)| *t <= now) {
             let (node, _) = self.core.timers.swap_remove(i);
             self.core.wake_up = true;
-            if let Some(mut b) = self.core.nodes[node].behavior.take() {
-                let r = b.on_timer(&mut Ctx {
-                    core: &mut self.core,
-                    node,
-                });
-                self.core.nodes[node].behavior = Some(b);
+            if let Some(mut b) = self.core.hot[node].behavior.take() {
+                let r = b.on_timer(&mut self.core.ctx(node));
+                self.core.hot[node].behavior = Some(b);
                 r?;
             }
         }
@@ -865,17 +1053,21 @@ impl Tree {
 
     /// Every node, in uid order.
     pub fn nodes(&self) -> impl ExactSizeIterator<Item = NodeInfo<'_>> + '_ {
-        self.core.nodes.iter().map(|n| NodeInfo {
-            uid: n.uid,
-            path: &n.path,
-            name: &n.name,
-            type_id: &n.type_id,
-            status: n.status,
-        })
+        self.core
+            .nodes
+            .iter()
+            .zip(&self.core.hot)
+            .map(|(n, h)| NodeInfo {
+                uid: n.uid,
+                path: &n.path,
+                name: &n.name,
+                type_id: &n.type_id,
+                status: h.status,
+            })
     }
 
     /// The root's stored status.
     pub fn root_status(&self) -> NodeStatus {
-        self.core.nodes[self.root].status
+        self.core.hot[self.root].status
     }
 }

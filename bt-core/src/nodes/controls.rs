@@ -149,7 +149,8 @@ impl<const SEQ: bool> Behavior for Chain<SEQ> {
         }
         ctx.set_status(S::Running);
         while self.current < n {
-            let prev = ctx.child_status(self.current);
+            // Only the async variants look at the child's status before its tick.
+            let fresh = self.asynch && ctx.child_status(self.current) == S::Idle;
             match ctx.tick_child(self.current)? {
                 S::Running => return Ok(S::Running),
                 S::Skipped => {
@@ -164,7 +165,7 @@ impl<const SEQ: bool> Behavior for Chain<SEQ> {
                 }
                 _ => {
                     self.current += 1;
-                    if self.asynch && prev == S::Idle && self.current < n {
+                    if fresh && self.current < n {
                         ctx.wake_up();
                         return Ok(S::Running);
                     }

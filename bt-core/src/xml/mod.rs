@@ -14,7 +14,9 @@ use crate::blackboard::{BbId, Blackboards};
 use crate::nodes::{BuildInfo, NodeManifest, builtins};
 use crate::script::Script;
 use crate::status::NodeStatus;
-use crate::tree::{Behavior, Core, Ctx, Node, NodeKind, PortDir, TickError, Tree, blackboard_key};
+use crate::tree::{
+    Behavior, Core, Ctx, Hot, Node, NodeKind, PortDir, TickError, Tree, blackboard_key,
+};
 use crate::value::{PortType, Value, parse_as};
 pub use parse::{Element, Pos};
 
@@ -687,6 +689,7 @@ impl Factory {
         let mut b = Build {
             factory: self,
             nodes: Vec::new(),
+            built: Vec::new(),
             bbs: {
                 let mut bbs = Blackboards::default();
                 bbs.set_max_string_bytes(self.limits.max_string_bytes);
@@ -705,15 +708,19 @@ impl Factory {
         let bb = b.bbs.add(&id, None, false);
         b.stack.push(id.clone());
         b.node(&def.root, bb, "")?;
+        let (hot, kids) = hot_records(&b.nodes, b.built)?;
         Ok(Tree {
             core: Core {
                 nodes: b.nodes,
+                hot,
+                kids,
                 bbs: crate::blackboard::SharedBlackboards::new(b.bbs),
                 wake_up: false,
                 observers: Vec::new(),
                 timers: Vec::new(),
                 clock: Arc::new(crate::tree::WallClock::new()),
                 hooks: None,
+                instrumented: false,
                 start: Duration::ZERO,
             },
             root: 0,
@@ -721,9 +728,47 @@ impl Factory {
     }
 }
 
+/// The tick's records of the nodes ([`crate::tree::Hot`]) and their children's list.
+fn hot_records(nodes: &[Node], built: Vec<Built>) -> Result<(Vec<Hot>, Vec<u32>), LoadError> {
+    let mut kids = Vec::with_capacity(nodes.len());
+    let mut hot = Vec::with_capacity(nodes.len());
+    for (n, b) in nodes.iter().zip(built) {
+        let first = u32::try_from(kids.len())
+            .map_err(|_| LoadError::plain("the tree has too many nodes"))?;
+        for &c in &n.children {
+            // Node indices are below the uid limit, which is a u32.
+            kids.push(c as u32);
+        }
+        let mut flags = 0;
+        if b.scripted {
+            flags |= crate::tree::SCRIPTED;
+        }
+        if matches!(n.kind, NodeKind::Decorator | NodeKind::SubTree) {
+            flags |= crate::tree::RESETS_CHILD;
+        }
+        hot.push(Hot {
+            behavior: b.behavior,
+            first,
+            count: n.children.len() as u32,
+            status: NodeStatus::Idle,
+            flags,
+        });
+    }
+    Ok((hot, kids))
+}
+
+/// What building gives a node beside its [`Node`] record.
+#[derive(Default)]
+struct Built {
+    behavior: Option<Box<dyn Behavior>>,
+    scripted: bool,
+}
+
 struct Build<'f> {
     factory: &'f Factory,
     nodes: Vec<Node>,
+    /// Beside `nodes`.
+    built: Vec<Built>,
     bbs: Blackboards,
     stack: Vec<String>,
     /// Nesting of the node being built, through SubTrees.
@@ -857,14 +902,16 @@ impl Build<'_> {
             type_id,
             kind,
             children: Vec::new(),
-            status: NodeStatus::Idle,
             bb,
             ports: Vec::new(),
             port_keys: Vec::new(),
+            port_cache: Box::default(),
             pre,
             post,
-            scripted,
+        });
+        self.built.push(Built {
             behavior: None,
+            scripted,
         });
         let Some(mi) = manifest else {
             let id = self.nodes[idx].type_id.clone();
@@ -917,8 +964,9 @@ impl Build<'_> {
         let n = &mut self.nodes[idx];
         n.children = children;
         n.ports = ports;
+        n.port_cache = n.ports.iter().map(|_| Default::default()).collect();
         n.port_keys = port_keys;
-        n.behavior = Some(behavior);
+        self.built[idx].behavior = Some(behavior);
         Ok(idx)
     }
 
@@ -1011,9 +1059,8 @@ impl Build<'_> {
         self.stack.push(id.to_owned());
         let child = self.node(&def.root, child_bb, &format!("{instance}/"))?;
         self.stack.pop();
-        let n = &mut self.nodes[idx];
-        n.children = vec![child];
-        n.behavior = Some(Box::new(SubTreeNode));
+        self.nodes[idx].children = vec![child];
+        self.built[idx].behavior = Some(Box::new(SubTreeNode));
         Ok(())
     }
 }
