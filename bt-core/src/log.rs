@@ -182,9 +182,9 @@ impl Tree {
             xml_escape(out, &n.name);
         }
         let _ = write!(out, "\" _uid=\"{}\"", n.uid);
-        for (decl, raw) in &n.ports {
-            let _ = write!(out, " {}=\"", decl.name);
-            xml_escape(out, raw);
+        for p in &n.ports {
+            let _ = write!(out, " {}=\"", p.decl.name);
+            xml_escape(out, &p.raw);
             out.push('"');
         }
         if n.kind == NodeKind::SubTree || n.children.is_empty() {

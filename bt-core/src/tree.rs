@@ -217,8 +217,36 @@ pub(crate) const POST_ON_FAILURE: usize = 1;
 pub(crate) const POST_POST: usize = 2;
 pub(crate) const POST_ON_HALTED: usize = 3;
 
-/// A node's port: its declaration, shared with the node type's manifest, and its raw text.
-pub(crate) type Port = (Arc<PortDecl>, String);
+/// A node's port: its declaration, shared with the node type's manifest, its raw text, the
+/// blackboard key it names, and where that entry was last found. One record per port, in one
+/// allocation per node: a port read touches one place.
+#[derive(Debug)]
+pub struct Port {
+    pub(crate) decl: Arc<PortDecl>,
+    pub(crate) raw: String,
+    /// The blackboard key it names (`{key}`, `{=}`), resolved at creation so that reads do
+    /// not parse the attribute on every tick (where in the raw text: an allocation per key
+    /// was one more heap object among those a tick walks).
+    pub(crate) key: Option<KeySpan>,
+    /// Where the entry it reads was last found: the one its key names, or for
+    /// [`Ctx::named_entry`] the one its literal text names.
+    pub(crate) cache: Cell<EntryCache>,
+}
+
+impl Port {
+    /// The port's declaration.
+    pub fn decl(&self) -> &PortDecl {
+        &self.decl
+    }
+    /// Its text: the attribute's value, or the declared default.
+    pub fn raw(&self) -> &str {
+        &self.raw
+    }
+}
+
+/// A node's pre and post scripts ([`PRE_FAILURE_IF`]…, [`POST_ON_SUCCESS`]…), boxed: most
+/// nodes have none, and their records stay small.
+pub(crate) type Scripts = Box<[[Option<Arc<Script>>; 4]; 2]>;
 
 /// What a tick reads of a node, apart from the rest ([`Node`]): 32 bytes, two nodes to a
 /// cache line, so that a tick over a large tree walks a compact array rather than records of
@@ -251,18 +279,9 @@ pub(crate) struct Node {
     pub kind: NodeKind,
     pub children: Vec<usize>,
     pub bb: BbId,
-    /// (port declaration, raw attribute text).
     pub ports: Vec<Port>,
-    /// For each port, the blackboard key it names (`{key}`, `{=}`), resolved at creation so
-    /// that reads do not parse the attribute on every tick.
-    /// (Where in the port's raw text: start and length; an allocation per key was one more
-    /// heap object among those a tick walks.)
-    pub port_keys: Vec<Option<KeySpan>>,
-    /// For each port, where the entry it reads was last found: the one its key names, or for
-    /// [`Ctx::named_entry`] the one its literal text names.
-    pub port_cache: Box<[Cell<EntryCache>]>,
-    pub pre: [Option<Arc<Script>>; 4],
-    pub post: [Option<Arc<Script>>; 4],
+    /// `[pre, post]`, when the node has any.
+    pub scripts: Option<Scripts>,
 }
 
 type Observer = Box<dyn FnMut(&Event<'_>) + Send>;
@@ -358,7 +377,11 @@ impl Core {
     #[inline(never)]
     fn check_pre(&mut self, idx: usize) -> Result<Option<NodeStatus>, TickError> {
         for which in 0..4 {
-            let Some(script) = self.nodes[idx].pre[which].clone() else {
+            let Some(script) = self.nodes[idx]
+                .scripts
+                .as_ref()
+                .and_then(|s| s[0][which].clone())
+            else {
                 continue;
             };
             let status = self.hot[idx].status;
@@ -395,7 +418,11 @@ impl Core {
             _ => None,
         };
         for w in which.into_iter().chain([POST_POST]) {
-            if let Some(s) = self.nodes[idx].post[w].clone() {
+            if let Some(s) = self.nodes[idx]
+                .scripts
+                .as_ref()
+                .and_then(|s| s[1][w].clone())
+            {
                 self.run_script(idx, s)?;
             }
         }
@@ -562,7 +589,11 @@ impl Core {
         }
         self.timers.retain(|(n, _)| *n != idx);
         self.set_status(idx, NodeStatus::Idle);
-        if let Some(s) = self.nodes[idx].post[POST_ON_HALTED].clone() {
+        if let Some(s) = self.nodes[idx]
+            .scripts
+            .as_ref()
+            .and_then(|s| s[1][POST_ON_HALTED].clone())
+        {
             self.run_script(idx, s)?;
         }
         Ok(())
@@ -713,7 +744,8 @@ impl Ctx<'_> {
     }
 
     fn port(&self, name: &str) -> Option<&Port> {
-        self.port_full(name).map(|(p, _)| p)
+        let i = self.port_index(name)?;
+        self.core.nodes[self.node].ports.get(i)
     }
 
     /// The index of this node's port `name`.
@@ -723,7 +755,7 @@ impl Ctx<'_> {
         let n = &self.core.nodes[self.node];
         n.ports
             .iter()
-            .position(|(d, _)| d.name.len() == name.len() && d.name == name)
+            .position(|p| p.decl.name.len() == name.len() && p.decl.name == name)
     }
 
     /// A port's declaration and raw text, and the blackboard key it names, if any.
@@ -735,20 +767,14 @@ impl Ctx<'_> {
 
     #[inline]
     fn port_at(&self, i: usize) -> (&Port, Option<&str>) {
-        let n = &self.core.nodes[self.node];
-        let port = &n.ports[i];
-        let key = n
-            .port_keys
-            .get(i)
-            .copied()
-            .flatten()
-            .and_then(|k| k.resolve(&port.0.name, &port.1));
+        let port = &self.core.nodes[self.node].ports[i];
+        let key = port.key.and_then(|k| k.resolve(&port.decl.name, &port.raw));
         (port, key)
     }
 
     /// The raw attribute text of a port (or its default).
     pub fn raw_port(&self, name: &str) -> Option<&str> {
-        self.port(name).map(|(_, raw)| raw.as_str())
+        self.port(name).map(|p| p.raw.as_str())
     }
 
     /// The blackboard key a port points to, if it is written `{key}` or `{=}`.
@@ -760,11 +786,11 @@ impl Ctx<'_> {
     #[inline]
     fn cached_value(&self, i: usize, key: &str) -> Option<Value> {
         let n = &self.core.nodes[self.node];
-        let cache = n.port_cache.get(i)?;
+        let port = n.ports.get(i)?;
         self.core
             .bbs
             .lock()
-            .get_cached(n.bb, key, cache)
+            .get_cached(n.bb, key, &port.cache)
             .and_then(|e| e.value.clone())
     }
 
@@ -774,7 +800,7 @@ impl Ctx<'_> {
         let Some(i) = self.port_index(name) else {
             return Err(self.error(&format!("port [{name}] is not declared")));
         };
-        let ((decl, raw), key) = self.port_at(i);
+        let (Port { decl, raw, .. }, key) = self.port_at(i);
         match key {
             Some(key) => match self.cached_value(i, key) {
                 None => Ok(None),
@@ -829,7 +855,7 @@ impl Ctx<'_> {
             return Err(self.error(&format!("port [{name}] is not declared")));
         };
         match self.port_at(i) {
-            ((_, raw), None) => Ok(self.cached_value(i, raw)),
+            (port, None) => Ok(self.cached_value(i, &port.raw)),
             (_, Some(_)) => self.entry_named_in(name),
         }
     }

@@ -16,9 +16,8 @@ use crate::value::{PortType, Value};
 pub struct BuildInfo<'a> {
     /// The node's name.
     pub name: &'a str,
-    /// Raw port texts (attribute or default), by port name.
-    /// (Declarations are shared with the node type's manifest, not copied per node.)
-    pub ports: &'a [(std::sync::Arc<PortDecl>, String)],
+    /// The node's ports: each one's declaration and raw text (attribute or default).
+    pub ports: &'a [crate::tree::Port],
     /// Number of children in the XML.
     pub children: usize,
     /// The factory's script nesting limit ([`crate::xml::Limits::max_script_depth`]).
@@ -35,8 +34,8 @@ impl BuildInfo<'_> {
     pub fn raw(&self, name: &str) -> Option<&str> {
         self.ports
             .iter()
-            .find(|(d, _)| d.name == name)
-            .map(|(_, r)| r.as_str())
+            .find(|p| p.decl.name == name)
+            .map(|p| p.raw.as_str())
     }
 }
 

@@ -15,7 +15,7 @@ use crate::nodes::{BuildInfo, NodeManifest, builtins};
 use crate::script::Script;
 use crate::status::NodeStatus;
 use crate::tree::{
-    Behavior, Core, Ctx, Hot, Node, NodeKind, PortDir, TickError, Tree, blackboard_key,
+    Behavior, Core, Ctx, Hot, Node, NodeKind, Port, PortDir, TickError, Tree, blackboard_key,
 };
 use crate::value::{PortType, Value, parse_as};
 pub use parse::{Element, Pos};
@@ -886,15 +886,16 @@ impl Build<'_> {
         }
         let kind = manifest.map_or(NodeKind::SubTree, |mi| self.factory.manifests[mi].kind);
         // Pre and post scripts are attributes with a leading `_`; most elements have none.
-        let (pre, post) = if el.attrs.iter().any(|(k, _)| k.starts_with('_')) {
-            (
+        let scripts = if el.attrs.iter().any(|(k, _)| k.starts_with('_')) {
+            let both = [
                 scripts(el, &PRE, limits.max_script_depth)?,
                 scripts(el, &POST, limits.max_script_depth)?,
-            )
+            ];
+            both.iter().flatten().any(Option::is_some).then(|| Box::new(both))
         } else {
-            Default::default()
+            None
         };
-        let scripted = pre.iter().chain(&post).any(Option::is_some);
+        let scripted = scripts.is_some();
         self.nodes.push(Node {
             uid,
             path,
@@ -904,10 +905,7 @@ impl Build<'_> {
             children: Vec::new(),
             bb,
             ports: Vec::new(),
-            port_keys: Vec::new(),
-            port_cache: Box::default(),
-            pre,
-            post,
+            scripts,
         });
         self.built.push(Built {
             behavior: None,
@@ -943,12 +941,13 @@ impl Build<'_> {
                     format!("port [{}] of <{}>: {e}", decl.name, el.name),
                 ));
             }
-            ports.push((Arc::clone(decl), raw));
+            ports.push(Port {
+                decl: Arc::clone(decl),
+                key: crate::tree::key_span(&raw),
+                raw,
+                cache: Default::default(),
+            });
         }
-        let port_keys = ports
-            .iter()
-            .map(|(_, raw)| crate::tree::key_span(raw))
-            .collect();
         let mut children = Vec::with_capacity(el.children.len());
         for c in &el.children {
             children.push(self.node(c, bb, prefix)?);
@@ -964,8 +963,6 @@ impl Build<'_> {
         let n = &mut self.nodes[idx];
         n.children = children;
         n.ports = ports;
-        n.port_cache = n.ports.iter().map(|_| Default::default()).collect();
-        n.port_keys = port_keys;
         self.built[idx].behavior = Some(behavior);
         Ok(idx)
     }
