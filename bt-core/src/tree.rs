@@ -270,7 +270,9 @@ pub(crate) const RESETS_CHILD: u8 = 2;
 /// scripts.
 pub(crate) struct Node {
     pub uid: u32,
-    pub path: String,
+    /// Its path: `Core::paths[path.0..path.0 + path.1]` (one string for all the tree's paths:
+    /// a `String` each was an allocation per node).
+    pub path: (u32, u32),
     /// Shared with the node type's manifest when the element has no `name` (most have none):
     /// no allocation of its own, which keeps the allocations a tick walks closer together.
     pub name: Arc<str>,
@@ -293,6 +295,8 @@ pub(crate) struct Core {
     pub hot: Vec<Hot>,
     /// Every node's children, node after node ([`Hot::first`]).
     pub kids: Vec<u32>,
+    /// Every node's path, node after node ([`Node::path`]).
+    pub paths: String,
     pub bbs: SharedBlackboards,
     pub wake_up: bool,
     pub observers: Vec<Observer>,
@@ -308,10 +312,18 @@ pub(crate) struct Core {
 }
 
 impl Core {
-    fn emit(&mut self, ev: Event<'_>) {
-        for o in &mut self.observers {
-            o(&ev);
-        }
+    /// Node `idx`'s uid and path, and the observers to tell about it.
+    fn for_event(&mut self, idx: usize) -> (u32, &str, &mut [Observer]) {
+        let n = &self.nodes[idx];
+        let (p, l) = n.path;
+        let path = self.paths.get(p as usize..(p + l) as usize).unwrap_or("");
+        (n.uid, path, &mut self.observers)
+    }
+
+    /// Node `idx`'s path.
+    pub fn path(&self, idx: usize) -> &str {
+        let (p, l) = self.nodes[idx].path;
+        self.paths.get(p as usize..(p + l) as usize).unwrap_or("")
     }
 
     #[inline]
@@ -331,30 +343,20 @@ impl Core {
     #[cold]
     #[inline(never)]
     fn status_event(&mut self, idx: usize, prev: NodeStatus, status: NodeStatus) {
-        let (uid, path) = (
-            self.nodes[idx].uid,
-            std::mem::take(&mut self.nodes[idx].path),
-        );
-        self.emit(Event::Status {
+        let (uid, path, observers) = self.for_event(idx);
+        let ev = Event::Status {
             uid,
-            path: &path,
+            path,
             prev,
             status,
-        });
-        self.nodes[idx].path = path;
+        };
+        observers.iter_mut().for_each(|o| o(&ev));
     }
 
     fn note(&mut self, idx: usize, text: &str) {
-        let (uid, path) = (
-            self.nodes[idx].uid,
-            std::mem::take(&mut self.nodes[idx].path),
-        );
-        self.emit(Event::Note {
-            uid,
-            path: &path,
-            text,
-        });
-        self.nodes[idx].path = path;
+        let (uid, path, observers) = self.for_event(idx);
+        let ev = Event::Note { uid, path, text };
+        observers.iter_mut().for_each(|o| o(&ev));
     }
 
     fn run_script(&mut self, idx: usize, which: Arc<Script>) -> Result<Option<Value>, TickError> {
@@ -370,7 +372,8 @@ impl Core {
         // BehaviorTree.CPP names the node by its full path (`Script::3`, `sub1/goal`).
         TickError(format!(
             "Exception in node '{}' [{}]: {msg}",
-            n.path, n.type_id
+            self.path(idx),
+            n.type_id
         ))
     }
 
@@ -432,16 +435,9 @@ impl Core {
     #[cold]
     #[inline(never)]
     fn ticked_event(&mut self, idx: usize, status: NodeStatus) {
-        let (uid, path) = (
-            self.nodes[idx].uid,
-            std::mem::take(&mut self.nodes[idx].path),
-        );
-        self.emit(Event::Ticked {
-            uid,
-            path: &path,
-            status,
-        });
-        self.nodes[idx].path = path;
+        let (uid, path, observers) = self.for_event(idx);
+        let ev = Event::Ticked { uid, path, status };
+        observers.iter_mut().for_each(|o| o(&ev));
     }
 
     /// The injected pre-tick callback (Groot2): a completed status replaces the tick. Out of
@@ -1085,7 +1081,13 @@ impl Tree {
             .zip(&self.core.hot)
             .map(|(n, h)| NodeInfo {
                 uid: n.uid,
-                path: &n.path,
+                path: {
+                    let (p, l) = n.path;
+                    self.core
+                        .paths
+                        .get(p as usize..(p + l) as usize)
+                        .unwrap_or("")
+                },
                 name: &n.name,
                 type_id: &n.type_id,
                 status: h.status,

@@ -18,7 +18,7 @@ use crate::tree::{
     Behavior, Core, Ctx, Hot, Node, NodeKind, Port, PortDir, TickError, Tree, blackboard_key,
 };
 use crate::value::{PortType, Value, parse_as};
-pub use parse::{Element, Pos};
+pub use parse::{Document, El, Element, Pos};
 
 /// An error while loading, validating or instantiating a tree.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -74,23 +74,24 @@ fn forbidden_char(name: &str) -> Option<char> {
         .map(char::from)
 }
 
-/// BehaviorTree.CPP's `validateModelName`.
-fn check_model_name(name: &str, pos: &Pos) -> Result<(), LoadError> {
+/// BehaviorTree.CPP's `validateModelName`. `pos` is where the name is, asked only for an
+/// error (a position clones the file's name).
+fn check_model_name(name: &str, pos: impl Fn() -> Pos) -> Result<(), LoadError> {
     if name.is_empty() {
         return Err(LoadError::at(
-            pos,
+            &pos(),
             "a model or node type name cannot be empty",
         ));
     }
     if name == "Root" || name == "root" {
         return Err(LoadError::at(
-            pos,
+            &pos(),
             "'Root' is a reserved name and cannot be used as a node type or tree ID",
         ));
     }
     if let Some(c) = forbidden_char(name) {
         return Err(LoadError::at(
-            pos,
+            &pos(),
             format!("the name '{name}' contains the forbidden character {c:?}"),
         ));
     }
@@ -168,7 +169,16 @@ fn canonical(path: &Path) -> PathBuf {
 
 struct TreeDef {
     id: String,
-    root: Element,
+    /// The document the tree was written in, shared by the trees it holds.
+    doc: Arc<Document>,
+    /// The tree's root node: an element of `doc`.
+    root: u32,
+}
+
+impl TreeDef {
+    fn root(&self) -> El<'_> {
+        self.doc.at(self.root)
+    }
 }
 
 /// The node registry and the loaded tree definitions.
@@ -356,20 +366,19 @@ impl Factory {
                 e.utf8_error().valid_up_to()
             ))
         })?;
-        self.load_text_inner(&text, path, top, seen)
+        self.load_doc(Document::parse_owned(text, path)?, path, top, seen)
     }
 
-    fn load_text_inner(
+    fn load_doc(
         &mut self,
-        text: &str,
+        doc: Document,
         path: &Path,
         top: bool,
         seen: &mut Includes,
     ) -> Result<(), LoadError> {
-        let root = parse::parse_document(text, path)?;
         let dir = path.parent().map(Path::to_owned).unwrap_or_default();
         seen.chain.push(canonical(path));
-        let r = self.load_root(root, top, Some(&dir), seen);
+        let r = self.load_root(Arc::new(doc), top, Some(&dir), seen);
         seen.chain.pop();
         r
     }
@@ -378,35 +387,34 @@ impl Factory {
     /// resolved against its folder.
     pub fn load_text_at(&mut self, text: &str, path: &Path) -> Result<(), LoadError> {
         let mut seen = Includes::default();
-        self.load_text_inner(text, path, true, &mut seen)
+        self.load_doc(Document::parse(text, path)?, path, true, &mut seen)
     }
 
     /// Loads XML text (includes are resolved against the working directory).
     pub fn load_text(&mut self, text: &str) -> Result<(), LoadError> {
-        let root = parse::parse_document(text, Path::new(""))?;
+        let doc = Document::parse(text, Path::new(""))?;
         let mut seen = Includes::default();
-        self.load_root(root, true, None, &mut seen)
+        self.load_root(Arc::new(doc), true, None, &mut seen)
     }
 
     /// The SubTree entries of a `<TreeNodesModel>`: their ports and defaults, which apply
     /// where the SubTree is used (BehaviorTree.CPP 4.10's `loadSubtreeModel`).
-    fn load_subtree_models(&mut self, models: &Element) -> Result<(), LoadError> {
-        for sub in models.children.iter().filter(|c| c.name == "SubTree") {
+    fn load_subtree_models(&mut self, models: El<'_>) -> Result<(), LoadError> {
+        for sub in models.children().filter(|c| c.tag() == "SubTree") {
             let Some(id) = sub.attr("ID") else {
                 return Err(LoadError::at(
-                    &sub.pos,
+                    &sub.pos(),
                     "Missing attribute 'ID' in SubTree element within TreeNodesModel",
                 ));
             };
             let ports = self.subtree_models.entry(id.to_owned()).or_default();
             for p in sub
-                .children
-                .iter()
-                .filter(|p| matches!(p.name.as_str(), "input_port" | "output_port" | "inout_port"))
+                .children()
+                .filter(|p| matches!(p.tag(), "input_port" | "output_port" | "inout_port"))
             {
                 let Some(name) = p.attr("name") else {
                     return Err(LoadError::at(
-                        &p.pos,
+                        &p.pos(),
                         "Missing attribute [name] in port (SubTree model)",
                     ));
                 };
@@ -426,24 +434,24 @@ impl Factory {
 
     fn load_root(
         &mut self,
-        root: Element,
+        doc: Arc<Document>,
         top: bool,
         dir: Option<&Path>,
         seen: &mut Includes,
     ) -> Result<(), LoadError> {
-        if root.name != "root" {
+        let root = doc.root();
+        if root.tag() != "root" {
             return Err(LoadError::at(
-                &root.pos,
-                format!("the root element must be <root>, found <{}>", root.name),
+                &root.pos(),
+                format!("the root element must be <root>, found <{}>", root.tag()),
             ));
         }
         if top && let Some(main) = root.attr("main_tree_to_execute") {
             self.main_tree = Some(main.to_owned());
         }
         let own_trees: Vec<String> = root
-            .children
-            .iter()
-            .filter(|c| c.name == "BehaviorTree")
+            .children()
+            .filter(|c| c.tag() == "BehaviorTree")
             .map(|c| c.attr("ID").unwrap_or("BehaviorTree_0").to_owned())
             .collect();
         if top {
@@ -453,17 +461,17 @@ impl Factory {
             };
         }
         let mut models = 0;
-        for child in root.children {
-            match child.name.as_str() {
+        for child in root.children() {
+            match child.tag() {
                 "include" => {
                     let Some(p) = child.attr("path") else {
-                        return Err(LoadError::at(&child.pos, "<include> needs a `path`"));
+                        return Err(LoadError::at(&child.pos(), "<include> needs a `path`"));
                     };
                     let full = dir.map_or_else(|| PathBuf::from(p), |d| d.join(p));
                     if let Some(chain) = seen.cycle(&full) {
                         // BehaviorTree.CPP 4.10 follows it until its stack overflows.
                         return Err(LoadError::at(
-                            &child.pos,
+                            &child.pos(),
                             format!("an include cycle: {chain}"),
                         ));
                     }
@@ -471,31 +479,28 @@ impl Factory {
                 }
                 "BehaviorTree" => {
                     if let Some(id) = child.attr("ID") {
-                        check_model_name(id, &child.pos)?;
+                        check_model_name(id, || child.pos())?;
                         if self.index.contains_key(id) || id == "SubTree" {
                             return Err(LoadError::at(
-                                &child.pos,
+                                &child.pos(),
                                 format!("the tree ID [{id}] is the name of a registered node type"),
                             ));
                         }
                     }
                     let id = child.attr("ID").unwrap_or("BehaviorTree_0").to_owned();
-                    if child.children.len() != 1 {
+                    if child.child_count() != 1 {
                         return Err(LoadError::at(
-                            &child.pos,
+                            &child.pos(),
                             format!(
                                 "<BehaviorTree ID=\"{id}\"> must have exactly one root node, found {}",
-                                child.children.len()
+                                child.child_count()
                             ),
                         ));
                     }
-                    self.validate(&child.children[0], 0)?;
-                    let mut root = child
-                        .children
-                        .into_iter()
-                        .next()
-                        .unwrap_or_else(|| unreachable!("checked: exactly one child"));
-                    normalize(&mut root);
+                    let Some(tree_root) = child.children().next() else {
+                        unreachable!("checked: exactly one child")
+                    };
+                    self.validate(tree_root, 0)?;
                     // A second tree with the same ID replaces the first, as in BehaviorTree.CPP
                     // (and goes last, as before: the order is the one `tree_ids` reports).
                     if let Some(old) = self.tree_index.remove(&id) {
@@ -505,21 +510,25 @@ impl Factory {
                         }
                     }
                     self.tree_index.insert(id.clone(), self.trees.len());
-                    self.trees.push(TreeDef { id, root });
+                    self.trees.push(TreeDef {
+                        id,
+                        doc: Arc::clone(&doc),
+                        root: tree_root.index(),
+                    });
                 }
                 "TreeNodesModel" => {
                     models += 1;
                     if models > 1 {
                         return Err(LoadError::at(
-                            &child.pos,
+                            &child.pos(),
                             "only one <TreeNodesModel> is supported",
                         ));
                     }
-                    self.load_subtree_models(&child)?;
+                    self.load_subtree_models(child)?;
                 }
                 other => {
                     return Err(LoadError::at(
-                        &child.pos,
+                        &child.pos(),
                         format!("unexpected element <{other}> inside <root>"),
                     ));
                 }
@@ -529,91 +538,91 @@ impl Factory {
     }
 
     /// Checks one node element and its subtree against the registry.
-    fn validate(&self, el: &Element, depth: usize) -> Result<(), LoadError> {
+    fn validate(&self, el: El<'_>, depth: usize) -> Result<(), LoadError> {
         if depth > parse::MAX_DEPTH {
-            return Err(LoadError::at(&el.pos, "the tree is nested too deeply"));
+            return Err(LoadError::at(&el.pos(), "the tree is nested too deeply"));
         }
-        for (k, v) in &el.attrs {
-            if let Some(i) = PRE.iter().chain(POST.iter()).position(|p| p == k) {
+        for (k, v) in el.attrs() {
+            if let Some(i) = PRE.iter().chain(POST.iter()).position(|p| *p == k) {
                 let _ = i;
                 Script::parse_with_depth(v, self.limits.max_script_depth).map_err(|e| {
-                    LoadError::at(&el.pos, format!("script in `{k}` of <{}>: {e}", el.name))
+                    LoadError::at(&el.pos(), format!("script in `{k}` of <{}>: {e}", el.tag()))
                 })?;
             }
         }
-        if el.name == "SubTree" {
+        if el.tag() == "SubTree" {
             let Some(id) = el.attr("ID") else {
-                return Err(LoadError::at(&el.pos, "<SubTree> needs an `ID`"));
+                return Err(LoadError::at(&el.pos(), "<SubTree> needs an `ID`"));
             };
-            if !el.children.is_empty() {
-                return Err(LoadError::at(&el.pos, "<SubTree> must not have children"));
+            if el.child_count() != 0 {
+                return Err(LoadError::at(&el.pos(), "<SubTree> must not have children"));
             }
-            check_model_name(id, &el.pos)?;
+            check_model_name(id, || el.pos())?;
             if self.index.contains_key(id) {
                 return Err(LoadError::at(
-                    &el.pos,
+                    &el.pos(),
                     format!("<SubTree ID=\"{id}\">: the ID is the name of a registered node type"),
                 ));
             }
             if let Some(v) = el.attr("_autoremap") {
                 crate::value::parse_bool(v).map_err(|e| {
-                    LoadError::at(&el.pos, format!("<SubTree ID=\"{id}\">: _autoremap: {e}"))
+                    LoadError::at(&el.pos(), format!("<SubTree ID=\"{id}\">: _autoremap: {e}"))
                 })?;
             }
             return Ok(());
         }
-        let type_name = if GENERIC.contains(&el.name.as_str()) {
+        let type_name = if GENERIC.contains(&el.tag()) {
             el.attr("ID").ok_or_else(|| {
                 LoadError::at(
-                    &el.pos,
-                    format!("the element <{}> must have the attribute [ID]", el.name),
+                    &el.pos(),
+                    format!("the element <{}> must have the attribute [ID]", el.tag()),
                 )
             })?
         } else {
-            check_model_name(&el.name, &el.pos)?;
+            check_model_name(el.tag(), || el.pos())?;
             if el.attr("ID").is_some() {
                 return Err(LoadError::at(
-                    &el.pos,
-                    format!("the attribute [ID] is not allowed in <{}>", el.name),
+                    &el.pos(),
+                    format!("the attribute [ID] is not allowed in <{}>", el.tag()),
                 ));
             }
-            el.name.as_str()
+            el.tag()
         };
         let Some(&mi) = self.index.get(type_name) else {
             return Err(LoadError::at(
-                &el.pos,
+                &el.pos(),
                 format!("unknown node type [{type_name}]"),
             ));
         };
         let m = &self.manifests[mi];
-        let n = el.children.len();
+        let n = el.child_count();
         match m.kind {
             NodeKind::Control if n == 0 => {
                 return Err(LoadError::at(
-                    &el.pos,
-                    format!("the control node <{}> needs at least one child", el.name),
+                    &el.pos(),
+                    format!("the control node <{}> needs at least one child", el.tag()),
                 ));
             }
             NodeKind::Decorator if n != 1 => {
                 return Err(LoadError::at(
-                    &el.pos,
+                    &el.pos(),
                     format!(
                         "the decorator <{}> needs exactly one child, found {n}",
-                        el.name
+                        el.tag()
                     ),
                 ));
             }
             NodeKind::Action | NodeKind::Condition if n != 0 => {
                 return Err(LoadError::at(
-                    &el.pos,
-                    format!("the leaf node <{}> must not have children", el.name),
+                    &el.pos(),
+                    format!("the leaf node <{}> must not have children", el.tag()),
                 ));
             }
             _ => {}
         }
         if type_name == "TryCatch" && n < 2 {
             return Err(LoadError::at(
-                &el.pos,
+                &el.pos(),
                 "TryCatch needs at least 2 children (the tries and the catch)",
             ));
         }
@@ -627,44 +636,44 @@ impl Factory {
                 "AsyncSequence",
             ];
             let mut asynchronous = 0;
-            for c in &el.children {
-                let kind = match self.index.get(&c.name) {
+            for c in el.children() {
+                let kind = match self.index.get(c.tag()) {
                     Some(&i) => Some(self.manifests[i].kind),
-                    None if c.name == "SubTree" => None,
+                    None if c.tag() == "SubTree" => None,
                     None => {
                         return Err(LoadError::at(
-                            &c.pos,
-                            format!("unknown node type [{}] in a ReactiveSequence", c.name),
+                            &c.pos(),
+                            format!("unknown node type [{}] in a ReactiveSequence", c.tag()),
                         ));
                     }
                 };
-                if kind == Some(NodeKind::Control) && ASYNC.contains(&c.name.as_str()) {
+                if kind == Some(NodeKind::Control) && ASYNC.contains(&c.tag()) {
                     asynchronous += 1;
                     if asynchronous > 1 {
                         return Err(LoadError::at(
-                            &el.pos,
+                            &el.pos(),
                             "a ReactiveSequence cannot have more than one asynchronous child",
                         ));
                     }
                 }
             }
         }
-        for (k, _) in &el.attrs {
-            let known = !is_port_name(k)
-                || IGNORED.contains(&k.as_str())
-                || m.ports.iter().any(|p| p.name == *k);
+        for (k, _) in el.attrs() {
+            let known =
+                !is_port_name(k) || IGNORED.contains(&k) || m.ports.iter().any(|p| p.name == k);
             if !known {
                 return Err(LoadError::at(
-                    &el.pos,
+                    &el.pos(),
                     format!(
                         "a port with name [{k}] is found in the XML (<{}>, line {}) but not in \
                          the providedPorts() of its registered node type.",
-                        el.name, el.pos.line
+                        el.tag(),
+                        el.pos().line
                     ),
                 ));
             }
         }
-        for c in &el.children {
+        for c in el.children() {
             self.validate(c, depth + 1)?;
         }
         Ok(())
@@ -686,10 +695,18 @@ impl Factory {
                 )));
             }
         };
+        let def = self
+            .tree_index
+            .get(&id)
+            .and_then(|&i| self.trees.get(i))
+            .ok_or_else(|| LoadError::plain(format!("no tree with ID [{id}] is loaded")))?;
+        // At least the root tree's nodes; SubTrees add theirs.
+        let size = def.root().subtree_len();
         let mut b = Build {
             factory: self,
-            nodes: Vec::new(),
-            built: Vec::new(),
+            nodes: Vec::with_capacity(size),
+            built: Vec::with_capacity(size),
+            paths: String::new(),
             bbs: {
                 let mut bbs = Blackboards::default();
                 bbs.set_max_string_bytes(self.limits.max_string_bytes);
@@ -700,20 +717,16 @@ impl Factory {
             subtree_paths: rustc_hash::FxHashSet::default(),
             node_bytes: 0,
         };
-        let def = self
-            .tree_index
-            .get(&id)
-            .and_then(|&i| self.trees.get(i))
-            .ok_or_else(|| LoadError::plain(format!("no tree with ID [{id}] is loaded")))?;
         let bb = b.bbs.add(&id, None, false);
         b.stack.push(id.clone());
-        b.node(&def.root, bb, "")?;
+        b.node(def.root(), bb, "")?;
         let (hot, kids) = hot_records(&b.nodes, b.built)?;
         Ok(Tree {
             core: Core {
                 nodes: b.nodes,
                 hot,
                 kids,
+                paths: b.paths,
                 bbs: crate::blackboard::SharedBlackboards::new(b.bbs),
                 wake_up: false,
                 observers: Vec::new(),
@@ -769,6 +782,8 @@ struct Build<'f> {
     nodes: Vec<Node>,
     /// Beside `nodes`.
     built: Vec<Built>,
+    /// The nodes' paths, one after the other ([`Node::path`]).
+    paths: String,
     bbs: Blackboards,
     stack: Vec<String>,
     /// Nesting of the node being built, through SubTrees.
@@ -780,21 +795,8 @@ struct Build<'f> {
     node_bytes: usize,
 }
 
-/// Rewrites the generic form `<Action ID="X" …/>` (and Condition, Control, Decorator) as
-/// `<X …/>`, in the whole subtree. Its depth was bounded when it was parsed.
-fn normalize(el: &mut Element) {
-    if GENERIC.contains(&el.name.as_str())
-        && let Some(i) = el.attrs.iter().position(|(k, _)| k == "ID")
-    {
-        el.name = el.attrs.remove(i).1;
-    }
-    for c in &mut el.children {
-        normalize(c);
-    }
-}
-
 fn scripts(
-    el: &Element,
+    el: El<'_>,
     names: &[&str; 4],
     max_depth: usize,
 ) -> Result<[Option<Arc<Script>>; 4], LoadError> {
@@ -802,7 +804,8 @@ fn scripts(
     for (i, n) in names.iter().enumerate() {
         if let Some(src) = el.attr(n) {
             out[i] = Some(Arc::new(
-                Script::parse_with_depth(src, max_depth).map_err(|e| LoadError::at(&el.pos, e))?,
+                Script::parse_with_depth(src, max_depth)
+                    .map_err(|e| LoadError::at(&el.pos(), e))?,
             ));
         }
     }
@@ -810,18 +813,18 @@ fn scripts(
 }
 
 impl Build<'_> {
-    fn node(&mut self, el: &Element, bb: BbId, prefix: &str) -> Result<usize, LoadError> {
+    fn node(&mut self, el: El<'_>, bb: BbId, prefix: &str) -> Result<usize, LoadError> {
         self.depth += 1;
         let r = self.node_inner(el, bb, prefix);
         self.depth -= 1;
         r
     }
 
-    fn node_inner(&mut self, el: &Element, bb: BbId, prefix: &str) -> Result<usize, LoadError> {
+    fn node_inner(&mut self, el: El<'_>, bb: BbId, prefix: &str) -> Result<usize, LoadError> {
         let limits = self.factory.limits;
         if self.nodes.len() >= limits.max_nodes {
             return Err(LoadError::at(
-                &el.pos,
+                &el.pos(),
                 format!(
                     "the tree would have more than {} nodes (Factory::set_limits raises the limit; --max-nodes on the command line)",
                     limits.max_nodes
@@ -831,17 +834,16 @@ impl Build<'_> {
         // The node's record, its strings (name, path and type, about three times the element's
         // attribute text at most) and its ports' texts.
         self.node_bytes += std::mem::size_of::<Node>()
-            + el.attrs
-                .iter()
+            + el.attrs()
                 .map(|(k, v)| {
                     3 * (k.len() + v.len()) + std::mem::size_of::<(Arc<crate::PortDecl>, String)>()
                 })
                 .sum::<usize>()
             + prefix.len()
-            + 2 * el.name.len();
+            + 2 * el.name().len();
         if self.node_bytes > limits.max_node_bytes {
             return Err(LoadError::at(
-                &el.pos,
+                &el.pos(),
                 format!(
                     "the tree's nodes would take more than {} MiB (after {} nodes; Factory::set_limits raises the limit)",
                     limits.max_node_bytes >> 20,
@@ -851,7 +853,7 @@ impl Build<'_> {
         }
         if self.depth > limits.max_depth {
             return Err(LoadError::at(
-                &el.pos,
+                &el.pos(),
                 format!(
                     "the tree, with its SubTrees, nests deeper than {} levels (through {})",
                     limits.max_depth,
@@ -861,12 +863,12 @@ impl Build<'_> {
         }
         let idx = self.nodes.len();
         let uid = u32::try_from(idx + 1)
-            .map_err(|_| LoadError::at(&el.pos, "the tree has too many nodes"))?;
-        let is_subtree = el.name == "SubTree";
+            .map_err(|_| LoadError::at(&el.pos(), "the tree has too many nodes"))?;
+        let is_subtree = el.name() == "SubTree";
         let manifest = if is_subtree {
             None
         } else {
-            Some(self.factory.index[&el.name])
+            Some(self.factory.index[el.name()])
         };
         let type_id: Arc<str> = match manifest {
             Some(mi) => Arc::clone(&self.factory.id_arcs[mi]),
@@ -877,21 +879,28 @@ impl Build<'_> {
             _ => Arc::clone(&type_id),
         };
         // `prefix` `name` [`::` uid], written without `format!`: this runs for every node.
-        let mut path = String::with_capacity(prefix.len() + name.len() + 12);
-        path.push_str(prefix);
-        path.push_str(&name);
+        let start = self.paths.len();
+        self.paths.push_str(prefix);
+        self.paths.push_str(&name);
         if name == type_id {
-            path.push_str("::");
-            push_u32(&mut path, uid);
+            self.paths.push_str("::");
+            push_u32(&mut self.paths, uid);
         }
+        let path = u32::try_from(start)
+            .ok()
+            .zip(u32::try_from(self.paths.len() - start).ok())
+            .ok_or_else(|| LoadError::at(&el.pos(), "the tree's paths exceed 4 GiB"))?;
         let kind = manifest.map_or(NodeKind::SubTree, |mi| self.factory.manifests[mi].kind);
         // Pre and post scripts are attributes with a leading `_`; most elements have none.
-        let scripts = if el.attrs.iter().any(|(k, _)| k.starts_with('_')) {
+        let scripts = if el.attrs().any(|(k, _)| k.starts_with('_')) {
             let both = [
                 scripts(el, &PRE, limits.max_script_depth)?,
                 scripts(el, &POST, limits.max_script_depth)?,
             ];
-            both.iter().flatten().any(Option::is_some).then(|| Box::new(both))
+            both.iter()
+                .flatten()
+                .any(Option::is_some)
+                .then(|| Box::new(both))
         } else {
             None
         };
@@ -928,7 +937,7 @@ impl Build<'_> {
             if let Some(key) = blackboard_key(&decl.name, &raw) {
                 self.bbs
                     .create_for_port(bb, key, decl.ty)
-                    .map_err(|e| LoadError::at(&el.pos, e))?;
+                    .map_err(|e| LoadError::at(&el.pos(), e))?;
             } else if decl.dir != PortDir::Output
                 && !matches!(
                     decl.ty,
@@ -937,8 +946,8 @@ impl Build<'_> {
                 && let Err(e) = parse_as(decl.ty, &raw)
             {
                 return Err(LoadError::at(
-                    &el.pos,
-                    format!("port [{}] of <{}>: {e}", decl.name, el.name),
+                    &el.pos(),
+                    format!("port [{}] of <{}>: {e}", decl.name, el.name()),
                 ));
             }
             ports.push(Port {
@@ -948,8 +957,8 @@ impl Build<'_> {
                 cache: Default::default(),
             });
         }
-        let mut children = Vec::with_capacity(el.children.len());
-        for c in &el.children {
+        let mut children = Vec::with_capacity(el.child_count());
+        for c in el.children() {
             children.push(self.node(c, bb, prefix)?);
         }
         let info = BuildInfo {
@@ -959,7 +968,7 @@ impl Build<'_> {
             script_depth: limits.max_script_depth,
         };
         let behavior = (m.builder)(&info)
-            .map_err(|e| LoadError::at(&el.pos, format!("<{}>: {e}", el.name)))?;
+            .map_err(|e| LoadError::at(&el.pos(), format!("<{}>: {e}", el.name())))?;
         let n = &mut self.nodes[idx];
         n.children = children;
         n.ports = ports;
@@ -969,7 +978,7 @@ impl Build<'_> {
 
     fn subtree(
         &mut self,
-        el: &Element,
+        el: El<'_>,
         idx: usize,
         bb: BbId,
         prefix: &str,
@@ -977,7 +986,7 @@ impl Build<'_> {
     ) -> Result<(), LoadError> {
         if self.stack.len() > self.factory.limits.max_subtree_depth {
             return Err(LoadError::at(
-                &el.pos,
+                &el.pos(),
                 format!(
                     "SubTrees nest deeper than {} levels (Factory::set_limits raises the limit)",
                     self.factory.limits.max_subtree_depth
@@ -986,7 +995,7 @@ impl Build<'_> {
         }
         if self.stack.iter().any(|s| s == id) {
             return Err(LoadError::at(
-                &el.pos,
+                &el.pos(),
                 format!(
                     "the SubTree [{id}] includes itself (a cycle through {})",
                     self.stack.join(" → ")
@@ -998,14 +1007,14 @@ impl Build<'_> {
             .tree_index
             .get(id)
             .and_then(|&i| self.factory.trees.get(i))
-            .ok_or_else(|| LoadError::at(&el.pos, format!("no tree with ID [{id}] is loaded")))?;
+            .ok_or_else(|| LoadError::at(&el.pos(), format!("no tree with ID [{id}] is loaded")))?;
         let instance = match el.attr("name") {
             Some(n) => format!("{prefix}{n}"),
             None => format!("{prefix}{id}::{}", self.nodes[idx].uid),
         };
         if !self.subtree_paths.insert(instance.clone()) {
             return Err(LoadError::at(
-                &el.pos,
+                &el.pos(),
                 format!(
                     "Duplicate SubTree path detected: '{instance}': two SubTrees with the same `name` under one parent; give them different names, or none (a path is then made from the ID)"
                 ),
@@ -1015,14 +1024,12 @@ impl Build<'_> {
             .attr("_autoremap")
             .map(crate::value::parse_bool)
             .transpose()
-            .map_err(|e| LoadError::at(&el.pos, format!("_autoremap: {e}")))?
+            .map_err(|e| LoadError::at(&el.pos(), format!("_autoremap: {e}")))?
             .unwrap_or(false);
         let child_bb = self.bbs.add(&instance, Some(bb), autoremap);
         let mut remapping: Vec<(&str, &str)> = el
-            .attrs
-            .iter()
-            .filter(|(k, _)| !(k == "ID" || k == "name" || k.starts_with('_')))
-            .map(|(k, v)| (k.as_str(), v.as_str()))
+            .attrs()
+            .filter(|(k, _)| !(*k == "ID" || *k == "name" || k.starts_with('_')))
             .collect();
         // The SubTree's model: a port the XML does not remap takes its default, and one with
         // no default must be remapped (unless the SubTree remaps everything by itself).
@@ -1035,7 +1042,7 @@ impl Build<'_> {
                     Some(d) => remapping.push((port, d)),
                     None => {
                         return Err(LoadError::at(
-                            &el.pos,
+                            &el.pos(),
                             format!(
                                 "In the <TreeNodesModel> the <Subtree ID=\"{id}\"> is defining a mandatory port called [{port}], but you are not remapping it"
                             ),
@@ -1050,11 +1057,11 @@ impl Build<'_> {
                 None => self
                     .bbs
                     .set_own(child_bb, k, literal_value(v))
-                    .map_err(|e| LoadError::at(&el.pos, e))?,
+                    .map_err(|e| LoadError::at(&el.pos(), e))?,
             }
         }
         self.stack.push(id.to_owned());
-        let child = self.node(&def.root, child_bb, &format!("{instance}/"))?;
+        let child = self.node(def.root(), child_bb, &format!("{instance}/"))?;
         self.stack.pop();
         self.nodes[idx].children = vec![child];
         self.built[idx].behavior = Some(Box::new(SubTreeNode));
@@ -1074,8 +1081,7 @@ fn push_u32(s: &mut String, mut n: u32) {
             break;
         }
     }
-    // Digits only: always UTF-8.
-    s.push_str(std::str::from_utf8(&buf[i..]).unwrap_or_default());
+    s.extend(buf[i..].iter().map(|&d| char::from(d)));
 }
 
 /// A literal SubTree port value: a complete integer or number is stored as one, anything else

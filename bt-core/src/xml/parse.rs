@@ -1,7 +1,14 @@
-//! Stage 1: XML text → an element tree with file, line and column (quick-xml, which reports
-//! byte offsets only; line and column are computed here).
+//! Stage 1: XML text → a document of elements with file, line and column (quick-xml, which
+//! reports byte offsets only; line and column are computed here).
+//!
+//! The loader reads a [`Document`]: the text, kept whole, and every element and attribute in
+//! flat arrays, names and values as ranges of the text. Loading allocates per array rather
+//! than per element, name, key and value (those allocations were most of what loading a tree
+//! cost). [`parse_document`] still gives an owned [`Element`] tree, for callers that want one.
 
+use std::borrow::Cow;
 use std::path::Path;
+use std::sync::Arc;
 
 use quick_xml::events::{BytesStart, Event};
 use quick_xml::reader::Reader;
@@ -12,8 +19,424 @@ use super::LoadError;
 pub const MAX_DEPTH: usize = 256;
 /// Largest accepted attribute value, in bytes.
 pub const MAX_ATTRIBUTE: usize = 1 << 20;
+/// Largest accepted document, in bytes: positions inside it are `u32`.
+pub const MAX_DOCUMENT: usize = u32::MAX as usize;
 
-/// One XML element.
+/// A range of a document's text or, for an attribute value that entities or whitespace
+/// normalisation changed, of its side buffer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Span {
+    start: u32,
+    len: u32,
+    /// In [`Document::extra`] rather than the text.
+    extra: bool,
+}
+
+/// No element (a child or sibling link).
+const NONE: u32 = u32::MAX;
+
+#[derive(Debug, Clone)]
+struct ElemRec {
+    /// The tag as written.
+    tag: Span,
+    /// The node type the element names: its tag, or for BehaviorTree.CPP's generic form
+    /// (`<Action ID="X"/>`, also Condition, Control, Decorator) its `ID`.
+    name: Span,
+    /// Its attributes: `Document::attrs[first_attr..first_attr + n_attrs]`.
+    first_attr: u32,
+    n_attrs: u32,
+    /// Its children in order: the first, then each one's `next`.
+    first_child: u32,
+    last_child: u32,
+    next: u32,
+    n_children: u32,
+    /// One past its last descendant: elements are numbered in document order, so an
+    /// element's subtree is `id..end`.
+    end: u32,
+    /// Where it starts, in bytes: its line and column are counted when asked for (an error),
+    /// not for every element.
+    offset: u32,
+}
+
+/// A parsed XML document: its text and its elements, which are read through [`El`].
+///
+/// ```
+/// let doc = bt_core::xml::parse::Document::parse(
+///     r#"<root><Action ID="Open" door="1"/><Sequence/></root>"#,
+///     std::path::Path::new(""),
+/// )?;
+/// let kids: Vec<_> = doc.root().children().collect();
+/// assert_eq!((kids[0].tag(), kids[0].name(), kids[0].attr("door")), ("Action", "Open", Some("1")));
+/// assert_eq!(kids[1].pos().col, 35);
+/// # Ok::<(), bt_core::LoadError>(())
+/// ```
+#[derive(Debug, Clone)]
+pub struct Document {
+    text: String,
+    /// Attribute values that differ from their text (entities, normalised whitespace).
+    extra: String,
+    file: Arc<Path>,
+    elements: Vec<ElemRec>,
+    attrs: Vec<(Span, Span)>,
+    /// The root element (the last at the top level, should there be more than one).
+    root: u32,
+}
+
+impl Document {
+    /// Parses `text`; errors name `file`.
+    pub fn parse(text: &str, file: &Path) -> Result<Self, LoadError> {
+        Self::parse_owned(text.to_owned(), file)
+    }
+
+    /// Parses `text` and keeps it.
+    pub fn parse_owned(text: String, file: &Path) -> Result<Self, LoadError> {
+        let mut doc = Document {
+            text: String::new(),
+            extra: String::new(),
+            file: Arc::from(file),
+            elements: Vec::new(),
+            attrs: Vec::new(),
+            root: 0,
+        };
+        if text.len() > MAX_DOCUMENT {
+            return Err(LoadError::at(
+                &pos_at(&text, &Arc::from(file), 0),
+                format!("the document is larger than {MAX_DOCUMENT} bytes"),
+            ));
+        }
+        doc.read(&text)?;
+        doc.text = text;
+        Ok(doc)
+    }
+
+    /// The root element.
+    pub fn root(&self) -> El<'_> {
+        El {
+            doc: self,
+            id: self.root,
+        }
+    }
+
+    /// Element `id` ([`El::index`]).
+    pub(crate) fn at(&self, id: u32) -> El<'_> {
+        El { doc: self, id }
+    }
+
+    /// The file the document was read from (empty for text given directly).
+    pub fn file(&self) -> &Path {
+        &self.file
+    }
+
+    fn str(&self, s: Span) -> &str {
+        let src = if s.extra { &self.extra } else { &self.text };
+        src.get(s.start as usize..(s.start + s.len) as usize)
+            .unwrap_or("")
+    }
+
+    /// `part`'s range in `text`, which quick-xml hands out slices of when it reads in place;
+    /// a copy in `extra` if it is not one.
+    fn span(&mut self, text: &str, part: &str) -> Span {
+        let (base, at) = (text.as_ptr() as usize, part.as_ptr() as usize);
+        if at >= base && at + part.len() <= base + text.len() {
+            // Within a document of at most MAX_DOCUMENT bytes.
+            return Span {
+                start: (at - base) as u32,
+                len: part.len() as u32,
+                extra: false,
+            };
+        }
+        self.extra_span(part)
+    }
+
+    fn extra_span(&mut self, part: &str) -> Span {
+        let start = self.extra.len();
+        self.extra.push_str(part);
+        Span {
+            start: start as u32,
+            len: part.len() as u32,
+            extra: true,
+        }
+    }
+
+    /// Adds the element that `e` starts, at byte `start`, with no children yet.
+    fn element(
+        &mut self,
+        text: &str,
+        file: &Arc<Path>,
+        start: usize,
+        e: &BytesStart<'_>,
+    ) -> Result<u32, LoadError> {
+        let pos = || pos_at(text, file, start);
+        let name = e.name();
+        let name = name.as_ref();
+        let tag = self.span(text, name);
+        let first_attr = self.attrs.len() as u32;
+        let mut id = None;
+        for a in e.attributes() {
+            let a = a.map_err(|err| {
+                LoadError::at(&pos(), format!("bad attribute in <{name}>: {err}"))
+            })?;
+            let key = a.key.as_ref();
+            let value = a
+                .normalized_value(quick_xml::XmlVersion::Implicit1_0)
+                .map_err(|err| {
+                    LoadError::at(&pos(), format!("attribute `{key}` of <{name}>: {err}"))
+                })?;
+            if value.len() > MAX_ATTRIBUTE {
+                return Err(LoadError::at(
+                    &pos(),
+                    format!("attribute `{key}` of <{name}> is longer than {MAX_ATTRIBUTE} bytes"),
+                ));
+            }
+            let k = self.span(text, key);
+            let v = match &value {
+                Cow::Borrowed(v) => self.span(text, v),
+                Cow::Owned(v) => self.extra_span(v),
+            };
+            if key == "ID" && id.is_none() {
+                id = Some(v);
+            }
+            self.attrs.push((k, v));
+        }
+        let generic = super::GENERIC.contains(&name);
+        self.elements.push(ElemRec {
+            tag,
+            name: match id {
+                Some(id) if generic => id,
+                _ => tag,
+            },
+            first_attr,
+            n_attrs: self.attrs.len() as u32 - first_attr,
+            first_child: NONE,
+            last_child: NONE,
+            next: NONE,
+            n_children: 0,
+            end: self.elements.len() as u32 + 1,
+            // Within a document of at most MAX_DOCUMENT bytes.
+            offset: start as u32,
+        });
+        Ok(self.elements.len() as u32 - 1)
+    }
+
+    /// Makes `child` the last child of `parent`.
+    fn adopt(&mut self, parent: u32, child: u32) {
+        let p = &mut self.elements[parent as usize];
+        let last = std::mem::replace(&mut p.last_child, child);
+        p.n_children += 1;
+        if last == NONE {
+            p.first_child = child;
+        } else {
+            self.elements[last as usize].next = child;
+        }
+    }
+
+    fn read(&mut self, text: &str) -> Result<(), LoadError> {
+        let file = self.file.clone();
+        let mut reader = Reader::from_str(text);
+        reader.config_mut().check_end_names = true;
+        // Indentation is ignored anyway: not made into events at all.
+        reader.config_mut().trim_text(true);
+        let mut stack: Vec<u32> = Vec::new();
+        let mut root: Option<u32> = None;
+        let mut place = |doc: &mut Self, stack: &[u32], el: u32| match stack.last() {
+            Some(&parent) => doc.adopt(parent, el),
+            None => root = Some(el),
+        };
+        loop {
+            let before = reader.buffer_position() as usize;
+            let ev = reader.read_event().map_err(|e| {
+                let at = pos_at(text, &file, reader.error_position() as usize);
+                LoadError::at(&at, format!("Error parsing the XML: {e}"))
+            })?;
+            // The event's first byte: indentation before it is consumed with it.
+            let start = before
+                + text.as_bytes()[before.min(text.len())..]
+                    .iter()
+                    .take_while(|c| matches!(c, b' ' | b'\t' | b'\r' | b'\n'))
+                    .count();
+            match ev {
+                Event::Start(e) => {
+                    if stack.len() >= MAX_DEPTH {
+                        let at = pos_at(text, &file, start);
+                        return Err(LoadError::at(
+                            &at,
+                            format!("elements are nested deeper than {MAX_DEPTH} levels"),
+                        ));
+                    }
+                    let el = self.element(text, &file, start, &e)?;
+                    place(self, &stack, el);
+                    stack.push(el);
+                }
+                Event::Empty(e) => {
+                    let el = self.element(text, &file, start, &e)?;
+                    place(self, &stack, el);
+                }
+                Event::End(_) => {
+                    let Some(el) = stack.pop() else {
+                        return Err(LoadError::at(
+                            &pos_at(text, &file, start),
+                            "unexpected end tag",
+                        ));
+                    };
+                    self.elements[el as usize].end = self.elements.len() as u32;
+                }
+                Event::Eof => break,
+                // Inside the root, text (the indentation) is ignored: decoded only outside it.
+                Event::Text(t) if stack.is_empty() && !t.chars().all(char::is_whitespace) => {
+                    return Err(LoadError::at(
+                        &pos_at(text, &file, start),
+                        "text outside the root element",
+                    ));
+                }
+                _ => {}
+            }
+        }
+        if let Some(&open) = stack.last() {
+            let r = &self.elements[open as usize];
+            return Err(LoadError::at(
+                &pos_at(text, &file, r.offset as usize),
+                format!(
+                    "Error parsing the XML: <{}> is never closed",
+                    self.str_in(text, r.tag)
+                ),
+            ));
+        }
+        match root {
+            Some(r) => {
+                self.root = r;
+                Ok(())
+            }
+            None => Err(LoadError::at(
+                &pos_at(text, &file, 0),
+                "the document has no root element",
+            )),
+        }
+    }
+
+    /// [`Document::str`] before the text is stored.
+    fn str_in<'t>(&'t self, text: &'t str, s: Span) -> &'t str {
+        let src = if s.extra { &self.extra } else { text };
+        src.get(s.start as usize..(s.start + s.len) as usize)
+            .unwrap_or("")
+    }
+}
+
+/// One element of a [`Document`].
+#[derive(Debug, Clone, Copy)]
+pub struct El<'d> {
+    doc: &'d Document,
+    id: u32,
+}
+
+impl<'d> El<'d> {
+    fn rec(&self) -> &'d ElemRec {
+        &self.doc.elements[self.id as usize]
+    }
+
+    /// Its index in the document, for [`Document::at`].
+    pub(crate) fn index(&self) -> u32 {
+        self.id
+    }
+
+    /// The tag, as written.
+    pub fn tag(&self) -> &'d str {
+        self.doc.str(self.rec().tag)
+    }
+
+    /// The node type the element names: the tag, or for BehaviorTree.CPP's generic form
+    /// (`<Action ID="X"/>`, `<Condition>`, `<Control>`, `<Decorator>`) its `ID`.
+    pub fn name(&self) -> &'d str {
+        self.doc.str(self.rec().name)
+    }
+
+    /// Its attributes in document order, unescaped.
+    pub fn attrs(&self) -> impl ExactSizeIterator<Item = (&'d str, &'d str)> + 'd {
+        let r = self.rec();
+        let doc = self.doc;
+        doc.attrs[r.first_attr as usize..(r.first_attr + r.n_attrs) as usize]
+            .iter()
+            .map(move |&(k, v)| (doc.str(k), doc.str(v)))
+    }
+
+    /// An attribute's value.
+    pub fn attr(&self, key: &str) -> Option<&'d str> {
+        let r = self.rec();
+        let doc = self.doc;
+        doc.attrs[r.first_attr as usize..(r.first_attr + r.n_attrs) as usize]
+            .iter()
+            .find(|(k, _)| k.len as usize == key.len() && doc.str(*k) == key)
+            .map(|&(_, v)| doc.str(v))
+    }
+
+    /// Its children, in order.
+    pub fn children(&self) -> Children<'d> {
+        let r = self.rec();
+        Children {
+            doc: self.doc,
+            next: r.first_child,
+            left: r.n_children as usize,
+        }
+    }
+
+    /// How many elements its subtree has, itself included.
+    pub fn subtree_len(&self) -> usize {
+        (self.rec().end - self.id) as usize
+    }
+
+    /// How many children it has.
+    pub fn child_count(&self) -> usize {
+        self.rec().n_children as usize
+    }
+
+    /// Where it starts.
+    pub fn pos(&self) -> Pos {
+        pos_at(&self.doc.text, &self.doc.file, self.rec().offset as usize)
+    }
+
+    /// A copy as an owned [`Element`] tree.
+    pub fn to_element(&self) -> Element {
+        Element {
+            name: self.tag().to_owned(),
+            attrs: self
+                .attrs()
+                .map(|(k, v)| (k.to_owned(), v.to_owned()))
+                .collect(),
+            children: self.children().map(|c| c.to_element()).collect(),
+            pos: self.pos(),
+        }
+    }
+}
+
+/// The children of an [`El`], in order.
+#[derive(Debug, Clone)]
+pub struct Children<'d> {
+    doc: &'d Document,
+    next: u32,
+    left: usize,
+}
+
+impl<'d> Iterator for Children<'d> {
+    type Item = El<'d>;
+    fn next(&mut self) -> Option<El<'d>> {
+        if self.next == NONE {
+            return None;
+        }
+        let el = El {
+            doc: self.doc,
+            id: self.next,
+        };
+        self.next = el.rec().next;
+        self.left -= 1;
+        Some(el)
+    }
+    fn size_hint(&self) -> (usize, Option<usize>) {
+        (self.left, Some(self.left))
+    }
+}
+
+impl ExactSizeIterator for Children<'_> {}
+
+/// One XML element, owned.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Element {
     /// Tag name.
@@ -40,7 +463,7 @@ impl Element {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Pos {
     /// The file (empty for text given directly), shared by every position in it.
-    pub file: std::sync::Arc<Path>,
+    pub file: Arc<Path>,
     /// 1-based line.
     pub line: usize,
     /// 1-based column (in characters).
@@ -57,140 +480,25 @@ impl std::fmt::Display for Pos {
     }
 }
 
-/// Turns byte offsets into line and column. Offsets arrive in increasing order while parsing,
-/// so the scan resumes where it stopped: loading stays linear in the file size.
-struct Lines<'a> {
-    text: &'a str,
-    file: std::sync::Arc<Path>,
-    offset: usize,
-    line: usize,
-    col: usize,
-}
-
-impl<'a> Lines<'a> {
-    fn new(text: &'a str, file: &Path) -> Self {
-        Self {
-            text,
-            file: std::sync::Arc::from(file),
-            offset: 0,
-            line: 1,
-            col: 1,
-        }
-    }
-
-    fn pos(&mut self, offset: usize) -> Pos {
-        let offset = offset.min(self.text.len());
-        if offset < self.offset {
-            (self.offset, self.line, self.col) = (0, 1, 1);
-        }
-        for c in &self.text.as_bytes()[self.offset..offset] {
-            if *c == b'\n' {
-                self.line += 1;
-                self.col = 1;
-            } else if c & 0xC0 != 0x80 {
-                // Count characters, not UTF-8 continuation bytes.
-                self.col += 1;
-            }
-        }
-        self.offset = offset;
-        Pos {
-            file: self.file.clone(),
-            line: self.line,
-            col: self.col,
-        }
+/// The position of byte `offset` of `text`: 1-based line, and column in characters.
+fn pos_at(text: &str, file: &Arc<Path>, offset: usize) -> Pos {
+    let before = text.as_bytes().get(..offset).unwrap_or(text.as_bytes());
+    let line_start = before
+        .iter()
+        .rposition(|&c| c == b'\n')
+        .map_or(0, |i| i + 1);
+    Pos {
+        file: file.clone(),
+        line: 1 + before.iter().filter(|&&c| c == b'\n').count(),
+        // Characters, not UTF-8 continuation bytes.
+        col: 1 + before[line_start..]
+            .iter()
+            .filter(|&&c| c & 0xC0 != 0x80)
+            .count(),
     }
 }
 
-fn pos_at(text: &str, file: &Path, offset: usize) -> Pos {
-    Lines::new(text, file).pos(offset)
-}
-
-fn element(lines: &mut Lines<'_>, start: usize, e: &BytesStart<'_>) -> Result<Element, LoadError> {
-    let pos = lines.pos(start);
-    let name = e.name().as_ref().to_owned();
-    let mut attrs = Vec::new();
-    for a in e.attributes() {
-        let a =
-            a.map_err(|err| LoadError::at(&pos, format!("bad attribute in <{name}>: {err}")))?;
-        let key = a.key.as_ref().to_owned();
-        let value = a
-            .normalized_value(quick_xml::XmlVersion::Implicit1_0)
-            .map_err(|err| LoadError::at(&pos, format!("attribute `{key}` of <{name}>: {err}")))?;
-        if value.len() > MAX_ATTRIBUTE {
-            return Err(LoadError::at(
-                &pos,
-                format!("attribute `{key}` of <{name}> is longer than {MAX_ATTRIBUTE} bytes"),
-            ));
-        }
-        attrs.push((key, value.into_owned()));
-    }
-    Ok(Element {
-        name,
-        attrs,
-        children: Vec::new(),
-        pos,
-    })
-}
-
-/// Parses a whole document and returns its root element.
+/// Parses a whole document and returns its root element, owned.
 pub fn parse_document(text: &str, file: &Path) -> Result<Element, LoadError> {
-    let mut reader = Reader::from_str(text);
-    let mut lines = Lines::new(text, file);
-    reader.config_mut().check_end_names = true;
-    let mut stack: Vec<Element> = Vec::new();
-    let mut root: Option<Element> = None;
-    loop {
-        let start = reader.buffer_position() as usize;
-        let ev = reader.read_event().map_err(|e| {
-            let at = pos_at(text, file, reader.error_position() as usize);
-            LoadError::at(&at, format!("Error parsing the XML: {e}"))
-        })?;
-        match ev {
-            Event::Start(e) => {
-                if stack.len() >= MAX_DEPTH {
-                    let at = pos_at(text, file, start);
-                    return Err(LoadError::at(
-                        &at,
-                        format!("elements are nested deeper than {MAX_DEPTH} levels"),
-                    ));
-                }
-                stack.push(element(&mut lines, start, &e)?);
-            }
-            Event::Empty(e) => {
-                let el = element(&mut lines, start, &e)?;
-                match stack.last_mut() {
-                    Some(parent) => parent.children.push(el),
-                    None => root = Some(el),
-                }
-            }
-            Event::End(_) => {
-                let Some(el) = stack.pop() else {
-                    return Err(LoadError::at(
-                        &pos_at(text, file, start),
-                        "unexpected end tag",
-                    ));
-                };
-                match stack.last_mut() {
-                    Some(parent) => parent.children.push(el),
-                    None => root = Some(el),
-                }
-            }
-            Event::Eof => break,
-            // Inside the root, text (the indentation) is ignored: decoded only outside it.
-            Event::Text(t) if stack.is_empty() && !t.chars().all(char::is_whitespace) => {
-                return Err(LoadError::at(
-                    &pos_at(text, file, start),
-                    "text outside the root element",
-                ));
-            }
-            _ => {}
-        }
-    }
-    if let Some(open) = stack.last() {
-        return Err(LoadError::at(
-            &open.pos,
-            format!("Error parsing the XML: <{}> is never closed", open.name),
-        ));
-    }
-    root.ok_or_else(|| LoadError::at(&pos_at(text, file, 0), "the document has no root element"))
+    Ok(Document::parse(text, file)?.root().to_element())
 }
