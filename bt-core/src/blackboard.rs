@@ -200,19 +200,19 @@ impl Blackboards {
 
     /// The entry `key` seen from `bb`, by way of `cache`: where the same key (from the same
     /// `bb`; the caller keeps one cache per key) was found before, if no entry was created or
-    /// removed since.
+    /// removed since. `key` is asked for only when the cache cannot answer.
     #[inline]
-    pub(crate) fn get_cached(
+    pub(crate) fn get_cached<'k>(
         &self,
         bb: BbId,
-        key: &str,
+        key: impl FnOnce() -> &'k str,
         cache: &std::cell::Cell<EntryCache>,
     ) -> Option<&Entry> {
         let c = cache.get();
         let slot = if c.epoch == self.epoch {
             c.slot
         } else {
-            let slot = self.slot(bb, key).unwrap_or(u32::MAX);
+            let slot = self.slot(bb, key()).unwrap_or(u32::MAX);
             cache.set(EntryCache {
                 epoch: self.epoch,
                 slot,

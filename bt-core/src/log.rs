@@ -135,16 +135,15 @@ impl Tree {
         let bbs = self.core.bbs.lock();
         let mut instances = vec![(self.root, String::new(), bbs.name(0).to_owned())];
         // A SubTree's instance is created when the SubTree node is: in uid order.
-        let mut subtrees: Vec<&crate::tree::Node> = self
-            .core
-            .nodes
-            .iter()
-            .filter(|n| n.kind == NodeKind::SubTree && !n.children.is_empty())
+        let core = &self.core;
+        let mut subtrees: Vec<usize> = (0..core.nodes.len())
+            .filter(|&i| core.nodes[i].kind == NodeKind::SubTree && !core.children(i).is_empty())
             .collect();
-        subtrees.sort_by_key(|n| n.uid);
-        for n in subtrees {
-            let child = n.children[0];
-            let instance = bbs.name(self.core.nodes[child].bb).to_owned();
+        subtrees.sort_by_key(|&i| core.nodes[i].uid);
+        for i in subtrees {
+            let n = &core.nodes[i];
+            let child = core.children(i)[0] as usize;
+            let instance = bbs.name(core.nodes[child].bb).to_owned();
             instances.push((child, instance, n.type_id.to_string()));
         }
         drop(bbs);
@@ -173,27 +172,28 @@ impl Tree {
             out.push_str(" ID=\"");
             xml_escape(out, &n.type_id);
             out.push_str("\" _fullpath=\"");
-            if let Some(&child) = n.children.first() {
+            if let Some(&child) = self.core.children(idx).first() {
                 let bbs = self.core.bbs.lock();
-                xml_escape(out, bbs.name(self.core.nodes[child].bb));
+                xml_escape(out, bbs.name(self.core.nodes[child as usize].bb));
             }
         } else {
             out.push_str(" name=\"");
             xml_escape(out, &n.name);
         }
         let _ = write!(out, "\" _uid=\"{}\"", n.uid);
-        for p in &n.ports {
+        for p in self.core.ports(idx) {
             let _ = write!(out, " {}=\"", p.decl.name);
-            xml_escape(out, &p.raw);
+            xml_escape(out, p.raw(&self.core.texts));
             out.push('"');
         }
-        if n.kind == NodeKind::SubTree || n.children.is_empty() {
+        let children = self.core.children(idx);
+        if n.kind == NodeKind::SubTree || children.is_empty() {
             out.push_str("/>\n");
             return;
         }
         out.push_str(">\n");
-        for &c in &n.children {
-            self.node_xml(c, depth + 1, out);
+        for &c in children {
+            self.node_xml(c as usize, depth + 1, out);
         }
         let _ = writeln!(out, "{indent}</{tag}>");
     }

@@ -218,12 +218,14 @@ pub(crate) const POST_POST: usize = 2;
 pub(crate) const POST_ON_HALTED: usize = 3;
 
 /// A node's port: its declaration, shared with the node type's manifest, its raw text, the
-/// blackboard key it names, and where that entry was last found. One record per port, in one
-/// allocation per node: a port read touches one place.
+/// blackboard key it names, and where that entry was last found. The tree keeps every node's
+/// ports in one array and their texts in one string ([`Core::ports`], [`Core::texts`]): a
+/// port read touches one record, and making a tree allocates per array, not per port.
 #[derive(Debug)]
-pub struct Port {
+pub(crate) struct Port {
     pub(crate) decl: Arc<PortDecl>,
-    pub(crate) raw: String,
+    /// Its text (the attribute's value, or the declared default): a range of the texts.
+    pub(crate) raw: (u32, u32),
     /// The blackboard key it names (`{key}`, `{=}`), resolved at creation so that reads do
     /// not parse the attribute on every tick (where in the raw text: an allocation per key
     /// was one more heap object among those a tick walks).
@@ -234,13 +236,11 @@ pub struct Port {
 }
 
 impl Port {
-    /// The port's declaration.
-    pub fn decl(&self) -> &PortDecl {
-        &self.decl
-    }
-    /// Its text: the attribute's value, or the declared default.
-    pub fn raw(&self) -> &str {
-        &self.raw
+    /// Its text, in `texts`.
+    #[inline]
+    pub(crate) fn raw<'t>(&self, texts: &'t str) -> &'t str {
+        let (p, l) = self.raw;
+        texts.get(p as usize..(p + l) as usize).unwrap_or("")
     }
 }
 
@@ -279,9 +279,9 @@ pub(crate) struct Node {
     /// Shared with the node type's manifest.
     pub type_id: Arc<str>,
     pub kind: NodeKind,
-    pub children: Vec<usize>,
     pub bb: BbId,
-    pub ports: Vec<Port>,
+    /// Its ports: `Core::ports[ports.0..ports.0 + ports.1]`.
+    pub ports: (u32, u32),
     /// `[pre, post]`, when the node has any.
     pub scripts: Option<Scripts>,
 }
@@ -297,6 +297,10 @@ pub(crate) struct Core {
     pub kids: Vec<u32>,
     /// Every node's path, node after node ([`Node::path`]).
     pub paths: String,
+    /// Every node's ports, node after node ([`Node::ports`]).
+    pub ports: Vec<Port>,
+    /// Every port's text, port after port ([`Port::raw`]).
+    pub texts: String,
     pub bbs: SharedBlackboards,
     pub wake_up: bool,
     pub observers: Vec<Observer>,
@@ -318,6 +322,20 @@ impl Core {
         let (p, l) = n.path;
         let path = self.paths.get(p as usize..(p + l) as usize).unwrap_or("");
         (n.uid, path, &mut self.observers)
+    }
+
+    /// Node `idx`'s children's indices.
+    pub fn children(&self, idx: usize) -> &[u32] {
+        let h = &self.hot[idx];
+        self.kids
+            .get(h.first as usize..(h.first + h.count) as usize)
+            .unwrap_or(&[])
+    }
+
+    /// Node `idx`'s ports.
+    pub fn ports(&self, idx: usize) -> &[Port] {
+        let (p, l) = self.nodes[idx].ports;
+        self.ports.get(p as usize..(p + l) as usize).unwrap_or(&[])
     }
 
     /// Node `idx`'s path.
@@ -739,73 +757,72 @@ impl Ctx<'_> {
         !pending
     }
 
-    fn port(&self, name: &str) -> Option<&Port> {
-        let i = self.port_index(name)?;
-        self.core.nodes[self.node].ports.get(i)
-    }
-
-    /// The index of this node's port `name`.
+    /// This node's port `name`, and its blackboard.
     // Inlined: with the port's name a constant at the call, the name compare folds.
     #[inline(always)]
-    fn port_index(&self, name: &str) -> Option<usize> {
+    fn port(&self, name: &str) -> Option<(&Port, BbId)> {
         let n = &self.core.nodes[self.node];
-        n.ports
+        let (p, l) = n.ports;
+        let port = self
+            .core
+            .ports
+            .get(p as usize..(p + l) as usize)?
             .iter()
-            .position(|p| p.decl.name.len() == name.len() && p.decl.name == name)
+            .find(|p| p.decl.name.len() == name.len() && p.decl.name == name)?;
+        Some((port, n.bb))
     }
 
-    /// A port's declaration and raw text, and the blackboard key it names, if any.
-    #[inline]
-    pub(crate) fn port_full(&self, name: &str) -> Option<(&Port, Option<&str>)> {
-        let i = self.port_index(name)?;
-        Some(self.port_at(i))
-    }
-
-    #[inline]
-    fn port_at(&self, i: usize) -> (&Port, Option<&str>) {
-        let port = &self.core.nodes[self.node].ports[i];
-        let key = port.key.and_then(|k| k.resolve(&port.decl.name, &port.raw));
-        (port, key)
+    /// A port's text, and the blackboard key it names, if any.
+    #[inline(always)]
+    fn port_text<'p>(&'p self, port: &'p Port) -> (&'p str, Option<&'p str>) {
+        let raw = port.raw(&self.core.texts);
+        (raw, port.key.and_then(|k| k.resolve(&port.decl.name, raw)))
     }
 
     /// The raw attribute text of a port (or its default).
     pub fn raw_port(&self, name: &str) -> Option<&str> {
-        self.port(name).map(|p| p.raw.as_str())
+        let (port, _) = self.port(name)?;
+        Some(port.raw(&self.core.texts))
     }
 
     /// The blackboard key a port points to, if it is written `{key}` or `{=}`.
     pub fn port_key(&self, name: &str) -> Option<String> {
-        self.port_full(name)?.1.map(str::to_owned)
+        let (port, _) = self.port(name)?;
+        self.port_text(port).1.map(str::to_owned)
     }
 
-    /// The value of entry `key` as port `i` reads it, through the port's [`EntryCache`].
+    /// The value of entry `key` as `port` reads it from `bb`, through the port's
+    /// [`EntryCache`] (`key` is asked for only when that cannot answer).
     #[inline]
-    fn cached_value(&self, i: usize, key: &str) -> Option<Value> {
-        let n = &self.core.nodes[self.node];
-        let port = n.ports.get(i)?;
+    fn cached_value<'k>(
+        &self,
+        port: &Port,
+        bb: BbId,
+        key: impl FnOnce() -> &'k str,
+    ) -> Option<Value> {
         self.core
             .bbs
             .lock()
-            .get_cached(n.bb, key, &port.cache)
+            .get_cached(bb, key, &port.cache)
             .and_then(|e| e.value.clone())
     }
 
     /// Reads an input port: a literal is parsed as the port's type, a `{key}` is read from the
     /// blackboard (and converted). `Ok(None)`: the entry does not exist or holds no value.
     pub fn input(&self, name: &str) -> Result<Option<Value>, TickError> {
-        let Some(i) = self.port_index(name) else {
+        let Some((port, bb)) = self.port(name) else {
             return Err(self.error(&format!("port [{name}] is not declared")));
         };
-        let (Port { decl, raw, .. }, key) = self.port_at(i);
-        match key {
-            Some(key) => match self.cached_value(i, key) {
+        let decl = &port.decl;
+        match port.key {
+            Some(_) => match self.cached_value(port, bb, || self.port_text(port).1.unwrap_or("")) {
                 None => Ok(None),
                 Some(v) => v
                     .convert_to(decl.ty)
                     .map(Some)
                     .map_err(|m| self.error(&format!("port [{name}]: {m}"))),
             },
-            None => parse_as(decl.ty, raw)
+            None => parse_as(decl.ty, port.raw(&self.core.texts))
                 .map(Some)
                 .map_err(|m| self.error(&format!("port [{name}]: {m}"))),
         }
@@ -847,12 +864,12 @@ impl Ctx<'_> {
     /// ```
     #[inline]
     pub fn named_entry(&self, name: &str) -> Result<Option<Value>, TickError> {
-        let Some(i) = self.port_index(name) else {
+        let Some((port, bb)) = self.port(name) else {
             return Err(self.error(&format!("port [{name}] is not declared")));
         };
-        match self.port_at(i) {
-            (port, None) => Ok(self.cached_value(i, &port.raw)),
-            (_, Some(_)) => self.entry_named_in(name),
+        match port.key {
+            None => Ok(self.cached_value(port, bb, || port.raw(&self.core.texts))),
+            Some(_) => self.entry_named_in(name),
         }
     }
 

@@ -16,8 +16,10 @@ use crate::value::{PortType, Value};
 pub struct BuildInfo<'a> {
     /// The node's name.
     pub name: &'a str,
-    /// The node's ports: each one's declaration and raw text (attribute or default).
-    pub ports: &'a [crate::tree::Port],
+    /// The node's ports ([`BuildInfo::ports`]).
+    pub(crate) ports: &'a [crate::tree::Port],
+    /// Where their texts are.
+    pub(crate) texts: &'a str,
     /// Number of children in the XML.
     pub children: usize,
     /// The factory's script nesting limit ([`crate::xml::Limits::max_script_depth`]).
@@ -32,10 +34,15 @@ impl BuildInfo<'_> {
 
     /// The raw text of a port.
     pub fn raw(&self, name: &str) -> Option<&str> {
-        self.ports
-            .iter()
-            .find(|p| p.decl.name == name)
-            .map(|p| p.raw.as_str())
+        self.ports()
+            .find(|(d, _)| d.name == name)
+            .map(|(_, raw)| raw)
+    }
+
+    /// The node's ports that are set: each one's declaration and raw text (the attribute, or
+    /// the declared default).
+    pub fn ports(&self) -> impl Iterator<Item = (&PortDecl, &str)> + '_ {
+        self.ports.iter().map(|p| (&*p.decl, p.raw(self.texts)))
     }
 }
 

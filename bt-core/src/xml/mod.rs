@@ -707,6 +707,10 @@ impl Factory {
             nodes: Vec::with_capacity(size),
             built: Vec::with_capacity(size),
             paths: String::new(),
+            kids: Vec::with_capacity(size),
+            scratch: Vec::new(),
+            ports: Vec::new(),
+            texts: String::new(),
             bbs: {
                 let mut bbs = Blackboards::default();
                 bbs.set_max_string_bytes(self.limits.max_string_bytes);
@@ -720,13 +724,15 @@ impl Factory {
         let bb = b.bbs.add(&id, None, false);
         b.stack.push(id.clone());
         b.node(def.root(), bb, "")?;
-        let (hot, kids) = hot_records(&b.nodes, b.built)?;
+        let hot = hot_records(&b.nodes, b.built);
         Ok(Tree {
             core: Core {
                 nodes: b.nodes,
                 hot,
-                kids,
+                kids: b.kids,
                 paths: b.paths,
+                ports: b.ports,
+                texts: b.texts,
                 bbs: crate::blackboard::SharedBlackboards::new(b.bbs),
                 wake_up: false,
                 observers: Vec::new(),
@@ -741,33 +747,28 @@ impl Factory {
     }
 }
 
-/// The tick's records of the nodes ([`crate::tree::Hot`]) and their children's list.
-fn hot_records(nodes: &[Node], built: Vec<Built>) -> Result<(Vec<Hot>, Vec<u32>), LoadError> {
-    let mut kids = Vec::with_capacity(nodes.len());
-    let mut hot = Vec::with_capacity(nodes.len());
-    for (n, b) in nodes.iter().zip(built) {
-        let first = u32::try_from(kids.len())
-            .map_err(|_| LoadError::plain("the tree has too many nodes"))?;
-        for &c in &n.children {
-            // Node indices are below the uid limit, which is a u32.
-            kids.push(c as u32);
-        }
-        let mut flags = 0;
-        if b.scripted {
-            flags |= crate::tree::SCRIPTED;
-        }
-        if matches!(n.kind, NodeKind::Decorator | NodeKind::SubTree) {
-            flags |= crate::tree::RESETS_CHILD;
-        }
-        hot.push(Hot {
-            behavior: b.behavior,
-            first,
-            count: n.children.len() as u32,
-            status: NodeStatus::Idle,
-            flags,
-        });
-    }
-    Ok((hot, kids))
+/// The tick's records of the nodes ([`crate::tree::Hot`]).
+fn hot_records(nodes: &[Node], built: Vec<Built>) -> Vec<Hot> {
+    nodes
+        .iter()
+        .zip(built)
+        .map(|(n, b)| {
+            let mut flags = 0;
+            if b.scripted {
+                flags |= crate::tree::SCRIPTED;
+            }
+            if matches!(n.kind, NodeKind::Decorator | NodeKind::SubTree) {
+                flags |= crate::tree::RESETS_CHILD;
+            }
+            Hot {
+                behavior: b.behavior,
+                first: b.first,
+                count: b.count,
+                status: NodeStatus::Idle,
+                flags,
+            }
+        })
+        .collect()
 }
 
 /// What building gives a node beside its [`Node`] record.
@@ -775,6 +776,9 @@ fn hot_records(nodes: &[Node], built: Vec<Built>) -> Result<(Vec<Hot>, Vec<u32>)
 struct Built {
     behavior: Option<Box<dyn Behavior>>,
     scripted: bool,
+    /// Its children: `kids[first..first + count]`.
+    first: u32,
+    count: u32,
 }
 
 struct Build<'f> {
@@ -784,6 +788,13 @@ struct Build<'f> {
     built: Vec<Built>,
     /// The nodes' paths, one after the other ([`Node::path`]).
     paths: String,
+    /// The nodes' children, node after node.
+    kids: Vec<u32>,
+    /// The children of the nodes being built, innermost last.
+    scratch: Vec<u32>,
+    /// The nodes' ports, and their texts.
+    ports: Vec<Port>,
+    texts: String,
     bbs: Blackboards,
     stack: Vec<String>,
     /// Nesting of the node being built, through SubTrees.
@@ -911,14 +922,13 @@ impl Build<'_> {
             name,
             type_id,
             kind,
-            children: Vec::new(),
             bb,
-            ports: Vec::new(),
+            ports: (0, 0),
             scripts,
         });
         self.built.push(Built {
-            behavior: None,
             scripted,
+            ..Built::default()
         });
         let Some(mi) = manifest else {
             let id = self.nodes[idx].type_id.clone();
@@ -927,14 +937,14 @@ impl Build<'_> {
         };
         let m = &self.factory.manifests[mi];
         let decls = &self.factory.port_arcs[mi];
-        let mut ports = Vec::with_capacity(decls.len());
+        let first_port = self.ports.len();
         for decl in decls {
             let raw = match (el.attr(&decl.name), &decl.default) {
-                (Some(v), _) => v.to_owned(),
-                (None, Some(d)) => d.clone(),
+                (Some(v), _) => v,
+                (None, Some(d)) => d.as_str(),
                 (None, None) => continue,
             };
-            if let Some(key) = blackboard_key(&decl.name, &raw) {
+            if let Some(key) = blackboard_key(&decl.name, raw) {
                 self.bbs
                     .create_for_port(bb, key, decl.ty)
                     .map_err(|e| LoadError::at(&el.pos(), e))?;
@@ -943,36 +953,50 @@ impl Build<'_> {
                     decl.ty,
                     PortType::Any | PortType::AnyValue | PortType::String
                 )
-                && let Err(e) = parse_as(decl.ty, &raw)
+                && let Err(e) = parse_as(decl.ty, raw)
             {
                 return Err(LoadError::at(
                     &el.pos(),
                     format!("port [{}] of <{}>: {e}", decl.name, el.name()),
                 ));
             }
-            ports.push(Port {
+            let at = self.texts.len();
+            self.texts.push_str(raw);
+            let span = u32::try_from(at)
+                .ok()
+                .zip(u32::try_from(raw.len()).ok())
+                .ok_or_else(|| LoadError::at(&el.pos(), "the tree's port texts exceed 4 GiB"))?;
+            self.ports.push(Port {
                 decl: Arc::clone(decl),
-                key: crate::tree::key_span(&raw),
-                raw,
+                key: crate::tree::key_span(raw),
+                raw: span,
                 cache: Default::default(),
             });
         }
-        let mut children = Vec::with_capacity(el.child_count());
+        // Below the node count and the text size, both checked against u32 above.
+        let ports = (first_port as u32, (self.ports.len() - first_port) as u32);
+        let mark = self.scratch.len();
         for c in el.children() {
-            children.push(self.node(c, bb, prefix)?);
+            let child = self.node(c, bb, prefix)?;
+            // Below the uid limit, a u32.
+            self.scratch.push(child as u32);
         }
+        let first = self.kids.len() as u32;
+        self.kids.extend_from_slice(&self.scratch[mark..]);
+        self.scratch.truncate(mark);
+        let count = self.kids.len() as u32 - first;
         let info = BuildInfo {
             name: &self.nodes[idx].name,
-            ports: &ports,
-            children: children.len(),
+            ports: &self.ports[first_port..],
+            texts: &self.texts,
+            children: count as usize,
             script_depth: limits.max_script_depth,
         };
         let behavior = (m.builder)(&info)
             .map_err(|e| LoadError::at(&el.pos(), format!("<{}>: {e}", el.name())))?;
-        let n = &mut self.nodes[idx];
-        n.children = children;
-        n.ports = ports;
-        self.built[idx].behavior = Some(behavior);
+        self.nodes[idx].ports = ports;
+        let b = &mut self.built[idx];
+        (b.behavior, b.first, b.count) = (Some(behavior), first, count);
         Ok(idx)
     }
 
@@ -1063,8 +1087,11 @@ impl Build<'_> {
         self.stack.push(id.to_owned());
         let child = self.node(def.root(), child_bb, &format!("{instance}/"))?;
         self.stack.pop();
-        self.nodes[idx].children = vec![child];
-        self.built[idx].behavior = Some(Box::new(SubTreeNode));
+        let behavior: Box<dyn Behavior> = Box::new(SubTreeNode);
+        let b = &mut self.built[idx];
+        (b.behavior, b.first, b.count) = (Some(behavior), self.kids.len() as u32, 1);
+        // Below the uid limit, a u32.
+        self.kids.push(child as u32);
         Ok(())
     }
 }
