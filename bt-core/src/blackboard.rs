@@ -1,6 +1,7 @@
 //! Blackboards: typed entries, one blackboard per tree instance, linked by SubTree remapping.
 
 use rustc_hash::FxHashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 
 use crate::value::{PortType, Value, json_double, json_string};
@@ -561,21 +562,65 @@ pub fn natural_type(v: &Value) -> PortType {
 /// tree.tick(TickMode::ExactlyOnce).unwrap();
 /// assert_eq!(reader.join().unwrap(), Value::Int(7));
 /// ```
+///
+/// Reading through [`SharedBlackboards::read`] leaves the tree's remembered port values valid;
+/// a [`lock`](SharedBlackboards::lock), which may write, makes the tree read its ports afresh.
 #[derive(Debug, Clone, Default)]
-pub struct SharedBlackboards(Arc<Mutex<Blackboards>>);
+pub struct SharedBlackboards(Arc<Shared>);
+
+#[derive(Debug, Default)]
+struct Shared {
+    /// Counts the locks that could have written ([`SharedBlackboards::lock`]): while it has
+    /// not changed, a value read before is still the value. Changed only under the lock.
+    writes: AtomicU64,
+    bbs: Mutex<Blackboards>,
+}
 
 /// A locked view of the blackboards.
 pub type BlackboardGuard<'a> = MutexGuard<'a, Blackboards>;
 
+/// A locked view of the blackboards, for reading only ([`SharedBlackboards::read`]).
+#[derive(Debug)]
+pub struct ReadGuard<'a>(MutexGuard<'a, Blackboards>);
+
+impl std::ops::Deref for ReadGuard<'_> {
+    type Target = Blackboards;
+    fn deref(&self) -> &Blackboards {
+        &self.0
+    }
+}
+
 impl SharedBlackboards {
     /// Shares `bbs`.
     pub fn new(bbs: Blackboards) -> Self {
-        Self(Arc::new(Mutex::new(bbs)))
+        Self(Arc::new(Shared {
+            // 0 is no count: a port that never read has remembered nothing.
+            writes: AtomicU64::new(1),
+            bbs: Mutex::new(bbs),
+        }))
     }
 
-    /// Locks the blackboards. A panic in another holder does not make them unusable.
+    /// Locks the blackboards, to read or write. A panic in another holder does not make them
+    /// unusable.
     pub fn lock(&self) -> BlackboardGuard<'_> {
-        self.0.lock().unwrap_or_else(PoisonError::into_inner)
+        let g = self.0.bbs.lock().unwrap_or_else(PoisonError::into_inner);
+        // Under the lock, so no other writer: a load and a store, not a read-modify-write.
+        let w = self.0.writes.load(Ordering::Relaxed);
+        self.0
+            .writes
+            .store(w.wrapping_add(1).max(1), Ordering::Release);
+        g
+    }
+
+    /// Locks the blackboards to read them. The tree's ports keep what they remembered.
+    pub fn read(&self) -> ReadGuard<'_> {
+        ReadGuard(self.0.bbs.lock().unwrap_or_else(PoisonError::into_inner))
+    }
+
+    /// How many locks that could write there have been: the same count, the same values.
+    #[inline]
+    pub(crate) fn writes(&self) -> u64 {
+        self.0.writes.load(Ordering::Acquire)
     }
 }
 

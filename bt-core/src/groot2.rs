@@ -789,7 +789,7 @@ impl Served {
     /// brings its root blackboard along as `ROOT`.
     fn blackboards(&self, names: &str) -> Result<Vec<u8>, String> {
         const ROOT: &str = "ROOT";
-        let bbs = self.bbs.lock();
+        let bbs = self.bbs.read();
         let mut boards: std::collections::BTreeMap<String, Vec<(String, Option<Value>)>> =
             std::collections::BTreeMap::new();
         let mut root_exported = false;

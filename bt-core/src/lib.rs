@@ -33,8 +33,8 @@ pub mod tree;
 pub mod value;
 pub mod xml;
 
-pub use blackboard::SharedBlackboards;
 pub use blackboard::{BbId, Blackboards, Entry};
+pub use blackboard::{ReadGuard, SharedBlackboards};
 pub use nodes::{BuildInfo, NodeManifest};
 pub use status::NodeStatus;
 pub use tree::{

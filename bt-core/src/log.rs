@@ -132,7 +132,7 @@ impl Tree {
     /// expects in a `.btlog` and in its tree reply.
     pub fn instance_xml(&self) -> String {
         let mut out = String::new();
-        let bbs = self.core.bbs.lock();
+        let bbs = self.core.bbs.read();
         let mut instances = vec![(self.root, String::new(), bbs.name(0).to_owned())];
         // A SubTree's instance is created when the SubTree node is: in uid order.
         let core = &self.core;
@@ -173,7 +173,7 @@ impl Tree {
             xml_escape(out, &n.type_id);
             out.push_str("\" _fullpath=\"");
             if let Some(&child) = self.core.children(idx).first() {
-                let bbs = self.core.bbs.lock();
+                let bbs = self.core.bbs.read();
                 xml_escape(out, bbs.name(self.core.nodes[child as usize].bb));
             }
         } else {

@@ -5,7 +5,7 @@ use std::time::{Duration, Instant};
 
 use std::cell::Cell;
 
-use crate::blackboard::{BbId, BlackboardGuard, EntryCache, SharedBlackboards};
+use crate::blackboard::{BbId, BlackboardGuard, EntryCache, ReadGuard, SharedBlackboards};
 use crate::script::Script;
 use crate::status::NodeStatus;
 use crate::value::{PortType, Value, parse_as};
@@ -221,7 +221,6 @@ pub(crate) const POST_ON_HALTED: usize = 3;
 /// blackboard key it names, and where that entry was last found. The tree keeps every node's
 /// ports in one array and their texts in one string ([`Core::ports`], [`Core::texts`]): a
 /// port read touches one record, and making a tree allocates per array, not per port.
-#[derive(Debug)]
 pub(crate) struct Port {
     pub(crate) decl: Arc<PortDecl>,
     /// Its text (the attribute's value, or the declared default): a range of the texts.
@@ -233,6 +232,21 @@ pub(crate) struct Port {
     /// Where the entry it reads was last found: the one its key names, or for
     /// [`Ctx::named_entry`] the one its literal text names.
     pub(crate) cache: Cell<EntryCache>,
+    /// The value it read last, and the blackboards' write count then
+    /// ([`SharedBlackboards::writes`]): while that count stands, the value stands, and the
+    /// read takes no lock (a lock is two atomic read-modify-writes, most of what a port read
+    /// cost).
+    pub(crate) seen: Cell<u64>,
+    pub(crate) value: Cell<Option<Value>>,
+}
+
+impl std::fmt::Debug for Port {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Port")
+            .field("decl", &self.decl.name)
+            .field("raw", &self.raw)
+            .finish_non_exhaustive()
+    }
 }
 
 impl Port {
@@ -682,7 +696,9 @@ impl Ctx<'_> {
         self.core.hot[self.child(i)].status
     }
     /// Executes child `i` once.
-    #[inline]
+    // Inlined into each control's loop: each gets a call site of its own for its children's
+    // logic, which the branch predictor tells apart.
+    #[inline(always)]
     pub fn tick_child(&mut self, i: usize) -> Result<NodeStatus, TickError> {
         let c = self.child(i);
         self.core.execute_tick(c)
@@ -800,11 +816,22 @@ impl Ctx<'_> {
         bb: BbId,
         key: impl FnOnce() -> &'k str,
     ) -> Option<Value> {
-        self.core
-            .bbs
-            .lock()
+        if port.seen.get() == self.core.bbs.writes() {
+            // No lock that could write was taken since the last read: its value stands.
+            let v = port.value.take();
+            let out = v.clone();
+            port.value.set(v);
+            return out;
+        }
+        let bbs = self.core.bbs.read();
+        // Counted under the lock, where no writer can change it.
+        let writes = self.core.bbs.writes();
+        let v = bbs
             .get_cached(bb, key, &port.cache)
-            .and_then(|e| e.value.clone())
+            .and_then(|e| e.value.clone());
+        port.seen.set(writes);
+        port.value.set(v.clone());
+        v
     }
 
     /// Reads an input port: a literal is parsed as the port's type, a `{key}` is read from the
@@ -906,6 +933,12 @@ impl Ctx<'_> {
     /// a child: the borrow checker insists, since ticking needs `&mut self`.
     pub fn blackboard(&self) -> (BlackboardGuard<'_>, BbId) {
         (self.core.bbs.lock(), self.core.nodes[self.node].bb)
+    }
+
+    /// The blackboards locked for reading, and this node's blackboard id: unlike
+    /// [`Ctx::blackboard`], this leaves the values the tree's ports remember valid.
+    pub fn read_blackboard(&self) -> (ReadGuard<'_>, BbId) {
+        (self.core.bbs.read(), self.core.nodes[self.node].bb)
     }
 }
 
@@ -1077,6 +1110,11 @@ impl Tree {
     /// The blackboards, locked for as long as the guard lives.
     pub fn blackboards(&self) -> BlackboardGuard<'_> {
         self.core.bbs.lock()
+    }
+
+    /// The blackboards, locked for reading ([`SharedBlackboards::read`]).
+    pub fn read_blackboards(&self) -> ReadGuard<'_> {
+        self.core.bbs.read()
     }
 
     /// A handle another thread can use to read (or write) the blackboards while this tree

@@ -1,6 +1,7 @@
-//! A port remembers where its blackboard entry was found (an epoch-checked slot). The law:
-//! whatever entries are created, written and removed in between, from the tree or from
-//! outside it, a port read through that memory gives what a fresh lookup gives.
+//! A port remembers where its blackboard entry was found (an epoch-checked slot), and the
+//! value it read while no lock that could write was taken. The law: whatever entries are
+//! created, written and removed in between, from the tree, from outside it, or from another
+//! thread, a port read through that memory gives what a fresh lookup gives.
 #![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
 
 use std::sync::{Arc, Mutex};
@@ -21,7 +22,8 @@ impl Behavior for Probe {
         let named = ctx.named_entry("key")?;
         let input = ctx.input("value")?;
         let (fresh_named, fresh_input) = {
-            let (bbs, bb) = ctx.blackboard();
+            // A read lock: the ports' remembered values stay valid, so the next reads use them.
+            let (bbs, bb) = ctx.read_blackboard();
             let name = ctx.raw_port("key").unwrap();
             let key = ctx.port_key("value").unwrap();
             (
@@ -62,6 +64,10 @@ const TREES: &str = r#"<root BTCPP_format="4" main_tree_to_execute="Main">
 enum Op {
     Set(usize, &'static str, i64),
     Unset(usize, &'static str),
+    /// A write from another thread, through the shared handle.
+    SetElsewhere(usize, &'static str, i64),
+    /// A read from outside, which changes nothing.
+    Read(usize, &'static str),
     Tick,
 }
 
@@ -70,7 +76,9 @@ fn op() -> impl Strategy<Value = Op> {
     // Boards in creation order: 0 Main, 1 Sub, 2 Sub2.
     prop_oneof![
         (0usize..3, key.clone(), -2i64..3).prop_map(|(b, k, v)| Op::Set(b, k, v)),
-        (0usize..3, key).prop_map(|(b, k)| Op::Unset(b, k)),
+        (0usize..3, key.clone()).prop_map(|(b, k)| Op::Unset(b, k)),
+        (0usize..3, key.clone(), -2i64..3).prop_map(|(b, k, v)| Op::SetElsewhere(b, k, v)),
+        (0usize..3, key).prop_map(|(b, k)| Op::Read(b, k)),
         Just(Op::Tick),
         Just(Op::Tick),
     ]
@@ -104,6 +112,17 @@ proptest! {
                     let _ = tree.blackboards().set(b, k, Value::Int(v));
                 }
                 Op::Unset(b, k) => tree.blackboards().unset(b, k),
+                Op::SetElsewhere(b, k, v) => {
+                    let shared = tree.shared_blackboards();
+                    std::thread::spawn(move || {
+                        let _ = shared.lock().set(b, k, Value::Int(v));
+                    })
+                    .join()
+                    .unwrap();
+                }
+                Op::Read(b, k) => {
+                    let _ = tree.read_blackboards().get(b, k).cloned();
+                }
                 Op::Tick => {
                     tree.tick(TickMode::ExactlyOnce).unwrap();
                     ticks += 1;

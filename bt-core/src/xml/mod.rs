@@ -971,6 +971,8 @@ impl Build<'_> {
                 key: crate::tree::key_span(raw),
                 raw: span,
                 cache: Default::default(),
+                seen: Default::default(),
+                value: Default::default(),
             });
         }
         // Below the node count and the text size, both checked against u32 above.
