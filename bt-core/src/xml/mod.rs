@@ -542,9 +542,8 @@ impl Factory {
         if depth > parse::MAX_DEPTH {
             return Err(LoadError::at(&el.pos(), "the tree is nested too deeply"));
         }
-        for (k, v) in el.attrs() {
-            if let Some(i) = PRE.iter().chain(POST.iter()).position(|p| *p == k) {
-                let _ = i;
+        for (k, v) in el.attrs().filter(|_| el.has_underscored()) {
+            if PRE.iter().chain(POST.iter()).any(|p| *p == k) {
                 Script::parse_with_depth(v, self.limits.max_script_depth).map_err(|e| {
                     LoadError::at(&el.pos(), format!("script in `{k}` of <{}>: {e}", el.tag()))
                 })?;
@@ -580,7 +579,7 @@ impl Factory {
             })?
         } else {
             check_model_name(el.tag(), || el.pos())?;
-            if el.attr("ID").is_some() {
+            if el.has_id() {
                 return Err(LoadError::at(
                     &el.pos(),
                     format!("the attribute [ID] is not allowed in <{}>", el.tag()),
@@ -706,11 +705,13 @@ impl Factory {
             factory: self,
             nodes: Vec::with_capacity(size),
             built: Vec::with_capacity(size),
-            paths: String::new(),
+            // Reserved for the root tree's nodes: a path is about 20 bytes, and about one node
+            // in two has a port.
+            paths: String::with_capacity(24 * size),
             kids: Vec::with_capacity(size),
             scratch: Vec::new(),
-            ports: Vec::new(),
-            texts: String::new(),
+            ports: Vec::with_capacity(size / 2),
+            texts: String::with_capacity(4 * size),
             bbs: {
                 let mut bbs = Blackboards::default();
                 bbs.set_max_string_bytes(self.limits.max_string_bytes);
@@ -845,11 +846,8 @@ impl Build<'_> {
         // The node's record, its strings (name, path and type, about three times the element's
         // attribute text at most) and its ports' texts.
         self.node_bytes += std::mem::size_of::<Node>()
-            + el.attrs()
-                .map(|(k, v)| {
-                    3 * (k.len() + v.len()) + std::mem::size_of::<(Arc<crate::PortDecl>, String)>()
-                })
-                .sum::<usize>()
+            + 3 * el.attr_bytes()
+            + el.attr_count() * std::mem::size_of::<Port>()
             + prefix.len()
             + 2 * el.name().len();
         if self.node_bytes > limits.max_node_bytes {
@@ -893,7 +891,8 @@ impl Build<'_> {
         let start = self.paths.len();
         self.paths.push_str(prefix);
         self.paths.push_str(&name);
-        if name == type_id {
+        // The same `Arc` exactly when the element has no `name` of its own (or the type's).
+        if Arc::ptr_eq(&name, &type_id) {
             self.paths.push_str("::");
             push_u32(&mut self.paths, uid);
         }
@@ -903,7 +902,7 @@ impl Build<'_> {
             .ok_or_else(|| LoadError::at(&el.pos(), "the tree's paths exceed 4 GiB"))?;
         let kind = manifest.map_or(NodeKind::SubTree, |mi| self.factory.manifests[mi].kind);
         // Pre and post scripts are attributes with a leading `_`; most elements have none.
-        let scripts = if el.attrs().any(|(k, _)| k.starts_with('_')) {
+        let scripts = if el.has_underscored() {
             let both = [
                 scripts(el, &PRE, limits.max_script_depth)?,
                 scripts(el, &POST, limits.max_script_depth)?,

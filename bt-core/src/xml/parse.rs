@@ -45,6 +45,10 @@ struct ElemRec {
     /// Its attributes: `Document::attrs[first_attr..first_attr + n_attrs]`.
     first_attr: u32,
     n_attrs: u32,
+    /// Whether it has an `ID`, and an attribute whose name starts with `_` (a script, or
+    /// `_autoremap`).
+    has_id: bool,
+    underscored: bool,
     /// Its children in order: the first, then each one's `next`.
     first_child: u32,
     last_child: u32,
@@ -163,15 +167,21 @@ impl Document {
         &mut self,
         text: &str,
         file: &Arc<Path>,
-        start: usize,
         e: &BytesStart<'_>,
     ) -> Result<u32, LoadError> {
-        let pos = || pos_at(text, file, start);
         let name = e.name();
         let name = name.as_ref();
         let tag = self.span(text, name);
+        // quick-xml reads in place: the name follows the `<`.
+        let start = if tag.extra {
+            0
+        } else {
+            tag.start.saturating_sub(1) as usize
+        };
+        let pos = || pos_at(text, file, start);
         let first_attr = self.attrs.len() as u32;
         let mut id = None;
+        let mut has_script = false;
         for a in e.attributes() {
             let a = a.map_err(|err| {
                 LoadError::at(&pos(), format!("bad attribute in <{name}>: {err}"))
@@ -196,6 +206,7 @@ impl Document {
             if key == "ID" && id.is_none() {
                 id = Some(v);
             }
+            has_script |= key.starts_with('_');
             self.attrs.push((k, v));
         }
         let generic = super::GENERIC.contains(&name);
@@ -207,6 +218,8 @@ impl Document {
             },
             first_attr,
             n_attrs: self.attrs.len() as u32 - first_attr,
+            has_id: id.is_some(),
+            underscored: has_script,
             first_child: NONE,
             last_child: NONE,
             next: NONE,
@@ -248,33 +261,36 @@ impl Document {
                 let at = pos_at(text, &file, reader.error_position() as usize);
                 LoadError::at(&at, format!("Error parsing the XML: {e}"))
             })?;
-            // The event's first byte: indentation before it is consumed with it.
-            let start = before
-                + text.as_bytes()[before.min(text.len())..]
-                    .iter()
-                    .take_while(|c| matches!(c, b' ' | b'\t' | b'\r' | b'\n'))
-                    .count();
+            // The event's first byte (indentation before it is consumed with it), counted only
+            // where a position is needed: an element's is its name's, less the `<`.
+            let start = || {
+                before
+                    + text.as_bytes()[before.min(text.len())..]
+                        .iter()
+                        .take_while(|c| matches!(c, b' ' | b'\t' | b'\r' | b'\n'))
+                        .count()
+            };
             match ev {
                 Event::Start(e) => {
                     if stack.len() >= MAX_DEPTH {
-                        let at = pos_at(text, &file, start);
+                        let at = pos_at(text, &file, start());
                         return Err(LoadError::at(
                             &at,
                             format!("elements are nested deeper than {MAX_DEPTH} levels"),
                         ));
                     }
-                    let el = self.element(text, &file, start, &e)?;
+                    let el = self.element(text, &file, &e)?;
                     place(self, &stack, el);
                     stack.push(el);
                 }
                 Event::Empty(e) => {
-                    let el = self.element(text, &file, start, &e)?;
+                    let el = self.element(text, &file, &e)?;
                     place(self, &stack, el);
                 }
                 Event::End(_) => {
                     let Some(el) = stack.pop() else {
                         return Err(LoadError::at(
-                            &pos_at(text, &file, start),
+                            &pos_at(text, &file, start()),
                             "unexpected end tag",
                         ));
                     };
@@ -284,7 +300,7 @@ impl Document {
                 // Inside the root, text (the indentation) is ignored: decoded only outside it.
                 Event::Text(t) if stack.is_empty() && !t.chars().all(char::is_whitespace) => {
                     return Err(LoadError::at(
-                        &pos_at(text, &file, start),
+                        &pos_at(text, &file, start()),
                         "text outside the root element",
                     ));
                 }
@@ -376,6 +392,31 @@ impl<'d> El<'d> {
             next: r.first_child,
             left: r.n_children as usize,
         }
+    }
+
+    /// Whether it has an `ID` attribute.
+    pub fn has_id(&self) -> bool {
+        self.rec().has_id
+    }
+
+    /// Whether one of its attributes' names starts with `_` (BehaviorTree.CPP's scripts and
+    /// `_autoremap`, `_description`…).
+    pub fn has_underscored(&self) -> bool {
+        self.rec().underscored
+    }
+
+    /// The bytes of its attributes' names and values.
+    pub fn attr_bytes(&self) -> usize {
+        let r = self.rec();
+        self.doc.attrs[r.first_attr as usize..(r.first_attr + r.n_attrs) as usize]
+            .iter()
+            .map(|(k, v)| (k.len + v.len) as usize)
+            .sum()
+    }
+
+    /// How many attributes it has.
+    pub fn attr_count(&self) -> usize {
+        self.rec().n_attrs as usize
     }
 
     /// How many elements its subtree has, itself included.
