@@ -565,10 +565,16 @@ pub fn natural_type(v: &Value) -> PortType {
 ///
 /// Reading through [`SharedBlackboards::read`] leaves the tree's remembered port values valid;
 /// a [`lock`](SharedBlackboards::lock), which may write, makes the tree read its ports afresh.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct SharedBlackboards(Arc<Shared>);
 
-#[derive(Debug, Default)]
+impl Default for SharedBlackboards {
+    fn default() -> Self {
+        Self::new(Blackboards::default())
+    }
+}
+
+#[derive(Debug)]
 struct Shared {
     /// Counts the locks that could have written ([`SharedBlackboards::lock`]): while it has
     /// not changed, a value read before is still the value. Changed only under the lock.
@@ -628,6 +634,24 @@ impl SharedBlackboards {
 mod tests {
     #![allow(clippy::unwrap_used)] // a failed unwrap is a failed test
     use super::*;
+
+    /// A port that never read remembers the count 0, which no handle ever shows; a read lock
+    /// leaves the count as it is, a lock that may write changes it.
+    #[test]
+    fn the_write_count_starts_above_zero_and_moves_only_for_write_locks() {
+        for s in [
+            SharedBlackboards::default(),
+            SharedBlackboards::new(Blackboards::default()),
+        ] {
+            let w = s.writes();
+            assert_ne!(w, 0);
+            drop(s.read());
+            assert_eq!(s.writes(), w);
+            drop(s.lock());
+            assert_ne!(s.writes(), w);
+            assert_ne!(s.writes(), 0);
+        }
+    }
 
     /// `get_mut` finds the entry `get` finds, through every scoping rule: a local key, `@`,
     /// a remapping (also to `@`), `_autoremap`, and a private key that autoremap skips.
