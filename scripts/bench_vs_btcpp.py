@@ -14,15 +14,16 @@ def run(cmd):
     return subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
 
 
-def harness_bench(extra):
-    out = run([harness, "bench", *extra])
+def harness_bench(extra, reps):
+    out = run([harness, "bench", *extra, "--parse-reps", str(reps)])
     parse = float(re.search(r"parse\+instantiate .*?median_ms=([0-9.]+)", out).group(1))
     ticks = float(re.search(r"^median ticks_per_s=([0-9.]+)", out, re.M).group(1))
     return parse, ticks
 
 
-def ours(xml):
-    out = run([bt_trace, "bench", xml, "--bb", "yes=true", "--bb", "no=false"])
+def ours(xml, reps):
+    out = run([bt_trace, "bench", xml, "--bb", "yes=true", "--bb", "no=false",
+               "--parse-reps", str(reps)])
     m = re.search(r"bt-bench nodes=(\d+) parse_ms=([0-9.]+) ticks_per_s=([0-9.]+)", out)
     return int(m.group(1)), float(m.group(2)), float(m.group(3))
 
@@ -32,12 +33,15 @@ with tempfile.TemporaryDirectory() as tmp:
     # The harness writes the tree it generates; a short run, only for the file.
     run([harness, "bench", "--branching", "10", "--depth", "5", "--dump-xml", big,
          "--seconds", "0.1", "--repeat", "1", "--parse-reps", "1"])
-    for xml, args in [(small, ["--branching", "10", "--depth", "3"]),
-                      (big, ["--branching", "10", "--depth", "5"])]:
+    # Parses per median: 200 of the small tree (a parse takes a fraction of a millisecond, and
+    # 20 of them a few milliseconds, short enough for one burst of other work to move the
+    # median), 20 of the big one, the same count on both sides.
+    for xml, args, reps in [(small, ["--branching", "10", "--depth", "3"], 200),
+                            (big, ["--branching", "10", "--depth", "5"], 20)]:
         rows = []
         for r in range(rounds):
-            tp, tt = harness_bench(args)
-            n, op, ot = ours(xml)
+            tp, tt = harness_bench(args, reps)
+            n, op, ot = ours(xml, reps)
             rows.append((tp, tt, op, ot))
             print(f"bt-vs-btcpp-round nodes={n} round={r + 1} bt_ticks_per_s={ot:.1f} "
                   f"btcpp_ticks_per_s={tt:.1f} bt_parse_ms={op:.3f} btcpp_parse_ms={tp:.3f}",

@@ -480,22 +480,46 @@ fn load_plugins(f: &mut Factory, plugins: &[String]) -> Result<(), String> {
 pub struct BenchFigures {
     /// Nodes in the tree.
     pub nodes: usize,
-    /// Median of 20 parse + instantiate runs, ms.
+    /// Median of 20 parse + instantiate runs (or `--parse-reps N`), ms.
     pub parse_ms: f64,
     /// Median of 3 runs of 2 s, ticks per second (with `--ticks N`: over those N ticks).
     pub ticks_per_s: f64,
 }
 
-/// Runs `bt-trace bench XML [--bb KEY=VALUE]... [--ticks N]` as the reference measured it
-/// (`tests/conformance/bench/README.md`); `--ticks N` ticks exactly N times instead of
+/// The median of sorted `v` (not empty).
+fn median(v: &[f64]) -> f64 {
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    }
+}
+
+/// Runs `bt-trace bench XML [--bb KEY=VALUE]... [--ticks N] [--parse-reps N]` as the
+/// reference measured it (`tests/conformance/bench/README.md`; `--parse-reps` as the
+/// reference's, 20 by default); `--ticks N` ticks exactly N times instead of
 /// the three timed runs, for instruction counts.
 pub fn bench(xml: &Path, args: &[String]) -> Result<BenchFigures, String> {
     let mut bb = Vec::new();
     let mut fixed_ticks: Option<u64> = None;
+    let mut parse_reps = 20;
     let mut i = 0;
     while i < args.len() {
         if args[i] == "--bb" && i + 1 < args.len() {
             bb.push(args[i + 1].clone());
+            i += 2;
+        } else if args[i] == "--parse-reps" && i + 1 < args.len() {
+            parse_reps = args[i + 1]
+                .parse()
+                .ok()
+                .filter(|n: &usize| (1..=100_000).contains(n))
+                .ok_or_else(|| {
+                    format!(
+                        "--parse-reps needs a count from 1 to 100000, got `{}`",
+                        args[i + 1]
+                    )
+                })?;
             i += 2;
         } else if args[i] == "--ticks" && i + 1 < args.len() {
             let n = args[i + 1]
@@ -526,7 +550,7 @@ pub fn bench(xml: &Path, args: &[String]) -> Result<BenchFigures, String> {
     };
     let mut parse_ms = Vec::new();
     let mut nodes = 0;
-    for _ in 0..20 {
+    for _ in 0..parse_reps {
         // As the reference: the factory and its registrations are not timed.
         let mut f = factory();
         let t0 = Instant::now();
@@ -554,7 +578,7 @@ pub fn bench(xml: &Path, args: &[String]) -> Result<BenchFigures, String> {
         parse_ms.sort_by(f64::total_cmp);
         return Ok(BenchFigures {
             nodes,
-            parse_ms: (parse_ms[9] + parse_ms[10]) / 2.0,
+            parse_ms: median(&parse_ms),
             ticks_per_s: n as f64 / t0.elapsed().as_secs_f64(),
         });
     }
@@ -577,7 +601,7 @@ pub fn bench(xml: &Path, args: &[String]) -> Result<BenchFigures, String> {
     rates.sort_by(f64::total_cmp);
     Ok(BenchFigures {
         nodes,
-        parse_ms: (parse_ms[9] + parse_ms[10]) / 2.0,
+        parse_ms: median(&parse_ms),
         ticks_per_s: rates[1],
     })
 }

@@ -61,7 +61,8 @@ enum Command {
         /// Load time of generated trees of 1k, 10k and 100k nodes instead.
         #[arg(long)]
         scaling: bool,
-        /// `--bb KEY=VALUE`, and `--ticks N` for N ticks instead of 3 timed runs.
+        /// `--bb KEY=VALUE`, `--ticks N` for N ticks instead of 3 timed runs, `--parse-reps N`
+        /// parses (20).
         #[arg(
             trailing_var_arg = true,
             allow_hyphen_values = true,

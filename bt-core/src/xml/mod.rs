@@ -173,11 +173,23 @@ struct TreeDef {
     doc: Arc<Document>,
     /// The tree's root node: an element of `doc`.
     root: u32,
+    /// The manifest of each element of the tree, in document order from `root`
+    /// (`u32::MAX` for a SubTree): found once, when the tree was loaded, not at every creation.
+    types: Vec<u32>,
 }
 
 impl TreeDef {
     fn root(&self) -> El<'_> {
         self.doc.at(self.root)
+    }
+
+    /// The manifest of `el`, an element of this tree; `None` for a SubTree.
+    fn manifest(&self, el: El<'_>) -> Option<usize> {
+        let i = el.index().checked_sub(self.root)?;
+        self.types
+            .get(i as usize)
+            .filter(|&&t| t != u32::MAX)
+            .map(|&t| t as usize)
     }
 }
 
@@ -500,7 +512,8 @@ impl Factory {
                     let Some(tree_root) = child.children().next() else {
                         unreachable!("checked: exactly one child")
                     };
-                    self.validate(tree_root, 0)?;
+                    let mut types = Vec::with_capacity(tree_root.subtree_len());
+                    self.validate(tree_root, 0, &mut types)?;
                     // A second tree with the same ID replaces the first, as in BehaviorTree.CPP
                     // (and goes last, as before: the order is the one `tree_ids` reports).
                     if let Some(old) = self.tree_index.remove(&id) {
@@ -514,6 +527,7 @@ impl Factory {
                         id,
                         doc: Arc::clone(&doc),
                         root: tree_root.index(),
+                        types,
                     });
                 }
                 "TreeNodesModel" => {
@@ -538,11 +552,15 @@ impl Factory {
     }
 
     /// Checks one node element and its subtree against the registry.
-    fn validate(&self, el: El<'_>, depth: usize) -> Result<(), LoadError> {
+    /// `types` gets each element's manifest, in document order (`u32::MAX` for a SubTree).
+    fn validate(&self, el: El<'_>, depth: usize, types: &mut Vec<u32>) -> Result<(), LoadError> {
         if depth > parse::MAX_DEPTH {
             return Err(LoadError::at(&el.pos(), "the tree is nested too deeply"));
         }
-        for (k, v) in el.attrs().filter(|_| el.has_underscored()) {
+        for (k, v) in el
+            .attrs()
+            .take(if el.has_underscored() { usize::MAX } else { 0 })
+        {
             if PRE.iter().chain(POST.iter()).any(|p| *p == k) {
                 Script::parse_with_depth(v, self.limits.max_script_depth).map_err(|e| {
                     LoadError::at(&el.pos(), format!("script in `{k}` of <{}>: {e}", el.tag()))
@@ -550,6 +568,7 @@ impl Factory {
             }
         }
         if el.tag() == "SubTree" {
+            types.push(u32::MAX);
             let Some(id) = el.attr("ID") else {
                 return Err(LoadError::at(&el.pos(), "<SubTree> needs an `ID`"));
             };
@@ -593,6 +612,8 @@ impl Factory {
                 format!("unknown node type [{type_name}]"),
             ));
         };
+        // Manifests are only added: the index stays valid.
+        types.push(mi as u32);
         let m = &self.manifests[mi];
         let n = el.child_count();
         match m.kind {
@@ -619,13 +640,14 @@ impl Factory {
             }
             _ => {}
         }
-        if type_name == "TryCatch" && n < 2 {
+        let control = m.kind == NodeKind::Control;
+        if control && type_name == "TryCatch" && n < 2 {
             return Err(LoadError::at(
                 &el.pos(),
                 "TryCatch needs at least 2 children (the tries and the catch)",
             ));
         }
-        if type_name == "ReactiveSequence" {
+        if control && type_name == "ReactiveSequence" {
             // As BehaviorTree.CPP checks it: children are looked up by element name (so the
             // generic form is unknown here), and only these names count as asynchronous.
             const ASYNC: [&str; 4] = [
@@ -673,7 +695,7 @@ impl Factory {
             }
         }
         for c in el.children() {
-            self.validate(c, depth + 1)?;
+            self.validate(c, depth + 1, types)?;
         }
         Ok(())
     }
@@ -724,7 +746,7 @@ impl Factory {
         };
         let bb = b.bbs.add(&id, None, false);
         b.stack.push(id.clone());
-        b.node(def.root(), bb, "")?;
+        b.node(def, def.root(), bb, "")?;
         let hot = hot_records(&b.nodes, b.built);
         Ok(Tree {
             core: Core {
@@ -824,15 +846,27 @@ fn scripts(
     Ok(out)
 }
 
-impl Build<'_> {
-    fn node(&mut self, el: El<'_>, bb: BbId, prefix: &str) -> Result<usize, LoadError> {
+impl<'f> Build<'f> {
+    fn node(
+        &mut self,
+        def: &'f TreeDef,
+        el: El<'f>,
+        bb: BbId,
+        prefix: &str,
+    ) -> Result<usize, LoadError> {
         self.depth += 1;
-        let r = self.node_inner(el, bb, prefix);
+        let r = self.node_inner(def, el, bb, prefix);
         self.depth -= 1;
         r
     }
 
-    fn node_inner(&mut self, el: El<'_>, bb: BbId, prefix: &str) -> Result<usize, LoadError> {
+    fn node_inner(
+        &mut self,
+        def: &'f TreeDef,
+        el: El<'f>,
+        bb: BbId,
+        prefix: &str,
+    ) -> Result<usize, LoadError> {
         let limits = self.factory.limits;
         if self.nodes.len() >= limits.max_nodes {
             return Err(LoadError::at(
@@ -873,17 +907,12 @@ impl Build<'_> {
         let idx = self.nodes.len();
         let uid = u32::try_from(idx + 1)
             .map_err(|_| LoadError::at(&el.pos(), "the tree has too many nodes"))?;
-        let is_subtree = el.name() == "SubTree";
-        let manifest = if is_subtree {
-            None
-        } else {
-            Some(self.factory.index[el.name()])
-        };
+        let manifest = def.manifest(el);
         let type_id: Arc<str> = match manifest {
             Some(mi) => Arc::clone(&self.factory.id_arcs[mi]),
             None => Arc::from(el.attr("ID").unwrap_or("SubTree")),
         };
-        let name: Arc<str> = match el.attr("name") {
+        let name: Arc<str> = match el.name_attr() {
             Some(n) if n != &*type_id => Arc::from(n),
             _ => Arc::clone(&type_id),
         };
@@ -978,7 +1007,7 @@ impl Build<'_> {
         let ports = (first_port as u32, (self.ports.len() - first_port) as u32);
         let mark = self.scratch.len();
         for c in el.children() {
-            let child = self.node(c, bb, prefix)?;
+            let child = self.node(def, c, bb, prefix)?;
             // Below the uid limit, a u32.
             self.scratch.push(child as u32);
         }
@@ -1086,7 +1115,7 @@ impl Build<'_> {
             }
         }
         self.stack.push(id.to_owned());
-        let child = self.node(def.root(), child_bb, &format!("{instance}/"))?;
+        let child = self.node(def, def.root(), child_bb, &format!("{instance}/"))?;
         self.stack.pop();
         let behavior: Box<dyn Behavior> = Box::new(SubTreeNode);
         let b = &mut self.built[idx];

@@ -49,6 +49,8 @@ struct ElemRec {
     /// `_autoremap`).
     has_id: bool,
     underscored: bool,
+    /// Its `name` attribute's value.
+    name_attr: Option<Span>,
     /// Its children in order: the first, then each one's `next`.
     first_child: u32,
     last_child: u32,
@@ -181,6 +183,7 @@ impl Document {
         let pos = || pos_at(text, file, start);
         let first_attr = self.attrs.len() as u32;
         let mut id = None;
+        let mut name_attr = None;
         let mut has_script = false;
         for a in e.attributes() {
             let a = a.map_err(|err| {
@@ -206,6 +209,9 @@ impl Document {
             if key == "ID" && id.is_none() {
                 id = Some(v);
             }
+            if key == "name" && name_attr.is_none() {
+                name_attr = Some(v);
+            }
             has_script |= key.starts_with('_');
             self.attrs.push((k, v));
         }
@@ -219,6 +225,7 @@ impl Document {
             first_attr,
             n_attrs: self.attrs.len() as u32 - first_attr,
             has_id: id.is_some(),
+            name_attr,
             underscored: has_script,
             first_child: NONE,
             last_child: NONE,
@@ -392,6 +399,11 @@ impl<'d> El<'d> {
             next: r.first_child,
             left: r.n_children as usize,
         }
+    }
+
+    /// Its `name` attribute, as [`El::attr`]`("name")` finds it.
+    pub fn name_attr(&self) -> Option<&'d str> {
+        self.rec().name_attr.map(|s| self.doc.str(s))
     }
 
     /// Whether it has an `ID` attribute.
