@@ -238,6 +238,8 @@ pub(crate) struct Port {
     /// cost).
     pub(crate) seen: Cell<u64>,
     pub(crate) value: Cell<Option<Value>>,
+    /// Its node's blackboard.
+    pub(crate) bb: u32,
 }
 
 impl std::fmt::Debug for Port {
@@ -270,6 +272,10 @@ pub(crate) struct Hot {
     /// The node's children: `Core::kids[first..first + count]`.
     pub first: u32,
     pub count: u32,
+    /// Its ports: `Core::ports[ports..ports + n_ports]` (here rather than in the node's
+    /// record, so that a port read touches no more than this and the port).
+    pub ports: u32,
+    pub n_ports: u16,
     pub status: NodeStatus,
     /// [`SCRIPTED`], [`RESETS_CHILD`].
     pub flags: u8,
@@ -294,8 +300,6 @@ pub(crate) struct Node {
     pub type_id: Arc<str>,
     pub kind: NodeKind,
     pub bb: BbId,
-    /// Its ports: `Core::ports[ports.0..ports.0 + ports.1]`.
-    pub ports: (u32, u32),
     /// `[pre, post]`, when the node has any.
     pub scripts: Option<Scripts>,
 }
@@ -348,8 +352,9 @@ impl Core {
 
     /// Node `idx`'s ports.
     pub fn ports(&self, idx: usize) -> &[Port] {
-        let (p, l) = self.nodes[idx].ports;
-        self.ports.get(p as usize..(p + l) as usize).unwrap_or(&[])
+        let h = &self.hot[idx];
+        let (p, l) = (h.ports as usize, h.n_ports as usize);
+        self.ports.get(p..p + l).unwrap_or(&[])
     }
 
     /// Node `idx`'s path.
@@ -777,15 +782,15 @@ impl Ctx<'_> {
     // Inlined: with the port's name a constant at the call, the name compare folds.
     #[inline(always)]
     fn port(&self, name: &str) -> Option<(&Port, BbId)> {
-        let n = &self.core.nodes[self.node];
-        let (p, l) = n.ports;
+        let h = &self.core.hot[self.node];
+        let (p, l) = (h.ports as usize, h.n_ports as usize);
         let port = self
             .core
             .ports
-            .get(p as usize..(p + l) as usize)?
+            .get(p..p + l)?
             .iter()
             .find(|p| p.decl.name.len() == name.len() && p.decl.name == name)?;
-        Some((port, n.bb))
+        Some((port, port.bb as BbId))
     }
 
     /// A port's text, and the blackboard key it names, if any.

@@ -787,6 +787,8 @@ fn hot_records(nodes: &[Node], built: Vec<Built>) -> Vec<Hot> {
                 behavior: b.behavior,
                 first: b.first,
                 count: b.count,
+                ports: b.ports,
+                n_ports: b.n_ports,
                 status: NodeStatus::Idle,
                 flags,
             }
@@ -802,6 +804,9 @@ struct Built {
     /// Its children: `kids[first..first + count]`.
     first: u32,
     count: u32,
+    /// Its ports: `ports[ports..ports + n_ports]`.
+    ports: u32,
+    n_ports: u16,
 }
 
 struct Build<'f> {
@@ -951,7 +956,6 @@ impl<'f> Build<'f> {
             type_id,
             kind,
             bb,
-            ports: (0, 0),
             scripts,
         });
         self.built.push(Built {
@@ -1001,10 +1005,18 @@ impl<'f> Build<'f> {
                 cache: Default::default(),
                 seen: Default::default(),
                 value: Default::default(),
+                // Blackboards are fewer than nodes, whose count is a u32.
+                bb: bb as u32,
             });
         }
-        // Below the node count and the text size, both checked against u32 above.
-        let ports = (first_port as u32, (self.ports.len() - first_port) as u32);
+        // The ports of all nodes so far are fewer than their attributes and defaults, counted
+        // in bytes against a u32 above; a node type's own are its manifest's.
+        let n_ports = u16::try_from(self.ports.len() - first_port).map_err(|_| {
+            LoadError::at(
+                &el.pos(),
+                format!("<{}> has more than 65535 ports", el.name()),
+            )
+        })?;
         let mark = self.scratch.len();
         for c in el.children() {
             let child = self.node(def, c, bb, prefix)?;
@@ -1024,9 +1036,9 @@ impl<'f> Build<'f> {
         };
         let behavior = (m.builder)(&info)
             .map_err(|e| LoadError::at(&el.pos(), format!("<{}>: {e}", el.name())))?;
-        self.nodes[idx].ports = ports;
         let b = &mut self.built[idx];
         (b.behavior, b.first, b.count) = (Some(behavior), first, count);
+        (b.ports, b.n_ports) = (first_port as u32, n_ports);
         Ok(idx)
     }
 
