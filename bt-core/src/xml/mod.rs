@@ -726,7 +726,7 @@ impl Factory {
         let mut b = Build {
             factory: self,
             nodes: Vec::with_capacity(size),
-            built: Vec::with_capacity(size),
+            hot: Vec::with_capacity(size),
             // Reserved for the root tree's nodes: a path is about 20 bytes, and about one node
             // in two has a port.
             paths: String::with_capacity(24 * size),
@@ -747,11 +747,10 @@ impl Factory {
         let bb = b.bbs.add(&id, None, false);
         b.stack.push(id.clone());
         b.node(def, def.root(), bb, "")?;
-        let hot = hot_records(&b.nodes, b.built);
         Ok(Tree {
             core: Core {
                 nodes: b.nodes,
-                hot,
+                hot: b.hot,
                 kids: b.kids,
                 paths: b.paths,
                 ports: b.ports,
@@ -770,50 +769,11 @@ impl Factory {
     }
 }
 
-/// The tick's records of the nodes ([`crate::tree::Hot`]).
-fn hot_records(nodes: &[Node], built: Vec<Built>) -> Vec<Hot> {
-    nodes
-        .iter()
-        .zip(built)
-        .map(|(n, b)| {
-            let mut flags = 0;
-            if b.scripted {
-                flags |= crate::tree::SCRIPTED;
-            }
-            if matches!(n.kind, NodeKind::Decorator | NodeKind::SubTree) {
-                flags |= crate::tree::RESETS_CHILD;
-            }
-            Hot {
-                behavior: b.behavior,
-                first: b.first,
-                count: b.count,
-                ports: b.ports,
-                n_ports: b.n_ports,
-                status: NodeStatus::Idle,
-                flags,
-            }
-        })
-        .collect()
-}
-
-/// What building gives a node beside its [`Node`] record.
-#[derive(Default)]
-struct Built {
-    behavior: Option<Box<dyn Behavior>>,
-    scripted: bool,
-    /// Its children: `kids[first..first + count]`.
-    first: u32,
-    count: u32,
-    /// Its ports: `ports[ports..ports + n_ports]`.
-    ports: u32,
-    n_ports: u16,
-}
-
 struct Build<'f> {
     factory: &'f Factory,
     nodes: Vec<Node>,
-    /// Beside `nodes`.
-    built: Vec<Built>,
+    /// The tick's records of the nodes, beside `nodes`.
+    hot: Vec<Hot>,
     /// The nodes' paths, one after the other ([`Node::path`]).
     paths: String,
     /// The nodes' children, node after node.
@@ -958,9 +918,21 @@ impl<'f> Build<'f> {
             bb,
             scripts,
         });
-        self.built.push(Built {
-            scripted,
-            ..Built::default()
+        let mut flags = 0;
+        if scripted {
+            flags |= crate::tree::SCRIPTED;
+        }
+        if matches!(kind, NodeKind::Decorator | NodeKind::SubTree) {
+            flags |= crate::tree::RESETS_CHILD;
+        }
+        self.hot.push(Hot {
+            behavior: None,
+            first: 0,
+            count: 0,
+            ports: 0,
+            n_ports: 0,
+            status: NodeStatus::Idle,
+            flags,
         });
         let Some(mi) = manifest else {
             let id = self.nodes[idx].type_id.clone();
@@ -1036,9 +1008,9 @@ impl<'f> Build<'f> {
         };
         let behavior = (m.builder)(&info)
             .map_err(|e| LoadError::at(&el.pos(), format!("<{}>: {e}", el.name())))?;
-        let b = &mut self.built[idx];
-        (b.behavior, b.first, b.count) = (Some(behavior), first, count);
-        (b.ports, b.n_ports) = (first_port as u32, n_ports);
+        let h = &mut self.hot[idx];
+        (h.behavior, h.first, h.count) = (Some(behavior), first, count);
+        (h.ports, h.n_ports) = (first_port as u32, n_ports);
         Ok(idx)
     }
 
@@ -1130,8 +1102,8 @@ impl<'f> Build<'f> {
         let child = self.node(def, def.root(), child_bb, &format!("{instance}/"))?;
         self.stack.pop();
         let behavior: Box<dyn Behavior> = Box::new(SubTreeNode);
-        let b = &mut self.built[idx];
-        (b.behavior, b.first, b.count) = (Some(behavior), self.kids.len() as u32, 1);
+        let h = &mut self.hot[idx];
+        (h.behavior, h.first, h.count) = (Some(behavior), self.kids.len() as u32, 1);
         // Below the uid limit, a u32.
         self.kids.push(child as u32);
         Ok(())

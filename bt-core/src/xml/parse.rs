@@ -110,6 +110,13 @@ impl Document {
                 format!("the document is larger than {MAX_DOCUMENT} bytes"),
             ));
         }
+        // At most an element per `<` and an attribute per `=`: reserved at their size rather
+        // than grown by doubling, which left a quarter of each array unused on average and
+        // the freed memory to be trimmed and faulted in again by the next load.
+        doc.elements
+            .reserve(memchr::memchr_iter(b'<', text.as_bytes()).count());
+        doc.attrs
+            .reserve(memchr::memchr_iter(b'=', text.as_bytes()).count());
         doc.read(&text)?;
         doc.text = text;
         Ok(doc)
