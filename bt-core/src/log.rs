@@ -141,10 +141,9 @@ impl Tree {
             .collect();
         subtrees.sort_by_key(|&i| core.nodes[i].uid);
         for i in subtrees {
-            let n = &core.nodes[i];
             let child = core.children(i)[0] as usize;
             let instance = bbs.name(core.nodes[child].bb).to_owned();
-            instances.push((child, instance, n.type_id.to_string()));
+            instances.push((child, instance, core.type_id(i).to_owned()));
         }
         drop(bbs);
         for (root, fullpath, id) in &instances {
@@ -165,12 +164,12 @@ impl Tree {
         let tag = if n.kind == NodeKind::SubTree {
             "SubTree"
         } else {
-            &n.type_id
+            self.core.type_id(idx)
         };
         let _ = write!(out, "{indent}<{tag}");
         if n.kind == NodeKind::SubTree {
             out.push_str(" ID=\"");
-            xml_escape(out, &n.type_id);
+            xml_escape(out, self.core.type_id(idx));
             out.push_str("\" _fullpath=\"");
             if let Some(&child) = self.core.children(idx).first() {
                 let bbs = self.core.bbs.read();
@@ -178,7 +177,7 @@ impl Tree {
             }
         } else {
             out.push_str(" name=\"");
-            xml_escape(out, &n.name);
+            xml_escape(out, self.core.name(idx));
         }
         let _ = write!(out, "\" _uid=\"{}\"", n.uid);
         for p in self.core.ports(idx) {

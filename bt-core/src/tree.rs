@@ -293,11 +293,11 @@ pub(crate) struct Node {
     /// Its path: `Core::paths[path.0..path.0 + path.1]` (one string for all the tree's paths:
     /// a `String` each was an allocation per node).
     pub path: (u32, u32),
-    /// Shared with the node type's manifest when the element has no `name` (most have none):
-    /// no allocation of its own, which keeps the allocations a tick walks closer together.
-    pub name: Arc<str>,
-    /// Shared with the node type's manifest.
-    pub type_id: Arc<str>,
+    /// Its name and type: `Core::names[name]`, `Core::names[type_id]`. A tree holds each
+    /// type's name once (shared with the manifest), and a node without a `name` of its own
+    /// (most) has its type's: no allocation, and no reference count touched, per node.
+    pub name: u32,
+    pub type_id: u32,
     pub kind: NodeKind,
     pub bb: BbId,
     /// `[pre, post]`, when the node has any.
@@ -315,7 +315,9 @@ pub(crate) struct Core {
     pub kids: Vec<u32>,
     /// Every node's path, node after node ([`Node::path`]).
     pub paths: String,
-    /// Every node's ports, node after node ([`Node::ports`]).
+    /// The nodes' names and types ([`Node::name`]).
+    pub names: Vec<Arc<str>>,
+    /// Every node's ports, node after node.
     pub ports: Vec<Port>,
     /// Every port's text, port after port ([`Port::raw`]).
     pub texts: String,
@@ -355,6 +357,20 @@ impl Core {
         let h = &self.hot[idx];
         let (p, l) = (h.ports as usize, h.n_ports as usize);
         self.ports.get(p..p + l).unwrap_or(&[])
+    }
+
+    /// Node `idx`'s name.
+    pub fn name(&self, idx: usize) -> &str {
+        self.names
+            .get(self.nodes[idx].name as usize)
+            .map_or("", |n| n)
+    }
+
+    /// Node `idx`'s type (for a SubTree, the tree it instantiates).
+    pub fn type_id(&self, idx: usize) -> &str {
+        self.names
+            .get(self.nodes[idx].type_id as usize)
+            .map_or("", |n| n)
     }
 
     /// Node `idx`'s path.
@@ -405,12 +421,11 @@ impl Core {
 
     #[cold]
     pub fn node_error(&self, idx: usize, msg: &str) -> TickError {
-        let n = &self.nodes[idx];
         // BehaviorTree.CPP names the node by its full path (`Script::3`, `sub1/goal`).
         TickError(format!(
             "Exception in node '{}' [{}]: {msg}",
             self.path(idx),
-            n.type_id
+            self.type_id(idx)
         ))
     }
 
@@ -688,7 +703,7 @@ impl Ctx<'_> {
     }
     /// This node's name.
     pub fn name(&self) -> &str {
-        &self.core.nodes[self.node].name
+        self.core.name(self.node)
     }
     /// Number of children.
     #[inline]
@@ -1139,7 +1154,8 @@ impl Tree {
             .nodes
             .iter()
             .zip(&self.core.hot)
-            .map(|(n, h)| NodeInfo {
+            .enumerate()
+            .map(|(i, (n, h))| NodeInfo {
                 uid: n.uid,
                 path: {
                     let (p, l) = n.path;
@@ -1148,8 +1164,8 @@ impl Tree {
                         .get(p as usize..(p + l) as usize)
                         .unwrap_or("")
                 },
-                name: &n.name,
-                type_id: &n.type_id,
+                name: self.core.name(i),
+                type_id: self.core.type_id(i),
                 status: h.status,
             })
     }

@@ -727,6 +727,8 @@ impl Factory {
             factory: self,
             nodes: Vec::with_capacity(size),
             hot: Vec::with_capacity(size),
+            names: Vec::new(),
+            type_names: vec![u32::MAX; self.manifests.len()],
             // Reserved for the root tree's nodes: a path is about 20 bytes, and about one node
             // in two has a port.
             paths: String::with_capacity(24 * size),
@@ -751,6 +753,7 @@ impl Factory {
             core: Core {
                 nodes: b.nodes,
                 hot: b.hot,
+                names: b.names,
                 kids: b.kids,
                 paths: b.paths,
                 ports: b.ports,
@@ -774,6 +777,10 @@ struct Build<'f> {
     nodes: Vec<Node>,
     /// The tick's records of the nodes, beside `nodes`.
     hot: Vec<Hot>,
+    /// The nodes' names and types ([`Node::name`]), and where each manifest's ID is in it
+    /// (`u32::MAX`: not yet).
+    names: Vec<Arc<str>>,
+    type_names: Vec<u32>,
     /// The nodes' paths, one after the other ([`Node::path`]).
     paths: String,
     /// The nodes' children, node after node.
@@ -812,6 +819,13 @@ fn scripts(
 }
 
 impl<'f> Build<'f> {
+    /// Adds a name to the tree's names; its index.
+    fn add_name(&mut self, name: Arc<str>) -> u32 {
+        self.names.push(name);
+        // Fewer names than nodes, whose count is a u32.
+        (self.names.len() - 1) as u32
+    }
+
     fn node(
         &mut self,
         def: &'f TreeDef,
@@ -873,20 +887,29 @@ impl<'f> Build<'f> {
         let uid = u32::try_from(idx + 1)
             .map_err(|_| LoadError::at(&el.pos(), "the tree has too many nodes"))?;
         let manifest = def.manifest(el);
-        let type_id: Arc<str> = match manifest {
-            Some(mi) => Arc::clone(&self.factory.id_arcs[mi]),
-            None => Arc::from(el.attr("ID").unwrap_or("SubTree")),
+        let type_id = match manifest {
+            Some(mi) => match self.type_names.get(mi).copied().filter(|&t| t != u32::MAX) {
+                Some(t) => t,
+                None => {
+                    let t = self.add_name(Arc::clone(&self.factory.id_arcs[mi]));
+                    if let Some(slot) = self.type_names.get_mut(mi) {
+                        *slot = t;
+                    }
+                    t
+                }
+            },
+            None => self.add_name(Arc::from(el.attr("ID").unwrap_or("SubTree"))),
         };
-        let name: Arc<str> = match el.name_attr() {
-            Some(n) if n != &*type_id => Arc::from(n),
-            _ => Arc::clone(&type_id),
+        let name = match el.name_attr() {
+            Some(n) if n != &*self.names[type_id as usize] => self.add_name(Arc::from(n)),
+            _ => type_id,
         };
         // `prefix` `name` [`::` uid], written without `format!`: this runs for every node.
         let start = self.paths.len();
         self.paths.push_str(prefix);
-        self.paths.push_str(&name);
-        // The same `Arc` exactly when the element has no `name` of its own (or the type's).
-        if Arc::ptr_eq(&name, &type_id) {
+        self.paths.push_str(&self.names[name as usize]);
+        // The same index exactly when the element has no `name` of its own (or the type's).
+        if name == type_id {
             self.paths.push_str("::");
             push_u32(&mut self.paths, uid);
         }
@@ -935,7 +958,7 @@ impl<'f> Build<'f> {
             flags,
         });
         let Some(mi) = manifest else {
-            let id = self.nodes[idx].type_id.clone();
+            let id = Arc::clone(&self.names[type_id as usize]);
             self.subtree(el, idx, bb, prefix, &id)?;
             return Ok(idx);
         };
@@ -1000,7 +1023,7 @@ impl<'f> Build<'f> {
         self.scratch.truncate(mark);
         let count = self.kids.len() as u32 - first;
         let info = BuildInfo {
-            name: &self.nodes[idx].name,
+            name: &self.names[self.nodes[idx].name as usize],
             ports: &self.ports[first_port..],
             texts: &self.texts,
             children: count as usize,
