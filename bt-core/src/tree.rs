@@ -255,9 +255,24 @@ impl Port {
     /// Its text, in `texts`.
     #[inline]
     pub(crate) fn raw<'t>(&self, texts: &'t str) -> &'t str {
-        let (p, l) = self.raw;
-        texts.get(p as usize..(p + l) as usize).unwrap_or("")
+        span_text(texts, self.raw)
     }
+}
+
+/// The text at `span` (start, length) of one of the tree's strings ([`Core::paths`],
+/// [`Core::texts`]).
+#[inline]
+pub(crate) fn span_text(text: &str, (p, l): (u32, u32)) -> &str {
+    text.get(p as usize..(p + l) as usize).unwrap_or("")
+}
+
+/// The span of what was appended to `text` since byte `start`, as [`span_text`] reads it;
+/// `None` past 4 GiB.
+pub(crate) fn span_since(text: &str, start: usize) -> Option<(u32, u32)> {
+    Some((
+        u32::try_from(start).ok()?,
+        u32::try_from(text.len() - start).ok()?,
+    ))
 }
 
 /// A node's pre and post scripts ([`PRE_FAILURE_IF`]…, [`POST_ON_SUCCESS`]…), boxed: most
@@ -339,9 +354,7 @@ impl Core {
     /// Node `idx`'s uid and path, and the observers to tell about it.
     fn for_event(&mut self, idx: usize) -> (u32, &str, &mut [Observer]) {
         let n = &self.nodes[idx];
-        let (p, l) = n.path;
-        let path = self.paths.get(p as usize..(p + l) as usize).unwrap_or("");
-        (n.uid, path, &mut self.observers)
+        (n.uid, span_text(&self.paths, n.path), &mut self.observers)
     }
 
     /// Node `idx`'s children's indices.
@@ -375,8 +388,12 @@ impl Core {
 
     /// Node `idx`'s path.
     pub fn path(&self, idx: usize) -> &str {
-        let (p, l) = self.nodes[idx].path;
-        self.paths.get(p as usize..(p + l) as usize).unwrap_or("")
+        span_text(&self.paths, self.nodes[idx].path)
+    }
+
+    /// Node `idx`'s script `which` of `side` (0: pre, 1: post), if it has one.
+    fn script(&self, idx: usize, side: usize, which: usize) -> Option<Arc<Script>> {
+        self.nodes[idx].scripts.as_ref()?[side][which].clone()
     }
 
     #[inline]
@@ -432,11 +449,7 @@ impl Core {
     #[inline(never)]
     fn check_pre(&mut self, idx: usize) -> Result<Option<NodeStatus>, TickError> {
         for which in 0..4 {
-            let Some(script) = self.nodes[idx]
-                .scripts
-                .as_ref()
-                .and_then(|s| s[0][which].clone())
-            else {
+            let Some(script) = self.script(idx, 0, which) else {
                 continue;
             };
             let status = self.hot[idx].status;
@@ -473,11 +486,7 @@ impl Core {
             _ => None,
         };
         for w in which.into_iter().chain([POST_POST]) {
-            if let Some(s) = self.nodes[idx]
-                .scripts
-                .as_ref()
-                .and_then(|s| s[1][w].clone())
-            {
+            if let Some(s) = self.script(idx, 1, w) {
                 self.run_script(idx, s)?;
             }
         }
@@ -637,11 +646,7 @@ impl Core {
         }
         self.timers.retain(|(n, _)| *n != idx);
         self.set_status(idx, NodeStatus::Idle);
-        if let Some(s) = self.nodes[idx]
-            .scripts
-            .as_ref()
-            .and_then(|s| s[1][POST_ON_HALTED].clone())
-        {
+        if let Some(s) = self.script(idx, 1, POST_ON_HALTED) {
             self.run_script(idx, s)?;
         }
         Ok(())
@@ -1157,13 +1162,7 @@ impl Tree {
             .enumerate()
             .map(|(i, (n, h))| NodeInfo {
                 uid: n.uid,
-                path: {
-                    let (p, l) = n.path;
-                    self.core
-                        .paths
-                        .get(p as usize..(p + l) as usize)
-                        .unwrap_or("")
-                },
+                path: span_text(&self.core.paths, n.path),
                 name: self.core.name(i),
                 type_id: self.core.type_id(i),
                 status: h.status,

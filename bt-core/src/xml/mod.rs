@@ -16,6 +16,7 @@ use crate::script::Script;
 use crate::status::NodeStatus;
 use crate::tree::{
     Behavior, Core, Ctx, Hot, Node, NodeKind, Port, PortDir, TickError, Tree, blackboard_key,
+    span_since,
 };
 use crate::value::{PortType, Value, parse_as};
 pub use parse::{Document, El, Element, Pos};
@@ -557,14 +558,14 @@ impl Factory {
         if depth > parse::MAX_DEPTH {
             return Err(LoadError::at(&el.pos(), "the tree is nested too deeply"));
         }
-        for (k, v) in el
-            .attrs()
-            .take(if el.has_underscored() { usize::MAX } else { 0 })
-        {
-            if PRE.iter().chain(POST.iter()).any(|p| *p == k) {
-                Script::parse_with_depth(v, self.limits.max_script_depth).map_err(|e| {
-                    LoadError::at(&el.pos(), format!("script in `{k}` of <{}>: {e}", el.tag()))
-                })?;
+        // Scripts are attributes with a leading `_`; most elements have none.
+        if el.has_underscored() {
+            for (k, v) in el.attrs() {
+                if PRE.iter().chain(POST.iter()).any(|p| *p == k) {
+                    Script::parse_with_depth(v, self.limits.max_script_depth).map_err(|e| {
+                        LoadError::at(&el.pos(), format!("script in `{k}` of <{}>: {e}", el.tag()))
+                    })?;
+                }
             }
         }
         if el.tag() == "SubTree" {
@@ -913,9 +914,7 @@ impl<'f> Build<'f> {
             self.paths.push_str("::");
             push_u32(&mut self.paths, uid);
         }
-        let path = u32::try_from(start)
-            .ok()
-            .zip(u32::try_from(self.paths.len() - start).ok())
+        let path = span_since(&self.paths, start)
             .ok_or_else(|| LoadError::at(&el.pos(), "the tree's paths exceed 4 GiB"))?;
         let kind = manifest.map_or(NodeKind::SubTree, |mi| self.factory.manifests[mi].kind);
         // Pre and post scripts are attributes with a leading `_`; most elements have none.
@@ -989,9 +988,7 @@ impl<'f> Build<'f> {
             }
             let at = self.texts.len();
             self.texts.push_str(raw);
-            let span = u32::try_from(at)
-                .ok()
-                .zip(u32::try_from(raw.len()).ok())
+            let span = span_since(&self.texts, at)
                 .ok_or_else(|| LoadError::at(&el.pos(), "the tree's port texts exceed 4 GiB"))?;
             self.ports.push(Port {
                 decl: Arc::clone(decl),
