@@ -14,18 +14,33 @@ def run(cmd):
     return subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
 
 
-def harness_bench(extra, reps):
-    out = run([harness, "bench", *extra, "--parse-reps", str(reps)])
+def harness_bench(extra, reps, ticks=True):
+    timing = [] if ticks else ["--seconds", "0.05", "--repeat", "1"]
+    out = run([harness, "bench", *extra, "--parse-reps", str(reps), *timing])
     parse = float(re.search(r"parse\+instantiate .*?median_ms=([0-9.]+)", out).group(1))
     ticks = float(re.search(r"^median ticks_per_s=([0-9.]+)", out, re.M).group(1))
     return parse, ticks
 
 
-def ours(xml, reps):
+def ours(xml, reps, ticks=True):
+    timing = [] if ticks else ["--ticks", "1"]
     out = run([bt_trace, "bench", xml, "--bb", "yes=true", "--bb", "no=false",
-               "--parse-reps", str(reps)])
+               "--parse-reps", str(reps), *timing])
     m = re.search(r"bt-bench nodes=(\d+) parse_ms=([0-9.]+) ticks_per_s=([0-9.]+)", out)
     return int(m.group(1)), float(m.group(2)), float(m.group(3))
+
+
+def parse_pair(xml, args, reps, harness_first):
+    """Both parse medians taken one right after the other (this machine's speed moves by up
+    to 1.7x over seconds to minutes, and the two programs' parse runs were otherwise several
+    seconds of ticking apart); the order alternates between rounds."""
+    if harness_first:
+        theirs = harness_bench(args, reps, ticks=False)[0]
+        n, mine, _ = ours(xml, reps, ticks=False)
+    else:
+        n, mine, _ = ours(xml, reps, ticks=False)
+        theirs = harness_bench(args, reps, ticks=False)[0]
+    return n, mine, theirs
 
 
 with tempfile.TemporaryDirectory() as tmp:
@@ -40,14 +55,15 @@ with tempfile.TemporaryDirectory() as tmp:
                             (big, ["--branching", "10", "--depth", "5"], 20)]:
         rows = []
         for r in range(rounds):
-            tp, tt = harness_bench(args, reps)
-            n, op, ot = ours(xml, reps)
-            rows.append((tp, tt, op, ot))
+            n, op, tp = parse_pair(xml, args, reps, harness_first=r % 2 == 0)
+            _, tt = harness_bench(args, reps)
+            _, _, ot = ours(xml, reps)
+            rows.append((tp, tt, op, ot, tp / op))
             print(f"bt-vs-btcpp-round nodes={n} round={r + 1} bt_ticks_per_s={ot:.1f} "
-                  f"btcpp_ticks_per_s={tt:.1f} bt_parse_ms={op:.3f} btcpp_parse_ms={tp:.3f}",
-                  flush=True)
+                  f"btcpp_ticks_per_s={tt:.1f} bt_parse_ms={op:.3f} btcpp_parse_ms={tp:.3f} "
+                  f"parse_ratio={tp / op:.1f}", flush=True)
         med = [statistics.median(c) for c in zip(*rows)]
-        tp, tt, op, ot = med
-        print(f"bt-vs-btcpp nodes={n} ticks_ratio={ot / tt:.1f} parse_ratio={tp / op:.1f} "
+        tp, tt, op, ot, pr = med
+        print(f"bt-vs-btcpp nodes={n} ticks_ratio={ot / tt:.1f} parse_ratio={pr:.1f} "
               f"bt_ticks_per_s={ot:.1f} btcpp_ticks_per_s={tt:.1f} bt_parse_ms={op:.3f} "
               f"btcpp_parse_ms={tp:.3f}", flush=True)

@@ -482,8 +482,12 @@ pub struct BenchFigures {
     pub nodes: usize,
     /// Median of 20 parse + instantiate runs (or `--parse-reps N`), ms.
     pub parse_ms: f64,
+    /// How many parses `parse_ms` is the median of.
+    pub parse_reps: usize,
     /// Median of 3 runs of 2 s, ticks per second (with `--ticks N`: over those N ticks).
     pub ticks_per_s: f64,
+    /// `N` of `--ticks N`, when given.
+    pub fixed_ticks: Option<u64>,
 }
 
 /// The median of sorted `v` (not empty).
@@ -579,7 +583,9 @@ pub fn bench(xml: &Path, args: &[String]) -> Result<BenchFigures, String> {
         return Ok(BenchFigures {
             nodes,
             parse_ms: median(&parse_ms),
+            parse_reps,
             ticks_per_s: n as f64 / t0.elapsed().as_secs_f64(),
+            fixed_ticks,
         });
     }
     let mut rates = Vec::new();
@@ -602,7 +608,9 @@ pub fn bench(xml: &Path, args: &[String]) -> Result<BenchFigures, String> {
     Ok(BenchFigures {
         nodes,
         parse_ms: median(&parse_ms),
+        parse_reps,
         ticks_per_s: rates[1],
+        fixed_ticks,
     })
 }
 

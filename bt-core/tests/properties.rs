@@ -272,3 +272,74 @@ fn tree_is_send_and_its_blackboard_is_readable_while_it_ticks() {
     );
     assert_eq!(seen.last(), Some(&2000));
 }
+
+/// An attribute value's pieces: plain text, the characters XML 1.0 normalises (tab, line
+/// breaks), entities and character references, and non-ASCII text.
+fn attr_value() -> impl Strategy<Value = String> {
+    prop::collection::vec(
+        prop_oneof![
+            Just("a"),
+            Just(" "),
+            Just("\t"),
+            Just("\n"),
+            Just("\r\n"),
+            Just("\r"),
+            Just("&amp;"),
+            Just("&lt;"),
+            Just("&quot;"),
+            Just("&#65;"),
+            Just("&#x3b1;"),
+            Just("é"),
+            Just(">"),
+            Just("{key}"),
+        ],
+        0..12,
+    )
+    .prop_map(|v| v.concat())
+}
+
+proptest! {
+    /// Reading an attribute gives quick-xml's XML 1.0 normalisation of it (entities replaced,
+    /// tabs and line breaks made spaces), whether or not the value needed any.
+    #[test]
+    fn attribute_values_read_as_xml_normalises_them(v in attr_value(), w in attr_value()) {
+        let text = format!("<root><X k=\"{v}\" other='{w}'/></root>");
+        let doc = bt_core::xml::parse::Document::parse(&text, std::path::Path::new("")).unwrap();
+        let el = doc.root().children().next().unwrap();
+        let mut reader = quick_xml::Reader::from_str(&text);
+        let mut expected = Vec::new();
+        loop {
+            match reader.read_event().unwrap() {
+                quick_xml::events::Event::Empty(e) => {
+                    for a in e.attributes() {
+                        let a = a.unwrap();
+                        let n = a.normalized_value(quick_xml::XmlVersion::Implicit1_0).unwrap();
+                        expected.push((a.key.as_ref().to_owned(), n.into_owned()));
+                    }
+                }
+                quick_xml::events::Event::Eof => break,
+                _ => {}
+            }
+        }
+        let got: Vec<_> = el.attrs().map(|(k, v)| (k.to_owned(), v.to_owned())).collect();
+        prop_assert_eq!(got, expected);
+    }
+
+    /// An element is refused exactly when two of its attributes share a name, with few of
+    /// them (compared pairwise) and with many (through a set).
+    #[test]
+    fn an_element_with_a_repeated_attribute_is_refused(keys in prop::collection::vec(0u8..40, 0..30)) {
+        let attrs: String = keys.iter().map(|k| format!(" k{k}=\"1\"")).collect();
+        let text = format!("<root><X{attrs}/></root>");
+        let repeated = (1..keys.len()).any(|i| keys[..i].contains(&keys[i]));
+        let r = bt_core::xml::parse::Document::parse(&text, std::path::Path::new(""));
+        match r {
+            Ok(_) => prop_assert!(!repeated, "{text} loaded"),
+            Err(e) => {
+                prop_assert!(repeated, "{text}: {e}");
+                prop_assert!(e.to_string().contains("is given twice"), "{e}");
+                prop_assert!(e.to_string().contains("line 1, column 7"), "the element's position: {e}");
+            }
+        }
+    }
+}

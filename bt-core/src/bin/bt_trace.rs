@@ -140,11 +140,17 @@ fn main() -> ExitCode {
             ..
         } => match bt_core::trace::bench(&tree, &options) {
             Ok(f) => {
-                println!("parse + instantiate, median of 20: {:.3} ms", f.parse_ms);
                 println!(
-                    "ticks per second, median of 3 runs of 2 s: {:.0}",
-                    f.ticks_per_s
+                    "parse + instantiate, median of {}: {:.3} ms",
+                    f.parse_reps, f.parse_ms
                 );
+                match f.fixed_ticks {
+                    Some(n) => println!("ticks per second, over {n} ticks: {:.0}", f.ticks_per_s),
+                    None => println!(
+                        "ticks per second, median of 3 runs of 2 s: {:.0}",
+                        f.ticks_per_s
+                    ),
+                }
                 println!(
                     "bt-bench nodes={} parse_ms={:.3} ticks_per_s={:.0} ns_per_node={:.1}",
                     f.nodes,

@@ -114,6 +114,8 @@ fn is_port_name(name: &str) -> bool {
 #[derive(Default)]
 struct Includes {
     done: HashSet<PathBuf>,
+    /// As named: made canonical only when an include is met, so that loading text that
+    /// includes nothing asks nothing of the file system.
     chain: Vec<PathBuf>,
 }
 
@@ -121,10 +123,11 @@ impl Includes {
     /// If loading `path` now closes a cycle: the chain, `a.xml includes b.xml includes a.xml`.
     fn cycle(&self, path: &Path) -> Option<String> {
         let canon = canonical(path);
-        let at = self.chain.iter().position(|c| *c == canon)?;
+        let at = self.chain.iter().position(|c| canonical(c) == canon)?;
         let names: Vec<String> = self.chain[at..]
             .iter()
-            .chain(std::iter::once(&canon))
+            .map(|p| canonical(p))
+            .chain(std::iter::once(canon))
             .map(|p| p.display().to_string())
             .collect();
         Some(names.join(" includes "))
@@ -390,7 +393,7 @@ impl Factory {
         seen: &mut Includes,
     ) -> Result<(), LoadError> {
         let dir = path.parent().map(Path::to_owned).unwrap_or_default();
-        seen.chain.push(canonical(path));
+        seen.chain.push(path.to_owned());
         let r = self.load_root(Arc::new(doc), top, Some(&dir), seen);
         seen.chain.pop();
         r
@@ -513,8 +516,13 @@ impl Factory {
                     let Some(tree_root) = child.children().next() else {
                         unreachable!("checked: exactly one child")
                     };
-                    let mut types = Vec::with_capacity(tree_root.subtree_len());
-                    self.validate(tree_root, 0, &mut types)?;
+                    let mut seen = Seen {
+                        types: Vec::with_capacity(tree_root.subtree_len()),
+                        tags: [None; 8],
+                        next: 0,
+                    };
+                    self.validate(tree_root, &mut seen)?;
+                    let types = seen.types;
                     // A second tree with the same ID replaces the first, as in BehaviorTree.CPP
                     // (and goes last, as before: the order is the one `tree_ids` reports).
                     if let Some(old) = self.tree_index.remove(&id) {
@@ -552,12 +560,19 @@ impl Factory {
         Ok(())
     }
 
-    /// Checks one node element and its subtree against the registry.
-    /// `types` gets each element's manifest, in document order (`u32::MAX` for a SubTree).
-    fn validate(&self, el: El<'_>, depth: usize, types: &mut Vec<u32>) -> Result<(), LoadError> {
-        if depth > parse::MAX_DEPTH {
-            return Err(LoadError::at(&el.pos(), "the tree is nested too deeply"));
+    /// Checks a tree's node elements against the registry, `root` first and then the rest in
+    /// document order (so the first error is the one a depth-first walk meets first);
+    /// `seen.types` gets each element's manifest in that order (`u32::MAX` for a SubTree).
+    /// No recursion: nesting is bounded by the parser's [`parse::MAX_DEPTH`] already.
+    fn validate<'d>(&self, root: El<'d>, seen: &mut Seen<'d>) -> Result<(), LoadError> {
+        for el in root.subtree() {
+            self.validate_one(el, seen)?;
         }
+        Ok(())
+    }
+
+    /// Checks one node element, not its children.
+    fn validate_one<'d>(&self, el: El<'d>, seen: &mut Seen<'d>) -> Result<(), LoadError> {
         // Scripts are attributes with a leading `_`; most elements have none.
         if el.has_underscored() {
             for (k, v) in el.attrs() {
@@ -569,7 +584,7 @@ impl Factory {
             }
         }
         if el.tag() == "SubTree" {
-            types.push(u32::MAX);
+            seen.types.push(u32::MAX);
             let Some(id) = el.attr("ID") else {
                 return Err(LoadError::at(&el.pos(), "<SubTree> needs an `ID`"));
             };
@@ -590,31 +605,40 @@ impl Factory {
             }
             return Ok(());
         }
-        let type_name = if GENERIC.contains(&el.tag()) {
-            el.attr("ID").ok_or_else(|| {
+        let unknown =
+            |type_name: &str| LoadError::at(&el.pos(), format!("unknown node type [{type_name}]"));
+        let (type_name, mi) = if GENERIC.contains(&el.tag()) {
+            let id = el.attr("ID").ok_or_else(|| {
                 LoadError::at(
                     &el.pos(),
                     format!("the element <{}> must have the attribute [ID]", el.tag()),
                 )
-            })?
+            })?;
+            (id, *self.index.get(id).ok_or_else(|| unknown(id))?)
         } else {
-            check_model_name(el.tag(), || el.pos())?;
+            let tag = el.tag();
+            let known = seen.tags.iter().flatten().find(|(t, _)| *t == tag);
+            let mi = match known {
+                Some(&(_, mi)) => Some(mi as usize),
+                None => {
+                    check_model_name(tag, || el.pos())?;
+                    self.index.get(tag).copied()
+                }
+            };
             if el.has_id() {
                 return Err(LoadError::at(
                     &el.pos(),
-                    format!("the attribute [ID] is not allowed in <{}>", el.tag()),
+                    format!("the attribute [ID] is not allowed in <{tag}>"),
                 ));
             }
-            el.tag()
-        };
-        let Some(&mi) = self.index.get(type_name) else {
-            return Err(LoadError::at(
-                &el.pos(),
-                format!("unknown node type [{type_name}]"),
-            ));
+            let mi = mi.ok_or_else(|| unknown(tag))?;
+            if known.is_none() {
+                seen.remember(tag, mi);
+            }
+            (tag, mi)
         };
         // Manifests are only added: the index stays valid.
-        types.push(mi as u32);
+        seen.types.push(mi as u32);
         let m = &self.manifests[mi];
         let n = el.child_count();
         match m.kind {
@@ -695,9 +719,6 @@ impl Factory {
                 ));
             }
         }
-        for c in el.children() {
-            self.validate(c, depth + 1, types)?;
-        }
         Ok(())
     }
 
@@ -770,6 +791,24 @@ impl Factory {
             },
             root: 0,
         })
+    }
+}
+
+/// What validating a tree found: each element's manifest, in document order (`u32::MAX` for a
+/// SubTree), and the manifests of the last few tags met, so that a tag written hundreds of
+/// times is checked and looked up once rather than at every element.
+struct Seen<'d> {
+    types: Vec<u32>,
+    tags: [Option<(&'d str, u32)>; 8],
+    /// The entry of `tags` to replace next.
+    next: usize,
+}
+
+impl<'d> Seen<'d> {
+    fn remember(&mut self, tag: &'d str, manifest: usize) {
+        // Fewer manifests than a u32 counts (each is a registration).
+        self.tags[self.next] = Some((tag, manifest as u32));
+        self.next = (self.next + 1) % self.tags.len();
     }
 }
 

@@ -192,16 +192,28 @@ impl Document {
         let mut id = None;
         let mut name_attr = None;
         let mut has_script = false;
-        for a in e.attributes() {
+        // quick-xml's own duplicate check allocates a list per element; the keys are checked
+        // below, against the element's spans.
+        for a in e.attributes().with_checks(false) {
             let a = a.map_err(|err| {
                 LoadError::at(&pos(), format!("bad attribute in <{name}>: {err}"))
             })?;
             let key = a.key.as_ref();
-            let value = a
-                .normalized_value(quick_xml::XmlVersion::Implicit1_0)
-                .map_err(|err| {
-                    LoadError::at(&pos(), format!("attribute `{key}` of <{name}>: {err}"))
-                })?;
+            // Most values hold nothing to replace: no entity, no tab or line break (the bytes
+            // quick-xml's normalisation looks for). Those are taken as written, without the
+            // call.
+            let plain = match &a.value {
+                Cow::Borrowed(v) => !v.bytes().any(|b| matches!(b, b'&' | b'\t' | b'\n' | b'\r')),
+                Cow::Owned(_) => false,
+            };
+            let value = if plain {
+                a.value.clone()
+            } else {
+                a.normalized_value(quick_xml::XmlVersion::Implicit1_0)
+                    .map_err(|err| {
+                        LoadError::at(&pos(), format!("attribute `{key}` of <{name}>: {err}"))
+                    })?
+            };
             if value.len() > MAX_ATTRIBUTE {
                 return Err(LoadError::at(
                     &pos(),
@@ -222,6 +234,7 @@ impl Document {
             has_script |= key.starts_with('_');
             self.attrs.push((k, v));
         }
+        self.check_unique_keys(text, first_attr as usize, name, &pos)?;
         let generic = super::GENERIC.contains(&name);
         self.elements.push(ElemRec {
             tag,
@@ -243,6 +256,43 @@ impl Document {
             offset: start as u32,
         });
         Ok(self.elements.len() as u32 - 1)
+    }
+
+    /// An error if two of the attributes from `first` (those of element `tag`) share a name,
+    /// as XML forbids. Few attributes are compared pairwise; many go through a set, so that no
+    /// element costs more than linear time in its attributes.
+    fn check_unique_keys(
+        &self,
+        text: &str,
+        first: usize,
+        tag: &str,
+        pos: &dyn Fn() -> Pos,
+    ) -> Result<(), LoadError> {
+        const PAIRWISE: usize = 16;
+        let keys = &self.attrs[first..];
+        let key = |s: Span| self.str_in(text, s);
+        let twice = |k: &str| {
+            Err(LoadError::at(
+                &pos(),
+                format!("bad attribute in <{tag}>: `{k}` is given twice"),
+            ))
+        };
+        if keys.len() <= PAIRWISE {
+            for (i, &(k, _)) in keys.iter().enumerate().skip(1) {
+                let k = key(k);
+                if keys[..i].iter().any(|&(j, _)| key(j) == k) {
+                    return twice(k);
+                }
+            }
+        } else {
+            let mut seen = rustc_hash::FxHashSet::default();
+            for &(k, _) in keys {
+                if !seen.insert(key(k)) {
+                    return twice(key(k));
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Makes `child` the last child of `parent`.
@@ -406,6 +456,12 @@ impl<'d> El<'d> {
             next: r.first_child,
             left: r.n_children as usize,
         }
+    }
+
+    /// Its subtree in document order: itself, then each child followed by that child's subtree.
+    pub fn subtree(&self) -> impl ExactSizeIterator<Item = El<'d>> + 'd {
+        let doc = self.doc;
+        (self.id..self.rec().end).map(move |id| El { doc, id })
     }
 
     /// Its `name` attribute, as [`El::attr`]`("name")` finds it.
