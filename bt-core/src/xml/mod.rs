@@ -1009,7 +1009,8 @@ impl<'f> Build<'f> {
                 (None, Some(d)) => d.as_str(),
                 (None, None) => continue,
             };
-            if let Some(key) = blackboard_key(&decl.name, raw) {
+            let key_span = crate::tree::key_span(raw);
+            if let Some(key) = key_span.and_then(|k| k.resolve(&decl.name, raw)) {
                 self.bbs
                     .create_for_port(bb, key, decl.ty)
                     .map_err(|e| LoadError::at(&el.pos(), e))?;
@@ -1031,7 +1032,7 @@ impl<'f> Build<'f> {
                 .ok_or_else(|| LoadError::at(&el.pos(), "the tree's port texts exceed 4 GiB"))?;
             self.ports.push(Port {
                 decl: Arc::clone(decl),
-                key: crate::tree::key_span(raw),
+                key: key_span,
                 raw: span,
                 cache: Default::default(),
                 seen: Default::default(),
