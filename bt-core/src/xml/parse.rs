@@ -19,49 +19,70 @@ use super::LoadError;
 pub const MAX_DEPTH: usize = 256;
 /// Largest accepted attribute value, in bytes.
 pub const MAX_ATTRIBUTE: usize = 1 << 20;
+/// Longest accepted tag or attribute name, in bytes.
+pub const MAX_NAME: usize = 1 << 20;
 /// Largest accepted document, in bytes: positions inside it are `u32`.
 pub const MAX_DOCUMENT: usize = u32::MAX as usize;
 
 /// A range of a document's text or, for an attribute value that entities or whitespace
-/// normalisation changed, of its side buffer.
+/// normalisation changed, of its side buffer: eight bytes, since the loader reads every
+/// element's record three times (to check, to validate, to build) and their size is most of
+/// what those passes cost in cache misses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct Span {
     start: u32,
+    /// The length, and in the top bit ([`IN_EXTRA`]) whether the range is of
+    /// [`Document::extra`] rather than the text. Names and values are at most [`MAX_NAME`]
+    /// and [`MAX_ATTRIBUTE`] bytes, far below that bit.
     len: u32,
-    /// In [`Document::extra`] rather than the text.
-    extra: bool,
 }
 
-/// No element (a child or sibling link).
+const IN_EXTRA: u32 = 1 << 31;
+
+impl Span {
+    fn len(self) -> usize {
+        (self.len & !IN_EXTRA) as usize
+    }
+
+    fn extra(self) -> bool {
+        self.len & IN_EXTRA != 0
+    }
+
+    fn range(self) -> std::ops::Range<usize> {
+        self.start as usize..self.start as usize + self.len()
+    }
+}
+
+/// No attribute (an element without `ID` or `name`).
 const NONE: u32 = u32::MAX;
 
+/// The element is of BehaviorTree.CPP's generic form (`<Action ID="X"/>`, also Condition,
+/// Control, Decorator): it names the node type its `ID` gives.
+const GENERIC_FORM: u8 = 1;
+/// One of its attributes' names starts with `_` (a script, or `_autoremap`).
+const UNDERSCORED: u8 = 2;
+
+/// Elements are numbered in document order: an element's first child is the element after
+/// it, and each child's next sibling is the element after the child's subtree (its `end`), so
+/// no links are stored.
 #[derive(Debug, Clone)]
 struct ElemRec {
     /// The tag as written.
     tag: Span,
-    /// The node type the element names: its tag, or for BehaviorTree.CPP's generic form
-    /// (`<Action ID="X"/>`, also Condition, Control, Decorator) its `ID`.
-    name: Span,
     /// Its attributes: `Document::attrs[first_attr..first_attr + n_attrs]`.
     first_attr: u32,
     n_attrs: u32,
-    /// Whether it has an `ID`, and an attribute whose name starts with `_` (a script, or
-    /// `_autoremap`).
-    has_id: bool,
-    underscored: bool,
-    /// Its `name` attribute's value.
-    name_attr: Option<Span>,
-    /// Its children in order: the first, then each one's `next`.
-    first_child: u32,
-    last_child: u32,
-    next: u32,
+    /// Its `ID` and `name` attributes, as indices of `Document::attrs` ([`NONE`]: it has none).
+    id_attr: u32,
+    name_attr: u32,
     n_children: u32,
-    /// One past its last descendant: elements are numbered in document order, so an
-    /// element's subtree is `id..end`.
+    /// One past its last descendant: its subtree is `id..end`.
     end: u32,
     /// Where it starts, in bytes: its line and column are counted when asked for (an error),
     /// not for every element.
     offset: u32,
+    /// [`GENERIC_FORM`], [`UNDERSCORED`].
+    flags: u8,
 }
 
 /// A parsed XML document: its text and its elements, which are read through [`El`].
@@ -141,9 +162,8 @@ impl Document {
     }
 
     fn str(&self, s: Span) -> &str {
-        let src = if s.extra { &self.extra } else { &self.text };
-        src.get(s.start as usize..(s.start + s.len) as usize)
-            .unwrap_or("")
+        let src = if s.extra() { &self.extra } else { &self.text };
+        src.get(s.range()).unwrap_or("")
     }
 
     /// `part`'s range in `text`, which quick-xml hands out slices of when it reads in place;
@@ -151,11 +171,11 @@ impl Document {
     fn span(&mut self, text: &str, part: &str) -> Span {
         let (base, at) = (text.as_ptr() as usize, part.as_ptr() as usize);
         if at >= base && at + part.len() <= base + text.len() {
-            // Within a document of at most MAX_DOCUMENT bytes.
+            // Within a document of at most MAX_DOCUMENT bytes; the callers keep parts to
+            // MAX_NAME or MAX_ATTRIBUTE bytes, below IN_EXTRA.
             return Span {
                 start: (at - base) as u32,
                 len: part.len() as u32,
-                extra: false,
             };
         }
         self.extra_span(part)
@@ -164,10 +184,11 @@ impl Document {
     fn extra_span(&mut self, part: &str) -> Span {
         let start = self.extra.len();
         self.extra.push_str(part);
+        // The side buffer holds changed values, at most MAX_ATTRIBUTE bytes each, and is
+        // shorter than the text they came from.
         Span {
             start: start as u32,
-            len: part.len() as u32,
-            extra: true,
+            len: part.len() as u32 | IN_EXTRA,
         }
     }
 
@@ -182,16 +203,21 @@ impl Document {
         let name = name.as_ref();
         let tag = self.span(text, name);
         // quick-xml reads in place: the name follows the `<`.
-        let start = if tag.extra {
+        let start = if tag.extra() {
             0
         } else {
             tag.start.saturating_sub(1) as usize
         };
         let pos = || pos_at(text, file, start);
+        if name.len() > MAX_NAME {
+            return Err(LoadError::at(
+                &pos(),
+                format!("a tag is longer than {MAX_NAME} bytes"),
+            ));
+        }
         let first_attr = self.attrs.len() as u32;
-        let mut id = None;
-        let mut name_attr = None;
-        let mut has_script = false;
+        let (mut id_attr, mut name_attr) = (NONE, NONE);
+        let mut flags = 0;
         // quick-xml's own duplicate check allocates a list per element; the keys are checked
         // below, against the element's spans.
         for a in e.attributes().with_checks(false) {
@@ -220,40 +246,45 @@ impl Document {
                     format!("attribute `{key}` of <{name}> is longer than {MAX_ATTRIBUTE} bytes"),
                 ));
             }
+            if key.len() > MAX_NAME {
+                return Err(LoadError::at(
+                    &pos(),
+                    format!("an attribute's name in <{name}> is longer than {MAX_NAME} bytes"),
+                ));
+            }
             let k = self.span(text, key);
             let v = match &value {
                 Cow::Borrowed(v) => self.span(text, v),
                 Cow::Owned(v) => self.extra_span(v),
             };
-            if key == "ID" && id.is_none() {
-                id = Some(v);
+            // Fewer attributes than bytes in the document, whose size is a u32.
+            let at = self.attrs.len() as u32;
+            if key == "ID" && id_attr == NONE {
+                id_attr = at;
             }
-            if key == "name" && name_attr.is_none() {
-                name_attr = Some(v);
+            if key == "name" && name_attr == NONE {
+                name_attr = at;
             }
-            has_script |= key.starts_with('_');
+            if key.starts_with('_') {
+                flags |= UNDERSCORED;
+            }
             self.attrs.push((k, v));
         }
         self.check_unique_keys(text, first_attr as usize, name, &pos)?;
-        let generic = super::GENERIC.contains(&name);
+        if super::GENERIC.contains(&name) {
+            flags |= GENERIC_FORM;
+        }
         self.elements.push(ElemRec {
             tag,
-            name: match id {
-                Some(id) if generic => id,
-                _ => tag,
-            },
             first_attr,
             n_attrs: self.attrs.len() as u32 - first_attr,
-            has_id: id.is_some(),
+            id_attr,
             name_attr,
-            underscored: has_script,
-            first_child: NONE,
-            last_child: NONE,
-            next: NONE,
             n_children: 0,
             end: self.elements.len() as u32 + 1,
             // Within a document of at most MAX_DOCUMENT bytes.
             offset: start as u32,
+            flags,
         });
         Ok(self.elements.len() as u32 - 1)
     }
@@ -295,18 +326,6 @@ impl Document {
         Ok(())
     }
 
-    /// Makes `child` the last child of `parent`.
-    fn adopt(&mut self, parent: u32, child: u32) {
-        let p = &mut self.elements[parent as usize];
-        let last = std::mem::replace(&mut p.last_child, child);
-        p.n_children += 1;
-        if last == NONE {
-            p.first_child = child;
-        } else {
-            self.elements[last as usize].next = child;
-        }
-    }
-
     fn read(&mut self, text: &str) -> Result<(), LoadError> {
         let file = self.file.clone();
         let mut reader = Reader::from_str(text);
@@ -316,7 +335,7 @@ impl Document {
         let mut stack: Vec<u32> = Vec::new();
         let mut root: Option<u32> = None;
         let mut place = |doc: &mut Self, stack: &[u32], el: u32| match stack.last() {
-            Some(&parent) => doc.adopt(parent, el),
+            Some(&parent) => doc.elements[parent as usize].n_children += 1,
             None => root = Some(el),
         };
         loop {
@@ -395,9 +414,8 @@ impl Document {
 
     /// [`Document::str`] before the text is stored.
     fn str_in<'t>(&'t self, text: &'t str, s: Span) -> &'t str {
-        let src = if s.extra { &self.extra } else { text };
-        src.get(s.start as usize..(s.start + s.len) as usize)
-            .unwrap_or("")
+        let src = if s.extra() { &self.extra } else { text };
+        src.get(s.range()).unwrap_or("")
     }
 }
 
@@ -426,7 +444,11 @@ impl<'d> El<'d> {
     /// The node type the element names: the tag, or for BehaviorTree.CPP's generic form
     /// (`<Action ID="X"/>`, `<Condition>`, `<Control>`, `<Decorator>`) its `ID`.
     pub fn name(&self) -> &'d str {
-        self.doc.str(self.rec().name)
+        let r = self.rec();
+        match self.doc.attrs.get(r.id_attr as usize) {
+            Some(&(_, id)) if r.flags & GENERIC_FORM != 0 => self.doc.str(id),
+            _ => self.doc.str(r.tag),
+        }
     }
 
     /// Its attributes in document order, unescaped.
@@ -444,7 +466,7 @@ impl<'d> El<'d> {
         let doc = self.doc;
         doc.attrs[r.first_attr as usize..(r.first_attr + r.n_attrs) as usize]
             .iter()
-            .find(|(k, _)| k.len as usize == key.len() && doc.str(*k) == key)
+            .find(|(k, _)| k.len() == key.len() && doc.str(*k) == key)
             .map(|&(_, v)| doc.str(v))
     }
 
@@ -453,7 +475,7 @@ impl<'d> El<'d> {
         let r = self.rec();
         Children {
             doc: self.doc,
-            next: r.first_child,
+            next: self.id + 1,
             left: r.n_children as usize,
         }
     }
@@ -466,18 +488,21 @@ impl<'d> El<'d> {
 
     /// Its `name` attribute, as [`El::attr`]`("name")` finds it.
     pub fn name_attr(&self) -> Option<&'d str> {
-        self.rec().name_attr.map(|s| self.doc.str(s))
+        let doc = self.doc;
+        doc.attrs
+            .get(self.rec().name_attr as usize)
+            .map(|&(_, v)| doc.str(v))
     }
 
     /// Whether it has an `ID` attribute.
     pub fn has_id(&self) -> bool {
-        self.rec().has_id
+        self.rec().id_attr != NONE
     }
 
     /// Whether one of its attributes' names starts with `_` (BehaviorTree.CPP's scripts and
     /// `_autoremap`, `_description`…).
     pub fn has_underscored(&self) -> bool {
-        self.rec().underscored
+        self.rec().flags & UNDERSCORED != 0
     }
 
     /// The bytes of its attributes' names and values.
@@ -485,7 +510,7 @@ impl<'d> El<'d> {
         let r = self.rec();
         self.doc.attrs[r.first_attr as usize..(r.first_attr + r.n_attrs) as usize]
             .iter()
-            .map(|(k, v)| (k.len + v.len) as usize)
+            .map(|(k, v)| k.len() + v.len())
             .sum()
     }
 
@@ -534,14 +559,14 @@ pub struct Children<'d> {
 impl<'d> Iterator for Children<'d> {
     type Item = El<'d>;
     fn next(&mut self) -> Option<El<'d>> {
-        if self.next == NONE {
+        if self.left == 0 {
             return None;
         }
         let el = El {
             doc: self.doc,
             id: self.next,
         };
-        self.next = el.rec().next;
+        self.next = el.rec().end;
         self.left -= 1;
         Some(el)
     }
