@@ -138,7 +138,11 @@ impl Document {
             .reserve(memchr::memchr_iter(b'<', text.as_bytes()).count());
         doc.attrs
             .reserve(memchr::memchr_iter(b'=', text.as_bytes()).count());
-        doc.read(&text)?;
+        if !doc.read_plain(&text) {
+            doc.elements.clear();
+            doc.attrs.clear();
+            doc.read(&text)?;
+        }
         doc.text = text;
         Ok(doc)
     }
@@ -299,31 +303,231 @@ impl Document {
         tag: &str,
         pos: &dyn Fn() -> Pos,
     ) -> Result<(), LoadError> {
-        const PAIRWISE: usize = 16;
-        let keys = &self.attrs[first..];
-        let key = |s: Span| self.str_in(text, s);
-        let twice = |k: &str| {
-            Err(LoadError::at(
+        match self.repeated_key(text, first) {
+            Some(k) => Err(LoadError::at(
                 &pos(),
                 format!("bad attribute in <{tag}>: `{k}` is given twice"),
-            ))
-        };
+            )),
+            None => Ok(()),
+        }
+    }
+
+    /// A name two of the attributes from `first` share, if any.
+    fn repeated_key<'t>(&'t self, text: &'t str, first: usize) -> Option<&'t str> {
+        const PAIRWISE: usize = 16;
+        let keys = self.attrs.get(first..)?;
+        let key = |s: Span| self.str_in(text, s);
         if keys.len() <= PAIRWISE {
             for (i, &(k, _)) in keys.iter().enumerate().skip(1) {
                 let k = key(k);
                 if keys[..i].iter().any(|&(j, _)| key(j) == k) {
-                    return twice(k);
+                    return Some(k);
                 }
             }
         } else {
             let mut seen = rustc_hash::FxHashSet::default();
             for &(k, _) in keys {
                 if !seen.insert(key(k)) {
-                    return twice(key(k));
+                    return Some(key(k));
                 }
             }
         }
-        Ok(())
+        None
+    }
+
+    /// Reads the documents most trees are directly: elements and attributes with ASCII names,
+    /// values without an entity, a `<` or a tab or line break, comments, whitespace between
+    /// tags, and an XML declaration first. quick-xml checks the UTF-8 of every event and
+    /// builds an iterator per element's attributes, which took 40 % of loading a tree; this
+    /// scan is what remains when none of that is needed. It gives the same elements,
+    /// attributes and positions as [`Document::read`] (a property test compares the two) and
+    /// reports no error: `false` at anything else (an entity, CDATA, a DOCTYPE, text, a
+    /// malformed tag, a limit reached), with nothing kept, and quick-xml reads the document,
+    /// with its own errors.
+    fn read_plain(&mut self, text: &str) -> bool {
+        let b = text.as_bytes();
+        let space = |c: u8| matches!(c, b' ' | b'\t' | b'\n' | b'\r');
+        let name_byte = |c: u8| c.is_ascii_alphanumeric() || matches!(c, b'_' | b'-' | b'.' | b':');
+        let name_end = |mut i: usize| {
+            while i < b.len() && name_byte(b[i]) {
+                i += 1;
+            }
+            i
+        };
+        let skip_space = |mut i: usize| {
+            while i < b.len() && space(b[i]) {
+                i += 1;
+            }
+            i
+        };
+        // Positions are u32 within a document of at most MAX_DOCUMENT bytes.
+        let span = |s: usize, e: usize| Span {
+            start: s as u32,
+            len: (e - s) as u32,
+        };
+        let mut stack: Vec<u32> = Vec::new();
+        let mut root = None;
+        let mut i = 0;
+        loop {
+            i = skip_space(i);
+            if i == b.len() {
+                break;
+            }
+            if b[i] != b'<' {
+                return false;
+            }
+            let lt = i;
+            i += 1;
+            match b.get(i).copied() {
+                Some(b'/') => {
+                    let s = i + 1;
+                    i = name_end(s);
+                    if b.get(i) != Some(&b'>') {
+                        return false;
+                    }
+                    i += 1;
+                    let Some(el) = stack.pop() else {
+                        return false;
+                    };
+                    let end = self.elements.len() as u32;
+                    let r = &mut self.elements[el as usize];
+                    if b.get(r.tag.range()) != Some(&b[s..i - 1]) {
+                        return false;
+                    }
+                    r.end = end;
+                }
+                Some(b'!') => {
+                    // A comment, whose text neither starts with `-` nor holds `--`: elsewhere
+                    // quick-xml and the XML specification could disagree on where it ends.
+                    let body = i + 3;
+                    if !b[i..].starts_with(b"!--") {
+                        return false;
+                    }
+                    let Some(len) = memchr::memmem::find(&b[body..], b"-->") else {
+                        return false;
+                    };
+                    let comment = &b[body..body + len];
+                    if comment.first() == Some(&b'-')
+                        || memchr::memmem::find(comment, b"--").is_some()
+                    {
+                        return false;
+                    }
+                    i = body + len + 3;
+                }
+                Some(b'?') => {
+                    if lt != 0 || !b[i..].starts_with(b"?xml ") {
+                        return false;
+                    }
+                    let Some(len) = memchr::memmem::find(&b[i..], b"?>") else {
+                        return false;
+                    };
+                    i += len + 2;
+                }
+                Some(c) if name_byte(c) => {
+                    let tag_end = name_end(i);
+                    let tag = span(i, tag_end);
+                    i = tag_end;
+                    let first_attr = self.attrs.len() as u32;
+                    let (mut id_attr, mut name_attr) = (NONE, NONE);
+                    let mut flags = 0;
+                    let empty = loop {
+                        let after = skip_space(i);
+                        let spaced = after > i;
+                        i = after;
+                        match b.get(i).copied() {
+                            Some(b'>') => {
+                                i += 1;
+                                break false;
+                            }
+                            Some(b'/') if b.get(i + 1) == Some(&b'>') => {
+                                i += 2;
+                                break true;
+                            }
+                            Some(c) if spaced && name_byte(c) => {
+                                let key_end = name_end(i);
+                                let key = span(i, key_end);
+                                i = skip_space(key_end);
+                                if b.get(i) != Some(&b'=') {
+                                    return false;
+                                }
+                                i = skip_space(i + 1);
+                                let Some(&quote) = b.get(i).filter(|q| matches!(q, b'"' | b'\''))
+                                else {
+                                    return false;
+                                };
+                                let v = i + 1;
+                                let Some(len) = memchr::memchr(quote, &b[v..]) else {
+                                    return false;
+                                };
+                                let value = &b[v..v + len];
+                                if value.len() > MAX_ATTRIBUTE
+                                    || value
+                                        .iter()
+                                        .any(|c| matches!(c, b'&' | b'<' | b'\t' | b'\n' | b'\r'))
+                                {
+                                    return false;
+                                }
+                                i = v + len + 1;
+                                // Fewer attributes than bytes in the document.
+                                let at = self.attrs.len() as u32;
+                                let k = &b[key.range()];
+                                if k == b"ID" && id_attr == NONE {
+                                    id_attr = at;
+                                }
+                                if k == b"name" && name_attr == NONE {
+                                    name_attr = at;
+                                }
+                                if k.first() == Some(&b'_') {
+                                    flags |= UNDERSCORED;
+                                }
+                                self.attrs.push((key, span(v, v + len)));
+                            }
+                            _ => return false,
+                        }
+                    };
+                    if tag.len() > MAX_NAME
+                        || self.attrs[first_attr as usize..]
+                            .iter()
+                            .any(|(k, _)| k.len() > MAX_NAME)
+                        || self.repeated_key(text, first_attr as usize).is_some()
+                        || (!empty && stack.len() >= MAX_DEPTH)
+                    {
+                        return false;
+                    }
+                    if super::GENERIC.contains(&self.str_in(text, tag)) {
+                        flags |= GENERIC_FORM;
+                    }
+                    let el = self.elements.len() as u32;
+                    self.elements.push(ElemRec {
+                        tag,
+                        first_attr,
+                        n_attrs: self.attrs.len() as u32 - first_attr,
+                        id_attr,
+                        name_attr,
+                        n_children: 0,
+                        end: el + 1,
+                        offset: lt as u32,
+                        flags,
+                    });
+                    match stack.last() {
+                        Some(&parent) => self.elements[parent as usize].n_children += 1,
+                        None if root.is_none() => root = Some(el),
+                        None => return false,
+                    }
+                    if !empty {
+                        stack.push(el);
+                    }
+                }
+                _ => return false,
+            }
+        }
+        match root {
+            Some(r) if stack.is_empty() => {
+                self.root = r;
+                true
+            }
+            _ => false,
+        }
     }
 
     fn read(&mut self, text: &str) -> Result<(), LoadError> {
@@ -643,3 +847,7 @@ fn pos_at(text: &str, file: &Arc<Path>, offset: usize) -> Pos {
 pub fn parse_document(text: &str, file: &Path) -> Result<Element, LoadError> {
     Ok(Document::parse(text, file)?.root().to_element())
 }
+
+#[cfg(test)]
+#[path = "parse_tests.rs"]
+mod tests;
