@@ -315,7 +315,7 @@ impl Document {
     /// A name two of the attributes from `first` share, if any.
     fn repeated_key<'t>(&'t self, text: &'t str, first: usize) -> Option<&'t str> {
         const PAIRWISE: usize = 16;
-        let keys = self.attrs.get(first..)?;
+        let keys = self.attrs.get(first..).filter(|k| k.len() > 1)?;
         let key = |s: Span| self.str_in(text, s);
         if keys.len() <= PAIRWISE {
             for (i, &(k, _)) in keys.iter().enumerate().skip(1) {
@@ -345,9 +345,26 @@ impl Document {
     /// malformed tag, a limit reached), with nothing kept, and quick-xml reads the document,
     /// with its own errors.
     fn read_plain(&mut self, text: &str) -> bool {
+        // Looked up rather than compared: most of the scan is these two tests, byte by byte.
+        const NAME: u8 = 1;
+        const SPACE: u8 = 2;
+        const CLASS: [u8; 256] = {
+            let mut t = [0u8; 256];
+            let mut c = 0;
+            while c < 256 {
+                let b = c as u8;
+                if b.is_ascii_alphanumeric() || matches!(b, b'_' | b'-' | b'.' | b':') {
+                    t[c] = NAME;
+                } else if matches!(b, b' ' | b'\t' | b'\n' | b'\r') {
+                    t[c] = SPACE;
+                }
+                c += 1;
+            }
+            t
+        };
         let b = text.as_bytes();
-        let space = |c: u8| matches!(c, b' ' | b'\t' | b'\n' | b'\r');
-        let name_byte = |c: u8| c.is_ascii_alphanumeric() || matches!(c, b'_' | b'-' | b'.' | b':');
+        let space = |c: u8| CLASS[c as usize] == SPACE;
+        let name_byte = |c: u8| CLASS[c as usize] == NAME;
         let name_end = |mut i: usize| {
             while i < b.len() && name_byte(b[i]) {
                 i += 1;
