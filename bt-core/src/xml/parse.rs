@@ -1,5 +1,13 @@
-//! Stage 1: XML text → a document of elements with file, line and column (quick-xml, which
-//! reports byte offsets only; line and column are computed here).
+//! Stage 1: XML text → a document of elements with file, line and column (line and column
+//! are computed here from byte offsets, and only for errors).
+//!
+//! Two readers give the same records. Plain documents (ASCII names, attribute values with no
+//! entity, `<`, tab or line break, comments, whitespace between tags, an XML declaration
+//! first: what Groot2 and most people write) are read by a direct scan; at anything else the
+//! scan gives up, keeping nothing, and quick-xml reads the document and reports every error.
+//! quick-xml was 40 % of a load (it validates the UTF-8 of each event, and its attribute
+//! iterators cost as much as recording them); the scan needs none of that on a `&str`. A
+//! property test checks the two readers against each other on generated documents.
 //!
 //! The loader reads a [`Document`]: the text, kept whole, and every element and attribute in
 //! flat arrays, names and values as ranges of the text. Loading allocates per array rather
