@@ -70,6 +70,24 @@ const GENERIC_FORM: u8 = 1;
 /// One of its attributes' names starts with `_` (a script, or `_autoremap`).
 const UNDERSCORED: u8 = 2;
 
+/// What an element's attributes say about it, noted as they are read.
+#[derive(Debug, Clone, Copy)]
+struct Marks {
+    id_attr: u32,
+    name_attr: u32,
+    flags: u8,
+}
+
+impl Default for Marks {
+    fn default() -> Self {
+        Marks {
+            id_attr: NONE,
+            name_attr: NONE,
+            flags: 0,
+        }
+    }
+}
+
 /// Elements are numbered in document order: an element's first child is the element after
 /// it, and each child's next sibling is the element after the child's subtree (its `end`), so
 /// no links are stored.
@@ -125,14 +143,7 @@ impl Document {
 
     /// Parses `text` and keeps it.
     pub fn parse_owned(text: String, file: &Path) -> Result<Self, LoadError> {
-        let mut doc = Document {
-            text: String::new(),
-            extra: String::new(),
-            file: Arc::from(file),
-            elements: Vec::new(),
-            attrs: Vec::new(),
-            root: 0,
-        };
+        let mut doc = Self::empty(file);
         if text.len() > MAX_DOCUMENT {
             return Err(LoadError::at(
                 &pos_at(&text, &Arc::from(file), 0),
@@ -153,6 +164,64 @@ impl Document {
         }
         doc.text = text;
         Ok(doc)
+    }
+
+    /// No text and no elements yet.
+    fn empty(file: &Path) -> Self {
+        Document {
+            text: String::new(),
+            extra: String::new(),
+            file: Arc::from(file),
+            elements: Vec::new(),
+            attrs: Vec::new(),
+            root: 0,
+        }
+    }
+
+    /// Adds the attribute `key` = `value` to the element being read, noting in `marks` what it
+    /// says about the element.
+    fn push_attr(&mut self, key: Span, value: Span, name: &[u8], marks: &mut Marks) {
+        // Fewer attributes than bytes in the document, whose size is a u32.
+        let at = self.attrs.len() as u32;
+        if name == b"ID" && marks.id_attr == NONE {
+            marks.id_attr = at;
+        }
+        if name == b"name" && marks.name_attr == NONE {
+            marks.name_attr = at;
+        }
+        if name.first() == Some(&b'_') {
+            marks.flags |= UNDERSCORED;
+        }
+        self.attrs.push((key, value));
+    }
+
+    /// Adds the element `tag` (its text `name`), starting at byte `offset`, whose attributes
+    /// are those from `first_attr` on; its index.
+    fn push_element(
+        &mut self,
+        tag: Span,
+        name: &str,
+        first_attr: u32,
+        mut marks: Marks,
+        offset: usize,
+    ) -> u32 {
+        if super::GENERIC.contains(&name) {
+            marks.flags |= GENERIC_FORM;
+        }
+        let el = self.elements.len() as u32;
+        self.elements.push(ElemRec {
+            tag,
+            first_attr,
+            n_attrs: self.attrs.len() as u32 - first_attr,
+            id_attr: marks.id_attr,
+            name_attr: marks.name_attr,
+            n_children: 0,
+            end: el + 1,
+            // Within a document of at most MAX_DOCUMENT bytes.
+            offset: offset as u32,
+            flags: marks.flags,
+        });
+        el
     }
 
     /// The root element.
@@ -228,8 +297,7 @@ impl Document {
             ));
         }
         let first_attr = self.attrs.len() as u32;
-        let (mut id_attr, mut name_attr) = (NONE, NONE);
-        let mut flags = 0;
+        let mut marks = Marks::default();
         // quick-xml's own duplicate check allocates a list per element; the keys are checked
         // below, against the element's spans.
         for a in e.attributes().with_checks(false) {
@@ -269,36 +337,10 @@ impl Document {
                 Cow::Borrowed(v) => self.span(text, v),
                 Cow::Owned(v) => self.extra_span(v),
             };
-            // Fewer attributes than bytes in the document, whose size is a u32.
-            let at = self.attrs.len() as u32;
-            if key == "ID" && id_attr == NONE {
-                id_attr = at;
-            }
-            if key == "name" && name_attr == NONE {
-                name_attr = at;
-            }
-            if key.starts_with('_') {
-                flags |= UNDERSCORED;
-            }
-            self.attrs.push((k, v));
+            self.push_attr(k, v, key.as_bytes(), &mut marks);
         }
         self.check_unique_keys(text, first_attr as usize, name, &pos)?;
-        if super::GENERIC.contains(&name) {
-            flags |= GENERIC_FORM;
-        }
-        self.elements.push(ElemRec {
-            tag,
-            first_attr,
-            n_attrs: self.attrs.len() as u32 - first_attr,
-            id_attr,
-            name_attr,
-            n_children: 0,
-            end: self.elements.len() as u32 + 1,
-            // Within a document of at most MAX_DOCUMENT bytes.
-            offset: start as u32,
-            flags,
-        });
-        Ok(self.elements.len() as u32 - 1)
+        Ok(self.push_element(tag, name, first_attr, marks, start))
     }
 
     /// An error if two of the attributes from `first` (those of element `tag`) share a name,
@@ -453,8 +495,7 @@ impl Document {
                     let tag = span(i, tag_end);
                     i = tag_end;
                     let first_attr = self.attrs.len() as u32;
-                    let (mut id_attr, mut name_attr) = (NONE, NONE);
-                    let mut flags = 0;
+                    let mut marks = Marks::default();
                     let empty = loop {
                         let after = skip_space(i);
                         let spaced = after > i;
@@ -493,19 +534,7 @@ impl Document {
                                     return false;
                                 }
                                 i = v + len + 1;
-                                // Fewer attributes than bytes in the document.
-                                let at = self.attrs.len() as u32;
-                                let k = &b[key.range()];
-                                if k == b"ID" && id_attr == NONE {
-                                    id_attr = at;
-                                }
-                                if k == b"name" && name_attr == NONE {
-                                    name_attr = at;
-                                }
-                                if k.first() == Some(&b'_') {
-                                    flags |= UNDERSCORED;
-                                }
-                                self.attrs.push((key, span(v, v + len)));
+                                self.push_attr(key, span(v, v + len), &b[key.range()], &mut marks);
                             }
                             _ => return false,
                         }
@@ -519,21 +548,9 @@ impl Document {
                     {
                         return false;
                     }
-                    if super::GENERIC.contains(&self.str_in(text, tag)) {
-                        flags |= GENERIC_FORM;
-                    }
-                    let el = self.elements.len() as u32;
-                    self.elements.push(ElemRec {
-                        tag,
-                        first_attr,
-                        n_attrs: self.attrs.len() as u32 - first_attr,
-                        id_attr,
-                        name_attr,
-                        n_children: 0,
-                        end: el + 1,
-                        offset: lt as u32,
-                        flags,
-                    });
+                    // The scan's spans are of the text.
+                    let name = text.get(tag.range()).unwrap_or_default();
+                    let el = self.push_element(tag, name, first_attr, marks, lt);
                     match stack.last() {
                         Some(&parent) => self.elements[parent as usize].n_children += 1,
                         None if root.is_none() => root = Some(el),

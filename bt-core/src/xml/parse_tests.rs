@@ -27,27 +27,16 @@ fn dump(doc: &Document) -> Vec<String> {
     out
 }
 
-fn empty(file: &Path) -> Document {
-    Document {
-        text: String::new(),
-        extra: String::new(),
-        file: Arc::from(file),
-        elements: Vec::new(),
-        attrs: Vec::new(),
-        root: 0,
-    }
-}
-
 /// The document as each reader leaves it: the direct one's, if it accepts the text, and
 /// quick-xml's (or its error).
 fn both(text: &str) -> (Option<Vec<String>>, Result<Vec<String>, String>) {
     let file = Path::new("t.xml");
-    let mut plain = empty(file);
+    let mut plain = Document::empty(file);
     let plain = plain.read_plain(text).then(|| {
         plain.text = text.to_owned();
         dump(&plain)
     });
-    let mut quick = empty(file);
+    let mut quick = Document::empty(file);
     let quick = match quick.read(text) {
         Ok(()) => {
             quick.text = text.to_owned();
