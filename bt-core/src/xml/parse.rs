@@ -395,6 +395,11 @@ impl Document {
     /// malformed tag, a limit reached), with nothing kept, and quick-xml reads the document,
     /// with its own errors.
     fn read_plain(&mut self, text: &str) -> bool {
+        // Its spans take lengths as they come, checked against MAX_NAME after the fact: below
+        // IN_EXTRA only in a document shorter than that.
+        if text.len() >= IN_EXTRA as usize {
+            return false;
+        }
         // Looked up rather than compared: most of the scan is these two tests, byte by byte.
         const NAME: u8 = 1;
         const SPACE: u8 = 2;
