@@ -174,6 +174,26 @@ proptest! {
     }
 }
 
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(3000))]
+
+    /// Any soup of markup pieces is read or refused, never a panic, and never kept half-read:
+    /// when the direct reader gives up, quick-xml's answer is the document's.
+    #[test]
+    fn markup_soup_never_panics(pieces in prop::collection::vec(pick(&[
+        "<", ">", "/", "=", "\"", "'", "a", "ID", " ", "\n", "!--", "-->", "--", "-", "?xml ",
+        "?>", "&amp;", "é", "<a>", "</a>", "<a/>", "<root>", "</root>",
+    ]), 0..40)) {
+        let text = pieces.concat();
+        let (plain, quick) = both(&text);
+        if let Some(plain) = plain {
+            prop_assert_eq!(Ok(plain), quick.clone(), "{}", text);
+        }
+        let parsed = Document::parse(&text, Path::new("t.xml")).map(|d| dump(&d));
+        prop_assert_eq!(parsed.map_err(|e| e.to_string()), quick);
+    }
+}
+
 #[test]
 fn trees_as_written_are_read_directly() {
     // The benchmark tree, and a tree with every construct the direct reader takes.
