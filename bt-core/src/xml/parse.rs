@@ -61,6 +61,12 @@ impl Span {
     }
 }
 
+/// The bytes XML 1.0 attribute-value normalisation replaces or expands: entities and
+/// character references, tabs and line breaks (quick-xml's own test, the same set).
+fn normalised(c: u8) -> bool {
+    matches!(c, b'&' | b'\t' | b'\n' | b'\r')
+}
+
 /// No attribute (an element without `ID` or `name`).
 const NONE: u32 = u32::MAX;
 
@@ -309,7 +315,7 @@ impl Document {
             // quick-xml's normalisation looks for). Those are taken as written, without the
             // call.
             let plain = match &a.value {
-                Cow::Borrowed(v) => !v.bytes().any(|b| matches!(b, b'&' | b'\t' | b'\n' | b'\r')),
+                Cow::Borrowed(v) => !v.bytes().any(normalised),
                 Cow::Owned(_) => false,
             };
             let value = if plain {
@@ -344,8 +350,7 @@ impl Document {
     }
 
     /// An error if two of the attributes from `first` (those of element `tag`) share a name,
-    /// as XML forbids. Few attributes are compared pairwise; many go through a set, so that no
-    /// element costs more than linear time in its attributes.
+    /// as XML forbids.
     fn check_unique_keys(
         &self,
         text: &str,
@@ -362,7 +367,9 @@ impl Document {
         }
     }
 
-    /// A name two of the attributes from `first` share, if any.
+    /// A name two of the attributes from `first` share, if any. Few attributes are compared
+    /// pairwise; many go through a set, so that no element costs more than linear time in its
+    /// attributes.
     fn repeated_key<'t>(&'t self, text: &'t str, first: usize) -> Option<&'t str> {
         const PAIRWISE: usize = 16;
         let keys = self.attrs.get(first..).filter(|k| k.len() > 1)?;
@@ -395,11 +402,6 @@ impl Document {
     /// malformed tag, a limit reached), with nothing kept, and quick-xml reads the document,
     /// with its own errors.
     fn read_plain(&mut self, text: &str) -> bool {
-        // Its spans take lengths as they come, checked against MAX_NAME after the fact: below
-        // IN_EXTRA only in a document shorter than that.
-        if text.len() >= IN_EXTRA as usize {
-            return false;
-        }
         // Looked up rather than compared: most of the scan is these two tests, byte by byte.
         const NAME: u8 = 1;
         const SPACE: u8 = 2;
@@ -432,7 +434,9 @@ impl Document {
             }
             i
         };
-        // Positions are u32 within a document of at most MAX_DOCUMENT bytes.
+        // Positions are u32 within a document of at most MAX_DOCUMENT bytes; lengths are
+        // checked against MAX_NAME or MAX_ATTRIBUTE before a span is made, so stay below
+        // IN_EXTRA.
         let span = |s: usize, e: usize| Span {
             start: s as u32,
             len: (e - s) as u32,
@@ -497,6 +501,9 @@ impl Document {
                 }
                 Some(c) if name_byte(c) => {
                     let tag_end = name_end(i);
+                    if tag_end - i > MAX_NAME {
+                        return false;
+                    }
                     let tag = span(i, tag_end);
                     i = tag_end;
                     let first_attr = self.attrs.len() as u32;
@@ -516,6 +523,9 @@ impl Document {
                             }
                             Some(c) if spaced && name_byte(c) => {
                                 let key_end = name_end(i);
+                                if key_end - i > MAX_NAME {
+                                    return false;
+                                }
                                 let key = span(i, key_end);
                                 i = skip_space(key_end);
                                 if b.get(i) != Some(&b'=') {
@@ -532,9 +542,7 @@ impl Document {
                                 };
                                 let value = &b[v..v + len];
                                 if value.len() > MAX_ATTRIBUTE
-                                    || value
-                                        .iter()
-                                        .any(|c| matches!(c, b'&' | b'<' | b'\t' | b'\n' | b'\r'))
+                                    || value.iter().any(|&c| normalised(c) || c == b'<')
                                 {
                                     return false;
                                 }
@@ -544,11 +552,7 @@ impl Document {
                             _ => return false,
                         }
                     };
-                    if tag.len() > MAX_NAME
-                        || self.attrs[first_attr as usize..]
-                            .iter()
-                            .any(|(k, _)| k.len() > MAX_NAME)
-                        || self.repeated_key(text, first_attr as usize).is_some()
+                    if self.repeated_key(text, first_attr as usize).is_some()
                         || (!empty && stack.len() >= MAX_DEPTH)
                     {
                         return false;
