@@ -129,6 +129,8 @@ def timed_steps(m, d, n, control):
 
 def main():
     urdf, scene_path, held_q, held_cube, ours_rest, ours_held = sys.argv[1:7]
+    # rapier's cost on the same colliders without the arm's dynamics (sim-floor), if given
+    floors = dict(zip(("resting", "held"), sys.argv[7:9]))
     scene = json.load(open(scene_path))
     with tempfile.TemporaryDirectory() as tmp:
         m = build(urdf, scene, tmp)
@@ -189,6 +191,11 @@ def main():
         ours = float(ours)
         print(f"mujoco-ratio case={case} physics_us={ours:.2f} mujoco_us={med:.2f} "
               f"mujoco_p99_us={p99:.2f} ratio={ours / med:.2f}")
+    for case, (med, _) in [("resting", rest), ("held", held)]:
+        if case in floors:
+            floor = float(floors[case])
+            print(f"mujoco-floor case={case} floor_us={floor:.2f} mujoco_us={med:.2f} "
+                  f"ratio={floor / med:.2f}")
 
 
 if __name__ == "__main__":

@@ -29,6 +29,7 @@
 
 pub mod camera;
 pub mod draw;
+pub mod floor;
 pub mod scene;
 pub mod world;
 

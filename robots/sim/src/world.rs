@@ -135,14 +135,14 @@ pub struct Tracking {
 /// ```
 pub struct SimWorld {
     scene: Scene,
-    world: PhysicsWorld,
+    pub(crate) world: PhysicsWorld,
     arm: [MultibodyJointHandle; 7],
     fingers: [MultibodyJointHandle; 2],
     links: Vec<(String, RigidBodyHandle)>,
     robot_colliders: HashMap<ColliderHandle, RobotCollider>,
     table: ColliderHandle,
     ramp: ColliderHandle,
-    cube: RigidBodyHandle,
+    pub(crate) cube: RigidBodyHandle,
     cube_collider: ColliderHandle,
     limits: sot_core::JointLimits,
     effort: [f64; 7],
@@ -1017,6 +1017,15 @@ impl SimWorld {
             UnitQuaternion::from_euler_angles(0.0, 0.0, -std::f64::consts::FRAC_PI_4),
         );
         Some(l7 * tcp)
+    }
+    /// The contact pairs with at least one contact point, after the last step (for the
+    /// bench, beside [`crate::floor::RapierFloor::touching_pairs`]).
+    pub fn touching_pairs(&self) -> usize {
+        self.world
+            .narrow_phase
+            .contact_pairs()
+            .filter(|p| p.has_any_active_contact())
+            .count()
     }
     /// Every robot collider with its world pose and shape, for drawing.
     pub fn robot_shapes(

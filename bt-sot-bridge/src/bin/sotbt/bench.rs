@@ -23,7 +23,8 @@ pub(crate) struct BenchArgs {
     /// lockstep: BT, controller and a 1 ms physics step per cycle, single-threaded), and
     /// print `sim-step median_us=… p99_us=… rtf=… tracking_rms_rad=…` for the whole cycle and
     /// `sim-physics median_us=… p99_us=… share_of_cycle=…` for its physics step alone, on the
-    /// same trajectory.
+    /// same trajectory; then `sim-floor case=resting|held physics_us=… floor_us=…`: the same
+    /// steps beside rapier's step on the same colliders without the arm's multibody.
     #[arg(long)]
     pub(crate) sim: bool,
     /// Runs of the physics loop (with --sim).

@@ -630,6 +630,12 @@ struct TimedWorld {
     /// The arm's joints and the cube's pose (x, y, z, yaw) at the first step that held the
     /// cube (for a peer simulator to hold it too).
     first_held_q: Option<([f64; 7], [f64; 4])>,
+    /// The same colliders without the arm's dynamics, stepped after each real step and timed
+    /// apart (`sim-floor`); off for the runs whose whole-loop figures are reported.
+    floor: Option<sot_sim::floor::RapierFloor>,
+    floor_us: Vec<f64>,
+    /// Contact pairs touching after each step: (real world, floor), summed.
+    touching: (usize, usize),
 }
 
 impl sot_core::driver::RobotInterface for TimedWorld {
@@ -640,6 +646,14 @@ impl sot_core::driver::RobotInterface for TimedWorld {
         let t0 = Instant::now();
         self.world.command(qdot, dt);
         self.step_us.push(t0.elapsed().as_secs_f64() * 1e6);
+        if let Some(f) = &mut self.floor {
+            f.follow(&self.world);
+            let t0 = Instant::now();
+            f.step();
+            self.floor_us.push(t0.elapsed().as_secs_f64() * 1e6);
+            self.touching.0 += self.world.touching_pairs();
+            self.touching.1 += f.touching_pairs();
+        }
         if !self.track_held {
             return;
         }
@@ -681,6 +695,7 @@ pub fn sim_loop(seed: u64) -> Result<SimLoopStats, String> {
         seed,
         20_000,
         false,
+        false,
     )
     .map(|(stats, _)| stats)
 }
@@ -691,22 +706,28 @@ struct Steps {
     us: Vec<f64>,
     held: Vec<bool>,
     first_held_q: Option<([f64; 7], [f64; 4])>,
+    /// The floor's steps (empty without one) and the touching pairs, (real, floor), summed.
+    floor_us: Vec<f64>,
+    touching: (usize, usize),
 }
 
 /// [`sim_loop`] for any tree, at most `max_steps` 1 ms cycles; `track_held` records which
-/// steps held the cube.
+/// steps held the cube; `floor` also steps a [`sot_sim::floor::RapierFloor`] after every
+/// physics step (outside the physics step's stopwatch, inside the cycle's).
 fn sim_loop_tree(
     xml: &str,
     file: &str,
     seed: u64,
     max_steps: u64,
     track_held: bool,
+    floor: bool,
 ) -> Result<(SimLoopStats, Steps), String> {
     use bt_core::NodeStatus;
     use bt_sot_bridge::example::Session;
     bt_sot_bridge::link_types();
     let scene = sot_sim::Scene::embedded();
     let world = sot_sim::SimWorld::new(scene, seed).map_err(|e| e.to_string())?;
+    let floor = floor.then(|| sot_sim::floor::RapierFloor::new(&world));
     let robot: std::sync::Arc<dyn RobotModel> = std::sync::Arc::new(Panda::new());
     let cap = usize::try_from(max_steps)
         .unwrap_or(usize::MAX)
@@ -721,6 +742,9 @@ fn sim_loop_tree(
             track_held,
             held: Vec::with_capacity(if track_held { cap } else { 0 }),
             first_held_q: None,
+            floor_us: Vec::with_capacity(if floor.is_some() { cap } else { 0 }),
+            floor,
+            touching: (0, 0),
         }),
         sot_core::registry::Registry::with_linked(),
     )?;
@@ -759,6 +783,8 @@ fn sim_loop_tree(
         us: timed.step_us.clone(),
         held: timed.held.clone(),
         first_held_q: timed.first_held_q,
+        floor_us: timed.floor_us.clone(),
+        touching: timed.touching,
     };
     let mut step = timed.step_us.clone();
     step.sort_by(f64::total_cmp);
@@ -821,6 +847,7 @@ pub fn run_sim_report(runs: usize, mut out: impl FnMut(&str)) -> Result<(), Stri
         1,
         60_000,
         true,
+        false,
     )?;
     let pick = |held: bool| {
         let mut v: Vec<f64> = steps
@@ -852,6 +879,67 @@ pub fn run_sim_report(runs: usize, mut out: impl FnMut(&str)) -> Result<(), Stri
         held.len(),
         percentile(&free, 0.5),
         steps.us.len()
+    ));
+    floor_report(&mut out)
+}
+
+/// The `sim-floor` lines: the framework example and the paper's task again, each physics step
+/// followed by the same colliders' step in a rapier world without the arm's multibody
+/// ([`sot_sim::floor::RapierFloor`]), both timed, so the two medians come from the same steps.
+/// What is left when the arm costs nothing is what any arm inside rapier pays.
+fn floor_report(out: &mut impl FnMut(&str)) -> Result<(), String> {
+    let sorted = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v
+    };
+    let (_, ex) = sim_loop_tree(
+        bt_sot_bridge::example::FRAMEWORK_EXAMPLE,
+        "framework-example/tree.xml",
+        1,
+        20_000,
+        false,
+        true,
+    )?;
+    let n = ex.floor_us.len().max(1) as f64;
+    let (real, floor) = (sorted(ex.us.clone()), sorted(ex.floor_us.clone()));
+    out(&format!(
+        "sim-floor case=resting physics_us={:.2} floor_us={:.2} floor_p99_us={:.2} floor_share={:.2} touching_real={:.2} touching_floor={:.2} steps={}",
+        percentile(&real, 0.5),
+        percentile(&floor, 0.5),
+        percentile(&floor, 0.99),
+        percentile(&floor, 0.5) / percentile(&real, 0.5),
+        ex.touching.0 as f64 / n,
+        ex.touching.1 as f64 / n,
+        ex.floor_us.len()
+    ));
+    let (_, task) = sim_loop_tree(
+        bt_sot_bridge::experiment::PICK_PLACE_PUSH,
+        "pick-place-push/tree.xml",
+        1,
+        60_000,
+        true,
+        true,
+    )?;
+    let held = |v: &[f64]| {
+        sorted(
+            v.iter()
+                .zip(&task.held)
+                .filter(|(_, h)| **h)
+                .map(|(t, _)| *t)
+                .collect(),
+        )
+    };
+    let (real, floor) = (held(&task.us), held(&task.floor_us));
+    let n = task.floor_us.len().max(1) as f64;
+    out(&format!(
+        "sim-floor case=held physics_us={:.2} floor_us={:.2} floor_p99_us={:.2} floor_share={:.2} touching_real={:.2} touching_floor={:.2} steps={}",
+        percentile(&real, 0.5),
+        percentile(&floor, 0.5),
+        percentile(&floor, 0.99),
+        percentile(&floor, 0.5) / percentile(&real, 0.5),
+        task.touching.0 as f64 / n,
+        task.touching.1 as f64 / n,
+        real.len()
     ));
     Ok(())
 }
