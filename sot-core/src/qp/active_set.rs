@@ -10,6 +10,15 @@
 //!
 //! A double-bounded row `l ≤ c·x ≤ u` is one constraint with two possible sides; at most one
 //! side is active. Equality rows are added first and never dropped.
+//!
+//! A diagonal `H` (a posture's level, a level whose soft rows became slack variables) is kept
+//! in the thin form: `L = √H` is diagonal, and of `Q` only its first `q` columns `Q₁` (an
+//! orthonormal basis of `L⁻¹N`) are stored. The part of a new normal outside their span, which
+//! the full form gets by rotating `Jᵀ·n` into place, is formed as the residual of `L⁻¹·n`
+//! after two Gram–Schmidt passes against `Q₁` (the second pass restores orthogonality to
+//! rounding, "twice is enough"); `J₂·d₂` is then `L⁻ᵀ` times that residual. Dropping a row
+//! rotates `R` and the columns of `Q₁` as the full form rotates `R` and `J`. Every step costs
+//! O(n·q) instead of O(n²): at 60 joints and three active rows, about a twentieth.
 
 use super::{QpBackend, QpError, QpInfo, QpProblem};
 
@@ -52,6 +61,10 @@ pub struct ActiveSetSettings {
     /// Check a failed solve with Clarabel before reporting it (feature `clarabel`): see
     /// [`ActiveSetBackend`]'s error path.
     pub cross_check: bool,
+    /// For a diagonal `H`, keep only the active part of the factorisation (see
+    /// [`ActiveSetBackend`]): each step then costs O(n·q) for q active rows instead of O(n²).
+    /// The same steps in exact arithmetic; off only to compare the two.
+    pub thin_diagonal: bool,
 }
 
 impl Default for ActiveSetSettings {
@@ -66,6 +79,7 @@ impl Default for ActiveSetSettings {
             rounding_tol: 1e-13,
             final_tol: 1e-9,
             cross_check: true,
+            thin_diagonal: true,
         }
     }
 }
@@ -117,6 +131,22 @@ pub struct ActiveSetBackend {
     /// values are bit for bit those of [`dot`].
     ct: Vec<f64>,
     cx: Vec<f64>,
+    /// The thin form (diagonal `H`): `j` holds `Q₁`, `scale` the diagonal of `L⁻¹ = H^{-1/2}`,
+    /// `resid` the part of `L⁻¹·normal` outside `Q₁`'s span after the last `compute_d`.
+    thin: bool,
+    scale: Vec<f64>,
+    resid: Vec<f64>,
+    /// Rows with at most `n/4` nonzeros (a joint's limit, a posture's row): their columns,
+    /// `nz[nz_at[row]..nz_at[row + 1]]`, so that their products cost their nonzeros, not n.
+    /// The sum runs over the same terms in the same order less the exact zeros, so a value
+    /// is bit for bit the dense product's (up to the sign of a zero result).
+    nz: Vec<u32>,
+    nz_at: Vec<usize>,
+    /// Per row: its place among the dense rows (the column form holds only those), or
+    /// `usize::MAX` for a sparse row.
+    dense_pos: Vec<usize>,
+    /// The row of the current normal.
+    cur_row: usize,
 }
 
 /// From this many rows on, the scan uses the column form (`ct`); below, the copy would cost
@@ -145,11 +175,18 @@ impl ActiveSetBackend {
         at_least(&mut self.z, n);
         at_least(&mut self.rr, n);
         at_least(&mut self.normal, n);
+        at_least(&mut self.scale, n);
+        at_least(&mut self.resid, n);
         at_least(&mut self.off, m);
         at_least(&mut self.tol_l, m);
         at_least(&mut self.tol_u, m);
         at_least(&mut self.is_settled, m);
         at_least(&mut self.row_norm, m);
+        at_least(&mut self.nz_at, m + 1);
+        at_least(&mut self.dense_pos, m);
+        if self.nz.capacity() < m * (n / 4 + 1) {
+            self.nz.reserve(m * (n / 4 + 1) - self.nz.len());
+        }
         if m >= COLUMN_SCAN_ROWS {
             at_least(&mut self.ct, n * m);
             at_least(&mut self.cx, m);
@@ -212,21 +249,80 @@ struct Dims {
 }
 
 impl ActiveSetBackend {
-    /// d = Jᵀ·normal.
+    /// d = Jᵀ·normal. In the thin form, d₁ = Q₁ᵀ·L⁻¹·normal and the rest already rotated into
+    /// `d[q] = ‖d₂‖` (zeros after it), with the residual itself in `resid`.
     fn compute_d(&mut self, dims: &Dims) {
         let n = dims.n;
+        if self.thin {
+            self.thin_d(dims);
+            return;
+        }
+        if self.dense_pos[self.cur_row] == usize::MAX {
+            let idx = &self.nz[self.nz_at[self.cur_row]..self.nz_at[self.cur_row + 1]];
+            for col in 0..n {
+                let jc = &self.j[col * n..(col + 1) * n];
+                self.d[col] = idx
+                    .iter()
+                    .map(|&i| jc[i as usize] * self.normal[i as usize])
+                    .sum();
+            }
+            return;
+        }
         for col in 0..n {
             let jc = &self.j[col * n..(col + 1) * n];
             self.d[col] = jc.iter().zip(&self.normal[..n]).map(|(a, b)| a * b).sum();
         }
     }
 
+    /// `normal·x`, over the current row's nonzeros when it is sparse.
+    fn normal_dot(&self, x: &[f64]) -> f64 {
+        let n = x.len();
+        if self.dense_pos[self.cur_row] == usize::MAX {
+            self.nz[self.nz_at[self.cur_row]..self.nz_at[self.cur_row + 1]]
+                .iter()
+                .map(|&i| self.normal[i as usize] * x[i as usize])
+                .sum()
+        } else {
+            dot(&self.normal[..n], x)
+        }
+    }
+
+    /// `c·x` for row `row`: over its nonzeros for a sparse row.
+    fn row_dot(&self, qp: &QpProblem<'_>, row: usize, x: &[f64]) -> f64 {
+        let c = qp.row(row);
+        if self.dense_pos[row] == usize::MAX {
+            self.nz[self.nz_at[row]..self.nz_at[row + 1]]
+                .iter()
+                .map(|&i| c[i as usize] * x[i as usize])
+                .sum()
+        } else {
+            dot(c, x)
+        }
+    }
+
     /// z = J₂·d₂ (primal direction), rr = R⁻¹·d₁ (dual direction). Returns ‖d₂‖² = zᵀ·normal.
     fn compute_steps(&mut self, dims: &Dims) -> f64 {
         let (n, q) = (dims.n, dims.q);
-        self.z[..n].fill(0.0);
         let mut zn = 0.0;
+        if self.thin {
+            // J₂·d₂ = L⁻ᵀ·Q₂·Q₂ᵀ·L⁻¹·normal = L⁻ᵀ·resid.
+            for ((zi, s), r) in self.z[..n]
+                .iter_mut()
+                .zip(&self.scale[..n])
+                .zip(&self.resid)
+            {
+                *zi = s * r;
+            }
+            if q < n {
+                zn = self.d[q] * self.d[q];
+            }
+        } else {
+            self.z[..n].fill(0.0);
+        }
         for col in q..n {
+            if self.thin {
+                break;
+            }
             let dc = self.d[col];
             zn += dc * dc;
             if dc != 0.0 {
@@ -249,6 +345,14 @@ impl ActiveSetBackend {
     /// Appends the constraint whose d = Jᵀ·normal is in `self.d` to the factorisation.
     fn add_to_factorisation(&mut self, dims: &mut Dims) {
         let (n, q) = (dims.n, dims.q);
+        if self.thin {
+            // The residual, normalised, is Q₁'s new column; d is already in rotated form.
+            let h = self.d[q];
+            let qc = &mut self.j[q * n..(q + 1) * n];
+            for (o, r) in qc.iter_mut().zip(&self.resid[..n]) {
+                *o = r / h;
+            }
+        }
         for col in (q + 1..n).rev() {
             let (a, b) = (self.d[col - 1], self.d[col]);
             if b == 0.0 {
@@ -332,13 +436,28 @@ impl ActiveSetBackend {
         for k in 0..q {
             let (row, side) = (self.act_row[k], self.act_side[k]);
             let sign = if side < 0 { -1.0 } else { 1.0 };
-            let r = Self::oriented_bound(qp, row, side) - sign * dot(qp.row(row), x);
+            let r = Self::oriented_bound(qp, row, side) - sign * self.row_dot(qp, row, x);
             // Rᵀ·y = r, forward (R is upper triangular, column k at k·n).
             let mut y = r;
             for i in 0..k {
                 y -= self.r[k * n + i] * self.rr[i];
             }
             self.rr[k] = y / self.r[k * n + k];
+        }
+        if self.thin {
+            // J₁·y = L⁻ᵀ·(Q₁·y).
+            let dx = &mut self.resid[..n];
+            dx.fill(0.0);
+            for k in 0..q {
+                let y = self.rr[k];
+                for (v, qi) in dx.iter_mut().zip(&self.j[k * n..(k + 1) * n]) {
+                    *v += qi * y;
+                }
+            }
+            for ((xi, v), s) in x.iter_mut().zip(&*dx).zip(&self.scale[..n]) {
+                *xi += s * v;
+            }
+            return;
         }
         for k in 0..q {
             let y = self.rr[k];
@@ -348,10 +467,46 @@ impl ActiveSetBackend {
         }
     }
 
+    /// The thin form's `compute_d`: w = L⁻¹·normal, d₁ = Q₁ᵀ·w by two passes of classical
+    /// Gram–Schmidt (the second takes out what rounding left of Q₁ in the residual), and
+    /// `d[q] = ‖w − Q₁·d₁‖`. Rows after `q` are zero, as the full form leaves them rotated.
+    fn thin_d(&mut self, dims: &Dims) {
+        let (n, q) = (dims.n, dims.q);
+        for ((r, s), v) in self.resid[..n]
+            .iter_mut()
+            .zip(&self.scale[..n])
+            .zip(&self.normal[..n])
+        {
+            *r = s * v;
+        }
+        self.d[..n].fill(0.0);
+        for _pass in 0..2 {
+            for k in 0..q {
+                let qc = &self.j[k * n..(k + 1) * n];
+                let c = dot(qc, &self.resid[..n]);
+                self.d[k] += c;
+                for (r, qi) in self.resid[..n].iter_mut().zip(qc) {
+                    *r -= qi * c;
+                }
+            }
+        }
+        if q < n {
+            self.d[q] = dot(&self.resid[..n], &self.resid[..n]).sqrt();
+        }
+    }
+
     /// ‖row‖₁, computed once per solve.
     fn norm_of(&mut self, qp: &QpProblem<'_>, row: usize) -> f64 {
         if self.row_norm[row] < 0.0 {
-            self.row_norm[row] = qp.row(row).iter().map(|v| v.abs()).sum();
+            let c = qp.row(row);
+            self.row_norm[row] = if self.dense_pos[row] == usize::MAX {
+                self.nz[self.nz_at[row]..self.nz_at[row + 1]]
+                    .iter()
+                    .map(|&i| c[i as usize].abs())
+                    .sum()
+            } else {
+                c.iter().map(|v| v.abs()).sum()
+            };
         }
         self.row_norm[row]
     }
@@ -369,7 +524,7 @@ impl ActiveSetBackend {
             if only_unscanned && !(self.is_settled[row] || l == u) {
                 continue;
             }
-            let v = dot(qp.row(row), x);
+            let v = self.row_dot(qp, row, x);
             let allowed = self.settings.final_tol * (1.0 + l.abs().min(u.abs()))
                 + self.settings.rounding_tol * self.norm_of(qp, row) * xmax;
             let miss = (l - v).max(v - u).max(0.0);
@@ -379,6 +534,7 @@ impl ActiveSetBackend {
     }
 
     fn set_normal(&mut self, qp: &QpProblem<'_>, row: usize, side: i8) {
+        self.cur_row = row;
         let sign = if side < 0 { -1.0 } else { 1.0 };
         for (v, c) in self.normal[..qp.n].iter_mut().zip(qp.row(row)) {
             *v = sign * c;
@@ -484,13 +640,38 @@ impl ActiveSetBackend {
         self.act_u.clear();
         self.is_settled[..m].fill(false);
         let vtol = self.settings.violation_tol;
-        let column_scan = m >= COLUMN_SCAN_ROWS;
+        // Which rows are sparse, first: the column form holds only the dense ones.
+        self.nz.clear();
+        let mut dense = 0;
+        for (row, c) in qp.c.chunks_exact(n).enumerate() {
+            self.nz_at[row] = self.nz.len();
+            let mut count = 0;
+            for (j, v) in c.iter().enumerate() {
+                if *v != 0.0 {
+                    count += 1;
+                    if 4 * count > n {
+                        break;
+                    }
+                    self.nz.push(j as u32);
+                }
+            }
+            if 4 * count > n {
+                self.nz.truncate(self.nz_at[row]);
+                self.dense_pos[row] = dense;
+                dense += 1;
+            } else {
+                self.dense_pos[row] = usize::MAX;
+            }
+        }
+        self.nz_at[m] = self.nz.len();
+        let column_scan = dense >= COLUMN_SCAN_ROWS;
         for (row, c) in qp.c.chunks_exact(n).enumerate() {
             // Row norms: here when the copy reads the row anyway, else when first needed.
             self.row_norm[row] = -1.0;
-            if column_scan {
+            let k = self.dense_pos[row];
+            if column_scan && k != usize::MAX {
                 for (j, v) in c.iter().enumerate() {
-                    self.ct[j * m + row] = *v;
+                    self.ct[j * dense + k] = *v;
                 }
                 self.row_norm[row] = c.iter().map(|v| v.abs()).sum();
             }
@@ -501,8 +682,24 @@ impl ActiveSetBackend {
         }
         x.fill(0.0);
 
-        self.j[..n * n].fill(0.0);
-        if is_diagonal(qp.h, n) {
+        let diagonal = is_diagonal(qp.h, n);
+        self.thin = diagonal && self.settings.thin_diagonal;
+        if self.thin {
+            for (i, (xi, si)) in x.iter_mut().zip(&mut self.scale[..n]).enumerate() {
+                let d = qp.h[i * n + i];
+                if d <= 0.0 || !d.is_finite() {
+                    return Err(QpError::Numerical(NOT_PD.into()));
+                }
+                *si = 1.0 / d.sqrt();
+                // x = −L⁻ᵀ·L⁻¹·g, as the full form's loop below forms it.
+                *xi = -(*si * (*si * qp.g[i]));
+            }
+        } else {
+            self.j[..n * n].fill(0.0);
+        }
+        if self.thin {
+            // Nothing to factorise: `scale` is L⁻¹, and Q₁ starts empty.
+        } else if diagonal {
             // L = √H and J = L⁻ᵀ, both diagonal: what the general loops give (their every
             // other term is an exact zero), without their n³ work.
             for i in 0..n {
@@ -539,6 +736,9 @@ impl ActiveSetBackend {
         }
         // x = −J·Jᵀ·g.
         for col in 0..n {
+            if self.thin {
+                break;
+            }
             let jc = &self.j[col * n..(col + 1) * n];
             let t = dot(jc, qp.g);
             for (xi, ji) in x.iter_mut().zip(jc) {
@@ -562,7 +762,7 @@ impl ActiveSetBackend {
                 continue;
             }
             let b = qp.l[row];
-            let s_raw = dot(qp.row(row), x) - b;
+            let s_raw = self.row_dot(qp, row, x) - b;
             let side: i8 = if s_raw > 0.0 { -1 } else { 1 };
             self.set_normal(qp, row, side);
             let s = -s_raw.abs();
@@ -610,7 +810,7 @@ impl ActiveSetBackend {
                 if self.off[row] > 0.0 {
                     continue;
                 }
-                let v = dot(qp.row(row), x);
+                let v = self.row_dot(qp, row, x);
                 let below = qp.l[row] - v;
                 let above = v - qp.u[row];
                 if below > self.tol_l[row]
@@ -627,10 +827,10 @@ impl ActiveSetBackend {
                 }
             }
             if pick.is_none() && column_scan {
-                let cx = &mut self.cx[..m];
+                let cx = &mut self.cx[..dense];
                 cx.fill(0.0);
                 for (j, xj) in x.iter().enumerate() {
-                    for (v, c) in cx.iter_mut().zip(&self.ct[j * m..(j + 1) * m]) {
+                    for (v, c) in cx.iter_mut().zip(&self.ct[j * dense..(j + 1) * dense]) {
                         *v += c * xj;
                     }
                 }
@@ -643,8 +843,11 @@ impl ActiveSetBackend {
                 if off > 0.0 {
                     continue;
                 }
-                let v = if column_scan {
-                    self.cx[row]
+                let k = self.dense_pos[row];
+                let v = if k == usize::MAX {
+                    self.row_dot(qp, row, x)
+                } else if column_scan {
+                    self.cx[k]
                 } else {
                     dot(qp.row(row), x)
                 };
@@ -690,7 +893,7 @@ impl ActiveSetBackend {
             };
             self.set_normal(qp, row, side);
             let bound = if side > 0 { qp.l[row] } else { -qp.u[row] };
-            let mut s = dot(&self.normal[..n], x) - bound;
+            let mut s = self.normal_dot(x) - bound;
             let mut u_new = 0.0;
             loop {
                 iterations += 1;
@@ -723,7 +926,7 @@ impl ActiveSetBackend {
                         // The active rows exactly first: the miss left is then the
                         // certificate's, not the rounding of a long way to this x.
                         self.refine(qp, x, &dims);
-                        let s = dot(&self.normal[..n], x) - bound;
+                        let s = self.normal_dot(x) - bound;
                         if -s <= allowed {
                             self.is_settled[row] = true;
                             self.off[row] = f64::INFINITY;
@@ -772,3 +975,7 @@ mod tests;
 #[cfg(all(test, feature = "clarabel"))]
 #[path = "active_set_props.rs"]
 mod props;
+
+#[cfg(test)]
+#[path = "active_set_thin.rs"]
+mod thin;

@@ -64,6 +64,11 @@ pub(crate) struct BenchArgs {
     /// for another solver to be timed on exactly these (scripts/bench-vs-daqp).
     #[arg(long, requires = "stacks")]
     pub(crate) dump_qps: Option<std::path::PathBuf>,
+    /// With --stacks: instead, time each stack with the native backend's thin form for
+    /// diagonal `H` and with the full factorisation, in alternate passes of one run, and print
+    /// `hqp-thin stack=… full_us=… thin_us=… ratio=… max_dqdot=…`.
+    #[arg(long, requires = "stacks")]
+    pub(crate) compare_thin: bool,
     /// Instead, time recording as MCAP: the paper's pick-place-push run on the physics world
     /// in lockstep, recorded, and print `mcap-write cycles=… cycle_median_us=…
     /// capture_median_us=… record_median_us=… record_p99_us=… record_mean_us=…
@@ -98,6 +103,10 @@ pub(crate) fn command(a: BenchArgs) -> Result<u8, String> {
         } else {
             a.stacks.clone()
         };
+        if a.compare_thin {
+            crate::hqp_bench::compare_thin(&names, a.states, a.passes, |l| say!("{l}"))?;
+            return Ok(code::SUCCESS);
+        }
         crate::hqp_bench::run(&names, a.states, a.passes, a.dump_qps.as_deref(), |l| {
             say!("{l}")
         })?;

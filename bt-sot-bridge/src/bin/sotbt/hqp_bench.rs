@@ -9,7 +9,7 @@ use std::time::Instant;
 
 use bt_sot_bridge::fixtures::{nominal_solver, states};
 use nalgebra::{Isometry3, Matrix6xX, Translation3};
-use sot_core::qp::{ActiveSetBackend, QpBackend, QpError, QpInfo, QpProblem};
+use sot_core::qp::{ActiveSetBackend, ActiveSetSettings, QpBackend, QpError, QpInfo, QpProblem};
 use sot_core::tasks::{FramePlane, FramePosition, JointVelocityLimits, Posture};
 use sot_core::{
     FrameId, HierarchicalSolver, JointLimits, KinematicsError, RobotModel, SolverSettings, Task,
@@ -218,10 +218,10 @@ type Bench = (
     Vec<Vec<f64>>,
 );
 
-/// The stack `name`, over `count` states.
-fn stack(name: &str, count: usize) -> Result<Bench, String> {
+/// The stack `name`, over `count` states, on a native backend with `settings`.
+fn stack(name: &str, count: usize, settings: ActiveSetSettings) -> Result<Bench, String> {
     let backend = Recording {
-        inner: ActiveSetBackend::default(),
+        inner: ActiveSetBackend::new(settings),
         seconds: 0.0,
         kept: None,
     };
@@ -296,7 +296,7 @@ pub(crate) fn run(
         None => None,
     };
     for name in names {
-        let (mut s, robot, qs) = stack(name, count)?;
+        let (mut s, robot, qs) = stack(name, count, ActiveSetSettings::default())?;
         let robot = &*robot;
         for q in &qs {
             let _ = s.solve(robot, q, 0.0);
@@ -346,6 +346,59 @@ pub(crate) fn run(
     }
     if let Some(mut f) = file {
         f.flush().map_err(|e| format!("writing the QPs: {e}"))?;
+    }
+    Ok(())
+}
+
+/// `sotbt bench --stacks … --compare-thin`: each stack twice in one process, on the native
+/// backend with the thin form for diagonal `H` (the default) and with the full factorisation
+/// everywhere, the two timed in alternate passes over the same states. Prints
+/// `hqp-thin stack=… full_us=… thin_us=… ratio=… max_dqdot=…` (medians per cycle; the
+/// largest difference between the two answers over the states).
+pub(crate) fn compare_thin(
+    names: &[String],
+    count: usize,
+    passes: usize,
+    mut out: impl FnMut(&str),
+) -> Result<(), String> {
+    for name in names {
+        let full = ActiveSetSettings {
+            thin_diagonal: false,
+            ..ActiveSetSettings::default()
+        };
+        let (mut a, robot, qs) = stack(name, count, full)?;
+        let (mut b, _, _) = stack(name, count, ActiveSetSettings::default())?;
+        let robot = &*robot;
+        let mut max_d = 0.0f64;
+        for q in &qs {
+            let x = a.solve(robot, q, 0.0).map(<[f64]>::to_vec);
+            let y = b.solve(robot, q, 0.0).map(<[f64]>::to_vec);
+            if let (Ok(x), Ok(y)) = (x, y) {
+                for (u, v) in x.iter().zip(&y) {
+                    max_d = max_d.max((u - v).abs());
+                }
+            }
+        }
+        let (mut ta, mut tb) = (Vec::new(), Vec::new());
+        for pass in 0..passes.max(1) {
+            for first in [pass % 2 == 0, pass % 2 != 0] {
+                let (s, t) = if first {
+                    (&mut a, &mut ta)
+                } else {
+                    (&mut b, &mut tb)
+                };
+                for q in &qs {
+                    let t0 = Instant::now();
+                    let _ = s.solve(robot, q, 0.0);
+                    t.push(t0.elapsed().as_secs_f64() * 1e6);
+                }
+            }
+        }
+        let (fa, fb) = (median(&mut ta), median(&mut tb));
+        out(&format!(
+            "hqp-thin stack={name} full_us={fa:.2} thin_us={fb:.2} ratio={:.2} max_dqdot={max_d:.1e}",
+            fb / fa
+        ));
     }
     Ok(())
 }
