@@ -15,7 +15,7 @@
 
 use std::sync::Arc;
 
-use super::numerics::{add_square, distance, lower, qp_margin, upper};
+use super::numerics::{distance, lower, qp_margin, upper};
 use super::rows::row_values;
 use super::screening::reach_of;
 use super::{Entry, FreezeRule, HierarchicalSolver, Level, MAX_EPS, MAX_ROWS, MIN_EPS};
@@ -377,7 +377,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 if eq_slacks || self.hard[r] || self.kinds[r] != RowKind::Equality {
                     continue;
                 }
-                add_square(h, g, nv, &self.a[r * n..(r + 1) * n], self.lb[r]);
+                self.add_row_square(r, n, nv, self.lb[r]);
             }
             // Screened: again with the frozen rows the answer missed, until it misses none.
             loop {
@@ -500,7 +500,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             if !hard && (eliminated || !(eq_slacks || self.kinds[r].is_inequality())) {
                 continue;
             }
-            let v = dot(&self.a[r * n..(r + 1) * n], &self.prev);
+            let v = self.row_dot(r, n, &self.prev);
             let (lb, ub) = (self.lb[r], self.ub[r]);
             if hard {
                 if v < lb - qp_margin(lb) || v > ub + qp_margin(ub) {
@@ -523,8 +523,10 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             if !self.hard[r] || self.kinds[r] == RowKind::Equality {
                 continue;
             }
-            let a = &self.a[r * n..(r + 1) * n];
-            let (vp, vx) = (dot(a, &self.prev), dot(a, &self.x[..n]));
+            let (vp, vx) = (
+                self.row_dot(r, n, &self.prev),
+                self.row_dot(r, n, &self.x[..n]),
+            );
             let (lb, ub) = (self.lb[r], self.ub[r]);
             // A frozen hard row's bounds, as `special_bounds` gives them at `p`.
             let (lo, hi) = if r < r0 {

@@ -316,6 +316,12 @@ pub struct HierarchicalSolver<B: QpBackend = ActiveSetBackend> {
     in_qp: Vec<bool>,
     needed: Vec<bool>,
     tight: Vec<bool>,
+    /// Rows with at most `n/4` nonzeros (a joint's limit, a posture's row): their
+    /// columns at `nz_idx[r·nz_cap..]`, `nz_len[r]` of them (`u32::MAX`: a dense row), so that
+    /// a product with one costs its nonzeros (`row_dot`). Kept with a held block.
+    nz_idx: Vec<u32>,
+    nz_len: Vec<u32>,
+    nz_cap: usize,
 }
 
 impl HierarchicalSolver<ActiveSetBackend> {
@@ -407,6 +413,9 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             in_qp: Vec::new(),
             needed: Vec::new(),
             tight: Vec::new(),
+            nz_idx: Vec::new(),
+            nz_len: Vec::new(),
+            nz_cap: 0,
         }
     }
 
@@ -610,6 +619,10 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         self.kinds.resize(rows, RowKind::Equality);
         self.hard.resize(rows, false);
         self.hard_norm.resize(rows, 0.0);
+        // A quarter of the row, and the spare slot `index_row` writes into.
+        self.nz_cap = n / 4 + 1;
+        self.nz_idx.resize(rows * self.nz_cap, 0);
+        self.nz_len.resize(rows, u32::MAX);
         self.slack.resize(rows, 0.0);
         for e in &mut self.entries {
             for r in 0..e.dim {

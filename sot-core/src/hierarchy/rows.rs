@@ -21,6 +21,44 @@ use crate::robot::{KinematicsCache, RobotModel};
 use crate::task::{RowKind, TaskContext, TaskRows};
 
 impl<B: QpBackend> HierarchicalSolver<B> {
+    /// `a_r·x`: over the row's nonzeros when it is sparse, which adds the same terms in the
+    /// same order less exact zeros, so the value is `dot`'s bit for bit (up to the sign of a
+    /// zero result).
+    #[inline]
+    pub(super) fn row_dot(&self, r: usize, n: usize, x: &[f64]) -> f64 {
+        let a = &self.a[r * n..(r + 1) * n];
+        let len = self.nz_len[r];
+        if len == u32::MAX {
+            return crate::qp::active_set::dot(a, x);
+        }
+        let cap = self.nz_cap;
+        self.nz_idx[r * cap..r * cap + len as usize]
+            .iter()
+            .map(|&j| a[j as usize] * x[j as usize])
+            .sum()
+    }
+
+    /// Adds row `r`'s square `½(a·x − b)²` to the objective (`add_square`), over its nonzeros
+    /// when it is sparse: the entries it leaves are those the dense loop adds `±0` to, which
+    /// leaves a `+0` or a nonzero entry as it is, so `H` and `g` are the same bits.
+    pub(super) fn add_row_square(&mut self, r: usize, n: usize, nv: usize, b: f64) {
+        let len = self.nz_len[r];
+        let a = &self.a[r * n..(r + 1) * n];
+        if len == u32::MAX {
+            super::numerics::add_square(&mut self.h[..nv * nv], &mut self.g[..nv], nv, a, b);
+            return;
+        }
+        let cap = self.nz_cap;
+        let idx = &self.nz_idx[r * cap..r * cap + len as usize];
+        for &i in idx {
+            let (i, ai) = (i as usize, a[i as usize]);
+            self.g[i] -= ai * b;
+            for &j in idx {
+                self.h[i * nv + j as usize] += ai * a[j as usize];
+            }
+        }
+    }
+
     /// Updates every task at `q` and checks its rows (`solve`'s first part).
     pub(super) fn update_rows(
         &mut self,
@@ -68,6 +106,15 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             // there is one to name. A kept block was checked when it was written.
             let block = &self.a[r0 * n..r1 * n];
             let a_finite = e.kept || block.iter().fold(true, |ok, v| ok & v.is_finite());
+            if !e.kept {
+                let cap = self.nz_cap;
+                for r in r0..r1 {
+                    self.nz_len[r] = index_row(
+                        &self.a[r * n..(r + 1) * n],
+                        &mut self.nz_idx[r * cap..(r + 1) * cap],
+                    );
+                }
+            }
             if e.hard && !e.kept {
                 // Each hard row's norm, for its frozen margin (`freeze_tol·‖a‖`), once per
                 // write instead of at every level that freezes or settles it; a kept block's
@@ -333,4 +380,22 @@ pub(super) fn transpose_fixed<const N: usize>(
             col[r] = *v;
         }
     }
+}
+
+/// Lists the columns of `row`'s nonzeros in `idx` if they fit in all but its last slot, and
+/// returns how many (`u32::MAX` for a row with more: a dense row). Counted first, in a pass
+/// that vectorises, then written without a branch per entry (each column is written at the
+/// next free slot, which moves on only past a nonzero; the spare slot takes the writes after
+/// the last one): a branch per entry, taken at random, cost more than the products it saves.
+fn index_row(row: &[f64], idx: &mut [u32]) -> u32 {
+    let count = row.iter().map(|v| usize::from(*v != 0.0)).sum::<usize>();
+    if count + 1 > idx.len() {
+        return u32::MAX;
+    }
+    let mut len = 0;
+    for (j, v) in row.iter().enumerate() {
+        idx[len] = j as u32;
+        len += usize::from(*v != 0.0);
+    }
+    len as u32
 }

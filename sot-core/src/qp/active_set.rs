@@ -645,22 +645,20 @@ impl ActiveSetBackend {
         let mut dense = 0;
         for (row, c) in qp.c.chunks_exact(n).enumerate() {
             self.nz_at[row] = self.nz.len();
-            let mut count = 0;
-            for (j, v) in c.iter().enumerate() {
-                if *v != 0.0 {
-                    count += 1;
-                    if 4 * count > n {
-                        break;
-                    }
-                    self.nz.push(j as u32);
-                }
-            }
+            // Counted in a pass that vectorises, then listed: a branch per entry, taken at
+            // random, costs more than the products it saves.
+            let count = c.iter().map(|v| usize::from(*v != 0.0)).sum::<usize>();
             if 4 * count > n {
-                self.nz.truncate(self.nz_at[row]);
                 self.dense_pos[row] = dense;
                 dense += 1;
             } else {
                 self.dense_pos[row] = usize::MAX;
+                self.nz.extend(
+                    c.iter()
+                        .enumerate()
+                        .filter(|(_, v)| **v != 0.0)
+                        .map(|(j, _)| j as u32),
+                );
             }
         }
         self.nz_at[m] = self.nz.len();
