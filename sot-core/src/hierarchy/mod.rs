@@ -622,6 +622,8 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         // A quarter of the row, and the spare slot `index_row` writes into.
         self.nz_cap = n / 4 + 1;
         self.nz_idx.resize(rows * self.nz_cap, 0);
+        // No row's list survives a rebuild (`index_row` keeps a list it finds still right).
+        self.nz_len.clear();
         self.nz_len.resize(rows, u32::MAX);
         self.slack.resize(rows, 0.0);
         for e in &mut self.entries {

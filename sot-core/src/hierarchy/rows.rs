@@ -112,6 +112,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                     self.nz_len[r] = index_row(
                         &self.a[r * n..(r + 1) * n],
                         &mut self.nz_idx[r * cap..(r + 1) * cap],
+                        self.nz_len[r],
                     );
                 }
             }
@@ -383,14 +384,24 @@ pub(super) fn transpose_fixed<const N: usize>(
 }
 
 /// Lists the columns of `row`'s nonzeros in `idx` if they fit in all but its last slot, and
-/// returns how many (`u32::MAX` for a row with more: a dense row). Counted first, in a pass
-/// that vectorises, then written without a branch per entry (each column is written at the
-/// next free slot, which moves on only past a nonzero; the spare slot takes the writes after
-/// the last one): a branch per entry, taken at random, cost more than the products it saves.
-fn index_row(row: &[f64], idx: &mut [u32]) -> u32 {
+/// returns how many (`u32::MAX` for a row with more: a dense row). `before` is what the last
+/// call returned for this row: a row whose nonzeros are where they were (the same count, and
+/// every listed column still nonzero) keeps its list, as most rows do from cycle to cycle
+/// (limits, postures). Counted in a pass that vectorises, then written without a branch per
+/// entry (each column is written at the next free slot, which moves on only past a nonzero;
+/// the spare slot takes the writes after the last one): a branch per entry, taken at
+/// random, cost more than the products it saves.
+fn index_row(row: &[f64], idx: &mut [u32], before: u32) -> u32 {
     let count = row.iter().map(|v| usize::from(*v != 0.0)).sum::<usize>();
     if count + 1 > idx.len() {
         return u32::MAX;
+    }
+    if before as usize == count
+        && idx[..count]
+            .iter()
+            .fold(true, |ok, &j| ok & (row[j as usize] != 0.0))
+    {
+        return before;
     }
     let mut len = 0;
     for (j, v) in row.iter().enumerate() {

@@ -48,13 +48,10 @@ impl QpProblem<'_> {
         if self.u.len() != m || self.c.len() != m * n {
             return Err(QpError::InvalidInput("C, l or u has the wrong size"));
         }
-        if !self
-            .h
-            .iter()
-            .chain(self.g)
-            .chain(self.c)
-            .all(|v| v.is_finite())
-        {
+        // Without an early exit, slice by slice: passes that vectorise (a chained `all`
+        // stops at every entry to ask, and was a sixth of a 60-joint cycle).
+        let finite = |v: &[f64]| v.iter().fold(true, |ok, x| ok & x.is_finite());
+        if !(finite(self.h) & finite(self.g) & finite(self.c)) {
             return Err(QpError::InvalidInput("H, g or C is not finite"));
         }
         for i in 0..m {

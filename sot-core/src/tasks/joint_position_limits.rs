@@ -61,11 +61,15 @@ impl Task for JointPositionLimits {
         crate::task::check_len("q_min", &self.q_min, rows.ncols())?;
         let mut v2 = 0.0;
         let mut closest = f64::INFINITY;
+        // Identity rows: written only when the solver does not hold them already.
+        let write = !rows.keep_a();
         for i in 0..self.q_min.len() {
             let q = ctx.q[i];
-            let r = rows.row_mut(i);
-            r.fill(0.0);
-            r[i] = 1.0;
+            if write {
+                let r = rows.row_mut(i);
+                r.fill(0.0);
+                r[i] = 1.0;
+            }
             rows.set_bounds(
                 i,
                 -self.gain * (q - self.q_min[i]),

@@ -44,10 +44,14 @@ impl Task for JointVelocityLimits {
         // Built for one robot, used with another: an error, as Posture's, not an index panic.
         crate::task::check_len("q", ctx.q, self.limit.len())?;
         crate::task::check_len("limit", &self.limit, rows.ncols())?;
+        // Identity rows: written only when the solver does not hold them already.
+        let write = !rows.keep_a();
         for (i, &l) in self.limit.iter().enumerate() {
-            let r = rows.row_mut(i);
-            r.fill(0.0);
-            r[i] = 1.0;
+            if write {
+                let r = rows.row_mut(i);
+                r.fill(0.0);
+                r[i] = 1.0;
+            }
             rows.set_bounds(i, -l, l);
         }
         Ok(())

@@ -46,12 +46,16 @@ impl Task for Posture {
     ) -> Result<(), TaskError> {
         crate::task::check_len("q_ref", &self.q_ref, ctx.q.len())?;
         let mut e2 = 0.0;
+        // Identity rows: written only when the solver does not hold them already.
+        let write = !rows.keep_a();
         for i in 0..self.q_ref.len() {
             let e = ctx.q[i] - self.q_ref[i];
             e2 += e * e;
-            let r = rows.row_mut(i);
-            r.fill(0.0);
-            r[i] = 1.0;
+            if write {
+                let r = rows.row_mut(i);
+                r.fill(0.0);
+                r[i] = 1.0;
+            }
             rows.set_target(i, -self.gain * e);
         }
         self.error = e2.sqrt();
