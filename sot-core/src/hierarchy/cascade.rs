@@ -373,10 +373,13 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             for i in n..nv {
                 h[i * nv + i] = 1.0;
             }
+            // H stays diagonal while every square added is of a row with one nonzero.
+            self.h_diagonal = true;
             for r in r0..r1 {
                 if eq_slacks || self.hard[r] || self.kinds[r] != RowKind::Equality {
                     continue;
                 }
+                self.h_diagonal &= self.nz_len[r] <= 1;
                 self.add_row_square(r, n, nv, self.lb[r]);
             }
             // Screened: again with the frozen rows the answer missed, until it misses none.
@@ -558,6 +561,17 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         let (h, g) = (&self.h[..nv * nv], &self.g[..nv]);
         let (x, p) = (&self.x[..nv], &self.x_prev[..nv]);
         let mut rise = 0.0;
+        if self.h_diagonal {
+            // The one term of each row's sum that is not an exact zero: the same value (a
+            // sum of zeros is a zero, whose sign cannot change `rise > 0`).
+            for i in 0..nv {
+                let d = x[i] - p[i];
+                if d != 0.0 {
+                    rise += d * (h[i * nv + i] * 0.5 * (x[i] + p[i]) + g[i]);
+                }
+            }
+            return rise > 0.0;
+        }
         for i in 0..nv {
             let d = x[i] - p[i];
             if d == 0.0 {

@@ -322,6 +322,8 @@ pub struct HierarchicalSolver<B: QpBackend = ActiveSetBackend> {
     nz_idx: Vec<u32>,
     nz_len: Vec<u32>,
     nz_cap: usize,
+    /// Whether the current level's `H` is diagonal (`solve_level`, for `costs_more`).
+    h_diagonal: bool,
 }
 
 impl HierarchicalSolver<ActiveSetBackend> {
@@ -416,6 +418,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             nz_idx: Vec::new(),
             nz_len: Vec::new(),
             nz_cap: 0,
+            h_diagonal: false,
         }
     }
 

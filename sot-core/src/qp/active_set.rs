@@ -237,12 +237,11 @@ pub(crate) fn cholesky(h: &[f64], l: &mut [f64], n: usize) -> bool {
 /// Whether the `n × n` matrix `h` is diagonal (every entry off the diagonal exactly zero): a
 /// level whose only squares are a posture's, or whose variables are slacks.
 fn is_diagonal(h: &[f64], n: usize) -> bool {
-    // Row by row, each part without an early exit (passes that vectorise).
-    let zero = |v: &[f64]| v.iter().fold(true, |ok, x| ok & (*x == 0.0));
+    // Row by row, each part in a pass that vectorises.
     h.chunks_exact(n)
         .take(n)
         .enumerate()
-        .all(|(i, row)| zero(&row[..i]) & zero(&row[i + 1..]))
+        .all(|(i, row)| super::all_zero(&row[..i]) & super::all_zero(&row[i + 1..]))
 }
 
 struct Dims {

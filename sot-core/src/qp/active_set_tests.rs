@@ -89,3 +89,40 @@ fn nan_is_invalid_input() {
     let r = solve(1, &[1.0], &[f64::NAN], &[], &[], &[]);
     assert!(matches!(r, Err(QpError::InvalidInput(_))));
 }
+
+/// The bit tests behind the input checks agree with `is_finite` and `== 0.0` on every kind
+/// of number: zeros of both signs, subnormals, the largest finite, infinities, NaNs.
+#[test]
+fn the_bit_checks_are_is_finite_and_is_zero() {
+    let values = [
+        0.0,
+        -0.0,
+        f64::MIN_POSITIVE / 2.0,
+        -f64::MIN_POSITIVE,
+        1.0,
+        -3.5e300,
+        f64::MAX,
+        f64::MIN,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::NAN,
+        -f64::NAN,
+        f64::from_bits(0x7ff0_0000_0000_0001),
+    ];
+    for a in values {
+        for b in values {
+            let v = [1.0, a, b, 2.0];
+            assert_eq!(
+                crate::qp::all_finite(&v),
+                v.iter().all(|x| x.is_finite()),
+                "{v:?}"
+            );
+            assert_eq!(
+                crate::qp::all_zero(&v[1..3]),
+                v[1..3].iter().all(|x| *x == 0.0),
+                "{v:?}"
+            );
+        }
+    }
+    assert!(crate::qp::all_finite(&[]) && crate::qp::all_zero(&[]));
+}

@@ -48,10 +48,7 @@ impl QpProblem<'_> {
         if self.u.len() != m || self.c.len() != m * n {
             return Err(QpError::InvalidInput("C, l or u has the wrong size"));
         }
-        // Without an early exit, slice by slice: passes that vectorise (a chained `all`
-        // stops at every entry to ask, and was a sixth of a 60-joint cycle).
-        let finite = |v: &[f64]| v.iter().fold(true, |ok, x| ok & x.is_finite());
-        if !(finite(self.h) & finite(self.g) & finite(self.c)) {
+        if !(all_finite(self.h) & all_finite(self.g) & all_finite(self.c)) {
             return Err(QpError::InvalidInput("H, g or C is not finite"));
         }
         for i in 0..m {
@@ -62,6 +59,24 @@ impl QpProblem<'_> {
         }
         Ok(())
     }
+}
+
+/// Whether every entry is finite, in one pass of integer operations that vectorises: an entry
+/// is infinite or NaN exactly when its exponent bits are all ones, and adding one to them then
+/// carries into the top bit. (A chained `all(is_finite)` stops at every entry to ask, and was
+/// a sixth of a 60-joint cycle.)
+pub(crate) fn all_finite(v: &[f64]) -> bool {
+    const EXP: u64 = 0x7ff0_0000_0000_0000;
+    v.iter().fold(0u64, |acc, x| {
+        acc | (x.to_bits() & EXP).wrapping_add(1 << 52)
+    }) & (1 << 63)
+        == 0
+}
+
+/// Whether every entry is zero (`+0` or `−0`), in one pass that vectorises (see
+/// [`all_finite`]).
+pub(crate) fn all_zero(v: &[f64]) -> bool {
+    v.iter().fold(0u64, |acc, x| acc | (x.to_bits() << 1)) == 0
 }
 
 /// Why a backend gave no solution.
