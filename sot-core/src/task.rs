@@ -171,6 +171,53 @@ impl<'a> TaskRows<'a> {
             c,
         )
     }
+    /// Writes `A` from rows `first .. first + nrows` of a frame Jacobian (rows `[v; ω]`, as
+    /// [`RobotModel::frame_kinematics`](crate::RobotModel::frame_kinematics) gives it): the
+    /// position rows of a frame task are `first = 0`, its orientation rows `first = 3`. One
+    /// pass over the Jacobian's contiguous columns, where a copy between the two matrix views
+    /// (column-major into row-major) goes entry by entry through strides.
+    ///
+    /// A Jacobian as wide as the robot has joints, and rows that fit in its six, or
+    /// [`TaskError::Dimension`] (`A` then untouched).
+    ///
+    /// ```
+    /// # use sot_core::TaskRows;
+    /// let jac = nalgebra::Matrix6xX::from_fn(2, |r, c| (10 * r + c) as f64);
+    /// let (mut a, mut lb, mut ub) = (vec![0.0; 4], vec![0.0; 2], vec![0.0; 2]);
+    /// let mut rows = TaskRows::new(&mut a, &mut lb, &mut ub, 2);
+    /// rows.copy_jacobian_rows(&jac, 3)?;
+    /// assert_eq!(rows.row_mut(1), &[40.0, 41.0]);
+    /// assert!(rows.copy_jacobian_rows(&jac, 5).is_err()); // rows 5 and 6 of six
+    /// # Ok::<(), sot_core::TaskError>(())
+    /// ```
+    pub fn copy_jacobian_rows(
+        &mut self,
+        jac: &Matrix6xX<f64>,
+        first: usize,
+    ) -> Result<(), TaskError> {
+        let (r, c) = (self.lb.len(), self.ncols);
+        if jac.ncols() != c {
+            return Err(TaskError::Dimension {
+                param: "jacobian",
+                expected: c,
+                got: jac.ncols(),
+            });
+        }
+        if first + r > 6 {
+            return Err(TaskError::Dimension {
+                param: "jacobian rows",
+                expected: 6,
+                got: first + r,
+            });
+        }
+        self.kept = false;
+        for (col, jc) in jac.as_slice().chunks_exact(6).enumerate() {
+            for i in 0..r {
+                self.a[i * c + col] = jc[first + i];
+            }
+        }
+        Ok(())
+    }
     /// `A` as an nalgebra view, for writing whole blocks such as `rows.a_mut().copy_from(&jac)`.
     pub fn a_mut(&mut self) -> DMatrixViewMut<'_, f64, Dyn, Dyn> {
         self.kept = false;

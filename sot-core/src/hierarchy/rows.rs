@@ -245,22 +245,42 @@ pub(super) fn row_values(
     cols: bool,
     a: &[f64],
     at: &[f64],
+    nz: &RowNonzeros<'_>,
     n: usize,
     range: std::ops::Range<usize>,
     x: &[f64],
     out: &mut [f64],
 ) {
+    let start = range.start;
     let out = &mut out[range.clone()];
     if cols {
         matvec(at, at.len() / n.max(1), range, x, out);
     } else {
-        for (v, row) in out
+        for (k, (v, row)) in out
             .iter_mut()
             .zip(a[range.start * n..range.end * n].chunks_exact(n))
+            .enumerate()
         {
-            *v = row.iter().zip(x).map(|(p, q)| p * q).sum();
+            let len = nz.len[start + k];
+            *v = if len == u32::MAX {
+                row.iter().zip(x).map(|(p, q)| p * q).sum()
+            } else {
+                let at = (start + k) * nz.cap;
+                nz.idx[at..at + len as usize]
+                    .iter()
+                    .map(|&j| row[j as usize] * x[j as usize])
+                    .sum()
+            };
         }
     }
+}
+
+/// The solver's lists of the sparse rows' nonzeros (`nz_idx`, `nz_len`, `nz_cap`), for the
+/// kernels that take the rows apart from the solver.
+pub(super) struct RowNonzeros<'a> {
+    pub(super) idx: &'a [u32],
+    pub(super) len: &'a [u32],
+    pub(super) cap: usize,
 }
 
 /// `out = A·x` over the stack rows `range`, from the column form `at` of a stack of `rows`

@@ -79,7 +79,7 @@ impl Task for FrameOrientation {
     ) -> Result<(), TaskError> {
         let (pose, jac) = ctx.frame(self.frame)?;
         let e = super::orientation_error(&self.target, &pose.rotation);
-        rows.a_mut().copy_from(&jac.fixed_rows::<3>(3));
+        rows.copy_jacobian_rows(jac, 3)?;
         for i in 0..3 {
             rows.set_target(i, self.gain * e[i]);
         }

@@ -81,7 +81,7 @@ impl Task for FramePosition {
     ) -> Result<(), TaskError> {
         let (pose, jac) = ctx.frame(self.frame)?;
         let e = pose.translation.vector - self.target;
-        rows.a_mut().copy_from(&jac.fixed_rows::<3>(0));
+        rows.copy_jacobian_rows(jac, 0)?;
         for i in 0..3 {
             rows.set_target(i, -self.gain * e[i]);
         }
