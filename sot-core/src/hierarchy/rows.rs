@@ -242,18 +242,16 @@ pub(super) const COLUMN_ROWS: usize = 64;
 
 /// `A·x` of the stack rows `range` into `out[range]`: from the column form when there is one.
 pub(super) fn row_values(
-    cols: bool,
-    a: &[f64],
-    at: &[f64],
-    nz: &RowNonzeros<'_>,
+    rows: &StackRows<'_>,
     n: usize,
     range: std::ops::Range<usize>,
     x: &[f64],
     out: &mut [f64],
 ) {
+    let (a, at, nz) = (rows.a, rows.at, rows);
     let start = range.start;
     let out = &mut out[range.clone()];
-    if cols {
+    if rows.cols {
         matvec(at, at.len() / n.max(1), range, x, out);
     } else {
         for (k, (v, row)) in out
@@ -275,9 +273,13 @@ pub(super) fn row_values(
     }
 }
 
-/// The solver's lists of the sparse rows' nonzeros (`nz_idx`, `nz_len`, `nz_cap`), for the
-/// kernels that take the rows apart from the solver.
-pub(super) struct RowNonzeros<'a> {
+/// The stack's rows as `row_values` reads them, borrowed apart from the rest of the solver:
+/// row by row (`a`), column by column when `cols` (`at`), and the sparse rows' nonzeros
+/// (`nz_idx`, `nz_len`, `nz_cap`).
+pub(super) struct StackRows<'a> {
+    pub(super) cols: bool,
+    pub(super) a: &'a [f64],
+    pub(super) at: &'a [f64],
     pub(super) idx: &'a [u32],
     pub(super) len: &'a [u32],
     pub(super) cap: usize,
