@@ -250,8 +250,14 @@ pub(super) fn row_values(
 ) {
     let (a, at, nz) = (rows.a, rows.at, rows);
     let start = range.start;
+    // The column form pays for every row; when most rows of the range are sparse, their
+    // nonzeros alone cost less (and give the same bits: both forms add a row's terms in order).
+    let dense = nz.len[range.clone()]
+        .iter()
+        .map(|l| usize::from(*l == u32::MAX))
+        .sum::<usize>();
     let out = &mut out[range.clone()];
-    if rows.cols {
+    if rows.cols && 4 * dense >= out.len() {
         matvec(at, at.len() / n.max(1), range, x, out);
     } else {
         for (k, (v, row)) in out
