@@ -184,9 +184,8 @@ impl ActiveSetBackend {
         at_least(&mut self.row_norm, m);
         at_least(&mut self.nz_at, m + 1);
         at_least(&mut self.dense_pos, m);
-        if self.nz.capacity() < m * (n / 4 + 1) {
-            self.nz.reserve(m * (n / 4 + 1) - self.nz.len());
-        }
+        // Every sparse row's columns, and the spare slot the listing writes past the last.
+        at_least(&mut self.nz, m * (n / 4) + 1);
         if m >= COLUMN_SCAN_ROWS {
             at_least(&mut self.ct, n * m);
             at_least(&mut self.cx, m);
@@ -642,10 +641,10 @@ impl ActiveSetBackend {
         self.is_settled[..m].fill(false);
         let vtol = self.settings.violation_tol;
         // Which rows are sparse, first: the column form holds only the dense ones.
-        self.nz.clear();
         let mut dense = 0;
+        let mut pos = 0;
         for (row, c) in qp.c.chunks_exact(n).enumerate() {
-            self.nz_at[row] = self.nz.len();
+            self.nz_at[row] = pos;
             // Counted in a pass that vectorises, then listed: a branch per entry, taken at
             // random, costs more than the products it saves.
             let count = c.iter().map(|v| usize::from(*v != 0.0)).sum::<usize>();
@@ -654,15 +653,15 @@ impl ActiveSetBackend {
                 dense += 1;
             } else {
                 self.dense_pos[row] = usize::MAX;
-                self.nz.extend(
-                    c.iter()
-                        .enumerate()
-                        .filter(|(_, v)| **v != 0.0)
-                        .map(|(j, _)| j as u32),
-                );
+                // Each column is written at the next free slot, which moves on only past a
+                // nonzero: no branch per entry (the spare slot takes the writes after the last).
+                for (j, v) in c.iter().enumerate() {
+                    self.nz[pos] = j as u32;
+                    pos += usize::from(*v != 0.0);
+                }
             }
         }
-        self.nz_at[m] = self.nz.len();
+        self.nz_at[m] = pos;
         let column_scan = dense >= COLUMN_SCAN_ROWS;
         for (row, c) in qp.c.chunks_exact(n).enumerate() {
             // Row norms: here when the copy reads the row anyway, else when first needed.
