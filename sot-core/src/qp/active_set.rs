@@ -235,12 +235,20 @@ pub(crate) fn cholesky(h: &[f64], l: &mut [f64], n: usize) -> bool {
 
 /// Whether the `n × n` matrix `h` is diagonal (every entry off the diagonal exactly zero): a
 /// level whose only squares are a posture's, or whose variables are slacks.
-fn is_diagonal(h: &[f64], n: usize) -> bool {
-    // Row by row, each part in a pass that vectorises.
-    h.chunks_exact(n)
-        .take(n)
-        .enumerate()
-        .all(|(i, row)| super::all_zero(&row[..i]) & super::all_zero(&row[i + 1..]))
+/// And whether every entry is finite, in the same pass (both vectorise). Read in strides of
+/// `n + 1`, each of which starts with a diagonal entry and goes on with the `n` entries off
+/// the diagonal before the next one.
+fn diagonal_and_finite(h: &[f64], n: usize) -> (bool, bool) {
+    let (mut off, mut bits) = (0u64, 0u64);
+    for part in h[..n * n].chunks(n + 1) {
+        bits |= super::finite_bits(part[0]);
+        let (o, b) = part[1..].iter().fold((0u64, 0u64), |(o, b), x| {
+            (o | (x.to_bits() << 1), b | super::finite_bits(*x))
+        });
+        off |= o;
+        bits |= b;
+    }
+    (off == 0, bits & (1 << 63) == 0)
 }
 
 struct Dims {
@@ -629,7 +637,12 @@ impl ActiveSetBackend {
         x: &mut [f64],
         hint: &[usize],
     ) -> Result<QpInfo, QpError> {
-        qp.validate()?;
+        // `validate`, with the passes over H and C folded into the setup's own passes over
+        // them below (it reads every entry of both anyway): the same checks, the same errors.
+        qp.check_sizes()?;
+        if !super::all_finite(qp.g) {
+            return Err(super::NOT_FINITE);
+        }
         let (n, m) = (qp.n, qp.m());
         if x.len() != n {
             return Err(QpError::InvalidInput("x has the wrong size"));
@@ -643,11 +656,15 @@ impl ActiveSetBackend {
         // Which rows are sparse, first: the column form holds only the dense ones.
         let mut dense = 0;
         let mut pos = 0;
+        let mut c_bits = 0u64;
         for (row, c) in qp.c.chunks_exact(n).enumerate() {
             self.nz_at[row] = pos;
-            // Counted in a pass that vectorises, then listed: a branch per entry, taken at
-            // random, costs more than the products it saves.
-            let count = c.iter().map(|v| usize::from(*v != 0.0)).sum::<usize>();
+            // Counted in a pass that vectorises (with the finiteness check), then listed: a
+            // branch per entry, taken at random, costs more than the products it saves.
+            let (count, bits) = c.iter().fold((0usize, 0u64), |(k, b), v| {
+                (k + usize::from(*v != 0.0), b | super::finite_bits(*v))
+            });
+            c_bits |= bits;
             if 4 * count > n {
                 self.dense_pos[row] = dense;
                 dense += 1;
@@ -662,6 +679,9 @@ impl ActiveSetBackend {
             }
         }
         self.nz_at[m] = pos;
+        if c_bits & (1 << 63) != 0 {
+            return Err(super::NOT_FINITE);
+        }
         let column_scan = dense >= COLUMN_SCAN_ROWS;
         for (row, c) in qp.c.chunks_exact(n).enumerate() {
             // Row norms: here when the copy reads the row anyway, else when first needed.
@@ -680,7 +700,11 @@ impl ActiveSetBackend {
         }
         x.fill(0.0);
 
-        let diagonal = is_diagonal(qp.h, n);
+        let (diagonal, h_finite) = diagonal_and_finite(qp.h, n);
+        if !h_finite {
+            return Err(super::NOT_FINITE);
+        }
+        qp.check_bounds()?;
         self.thin = diagonal && self.settings.thin_diagonal;
         if self.thin {
             for (i, (xi, si)) in x.iter_mut().zip(&mut self.scale[..n]).enumerate() {

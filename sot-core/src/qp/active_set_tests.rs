@@ -117,12 +117,15 @@ fn the_bit_checks_are_is_finite_and_is_zero() {
                 v.iter().all(|x| x.is_finite()),
                 "{v:?}"
             );
+            // H = [[1, a], [b, 2]]: diagonal when a and b are zeros, finite when they are.
+            let h = [1.0, a, b, 2.0];
             assert_eq!(
-                crate::qp::all_zero(&v[1..3]),
-                v[1..3].iter().all(|x| *x == 0.0),
-                "{v:?}"
+                diagonal_and_finite(&h, 2),
+                (a == 0.0 && b == 0.0, a.is_finite() && b.is_finite()),
+                "{h:?}"
             );
         }
     }
-    assert!(crate::qp::all_finite(&[]) && crate::qp::all_zero(&[]));
+    assert!(crate::qp::all_finite(&[]));
+    assert_eq!(diagonal_and_finite(&[f64::NAN], 1), (true, false));
 }

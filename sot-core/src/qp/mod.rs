@@ -41,6 +41,15 @@ impl QpProblem<'_> {
 
     /// Checks sizes and values: finite `H`, `g`, `C`; no NaN bound; `l ≤ u`.
     pub fn validate(&self) -> Result<(), QpError> {
+        self.check_sizes()?;
+        if !(all_finite(self.h) & all_finite(self.g) & all_finite(self.c)) {
+            return Err(NOT_FINITE);
+        }
+        self.check_bounds()
+    }
+
+    /// The sizes part of [`validate`](Self::validate).
+    pub(crate) fn check_sizes(&self) -> Result<(), QpError> {
         let (n, m) = (self.n, self.m());
         if self.h.len() != n * n || self.g.len() != n {
             return Err(QpError::InvalidInput("H or g has the wrong size"));
@@ -48,10 +57,12 @@ impl QpProblem<'_> {
         if self.u.len() != m || self.c.len() != m * n {
             return Err(QpError::InvalidInput("C, l or u has the wrong size"));
         }
-        if !(all_finite(self.h) & all_finite(self.g) & all_finite(self.c)) {
-            return Err(QpError::InvalidInput("H, g or C is not finite"));
-        }
-        for i in 0..m {
+        Ok(())
+    }
+
+    /// The bounds part of [`validate`](Self::validate).
+    pub(crate) fn check_bounds(&self) -> Result<(), QpError> {
+        for i in 0..self.m() {
             let (l, u) = (self.l[i], self.u[i]);
             if l.is_nan() || u.is_nan() || l > u || l == f64::INFINITY || u == f64::NEG_INFINITY {
                 return Err(QpError::InvalidInput("a bound is NaN or l > u"));
@@ -61,22 +72,22 @@ impl QpProblem<'_> {
     }
 }
 
+/// What [`QpProblem::validate`] says of a non-finite `H`, `g` or `C`.
+pub(crate) const NOT_FINITE: QpError = QpError::InvalidInput("H, g or C is not finite");
+
+/// The bits of `x` that [`all_finite`] accumulates: the top bit is set exactly when `x` is
+/// infinite or NaN.
+#[inline(always)]
+pub(crate) fn finite_bits(x: f64) -> u64 {
+    (x.to_bits() & 0x7ff0_0000_0000_0000).wrapping_add(1 << 52)
+}
+
 /// Whether every entry is finite, in one pass of integer operations that vectorises: an entry
 /// is infinite or NaN exactly when its exponent bits are all ones, and adding one to them then
 /// carries into the top bit. (A chained `all(is_finite)` stops at every entry to ask, and was
 /// a sixth of a 60-joint cycle.)
 pub(crate) fn all_finite(v: &[f64]) -> bool {
-    const EXP: u64 = 0x7ff0_0000_0000_0000;
-    v.iter().fold(0u64, |acc, x| {
-        acc | (x.to_bits() & EXP).wrapping_add(1 << 52)
-    }) & (1 << 63)
-        == 0
-}
-
-/// Whether every entry is zero (`+0` or `−0`), in one pass that vectorises (see
-/// [`all_finite`]).
-pub(crate) fn all_zero(v: &[f64]) -> bool {
-    v.iter().fold(0u64, |acc, x| acc | (x.to_bits() << 1)) == 0
+    v.iter().fold(0u64, |acc, x| acc | finite_bits(*x)) & (1 << 63) == 0
 }
 
 /// Why a backend gave no solution.
