@@ -366,7 +366,7 @@ impl ActiveSetBackend {
             if b == 0.0 {
                 continue;
             }
-            let h = a.hypot(b);
+            let h = givens_norm(a, b);
             let (c, s) = (a / h, b / h);
             self.d[col - 1] = h;
             self.d[col] = 0.0;
@@ -395,7 +395,7 @@ impl ActiveSetBackend {
             if b == 0.0 {
                 continue;
             }
-            let h = a.hypot(b);
+            let h = givens_norm(a, b);
             let (c, s) = (a / h, b / h);
             for col in row..q - 1 {
                 let (x, y) = (self.r[col * n + row], self.r[col * n + row + 1]);
@@ -547,6 +547,19 @@ impl ActiveSetBackend {
         for (v, c) in self.normal[..qp.n].iter_mut().zip(qp.row(row)) {
             *v = sign * c;
         }
+    }
+}
+
+/// `√(a² + b²)` for a Givens rotation: the plain formula where neither square can overflow or
+/// underflow (within 1 ulp, as `hypot`), `hypot` beyond. libm's `hypot` guards every call
+/// against both and cost a twentieth of a Panda cycle.
+#[inline]
+fn givens_norm(a: f64, b: f64) -> f64 {
+    let m = a.abs().max(b.abs());
+    if m > 1e-150 && m < 1e150 {
+        (a * a + b * b).sqrt()
+    } else {
+        a.hypot(b)
     }
 }
 

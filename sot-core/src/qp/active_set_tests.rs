@@ -129,3 +129,25 @@ fn the_bit_checks_are_is_finite_and_is_zero() {
     assert!(crate::qp::all_finite(&[]));
     assert_eq!(diagonal_and_finite(&[f64::NAN], 1), (true, false));
 }
+
+/// The rotation's norm is `hypot`'s to an ulp where the plain formula is used, and `hypot`'s
+/// own beyond (no overflow at 1e300, no underflow at 1e-300).
+#[test]
+fn the_givens_norm_is_hypot() {
+    for (a, b) in [
+        (3.0, 4.0),
+        (1e-140, 3e-141),
+        (-7.5e140, 1.0),
+        (1e300, 1e300),
+        (1e-300, -2e-300),
+        (0.0, 0.0),
+        (0.0, -5.0),
+        (f64::MIN_POSITIVE, 0.0),
+    ] {
+        let (h, r) = (givens_norm(a, b), a.hypot(b));
+        assert!(
+            h.is_finite() && (h - r).abs() <= f64::EPSILON * r,
+            "{a} {b}: {h} vs {r}"
+        );
+    }
+}

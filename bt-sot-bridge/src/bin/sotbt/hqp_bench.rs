@@ -370,12 +370,23 @@ pub(crate) fn compare_thin(
         let (mut b, _, _) = stack(name, count, ActiveSetSettings::default())?;
         let robot = &*robot;
         let mut max_d = 0.0f64;
+        // The level residuals of both at the state where they differ most: the one that is
+        // lexicographically lower is the better answer.
+        let mut worst = (Vec::new(), Vec::new());
         for q in &qs {
             let x = a.solve(robot, q, 0.0).map(<[f64]>::to_vec);
             let y = b.solve(robot, q, 0.0).map(<[f64]>::to_vec);
             if let (Ok(x), Ok(y)) = (x, y) {
-                for (u, v) in x.iter().zip(&y) {
-                    max_d = max_d.max((u - v).abs());
+                let d = x
+                    .iter()
+                    .zip(&y)
+                    .fold(0.0f64, |m, (u, v)| m.max((u - v).abs()));
+                if d > max_d {
+                    max_d = d;
+                    let res = |s: &HierarchicalSolver<Recording<ActiveSetBackend>>| {
+                        s.levels().map(|l| l.residual_norm).collect::<Vec<_>>()
+                    };
+                    worst = (res(&a), res(&b));
                 }
             }
         }
@@ -396,8 +407,11 @@ pub(crate) fn compare_thin(
         }
         let (fa, fb) = (median(&mut ta), median(&mut tb));
         out(&format!(
-            "hqp-thin stack={name} full_us={fa:.2} thin_us={fb:.2} ratio={:.2} max_dqdot={max_d:.1e}",
-            fb / fa
+            "hqp-thin stack={name} full_us={fa:.2} thin_us={fb:.2} ratio={:.2} max_dqdot={max_d:.1e} \
+             residuals_there_full={:?} residuals_there_thin={:?}",
+            fb / fa,
+            worst.0,
+            worst.1
         ));
     }
     Ok(())
