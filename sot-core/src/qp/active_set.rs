@@ -63,7 +63,8 @@ pub struct ActiveSetSettings {
     pub cross_check: bool,
     /// For a diagonal `H`, keep only the active part of the factorisation (see
     /// [`ActiveSetBackend`]): each step then costs O(n·q) for q active rows instead of O(n²).
-    /// The same steps in exact arithmetic; off only to compare the two.
+    /// Taken where that pays (24 variables or more, and few equalities and dense rows: a
+    /// long chain's levels); the same steps in exact arithmetic. Off only to compare the two.
     pub thin_diagonal: bool,
 }
 
@@ -148,6 +149,9 @@ pub struct ActiveSetBackend {
     /// The row of the current normal.
     cur_row: usize,
 }
+
+/// The fewest variables for which a diagonal `H` takes the thin form (see `solve_active`).
+const THIN_MIN_VARIABLES: usize = 24;
 
 /// From this many rows on, the scan uses the column form (`ct`); below, the copy would cost
 /// more than it saves.
@@ -668,6 +672,7 @@ impl ActiveSetBackend {
         let vtol = self.settings.violation_tol;
         // Which rows are sparse, first: the column form holds only the dense ones.
         let mut dense = 0;
+        let mut sparse_eq = 0;
         let mut pos = 0;
         let mut c_bits = 0u64;
         for (row, c) in qp.c.chunks_exact(n).enumerate() {
@@ -683,6 +688,7 @@ impl ActiveSetBackend {
                 dense += 1;
             } else {
                 self.dense_pos[row] = usize::MAX;
+                sparse_eq += usize::from(qp.l[row] == qp.u[row]);
                 // Each column is written at the next free slot, which moves on only past a
                 // nonzero: no branch per entry (the spare slot takes the writes after the last).
                 for (j, v) in c.iter().enumerate() {
@@ -718,7 +724,15 @@ impl ActiveSetBackend {
             return Err(super::NOT_FINITE);
         }
         qp.check_bounds()?;
-        self.thin = diagonal && self.settings.thin_diagonal;
+        // The thin form's step costs about 4·n·q against the full form's few n², and its
+        // passes are chains of dependent sums: measured, it loses below 24 variables and when
+        // many rows may be active. So only for a large diagonal H whose equalities and dense
+        // rows, a bound on the rows likely to be active, are few (a long chain's level: a goal's
+        // few rows beside joint limits); unit rows (limits) are rarely all active at once.
+        self.thin = diagonal
+            && self.settings.thin_diagonal
+            && n >= THIN_MIN_VARIABLES
+            && 4 * (dense + sparse_eq) <= n;
         if self.thin {
             for (i, (xi, si)) in x.iter_mut().zip(&mut self.scale[..n]).enumerate() {
                 let d = qp.h[i * n + i];
