@@ -11,6 +11,11 @@
 //! (`matvec`) rather than a dependent dot product per row. Both forms add the terms of a row
 //! in the same order, so `row_values` gives the same bits from either: the other mechanisms
 //! rely on that to use whichever form is there.
+//!
+//! A row with at most n/4 nonzeros (a joint's limit, a posture's row) also has them listed
+//! (`nz_idx`), once per write and kept while they stay where they are, so that its products
+//! (`row_dot`, `row_values`, `add_row_square`) cost its nonzeros, not n. They add the same terms
+//! in the same order less exact zeros: the same bits again, up to the sign of a zero result.
 
 use std::sync::Arc;
 
