@@ -11,14 +11,19 @@
 //! A double-bounded row `l ≤ c·x ≤ u` is one constraint with two possible sides; at most one
 //! side is active. Equality rows are added first and never dropped.
 //!
-//! A diagonal `H` (a posture's level, a level whose soft rows became slack variables) is kept
-//! in the thin form: `L = √H` is diagonal, and of `Q` only its first `q` columns `Q₁` (an
+//! A large diagonal `H` (a long chain's posture level, a level whose soft rows became slack
+//! variables) with few rows likely to be active is kept in the thin form: `L = √H` is diagonal, and of `Q` only its first `q` columns `Q₁` (an
 //! orthonormal basis of `L⁻¹N`) are stored. The part of a new normal outside their span, which
 //! the full form gets by rotating `Jᵀ·n` into place, is formed as the residual of `L⁻¹·n`
 //! after two Gram–Schmidt passes against `Q₁` (the second pass restores orthogonality to
 //! rounding, "twice is enough"); `J₂·d₂` is then `L⁻ᵀ` times that residual. Dropping a row
 //! rotates `R` and the columns of `Q₁` as the full form rotates `R` and `J`. Every step costs
-//! O(n·q) instead of O(n²): at 60 joints and three active rows, about a twentieth.
+//! O(n·q) instead of O(n²), but its passes are chains of dependent sums: measured, it pays
+//! from 24 variables on with equalities and dense rows at most a quarter of them (at 60
+//! joints and three active rows, the cascade's QPs take half the time), and not below.
+//!
+//! Rows with at most n/4 nonzeros (joint limits) are listed in the setup and multiplied over
+//! their nonzeros (scans, entering normals): the same sums less exact zeros, the same bits.
 
 use super::{QpBackend, QpError, QpInfo, QpProblem};
 
