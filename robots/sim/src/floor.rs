@@ -122,11 +122,7 @@ impl RapierFloor {
 
     /// The contact pairs with at least one contact point, after the last step.
     pub fn touching_pairs(&self) -> usize {
-        self.world
-            .narrow_phase
-            .contact_pairs()
-            .filter(|p| p.has_any_active_contact())
-            .count()
+        crate::world::touching_pairs(&self.world)
     }
 }
 

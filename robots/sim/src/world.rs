@@ -45,6 +45,15 @@ fn groups(member: Group, filter: Group) -> InteractionGroups {
     InteractionGroups::new(member, filter, InteractionTestMode::And)
 }
 
+/// The contact pairs of `world` with at least one contact point.
+pub(crate) fn touching_pairs(world: &PhysicsWorld) -> usize {
+    world
+        .narrow_phase
+        .contact_pairs()
+        .filter(|p| p.has_any_active_contact())
+        .count()
+}
+
 /// nalgebra → glam.
 pub(crate) fn to_pose(iso: &Isometry3<f64>) -> Pose {
     let t = iso.translation.vector;
@@ -1021,11 +1030,7 @@ impl SimWorld {
     /// The contact pairs with at least one contact point, after the last step (for the
     /// bench, beside [`crate::floor::RapierFloor::touching_pairs`]).
     pub fn touching_pairs(&self) -> usize {
-        self.world
-            .narrow_phase
-            .contact_pairs()
-            .filter(|p| p.has_any_active_contact())
-            .count()
+        touching_pairs(&self.world)
     }
     /// Every robot collider with its world pose and shape, for drawing.
     pub fn robot_shapes(

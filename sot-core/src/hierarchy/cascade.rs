@@ -16,7 +16,7 @@
 use std::sync::Arc;
 
 use super::numerics::{distance, lower, qp_margin, upper};
-use super::rows::{StackRows, row_values};
+use super::rows::{row_values, stack_rows};
 use super::screening::reach_of;
 use super::{Entry, FreezeRule, HierarchicalSolver, Level, MAX_EPS, MAX_ROWS, MIN_EPS};
 use crate::error::SolveError;
@@ -288,15 +288,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         };
         for part in parts {
             if !part.is_empty() {
-                let nz = StackRows {
-                    cols: self.cols,
-                    a: &self.a,
-                    at: &self.at,
-                    idx: &self.nz_idx,
-                    len: &self.nz_len,
-                    cap: self.nz_cap,
-                };
-                row_values(&nz, n, part, &self.prev, &mut self.vals);
+                row_values(&stack_rows!(self), n, part, &self.prev, &mut self.vals);
             }
         }
     }
@@ -595,15 +587,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         // The rows above are `A·qdot` already when the level's last check was at its answer;
         // if not, the next level's freeze computes those it needs.
         let above = self.vals_ok.start == 0 && self.vals_ok.end >= r0;
-        let nz = StackRows {
-            cols: self.cols,
-            a: &self.a,
-            at: &self.at,
-            idx: &self.nz_idx,
-            len: &self.nz_len,
-            cap: self.nz_cap,
-        };
-        row_values(&nz, n, r0..r1, &self.qdot, &mut self.vals);
+        row_values(&stack_rows!(self), n, r0..r1, &self.qdot, &mut self.vals);
         self.vals_ok = if above { 0..r1 } else { r0..r1 };
         for r in r0..r1 {
             let v = self.vals[r];

@@ -284,6 +284,23 @@ pub(super) fn row_values(
     }
 }
 
+/// The solver's rows as a [`StackRows`], borrowed field by field, so that the same call can
+/// write another field of the solver (`row_values(&stack_rows!(self), …, &mut self.vals)`),
+/// which a method borrowing the whole solver would not allow.
+macro_rules! stack_rows {
+    ($s:expr) => {
+        $crate::hierarchy::rows::StackRows {
+            cols: $s.cols,
+            a: &$s.a,
+            at: &$s.at,
+            idx: &$s.nz_idx,
+            len: &$s.nz_len,
+            cap: $s.nz_cap,
+        }
+    };
+}
+pub(super) use stack_rows;
+
 /// The stack's rows as `row_values` reads them, borrowed apart from the rest of the solver:
 /// row by row (`a`), column by column when `cols` (`at`), and the sparse rows' nonzeros
 /// (`nz_idx`, `nz_len`, `nz_cap`).

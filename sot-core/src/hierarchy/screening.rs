@@ -20,7 +20,7 @@
 use super::HierarchicalSolver;
 use super::cascade::{is_tight, widening};
 use super::numerics::{distance, upper};
-use super::rows::{StackRows, row_values};
+use super::rows::{row_values, stack_rows};
 use crate::qp::QpBackend;
 use crate::qp::active_set::dot;
 
@@ -82,15 +82,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
     pub(super) fn screen_misses(&mut self, r0: usize, n: usize, x: &[f64]) -> usize {
         let xmax = x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let mut joined = 0;
-        let nz = StackRows {
-            cols: self.cols,
-            a: &self.a,
-            at: &self.at,
-            idx: &self.nz_idx,
-            len: &self.nz_len,
-            cap: self.nz_cap,
-        };
-        row_values(&nz, n, 0..r0, x, &mut self.vals);
+        row_values(&stack_rows!(self), n, 0..r0, x, &mut self.vals);
         // Now `A·x`, which is `A·prev` for the next level only if `x` is this level's answer
         // (the caller says so).
         self.vals_ok = 0..0;

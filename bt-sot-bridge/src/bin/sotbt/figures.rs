@@ -892,6 +892,20 @@ fn floor_report(out: &mut impl FnMut(&str)) -> Result<(), String> {
         v.sort_by(f64::total_cmp);
         v
     };
+    // One line per case: the real and the floor's steps (sorted), and the run they came from.
+    let line = |case: &str, real: &[f64], floor: &[f64], run: &Steps| {
+        let n = run.floor_us.len().max(1) as f64;
+        format!(
+            "sim-floor case={case} physics_us={:.2} floor_us={:.2} floor_p99_us={:.2} floor_share={:.2} touching_real={:.2} touching_floor={:.2} steps={}",
+            percentile(real, 0.5),
+            percentile(floor, 0.5),
+            percentile(floor, 0.99),
+            percentile(floor, 0.5) / percentile(real, 0.5),
+            run.touching.0 as f64 / n,
+            run.touching.1 as f64 / n,
+            real.len()
+        )
+    };
     let (_, ex) = sim_loop_tree(
         bt_sot_bridge::example::FRAMEWORK_EXAMPLE,
         "framework-example/tree.xml",
@@ -900,18 +914,8 @@ fn floor_report(out: &mut impl FnMut(&str)) -> Result<(), String> {
         false,
         true,
     )?;
-    let n = ex.floor_us.len().max(1) as f64;
     let (real, floor) = (sorted(ex.us.clone()), sorted(ex.floor_us.clone()));
-    out(&format!(
-        "sim-floor case=resting physics_us={:.2} floor_us={:.2} floor_p99_us={:.2} floor_share={:.2} touching_real={:.2} touching_floor={:.2} steps={}",
-        percentile(&real, 0.5),
-        percentile(&floor, 0.5),
-        percentile(&floor, 0.99),
-        percentile(&floor, 0.5) / percentile(&real, 0.5),
-        ex.touching.0 as f64 / n,
-        ex.touching.1 as f64 / n,
-        ex.floor_us.len()
-    ));
+    out(&line("resting", &real, &floor, &ex));
     let (_, task) = sim_loop_tree(
         bt_sot_bridge::experiment::PICK_PLACE_PUSH,
         "pick-place-push/tree.xml",
@@ -930,16 +934,6 @@ fn floor_report(out: &mut impl FnMut(&str)) -> Result<(), String> {
         )
     };
     let (real, floor) = (held(&task.us), held(&task.floor_us));
-    let n = task.floor_us.len().max(1) as f64;
-    out(&format!(
-        "sim-floor case=held physics_us={:.2} floor_us={:.2} floor_p99_us={:.2} floor_share={:.2} touching_real={:.2} touching_floor={:.2} steps={}",
-        percentile(&real, 0.5),
-        percentile(&floor, 0.5),
-        percentile(&floor, 0.99),
-        percentile(&floor, 0.5) / percentile(&real, 0.5),
-        task.touching.0 as f64 / n,
-        task.touching.1 as f64 / n,
-        real.len()
-    ));
+    out(&line("held", &real, &floor, &task));
     Ok(())
 }
