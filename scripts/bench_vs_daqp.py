@@ -2,27 +2,33 @@
 """Times DAQP on exactly the QPs sot-core's cascade solved, and prints the ratio.
 
 Input: the JSON lines of `sotbt bench --stacks ... --dump-qps FILE` (one QP per line, as the
-cascade gave it to its backend, with the native answer `x`), and the `hqp-stack` lines that
-run printed (the native medians, timed in the same run as the dump). For each state of each
-stack, DAQP solves every QP of that cycle; its solver-only time (DAQP's own `setup_time`, the
-factorisations, plus `solve_time`, the active set: what it spends in C, without Python's
-call) summed over the cycle is the floor a cascade on DAQP could reach. Prints
+cascade gave it to its backend, with the native answer `x`), and the command that times the
+native cycle on the same stacks and states (`sotbt bench --stacks ...`, which prints one
+`hqp-stack` line per stack). The two are timed in alternate rounds, native then DAQP, so that
+a slow spell of this shared machine falls on both: for each state of each stack, DAQP solves
+every QP of that cycle; its solver-only time (DAQP's own `setup_time`, the factorisations,
+plus `solve_time`, the active set: what it spends in C, without Python's call) summed over
+the cycle is the floor a cascade on DAQP could reach. Prints
 
     daqp-ratio stack=… native_us=… daqp_us=… ratio=… native_qp_us=… qp_ratio=… daqp_call_us=…
-               max_dx=… daqp_failures=…
+               max_dx=… daqp_failures=… rounds=… ratio_range=…
 
-with medians over the states: `ratio` is the native whole cycle (kinematics, task rows and
-the cascade) against DAQP's QP solves alone; `qp_ratio` compares QP solves with QP solves; `daqp_call_us` times the same solves
-around the Python call (binding and conversion included), for figures taken that way;
-`max_dx` is the largest difference between DAQP's answer and the native one (a sanity check
-that both solved the same problems); `daqp_failures` counts the QPs DAQP did not solve (its
-exit flag below 1: it calls some near-degenerate vertices of the Panda's levels infeasible,
-whatever its settings, where the native answer meets every row to 1e-15). Their time counts.
+with medians over the states, then over the rounds: `ratio` is the median of the rounds'
+ratios of the native whole cycle (kinematics, task rows and the cascade) against DAQP's QP
+solves alone, `ratio_range` their spread; `qp_ratio` compares QP solves with QP solves;
+`daqp_call_us` times the same solves around the Python call (binding and conversion
+included), for figures taken that way; `max_dx` is the largest difference between DAQP's
+answer and the native one (a sanity check that both solved the same problems);
+`daqp_failures` counts the QPs DAQP did not solve (its exit flag below 1: it calls some
+near-degenerate vertices of the Panda's levels infeasible, whatever its settings, where the
+native answer meets every row to 1e-15). Their time counts.
 
 DAQP is a benchmark baseline only, never a dependency of the library.
 """
 import json
+import shlex
 import statistics
+import subprocess
 import sys
 import time
 from collections import defaultdict
@@ -45,27 +51,28 @@ def qp_arrays(rec):
     return h, g, c, lo, up, sense
 
 
-def main():
-    if len(sys.argv) != 3:
-        sys.exit("usage: bench_vs_daqp.py QPS.jsonl NATIVE_LINES.txt")
+def native_round(cmd):
+    """One run of the native bench: its hqp-stack lines, by stack."""
+    out = subprocess.run(shlex.split(cmd), check=True, capture_output=True, text=True).stdout
     native = {}
-    for line in open(sys.argv[2]):
+    for line in out.splitlines():
         if line.startswith("hqp-stack "):
             f = dict(kv.split("=", 1) for kv in line.split()[1:])
             native[f["stack"]] = f
+    return native
+
+
+def daqp_round(recs):
+    """One pass of DAQP over every QP: per stack, the median over states of the cycle's C
+    time and call time, the largest difference from the native answer, and the failures."""
     per_cycle = defaultdict(float)
     per_call = defaultdict(float)
     max_dx = defaultdict(float)
     failures = defaultdict(int)
     qps = defaultdict(int)
-    order = []
     repeats = 5  # DAQP's time per QP: the median of a few solves, like the native medians
-    for line in open(sys.argv[1]):
-        rec = json.loads(line)
+    for rec, (h, g, c, lo, up, sense) in recs:
         key = (rec["stack"], rec["state"])
-        if rec["stack"] not in order:
-            order.append(rec["stack"])
-        h, g, c, lo, up, sense = qp_arrays(rec)
         times, calls = [], []
         for _ in range(repeats):
             t0 = time.perf_counter()
@@ -84,18 +91,49 @@ def main():
             continue
         ref = np.array([0.0 if v is None else v for v in rec["x"]])
         max_dx[rec["stack"]] = max(max_dx[rec["stack"]], float(np.max(np.abs(np.array(x) - ref))))
+    stacks = {s for s, _ in per_cycle}
+    return {
+        s: {
+            "us": statistics.median(v for (t, _), v in per_cycle.items() if t == s),
+            "call": statistics.median(v for (t, _), v in per_call.items() if t == s),
+            "max_dx": max_dx[s],
+            "failures": failures[s],
+            "qps": qps[s],
+        }
+        for s in stacks
+    }
+
+
+def main():
+    if len(sys.argv) != 4:
+        sys.exit("usage: bench_vs_daqp.py QPS.jsonl 'NATIVE BENCH COMMAND' ROUNDS")
+    rounds = int(sys.argv[3])
+    recs, order = [], []
+    for line in open(sys.argv[1]):
+        rec = json.loads(line)
+        if rec["stack"] not in order:
+            order.append(rec["stack"])
+        recs.append((rec, qp_arrays(rec)))
+    natives, daqps = [], []
+    for _ in range(max(rounds, 1)):
+        natives.append(native_round(sys.argv[2]))
+        daqps.append(daqp_round(recs))
     for stack in order:
-        d = statistics.median(v for (s, _), v in per_cycle.items() if s == stack)
-        call = statistics.median(v for (s, _), v in per_call.items() if s == stack)
-        nat = native.get(stack)
-        if nat is None:
+        if any(stack not in n for n in natives):
             sys.exit(f"no native line for {stack}")
-        nu, nq = float(nat["native_us"]), float(nat["native_qp_us"])
+        nu = [float(n[stack]["native_us"]) for n in natives]
+        nq = [float(n[stack]["native_qp_us"]) for n in natives]
+        du = [d[stack]["us"] for d in daqps]
+        ratios = [a / b for a, b in zip(nu, du)]
+        qp_ratios = [a / b for a, b in zip(nq, du)]
+        last = daqps[-1][stack]
         print(
-            f"daqp-ratio stack={stack} native_us={nu:.2f} daqp_us={d:.2f} ratio={nu / d:.2f} "
-            f"native_qp_us={nq:.2f} qp_ratio={nq / d:.2f} daqp_call_us={call:.2f} "
-            f"max_dx={max_dx[stack]:.1e} "
-            f"daqp_failures={failures[stack]}/{qps[stack]}"
+            f"daqp-ratio stack={stack} native_us={statistics.median(nu):.2f} "
+            f"daqp_us={statistics.median(du):.2f} ratio={statistics.median(ratios):.2f} "
+            f"native_qp_us={statistics.median(nq):.2f} qp_ratio={statistics.median(qp_ratios):.2f} "
+            f"daqp_call_us={statistics.median(d[stack]['call'] for d in daqps):.2f} "
+            f"max_dx={last['max_dx']:.1e} daqp_failures={last['failures']}/{last['qps']} "
+            f"rounds={len(ratios)} ratio_range={min(ratios):.2f}-{max(ratios):.2f}"
         )
 
 
