@@ -22,6 +22,7 @@ use std::sync::Arc;
 use super::HierarchicalSolver;
 use crate::error::SolveError;
 use crate::qp::QpBackend;
+use crate::qp::active_set::sparse_dot;
 use crate::robot::{KinematicsCache, RobotModel};
 use crate::task::{RowKind, TaskContext, TaskRows};
 
@@ -37,10 +38,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             return crate::qp::active_set::dot(a, x);
         }
         let cap = self.nz_cap;
-        self.nz_idx[r * cap..r * cap + len as usize]
-            .iter()
-            .map(|&j| a[j as usize] * x[j as usize])
-            .sum()
+        sparse_dot(a, &self.nz_idx[r * cap..r * cap + len as usize], x)
     }
 
     /// Adds row `r`'s square `½(a·x − b)²` to the objective (`add_square`), over its nonzeros
@@ -253,11 +251,11 @@ pub(super) fn row_values(
     x: &[f64],
     out: &mut [f64],
 ) {
-    let (a, at, nz) = (rows.a, rows.at, rows);
+    let (a, at, nz) = (rows.a, rows.at, rows.len);
     let start = range.start;
     // The column form pays for every row; when most rows of the range are sparse, their
     // nonzeros alone cost less (and give the same bits: both forms add a row's terms in order).
-    let dense = nz.len[range.clone()]
+    let dense = nz[range.clone()]
         .iter()
         .map(|l| usize::from(*l == u32::MAX))
         .sum::<usize>();
@@ -270,15 +268,12 @@ pub(super) fn row_values(
             .zip(a[range.start * n..range.end * n].chunks_exact(n))
             .enumerate()
         {
-            let len = nz.len[start + k];
+            let len = nz[start + k];
             *v = if len == u32::MAX {
                 row.iter().zip(x).map(|(p, q)| p * q).sum()
             } else {
-                let at = (start + k) * nz.cap;
-                nz.idx[at..at + len as usize]
-                    .iter()
-                    .map(|&j| row[j as usize] * x[j as usize])
-                    .sum()
+                let at = (start + k) * rows.cap;
+                sparse_dot(row, &rows.idx[at..at + len as usize], x)
             };
         }
     }

@@ -31,7 +31,7 @@ mod steps;
 #[cfg(test)]
 use steps::givens_norm;
 use steps::{Dims, diagonal_and_finite};
-pub(crate) use steps::{cholesky, dot};
+pub(crate) use steps::{cholesky, dot, sparse_dot};
 
 const NOT_PD: &str = "H is not positive definite";
 

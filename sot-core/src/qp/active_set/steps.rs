@@ -78,10 +78,7 @@ impl ActiveSetBackend {
             let idx = &self.nz[self.nz_at[self.cur_row]..self.nz_at[self.cur_row + 1]];
             for col in 0..n {
                 let jc = &self.j[col * n..(col + 1) * n];
-                self.d[col] = idx
-                    .iter()
-                    .map(|&i| jc[i as usize] * self.normal[i as usize])
-                    .sum();
+                self.d[col] = sparse_dot(jc, idx, &self.normal);
             }
             return;
         }
@@ -95,10 +92,11 @@ impl ActiveSetBackend {
     pub(super) fn normal_dot(&self, x: &[f64]) -> f64 {
         let n = x.len();
         if self.dense_pos[self.cur_row] == usize::MAX {
-            self.nz[self.nz_at[self.cur_row]..self.nz_at[self.cur_row + 1]]
-                .iter()
-                .map(|&i| self.normal[i as usize] * x[i as usize])
-                .sum()
+            sparse_dot(
+                &self.normal,
+                &self.nz[self.nz_at[self.cur_row]..self.nz_at[self.cur_row + 1]],
+                x,
+            )
         } else {
             dot(&self.normal[..n], x)
         }
@@ -108,10 +106,7 @@ impl ActiveSetBackend {
     pub(super) fn row_dot(&self, qp: &QpProblem<'_>, row: usize, x: &[f64]) -> f64 {
         let c = qp.row(row);
         if self.dense_pos[row] == usize::MAX {
-            self.nz[self.nz_at[row]..self.nz_at[row + 1]]
-                .iter()
-                .map(|&i| c[i as usize] * x[i as usize])
-                .sum()
+            sparse_dot(c, &self.nz[self.nz_at[row]..self.nz_at[row + 1]], x)
         } else {
             dot(c, x)
         }
@@ -391,4 +386,10 @@ fn rotate_columns(j: &mut [f64], n: usize, a: usize, b: usize, c: f64, s: f64) {
 
 pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// [`dot`] over the columns `idx` of a sparse row (its nonzeros, in order): the same terms in
+/// the same order less exact zeros, so the same bits up to the sign of a zero result.
+pub(crate) fn sparse_dot(a: &[f64], idx: &[u32], b: &[f64]) -> f64 {
+    idx.iter().map(|&j| a[j as usize] * b[j as usize]).sum()
 }
