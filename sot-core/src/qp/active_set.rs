@@ -319,12 +319,7 @@ impl ActiveSetBackend {
             } else {
                 self.dense_pos[row] = usize::MAX;
                 sparse_eq += usize::from(qp.l[row] == qp.u[row]);
-                // Each column is written at the next free slot, which moves on only past a
-                // nonzero: no branch per entry (the spare slot takes the writes after the last).
-                for (j, v) in c.iter().enumerate() {
-                    self.nz[pos] = j as u32;
-                    pos += usize::from(*v != 0.0);
-                }
+                pos = list_nonzeros(c, count, &mut self.nz, pos);
             }
         }
         self.nz_at[m] = pos;
@@ -645,6 +640,54 @@ impl ActiveSetBackend {
             }
         }
     }
+}
+
+/// Lists the columns of `row`'s `count` nonzeros into `nz` from `pos` on (ascending), and
+/// returns the next free slot. `nz` has a spare slot past the last row's.
+#[inline(always)]
+fn list_nonzeros(row: &[f64], count: usize, nz: &mut [u32], mut pos: usize) -> usize {
+    let end = pos + count;
+    // Short rows (a small arm's): each column written at the next free slot, which moves on
+    // only past a nonzero, with no branch per entry (the spare slot takes the writes after
+    // the last). Long ones: eight entries tested at once and their nonzeros taken from the
+    // mask, stopping at the last, since the count is known: a store per entry costs more
+    // than the few nonzeros.
+    let chunks = row.chunks_exact(8);
+    let tail = chunks.remainder();
+    if row.len() >= 16 {
+        for (k, chunk) in chunks.enumerate() {
+            if pos == end {
+                return pos;
+            }
+            let mut mask = nonzero_mask8(chunk);
+            while mask != 0 {
+                nz[pos] = (8 * k) as u32 + mask.trailing_zeros();
+                pos += 1;
+                mask &= mask - 1;
+            }
+        }
+    }
+    let base = if row.len() >= 16 {
+        row.len() - tail.len()
+    } else {
+        0
+    };
+    for (j, v) in row[base..].iter().enumerate() {
+        nz[pos] = (base + j) as u32;
+        pos += usize::from(*v != 0.0);
+    }
+    pos
+}
+
+/// Bit `k` set where `chunk[k]` is not zero (NaN included), for a chunk of eight: a compare
+/// and a shift per entry, with no branch, which the compiler turns into vector compares.
+#[inline(always)]
+fn nonzero_mask8(chunk: &[f64]) -> u32 {
+    chunk
+        .iter()
+        .take(8)
+        .enumerate()
+        .fold(0, |m, (k, v)| m | (u32::from(*v != 0.0) << k))
 }
 
 #[cfg(test)]
