@@ -33,8 +33,13 @@ import sys
 import time
 from collections import defaultdict
 
+import os
+
 import daqp
 import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from hqp_reference import Failed, cascade  # noqa: E402
 
 BIG = 1e30  # DAQP's stand-in for an infinite bound
 
@@ -104,36 +109,100 @@ def daqp_round(recs):
     }
 
 
+def levels_of(rec):
+    """The reference cascade's input from one `--dump-levels` line: per level, its rows
+    (a, lb, ub, hard) with ±∞ (null) restored."""
+    out = []
+    for level in rec["levels"]:
+        rows = []
+        for r in level["rows"]:
+            lb = -np.inf if r["lb"][0] is None else r["lb"][0]
+            ub = np.inf if r["ub"][0] is None else r["ub"][0]
+            rows.append((np.array(r["a"], dtype=float), lb, ub, r["hard"]))
+        out.append(rows)
+    return out
+
+
+def cascade_round(levels):
+    """One pass of the reference cascade (scripts/hqp_reference.py: one DAQP QP per level,
+    the levels as the solver reads them) over every state: per stack, the median over states
+    of DAQP's C time for the cascade, the largest difference of its qdot from the native one,
+    and the states where DAQP failed a level (the time of the levels it did solve counts)."""
+    per_state = defaultdict(float)
+    max_dx = defaultdict(float)
+    failures = defaultdict(int)
+    repeats = 5
+    for rec, lv in levels:
+        key = (rec["stack"], rec["state"])
+        times = []
+        x, failed = None, False
+        for _ in range(repeats):
+            t = []
+            try:
+                x, _, _ = cascade(lv, rec["n"], timing=t)
+            except Failed:
+                failed = True
+            times.append(sum(t))
+        per_state[key] = statistics.median(times) * 1e6
+        if failed:
+            failures[rec["stack"]] += 1
+            continue
+        ref = np.array([0.0 if v is None else v for v in rec["qdot"]])
+        max_dx[rec["stack"]] = max(max_dx[rec["stack"]], float(np.max(np.abs(x - ref))))
+    stacks = {s for s, _ in per_state}
+    return {
+        s: {
+            "us": statistics.median(v for (t, _), v in per_state.items() if t == s),
+            "max_dx": max_dx[s],
+            "failures": failures[s],
+            "states": sum(1 for t, _ in per_state if t == s),
+        }
+        for s in stacks
+    }
+
+
 def main():
-    if len(sys.argv) != 4:
-        sys.exit("usage: bench_vs_daqp.py QPS.jsonl 'NATIVE BENCH COMMAND' ROUNDS")
-    rounds = int(sys.argv[3])
+    if len(sys.argv) != 5:
+        sys.exit("usage: bench_vs_daqp.py QPS.jsonl LEVELS.jsonl 'NATIVE BENCH COMMAND' ROUNDS")
+    rounds = int(sys.argv[4])
     recs, order = [], []
     for line in open(sys.argv[1]):
         rec = json.loads(line)
         if rec["stack"] not in order:
             order.append(rec["stack"])
         recs.append((rec, qp_arrays(rec)))
-    natives, daqps = [], []
+    levels = []
+    for line in open(sys.argv[2]):
+        rec = json.loads(line)
+        levels.append((rec, levels_of(rec)))
+    natives, daqps, cascades = [], [], []
     for _ in range(max(rounds, 1)):
-        natives.append(native_round(sys.argv[2]))
+        natives.append(native_round(sys.argv[3]))
         daqps.append(daqp_round(recs))
+        cascades.append(cascade_round(levels))
     for stack in order:
         if any(stack not in n for n in natives):
             sys.exit(f"no native line for {stack}")
         nu = [float(n[stack]["native_us"]) for n in natives]
         nq = [float(n[stack]["native_qp_us"]) for n in natives]
+        cu = [c[stack]["us"] for c in cascades]
         du = [d[stack]["us"] for d in daqps]
-        ratios = [a / b for a, b in zip(nu, du)]
+        ratios = [a / b for a, b in zip(nu, cu)]
+        own_ratios = [a / b for a, b in zip(nu, du)]
         qp_ratios = [a / b for a, b in zip(nq, du)]
-        last = daqps[-1][stack]
+        last, lastc = daqps[-1][stack], cascades[-1][stack]
         print(
             f"daqp-ratio stack={stack} native_us={statistics.median(nu):.2f} "
-            f"daqp_us={statistics.median(du):.2f} ratio={statistics.median(ratios):.2f} "
+            f"daqp_us={statistics.median(cu):.2f} ratio={statistics.median(ratios):.2f} "
+            f"ratio_range={min(ratios):.2f}-{max(ratios):.2f} "
+            f"max_dx={lastc['max_dx']:.1e} daqp_failures={lastc['failures']}/{lastc['states']} "
+            f"own_qps_daqp_us={statistics.median(du):.2f} "
+            f"own_qps_ratio={statistics.median(own_ratios):.2f} "
+            f"own_qps_ratio_range={min(own_ratios):.2f}-{max(own_ratios):.2f} "
             f"native_qp_us={statistics.median(nq):.2f} qp_ratio={statistics.median(qp_ratios):.2f} "
-            f"daqp_call_us={statistics.median(d[stack]['call'] for d in daqps):.2f} "
-            f"max_dx={last['max_dx']:.1e} daqp_failures={last['failures']}/{last['qps']} "
-            f"rounds={len(ratios)} ratio_range={min(ratios):.2f}-{max(ratios):.2f}"
+            f"own_qps_call_us={statistics.median(d[stack]['call'] for d in daqps):.2f} "
+            f"own_qps_max_dx={last['max_dx']:.1e} "
+            f"own_qps_failures={last['failures']}/{last['qps']} rounds={len(ratios)}"
         )
 
 

@@ -21,10 +21,13 @@ class Failed(Exception):
     """DAQP did not solve a level (its exit flag below 1)."""
 
 
-def cascade(levels, n, **daqp_settings):
+def cascade(levels, n, timing=None, **daqp_settings):
     """levels: list of lists of rows (a, lb, ub, hard), a a numpy vector. Returns qdot, the
     residual norm per level, and per level the largest amount by which DAQP's answer missed
-    a frozen or hard row (its own primal tolerance shows there)."""
+    a frozen or hard row (its own primal tolerance shows there). With `timing` (a list), adds
+    to it the seconds DAQP spent in C on each level (its setup_time, the factorisations, plus
+    its solve_time, the active set; Python's call and building the levels' matrices left
+    out)."""
     frozen = []
     x = np.zeros(n)
     residuals, misses = [], []
@@ -53,7 +56,9 @@ def cascade(levels, n, **daqp_settings):
             lo = np.array([max(l, -BIG) for _, l, _ in cons])
             up = np.array([min(u, BIG) for _, _, u in cons])
             sense = np.where(lo == up, 5, 0).astype(np.int32)
-            xs, _, flag, _ = daqp.solve(H, f, C, up, lo, sense, **daqp_settings)
+            xs, _, flag, info = daqp.solve(H, f, C, up, lo, sense, **daqp_settings)
+            if timing is not None:
+                timing.append(info["setup_time"] + info["solve_time"])
             if flag < 1:
                 raise Failed(f"level {p + 1}: DAQP exit flag {flag}")
             xs = np.array(xs)

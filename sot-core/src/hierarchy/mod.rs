@@ -565,6 +565,12 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         self.index(id).map(|i| self.entries[i].priority)
     }
 
+    /// Whether a task was added hard ([`add_hard_task`](Self::add_hard_task)): its rows get
+    /// no slack. A tool that rebuilds the stack elsewhere (a reference cascade) needs it.
+    pub fn is_hard(&self, id: TaskId) -> Option<bool> {
+        self.index(id).map(|i| self.entries[i].hard)
+    }
+
     /// `qdot` of the last solve (zero after a failed one).
     pub fn qdot(&self) -> &[f64] {
         &self.qdot

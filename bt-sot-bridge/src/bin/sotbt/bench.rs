@@ -64,6 +64,12 @@ pub(crate) struct BenchArgs {
     /// for another solver to be timed on exactly these (scripts/bench-vs-daqp).
     #[arg(long, requires = "stacks")]
     pub(crate) dump_qps: Option<std::path::PathBuf>,
+    /// With --stacks: also write each stack's levels at every state, as JSON lines (`stack`,
+    /// `state`, `n`, the native `qdot`, and `levels`: per priority, highest first, its rows
+    /// `a`, `lb`, `ub` as the solver reads them and `hard`; ±∞ as null), for a reference
+    /// cascade to solve the same levels (scripts/bench-vs-daqp).
+    #[arg(long, requires = "stacks")]
+    pub(crate) dump_levels: Option<std::path::PathBuf>,
     /// With --stacks: instead, time each stack with the native backend's thin form for
     /// diagonal `H` and with the full factorisation, in alternate passes of one run, and print
     /// `hqp-thin stack=… full_us=… thin_us=… ratio=… max_dqdot=…`.
@@ -107,9 +113,14 @@ pub(crate) fn command(a: BenchArgs) -> Result<u8, String> {
             crate::hqp_bench::compare_thin(&names, a.states, a.passes, |l| say!("{l}"))?;
             return Ok(code::SUCCESS);
         }
-        crate::hqp_bench::run(&names, a.states, a.passes, a.dump_qps.as_deref(), |l| {
-            say!("{l}")
-        })?;
+        crate::hqp_bench::run(
+            &names,
+            a.states,
+            a.passes,
+            a.dump_qps.as_deref(),
+            a.dump_levels.as_deref(),
+            |l| say!("{l}"),
+        )?;
         return Ok(code::SUCCESS);
     }
     if a.sim {

@@ -287,14 +287,17 @@ pub(crate) fn run(
     count: usize,
     passes: usize,
     dump: Option<&std::path::Path>,
+    dump_levels: Option<&std::path::Path>,
     mut out: impl FnMut(&str),
 ) -> Result<(), String> {
-    let mut file = match dump {
-        Some(p) => Some(std::io::BufWriter::new(
-            std::fs::File::create(p).map_err(|e| format!("{}: {e}", p.display()))?,
-        )),
-        None => None,
+    let create = |p: Option<&std::path::Path>| match p {
+        Some(p) => std::fs::File::create(p)
+            .map(|f| Some(std::io::BufWriter::new(f)))
+            .map_err(|e| format!("{}: {e}", p.display())),
+        None => Ok(None),
     };
+    let mut file = create(dump)?;
+    let mut levels_file = create(dump_levels)?;
     for name in names {
         let (mut s, robot, qs) = stack(name, count, ActiveSetSettings::default())?;
         let robot = &*robot;
@@ -343,11 +346,64 @@ pub(crate) fn run(
             }
             s.backend_mut().kept = None;
         }
+        if let Some(f) = &mut levels_file {
+            for (i, q) in qs.iter().enumerate() {
+                let line = levels_line(name, i, &mut s, robot, q)?;
+                writeln!(f, "{line}").map_err(|e| format!("writing the levels: {e}"))?;
+            }
+        }
     }
-    if let Some(mut f) = file {
-        f.flush().map_err(|e| format!("writing the QPs: {e}"))?;
+    for (f, what) in [(file, "QPs"), (levels_file, "levels")] {
+        if let Some(mut f) = f {
+            f.flush().map_err(|e| format!("writing the {what}: {e}"))?;
+        }
     }
     Ok(())
+}
+
+/// One JSON line for `--dump-levels`: the stack's levels at state `q` as the solver reads
+/// them (each task's rows from [`sot_core::rows_at`], grouped by priority, highest first,
+/// with whether each row is hard) and the native answer, for a reference cascade to solve
+/// the same levels.
+fn levels_line<B: QpBackend>(
+    name: &str,
+    state: usize,
+    s: &mut HierarchicalSolver<B>,
+    robot: &dyn RobotModel,
+    q: &[f64],
+) -> Result<String, String> {
+    s.solve(robot, q, 0.0)
+        .map_err(|e| format!("{name} state {state}: {e}"))?;
+    let qdot = json_numbers(s.qdot());
+    let mut ids: Vec<(sot_core::TaskId, u32)> = s.task_ids().collect();
+    ids.sort_by_key(|&(_, p)| p);
+    let mut levels: Vec<(u32, Vec<String>)> = Vec::new();
+    for (id, p) in ids {
+        let hard = s.is_hard(id).unwrap_or(false);
+        let task = s.task_mut(id).ok_or("a listed task is gone")?;
+        let rows = sot_core::rows_at(task, robot, q, 0.0).map_err(|e| e.to_string())?;
+        if levels.last().is_none_or(|(lp, _)| *lp != p) {
+            levels.push((p, Vec::new()));
+        }
+        let level = &mut levels.last_mut().ok_or("no level")?.1;
+        for r in 0..rows.lb.len() {
+            level.push(format!(
+                "{{\"a\":{},\"lb\":{},\"ub\":{},\"hard\":{hard}}}",
+                json_numbers(rows.row(r)),
+                json_numbers(&rows.lb[r..=r]),
+                json_numbers(&rows.ub[r..=r]),
+            ));
+        }
+    }
+    let levels: Vec<String> = levels
+        .into_iter()
+        .map(|(p, rows)| format!("{{\"priority\":{p},\"rows\":[{}]}}", rows.join(",")))
+        .collect();
+    Ok(format!(
+        "{{\"stack\":\"{name}\",\"state\":{state},\"n\":{},\"qdot\":{qdot},\"levels\":[{}]}}",
+        robot.dof(),
+        levels.join(",")
+    ))
 }
 
 /// `sotbt bench --stacks … --compare-thin`: each stack twice in one process, on the native
@@ -415,4 +471,66 @@ pub(crate) fn compare_thin(
         ));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// What `--dump-levels` writes is the stack the native solver solved: the same levels in
+    /// priority order, as many rows in each as the solver reports slacks for, every row as
+    /// wide as the robot, and the native answer meeting every hard row (to 1e-9 of the
+    /// row's size, as the hard-row tests hold it). A reference cascade
+    /// fed these lines therefore solves the same hierarchy.
+    #[test]
+    fn dumped_levels_are_the_solved_stack() {
+        for name in STACKS {
+            let (mut s, robot, qs) = stack(name, 3, ActiveSetSettings::default()).unwrap();
+            for (i, q) in qs.iter().enumerate() {
+                let line = levels_line(name, i, &mut s, &*robot, q).unwrap();
+                let v: serde_json::Value = serde_json::from_str(&line).unwrap();
+                let n = robot.dof();
+                assert_eq!(v["n"].as_u64(), Some(n as u64));
+                let qdot: Vec<f64> = v["qdot"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.as_f64().unwrap())
+                    .collect();
+                assert_eq!(qdot, s.qdot());
+                let levels = v["levels"].as_array().unwrap();
+                let reports: Vec<(u32, usize)> =
+                    s.levels().map(|l| (l.priority, l.slacks.len())).collect();
+                let dumped: Vec<(u32, usize)> = levels
+                    .iter()
+                    .map(|l| {
+                        let p = l["priority"].as_u64().unwrap() as u32;
+                        (p, l["rows"].as_array().unwrap().len())
+                    })
+                    .collect();
+                assert_eq!(dumped, reports, "{name}");
+                let mut hard = 0;
+                for row in levels.iter().flat_map(|l| l["rows"].as_array().unwrap()) {
+                    let a: Vec<f64> = row["a"]
+                        .as_array()
+                        .unwrap()
+                        .iter()
+                        .map(|x| x.as_f64().unwrap())
+                        .collect();
+                    assert_eq!(a.len(), n);
+                    if row["hard"].as_bool().unwrap() {
+                        hard += 1;
+                        let bound = |k: &str, inf: f64| row[k][0].as_f64().unwrap_or(inf);
+                        let (lb, ub) = (bound("lb", f64::NEG_INFINITY), bound("ub", f64::INFINITY));
+                        let v: f64 = a.iter().zip(&qdot).map(|(a, x)| a * x).sum();
+                        // Hard rows hold to 1e-9 of the row's size (the freezing's widening).
+                        let tol = 1.01e-9 * a.iter().map(|x| x * x).sum::<f64>().sqrt();
+                        assert!(lb - tol <= v && v <= ub + tol, "{name}: {lb} ≤ {v} ≤ {ub}");
+                    }
+                }
+                // The Panda's stack has no hard task; the others' velocity limits are hard.
+                assert_eq!(hard > 0, name != "panda4", "{name}");
+            }
+        }
+    }
 }
