@@ -1,27 +1,29 @@
 #!/usr/bin/env python3
-"""Times DAQP on exactly the QPs sot-core's cascade solved, and prints the ratio.
+"""Times DAQP on the levels sot-core's cascade solved, and on its QPs, and prints the ratios.
 
 Input: the JSON lines of `sotbt bench --stacks ... --dump-qps FILE` (one QP per line, as the
-cascade gave it to its backend, with the native answer `x`), and the command that times the
-native cycle on the same stacks and states (`sotbt bench --stacks ...`, which prints one
-`hqp-stack` line per stack). The two are timed in alternate rounds, native then DAQP, so that
-a slow spell of this shared machine falls on both: for each state of each stack, DAQP solves
-every QP of that cycle; its solver-only time (DAQP's own `setup_time`, the factorisations,
-plus `solve_time`, the active set: what it spends in C, without Python's call) summed over
-the cycle is the floor a cascade on DAQP could reach. Prints
+cascade gave it to its backend, with the native answer `x`) and of `--dump-levels FILE` (each
+stack's levels at each state, as the solver reads them, with the native qdot), and the
+command that times the native cycle on the same stacks and states (`sotbt bench --stacks
+...`, which prints one `hqp-stack` line per stack). Native and DAQP are timed in alternate
+rounds so that a slow spell of this shared machine falls on both. DAQP's time is its
+solver-only time, what it spends in C without Python's call: its own `setup_time` (the
+factorisations) plus `solve_time` (the active set), the median of a few solves. Per stack:
 
-    daqp-ratio stack=… native_us=… daqp_us=… ratio=… native_qp_us=… qp_ratio=… daqp_call_us=…
-               max_dx=… daqp_failures=… rounds=… ratio_range=…
+- `daqp_us`: the reference cascade (scripts/hqp_reference.py: one DAQP QP per level over
+  (qdot, w), equality slacks eliminated, the levels above frozen) on the same levels, summed
+  over the cycle. `ratio` = native whole cycle (kinematics, task rows and the cascade) over
+  it; `max_dx` the largest difference of its qdot from the native one; `daqp_failures` the
+  states where DAQP failed a level (the levels it solved count).
+- `own_qps_daqp_us`: DAQP on exactly the QPs the native cascade solved, whose reductions
+  (the zero shortcut, screening, eliminated slacks) are already made: the floor a cascade of
+  ours on DAQP could reach, stricter than the levels. `own_qps_ratio` = native cycle over
+  it, `qp_ratio` native QP solves over it; `own_qps_call_us` the same solves timed around
+  the Python call; `own_qps_failures` the QPs DAQP did not solve (it calls some
+  near-degenerate vertices of the Panda's levels infeasible, whatever its settings, where
+  the native answer meets every row to 1e-15). Their time counts.
 
-with medians over the states, then over the rounds: `ratio` is the median of the rounds'
-ratios of the native whole cycle (kinematics, task rows and the cascade) against DAQP's QP
-solves alone, `ratio_range` their spread; `qp_ratio` compares QP solves with QP solves;
-`daqp_call_us` times the same solves around the Python call (binding and conversion
-included), for figures taken that way; `max_dx` is the largest difference between DAQP's
-answer and the native one (a sanity check that both solved the same problems);
-`daqp_failures` counts the QPs DAQP did not solve (its exit flag below 1: it calls some
-near-degenerate vertices of the Panda's levels infeasible, whatever its settings, where the
-native answer meets every row to 1e-15). Their time counts.
+Medians are over the states, then over the rounds; `*_range` the rounds' spread.
 
 DAQP is a benchmark baseline only, never a dependency of the library.
 """
@@ -131,19 +133,16 @@ def cascade_round(levels):
     per_state = defaultdict(float)
     max_dx = defaultdict(float)
     failures = defaultdict(int)
-    repeats = 5
     for rec, lv in levels:
         key = (rec["stack"], rec["state"])
-        times = []
-        x, failed = None, False
-        for _ in range(repeats):
-            t = []
-            try:
-                x, _, _ = cascade(lv, rec["n"], timing=t)
-            except Failed:
-                failed = True
-            times.append(sum(t))
-        per_state[key] = statistics.median(times) * 1e6
+        t, x, failed = [], None, False
+        try:
+            # Each level's QP solved a few times in a row, its median kept: the same warm
+            # caches as the native medians and DAQP on the native QPs below.
+            x, _, _ = cascade(lv, rec["n"], timing=t, repeats=5)
+        except Failed:
+            failed = True
+        per_state[key] = sum(t) * 1e6
         if failed:
             failures[rec["stack"]] += 1
             continue

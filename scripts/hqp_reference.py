@@ -21,13 +21,14 @@ class Failed(Exception):
     """DAQP did not solve a level (its exit flag below 1)."""
 
 
-def cascade(levels, n, timing=None, **daqp_settings):
+def cascade(levels, n, timing=None, repeats=1, **daqp_settings):
     """levels: list of lists of rows (a, lb, ub, hard), a a numpy vector. Returns qdot, the
     residual norm per level, and per level the largest amount by which DAQP's answer missed
     a frozen or hard row (its own primal tolerance shows there). With `timing` (a list), adds
     to it the seconds DAQP spent in C on each level (its setup_time, the factorisations, plus
     its solve_time, the active set; Python's call and building the levels' matrices left
-    out)."""
+    out): the median of `repeats` solves of the level, one after the other, as a benchmark
+    times a solver on warm caches."""
     frozen = []
     x = np.zeros(n)
     residuals, misses = [], []
@@ -56,9 +57,12 @@ def cascade(levels, n, timing=None, **daqp_settings):
             lo = np.array([max(l, -BIG) for _, l, _ in cons])
             up = np.array([min(u, BIG) for _, _, u in cons])
             sense = np.where(lo == up, 5, 0).astype(np.int32)
-            xs, _, flag, info = daqp.solve(H, f, C, up, lo, sense, **daqp_settings)
+            spent = []
+            for _ in range(repeats if timing is not None else 1):
+                xs, _, flag, info = daqp.solve(H, f, C, up, lo, sense, **daqp_settings)
+                spent.append(info["setup_time"] + info["solve_time"])
             if timing is not None:
-                timing.append(info["setup_time"] + info["solve_time"])
+                timing.append(float(np.median(spent)))
             if flag < 1:
                 raise Failed(f"level {p + 1}: DAQP exit flag {flag}")
             xs = np.array(xs)
