@@ -78,22 +78,8 @@ impl RobotModel for Planar {
         }
         // Frame k (k < n) is joint k+1, at the end of k links; `tip` is after all n links.
         let joints = if frame == n { n } else { frame + 1 };
-        let mut angle = 0.0_f64;
-        let mut pos = Vector3::zeros();
-        for (i, qi) in q.iter().enumerate().take(joints) {
-            if i > 0 {
-                pos += Vector3::new(angle.cos(), angle.sin(), 0.0) * self.length;
-            }
-            angle += qi;
-        }
-        if frame == n {
-            pos += Vector3::new(angle.cos(), angle.sin(), 0.0) * self.length;
-        }
-        *pose = Isometry3::from_parts(
-            Translation3::from(pos),
-            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), angle),
-        );
-        if let Some(jac) = jacobian {
+        let mut jacobian = jacobian;
+        if let Some(jac) = &mut jacobian {
             if jac.ncols() != n {
                 return Err(KinematicsError::Dimension {
                     expected: n,
@@ -101,18 +87,43 @@ impl RobotModel for Planar {
                 });
             }
             jac.fill(0.0);
+        }
+        // Each link's direction, (cos, sin) of the angle before it, is kept in the Jacobian's
+        // rows 3 and 4 of its column (zero in a planar arm's Jacobian, and zeroed again
+        // below) so that the Jacobian's pass reuses it: half the trigonometry, no buffer,
+        // and the same sums in the same order as the pose's.
+        let mut angle = 0.0_f64;
+        let mut pos = Vector3::zeros();
+        let links = if frame == n { n } else { joints - 1 };
+        for i in 0..links {
+            angle += q[i];
+            let (s, c) = angle.sin_cos();
+            pos += Vector3::new(c, s, 0.0) * self.length;
+            if let Some(jac) = &mut jacobian {
+                jac[(3, i)] = c;
+                jac[(4, i)] = s;
+            }
+        }
+        if frame != n {
+            angle += q[joints - 1];
+        }
+        *pose = Isometry3::from_parts(
+            Translation3::from(pos),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), angle),
+        );
+        if let Some(jac) = jacobian {
             // Joint i sits at the end of i links.
-            let mut a = 0.0_f64;
             let mut o = Vector3::zeros();
             for i in 0..joints {
-                if i > 0 {
-                    o += Vector3::new(a.cos(), a.sin(), 0.0) * self.length;
-                }
-                a += q[i];
                 let r = pos - o;
                 jac[(0, i)] = -r.y;
                 jac[(1, i)] = r.x;
                 jac[(5, i)] = 1.0;
+                if i < links {
+                    o += Vector3::new(jac[(3, i)], jac[(4, i)], 0.0) * self.length;
+                    jac[(3, i)] = 0.0;
+                    jac[(4, i)] = 0.0;
+                }
             }
         }
         Ok(())
