@@ -118,6 +118,10 @@ pub struct Recording<B> {
     inner: B,
     /// Seconds spent in the inner backend.
     pub seconds: f64,
+    /// QPs solved, and the active-set iterations they took (as the backend reports them).
+    pub solves: usize,
+    /// See `solves`.
+    pub iterations: usize,
     /// The QPs solved since the last take, with the inner backend's answers.
     pub kept: Option<Vec<KeptQp>>,
 }
@@ -149,6 +153,8 @@ impl<B: QpBackend> QpBackend for Recording<B> {
         let t0 = Instant::now();
         let r = self.inner.solve_hinted(qp, x, hint);
         self.seconds += t0.elapsed().as_secs_f64();
+        self.solves += 1;
+        self.iterations += r.as_ref().map_or(0, |i| i.iterations);
         if let Some(kept) = &mut self.kept {
             kept.push(KeptQp {
                 n: qp.n,
@@ -223,6 +229,8 @@ fn stack(name: &str, count: usize, settings: ActiveSetSettings) -> Result<Bench,
     let backend = Recording {
         inner: ActiveSetBackend::new(settings),
         seconds: 0.0,
+        solves: 0,
+        iterations: 0,
         kept: None,
     };
     Ok(match name {
@@ -306,6 +314,7 @@ pub(crate) fn run(
         }
         let (mut cycle, mut qp) = (Vec::new(), Vec::new());
         let mut failures = 0;
+        let (solves0, iterations0) = (s.backend().solves, s.backend().iterations);
         for _ in 0..passes {
             for q in &qs {
                 let before = s.backend().seconds;
@@ -316,13 +325,18 @@ pub(crate) fn run(
             }
         }
         let levels = s.levels().len();
+        let cycles = cycle.len().max(1) as f64;
         out(&format!(
             "hqp-stack stack={name} joints={} levels={levels} states={count} native_us={:.2} \
-             native_qp_us={:.2} failures={failures}/{}",
+             native_qp_us={:.2} failures={failures}/{} qps_per_cycle={:.2} \
+             iterations_per_qp={:.2}",
             robot.dof(),
             median(&mut cycle),
             median(&mut qp),
-            cycle.len()
+            cycle.len(),
+            (s.backend().solves - solves0) as f64 / cycles,
+            (s.backend().iterations - iterations0) as f64
+                / (s.backend().solves - solves0).max(1) as f64,
         ));
         if let Some(f) = &mut file {
             s.backend_mut().kept = Some(Vec::new());
