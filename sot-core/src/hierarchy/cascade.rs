@@ -518,11 +518,14 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             if !self.hard[r] || self.kinds[r] == RowKind::Equality {
                 continue;
             }
-            let (vp, vx) = (
-                self.row_dot(r, n, &self.prev),
-                self.row_dot(r, n, &self.x[..n]),
-            );
+            let vx = self.row_dot(r, n, &self.x[..n]);
             let (lb, ub) = (self.lb[r], self.ub[r]);
+            // Within its own bounds, x is within the wider ones below (frozen bounds only
+            // widen them, and the margins too): most rows, which then need nothing more.
+            if lb <= vx && vx <= ub {
+                continue;
+            }
+            let vp = self.row_dot(r, n, &self.prev);
             // A frozen hard row's bounds, as `special_bounds` gives them at `p`.
             let (lo, hi) = if r < r0 {
                 let m = tol * self.hard_norm[r];
