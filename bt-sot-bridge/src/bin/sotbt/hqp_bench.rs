@@ -491,6 +491,11 @@ pub(crate) fn compare_thin(
 mod tests {
     use super::*;
 
+    fn numbers(v: &serde_json::Value) -> Vec<f64> {
+        let all = v.as_array().unwrap();
+        all.iter().map(|x| x.as_f64().unwrap()).collect()
+    }
+
     /// What `--dump-levels` writes is the stack the native solver solved: the same levels in
     /// priority order, as many rows in each as the solver reports slacks for, every row as
     /// wide as the robot, and the native answer meeting every hard row (to 1e-9 of the
@@ -505,12 +510,7 @@ mod tests {
                 let v: serde_json::Value = serde_json::from_str(&line).unwrap();
                 let n = robot.dof();
                 assert_eq!(v["n"].as_u64(), Some(n as u64));
-                let qdot: Vec<f64> = v["qdot"]
-                    .as_array()
-                    .unwrap()
-                    .iter()
-                    .map(|x| x.as_f64().unwrap())
-                    .collect();
+                let qdot = numbers(&v["qdot"]);
                 assert_eq!(qdot, s.qdot());
                 let levels = v["levels"].as_array().unwrap();
                 let reports: Vec<(u32, usize)> =
@@ -525,12 +525,7 @@ mod tests {
                 assert_eq!(dumped, reports, "{name}");
                 let mut hard = 0;
                 for row in levels.iter().flat_map(|l| l["rows"].as_array().unwrap()) {
-                    let a: Vec<f64> = row["a"]
-                        .as_array()
-                        .unwrap()
-                        .iter()
-                        .map(|x| x.as_f64().unwrap())
-                        .collect();
+                    let a = numbers(&row["a"]);
                     assert_eq!(a.len(), n);
                     if row["hard"].as_bool().unwrap() {
                         hard += 1;
