@@ -56,8 +56,9 @@ pub(crate) struct BenchArgs {
     /// Instead, time the cascade on these stacks (comma-separated: panda4, chain30, chain60,
     /// dualarm; `all` for every one) over `--states` states, and print per stack
     /// `hqp-stack stack=… joints=… levels=… states=… native_us=… native_qp_us=… failures=…
-    /// qps_per_cycle=… iterations_per_qp=…` (medians per cycle: the whole cycle, and its QP
-    /// solves alone; then the QPs a cycle solved and their active-set iterations, means).
+    /// qps_per_cycle=… iterations_per_qp=…` (medians per cycle: the whole cycle, timed in
+    /// passes with no clock read inside it, and its QP solves alone, timed in passes between;
+    /// then the QPs a cycle solved and their active-set iterations, means).
     #[arg(long, value_delimiter = ',')]
     pub(crate) stacks: Vec<String>,
     /// With --stacks: also write every QP the cascade solved, one more pass, as JSON lines

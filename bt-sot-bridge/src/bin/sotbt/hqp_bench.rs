@@ -116,8 +116,11 @@ impl RobotModel for DualPanda {
 /// A backend that times the one it wraps and, when asked, keeps a copy of every QP.
 pub struct Recording<B> {
     inner: B,
-    /// Seconds spent in the inner backend.
+    /// Seconds spent in the inner backend, while `timing` is on.
     pub seconds: f64,
+    /// Whether to time the inner backend: off while whole cycles are timed, so that the
+    /// clock reads around each QP do not count in them.
+    pub timing: bool,
     /// QPs solved, and the active-set iterations they took (as the backend reports them).
     pub solves: usize,
     /// See `solves`.
@@ -150,9 +153,11 @@ impl<B: QpBackend> QpBackend for Recording<B> {
         x: &mut [f64],
         hint: &[usize],
     ) -> Result<QpInfo, QpError> {
-        let t0 = Instant::now();
+        let t0 = self.timing.then(Instant::now);
         let r = self.inner.solve_hinted(qp, x, hint);
-        self.seconds += t0.elapsed().as_secs_f64();
+        if let Some(t0) = t0 {
+            self.seconds += t0.elapsed().as_secs_f64();
+        }
         self.solves += 1;
         self.iterations += r.as_ref().map_or(0, |i| i.iterations);
         if let Some(kept) = &mut self.kept {
@@ -229,6 +234,7 @@ fn stack(name: &str, count: usize, settings: ActiveSetSettings) -> Result<Bench,
     let backend = Recording {
         inner: ActiveSetBackend::new(settings),
         seconds: 0.0,
+        timing: false,
         solves: 0,
         iterations: 0,
         kept: None,
@@ -316,16 +322,23 @@ pub(crate) fn run(
         let mut failures = 0;
         let (solves0, iterations0) = (s.backend().solves, s.backend().iterations);
         for _ in 0..passes {
+            // The whole cycle untouched, then its QP solves alone, on the same states.
+            s.backend_mut().timing = false;
             for q in &qs {
-                let before = s.backend().seconds;
                 let t0 = Instant::now();
                 failures += usize::from(s.solve(robot, q, 0.0).is_err());
                 cycle.push(t0.elapsed().as_secs_f64() * 1e6);
+            }
+            s.backend_mut().timing = true;
+            for q in &qs {
+                let before = s.backend().seconds;
+                let _ = s.solve(robot, q, 0.0);
                 qp.push((s.backend().seconds - before) * 1e6);
             }
         }
         let levels = s.levels().len();
-        let cycles = cycle.len().max(1) as f64;
+        // Both passes solved every state.
+        let cycles = (cycle.len() + qp.len()).max(1) as f64;
         out(&format!(
             "hqp-stack stack={name} joints={} levels={levels} states={count} native_us={:.2} \
              native_qp_us={:.2} failures={failures}/{} qps_per_cycle={:.2} \
