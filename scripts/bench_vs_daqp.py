@@ -28,14 +28,13 @@ Medians are over the states, then over the rounds; `*_range` the rounds' spread.
 DAQP is a benchmark baseline only, never a dependency of the library.
 """
 import json
+import os
 import shlex
 import statistics
 import subprocess
 import sys
 import time
 from collections import defaultdict
-
-import os
 
 import daqp
 import numpy as np

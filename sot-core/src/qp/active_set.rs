@@ -652,10 +652,9 @@ fn list_nonzeros(row: &[f64], count: usize, nz: &mut [u32], mut pos: usize) -> u
     // the last). Long ones: eight entries tested at once and their nonzeros taken from the
     // mask, stopping at the last, since the count is known: a store per entry costs more
     // than the few nonzeros.
-    let chunks = row.chunks_exact(8);
-    let tail = chunks.remainder();
+    let mut base = 0;
     if row.len() >= 16 {
-        for (k, chunk) in chunks.enumerate() {
+        for (k, chunk) in row.chunks_exact(8).enumerate() {
             if pos == end {
                 return pos;
             }
@@ -666,12 +665,8 @@ fn list_nonzeros(row: &[f64], count: usize, nz: &mut [u32], mut pos: usize) -> u
                 mask &= mask - 1;
             }
         }
+        base = row.len() - row.len() % 8;
     }
-    let base = if row.len() >= 16 {
-        row.len() - tail.len()
-    } else {
-        0
-    };
     for (j, v) in row[base..].iter().enumerate() {
         nz[pos] = (base + j) as u32;
         pos += usize::from(*v != 0.0);
