@@ -225,6 +225,41 @@ fn many_rows_family(seed: u64, stacks: usize, hard: bool) -> Print {
     p
 }
 
+/// A planar chain of `n` joints under hard velocity limits, a tip goal and a posture (the
+/// bench's chain stacks: levels whose `H` is diagonal, of slacks and a posture), along a walk
+/// of states; with `planes`, 40 soft half-spaces at the goal's level (an eliminated level
+/// between them).
+fn chain_family(seed: u64, n: usize, steps: usize, planes: bool) -> Print {
+    let mut rng = Rng(seed);
+    let robot = Planar::new(n, 0.1);
+    let mut p = Print::default();
+    let mut s = HierarchicalSolver::new();
+    s.add_hard_task(1, Box::new(JointVelocityLimits::new(&robot, 1.0).unwrap()));
+    let reach = 0.5 * n as f64 * 0.1;
+    s.add_task(
+        2,
+        Box::new(FramePosition::new(&robot, "tip", [reach, reach, 0.0], 5.0).unwrap()),
+    );
+    if planes {
+        let m = 40;
+        let a: Vec<f64> = (0..m * n).map(|_| rng.uniform(-1.0, 1.0)).collect();
+        let ub: Vec<f64> = (0..m).map(|_| rng.uniform(-0.2, 0.5)).collect();
+        s.add_task(
+            2,
+            Box::new(LinearTask::new("planes", n, a, vec![f64::NEG_INFINITY; m], ub).unwrap()),
+        );
+    }
+    s.add_task(3, Box::new(Posture::new(vec![0.1; n], 1.0).unwrap()));
+    let mut q = vec![0.1; n];
+    for _ in 0..steps {
+        for v in &mut q {
+            *v += rng.uniform(-0.1, 0.1);
+        }
+        p.solve(&mut s, &robot, &q);
+    }
+    p
+}
+
 fn families() -> BTreeMap<&'static str, String> {
     let bounded = SolverSettings {
         freeze_rule: FreezeRule::Bounded,
@@ -247,6 +282,9 @@ fn families() -> BTreeMap<&'static str, String> {
     add("panda4-bounded", panda_family(6, 300, bounded));
     add("many-rows-soft", many_rows_family(7, 60, false));
     add("many-rows-hard", many_rows_family(8, 60, true));
+    add("chain30", chain_family(9, 30, 150, false));
+    add("chain60", chain_family(10, 60, 100, false));
+    add("chain30-planes", chain_family(11, 30, 100, true));
     out
 }
 
