@@ -189,3 +189,43 @@ fn many_row_levels_allocate_nothing_when_warm() {
         "no plane gives way"
     );
 }
+
+/// A 30-joint chain's levels take the paths a 7-joint arm's do not: slack columns, a diagonal
+/// `H` cleared by its diagonal alone, and the rows' nonzeros listed for the backend.
+#[test]
+fn a_long_chains_warm_cycles_allocate_nothing() {
+    use sot_core::RobotModel;
+    use sot_core::tasks::{FramePosition, JointVelocityLimits, Posture};
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let n = 30;
+    let robot = sot_planar::Planar::new(n, 0.1);
+    let mut solver = sot_core::HierarchicalSolver::new();
+    solver.add_hard_task(1, Box::new(JointVelocityLimits::new(&robot, 1.0).unwrap()));
+    let reach = 0.5 * n as f64 * 0.1;
+    solver.add_task(
+        2,
+        Box::new(FramePosition::new(&robot, "tip", [reach, reach, 0.0], 5.0).unwrap()),
+    );
+    solver.add_task(3, Box::new(Posture::new(vec![0.1; n], 1.0).unwrap()));
+    let states: Vec<Vec<f64>> = (0..200)
+        .map(|k| {
+            (0..robot.dof())
+                .map(|i| 0.1 + 0.3 * ((k * 7 + i * 13) as f64 * 0.37).sin())
+                .collect()
+        })
+        .collect();
+    for q in &states[..10] {
+        solver.solve(&robot, q, 0.0).unwrap();
+    }
+    let (ok, allocs) = counted(|| {
+        let mut ok = 0;
+        for (k, q) in states.iter().enumerate() {
+            ok += usize::from(solver.solve(&robot, q, k as f64 * 1e-3).is_ok());
+        }
+        ok
+    });
+    assert_eq!(ok, 200);
+    assert_eq!(allocs, 0, "{allocs} allocations in 200 warm cycles");
+    // Both QP levels were solved (the limits' level is answered by zero).
+    assert!(solver.levels().skip(1).all(|l| l.qp_solved));
+}

@@ -21,7 +21,7 @@ use super::screening::reach_of;
 use super::{Entry, FreezeRule, HierarchicalSolver, Level, MAX_EPS, MAX_ROWS, MIN_EPS};
 use crate::error::SolveError;
 use crate::qp::active_set::dot;
-use crate::qp::{QpBackend, QpProblem};
+use crate::qp::{QpBackend, QpKnown, QpProblem};
 use crate::robot::RobotModel;
 use crate::task::RowKind;
 
@@ -298,6 +298,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
     pub(super) fn write_frozen(&mut self, r0: usize, n: usize, nv: usize) -> usize {
         let mut m = 0;
         self.hint.clear();
+        self.qp_cols.clear();
         if self.qp_list != r0 {
             self.list_qp_rows(r0);
         }
@@ -307,6 +308,13 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             crow[..n].copy_from_slice(&self.a[r * n..(r + 1) * n]);
             if nv > n {
                 crow[n..].fill(0.0);
+            }
+            let len = self.nz_len[r];
+            self.qp_nz[m] = len;
+            if len != u32::MAX {
+                let cap = self.nz_cap;
+                self.qp_cols
+                    .extend_from_slice(&self.nz_idx[r * cap..r * cap + len as usize]);
             }
             self.l[m] = self.fl[r];
             self.u[m] = self.fu[r];
@@ -355,9 +363,9 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             self.x[..nv].fill(0.0);
         } else {
             // Objective: ½‖A_E·qdot − b_E‖² + ½ε‖qdot‖² + ½‖w‖².
+            self.clear_h(nv);
             let h = &mut self.h[..nv * nv];
             let g = &mut self.g[..nv];
-            h.fill(0.0);
             g.fill(0.0);
             for i in 0..n {
                 h[i * nv + i] = eps;
@@ -374,6 +382,8 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 self.h_diagonal &= self.nz_len[r] <= 1;
                 self.add_row_square(r, n, nv, self.lb[r]);
             }
+            self.h_dirty = nv * nv;
+            self.h_clean = if self.h_diagonal { nv } else { usize::MAX };
             // Screened: again with the frozen rows the answer missed, until it misses none.
             loop {
                 // Constraints: frozen higher levels, then this level's hard rows and soft
@@ -392,8 +402,19 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                     if nv > n {
                         crow[n..].fill(0.0);
                     }
+                    let len = self.nz_len[r];
+                    self.qp_nz[m] = len;
+                    if len != u32::MAX {
+                        let cap = self.nz_cap;
+                        let cols = &self.nz_idx[r * cap..r * cap + len as usize];
+                        self.qp_cols.extend_from_slice(cols);
+                    }
                     if with_slack {
                         crow[w_col] = -1.0;
+                        if len != u32::MAX {
+                            self.qp_nz[m] = len + 1;
+                            self.qp_cols.push(w_col as u32);
+                        }
                         w_col += 1;
                     }
                     self.l[m] = self.lb[r];
@@ -408,9 +429,17 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                     l: &self.l[..m],
                     u: &self.u[..m],
                 };
+                // Rows written from the stack's, checked finite in `update_rows`, with their
+                // lists of nonzeros; H diagonal as `h_diagonal` says.
+                let known = QpKnown {
+                    c_finite: true,
+                    h_diagonal: self.h_diagonal,
+                    row_nonzeros: &self.qp_nz[..m],
+                    nonzero_columns: &self.qp_cols,
+                };
                 let x = &mut self.x[..nv];
                 self.backend
-                    .solve_hinted(&qp, x, &self.hint)
+                    .solve_known(&qp, &known, x, &self.hint)
                     .map_err(|source| level_error(&self.entries, &lv, source))?;
                 if let Some(i) = x.iter().position(|v| !v.is_finite()) {
                     return Err(level_error(
@@ -428,6 +457,23 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         self.qdot.copy_from_slice(&self.x[..n]);
         self.finish_level(k, n);
         Ok(())
+    }
+
+    /// Zeros `h` for a QP of `nv` variables, but for its diagonal (which the caller writes):
+    /// only the entries that may not be zero already (`h_clean`, `h_dirty`), so that a run of
+    /// diagonal `H`s (a long chain's levels, of slacks and a posture) clears nv entries, not
+    /// nv². The same `H`, bit for bit, as clearing it all.
+    fn clear_h(&mut self, nv: usize) {
+        let clean = self.h_clean;
+        if clean == usize::MAX {
+            // Every entry from `h_dirty` on is zero.
+            self.h[..self.h_dirty].fill(0.0);
+        } else if clean != nv {
+            // Zero but for the diagonal of the `clean × clean` layout.
+            for i in 0..clean {
+                self.h[i * (clean + 1)] = 0.0;
+            }
+        }
     }
 
     /// Whether level `k`'s soft equalities enter its QP as constraints with slack variables

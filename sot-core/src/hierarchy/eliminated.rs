@@ -100,6 +100,9 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             violated[count] = i;
             count += usize::from(new != 2 && !hard[i]);
         }
+        // Not a layout `clear_h` knows: the next level's QP clears what this one leaves.
+        self.h_clean = usize::MAX;
+        self.h_dirty = self.h_dirty.max(n * n);
         let h = &mut self.h[..n * n];
         let g = &mut self.g[..n];
         h.fill(0.0);

@@ -324,6 +324,15 @@ pub struct HierarchicalSolver<B: QpBackend = ActiveSetBackend> {
     nz_cap: usize,
     /// Whether the current level's `H` is diagonal (`solve_level`, for `costs_more`).
     h_diagonal: bool,
+    /// The `nv` for which every entry of `h[..nv·nv]` off the diagonal is zero, so that the
+    /// next diagonal `H` need not clear the whole matrix (`usize::MAX`: not known).
+    h_clean: usize,
+    /// Every entry of `h` from this one on is zero.
+    h_dirty: usize,
+    /// What the current QP's rows are known to hold, for [`QpBackend::solve_known`]: per row
+    /// its nonzeros' count (`u32::MAX`: a dense row of the stack), and their columns.
+    qp_nz: Vec<u32>,
+    qp_cols: Vec<u32>,
 }
 
 impl HierarchicalSolver<ActiveSetBackend> {
@@ -419,6 +428,10 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             nz_len: Vec::new(),
             nz_cap: 0,
             h_diagonal: false,
+            h_clean: usize::MAX,
+            h_dirty: 0,
+            qp_nz: Vec::new(),
+            qp_cols: Vec::new(),
         }
     }
 
@@ -683,6 +696,13 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         self.qp_solved.resize(nl, false);
         self.qdot_levels.resize(nl * n, 0.0);
         self.h.resize(max_vars * max_vars, 0.0);
+        self.h_clean = usize::MAX;
+        self.h_dirty = self.h.len();
+        self.qp_nz.resize(rows, u32::MAX);
+        // Every row's list, and the slack column of a soft row: reserved here, so that
+        // writing them at each level never allocates.
+        self.qp_cols.clear();
+        self.qp_cols.reserve(rows * (self.nz_cap + 1));
         self.g.resize(max_vars, 0.0);
         self.c.resize(rows * max_vars, 0.0);
         self.l.resize(rows, 0.0);

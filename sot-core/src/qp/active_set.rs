@@ -25,12 +25,12 @@
 //! Rows with at most n/4 nonzeros (joint limits) are listed in the setup and multiplied over
 //! their nonzeros (scans, entering normals): the same sums less exact zeros, the same bits.
 
-use super::{QpBackend, QpError, QpInfo, QpProblem};
+use super::{QpBackend, QpError, QpInfo, QpKnown, QpProblem};
 
 mod steps;
 #[cfg(test)]
 use steps::givens_norm;
-use steps::{Dims, diagonal_and_finite};
+use steps::{Dims, diagonal_and_finite, diagonal_finite};
 pub(crate) use steps::{cholesky, dot, sparse_dot};
 
 const NOT_PD: &str = "H is not positive definite";
@@ -231,7 +231,21 @@ impl QpBackend for ActiveSetBackend {
         x: &mut [f64],
         hint: &[usize],
     ) -> Result<QpInfo, QpError> {
-        match self.solve_active(qp, x, hint) {
+        self.solve_known(qp, &QpKnown::default(), x, hint)
+    }
+
+    /// The passes over `H` and `C` that find what `known` says are left out: the check that
+    /// `C` is finite, the search of `H` for entries off its diagonal, and the count and
+    /// listing of the nonzeros of rows with a known count. The rest, and the answer, are
+    /// [`solve_hinted`](QpBackend::solve_hinted)'s, bit for bit, when the promises hold.
+    fn solve_known(
+        &mut self,
+        qp: &QpProblem<'_>,
+        known: &QpKnown<'_>,
+        x: &mut [f64],
+        hint: &[usize],
+    ) -> Result<QpInfo, QpError> {
+        match self.solve_active(qp, known, x, hint) {
             Ok(info) => Ok(info),
             // Bad data and a Hessian that is not positive definite are the caller's: no
             // second opinion changes them.
@@ -281,6 +295,7 @@ impl ActiveSetBackend {
     fn solve_active(
         &mut self,
         qp: &QpProblem<'_>,
+        known: &QpKnown<'_>,
         x: &mut [f64],
         hint: &[usize],
     ) -> Result<QpInfo, QpError> {
@@ -305,8 +320,41 @@ impl ActiveSetBackend {
         let mut sparse_eq = 0;
         let mut pos = 0;
         let mut c_bits = 0u64;
+        if !known.row_nonzeros.is_empty() && known.row_nonzeros.len() != m {
+            return Err(QpError::InvalidInput("row_nonzeros has the wrong size"));
+        }
+        // Counts are taken as given only where C is known finite: otherwise each row is read
+        // for the check anyway, and counted in the same pass.
+        let given = if known.c_finite {
+            known.row_nonzeros
+        } else {
+            &[][..]
+        };
+        let mut from = 0;
         for (row, c) in qp.c.chunks_exact(n).enumerate() {
             self.nz_at[row] = pos;
+            if let Some(&count) = given.get(row).filter(|k| **k != u32::MAX) {
+                let count = count as usize;
+                let cols = known
+                    .nonzero_columns
+                    .get(from..from + count)
+                    .ok_or(QpError::InvalidInput("nonzero_columns is too short"))?;
+                from += count;
+                // The same choice as for a row counted here.
+                if 4 * count > n {
+                    self.dense_pos[row] = dense;
+                    dense += 1;
+                } else {
+                    if cols.iter().any(|&j| j as usize >= n) {
+                        return Err(QpError::InvalidInput("a nonzero column is out of range"));
+                    }
+                    self.dense_pos[row] = usize::MAX;
+                    sparse_eq += usize::from(qp.l[row] == qp.u[row]);
+                    self.nz[pos..pos + count].copy_from_slice(cols);
+                    pos += count;
+                }
+                continue;
+            }
             // Counted in a pass that vectorises (with the finiteness check), then listed: a
             // branch per entry, taken at random, costs more than the products it saves.
             let (count, bits) = c.iter().fold((0usize, 0u64), |(k, b), v| {
@@ -323,7 +371,7 @@ impl ActiveSetBackend {
             }
         }
         self.nz_at[m] = pos;
-        if c_bits & (1 << 63) != 0 {
+        if !known.c_finite && c_bits & (1 << 63) != 0 {
             return Err(super::NOT_FINITE);
         }
         let column_scan = dense >= COLUMN_SCAN_ROWS;
@@ -344,7 +392,11 @@ impl ActiveSetBackend {
         }
         x.fill(0.0);
 
-        let (diagonal, h_finite) = diagonal_and_finite(qp.h, n);
+        let (diagonal, h_finite) = if known.h_diagonal {
+            (true, diagonal_finite(qp.h, n))
+        } else {
+            diagonal_and_finite(qp.h, n)
+        };
         if !h_finite {
             return Err(super::NOT_FINITE);
         }
@@ -696,3 +748,7 @@ mod props;
 #[cfg(test)]
 #[path = "active_set_thin.rs"]
 mod thin;
+
+#[cfg(test)]
+#[path = "active_set_known.rs"]
+mod known;

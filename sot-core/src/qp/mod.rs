@@ -72,6 +72,44 @@ impl QpProblem<'_> {
     }
 }
 
+/// What the caller already knows of a [`QpProblem`]'s data, given beside it to
+/// [`QpBackend::solve_known`] so that the backend need not find it again in passes over `H`
+/// and `C`. (A cascade writes each level's QP from rows it has checked and indexed already; at
+/// 30 joints those passes were a seventh of the cycle.) Every field is a promise about the
+/// data, on which the backend may rely; the default promises nothing. A broken promise can
+/// change the answer, but never makes a backend panic.
+///
+/// ```
+/// use sot_core::qp::{ActiveSetBackend, QpBackend, QpKnown, QpProblem};
+/// // min ½‖x‖² − x₀  s.t.  x₁ ≥ 0.25 (row 0: one nonzero, column 1),  x₀ + x₁ ≤ 0.5
+/// let qp = QpProblem { n: 2, h: &[1.0, 0.0, 0.0, 1.0], g: &[-1.0, 0.0],
+///     c: &[0.0, 1.0, 1.0, 1.0], l: &[0.25, f64::NEG_INFINITY], u: &[f64::INFINITY, 0.5] };
+/// let known = QpKnown {
+///     c_finite: true,
+///     h_diagonal: true,
+///     // Row 0's count and columns; row 1's left to the backend to count.
+///     row_nonzeros: &[1, u32::MAX],
+///     nonzero_columns: &[1],
+/// };
+/// let mut x = [0.0; 2];
+/// ActiveSetBackend::default().solve_known(&qp, &known, &mut x, &[]).unwrap();
+/// assert!((x[0] - 0.25).abs() < 1e-12 && (x[1] - 0.25).abs() < 1e-12);
+/// ```
+#[derive(Debug, Clone, Copy, Default)]
+pub struct QpKnown<'a> {
+    /// Every entry of `C` is finite.
+    pub c_finite: bool,
+    /// Every entry of `H` off its diagonal is an exact zero.
+    pub h_diagonal: bool,
+    /// Per row of `C`, how many nonzeros it has, or `u32::MAX` where that is not known (the
+    /// backend then counts them). Empty, or one entry per row; used with `c_finite` (without
+    /// it, the backend reads every row anyway).
+    pub row_nonzeros: &'a [u32],
+    /// The columns of those nonzeros, for every row with a known count, one row after the
+    /// other in row order, ascending within a row.
+    pub nonzero_columns: &'a [u32],
+}
+
 /// What [`QpProblem::validate`] says of a non-finite `H`, `g` or `C`.
 pub(crate) const NOT_FINITE: QpError = QpError::InvalidInput("H, g or C is not finite");
 
@@ -134,5 +172,18 @@ pub trait QpBackend: Send {
     ) -> Result<QpInfo, QpError> {
         let _ = hint;
         self.solve(qp, x)
+    }
+    /// [`solve_hinted`](Self::solve_hinted), told what the caller knows of the data
+    /// ([`QpKnown`]): the same answer, with less work for a backend that uses it. The default
+    /// ignores `known`.
+    fn solve_known(
+        &mut self,
+        qp: &QpProblem<'_>,
+        known: &QpKnown<'_>,
+        x: &mut [f64],
+        hint: &[usize],
+    ) -> Result<QpInfo, QpError> {
+        let _ = known;
+        self.solve_hinted(qp, x, hint)
     }
 }

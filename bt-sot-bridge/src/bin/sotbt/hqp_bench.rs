@@ -9,7 +9,9 @@ use std::time::Instant;
 
 use bt_sot_bridge::fixtures::{nominal_solver, states};
 use nalgebra::{Isometry3, Matrix6xX, Translation3};
-use sot_core::qp::{ActiveSetBackend, ActiveSetSettings, QpBackend, QpError, QpInfo, QpProblem};
+use sot_core::qp::{
+    ActiveSetBackend, ActiveSetSettings, QpBackend, QpError, QpInfo, QpKnown, QpProblem,
+};
 use sot_core::tasks::{FramePlane, FramePosition, JointVelocityLimits, Posture};
 use sot_core::{
     FrameId, HierarchicalSolver, JointLimits, KinematicsError, RobotModel, SolverSettings, Task,
@@ -153,8 +155,17 @@ impl<B: QpBackend> QpBackend for Recording<B> {
         x: &mut [f64],
         hint: &[usize],
     ) -> Result<QpInfo, QpError> {
+        self.solve_known(qp, &QpKnown::default(), x, hint)
+    }
+    fn solve_known(
+        &mut self,
+        qp: &QpProblem<'_>,
+        known: &QpKnown<'_>,
+        x: &mut [f64],
+        hint: &[usize],
+    ) -> Result<QpInfo, QpError> {
         let t0 = self.timing.then(Instant::now);
-        let r = self.inner.solve_hinted(qp, x, hint);
+        let r = self.inner.solve_known(qp, known, x, hint);
         if let Some(t0) = t0 {
             self.seconds += t0.elapsed().as_secs_f64();
         }

@@ -60,6 +60,12 @@ pub(super) fn diagonal_and_finite(h: &[f64], n: usize) -> (bool, bool) {
     (off == 0, bits & (1 << 63) == 0)
 }
 
+/// Whether every entry on the diagonal of the `n × n` matrix `h` is finite: all of
+/// [`diagonal_and_finite`]'s finiteness test for a matrix known to be diagonal.
+pub(super) fn diagonal_finite(h: &[f64], n: usize) -> bool {
+    (0..n).fold(0u64, |b, i| b | crate::qp::finite_bits(h[i * n + i])) & (1 << 63) == 0
+}
+
 pub(super) struct Dims {
     pub(super) n: usize,
     pub(super) q: usize,
