@@ -294,8 +294,10 @@ impl<B: QpBackend> HierarchicalSolver<B> {
     }
 
     /// Writes the frozen rows in the QP (`in_qp`) of the levels above row `r0` as constraints
-    /// of a QP with `nv` variables (the first `n` are qdot), with their hint. Returns how many.
-    pub(super) fn write_frozen(&mut self, r0: usize, n: usize, nv: usize) -> usize {
+    /// of a QP with `nv` variables (the first `n` are qdot), with their hint and their
+    /// nonzeros (`qp_nz`, `qp_cols`). Returns how many. With `copy` false, only the hint and
+    /// the nonzeros: the QP reads the rows where they are (see `solve_level`).
+    pub(super) fn write_frozen(&mut self, r0: usize, n: usize, nv: usize, copy: bool) -> usize {
         let mut m = 0;
         self.hint.clear();
         self.qp_cols.clear();
@@ -304,10 +306,14 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         }
         let count = self.qp_count;
         for &r in &self.qp_rows[..count] {
-            let crow = &mut self.c[m * nv..(m + 1) * nv];
-            crow[..n].copy_from_slice(&self.a[r * n..(r + 1) * n]);
-            if nv > n {
-                crow[n..].fill(0.0);
+            if copy {
+                let crow = &mut self.c[m * nv..(m + 1) * nv];
+                crow[..n].copy_from_slice(&self.a[r * n..(r + 1) * n]);
+                if nv > n {
+                    crow[n..].fill(0.0);
+                }
+                self.l[m] = self.fl[r];
+                self.u[m] = self.fu[r];
             }
             let len = self.nz_len[r];
             self.qp_nz[m] = len;
@@ -316,8 +322,6 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 self.qp_cols
                     .extend_from_slice(&self.nz_idx[r * cap..r * cap + len as usize]);
             }
-            self.l[m] = self.fl[r];
-            self.u[m] = self.fu[r];
             if count >= HINT_ROWS && self.tight[r] {
                 self.hint.push(m);
             }
@@ -384,11 +388,16 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             }
             self.h_dirty = nv * nv;
             self.h_clean = if self.h_diagonal { nv } else { usize::MAX };
+            // A QP of every frozen row in stack order and nothing else (no slack columns, no
+            // hard rows of its own, nothing screened: a level of soft equalities, a posture)
+            // reads the stack's rows and their frozen bounds where they are: the same C, l
+            // and u, without writing them.
+            let direct = nv == n && !screen && (r0..r1).all(|r| !self.hard[r]);
             // Screened: again with the frozen rows the answer missed, until it misses none.
             loop {
                 // Constraints: frozen higher levels, then this level's hard rows and soft
                 // inequalities.
-                let mut m = self.write_frozen(r0, n, nv);
+                let mut m = self.write_frozen(r0, n, nv, !direct);
                 let mut w_col = n;
                 for r in r0..r1 {
                     // A soft row with a slack variable: an inequality, or an equality of a
@@ -421,13 +430,20 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                     self.u[m] = self.ub[r];
                     m += 1;
                 }
+                // Unscreened, every frozen row is in the QP: rows `..r0`, in order.
+                debug_assert!(!direct || m == r0);
+                let (c, l, u) = if direct {
+                    (&self.a[..m * n], &self.fl[..m], &self.fu[..m])
+                } else {
+                    (&self.c[..m * nv], &self.l[..m], &self.u[..m])
+                };
                 let qp = QpProblem {
                     n: nv,
                     h: &self.h[..nv * nv],
                     g: &self.g[..nv],
-                    c: &self.c[..m * nv],
-                    l: &self.l[..m],
-                    u: &self.u[..m],
+                    c,
+                    l,
+                    u,
                 };
                 // Rows written from the stack's, checked finite in `update_rows`, with their
                 // lists of nonzeros; H diagonal as `h_diagonal` says.

@@ -305,7 +305,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         let screen = self.freeze_bounds(k, n, widen_equalities);
         self.qp_solved[k] = true;
         loop {
-            let mut m = self.write_frozen(r0, n, n);
+            let mut m = self.write_frozen(r0, n, n, true);
             // The level's hard rows, among the rows listed at rebuild as special.
             for idx in self.special_span(r0..r1) {
                 let r = self.special[idx];
