@@ -68,6 +68,37 @@ pub fn rows_of(task: &mut dyn sot_core::Task, robot: &dyn sot_core::RobotModel, 
     (r.a, r.lb, r.ub)
 }
 
+/// The bench's chain stack (`sotbt bench --stacks chain30`) on `robot`, a planar chain of
+/// 0.1 m links: hard velocity limits at level 1, the tip to a goal at level 2 (with `beside`,
+/// more tasks of that level after it), a posture at level 3.
+pub fn chain_stack<B: sot_core::qp::QpBackend>(
+    robot: &sot_planar::Planar,
+    backend: B,
+    beside: Vec<Box<dyn sot_core::Task>>,
+) -> sot_core::HierarchicalSolver<B> {
+    use sot_core::RobotModel;
+    use sot_core::tasks::{FramePosition, JointVelocityLimits, Posture};
+    let n = robot.dof();
+    let mut s = sot_core::HierarchicalSolver::with_backend(backend, Default::default());
+    s.add_hard_task(
+        1,
+        Box::new(JointVelocityLimits::new(robot, 1.0).expect("limits")),
+    );
+    let reach = 0.5 * n as f64 * 0.1;
+    s.add_task(
+        2,
+        Box::new(FramePosition::new(robot, "tip", [reach, reach, 0.0], 5.0).expect("the tip")),
+    );
+    for task in beside {
+        s.add_task(2, task);
+    }
+    s.add_task(
+        3,
+        Box::new(Posture::new(vec![0.1; n], 1.0).expect("a posture")),
+    );
+    s
+}
+
 /// A global allocator that counts allocations made by threads that armed it, for the
 /// zero-allocation tests. Each test binary installs it:
 /// `#[global_allocator] static GLOBAL: sot_bt_tests::counting::Counting = sot_bt_tests::counting::Counting;`

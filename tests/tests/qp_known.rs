@@ -138,13 +138,7 @@ fn walk(mut s: HierarchicalSolver<Checking>, robot: &dyn RobotModel, q0: &[f64],
 
 fn chain(n: usize, planes: bool) -> (HierarchicalSolver<Checking>, Planar) {
     let robot = Planar::new(n, 0.1);
-    let mut s = HierarchicalSolver::with_backend(Checking::default(), SolverSettings::default());
-    s.add_hard_task(1, Box::new(JointVelocityLimits::new(&robot, 1.0).unwrap()));
-    let reach = 0.5 * n as f64 * 0.1;
-    s.add_task(
-        2,
-        Box::new(FramePosition::new(&robot, "tip", [reach, reach, 0.0], 5.0).unwrap()),
-    );
+    let mut beside: Vec<Box<dyn Task>> = Vec::new();
     if planes {
         // 40 soft half-spaces beside the goal: an eliminated level, between diagonal ones.
         let m = 40;
@@ -152,12 +146,11 @@ fn chain(n: usize, planes: bool) -> (HierarchicalSolver<Checking>, Planar) {
             .map(|k| ((k * 37 % 101) as f64 / 50.0) - 1.0)
             .collect();
         let ub: Vec<f64> = (0..m).map(|k| (k % 7) as f64 * 0.1 - 0.2).collect();
-        s.add_task(
-            2,
-            Box::new(LinearTask::new("planes", n, a, vec![f64::NEG_INFINITY; m], ub).unwrap()),
-        );
+        beside.push(Box::new(
+            LinearTask::new("planes", n, a, vec![f64::NEG_INFINITY; m], ub).unwrap(),
+        ));
     }
-    s.add_task(3, Box::new(Posture::new(vec![0.1; n], 1.0).unwrap()));
+    let s = sot_bt_tests::chain_stack(&robot, Checking::default(), beside);
     (s, robot)
 }
 

@@ -233,23 +233,16 @@ fn chain_family(seed: u64, n: usize, steps: usize, planes: bool) -> Print {
     let mut rng = Rng(seed);
     let robot = Planar::new(n, 0.1);
     let mut p = Print::default();
-    let mut s = HierarchicalSolver::new();
-    s.add_hard_task(1, Box::new(JointVelocityLimits::new(&robot, 1.0).unwrap()));
-    let reach = 0.5 * n as f64 * 0.1;
-    s.add_task(
-        2,
-        Box::new(FramePosition::new(&robot, "tip", [reach, reach, 0.0], 5.0).unwrap()),
-    );
+    let mut beside: Vec<Box<dyn Task>> = Vec::new();
     if planes {
         let m = 40;
         let a: Vec<f64> = (0..m * n).map(|_| rng.uniform(-1.0, 1.0)).collect();
         let ub: Vec<f64> = (0..m).map(|_| rng.uniform(-0.2, 0.5)).collect();
-        s.add_task(
-            2,
-            Box::new(LinearTask::new("planes", n, a, vec![f64::NEG_INFINITY; m], ub).unwrap()),
-        );
+        beside.push(Box::new(
+            LinearTask::new("planes", n, a, vec![f64::NEG_INFINITY; m], ub).unwrap(),
+        ));
     }
-    s.add_task(3, Box::new(Posture::new(vec![0.1; n], 1.0).unwrap()));
+    let mut s = sot_bt_tests::chain_stack(&robot, Default::default(), beside);
     let mut q = vec![0.1; n];
     for _ in 0..steps {
         for v in &mut q {

@@ -195,18 +195,13 @@ fn many_row_levels_allocate_nothing_when_warm() {
 #[test]
 fn a_long_chains_warm_cycles_allocate_nothing() {
     use sot_core::RobotModel;
-    use sot_core::tasks::{FramePosition, JointVelocityLimits, Posture};
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let n = 30;
-    let robot = sot_planar::Planar::new(n, 0.1);
-    let mut solver = sot_core::HierarchicalSolver::new();
-    solver.add_hard_task(1, Box::new(JointVelocityLimits::new(&robot, 1.0).unwrap()));
-    let reach = 0.5 * n as f64 * 0.1;
-    solver.add_task(
-        2,
-        Box::new(FramePosition::new(&robot, "tip", [reach, reach, 0.0], 5.0).unwrap()),
+    let robot = sot_planar::Planar::new(30, 0.1);
+    let mut solver = sot_bt_tests::chain_stack(
+        &robot,
+        sot_core::qp::ActiveSetBackend::default(),
+        Vec::new(),
     );
-    solver.add_task(3, Box::new(Posture::new(vec![0.1; n], 1.0).unwrap()));
     let states: Vec<Vec<f64>> = (0..200)
         .map(|k| {
             (0..robot.dof())
