@@ -18,7 +18,7 @@ use std::sync::Arc;
 use super::numerics::{distance, lower, qp_margin, upper};
 use super::rows::{row_values, stack_rows};
 use super::screening::reach_of;
-use super::{Entry, FreezeRule, HierarchicalSolver, Level, MAX_EPS, MAX_ROWS, MIN_EPS};
+use super::{Entry, FreezeRule, HierarchicalSolver, Level, MAX_EPS, MAX_ROWS, MIN_EPS, NO_COPY};
 use crate::error::SolveError;
 use crate::qp::active_set::dot;
 use crate::qp::{QpBackend, QpKnown, QpProblem};
@@ -301,16 +301,29 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         let mut m = 0;
         self.hint.clear();
         self.qp_cols.clear();
+        if copy && self.c_width != nv {
+            // Rows of another width: no copy is where its tag says.
+            self.c_tag[..self.c_tagged].fill(NO_COPY);
+            self.c_tagged = 0;
+            self.c_width = nv;
+        }
         if self.qp_list != r0 {
             self.list_qp_rows(r0);
         }
         let count = self.qp_count;
         for &r in &self.qp_rows[..count] {
             if copy {
-                let crow = &mut self.c[m * nv..(m + 1) * nv];
-                crow[..n].copy_from_slice(&self.a[r * n..(r + 1) * n]);
-                if nv > n {
-                    crow[n..].fill(0.0);
+                // The same row, at the same width, not written since its last copy here: the
+                // copy is there already.
+                let tag = (r, nv, self.a_stamp[r]);
+                if self.c_tag[m] != tag {
+                    let crow = &mut self.c[m * nv..(m + 1) * nv];
+                    crow[..n].copy_from_slice(&self.a[r * n..(r + 1) * n]);
+                    if nv > n {
+                        crow[n..].fill(0.0);
+                    }
+                    self.c_tag[m] = tag;
+                    self.c_tagged = self.c_tagged.max(m + 1);
                 }
                 self.l[m] = self.fl[r];
                 self.u[m] = self.fu[r];
@@ -411,6 +424,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                     if nv > n {
                         crow[n..].fill(0.0);
                     }
+                    self.c_tag[m] = NO_COPY;
                     let len = self.nz_len[r];
                     self.qp_nz[m] = len;
                     if len != u32::MAX {

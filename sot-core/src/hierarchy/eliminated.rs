@@ -313,6 +313,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                     continue;
                 }
                 self.c[m * n..(m + 1) * n].copy_from_slice(&self.a[r * n..(r + 1) * n]);
+                self.c_tag[m] = super::NO_COPY;
                 self.l[m] = self.lb[r];
                 self.u[m] = self.ub[r];
                 m += 1;

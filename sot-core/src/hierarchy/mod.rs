@@ -333,7 +333,21 @@ pub struct HierarchicalSolver<B: QpBackend = ActiveSetBackend> {
     /// its nonzeros' count (`u32::MAX`: a dense row of the stack), and their columns.
     qp_nz: Vec<u32>,
     qp_cols: Vec<u32>,
+    /// Per stack row, the cycle (`stamp`) its task last wrote it in; and per row of `c`, the
+    /// stack row, the width `nv` and the stamp it was copied with (`NO_COPY`: none), so that
+    /// a frozen row kept from cycle to cycle (a joint's limit) is not copied into the same
+    /// place again.
+    a_stamp: Vec<u64>,
+    stamp: u64,
+    c_tag: Vec<(usize, usize, u64)>,
+    /// The width of the rows last written into `c` (rows of another width lie elsewhere,
+    /// over several of the old ones), and how many tags from the start may be set.
+    c_width: usize,
+    c_tagged: usize,
 }
+
+/// A `c_tag` that matches no row.
+pub(super) const NO_COPY: (usize, usize, u64) = (usize::MAX, 0, 0);
 
 impl HierarchicalSolver<ActiveSetBackend> {
     /// A solver with the native active-set backend and default settings.
@@ -432,6 +446,11 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             h_dirty: 0,
             qp_nz: Vec::new(),
             qp_cols: Vec::new(),
+            a_stamp: Vec::new(),
+            stamp: 0,
+            c_tag: Vec::new(),
+            c_width: 0,
+            c_tagged: 0,
         }
     }
 
@@ -699,6 +718,12 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         self.h_clean = usize::MAX;
         self.h_dirty = self.h.len();
         self.qp_nz.resize(rows, u32::MAX);
+        // Rows move: no copy in `c` is of the row now at its place.
+        self.a_stamp.clear();
+        self.a_stamp.resize(rows, u64::MAX);
+        self.c_tag.clear();
+        self.c_tag.resize(rows, NO_COPY);
+        self.c_tagged = 0;
         // Every row's list, and the slack column of a soft row: reserved here, so that
         // writing them at each level never allocates.
         self.qp_cols.clear();

@@ -75,6 +75,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
             slot => slot.insert(KinematicsCache::new(robot)),
         };
         kin.reset(q);
+        self.stamp += 1;
 
         // Rows of every task.
         for e in &mut self.entries {
@@ -96,13 +97,17 @@ impl<B: QpBackend> HierarchicalSolver<B> {
                 robot,
                 kinematics: kin,
             };
-            e.task
-                .update(&mut ctx, &mut rows)
-                .map_err(|source| SolveError::Task {
-                    task: Arc::from(e.task.name()),
-                    level,
-                    source,
-                })?;
+            let updated = e.task.update(&mut ctx, &mut rows);
+            // A block the task may have written (it kept nothing, or failed on the way) is
+            // new to every copy of its rows (`write_frozen`).
+            if updated.is_err() || !rows.a_kept() {
+                self.a_stamp[r0..r1].fill(self.stamp);
+            }
+            updated.map_err(|source| SolveError::Task {
+                task: Arc::from(e.task.name()),
+                level,
+                source,
+            })?;
             e.kept = rows.a_kept();
             e.error_norm = e.task.error_norm();
             // The whole block at once, without an early exit; the row is looked for only when
