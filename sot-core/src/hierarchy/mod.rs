@@ -324,8 +324,9 @@ pub struct HierarchicalSolver<B: QpBackend = ActiveSetBackend> {
     nz_cap: usize,
     /// Whether the current level's `H` is diagonal (`solve_level`, for `costs_more`).
     h_diagonal: bool,
-    /// The `nv` for which every entry of `h[..nv·nv]` off the diagonal is zero, so that the
-    /// next diagonal `H` need not clear the whole matrix (`usize::MAX`: not known).
+    /// The `nv` for which every entry of `h` is zero but the diagonal of the `nv × nv`
+    /// layout, so that the next diagonal `H` need not clear the whole matrix (`usize::MAX`:
+    /// not known).
     h_clean: usize,
     /// Every entry of `h` from this one on is zero.
     h_dirty: usize,
