@@ -54,21 +54,34 @@ fn qp_strategy(dense_h: bool) -> impl Strategy<Value = Qp> {
                         c.push(if on { *v } else { 0.0 });
                     }
                 }
-                let (mut l, mut u) = (Vec::new(), Vec::new());
-                for (i, &(kind, a, b)) in kinds.iter().enumerate() {
-                    let v: f64 = (0..n).map(|k| c[i * n + k] * x0[k]).sum();
-                    let (lo, hi) = match kind {
-                        0 => (v, v),
-                        1 => (f64::NEG_INFINITY, v + a),
-                        2 => (v - a, f64::INFINITY),
-                        _ => (v - a, v + b),
-                    };
-                    l.push(lo);
-                    u.push(hi);
-                }
+                let (l, u) = bounds_around(n, &c, &x0, &kinds);
                 (n, h, g, c, l, u)
             })
     })
+}
+
+/// Bounds on each row of `c` (`n` columns) that `x0` meets, by kind: 0 an equality at
+/// `c·x0`, 1 an upper bound `a` above it, 2 a lower bound `a` below it, 3 both (`a` below,
+/// `b` above). Shared with the property tests against Clarabel.
+pub(super) fn bounds_around(
+    n: usize,
+    c: &[f64],
+    x0: &[f64],
+    kinds: &[(u8, f64, f64)],
+) -> (Vec<f64>, Vec<f64>) {
+    let (mut l, mut u) = (Vec::new(), Vec::new());
+    for (i, &(kind, a, b)) in kinds.iter().enumerate() {
+        let v: f64 = (0..n).map(|k| c[i * n + k] * x0[k]).sum();
+        let (lo, hi) = match kind {
+            0 => (v, v),
+            1 => (f64::NEG_INFINITY, v + a),
+            2 => (v - a, f64::INFINITY),
+            _ => (v - a, v + b),
+        };
+        l.push(lo);
+        u.push(hi);
+    }
+    (l, u)
 }
 
 /// The true counts and columns of `c`'s rows, with the rows `unknown` picks (bit `i % 64`)

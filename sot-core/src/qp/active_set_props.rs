@@ -28,18 +28,7 @@ fn qp_strategy() -> impl Strategy<Value = Qp> {
                             + if i == j { 1.0 } else { 0.0 };
                     }
                 }
-                let (mut l, mut u) = (Vec::new(), Vec::new());
-                for (i, &(kind, a, b)) in kinds.iter().enumerate() {
-                    let v: f64 = (0..n).map(|k| c[i * n + k] * x0[k]).sum();
-                    let (lo, hi) = match kind {
-                        0 => (v, v),
-                        1 => (f64::NEG_INFINITY, v + a),
-                        2 => (v - a, f64::INFINITY),
-                        _ => (v - a, v + b),
-                    };
-                    l.push(lo);
-                    u.push(hi);
-                }
+                let (l, u) = super::known::bounds_around(n, &c, &x0, &kinds);
                 (n, h, g, c, l, u)
             })
     })
