@@ -20,7 +20,6 @@ use super::rows::{row_values, stack_rows};
 use super::screening::reach_of;
 use super::{Entry, FreezeRule, HierarchicalSolver, Level, MAX_EPS, MAX_ROWS, MIN_EPS, NO_COPY};
 use crate::error::SolveError;
-use crate::qp::active_set::dot;
 use crate::qp::{QpBackend, QpKnown, QpProblem};
 use crate::robot::RobotModel;
 use crate::task::RowKind;
@@ -532,8 +531,9 @@ impl<B: QpBackend> HierarchicalSolver<B> {
         let mut big = 0.0f64;
         for r in r0..r1 {
             if !self.hard[r] && self.kinds[r] == RowKind::Equality {
-                let a = &self.a[r * n..(r + 1) * n];
-                big = big.max(dot(a, a));
+                // Over the row's nonzeros when it is sparse (a posture's row has one): the
+                // same sum of squares, bit for bit.
+                big = big.max(self.row_dot(r, n, &self.a[r * n..(r + 1) * n]));
             }
         }
         n as f64 * f64::EPSILON * big > 1e-6 * self.settings.eps

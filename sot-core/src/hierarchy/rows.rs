@@ -30,7 +30,7 @@ impl<B: QpBackend> HierarchicalSolver<B> {
     /// `a_r·x`: over the row's nonzeros when it is sparse, which adds the same terms in the
     /// same order less exact zeros, so the value is `dot`'s bit for bit (up to the sign of a
     /// zero result).
-    #[inline]
+    #[inline(always)]
     pub(super) fn row_dot(&self, r: usize, n: usize, x: &[f64]) -> f64 {
         let a = &self.a[r * n..(r + 1) * n];
         let len = self.nz_len[r];
