@@ -28,10 +28,10 @@
 use super::{QpBackend, QpError, QpInfo, QpKnown, QpProblem};
 
 mod steps;
-#[cfg(test)]
-use steps::givens_norm;
 use steps::{Dims, diagonal_and_finite, diagonal_finite};
 pub(crate) use steps::{cholesky, dot, sparse_dot};
+#[cfg(test)]
+use steps::{givens, givens_norm};
 
 const NOT_PD: &str = "H is not positive definite";
 
@@ -117,6 +117,9 @@ pub struct ActiveSetBackend {
     j: Vec<f64>,
     /// R, column-major, upper triangular in its first `q` columns.
     r: Vec<f64>,
+    /// `1/R[k][k]` of its first `q` columns: the dual direction's back substitution then
+    /// multiplies, where a division on its chain of dependent steps would stall it.
+    r_inv: Vec<f64>,
     d: Vec<f64>,
     z: Vec<f64>,
     rr: Vec<f64>,
@@ -143,7 +146,8 @@ pub struct ActiveSetBackend {
     /// values are bit for bit those of [`dot`].
     ct: Vec<f64>,
     cx: Vec<f64>,
-    /// The thin form (diagonal `H`): `j` holds `Q₁`, `scale` the diagonal of `L⁻¹ = H^{-1/2}`,
+    /// The thin form (diagonal `H`): `j` holds `Q₁`, `scale` the diagonal of `L⁻¹ = H^{-1/2}`
+    /// (for a dense `H`, `scale` holds the diagonal of `L⁻¹` too: `1/L[i][i]`),
     /// `resid` the part of `L⁻¹·normal` outside `Q₁`'s span after the last `compute_d`.
     thin: bool,
     scale: Vec<f64>,
@@ -186,6 +190,7 @@ impl ActiveSetBackend {
         at_least(&mut self.chol, n * n);
         at_least(&mut self.j, n * n);
         at_least(&mut self.r, n * n);
+        at_least(&mut self.r_inv, n);
         at_least(&mut self.d, n);
         at_least(&mut self.z, n);
         at_least(&mut self.rr, n);
@@ -448,6 +453,13 @@ impl ActiveSetBackend {
                     chol[i * n + k] = chol[k * n + i];
                 }
             }
+            // The reciprocals of L's diagonal: each step of a column's chain of dependent
+            // sums then ends in a product, not a division (measured: 3–4 % of the Panda's
+            // cycle with the Givens rotations' reciprocals).
+            let inv = &mut self.scale[..n];
+            for (i, v) in inv.iter_mut().enumerate() {
+                *v = 1.0 / chol[i * n + i];
+            }
             for col in 0..n {
                 let jc = &mut self.j[col * n..(col + 1) * n];
                 for i in (0..=col).rev() {
@@ -456,7 +468,7 @@ impl ActiveSetBackend {
                     for (a, b) in lt.iter().zip(&jc[i + 1..=col]) {
                         s -= a * b;
                     }
-                    jc[i] = s / chol[i * n + i];
+                    jc[i] = s * inv[i];
                 }
             }
         }

@@ -130,20 +130,52 @@ fn the_bit_checks_are_is_finite_and_is_zero() {
     assert_eq!(diagonal_and_finite(&[f64::NAN], 1), (true, false));
 }
 
+/// Pairs a Givens rotation may meet: ordinary, near the plain formula's limits (1e±150), far
+/// beyond them, subnormal, and zeros.
+const GIVENS_PAIRS: [(f64, f64); 9] = [
+    (3.0, 4.0),
+    (1e-140, 3e-141),
+    (-7.5e140, 1.0),
+    (1e300, 1e300),
+    (1e-300, -2e-300),
+    (3e-310, 4e-310),
+    (0.0, 0.0),
+    (0.0, -5.0),
+    (f64::MIN_POSITIVE, 0.0),
+];
+
+/// The rotation takes `(a, b)` to `(h, 0)`: `c = a/h` and `s = b/h` to an ulp, finite, with
+/// `c² + s² = 1` (to the digits a subnormal `h` has), from 1e300 down to subnormal pairs
+/// (where `1/h` would overflow).
+#[test]
+fn the_givens_rotation_is_a_rotation() {
+    // (0, 0) has none (h = 0); the updates never rotate it (they skip b = 0).
+    for (a, b) in GIVENS_PAIRS
+        .into_iter()
+        .filter(|&(a, b)| a != 0.0 || b != 0.0)
+    {
+        let (h, c, s) = givens(a, b);
+        assert!(c.is_finite() && s.is_finite(), "{a} {b}: {c} {s}");
+        assert!(
+            (c - a / h).abs() <= f64::EPSILON,
+            "{a} {b}: c {c} vs {}",
+            a / h
+        );
+        assert!(
+            (s - b / h).abs() <= f64::EPSILON,
+            "{a} {b}: s {s} vs {}",
+            b / h
+        );
+        // A subnormal h carries fewer digits (about 14 at 5e-310).
+        assert!((c * c + s * s - 1.0).abs() <= 1e-12, "{a} {b}");
+    }
+}
+
 /// The rotation's norm is `hypot`'s to an ulp where the plain formula is used, and `hypot`'s
 /// own beyond (no overflow at 1e300, no underflow at 1e-300).
 #[test]
 fn the_givens_norm_is_hypot() {
-    for (a, b) in [
-        (3.0, 4.0),
-        (1e-140, 3e-141),
-        (-7.5e140, 1.0),
-        (1e300, 1e300),
-        (1e-300, -2e-300),
-        (0.0, 0.0),
-        (0.0, -5.0),
-        (f64::MIN_POSITIVE, 0.0),
-    ] {
+    for (a, b) in GIVENS_PAIRS {
         let (h, r) = (givens_norm(a, b), a.hypot(b));
         assert!(
             h.is_finite() && (h - r).abs() <= f64::EPSILON * r,

@@ -155,7 +155,7 @@ impl ActiveSetBackend {
             for k in i + 1..q {
                 s -= self.r[k * n + i] * self.rr[k];
             }
-            self.rr[i] = s / self.r[i * n + i];
+            self.rr[i] = s * self.r_inv[i];
         }
         zn
     }
@@ -165,10 +165,11 @@ impl ActiveSetBackend {
         let (n, q) = (dims.n, dims.q);
         if self.thin {
             // The residual, normalised, is Q₁'s new column; d is already in rotated form.
-            let h = self.d[q];
+            // Finite: `d[q]² = zn > 0` made the row enter (see `r_inv` below).
+            let ih = 1.0 / self.d[q];
             let qc = &mut self.j[q * n..(q + 1) * n];
             for (o, r) in qc.iter_mut().zip(&self.resid[..n]) {
-                *o = r / h;
+                *o = r * ih;
             }
         }
         for col in (q + 1..n).rev() {
@@ -176,8 +177,7 @@ impl ActiveSetBackend {
             if b == 0.0 {
                 continue;
             }
-            let h = givens_norm(a, b);
-            let (c, s) = (a / h, b / h);
+            let (h, c, s) = givens(a, b);
             self.d[col - 1] = h;
             self.d[col] = 0.0;
             rotate_columns(&mut self.j, n, col - 1, col, c, s);
@@ -185,6 +185,8 @@ impl ActiveSetBackend {
         for i in 0..=q {
             self.r[q * n + i] = self.d[i];
         }
+        // `d[q]² ≈ zn > 0` made the row enter, so `d[q] ≥ 2⁻⁵³⁷`: its reciprocal is finite.
+        self.r_inv[q] = 1.0 / self.d[q];
         dims.q += 1;
     }
 
@@ -205,8 +207,7 @@ impl ActiveSetBackend {
             if b == 0.0 {
                 continue;
             }
-            let h = givens_norm(a, b);
-            let (c, s) = (a / h, b / h);
+            let (_, c, s) = givens(a, b);
             for col in row..q - 1 {
                 let (x, y) = (self.r[col * n + row], self.r[col * n + row + 1]);
                 self.r[col * n + row] = c * x + s * y;
@@ -214,6 +215,9 @@ impl ActiveSetBackend {
             }
             self.r[row * n + row + 1] = 0.0;
             rotate_columns(&mut self.j, n, row, row + 1, c, s);
+        }
+        for col in k..q - 1 {
+            self.r_inv[col] = 1.0 / self.r[col * n + col];
         }
         dims.q -= 1;
     }
@@ -260,7 +264,7 @@ impl ActiveSetBackend {
             for i in 0..k {
                 y -= self.r[k * n + i] * self.rr[i];
             }
-            self.rr[k] = y / self.r[k * n + k];
+            self.rr[k] = y * self.r_inv[k];
         }
         if self.thin {
             // J₁·y = L⁻ᵀ·(Q₁·y).
@@ -375,6 +379,21 @@ pub(super) fn givens_norm(a: f64, b: f64) -> f64 {
         (a * a + b * b).sqrt()
     } else {
         a.hypot(b)
+    }
+}
+
+/// The Givens rotation that takes `(a, b)` to `(h, 0)`: `(h, c, s)` with `c = a/h`, `s = b/h`,
+/// formed as products with `1/h`, since a division would sit on the chain of dependent steps
+/// of an update (each rotation's `h` feeds the next); divided where `h` is subnormal, whose
+/// reciprocal overflows.
+#[inline(always)]
+pub(super) fn givens(a: f64, b: f64) -> (f64, f64, f64) {
+    let h = givens_norm(a, b);
+    if h >= f64::MIN_POSITIVE {
+        let ih = 1.0 / h;
+        (h, a * ih, b * ih)
+    } else {
+        (h, a / h, b / h)
     }
 }
 
