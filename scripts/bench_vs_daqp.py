@@ -23,6 +23,12 @@ factorisations) plus `solve_time` (the active set), the median of a few solves. 
   near-degenerate vertices of the Panda's levels infeasible, whatever its settings, where
   the native answer meets every row to 1e-15). Their time counts.
 
+- `rows_us`: the native bench's time for the stack's task updates alone (kinematics and
+  rows, no cascade: `sotbt bench --stacks`), and `rows_ratio` = it over `daqp_us`: the
+  ratio that a cascade whose QPs cost nothing would reach, a floor for `ratio`.
+- `daqp_call_us`: the reference cascade's DAQP solves timed around the Python call
+  (`daqp.solve`, as a Python caller sees it), and `call_ratio` = native cycle over it.
+
 Medians are over the states, then over the rounds; `*_range` the rounds' spread.
 
 DAQP is a benchmark baseline only, never a dependency of the library.
@@ -130,18 +136,20 @@ def cascade_round(levels):
     of DAQP's C time for the cascade, the largest difference of its qdot from the native one,
     and the states where DAQP failed a level (the time of the levels it did solve counts)."""
     per_state = defaultdict(float)
+    per_call = defaultdict(float)
     max_dx = defaultdict(float)
     failures = defaultdict(int)
     for rec, lv in levels:
         key = (rec["stack"], rec["state"])
-        t, x, failed = [], None, False
+        t, calls, x, failed = [], [], None, False
         try:
             # Each level's QP solved a few times in a row, its median kept: the same warm
             # caches as the native medians and DAQP on the native QPs below.
-            x, _, _ = cascade(lv, rec["n"], timing=t, repeats=5)
+            x, _, _ = cascade(lv, rec["n"], timing=t, repeats=5, call_timing=calls)
         except Failed:
             failed = True
         per_state[key] = sum(t) * 1e6
+        per_call[key] = sum(calls) * 1e6
         if failed:
             failures[rec["stack"]] += 1
             continue
@@ -151,6 +159,7 @@ def cascade_round(levels):
     return {
         s: {
             "us": statistics.median(v for (t, _), v in per_state.items() if t == s),
+            "call": statistics.median(v for (t, _), v in per_call.items() if t == s),
             "max_dx": max_dx[s],
             "failures": failures[s],
             "states": sum(1 for t, _ in per_state if t == s),
@@ -183,11 +192,15 @@ def main():
             sys.exit(f"no native line for {stack}")
         nu = [float(n[stack]["native_us"]) for n in natives]
         nq = [float(n[stack]["native_qp_us"]) for n in natives]
+        nr = [float(n[stack]["rows_us"]) for n in natives]
         cu = [c[stack]["us"] for c in cascades]
+        cc = [c[stack]["call"] for c in cascades]
         du = [d[stack]["us"] for d in daqps]
         ratios = [a / b for a, b in zip(nu, cu)]
         own_ratios = [a / b for a, b in zip(nu, du)]
         qp_ratios = [a / b for a, b in zip(nq, du)]
+        rows_ratios = [a / b for a, b in zip(nr, cu)]
+        call_ratios = [a / b for a, b in zip(nu, cc)]
         last, lastc = daqps[-1][stack], cascades[-1][stack]
         print(
             f"daqp-ratio stack={stack} native_us={statistics.median(nu):.2f} "
@@ -200,7 +213,10 @@ def main():
             f"native_qp_us={statistics.median(nq):.2f} qp_ratio={statistics.median(qp_ratios):.2f} "
             f"own_qps_call_us={statistics.median(d[stack]['call'] for d in daqps):.2f} "
             f"own_qps_max_dx={last['max_dx']:.1e} "
-            f"own_qps_failures={last['failures']}/{last['qps']} rounds={len(ratios)}"
+            f"own_qps_failures={last['failures']}/{last['qps']} "
+            f"rows_us={statistics.median(nr):.2f} rows_ratio={statistics.median(rows_ratios):.2f} "
+            f"daqp_call_us={statistics.median(cc):.2f} "
+            f"call_ratio={statistics.median(call_ratios):.2f} rounds={len(ratios)}"
         )
 
 

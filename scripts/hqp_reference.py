@@ -9,6 +9,8 @@ level achieved, a soft inequality widened to contain the previous answer plus fr
 hard inequality at its own bounds widened by freeze_tol·‖a‖ (FreezeRule::Reference,
 sot-core's default).
 """
+import time
+
 import numpy as np
 import daqp
 
@@ -21,14 +23,16 @@ class Failed(Exception):
     """DAQP did not solve a level (its exit flag below 1)."""
 
 
-def cascade(levels, n, timing=None, repeats=1, **daqp_settings):
+def cascade(levels, n, timing=None, repeats=1, call_timing=None, **daqp_settings):
     """levels: list of lists of rows (a, lb, ub, hard), a a numpy vector. Returns qdot, the
     residual norm per level, and per level the largest amount by which DAQP's answer missed
     a frozen or hard row (its own primal tolerance shows there). With `timing` (a list), adds
     to it the seconds DAQP spent in C on each level (its setup_time, the factorisations, plus
     its solve_time, the active set; Python's call and building the levels' matrices left
     out): the median of `repeats` solves of the level, one after the other, as a benchmark
-    times a solver on warm caches."""
+    times a solver on warm caches. With `call_timing` too, adds the same solves' time around
+    the Python call (`daqp.solve`, its argument checks and copies included: how a Python
+    caller sees DAQP)."""
     frozen = []
     x = np.zeros(n)
     residuals, misses = [], []
@@ -57,12 +61,16 @@ def cascade(levels, n, timing=None, repeats=1, **daqp_settings):
             lo = np.array([max(l, -BIG) for _, l, _ in cons])
             up = np.array([min(u, BIG) for _, _, u in cons])
             sense = np.where(lo == up, 5, 0).astype(np.int32)
-            spent = []
+            spent, calls = [], []
             for _ in range(repeats if timing is not None else 1):
+                t0 = time.perf_counter()
                 xs, _, flag, info = daqp.solve(H, f, C, up, lo, sense, **daqp_settings)
+                calls.append(time.perf_counter() - t0)
                 spent.append(info["setup_time"] + info["solve_time"])
             if timing is not None:
                 timing.append(float(np.median(spent)))
+            if call_timing is not None:
+                call_timing.append(float(np.median(calls)))
             if flag < 1:
                 raise Failed(f"level {p + 1}: DAQP exit flag {flag}")
             xs = np.array(xs)

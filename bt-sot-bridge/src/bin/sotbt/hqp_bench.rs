@@ -329,7 +329,11 @@ pub(crate) fn run(
         for q in &qs {
             let _ = s.solve(robot, q, 0.0);
         }
-        let (mut cycle, mut qp) = (Vec::new(), Vec::new());
+        // The same tasks once more, out of a solver: their updates alone are what every
+        // cycle costs before any cascade (see `TaskUpdates`).
+        let mut updates =
+            TaskUpdates::new(stack(name, count, ActiveSetSettings::default())?.0, robot);
+        let (mut cycle, mut qp, mut rows) = (Vec::new(), Vec::new(), Vec::new());
         let mut failures = 0;
         let (solves0, iterations0) = (s.backend().solves, s.backend().iterations);
         for _ in 0..passes {
@@ -346,17 +350,24 @@ pub(crate) fn run(
                 let _ = s.solve(robot, q, 0.0);
                 qp.push((s.backend().seconds - before) * 1e6);
             }
+            for q in &qs {
+                let t0 = Instant::now();
+                let done = updates.run(robot, q);
+                rows.push(t0.elapsed().as_secs_f64() * 1e6);
+                done.map_err(|e| format!("{name}: a task's update: {e}"))?;
+            }
         }
         let levels = s.levels().len();
         // Both passes solved every state.
         let cycles = (cycle.len() + qp.len()).max(1) as f64;
         out(&format!(
             "hqp-stack stack={name} joints={} levels={levels} states={count} native_us={:.2} \
-             native_qp_us={:.2} failures={failures}/{} qps_per_cycle={:.2} \
+             native_qp_us={:.2} rows_us={:.2} failures={failures}/{} qps_per_cycle={:.2} \
              iterations_per_qp={:.2}",
             robot.dof(),
             median(&mut cycle),
             median(&mut qp),
+            median(&mut rows),
             cycle.len(),
             (s.backend().solves - solves0) as f64 / cycles,
             (s.backend().iterations - iterations0) as f64
@@ -399,6 +410,60 @@ pub(crate) fn run(
     Ok(())
 }
 
+/// The stack's tasks with their priorities, highest priority first (a stable sort: tasks of
+/// one level keep the order `task_ids` gives).
+fn by_priority<B: QpBackend>(s: &HierarchicalSolver<B>) -> Vec<(sot_core::TaskId, u32)> {
+    let mut ids: Vec<(sot_core::TaskId, u32)> = s.task_ids().collect();
+    ids.sort_by_key(|&(_, p)| p);
+    ids
+}
+
+/// A stack's tasks taken out of their solver, updated at a state as the solver's cycle
+/// updates them (kinematics from a fresh cache, then each task's rows in stack order) but
+/// with no cascade after: the part of a cycle that no solver of the levels can leave out,
+/// the floor of `native_us`. Each task writes its rows into a block of its own every time
+/// (a solver lets tasks with constant rows keep them, so this is a little above the solver's
+/// own share for those: the joint limits, a posture).
+struct TaskUpdates {
+    tasks: Vec<TaskBlock>,
+    kin: sot_core::KinematicsCache,
+}
+
+/// A task and the block it writes: `A` (`dim × dof`), `lb`, `ub`.
+type TaskBlock = (Box<dyn Task>, Vec<f64>, Vec<f64>, Vec<f64>);
+
+impl TaskUpdates {
+    fn new<B: QpBackend>(mut s: HierarchicalSolver<B>, robot: &dyn RobotModel) -> Self {
+        let n = robot.dof();
+        let tasks = by_priority(&s)
+            .into_iter()
+            .filter_map(|(id, _)| s.remove_task(id))
+            .map(|t| {
+                let d = t.dim();
+                (t, vec![0.0; d * n], vec![0.0; d], vec![0.0; d])
+            })
+            .collect();
+        Self {
+            tasks,
+            kin: sot_core::KinematicsCache::new(robot),
+        }
+    }
+
+    fn run(&mut self, robot: &dyn RobotModel, q: &[f64]) -> Result<(), sot_core::TaskError> {
+        self.kin.reset(q);
+        for (task, a, lb, ub) in &mut self.tasks {
+            let mut ctx = sot_core::TaskContext {
+                q,
+                time: 0.0,
+                robot,
+                kinematics: &mut self.kin,
+            };
+            task.update(&mut ctx, &mut sot_core::TaskRows::new(a, lb, ub, q.len()))?;
+        }
+        Ok(())
+    }
+}
+
 /// One JSON line for `--dump-levels`: the stack's levels at state `q` as the solver reads
 /// them (each task's rows from [`sot_core::rows_at`], grouped by priority, highest first,
 /// with whether each row is hard) and the native answer, for a reference cascade to solve
@@ -413,8 +478,7 @@ fn levels_line<B: QpBackend>(
     s.solve(robot, q, 0.0)
         .map_err(|e| format!("{name} state {state}: {e}"))?;
     let qdot = json_numbers(s.qdot());
-    let mut ids: Vec<(sot_core::TaskId, u32)> = s.task_ids().collect();
-    ids.sort_by_key(|&(_, p)| p);
+    let ids = by_priority(s);
     let mut levels: Vec<(u32, Vec<String>)> = Vec::new();
     for (id, p) in ids {
         let hard = s.is_hard(id).unwrap_or(false);
@@ -518,6 +582,33 @@ mod tests {
     fn numbers(v: &serde_json::Value) -> Vec<f64> {
         let all = v.as_array().unwrap();
         all.iter().map(|x| x.as_f64().unwrap()).collect()
+    }
+
+    /// The floor's pass (`rows_us`) updates the stack's own tasks: as many, in priority
+    /// order, writing the rows the solver's tasks give at the same state, bit for bit.
+    #[test]
+    fn task_updates_write_the_stack_rows() {
+        for name in STACKS {
+            let (mut s, robot, qs) = stack(name, 3, ActiveSetSettings::default()).unwrap();
+            let robot = &*robot;
+            let mut updates = TaskUpdates::new(
+                stack(name, 3, ActiveSetSettings::default()).unwrap().0,
+                robot,
+            );
+            let ids = by_priority(&s);
+            assert_eq!(updates.tasks.len(), ids.len(), "{name}");
+            for q in &qs {
+                updates.run(robot, q).unwrap();
+                for ((id, _), (task, a, lb, ub)) in ids.iter().zip(&updates.tasks) {
+                    let own = s.task_mut(*id).unwrap();
+                    assert_eq!(own.name(), task.name(), "{name}");
+                    let rows = sot_core::rows_at(own, robot, q, 0.0).unwrap();
+                    assert_eq!(rows.a, *a, "{name}: {}", task.name());
+                    assert_eq!(rows.lb, *lb, "{name}: {}", task.name());
+                    assert_eq!(rows.ub, *ub, "{name}: {}", task.name());
+                }
+            }
+        }
     }
 
     /// What `--dump-levels` writes is the stack the native solver solved: the same levels in
