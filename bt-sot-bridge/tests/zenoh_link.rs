@@ -194,9 +194,28 @@ fn a_killed_robot_stops_the_controller_and_a_restarted_one_resumes_it() {
 fn a_killed_controller_leaves_the_robot_stopped_within_its_limit() {
     let dir = Dir::new("watchdog");
     let port = free_port();
-    let (robot_cfg, ctrl_cfg) = configs(&dir, port, r#", "command_timeout_ms": 50"#, "");
+    // The law is the robot's: its 50 ms command watchdog. The controller only has to keep
+    // moving the arm until it is killed, so it gets the example test's 200 ms stale limit and
+    // a tree that retries a slow reach. With the default 20 ms and the paper's tree, a clean
+    // CI run (2026-12-25) once saw the robot's watchdog fire at start and the arm never move in
+    // 20 s: a stale state fails a Blocking node, which ends the paper's tree. The controller's
+    // output was not kept then; a failure here now prints it.
+    let (robot_cfg, ctrl_cfg) = configs(
+        &dir,
+        port,
+        r#", "command_timeout_ms": 50"#,
+        r#", "state_timeout_ms": 200"#,
+    );
+    let tree = dir.file(
+        "tree.xml",
+        r#"<root BTCPP_format="4"><BehaviorTree ID="T">
+             <RetryUntilSuccessful num_attempts="-1">
+               <PositionBlocking name="Reach" target="0.5;0.2;0.4" gain="1" threshold="0.003"/>
+             </RetryUntilSuccessful>
+           </BehaviorTree></root>"#,
+    );
     let robot = serve(&robot_cfg, &dir, "a");
-    let mut ctrl = run(&ctrl_cfg, None, &dir);
+    let mut ctrl = run(&ctrl_cfg, Some(&tree), &dir);
     // An observer: it reads the joint states and never commands.
     let observer = ZenohRobot::connect(&ctrl_config(port), 7).expect("observer connects");
     // Wait until the arm moves (the controller's commands arrive).
@@ -208,10 +227,12 @@ fn a_killed_controller_leaves_the_robot_stopped_within_its_limit() {
         if moving {
             break;
         }
-        assert!(
-            t0.elapsed() < Duration::from_secs(20),
-            "the arm never moved"
-        );
+        if t0.elapsed() > Duration::from_secs(20) {
+            let _ = ctrl.kill();
+            let (code, out, err) = output(ctrl);
+            let (_, sout, serr) = stop_serve(robot, &dir, "a");
+            panic!("the arm never moved\nrun ({code}): {out}\n{err}\nserve: {sout}\n{serr}");
+        }
         std::thread::sleep(Duration::from_millis(5));
     }
     ctrl.kill().expect("kill the controller");
