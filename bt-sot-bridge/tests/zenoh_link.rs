@@ -629,7 +629,7 @@ fn certificates(dir: &Dir) -> PathBuf {
 }
 
 #[test]
-fn the_link_runs_over_mutual_tls_and_refuses_a_peer_without_a_certificate() {
+fn the_link_runs_over_mutual_tls_on_quic_and_refuses_a_peer_without_a_certificate() {
     let dir = Dir::new("tls");
     let port = free_port();
     let certs = certificates(&dir);
@@ -637,7 +637,7 @@ fn the_link_runs_over_mutual_tls_and_refuses_a_peer_without_a_certificate() {
     let robot_cfg = dir.file(
         "robot.json",
         &format!(
-            r#"{{ "listen": ["tls/localhost:{port}"], "scouting": false, "command_timeout_ms": 500,
+            r#"{{ "listen": ["quic/localhost:{port}"], "scouting": false, "command_timeout_ms": 500,
                  "zenoh": {{ "transport": {{ "link": {{ "tls": {{
                      "root_ca_certificate": "{}", "listen_private_key": "{}",
                      "listen_certificate": "{}", "enable_mtls": true }} }} }} }} }}"#,
@@ -661,7 +661,7 @@ fn the_link_runs_over_mutual_tls_and_refuses_a_peer_without_a_certificate() {
     let ctrl_cfg = dir.file(
         "ctrl.json",
         &format!(
-            r#"{{ "connect": ["tls/localhost:{port}"], "scouting": false,
+            r#"{{ "connect": ["quic/localhost:{port}"], "scouting": false,
                  "connect_timeout_ms": 15000, "state_timeout_ms": 250,
                  "zenoh_config": "zenoh-ctrl.json5" }}"#
         ),
@@ -669,7 +669,7 @@ fn the_link_runs_over_mutual_tls_and_refuses_a_peer_without_a_certificate() {
     let robot = serve(&robot_cfg, &dir, "a");
     // No certificate: TLS without the client's half of mutual TLS is refused…
     let no_cert = LinkConfig {
-        connect: vec![format!("tls/localhost:{port}")],
+        connect: vec![format!("quic/localhost:{port}")],
         scouting: false,
         connect_timeout_ms: 3000.0,
         zenoh: serde_json::from_str(&format!(
@@ -681,13 +681,8 @@ fn the_link_runs_over_mutual_tls_and_refuses_a_peer_without_a_certificate() {
     };
     let e = ZenohRobot::connect(&no_cert, 7).err().expect("refused");
     assert!(e.to_string().contains("no joint state"), "{e}");
-    // …and so is plain TCP to the TLS port.
-    let plain = LinkConfig {
-        connect: vec![format!("tcp/127.0.0.1:{port}")],
-        connect_timeout_ms: 3000.0,
-        ..ctrl_config(port)
-    };
-    assert!(ZenohRobot::connect(&plain, 7).is_err());
+    // (Plain TCP to this port is not tried: QUIC listens on UDP, so nothing would answer.
+    // The link is QUIC, not `tls/`: see `LinkConfig::tls_link_warning`.)
     // The controller with its certificate runs the framework example.
     let ctrl = run(&ctrl_cfg, None, &dir);
     let (code, out, err) = output(ctrl);
@@ -732,8 +727,17 @@ fn the_example_link_configurations_load_and_only_the_open_one_warns() {
     assert!(
         z.get_json("listen/endpoints")
             .expect("set")
-            .contains("tls/robot.local:7447")
+            .contains("quic/robot.local:7447")
     );
+    // The secure examples use QUIC, so they carry no warning about Zenoh's `tls/` link; a
+    // `tls/` endpoint does.
+    assert!(tls.tls_link_warning().is_none());
+    let tcp_tls = LinkConfig {
+        listen: vec!["tls/robot.local:7447".into()],
+        ..tls
+    };
+    let w = tcp_tls.tls_link_warning().expect("a tls/ endpoint warns");
+    assert!(w.contains("use quic/robot.local:7447"), "{w}");
 }
 
 #[test]

@@ -418,6 +418,37 @@ impl LinkConfig {
             "listening on {what} with neither TLS nor authentication: whoever reaches it can command the robot (the first to send owns it). Listen on tcp/127.0.0.1:PORT, or set zenoh_config for TLS and authentication"
         ))
     }
+    /// A warning when the link names a `tls/` endpoint (TLS over TCP).
+    ///
+    /// Zenoh 1.10's TLS-over-TCP link reads and writes one rustls stream from two tasks at
+    /// once, which rustls does not support (eclipse-zenoh/zenoh#2557, open). A robot link
+    /// carries traffic both ways all the time, and here a debug-built controller on that link
+    /// died of memory corruption in 2 of 14 runs and lost its joint states for 250 ms in 2
+    /// more; over `quic/` (the same mutual TLS 1.3, the same `transport/link/tls` settings)
+    /// 14 of 14 ran clean. So the warning names `quic/` as the secure endpoint to use.
+    ///
+    /// ```
+    /// use sot_zenoh::config::LinkConfig;
+    /// let tls = LinkConfig::from_json(r#"{ "connect": ["tls/robot.local:7447"] }"#, "i").unwrap();
+    /// assert!(tls.tls_link_warning().unwrap().contains("quic/robot.local:7447"));
+    /// let quic = LinkConfig::from_json(r#"{ "connect": ["quic/robot.local:7447"] }"#, "i").unwrap();
+    /// assert!(quic.tls_link_warning().is_none());
+    /// ```
+    pub fn tls_link_warning(&self) -> Option<String> {
+        let tls: Vec<&str> = self
+            .listen
+            .iter()
+            .chain(&self.connect)
+            .map(String::as_str)
+            .filter(|e| e.starts_with("tls/"))
+            .collect();
+        let first = tls.first()?;
+        Some(format!(
+            "{}: Zenoh's TLS-over-TCP link is not memory-safe under traffic both ways (eclipse-zenoh/zenoh#2557: it crashed or stalled a controller here); use {} instead: the same mutual TLS and the same transport/link/tls settings, over QUIC",
+            tls.join(", "),
+            first.replacen("tls/", "quic/", 1)
+        ))
+    }
     /// The key expression of the link's status (`sotbt serve`'s reports).
     pub fn status_key(&self) -> String {
         self.key(&self.status_topic, ros_types::STRING)
