@@ -149,21 +149,21 @@ fn the_framework_example_runs_with_the_robot_in_another_process() {
     assert!(serr.contains("commands arriving"), "{serr}");
 }
 
+/// A slow reach (gain 1, about 5 s), retried whenever it fails (a stale joint state fails a
+/// Blocking node): a controller that keeps moving the arm until the test ends or kills it.
+const RETRIED_SLOW_REACH: &str = r#"<root BTCPP_format="4"><BehaviorTree ID="T">
+    <RetryUntilSuccessful num_attempts="-1">
+      <PositionBlocking name="Reach" target="0.5;0.2;0.4" gain="1" threshold="0.003"/>
+    </RetryUntilSuccessful>
+  </BehaviorTree></root>"#;
+
 #[test]
 fn a_killed_robot_stops_the_controller_and_a_restarted_one_resumes_it() {
     let dir = Dir::new("restart");
     let port = free_port();
     let (robot_cfg, ctrl_cfg) = configs(&dir, port, "", "");
-    // A slow reach (gain 1, about 5 s), retried when it fails: it fails when the robot
-    // disappears, and succeeds once the robot is back.
-    let tree = dir.file(
-        "tree.xml",
-        r#"<root BTCPP_format="4"><BehaviorTree ID="T">
-             <RetryUntilSuccessful num_attempts="-1">
-               <PositionBlocking name="Reach" target="0.5;0.2;0.4" gain="1" threshold="0.003"/>
-             </RetryUntilSuccessful>
-           </BehaviorTree></root>"#,
-    );
+    // It fails when the robot disappears, and succeeds once the robot is back.
+    let tree = dir.file("tree.xml", RETRIED_SLOW_REACH);
     let robot = serve(&robot_cfg, &dir, "a");
     let ctrl = run(&ctrl_cfg, Some(&tree), &dir);
     std::thread::sleep(Duration::from_millis(2500));
@@ -206,14 +206,7 @@ fn a_killed_controller_leaves_the_robot_stopped_within_its_limit() {
         r#", "command_timeout_ms": 50"#,
         r#", "state_timeout_ms": 200"#,
     );
-    let tree = dir.file(
-        "tree.xml",
-        r#"<root BTCPP_format="4"><BehaviorTree ID="T">
-             <RetryUntilSuccessful num_attempts="-1">
-               <PositionBlocking name="Reach" target="0.5;0.2;0.4" gain="1" threshold="0.003"/>
-             </RetryUntilSuccessful>
-           </BehaviorTree></root>"#,
-    );
+    let tree = dir.file("tree.xml", RETRIED_SLOW_REACH);
     let robot = serve(&robot_cfg, &dir, "a");
     let mut ctrl = run(&ctrl_cfg, Some(&tree), &dir);
     // An observer: it reads the joint states and never commands.
