@@ -422,10 +422,11 @@ impl LinkConfig {
     ///
     /// Zenoh 1.10's TLS-over-TCP link reads and writes one rustls stream from two tasks at
     /// once, which rustls does not support (eclipse-zenoh/zenoh#2557, open). A robot link
-    /// carries traffic both ways all the time, and here a debug-built controller on that link
-    /// died of memory corruption in 2 of 14 runs and lost its joint states for 250 ms in 2
-    /// more; over `quic/` (the same mutual TLS 1.3, the same `transport/link/tls` settings)
-    /// 14 of 14 ran clean. So the warning names `quic/` as the secure endpoint to use.
+    /// carries traffic both ways all the time: in 28 runs of the mutual-TLS test here, a
+    /// debug-built controller on that link died of memory corruption twice and lost its joint
+    /// states for over 250 ms in at least 3 more; over `quic/` (the same mutual TLS 1.3, the
+    /// same `transport/link/tls` settings) 14 of 14 ran clean. So the warning names `quic/` as
+    /// the secure endpoint to use.
     ///
     /// ```
     /// use sot_zenoh::config::LinkConfig;
