@@ -302,6 +302,28 @@ fn connecting_to_no_robot_fails_with_what_to_check() {
 }
 
 #[test]
+fn a_controller_on_a_tls_endpoint_is_warned_to_use_quic() {
+    // Zenoh's tls/ link is unsound under two-way traffic (LinkConfig::tls_link_warning); the
+    // warning comes from where the session opens, so `sotbt run` shows it even when no robot
+    // answers.
+    let dir = Dir::new("tls-warning");
+    let port = free_port();
+    let cfg = dir.file(
+        "ctrl.json",
+        &format!(
+            r#"{{ "connect": ["tls/localhost:{port}"], "scouting": false, "connect_timeout_ms": 300 }}"#
+        ),
+    );
+    let (code, out, err) = output(run(&cfg, None, &dir));
+    assert_ne!(code, 0, "nothing to connect to: {out}");
+    assert!(
+        err.contains("sot-zenoh: warning: tls/localhost:")
+            && err.contains(&format!("use quic/localhost:{port} instead")),
+        "{err}"
+    );
+}
+
+#[test]
 fn health_reports_stale_when_the_robot_stops_publishing() {
     let dir = Dir::new("stale");
     let port = free_port();

@@ -126,8 +126,13 @@ pub fn zenoh_config(cfg: &LinkConfig) -> Result<zenoh::Config, LinkError> {
     Ok(c)
 }
 
-/// Opens a Zenoh session for `cfg`.
+/// Opens a Zenoh session for `cfg`. A `tls/` endpoint is warned about on stderr here, where
+/// every session of the link is opened (the controller's, the robot's, `sotbt ros-graph`'s):
+/// see [`LinkConfig::tls_link_warning`].
 pub fn open(cfg: &LinkConfig) -> Result<zenoh::Session, LinkError> {
+    if let Some(w) = cfg.tls_link_warning() {
+        eprintln!("sot-zenoh: warning: {w}");
+    }
     zenoh::open(zenoh_config(cfg)?)
         .wait()
         .map_err(zerr("opening the session"))

@@ -588,9 +588,6 @@ pub(crate) fn network_connect(
         net.ros_topic(&net.command_topic),
         net.state_timeout_ms
     );
-    if let Some(w) = net.tls_link_warning() {
-        eprintln!("sotbt run: warning: {w}");
-    }
     let r = sot_zenoh::ZenohRobot::connect(net, dof).map_err(|e| format!("--robot zenoh: {e}"))?;
     Ok(Box::new(r))
 }

@@ -118,9 +118,6 @@ pub(crate) fn serve(
     if let Some(w) = cfg.exposure_warning() {
         warn!("sotbt serve: warning: {w}");
     }
-    if let Some(w) = cfg.tls_link_warning() {
-        warn!("sotbt serve: warning: {w}");
-    }
     let stop = Arc::new(AtomicBool::new(false));
     let which = Arc::new(AtomicUsize::new(0));
     install_stop_handlers(&stop, &which)?;
